@@ -1,0 +1,1 @@
+"""Background worker (claim loop and jobs); the web service issue fills it in."""
