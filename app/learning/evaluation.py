@@ -1,0 +1,138 @@
+"""Scores for generated sentences: the paper's top-k exact-match accuracy, BLEU-4 and ROUGE-L.
+
+Sentences arrive already tokenised (lists of words); exact match compares the token sequences, so
+the caller decides the normalisation (``text.tokenize`` lower-cases and drops punctuation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+Tokens = Sequence[str]
+
+
+def first_correct_rank(hypotheses: Sequence[Tokens], references: Sequence[Tokens]) -> int | None:
+    """1-based rank of the first hypothesis equal to any reference, or None if none is."""
+    reference_set = {tuple(r) for r in references}
+    for rank, hypothesis in enumerate(hypotheses, start=1):
+        if tuple(hypothesis) in reference_set:
+            return rank
+    return None
+
+
+def accuracy_at_k(ranks: Sequence[int | None], k: int) -> np.ndarray:
+    """Fraction of test segments whose first correct sentence is within the top 1..k.
+
+    Returns
+    -------
+    array, shape (k,)
+        Element ``i`` is accuracy@(i+1), the paper's top-(i+1) sentence accuracy.
+    """
+    if not ranks:
+        return np.zeros(k)
+    hits = np.array([r if r is not None else k + 1 for r in ranks])
+    return np.array([(hits <= i).mean() for i in range(1, k + 1)])
+
+
+def _ngrams(tokens: Tokens, n: int) -> Counter[tuple[str, ...]]:
+    return Counter(tuple(tokens[i : i + n]) for i in range(len(tokens) - n + 1))
+
+
+def corpus_bleu(
+    hypotheses: Sequence[Tokens], references: Sequence[Sequence[Tokens]], max_n: int = 4
+) -> float:
+    """Corpus BLEU-4 (Papineni et al. 2002): clipped n-gram precisions, brevity penalty.
+
+    Each hypothesis is compared with all of its references; the reference length used for the
+    brevity penalty is the one closest to the hypothesis length. Returns a value in [0, 1].
+    """
+    if len(hypotheses) != len(references):
+        raise ValueError(f"{len(hypotheses)} hypotheses but {len(references)} reference lists")
+    matched = np.zeros(max_n)
+    total = np.zeros(max_n)
+    hyp_len = ref_len = 0
+    for hypothesis, refs in zip(hypotheses, references, strict=True):
+        hyp_len += len(hypothesis)
+        if refs:
+            ref_len += min((abs(len(r) - len(hypothesis)), len(r)) for r in refs)[1]
+        for n in range(1, max_n + 1):
+            counts = _ngrams(hypothesis, n)
+            max_ref: Counter[tuple[str, ...]] = Counter()
+            for r in refs:
+                max_ref |= _ngrams(r, n)
+            matched[n - 1] += sum(min(c, max_ref[g]) for g, c in counts.items())
+            total[n - 1] += max(len(hypothesis) - n + 1, 0)
+    if hyp_len == 0 or np.any(matched == 0):
+        return 0.0
+    log_precision = float(np.mean(np.log(matched / total)))
+    brevity = 1.0 if hyp_len > ref_len else math.exp(1.0 - ref_len / hyp_len)
+    return brevity * math.exp(log_precision)
+
+
+def _lcs_length(a: Tokens, b: Tokens) -> int:
+    previous = [0] * (len(b) + 1)
+    for x in a:
+        current = [0]
+        for j, y in enumerate(b, start=1):
+            current.append(previous[j - 1] + 1 if x == y else max(previous[j], current[j - 1]))
+        previous = current
+    return previous[-1]
+
+
+def rouge_l(hypothesis: Tokens, references: Sequence[Tokens], beta: float = 1.2) -> float:
+    """ROUGE-L F-measure (Lin 2004) of one hypothesis: the best over its references."""
+    best = 0.0
+    for reference in references:
+        lcs = _lcs_length(hypothesis, reference)
+        if lcs == 0:
+            continue
+        recall, precision = lcs / len(reference), lcs / len(hypothesis)
+        f = (1 + beta**2) * recall * precision / (recall + beta**2 * precision)
+        best = max(best, f)
+    return best
+
+
+@dataclass(frozen=True)
+class EvaluationReport:
+    """What ``motionscribe evaluate`` prints and the training run stores."""
+
+    n_segments: int
+    accuracy_at_k: tuple[float, ...]
+    bleu4: float
+    rouge_l: float
+    symbol_accuracy: float | None
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "n_segments": self.n_segments,
+            "accuracy_at_k": list(self.accuracy_at_k),
+            "bleu4": self.bleu4,
+            "rouge_l": self.rouge_l,
+            "symbol_accuracy": self.symbol_accuracy,
+        }
+
+
+def evaluate_sentences(
+    top_k: Sequence[Sequence[Tokens]],
+    references: Sequence[Sequence[Tokens]],
+    k: int,
+    symbol_correct: Sequence[bool] | None = None,
+) -> EvaluationReport:
+    """Score the top-k sentences of each test segment against its reference sentences."""
+    if len(top_k) != len(references):
+        raise ValueError(f"{len(top_k)} results but {len(references)} reference lists")
+    ranks = [first_correct_rank(h[:k], refs) for h, refs in zip(top_k, references, strict=True)]
+    top1 = [h[0] if h else [] for h in top_k]
+    rouge = [rouge_l(h, refs) for h, refs in zip(top1, references, strict=True)]
+    return EvaluationReport(
+        n_segments=len(top_k),
+        accuracy_at_k=tuple(float(a) for a in accuracy_at_k(ranks, k)),
+        bleu4=corpus_bleu(top1, references),
+        rouge_l=float(np.mean(rouge)) if rouge else 0.0,
+        symbol_accuracy=float(np.mean(symbol_correct)) if symbol_correct else None,
+    )

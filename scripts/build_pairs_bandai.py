@@ -1,0 +1,122 @@
+"""Build a pairs.csv for the Bandai-Namco Research Motion dataset 1 from its file names.
+
+The dataset has no sentences, only file names ``dataset-1_{action}_{style}_{id}.bvh``. We stand in
+for a crowd: each clip gets sentences from ``--annotators`` simulated annotators, each choosing one
+of several phrasings of the action (and, one time in three, an adverb for the style), with a
+subject word from the task's list. The split column holds out whole styles (a style is one
+recording session of the actor), which is the validation the prototype found honest.
+
+    python scripts/build_pairs_bandai.py ../shared/data/bandai-1 -o bandai-pairs.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ACTION_PHRASES: dict[str, tuple[str, ...]] = {
+    "walk": ("walks forward", "is walking forward", "walks straight ahead"),
+    "run": ("runs forward", "is running", "jogs forward"),
+    "dash": ("sprints forward", "dashes forward", "runs forward fast"),
+    "walk-back": ("walks backward", "is walking backwards", "steps backwards"),
+    "walk-left": ("walks to the left", "steps sideways to the left", "walks left"),
+    "walk-right": ("walks to the right", "steps sideways to the right", "walks right"),
+    "bow": ("bows", "bows politely", "bends forward and bows"),
+    "bye": ("waves goodbye", "waves a hand", "waves one hand goodbye"),
+    "byebye": ("waves both hands", "waves goodbye with both hands", "waves both arms"),
+    "guide": ("points the way", "guides someone with a hand", "shows the way with a hand"),
+    "respond": ("responds with a gesture", "answers with a nod", "responds to someone"),
+    "call": ("calls someone over", "beckons someone", "waves someone over"),
+    "kick": ("kicks", "kicks with the right leg", "kicks forward"),
+    "punch": ("punches", "throws a punch", "punches forward"),
+    "slash": ("slashes with a sword", "swings a sword", "slashes downward"),
+    "dance-short": ("dances", "is dancing", "dances in place"),
+    "dance-long": ("dances", "is dancing", "dances for a while"),
+}
+
+STYLE_ADVERBS: dict[str, str] = {
+    "normal": "",
+    "happy": "happily",
+    "sad": "sadly",
+    "angry": "angrily",
+    "proud": "proudly",
+    "not-confident": "timidly",
+    "masculinity": "in a masculine way",
+    "feminine": "in a feminine way",
+    "childish": "like a child",
+    "old": "like an old person",
+    "tired": "wearily",
+    "active": "energetically",
+    "musical": "like in a musical",
+    "giant": "like a giant",
+    "chimpira": "like a thug",
+}
+
+SUBJECTS = ("a person", "a person", "he", "someone")
+TEST_STYLES = ("angry", "old", "childish", "feminine")
+FILE_NAME = re.compile(r"^dataset-1_(?P<action>[a-z-]+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$")
+
+
+def sentences_for(action: str, style: str, n_annotators: int, rng: np.random.Generator) -> list[str]:
+    phrases = ACTION_PHRASES[action]
+    adverb = STYLE_ADVERBS[style]
+    sentences = []
+    for _ in range(n_annotators):
+        subject = SUBJECTS[rng.integers(len(SUBJECTS))]
+        phrase = phrases[rng.integers(len(phrases))]
+        sentence = f"{subject} {phrase}"
+        if adverb and rng.random() < 1 / 3:
+            sentence += f" {adverb}"
+        sentences.append(sentence[0].upper() + sentence[1:] + ".")
+    return sentences
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data_dir", type=Path, help="folder holding dataset-1_*.bvh")
+    parser.add_argument("-o", "--out", type=Path, required=True, help="pairs.csv to write")
+    parser.add_argument("--annotators", type=int, default=4, help="sentences per clip")
+    parser.add_argument("--seed", type=int, default=2015)
+    args = parser.parse_args(argv)
+
+    rng = np.random.default_rng(args.seed)
+    rows = []
+    for path in sorted(args.data_dir.glob("dataset-1_*.bvh")):
+        match = FILE_NAME.match(path.name)
+        if not match or match["action"] not in ACTION_PHRASES:
+            print(f"skipping {path.name}: unknown name pattern or action", file=sys.stderr)
+            continue
+        action, style = match["action"], match["style"]
+        split = "test" if style in TEST_STYLES else "train"
+        for i, sentence in enumerate(sentences_for(action, style, args.annotators, rng)):
+            subject = sentence.split(" ")[0].lower()
+            rows.append(
+                {
+                    "clip": path.name,
+                    "start_s": "",
+                    "end_s": "",
+                    "sentence": sentence,
+                    "annotator": f"sim-{i + 1}",
+                    "subject": "a person" if subject == "a" else subject,
+                    "time_s": "0.0",
+                    "split": split,
+                }
+            )
+    if not rows:
+        print(f"no dataset-1_*.bvh files in {args.data_dir}", file=sys.stderr)
+        return 1
+    with args.out.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    print(f"wrote {len(rows)} rows for {len(rows) // args.annotators} clips to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

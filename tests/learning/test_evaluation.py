@@ -1,0 +1,72 @@
+import math
+
+import numpy as np
+import pytest
+
+from app.learning.evaluation import (
+    accuracy_at_k,
+    corpus_bleu,
+    evaluate_sentences,
+    first_correct_rank,
+    rouge_l,
+)
+
+
+def words(s: str) -> list[str]:
+    return s.split()
+
+
+def test_first_correct_rank_finds_any_reference():
+    hyps = [words("a person is"), words("a person walks"), words("he walks")]
+    refs = [words("he walks"), words("a person walks")]
+    assert first_correct_rank(hyps, refs) == 2
+    assert first_correct_rank(hyps[:1], refs) is None
+
+
+def test_accuracy_at_k_is_cumulative():
+    acc = accuracy_at_k([1, 3, None, 2], k=3)
+    np.testing.assert_allclose(acc, [0.25, 0.5, 0.75])
+
+
+def test_corpus_bleu_identical_is_one():
+    hyp = [words("a person walks forward slowly")]
+    assert corpus_bleu(hyp, [hyp]) == pytest.approx(1.0)
+
+
+def test_corpus_bleu_hand_worked():
+    # hypothesis 6 words, reference 6 words; precisions 5/6, 3/5, 2/4, 1/3; no brevity penalty.
+    hyp = words("the person walks to the door")
+    ref = words("the person walks to a door")
+    # 1-grams: the,person,walks,to,the,door -> clipped: the(1 of 2),person,walks,to,door = 5/6
+    # 2-grams: the person, person walks, walks to, to the, the door -> 3/5
+    # 3-grams: 2/4 (the person walks, person walks to); 4-grams: 1/3
+    expected = math.exp(np.mean(np.log([5 / 6, 3 / 5, 2 / 4, 1 / 3])))
+    assert corpus_bleu([hyp], [[ref]]) == pytest.approx(expected)
+
+
+def test_corpus_bleu_brevity_penalty():
+    hyp = words("a person walks forward")
+    ref = words("a person walks forward very slowly")
+    assert corpus_bleu([hyp], [[ref]]) == pytest.approx(math.exp(1 - 6 / 4))
+
+
+def test_rouge_l_hand_worked():
+    # LCS("a person walks", "a tall person walks fast") = 3 -> R = 3/5, P = 3/3
+    r, p, beta = 3 / 5, 1.0, 1.2
+    expected = (1 + beta**2) * r * p / (r + beta**2 * p)
+    assert rouge_l(words("a person walks"), [words("a tall person walks fast")]) == pytest.approx(
+        expected
+    )
+    assert rouge_l(words("x"), [words("y")]) == 0.0
+
+
+def test_evaluate_sentences_reports_all_metrics():
+    report = evaluate_sentences(
+        top_k=[[words("a person walks"), words("he runs")], [words("he bows")]],
+        references=[[words("he runs")], [words("he waves")]],
+        k=2,
+        symbol_correct=[True, False],
+    )
+    assert report.accuracy_at_k == (0.0, 0.5)
+    assert report.symbol_accuracy == 0.5
+    assert 0.0 <= report.bleu4 <= 1.0 and 0.0 < report.rouge_l < 1.0
