@@ -1,0 +1,33 @@
+"""The service-level error hierarchy. Services raise these; the CLI and the web layer map them.
+
+Core modules (app/motion, app/learning) raise ValueError or BVHParseError; services turn those into
+these classes on purpose at their boundary, so a bug in the core is never reported as bad input.
+"""
+
+from __future__ import annotations
+
+
+class AppError(Exception):
+    """Base class: a problem the user can act on, with a message that says what to do."""
+
+    status_code = 400
+
+
+class InvalidInput(AppError):
+    """The input is malformed: a bad BVH, a pairs.csv without a required column, ..."""
+
+    status_code = 422
+
+
+class NotFound(AppError):
+    status_code = 404
+
+
+class Conflict(AppError):
+    """The request clashes with the current state (e.g. describing before any model exists)."""
+
+    status_code = 409
+
+
+class ModelFileError(InvalidInput):
+    """A model file is corrupt, foreign or of an unsupported version."""

@@ -1,0 +1,91 @@
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from app.errors import ModelFileError
+from app.training.model_file import load_model, save_model
+
+
+def sample_arrays():
+    return {"means": np.arange(12.0).reshape(3, 4), "ids": np.array([3, 1, 2], dtype=np.int64)}
+
+
+def test_save_model_round_trips(tmp_path):
+    path = save_model(tmp_path / "m.msm", sample_arrays(), {"config": "default", "n": 3})
+    arrays, meta = load_model(path)
+    assert meta == {"config": "default", "n": 3}
+    np.testing.assert_array_equal(arrays["means"], sample_arrays()["means"])
+    assert arrays["ids"].dtype == np.int64
+    assert not list(tmp_path.glob(".*tmp")), "temporary file left behind"
+
+
+def test_load_model_refuses_missing_file(tmp_path):
+    with pytest.raises(ModelFileError, match="no such model file"):
+        load_model(tmp_path / "absent.msm")
+
+
+def test_load_model_refuses_foreign_file(tmp_path):
+    (tmp_path / "x.msm").write_bytes(b"BVH HIERARCHY not a model")
+    with pytest.raises(ModelFileError, match="not a MotionScribe model file"):
+        load_model(tmp_path / "x.msm")
+    np.savez(tmp_path / "plain.npz", a=np.zeros(2))
+    with pytest.raises(ModelFileError, match="no manifest.json"):
+        load_model(tmp_path / "plain.npz")
+
+
+def test_load_model_refuses_corrupt_array(tmp_path):
+    path = save_model(tmp_path / "m.msm", sample_arrays(), {})
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    raw = bytearray(members["means.npy"])
+    raw[-1] ^= 0xFF  # flip bits in the last float
+    members["means.npy"] = bytes(raw)
+    with zipfile.ZipFile(path, "w") as z:
+        for n, data in members.items():
+            z.writestr(n, data)
+    with pytest.raises(ModelFileError, match="checksum mismatch in array 'means'"):
+        load_model(path)
+
+
+def test_load_model_refuses_truncated_file(tmp_path):
+    path = save_model(tmp_path / "m.msm", sample_arrays(), {})
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ModelFileError):
+        load_model(path)
+
+
+def test_load_model_refuses_newer_version(tmp_path):
+    path = save_model(tmp_path / "m.msm", sample_arrays(), {})
+    with zipfile.ZipFile(path) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    manifest = json.loads(members["manifest.json"])
+    manifest["version"] = 99
+    members["manifest.json"] = json.dumps(manifest).encode()
+    with zipfile.ZipFile(path, "w") as z:
+        for n, data in members.items():
+            z.writestr(n, data)
+    with pytest.raises(ModelFileError, match="version 99 is not supported"):
+        load_model(path)
+
+
+def test_load_model_refuses_pickled_array(tmp_path):
+    path = tmp_path / "evil.msm"
+    with zipfile.ZipFile(path, "w") as z:
+        manifest = {"format": "motionscribe-model", "version": 1, "meta": {},
+                    "arrays": {"x": {"sha256": "0"}}}
+        z.writestr("manifest.json", json.dumps(manifest))
+        import io
+        buffer = io.BytesIO()
+        np.save(buffer, np.array([{"a": 1}], dtype=object), allow_pickle=True)
+        z.writestr("x.npy", buffer.getvalue())
+    with pytest.raises(ModelFileError, match="corrupt"):
+        load_model(path)
+
+
+def test_save_model_rejects_object_arrays(tmp_path):
+    with pytest.raises(ValueError, match="dtype object"):
+        save_model(tmp_path / "m.msm", {"x": np.array([None])}, {})
+    assert not list(tmp_path.iterdir())
