@@ -1,0 +1,209 @@
+"""The ``motionscribe`` command: train, describe and evaluate from the shell, and a demo.
+
+Errors the user can act on (``AppError``) print one line on stderr and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from app.errors import AppError, InvalidInput
+
+log = logging.getLogger(__name__)
+
+
+def _feature_config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    from app.motion.features import FeatureConfig
+
+    joint_map = None
+    if getattr(args, "joint_map", None):
+        try:
+            joint_map = json.loads(Path(args.joint_map).read_text())
+        except (OSError, ValueError) as e:
+            raise InvalidInput(f"--joint-map {args.joint_map}: {e}") from None
+        if not isinstance(joint_map, dict):
+            raise InvalidInput("--joint-map must hold a JSON object {key joint: rig joint name}")
+    return FeatureConfig(joint_map=joint_map)
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from app.training import service
+
+    config = service.config_by_name(args.config)
+    model = service.train(
+        clips_dir=args.clips,
+        pairs_path=args.annotations,
+        out=args.out,
+        config=config,
+        feature_config=_feature_config(args),
+        random_state=args.seed,
+        n_jobs=args.jobs,
+        scheduler_address=args.scheduler,
+        progress=not args.quiet,
+    )
+    describer = model.describer
+    print(
+        f"trained {args.config}: {model.meta['n_segments']} segments, "
+        f"{model.meta['n_sentences']} sentences, {describer.n_symbols} motion symbols, "
+        f"{len(describer.vocabulary)} words in {model.meta['trained_seconds']:.1f} s -> {args.out}"
+    )
+    return 0
+
+
+def cmd_describe(args: argparse.Namespace) -> int:
+    from app.training import service
+
+    model = service.load_trained_model(args.model)
+    description = service.describe_clip(
+        model, args.clip, start_s=args.start, end_s=args.end, k=args.k
+    )
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "sentences": [{"text": t, "score": s} for t, s in description.sentences],
+                    "symbols": [
+                        {"id": i, "log_likelihood": ll, "weight": w}
+                        for (i, ll), w in zip(description.symbols, description.weights, strict=True)
+                    ],
+                },
+                indent=2,
+            )
+        )
+        return 0
+    for rank, (text, score) in enumerate(description.sentences, start=1):
+        print(f"{rank}. {text}   (score {score:.3f})")
+    best = ", ".join(f"#{i} ({ll:.1f})" for i, ll in description.symbols[:3])
+    print(f"motion symbols: {best}")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from app.training import service
+
+    configs = [service.config_by_name(name.strip()) for name in args.config.split(",")]
+    results = service.evaluate(
+        clips_dir=args.clips,
+        pairs_path=args.annotations,
+        configs=configs,
+        feature_config=_feature_config(args),
+        test_fraction=None if args.split_column else args.test_fraction,
+        split_column=args.split_column,
+        k=args.k,
+        seed=args.seed,
+        n_jobs=args.jobs,
+        scheduler_address=args.scheduler,
+        progress=not args.quiet,
+    )
+    if args.json:
+        print(json.dumps([r.as_dict() for r in results], indent=2))
+        return 0
+    header = ["config", "test segs", "symbols"]
+    header += [f"acc@{i}" for i in range(1, args.k + 1)]
+    header += ["BLEU-4", "ROUGE-L", "symbol acc", "ceiling"]
+    print(" | ".join(header))
+    for r in results:
+        row = [r.config, str(r.report.n_segments), str(r.n_symbols)]
+        row += [f"{a:.3f}" for a in r.report.accuracy_at_k]
+        symbol_accuracy = r.report.symbol_accuracy
+        row += [f"{r.report.bleu4:.3f}", f"{r.report.rouge_l:.3f}"]
+        row += ["-" if symbol_accuracy is None else f"{symbol_accuracy:.3f}", f"{r.ceiling:.3f}"]
+        print(" | ".join(row))
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from app.training import demo_data, service
+
+    out = Path(args.dir)
+    pairs = demo_data.write_demo_dataset(out, n_clips_per_action=args.clips_per_action, seed=args.seed)
+    print(f"generated demo clips and sentences in {out} ({pairs})")
+    model_path = out / "demo.msm"
+    service.train(
+        clips_dir=out / "clips",
+        pairs_path=pairs,
+        out=model_path,
+        config=service.config_by_name("default"),
+        progress=not args.quiet,
+    )
+    model = service.load_trained_model(model_path)
+    for action, clip in demo_data.write_demo_queries(out, seed=args.seed + 1).items():
+        description = service.describe_clip(model, clip, k=3)
+        said = "; ".join(text for text, _ in description.sentences)
+        print(f"new {action} clip {clip.name}: {said}")
+    print(f"\nmodel: {model_path}\ntry: motionscribe describe {model_path} {clip}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="motionscribe", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def learner_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--clips", required=True, type=Path, help="folder the clip paths start from")
+        p.add_argument("--annotations", required=True, type=Path, help="pairs.csv (see README)")
+        p.add_argument("--joint-map", help="JSON file {key joint: rig joint name} for unusual rigs")
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--jobs", type=int, default=1, help="parallel HMM fits (joblib); -1 = all cores")
+        p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
+        p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
+
+    p = sub.add_parser("train", help="train a model file from clips and sentences")
+    learner_options(p)
+    p.add_argument("--out", required=True, type=Path, help="model file to write (.msm)")
+    p.add_argument("--config", default="default", help="paper | default")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("describe", help="describe a BVH clip with a trained model")
+    p.add_argument("model", type=Path)
+    p.add_argument("clip", type=Path)
+    p.add_argument("--start", type=float, help="segment start (s)")
+    p.add_argument("--end", type=float, help="segment end (s)")
+    p.add_argument("-k", type=int, default=5, help="number of sentences")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_describe)
+
+    p = sub.add_parser("evaluate", help="train on part of the data, score sentences on the rest")
+    learner_options(p)
+    split = p.add_mutually_exclusive_group()
+    split.add_argument("--test-fraction", type=float, default=0.2, help="random share of clips")
+    split.add_argument("--split-column", help="column whose value 'test' marks test segments")
+    p.add_argument("-k", type=int, default=5)
+    p.add_argument("--config", default="paper,default", help="comma-separated: paper,default")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("demo", help="generate synthetic clips and sentences, train, describe")
+    p.add_argument("--dir", default="demo", help="where to write the demo data (default ./demo)")
+    p.add_argument("--clips-per-action", type=int, default=6)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    try:
+        return int(args.func(args))
+    except AppError as e:
+        print(f"motionscribe {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

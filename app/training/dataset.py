@@ -1,0 +1,174 @@
+"""The pairs dataset on disk: ``pairs.csv`` rows grouped into segments, and their features.
+
+Format (the admin export writes the same): one row per (segment, sentence).
+
+=========  ========  ==========================================================
+column     required  meaning
+=========  ========  ==========================================================
+clip       yes       BVH path relative to the clips folder (``--clips``)
+start_s    yes       segment start in seconds; empty = start of the clip
+end_s      yes       segment end in seconds; empty = end of the clip
+sentence   yes       one annotator's sentence for the segment
+annotator  no        who wrote it
+subject    no        the subject word the task gave ("a person", "he")
+time_s     no        playback time the sentence was written for
+split      no        ``train`` or ``test`` (``evaluate --split-column split``)
+label      no        a ground-truth motion label, used only to score recognition
+=========  ========  ==========================================================
+
+Rows with the same clip, start_s and end_s are several annotators' sentences for one segment.
+Other columns (ids, timestamps) are carried along and ignored.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from app.errors import InvalidInput
+from app.motion.bvh import BVHParseError, read_bvh
+from app.motion.features import FeatureConfig, extract_features, slice_segment
+from app.motion.skeleton import RigMappingError
+
+REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
+OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label")
+SPLITS = frozenset({"train", "test"})
+
+
+@dataclass
+class Segment:
+    """One motion segment with every sentence written for it."""
+
+    clip: str
+    start_s: float | None
+    end_s: float | None
+    sentences: list[str] = field(default_factory=list)
+    split: str | None = None
+    label: str | None = None
+    line: int = 0  # first line of the CSV that names this segment, for messages
+
+    @property
+    def key(self) -> tuple[str, float | None, float | None]:
+        return (self.clip, self.start_s, self.end_s)
+
+
+def _parse_time(value: str, column: str, line: int) -> float | None:
+    value = value.strip()
+    if not value:
+        return None
+    try:
+        t = float(value)
+    except ValueError:
+        raise InvalidInput(f"line {line}: {column} {value!r} is not a number of seconds") from None
+    if not math.isfinite(t) or t < 0:
+        raise InvalidInput(f"line {line}: {column} must be a finite time >= 0 (got {value!r})")
+    return t
+
+
+def read_pairs(path: str | os.PathLike[str], *, split_column: str | None = None) -> list[Segment]:
+    """Read ``pairs.csv`` into segments, in order of first appearance.
+
+    Raises InvalidInput naming the line for a missing column, a bad time, an empty sentence,
+    a segment whose end is not after its start, or a split value other than train/test.
+    """
+    path = Path(path)
+    try:
+        handle = path.open(newline="", encoding="utf-8-sig")
+    except OSError as e:
+        raise InvalidInput(f"cannot read {path}: {e.strerror}") from None
+    segments: dict[tuple[str, float | None, float | None], Segment] = {}
+    with handle:
+        try:
+            reader = csv.DictReader(handle)
+            columns = reader.fieldnames or []
+            missing = [c for c in REQUIRED_COLUMNS if c not in columns]
+            if missing:
+                raise InvalidInput(
+                    f"{path}: missing required column(s) {', '.join(missing)} "
+                    f"(found: {', '.join(columns) or 'none'})"
+                )
+            if split_column and split_column not in columns:
+                raise InvalidInput(f"{path}: no column {split_column!r} for --split-column")
+            for row in reader:
+                line = reader.line_num
+                clip = (row["clip"] or "").strip()
+                sentence = " ".join((row["sentence"] or "").split())
+                if not clip:
+                    raise InvalidInput(f"line {line}: empty clip")
+                if not sentence:
+                    raise InvalidInput(f"line {line}: empty sentence")
+                start = _parse_time(row["start_s"] or "", "start_s", line)
+                end = _parse_time(row["end_s"] or "", "end_s", line)
+                if start is not None and end is not None and end <= start:
+                    raise InvalidInput(f"line {line}: end_s {end} is not after start_s {start}")
+                split = None
+                if split_column:
+                    split = (row[split_column] or "").strip().lower() or "train"
+                    if split not in SPLITS:
+                        raise InvalidInput(
+                            f"line {line}: {split_column} must be train or test (got {split!r})"
+                        )
+                segment = segments.setdefault(
+                    (clip, start, end), Segment(clip, start, end, split=split, line=line)
+                )
+                if split is not None and segment.split != split:
+                    raise InvalidInput(
+                        f"line {line}: segment of {clip} is split {split!r} here but "
+                        f"{segment.split!r} on line {segment.line}"
+                    )
+                label = (row.get("label") or "").strip()
+                if label:
+                    segment.label = label
+                segment.sentences.append(sentence)
+        except csv.Error as e:
+            raise InvalidInput(f"{path}: line {reader.line_num}: {e}") from None
+        except UnicodeDecodeError:
+            raise InvalidInput(f"{path}: not UTF-8 text") from None
+    if not segments:
+        raise InvalidInput(f"{path}: no rows")
+    return list(segments.values())
+
+
+def load_segment_features(
+    segments: Sequence[Segment],
+    clips_dir: str | os.PathLike[str],
+    config: FeatureConfig,
+    *,
+    progress: bool = False,
+) -> list[np.ndarray]:
+    """Features of each segment, shape (n_frames_i, n_dims); each clip is parsed once."""
+    from tqdm import tqdm
+
+    clips_dir = Path(clips_dir)
+    cache: dict[str, np.ndarray] = {}
+    out = []
+    for segment in tqdm(segments, desc="features", unit="segment", disable=not progress):
+        if segment.clip not in cache:
+            cache[segment.clip] = clip_features(clips_dir / segment.clip, config)
+        features = cache[segment.clip]
+        piece = slice_segment(features, config.fps, segment.start_s, segment.end_s)
+        if len(piece) < 2:
+            raise InvalidInput(
+                f"segment {segment.clip} [{segment.start_s}, {segment.end_s}] (line {segment.line})"
+                f" holds {len(piece)} frame(s) at {config.fps} fps: too short, or outside the clip"
+            )
+        out.append(piece)
+    return out
+
+
+def clip_features(path: Path, config: FeatureConfig) -> np.ndarray:
+    """Parse one BVH and extract its features, turning core errors into InvalidInput."""
+    if not path.is_file():
+        raise InvalidInput(f"clip not found: {path}")
+    try:
+        return extract_features(read_bvh(path), config)
+    except BVHParseError as e:
+        raise InvalidInput(f"{path}: {e}") from None
+    except RigMappingError as e:
+        raise InvalidInput(f"{path}: {e}") from None

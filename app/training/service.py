@@ -1,0 +1,279 @@
+"""Train, describe and evaluate: the flows behind the CLI (and, later, the worker and the API).
+
+Here files meet the pure core: pairs.csv and BVH clips are read, features extracted, the
+learner fitted, and the model written as one file. Core errors become ``InvalidInput`` here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import time
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app import __version__
+from app.errors import InvalidInput, ModelFileError
+from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
+from app.learning.evaluation import EvaluationReport, evaluate_sentences
+from app.learning.text import normalise_sentence, tokenize
+from app.motion.features import FeatureConfig, slice_segment
+from app.training.dataset import Segment, clip_features, load_segment_features, read_pairs
+from app.training.model_file import load_model, save_model
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainedModel:
+    """A describer with the feature settings its inputs must be extracted with."""
+
+    describer: Describer
+    features: FeatureConfig
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def config_by_name(name: str, **overrides: Any) -> DescriberConfig:
+    if name not in PRESETS:
+        raise InvalidInput(f"unknown config {name!r}: choose one of {', '.join(sorted(PRESETS))}")
+    return PRESETS[name].replace(**overrides)
+
+
+def train_model(
+    segments: Sequence[Segment],
+    features: Sequence[np.ndarray],
+    config: DescriberConfig,
+    feature_config: FeatureConfig,
+    *,
+    random_state: int = 0,
+    n_jobs: int = 1,
+    scheduler_address: str | None = None,
+    progress: bool = False,
+) -> TrainedModel:
+    started = time.perf_counter()
+    try:
+        describer = fit_describer(
+            features,
+            [s.sentences for s in segments],
+            config,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            progress=progress,
+        )
+    except ValueError as e:
+        raise InvalidInput(f"cannot train: {e}") from None
+    meta = {
+        "motionscribe_version": __version__,
+        "trained_seconds": round(time.perf_counter() - started, 3),
+        "n_segments": len(segments),
+        "n_sentences": sum(len(s.sentences) for s in segments),
+        "segments": [
+            {"clip": s.clip, "start_s": s.start_s, "end_s": s.end_s, "label": s.label} for s in segments
+        ],
+    }
+    return TrainedModel(describer, feature_config, meta)
+
+
+def train(
+    *,
+    clips_dir: str | os.PathLike[str],
+    pairs_path: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    config: DescriberConfig,
+    feature_config: FeatureConfig = FeatureConfig(),
+    random_state: int = 0,
+    n_jobs: int = 1,
+    scheduler_address: str | None = None,
+    progress: bool = False,
+) -> TrainedModel:
+    """Train on every segment of ``pairs_path`` and write the model file ``out``."""
+    segments = read_pairs(pairs_path)
+    features = load_segment_features(segments, clips_dir, feature_config, progress=progress)
+    model = train_model(
+        segments,
+        features,
+        config,
+        feature_config,
+        random_state=random_state,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        progress=progress,
+    )
+    save_trained_model(out, model)
+    return model
+
+
+def save_trained_model(path: str | os.PathLike[str], model: TrainedModel) -> Path:
+    arrays, meta = model.describer.to_arrays()
+    features = dataclasses.asdict(model.features)
+    if features.get("joint_map") is not None:
+        features["joint_map"] = dict(features["joint_map"])
+    return save_model(path, arrays, {**meta, **model.meta, "features": features})
+
+
+def load_trained_model(path: str | os.PathLike[str]) -> TrainedModel:
+    arrays, meta = load_model(path)
+    try:
+        describer = Describer.from_arrays(arrays, meta)
+        features = FeatureConfig(**meta["features"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: model file is incomplete or inconsistent ({e!r})") from None
+    return TrainedModel(describer, features, meta)
+
+
+def describe_clip(
+    model: TrainedModel,
+    clip_path: str | os.PathLike[str],
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    k: int = 5,
+) -> Description:
+    """Describe one BVH clip (or the segment [start_s, end_s] of it)."""
+    if k < 1 or k > 100:
+        raise InvalidInput(f"k must be between 1 and 100 (got {k})")
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise InvalidInput(f"end {end_s} s is not after start {start_s} s")
+    features = clip_features(Path(clip_path), model.features)
+    piece = slice_segment(features, model.features.fps, start_s, end_s)
+    if len(piece) < 2:
+        raise InvalidInput(
+            f"segment [{start_s}, {end_s}] s holds {len(piece)} frame(s): too short or outside the clip"
+        )
+    return model.describer.describe(piece, k)
+
+
+@dataclass
+class EvaluationResult:
+    config: str
+    report: EvaluationReport
+    n_train_segments: int
+    n_symbols: int
+    ceiling: float  # fraction of test segments with a reference sentence seen in training
+    train_seconds: float
+    describe_ms_p50: float
+    examples: list[dict[str, Any]]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "config": self.config,
+            **self.report.as_dict(),
+            "n_train_segments": self.n_train_segments,
+            "n_symbols": self.n_symbols,
+            "exact_match_ceiling": self.ceiling,
+            "train_seconds": self.train_seconds,
+            "describe_ms_p50": self.describe_ms_p50,
+        }
+
+
+def split_segments(
+    segments: Sequence[Segment], *, test_fraction: float | None, use_split_column: bool, seed: int
+) -> tuple[list[int], list[int]]:
+    """Train and test indices. Random splits keep every clip's segments on one side."""
+    if use_split_column:
+        test = [i for i, s in enumerate(segments) if s.split == "test"]
+    else:
+        if test_fraction is None or not 0 < test_fraction < 1:
+            raise InvalidInput(f"--test-fraction must be between 0 and 1 (got {test_fraction})")
+        clips = sorted({s.clip for s in segments})
+        rng = np.random.default_rng(seed)
+        n_test = max(1, round(test_fraction * len(clips)))
+        test_clips = set(rng.permutation(clips)[:n_test].tolist())
+        test = [i for i, s in enumerate(segments) if s.clip in test_clips]
+    train = sorted(set(range(len(segments))) - set(test))
+    if not train or not test:
+        raise InvalidInput(f"split leaves {len(train)} training and {len(test)} test segments")
+    return train, test
+
+
+def symbol_is_correct(
+    model: TrainedModel, symbol: int, train_segments: Sequence[Segment], test: Segment
+) -> bool:
+    """Whether the recognised symbol stands for the test segment's motion.
+
+    With a ``label`` column: the majority label of the symbol's training segments equals the
+    test label. Without: the symbol's training sentences include one of the test references.
+    """
+    members = model.describer.symbol_segments[symbol]
+    if test.label is not None:
+        labels = Counter(train_segments[m].label for m in members)
+        return labels.most_common(1)[0][0] == test.label
+    references = {normalise_sentence(s) for s in test.sentences}
+    said = {normalise_sentence(s) for m in members for s in train_segments[m].sentences}
+    return bool(references & said)
+
+
+def evaluate(
+    *,
+    clips_dir: str | os.PathLike[str],
+    pairs_path: str | os.PathLike[str],
+    configs: Sequence[DescriberConfig],
+    feature_config: FeatureConfig = FeatureConfig(),
+    test_fraction: float | None = 0.2,
+    split_column: str | None = None,
+    k: int = 5,
+    seed: int = 0,
+    n_jobs: int = 1,
+    scheduler_address: str | None = None,
+    progress: bool = False,
+) -> list[EvaluationResult]:
+    """The paper's protocol: train on one part, describe the held-out segments, score top-k."""
+    segments = read_pairs(pairs_path, split_column=split_column)
+    features = load_segment_features(segments, clips_dir, feature_config, progress=progress)
+    train_idx, test_idx = split_segments(
+        segments, test_fraction=test_fraction, use_split_column=split_column is not None, seed=seed
+    )
+    train_segments = [segments[i] for i in train_idx]
+    seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
+    references = [[tokenize(s) for s in segments[i].sentences] for i in test_idx]
+    ceiling = float(
+        np.mean([any(normalise_sentence(s) in seen for s in segments[i].sentences) for i in test_idx])
+    )
+    results = []
+    for config in configs:
+        model = train_model(
+            train_segments,
+            [features[i] for i in train_idx],
+            config,
+            feature_config,
+            random_state=seed,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            progress=progress,
+        )
+        top_k, correct, timings, examples = [], [], [], []
+        for i in test_idx:
+            started = time.perf_counter()
+            description = model.describer.describe(features[i], k)
+            timings.append(time.perf_counter() - started)
+            top_k.append([text.split() for text, _ in description.sentences])
+            symbol = description.symbols[0][0]
+            correct.append(symbol_is_correct(model, symbol, train_segments, segments[i]))
+            if len(examples) < 5:
+                examples.append(
+                    {
+                        "clip": segments[i].clip,
+                        "references": segments[i].sentences,
+                        "top": [text for text, _ in description.sentences],
+                    }
+                )
+        results.append(
+            EvaluationResult(
+                config=config.name,
+                report=evaluate_sentences(top_k, references, k, correct),
+                n_train_segments=len(train_idx),
+                n_symbols=model.describer.n_symbols,
+                ceiling=ceiling,
+                train_seconds=float(model.meta["trained_seconds"]),
+                describe_ms_p50=float(np.median(timings) * 1e3),
+                examples=examples,
+            )
+        )
+    return results
