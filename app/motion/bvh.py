@@ -39,13 +39,13 @@ _CANONICAL_CHANNEL = {name.lower(): name for name in CHANNEL_NAMES}
 MIN_FRAME_TIME = 1e-5  # seconds: 100 kHz, far above any motion capture system
 MAX_FRAME_TIME = 10.0  # seconds: 0.1 fps is not motion capture any more
 
-_CHUNK_BYTES = 1 << 23  # ~8 MiB of whole data lines parsed per numpy call
+_CHUNK_BYTES = 1 << 21  # ~2 MiB of whole lines per numpy call: fastest, ~10 MB overhead
 _MAX_HEADER_LINE = 1 << 20  # a HIERARCHY line longer than 1 MiB is binary junk
 _MAX_DATA_LINE = 1 << 26  # one frame of 64 MiB would be ~5 million channels
 _UTF8_BOM = b"\xef\xbb\xbf"
 # Strict decimal number (what np.fromstring accepts minus its oddities), used on the slow path
 # that explains a failed chunk.
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 _FRAMES = re.compile(r"frames\s*:\s*(\S*)\s*(.*)", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"frame\s+time\s*:\s*(\S*)\s*(.*)", re.IGNORECASE)
@@ -486,7 +486,7 @@ def _parse_channels(
     if top.has_children:
         raise BVHParseError(f"CHANNELS after the child joints of {label}", line)
     count_token = reader.next("the CHANNELS count")
-    if not count_token.isdigit():
+    if not re.fullmatch(r"[0-9]+", count_token):
         raise BVHParseError(f"CHANNELS count must be a whole number, got {count_token!r}", line)
     count = int(count_token)
     names = reader.rest_of_line()
@@ -549,7 +549,7 @@ def _parse_motion_header(reader: _HeaderReader) -> tuple[int, float, int]:
             if n_frames is not None:
                 raise BVHParseError("second 'Frames:' line", line)
             value, rest = match.groups()
-            if rest or not re.fullmatch(r"[+-]?\d+", value):
+            if rest or not re.fullmatch(r"[+-]?[0-9]+", value):
                 raise BVHParseError(f"Frames must be a whole number, got {stripped!r}", line)
             n_frames = int(value)
             if n_frames < 0:
@@ -574,55 +574,64 @@ def _parse_motion_header(reader: _HeaderReader) -> tuple[int, float, int]:
     return n_frames, frame_time, frames_line
 
 
-def _explain_bad_chunk(block: bytes, first_line: int, n_channels: int) -> BVHParseError:
-    """Slow path for a chunk np.fromstring refused: find the first bad token and its line."""
+def _explain_bad_chunk(
+    block: bytes,
+    first_line: int,
+    first_row: int,
+    n_frames: int,
+    frames_line: int,
+    channel_labels: Sequence[str],
+) -> BVHParseError:
+    """Slow path for a chunk the fast reader refused: the first offending line, in file order.
+
+    Checks each line as the fast path should have: UTF-8, no row beyond ``Frames``, the right
+    number of values, each a finite decimal number.
+    """
+    n_channels = len(channel_labels)
+    row = first_row
     for i, raw in enumerate(block.split(b"\n")):
         line = first_line + i
         try:
             text = raw.decode("utf-8")
         except UnicodeDecodeError:
             return BVHParseError("not UTF-8 text in the MOTION data (binary data?)", line)
-        for column, token in enumerate(text.split(), start=1):
+        tokens = text.split()
+        if not tokens:
+            continue
+        if row >= n_frames:
+            return BVHParseError(
+                f"more data rows than 'Frames: {n_frames}' (line {frames_line}) declares", line
+            )
+        if len(tokens) != n_channels:
+            return BVHParseError(f"expected {n_channels} values, got {len(tokens)}", line)
+        for column, token in enumerate(tokens):
+            label = f"in column {column + 1} ({channel_labels[column]})"
             if _NON_FINITE.fullmatch(token):
-                return BVHParseError(f"non-finite value {token!r} in column {column}", line)
+                return BVHParseError(f"non-finite value {token!r} {label}", line)
             if not _NUMBER.fullmatch(token):
-                return BVHParseError(f"non-numeric value {token[:40]!r} in column {column}", line)
-    last = first_line + block.count(b"\n")
+                return BVHParseError(f"non-numeric value {token[:40]!r} {label}", line)
+            if not np.isfinite(float(token)):
+                return BVHParseError(f"value {token[:40]!r} {label} overflows float64", line)
+        row += 1
+    last = first_line + block.count(b"\n") - 1
     return BVHParseError(f"could not read the numbers in lines {first_line}-{last}", first_line)
-
-
-def _line_token_counts(chunk: np.ndarray) -> np.ndarray:
-    """Whitespace-separated tokens on each line of a chunk of whole lines.
-
-    Parameters
-    ----------
-    chunk : ndarray of uint8, shape (n_bytes,)
-        Ends with ``b"\\n"``.
-
-    Returns
-    -------
-    ndarray of int, shape (n_lines,)
-    """
-    newlines = np.flatnonzero(chunk == 10)
-    space = chunk <= 32  # space, tab, CR, LF, and control bytes (those fail the parse anyway)
-    starts = np.flatnonzero(space[:-1] & ~space[1:]) + 1
-    if chunk.size and not space[0]:
-        starts = np.concatenate(([0], starts))
-    before = np.searchsorted(starts, newlines)  # tokens starting before each newline
-    return np.diff(before, prepend=0)
 
 
 def _parse_frames(
     source: _Source,
     first_line: int,
     n_frames: int,
-    n_channels: int,
     frames_line: int,
     channel_labels: Sequence[str],
 ) -> np.ndarray:
-    """Read the data rows into a (n_frames, n_channels) float64 array, validating each line."""
+    """Read the data rows into an (n_frames, n_channels) float64 array, validating every line.
+
+    Fast path: numpy's C text reader on ~8 MiB of whole lines at a time, which already refuses
+    ragged rows and non-numbers; any refusal, a wrong width, a row beyond ``Frames`` or a
+    non-finite value sends that chunk to :func:`_explain_bad_chunk` for the exact line.
+    """
+    n_channels = len(channel_labels)
     remaining = source.remaining()
-    capacity = n_frames
     if remaining is not None:
         # Every value takes at least one character plus a separator: no more rows can follow.
         capacity = min(n_frames, remaining // (2 * n_channels) + 1)
@@ -639,42 +648,22 @@ def _parse_frames(
             if len(block) >= _MAX_DATA_LINE:
                 raise BVHParseError("data line too long", line + 1)
             block += b"\n"
-        chunk = np.frombuffer(block, dtype=np.uint8)
-        counts = _line_token_counts(chunk)
         chunk_first = line + 1
-        line += counts.size
-        filled = np.flatnonzero(counts)
-        if filled.size == 0:
+        n_lines = block.count(b"\n")
+        line += n_lines
+        if block.isspace():
             continue
-        # The first offending line wins: a row of the wrong width, or a row beyond Frames.
-        wrong = filled[counts[filled] != n_channels]
-        wrong_line = chunk_first + int(wrong[0]) if wrong.size else None
-        extra_line = None
-        if row + filled.size > n_frames:
-            extra_line = chunk_first + int(filled[n_frames - row])
-        if extra_line is not None and (wrong_line is None or extra_line < wrong_line):
-            raise BVHParseError(
-                f"more data rows than 'Frames: {n_frames}' (line {frames_line}) declares",
-                extra_line,
-            )
-        if wrong_line is not None:
-            got = int(counts[wrong_line - chunk_first])
-            raise BVHParseError(f"expected {n_channels} values, got {got}", wrong_line)
+
+        explain_args = (block, chunk_first, row, n_frames, frames_line, channel_labels)
         try:
-            values = np.fromstring(block, dtype=np.float64, sep=" ")
-        except ValueError:
-            raise _explain_bad_chunk(block, chunk_first, n_channels) from None
-        if values.size != filled.size * n_channels:
-            raise _explain_bad_chunk(block, chunk_first, n_channels)
-        values = values.reshape(filled.size, n_channels)
-        finite = np.isfinite(values)
-        if not finite.all():
-            r, c = np.argwhere(~finite)[0]
-            raise BVHParseError(
-                f"non-finite value {values[r, c]} in column {c + 1} ({channel_labels[c]})",
-                chunk_first + int(filled[r]),
+            values = np.loadtxt(
+                io.BytesIO(block), dtype=np.float64, comments=None, ndmin=2, encoding="utf-8"
             )
-        end = row + filled.size
+        except ValueError:  # includes UnicodeDecodeError
+            raise _explain_bad_chunk(*explain_args) from None
+        end = row + values.shape[0]
+        if values.shape[1] != n_channels or end > n_frames or not np.isfinite(values).all():
+            raise _explain_bad_chunk(*explain_args)
         if end > frames.shape[0]:
             grown = np.empty((min(n_frames, max(end, 2 * frames.shape[0])), n_channels))
             grown[:row] = frames[:row]
@@ -685,7 +674,7 @@ def _parse_frames(
         raise BVHParseError(
             f"'Frames: {n_frames}' (line {frames_line}) but the file has only {row} data rows "
             "(truncated?)",
-            max(line, first_line - 1),
+            max(line, 1),
         )
     return frames
 
@@ -703,7 +692,7 @@ def _parse(source: _Source) -> Motion:
         raise BVHParseError("the hierarchy declares no CHANNELS", reader.lineno)
     n_frames, frame_time, frames_line = _parse_motion_header(reader)
     labels = [f"{j.name}.{c}" for j in joints for c in j.channels]
-    frames = _parse_frames(source, reader.lineno + 1, n_frames, n_channels, frames_line, labels)
+    frames = _parse_frames(source, reader.lineno + 1, n_frames, frames_line, labels)
     offsets = tuple(np.cumsum([0] + [len(j.channels) for j in joints[:-1]]).tolist())
     motion = Motion(joints=joints, frame_time=frame_time, frames=frames, channel_offsets=offsets)
     if n_frames == 0:
