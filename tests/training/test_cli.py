@@ -1,0 +1,119 @@
+"""End to end through the motionscribe command: real clips in, sentences out."""
+
+import csv
+import json
+import shutil
+
+import pytest
+
+from app.cli import main
+
+ACTIONS = ("walk", "bow", "byebye", "run")
+TRAIN_STYLES = ("normal", "happy", "sad", "proud", "tired")
+TEST_STYLE = "old"
+SENTENCES = {
+    "walk": ("A person walks forward.", "He is walking forward."),
+    "bow": ("A person bows politely.", "He bows."),
+    "byebye": ("A person waves both hands.", "He waves goodbye with both hands."),
+    "run": ("A person runs forward.", "He is running."),
+}
+
+
+@pytest.fixture(scope="module")
+def bandai_subset(shared_data, tmp_path_factory):
+    """A small pairs.csv over real Bandai clips: 4 actions x 5 training styles + 1 test style."""
+    root = tmp_path_factory.mktemp("bandai")
+    rows = []
+    for action in ACTIONS:
+        for style in (*TRAIN_STYLES, TEST_STYLE):
+            name = f"dataset-1_{action}_{style}_001.bvh"
+            assert (shared_data / "bandai-1" / name).is_file(), name
+            for sentence in SENTENCES[action]:
+                rows.append(
+                    {
+                        "clip": name,
+                        "start_s": "",
+                        "end_s": "",
+                        "sentence": sentence,
+                        "split": "test" if style == TEST_STYLE else "train",
+                        "label": action,
+                    }
+                )
+    pairs = root / "pairs.csv"
+    with pairs.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    train_pairs = root / "train.csv"
+    with train_pairs.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(r for r in rows if r["split"] == "train")
+    return {"clips": shared_data / "bandai-1", "pairs": pairs, "train": train_pairs, "root": root}
+
+
+@pytest.mark.slow
+def test_train_and_describe_held_out_clip(bandai_subset, capsys):
+    model = bandai_subset["root"] / "model.msm"
+    code = main(
+        ["train", "--clips", str(bandai_subset["clips"]), "--annotations", str(bandai_subset["train"]),
+         "--out", str(model), "--jobs", "2", "-q"]
+    )
+    assert code == 0, capsys.readouterr().err
+    assert "motion symbols" in capsys.readouterr().out
+    held_out = bandai_subset["clips"] / f"dataset-1_bow_{TEST_STYLE}_001.bvh"
+    assert main(["describe", str(model), str(held_out), "-k", "3", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert len(result["sentences"]) == 3
+    assert result["sentences"][0]["text"] in {"a person bows politely", "he bows"}
+    assert result["symbols"][0]["log_likelihood"] >= result["symbols"][1]["log_likelihood"]
+
+
+@pytest.mark.slow
+def test_evaluate_reports_both_configs(bandai_subset, capsys):
+    code = main(
+        ["evaluate", "--clips", str(bandai_subset["clips"]), "--annotations", str(bandai_subset["pairs"]),
+         "--split-column", "split", "-k", "2", "--json", "-q"]
+    )
+    assert code == 0, capsys.readouterr().err
+    results = {r["config"]: r for r in json.loads(capsys.readouterr().out)}
+    assert set(results) == {"paper", "default"}
+    assert results["default"]["n_segments"] == len(ACTIONS)
+    assert results["default"]["accuracy_at_k"][1] >= results["paper"]["accuracy_at_k"][1]
+    assert results["default"]["symbol_accuracy"] >= 0.75
+
+
+def test_describe_refuses_foreign_model_file(tmp_path, capsys):
+    fake = tmp_path / "model.msm"
+    fake.write_text("not a model")
+    clip = tmp_path / "clip.bvh"
+    clip.write_text("HIERARCHY\n")
+    assert main(["describe", str(fake), str(clip)]) == 2
+    assert "not a MotionScribe model file" in capsys.readouterr().err
+
+
+def test_train_reports_bad_clip_with_line(bandai_subset, tmp_path, capsys):
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    shutil.copy(bandai_subset["clips"] / "dataset-1_walk_normal_001.bvh", clips / "good.bvh")
+    text = (clips / "good.bvh").read_text().splitlines()
+    (clips / "bad.bvh").write_text("\n".join(text[:-3] + ["1 2 three"]) + "\n")
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text(
+        "clip,start_s,end_s,sentence\ngood.bvh,,,A person walks.\nbad.bvh,,,A person walks.\n"
+    )
+    out = tmp_path / "model.msm"
+    code = main(["train", "--clips", str(clips), "--annotations", str(pairs), "--out", str(out), "-q"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "bad.bvh" in err and "line" in err
+    assert not out.exists(), "a failed training run must not leave a model file"
+
+
+def test_train_reports_missing_clip(tmp_path, capsys):
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("clip,start_s,end_s,sentence\nabsent.bvh,,,A person walks.\n")
+    code = main(["train", "--clips", str(tmp_path), "--annotations", str(pairs),
+                 "--out", str(tmp_path / "m.msm"), "-q"])
+    assert code == 2
+    assert "clip not found" in capsys.readouterr().err
