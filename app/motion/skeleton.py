@@ -358,7 +358,7 @@ def forward_kinematics(
     ]
     if scaled:
         log.warning("scale channels ignored by forward kinematics (joints %s)", scaled)
-    for j in np.flatnonzero(need):
+    for j in map(int, np.flatnonzero(need)):
         joint = motion.joints[j]
         translation = _local_translation(motion, j, position_mode)
         rot_cols = [
