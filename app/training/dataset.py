@@ -151,15 +151,25 @@ def load_segment_features(
     for segment in tqdm(segments, desc="features", unit="segment", disable=not progress):
         if segment.clip not in cache:
             cache[segment.clip] = clip_features(clips_dir / segment.clip, config)
-        features = cache[segment.clip]
-        piece = slice_segment(features, config.fps, segment.start_s, segment.end_s)
-        if len(piece) < 2:
+        piece = segment_features(cache[segment.clip], config.fps, segment.start_s, segment.end_s)
+        if piece is None or len(piece) < 2:
             raise InvalidInput(
                 f"segment {segment.clip} [{segment.start_s}, {segment.end_s}] (line {segment.line})"
-                f" holds {len(piece)} frame(s) at {config.fps} fps: too short, or outside the clip"
+                f" holds {0 if piece is None else len(piece)} frame(s) at {config.fps} fps:"
+                " too short, or outside the clip"
             )
         out.append(piece)
     return out
+
+
+def segment_features(
+    features: np.ndarray, fps: float, start_s: float | None, end_s: float | None
+) -> np.ndarray | None:
+    """The rows of a clip's features inside [start_s, end_s), or None when nothing is inside."""
+    try:
+        return slice_segment(features, fps, start_s, end_s)
+    except ValueError:
+        return None
 
 
 def clip_features(path: Path, config: FeatureConfig) -> np.ndarray:

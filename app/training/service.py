@@ -23,8 +23,14 @@ from app.errors import InvalidInput, ModelFileError
 from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
 from app.learning.evaluation import EvaluationReport, evaluate_sentences
 from app.learning.text import normalise_sentence, tokenize
-from app.motion.features import FeatureConfig, slice_segment
-from app.training.dataset import Segment, clip_features, load_segment_features, read_pairs
+from app.motion.features import FeatureConfig
+from app.training.dataset import (
+    Segment,
+    clip_features,
+    load_segment_features,
+    read_pairs,
+    segment_features,
+)
 from app.training.model_file import load_model, save_model
 
 log = logging.getLogger(__name__)
@@ -142,10 +148,12 @@ def describe_clip(
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise InvalidInput(f"end {end_s} s is not after start {start_s} s")
     features = clip_features(Path(clip_path), model.features)
-    piece = slice_segment(features, model.features.fps, start_s, end_s)
-    if len(piece) < 2:
+    piece = segment_features(features, model.features.fps, start_s, end_s)
+    if piece is None or len(piece) < 2:
+        duration = len(features) / model.features.fps
         raise InvalidInput(
-            f"segment [{start_s}, {end_s}] s holds {len(piece)} frame(s): too short or outside the clip"
+            f"segment [{start_s}, {end_s}] s of a {duration:.2f} s clip holds too few frames to "
+            "describe: too short or outside the clip"
         )
     return model.describer.describe(piece, k)
 
