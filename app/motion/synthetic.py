@@ -222,7 +222,10 @@ def euler_zxy_to_matrix(angles: np.ndarray) -> np.ndarray:
     -------
     ndarray, shape (n, 3, 3)
     """
-    return _rot("Z", angles[:, 0]) @ _rot("X", angles[:, 1]) @ _rot("Y", angles[:, 2])
+    matrices: np.ndarray = (
+        _rot("Z", angles[:, 0]) @ _rot("X", angles[:, 1]) @ _rot("Y", angles[:, 2])
+    )
+    return matrices
 
 
 def matrix_to_euler_zxy(matrices: np.ndarray) -> np.ndarray:
@@ -242,7 +245,8 @@ def matrix_to_euler_zxy(matrices: np.ndarray) -> np.ndarray:
     x = np.arcsin(np.clip(matrices[:, 2, 1], -1.0, 1.0))
     z = np.arctan2(-matrices[:, 0, 1], matrices[:, 1, 1])
     y = np.arctan2(-matrices[:, 2, 0], matrices[:, 2, 2])
-    return np.rad2deg(np.stack([z, x, y], axis=1))
+    degrees: np.ndarray = np.rad2deg(np.stack([z, x, y], axis=1))
+    return degrees
 
 
 def _world_positions(offsets: np.ndarray, local: np.ndarray, root: np.ndarray) -> np.ndarray:
@@ -333,7 +337,8 @@ class _Pose:
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    smooth: np.ndarray = x * x * (3.0 - 2.0 * x)
+    return smooth
 
 
 def _bump(t: np.ndarray, start: float, rise: float, hold: float, fall: float) -> np.ndarray:
@@ -348,7 +353,9 @@ def _smooth_noise(rng: np.random.Generator, t: np.ndarray, degrees: float) -> np
     freqs = rng.uniform(0.2, 1.5, 3)
     phases = rng.uniform(0, 2 * np.pi, 3)
     weights = rng.normal(0, degrees / np.sqrt(3), 3)
-    return (weights[:, None] * np.sin(2 * np.pi * freqs[:, None] * t + phases[:, None])).sum(0)
+    waves = weights[:, None] * np.sin(2 * np.pi * freqs[:, None] * t + phases[:, None])
+    noise: np.ndarray = waves.sum(axis=0)
+    return noise
 
 
 def _gait(
