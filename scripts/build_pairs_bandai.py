@@ -1,10 +1,12 @@
 """Build a pairs.csv for the Bandai-Namco Research Motion dataset 1 from its file names.
 
 The dataset has no sentences, only file names ``dataset-1_{action}_{style}_{id}.bvh``. We stand in
-for a crowd: each clip gets sentences from ``--annotators`` simulated annotators, each choosing one
-of several phrasings of the action (and, one time in three, an adverb for the style), with a
-subject word from the task's list. The split column holds out whole styles (a style is one
-recording session of the actor), which is the validation the prototype found honest.
+for a crowd: each clip gets sentences from ``--annotators`` simulated annotators. As crowds do for
+short motions, most converge on one plain wording: with probability ``--agreement`` an annotator
+writes the action's first phrasing with the subject "a person"; otherwise they pick any subject
+word and phrasing, and one time in three add an adverb for the style. The split column holds out whole styles (a style is one
+recording session of the actor), which is the validation the prototype found honest. The
+``label`` column (the action) is used only to score symbol recognition, never for training.
 
     python scripts/build_pairs_bandai.py ../shared/data/bandai-1 -o bandai-pairs.csv
 """
@@ -62,11 +64,16 @@ TEST_STYLES = ("angry", "old", "childish", "feminine")
 FILE_NAME = re.compile(r"^dataset-1_(?P<action>[a-z-]+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$")
 
 
-def sentences_for(action: str, style: str, n_annotators: int, rng: np.random.Generator) -> list[str]:
+def sentences_for(
+    action: str, style: str, n_annotators: int, agreement: float, rng: np.random.Generator
+) -> list[str]:
     phrases = ACTION_PHRASES[action]
     adverb = STYLE_ADVERBS[style]
     sentences = []
     for _ in range(n_annotators):
+        if rng.random() < agreement:
+            sentences.append(f"A person {phrases[0]}.")
+            continue
         subject = SUBJECTS[rng.integers(len(SUBJECTS))]
         phrase = phrases[rng.integers(len(phrases))]
         sentence = f"{subject} {phrase}"
@@ -81,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("data_dir", type=Path, help="folder holding dataset-1_*.bvh")
     parser.add_argument("-o", "--out", type=Path, required=True, help="pairs.csv to write")
     parser.add_argument("--annotators", type=int, default=4, help="sentences per clip")
+    parser.add_argument("--agreement", type=float, default=0.5, help="share of plain wordings")
     parser.add_argument("--seed", type=int, default=2015)
     args = parser.parse_args(argv)
 
@@ -93,8 +101,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         action, style = match["action"], match["style"]
         split = "test" if style in TEST_STYLES else "train"
-        for i, sentence in enumerate(sentences_for(action, style, args.annotators, rng)):
+        for i, sentence in enumerate(sentences_for(action, style, args.annotators, args.agreement, rng)):
             subject = sentence.split(" ")[0].lower()
+            subject = "a person" if subject == "a" else subject
             rows.append(
                 {
                     "clip": path.name,
@@ -102,9 +111,10 @@ def main(argv: list[str] | None = None) -> int:
                     "end_s": "",
                     "sentence": sentence,
                     "annotator": f"sim-{i + 1}",
-                    "subject": "a person" if subject == "a" else subject,
+                    "subject": subject,
                     "time_s": "0.0",
                     "split": split,
+                    "label": action,
                 }
             )
     if not rows:

@@ -3,7 +3,9 @@
 CMU describes each trial in a few words ("walk", "basketball - forward dribble", "dance - small
 jetes, pirouette"). We turn each description into the sentences annotators would write for the
 whole clip: the description's head phrase becomes "<subject> <verb phrase>" in a few phrasings
-(RULES below, first match wins); the CMU wording is kept in a `description` column. The split
+(RULES below, first match wins); with probability ``--agreement`` an annotator writes the plain
+first phrasing with "a person", as crowds mostly do. The CMU wording is kept in a `description`
+column. The split
 column holds out subject 7 (a subject is one recording session), whose walks are also walked by
 subjects 2, 5 and 6; its clips with a phrasing no other subject shares stay in training.
 
@@ -58,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("data_dir", type=Path, help="folder with NNN_MM.bvh and descriptions.csv")
     parser.add_argument("-o", "--out", type=Path, required=True, help="pairs.csv to write")
     parser.add_argument("--annotators", type=int, default=4, help="sentences per clip")
+    parser.add_argument("--agreement", type=float, default=0.5, help="share of plain wordings")
     parser.add_argument("--seed", type=int, default=2015)
     args = parser.parse_args(argv)
 
@@ -91,8 +94,11 @@ def main(argv: list[str] | None = None) -> int:
         shared = len(subjects_by_phrases[phrases]) > 1
         split = "test" if subject in test_subjects and shared else "train"
         for i in range(args.annotators):
-            who = SUBJECTS[rng.integers(len(SUBJECTS))]
-            sentence = f"{who} {phrases[rng.integers(len(phrases))]}"
+            if rng.random() < args.agreement:
+                who, sentence = "a person", f"a person {phrases[0]}"
+            else:
+                who = SUBJECTS[rng.integers(len(SUBJECTS))]
+                sentence = f"{who} {phrases[rng.integers(len(phrases))]}"
             rows.append(
                 {
                     "clip": name,
@@ -103,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                     "subject": who,
                     "time_s": "0.0",
                     "split": split,
+                    "label": phrases[0],
                     "description": description,
                 }
             )

@@ -36,14 +36,17 @@ class DescriberConfig:
 
     name: str = "default"
     # Features ahead of the HMMs.
-    remove_sequence_mean: bool = True
-    pca_components: int | None = 12
+    remove_sequence_mean: bool = False  # helped the prototype's data, hurt ours (docs/accuracy.md)
+    pca_components: int | None = 24
     # Motion symbols.
     grouping: str = "sentences"  # "per-segment" (paper) or "sentences"
     grouping_threshold: float = 0.6
     # HMM bank.
-    n_states: int = 12
+    n_states: int = 20
     n_iter: int = 15
+    # Variance floor in whitened units: a broad floor stops states fitted to one session's
+    # performances from being overconfident on another session's (docs/accuracy.md).
+    min_covar: float = 2.0
     # Motion language module.
     n_latent: int = 30
     latent_iter: int = 200
@@ -70,6 +73,7 @@ PRESETS: dict[str, DescriberConfig] = {
         name="paper",
         remove_sequence_mean=False,
         pca_components=None,
+        min_covar=1e-3,
         grouping="per-segment",
         ngram_order=2,
         smoothing="mle",
@@ -158,12 +162,15 @@ class Describer:
         log_p_word = np.log(
             np.maximum(weights @ np.exp(self._log_word_given_symbol[symbols]), 1e-300)
         )
-        search = dict(
+        scoring = {"length_normalise": config.length_normalise}
+        generated = k_best_sentences(
+            log_p_word,
+            self.ngram,
+            k,
             max_words=config.max_words,
             min_words=config.min_words,
-            length_normalise=config.length_normalise,
+            **scoring,
         )
-        generated = k_best_sentences(log_p_word, self.ngram, k, **search)
         if not config.use_training_sentences:
             return generated[:k]
         # How often the crowd said each sentence for these symbols, mixed by weight.
@@ -174,7 +181,7 @@ class Describer:
             for ids, count in table.items():
                 frequency[ids] += weight * count / total
         candidates = list(frequency)
-        rescored = rerank_candidates(candidates, log_p_word, self.ngram, **search)
+        rescored = rerank_candidates(candidates, log_p_word, self.ngram, **scoring)
         floor = np.log(1e-3)
         merged: dict[tuple[int, ...], ScoredSentence] = {}
         for s in list(rescored) + list(generated):
@@ -288,6 +295,7 @@ def fit_describer(
     bank = HMMBank(
         config.n_states,
         n_iter=config.n_iter,
+        min_covar=config.min_covar,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
         random_state=random_state,
