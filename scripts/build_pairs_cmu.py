@@ -7,7 +7,9 @@ whole clip: the description's head phrase becomes "<subject> <verb phrase>" in a
 first phrasing with "a person", as crowds mostly do. The CMU wording is kept in a `description`
 column. The split
 column holds out subject 7 (a subject is one recording session), whose walks are also walked by
-subjects 2, 5 and 6; its clips with a phrasing no other subject shares stay in training.
+subjects 2, 5 and 6. Its slow and brisk walks, which no other subject performs, are left out: in
+training they would leak the held-out session (its normal walks were recognised as its own slow
+walks), and as tests they could not be right.
 
     python scripts/build_pairs_cmu.py ../shared/data/cmu -o cmu-pairs.csv
 """
@@ -92,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for name, subject, description, phrases in clips:
         shared = len(subjects_by_phrases[phrases]) > 1
-        split = "test" if subject in test_subjects and shared else "train"
+        if subject in test_subjects and not shared:
+            continue
+        split = "test" if subject in test_subjects else "train"
         for i in range(args.annotators):
             if rng.random() < args.agreement:
                 who, sentence = "a person", f"a person {phrases[0]}"
