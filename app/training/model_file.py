@@ -26,8 +26,13 @@ FORMAT_VERSION = 1
 MANIFEST = "manifest.json"
 
 
+def _contiguous(array: np.ndarray) -> np.ndarray:
+    # Not np.ascontiguousarray: it turns 0-d arrays (scalars such as an n-gram order) into 1-d.
+    return np.asarray(array, order="C")
+
+
 def _digest(array: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
+    return hashlib.sha256(_contiguous(array).tobytes()).hexdigest()
 
 
 def save_model(path: str | os.PathLike[str], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
@@ -52,7 +57,7 @@ def save_model(path: str | os.PathLike[str], arrays: dict[str, np.ndarray], meta
             archive.writestr(MANIFEST, json.dumps(manifest, indent=1, sort_keys=True))
             for name, array in arrays.items():
                 buffer = io.BytesIO()
-                np.save(buffer, np.ascontiguousarray(array), allow_pickle=False)
+                np.save(buffer, _contiguous(array), allow_pickle=False)
                 archive.writestr(f"{name}.npy", buffer.getvalue())
         os.replace(tmp_name, path)
     except BaseException:

@@ -9,7 +9,12 @@ from app.training.model_file import load_model, save_model
 
 
 def sample_arrays():
-    return {"means": np.arange(12.0).reshape(3, 4), "ids": np.array([3, 1, 2], dtype=np.int64)}
+    return {
+        "means": np.arange(12.0).reshape(3, 4),
+        "ids": np.array([3, 1, 2], dtype=np.int64),
+        "order": np.array(3),
+        "smoothing": np.array("kneser_ney"),
+    }
 
 
 def test_save_model_round_trips(tmp_path):
@@ -18,6 +23,8 @@ def test_save_model_round_trips(tmp_path):
     assert meta == {"config": "default", "n": 3}
     np.testing.assert_array_equal(arrays["means"], sample_arrays()["means"])
     assert arrays["ids"].dtype == np.int64
+    assert arrays["order"].shape == () and int(arrays["order"]) == 3
+    assert str(arrays["smoothing"]) == "kneser_ney"
     assert not list(tmp_path.glob(".*tmp")), "temporary file left behind"
 
 
