@@ -1,0 +1,875 @@
+"""A bank of Gaussian HMMs, one per motion symbol (Takano 2015, sec. 2.1: motion primitives).
+
+Each symbol's HMM is fit with hmmlearn's Baum-Welch on the sequences labelled with it, by
+default with a left-to-right topology (start in state 0, stay or move one state on, the last
+state absorbing). Fits run in parallel over symbols with joblib, or on a Dask distributed
+cluster. Scoring a clip against the whole bank is vectorised: the Gaussian log-densities of all
+states of all symbols are one matrix product, and the forward pass runs over all symbols at once
+(in numpy, or in a numba kernel from `app.learning._kernels`).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
+from dataclasses import dataclass
+from typing import Any
+
+import joblib
+import numpy as np
+from hmmlearn.base import ConvergenceMonitor
+from hmmlearn.hmm import GaussianHMM
+from numpy.typing import ArrayLike, NDArray
+from threadpoolctl import ThreadpoolController
+from tqdm.auto import tqdm
+
+log = logging.getLogger(__name__)
+
+COVARIANCE_TYPES = frozenset({"diag"})
+TOPOLOGIES = frozenset({"left-to-right", "ergodic"})
+IMPLEMENTATIONS = frozenset({"compiled", "numpy", "hmmlearn"})
+
+# A state whose summed posterior falls below this keeps its previous parameters in the M-step
+# (hmmlearn would divide by ~0); it carries no weight in the EM objective, so EM stays monotone.
+_EMPTY_STATE_MASS = 1e-10
+# Emissions are computed for at most this many (frame, state) cells at a time (64 MB): a
+# 10 s clip against 2000 symbols is one matrix product (chunks re-read all the weights).
+_CHUNK_CELLS = 1 << 23
+# Blocks of fewer symbols are not worth a thread.
+_MIN_BLOCK_SYMBOLS = 64
+_BUFFERS = threading.local()
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+class HMMBank:
+    """One Gaussian HMM per motion symbol, with diagonal covariances.
+
+    Parameters
+    ----------
+    n_states : int
+        States per symbol. A symbol whose shortest training sequence has fewer frames uses
+        ``min(n_states, max(2, shortest))`` states; the rest are padding (never reachable).
+    covariance_type : {"diag"}
+    n_iter : int
+        Maximum Baum-Welch iterations per symbol.
+    tol : float
+        Stop when the log-likelihood gains less than this (hmmlearn's convergence test).
+    min_covar : float
+        Floor on every variance, applied at initialisation and after every M-step.
+    topology : {"left-to-right", "ergodic"}
+    n_jobs : int
+        joblib workers for fitting (ignored when ``scheduler_address`` is given).
+    scheduler_address : str or None
+        Address of a Dask distributed scheduler, e.g. ``"tcp://127.0.0.1:8786"``; fits then run
+        on that cluster through joblib's dask backend.
+    random_state : int, numpy.random.Generator or None
+        Seeds one child seed per symbol, so results do not depend on scheduling.
+    progress : bool
+        Show a tqdm bar counting fitted symbols.
+
+    Attributes
+    ----------
+    startprob_ : array, shape (n_symbols, n_states)
+    transmat_ : array, shape (n_symbols, n_states, n_states)
+    means_ : array, shape (n_symbols, n_states, n_features)
+    covars_ : array, shape (n_symbols, n_states, n_features)
+        Diagonal variances.
+    n_states_ : array of int, shape (n_symbols,)
+        States actually used by each symbol (the others are padding).
+    n_symbols_, n_features_ : int
+    fit_seconds_ : array, shape (n_symbols,)
+        Wall time of each symbol's fit (NaN for banks built with `from_arrays`).
+    n_iter_ : array of int, shape (n_symbols,)
+        Baum-Welch iterations run.
+    log_likelihoods_ : tuple of arrays, shape (n_iter_[k],)
+        hmmlearn's monitor history for each symbol: total log-likelihood before each M-step.
+    """
+
+    def __init__(
+        self,
+        n_states: int = 20,
+        *,
+        covariance_type: str = "diag",
+        n_iter: int = 20,
+        tol: float = 1e-2,
+        min_covar: float = 1e-3,
+        topology: str = "left-to-right",
+        n_jobs: int = 1,
+        scheduler_address: str | None = None,
+        random_state: int | np.random.Generator | None = 0,
+        progress: bool = False,
+    ) -> None:
+        self.n_states = n_states
+        self.covariance_type = covariance_type
+        self.n_iter = n_iter
+        self.tol = tol
+        self.min_covar = min_covar
+        self.topology = topology
+        self.n_jobs = n_jobs
+        self.scheduler_address = scheduler_address
+        self.random_state = random_state
+        self.progress = progress
+
+    # ------------------------------------------------------------------ fitting
+
+    def fit(self, X: ArrayLike, lengths: ArrayLike, symbols: ArrayLike) -> HMMBank:
+        """Fit one HMM per symbol.
+
+        Parameters
+        ----------
+        X : array, shape (n_frames_total, n_features)
+            Concatenated training sequences.
+        lengths : array of int, shape (n_sequences,)
+            Frames of each sequence; must sum to ``len(X)``.
+        symbols : array of int, shape (n_sequences,)
+            Symbol of each sequence, covering ``0 .. n_symbols - 1``; several sequences may
+            share a symbol.
+
+        Returns
+        -------
+        self : HMMBank
+        """
+        self._check_hyperparameters()
+        X = _check_frames(X, "X")
+        lengths = _check_lengths(lengths, X.shape[0])
+        symbols = _check_symbols(symbols, lengths.shape[0])
+        n_symbols = int(symbols.max()) + 1
+        ends = np.cumsum(lengths)
+        starts = ends - lengths
+        seeds = _symbol_seeds(self.random_state, n_symbols)
+
+        def tasks() -> Iterator[Any]:
+            for k in range(n_symbols):
+                rows = np.flatnonzero(symbols == k)
+                X_k = np.concatenate([X[starts[i] : ends[i]] for i in rows])
+                yield joblib.delayed(_fit_symbol)(
+                    k,
+                    X_k,
+                    lengths[rows],
+                    n_states=self.n_states,
+                    topology=self.topology,
+                    n_iter=self.n_iter,
+                    tol=self.tol,
+                    min_covar=self.min_covar,
+                    seed=seeds[k],
+                )
+
+        fits: list[_SymbolFit | None] = [None] * n_symbols
+        for k, fit in self._run(tasks(), n_symbols):
+            fits[k] = fit
+        done = [f for f in fits if f is not None]
+        assert len(done) == n_symbols, "a symbol's fit went missing"
+
+        n_states, n_features = self.n_states, X.shape[1]
+        self.startprob_ = np.zeros((n_symbols, n_states))
+        self.transmat_ = np.zeros((n_symbols, n_states, n_states))
+        self.means_ = np.zeros((n_symbols, n_states, n_features))
+        self.covars_ = np.ones((n_symbols, n_states, n_features))
+        for k, f in enumerate(done):
+            n = f.startprob.shape[0]
+            self.startprob_[k, :n] = f.startprob
+            self.transmat_[k, :n, :n] = f.transmat
+            # Padding states: no way in (startprob 0, zero columns), a self-loop keeps rows
+            # stochastic; mean 0 and unit variance keep their densities finite.
+            self.transmat_[k, np.arange(n, n_states), np.arange(n, n_states)] = 1.0
+            self.means_[k, :n] = f.means
+            self.covars_[k, :n] = f.covars
+        self.n_states_ = np.array([f.startprob.shape[0] for f in done], dtype=np.int64)
+        self.fit_seconds_ = np.array([f.seconds for f in done])
+        self.n_iter_ = np.array([f.history.shape[0] for f in done], dtype=np.int64)
+        self.log_likelihoods_ = tuple(f.history for f in done)
+        self.n_symbols_, self.n_features_ = n_symbols, n_features
+        n_padded = int(np.sum(self.n_states_ < n_states))
+        if n_padded:
+            log.info(
+                "%d of %d symbols have sequences shorter than %d frames and use fewer states",
+                n_padded,
+                n_symbols,
+                n_states,
+            )
+        self._prepare()
+        return self
+
+    def _run(self, jobs: Iterator[Any], n_symbols: int) -> Iterator[tuple[int, _SymbolFit]]:
+        """Run the per-symbol fits with joblib, locally or on a Dask cluster, in any order."""
+        with ExitStack() as stack:
+            n_jobs = self.n_jobs
+            if self.scheduler_address is not None:
+                from distributed import Client  # heavy import, only when a cluster is used
+
+                client = stack.enter_context(Client(self.scheduler_address))
+                stack.enter_context(joblib.parallel_config(backend="dask", client=client))
+                n_jobs = -1
+            bar = stack.enter_context(
+                tqdm(total=n_symbols, disable=not self.progress, desc="fit HMMs", unit="symbol")
+            )
+            parallel = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")
+            for k, fit in parallel(jobs):
+                bar.update()
+                yield k, fit
+
+    def _check_hyperparameters(self) -> None:
+        if not (isinstance(self.n_states, int | np.integer) and self.n_states >= 1):
+            raise ValueError(f"n_states must be a positive int (got {self.n_states!r})")
+        if self.covariance_type not in COVARIANCE_TYPES:
+            raise ValueError(
+                f"covariance_type must be one of {sorted(COVARIANCE_TYPES)} "
+                f"(got {self.covariance_type!r})"
+            )
+        if self.topology not in TOPOLOGIES:
+            raise ValueError(
+                f"topology must be one of {sorted(TOPOLOGIES)} (got {self.topology!r})"
+            )
+        if not self.min_covar > 0:
+            raise ValueError(f"min_covar must be > 0 (got {self.min_covar!r})")
+        if not (isinstance(self.n_iter, int | np.integer) and self.n_iter >= 1):
+            raise ValueError(f"n_iter must be a positive int (got {self.n_iter!r})")
+
+    # ------------------------------------------------------------------ arrays
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """The fitted parameters as plain arrays (the input of `from_arrays`)."""
+        self._check_fitted()
+        return {
+            "startprob": self.startprob_.copy(),
+            "transmat": self.transmat_.copy(),
+            "means": self.means_.copy(),
+            "covars": self.covars_.copy(),
+            "n_states": self.n_states_.copy(),
+            "fit_seconds": self.fit_seconds_.copy(),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, ArrayLike], **hyper: Any) -> HMMBank:
+        """Build a fitted bank from arrays.
+
+        Parameters
+        ----------
+        arrays : dict
+            ``startprob`` (n_symbols, n_states), ``transmat`` (n_symbols, n_states, n_states),
+            ``means`` and ``covars`` (n_symbols, n_states, n_features); optionally ``n_states``
+            (n_symbols,) states in use per symbol and ``fit_seconds`` (n_symbols,).
+        **hyper
+            Hyperparameters for ``__init__``; ``n_states`` is taken from the arrays.
+        """
+        missing = sorted({"startprob", "transmat", "means", "covars"} - set(arrays))
+        if missing:
+            raise ValueError(f"arrays lack {missing} (got keys {sorted(arrays)})")
+        startprob = np.array(arrays["startprob"], dtype=np.float64)
+        transmat = np.array(arrays["transmat"], dtype=np.float64)
+        means = np.array(arrays["means"], dtype=np.float64)
+        covars = np.array(arrays["covars"], dtype=np.float64)
+        if startprob.ndim != 2 or means.ndim != 3:
+            raise ValueError(
+                f"startprob must be 2-D and means 3-D (got shapes {startprob.shape}, {means.shape})"
+            )
+        n_symbols, n_states = startprob.shape
+        n_features = means.shape[2]
+        expected = {
+            "transmat": (transmat.shape, (n_symbols, n_states, n_states)),
+            "means": (means.shape, (n_symbols, n_states, n_features)),
+            "covars": (covars.shape, (n_symbols, n_states, n_features)),
+        }
+        for name, (got, want) in expected.items():
+            if got != want:
+                raise ValueError(f"{name} must have shape {want} (got {got})")
+        if "n_states" in hyper and hyper["n_states"] != n_states:
+            raise ValueError(
+                f"n_states={hyper['n_states']} disagrees with the arrays ({n_states} states)"
+            )
+        hyper["n_states"] = n_states
+        _check_distributions(startprob, "startprob")
+        _check_distributions(transmat, "transmat")
+        if not np.all(np.isfinite(means)):
+            raise ValueError(f"means has {np.sum(~np.isfinite(means))} non-finite values")
+        if not (np.all(np.isfinite(covars)) and np.all(covars > 0)):
+            raise ValueError(
+                f"covars must be finite and > 0 (smallest {np.nanmin(covars)!r}, "
+                f"{np.sum(~np.isfinite(covars))} non-finite)"
+            )
+        bank = cls(**hyper)
+        bank._check_hyperparameters()
+        bank.startprob_, bank.transmat_, bank.means_, bank.covars_ = (
+            startprob,
+            transmat,
+            means,
+            covars,
+        )
+        if "n_states" in arrays:
+            used = np.array(arrays["n_states"], dtype=np.int64)
+            if used.shape != (n_symbols,) or np.any(used < 1) or np.any(used > n_states):
+                raise ValueError(
+                    f"arrays['n_states'] must be {n_symbols} ints in 1..{n_states} (got {used})"
+                )
+        else:
+            used = np.full(n_symbols, n_states, dtype=np.int64)
+        bank.n_states_ = used
+        if "fit_seconds" in arrays:
+            bank.fit_seconds_ = np.array(arrays["fit_seconds"], dtype=np.float64)
+        else:
+            bank.fit_seconds_ = np.full(n_symbols, np.nan)
+        bank.n_iter_ = np.zeros(n_symbols, dtype=np.int64)
+        bank.log_likelihoods_ = tuple(np.empty(0) for _ in range(n_symbols))
+        bank.n_symbols_, bank.n_features_ = n_symbols, n_features
+        bank._prepare()
+        return bank
+
+    def to_hmmlearn(self, symbol: int) -> GaussianHMM:
+        """Symbol ``symbol``'s HMM as a hmmlearn model (without padding states)."""
+        self._check_fitted()
+        if not 0 <= symbol < self.n_symbols_:
+            raise ValueError(f"symbol must be in 0..{self.n_symbols_ - 1} (got {symbol})")
+        n = int(self.n_states_[symbol])
+        model = GaussianHMM(
+            n_components=n,
+            covariance_type="diag",
+            min_covar=self.min_covar,
+            n_iter=self.n_iter,
+            tol=self.tol,
+            params="stmc",
+            init_params="",
+        )
+        model.n_features = self.n_features_
+        model.startprob_ = self.startprob_[symbol, :n].copy()
+        model.transmat_ = self.transmat_[symbol, :n, :n].copy()
+        model.means_ = self.means_[symbol, :n].copy()
+        model.covars_ = self.covars_[symbol, :n].copy()
+        return model
+
+    # ------------------------------------------------------------------ scoring
+
+    def score(self, X: ArrayLike, *, implementation: str = "compiled") -> NDArray[np.float64]:
+        """Log-likelihood of one clip under every symbol's HMM.
+
+        Parameters
+        ----------
+        X : array, shape (n_frames, n_features)
+        implementation : {"compiled", "numpy", "hmmlearn"}
+            "hmmlearn" loops over hmmlearn models (the reference); the others compute the
+            emissions of all symbols as one matrix product and run the forward pass over all
+            symbols at once, in numpy or in a numba kernel.
+
+        Returns
+        -------
+        log_prob : array, shape (n_symbols,)
+            ``log P(X | symbol)``, equal to ``to_hmmlearn(symbol).score(X)``.
+        """
+        X = self._check_score_input(X)
+        return self._score(X, np.array([X.shape[0]]), implementation)[0]
+
+    def score_many(
+        self, X: ArrayLike, lengths: ArrayLike, *, implementation: str = "compiled"
+    ) -> NDArray[np.float64]:
+        """Log-likelihood of each of several clips under every symbol.
+
+        Parameters
+        ----------
+        X : array, shape (n_frames_total, n_features)
+            Concatenated clips.
+        lengths : array of int, shape (n_sequences,)
+        implementation : {"compiled", "numpy", "hmmlearn"}
+
+        Returns
+        -------
+        log_prob : array, shape (n_sequences, n_symbols)
+        """
+        X = self._check_score_input(X)
+        lengths = _check_lengths(lengths, X.shape[0])
+        return self._score(X, lengths, implementation)
+
+    def _score(self, X: np.ndarray, lengths: np.ndarray, implementation: str) -> np.ndarray:
+        if implementation not in IMPLEMENTATIONS:
+            raise ValueError(
+                f"implementation must be one of {sorted(IMPLEMENTATIONS)} (got {implementation!r})"
+            )
+        if not hasattr(self, "_blocks"):
+            self._prepare()
+        ends = np.cumsum(lengths)
+        return _SCORERS[implementation](self, X, ends - lengths, ends)
+
+    def _check_score_input(self, X: ArrayLike) -> np.ndarray:
+        self._check_fitted()
+        X = _check_frames(X, "X")
+        if X.shape[1] != self.n_features_:
+            raise ValueError(
+                f"X has {X.shape[1]} features but the bank was fit with {self.n_features_}"
+            )
+        return X
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "means_"):
+            raise ValueError("this HMMBank is not fitted: call fit() or from_arrays() first")
+
+    def _prepare(self) -> None:
+        """Precompute the stacked emission parameters and the transition logs, once.
+
+        The symbols are split in a few contiguous blocks (one per core; scored in parallel)
+        and each block is stored state-major, state ``j`` of its symbol ``s`` at
+        ``j * n_block + s``, so that the forward pass runs over contiguous symbols.
+        """
+        idx = np.arange(self.n_states)
+        band = np.zeros((self.n_states, self.n_states), dtype=bool)
+        band[idx, idx] = True
+        band[idx[:-1], idx[1:]] = True
+        self._banded = bool(np.all(self.transmat_[:, ~band] == 0.0))
+        n_blocks = max(1, min(_n_cpus(), self.n_symbols_ // _MIN_BLOCK_SYMBOLS))
+        edges = np.linspace(0, self.n_symbols_, n_blocks + 1).round().astype(int)
+        self._blocks = [
+            _Block.build(self, a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)
+        ]
+        self._hmmlearn_models: list[GaussianHMM] | None = None
+
+
+@dataclass(frozen=True)
+class _Block:
+    """Scoring parameters of symbols ``start:stop``, state-major (j, s)."""
+
+    start: int
+    stop: int
+    w_t: np.ndarray  # (n_states * n_block, 2F + 1): log b = [x**2, x, 1] @ w_t.T
+    log_startprob: np.ndarray  # (n_states, n_block)
+    log_stay: np.ndarray  # (n_states, n_block): log transmat[s, j, j]
+    log_next: np.ndarray  # (n_states, n_block): log transmat[s, j - 1, j]; row 0 -inf
+    log_transmat: np.ndarray  # (n_states, n_states, n_block): log transmat[s, j, k]
+
+    @classmethod
+    def build(cls, bank: HMMBank, start: int, stop: int) -> _Block:
+        """For diagonal Gaussians (Rabiner 1989 eq. 49 with diagonal U)
+        ``log N(x; m, v) = sum_d [-x_d^2 / (2 v_d) + x_d m_d / v_d]
+        - (sum_d m_d^2 / v_d + sum_d log v_d + F log 2 pi) / 2``, i.e. ``[x**2, x, 1] @ w``
+        with one column of ``w`` per (state, symbol).
+        """
+        means, covars = bank.means_[start:stop], bank.covars_[start:stop]
+        n_block, n_states, n_features = means.shape
+        precision = 1.0 / covars
+        const = -0.5 * (
+            np.sum(means**2 * precision, axis=2)
+            + np.sum(np.log(covars), axis=2)
+            + n_features * _LOG_2PI
+        )
+        w_t = np.empty((n_states, n_block, 2 * n_features + 1))
+        w_t[:, :, :n_features] = np.swapaxes(-0.5 * precision, 0, 1)
+        w_t[:, :, n_features : 2 * n_features] = np.swapaxes(means * precision, 0, 1)
+        w_t[:, :, -1] = const.T
+        idx = np.arange(n_states)
+        with np.errstate(divide="ignore"):  # log(0) = -inf: impossible starts and transitions
+            log_startprob = np.log(bank.startprob_[start:stop])
+            log_transmat = np.log(bank.transmat_[start:stop])
+        log_next = np.full((n_states, n_block), -np.inf)
+        log_next[1:] = log_transmat[:, idx[:-1], idx[1:]].T
+        return cls(
+            start=start,
+            stop=stop,
+            w_t=w_t.reshape(n_states * n_block, -1),
+            log_startprob=np.ascontiguousarray(log_startprob.T),
+            log_stay=np.ascontiguousarray(log_transmat[:, idx, idx].T),
+            log_next=log_next,
+            log_transmat=np.ascontiguousarray(np.moveaxis(log_transmat, 0, -1)),
+        )
+
+
+# ---------------------------------------------------------------------- per-symbol fit
+
+
+@dataclass(frozen=True)
+class _SymbolFit:
+    startprob: np.ndarray  # (n,)
+    transmat: np.ndarray  # (n, n)
+    means: np.ndarray  # (n, n_features)
+    covars: np.ndarray  # (n, n_features)
+    history: np.ndarray  # (n_iter_run,)
+    seconds: float
+
+
+class _QuietMonitor(ConvergenceMonitor):
+    """hmmlearn's convergence monitor, reporting at debug level instead of stderr/warning."""
+
+    def report(self, log_prob: float) -> None:
+        if self.history and log_prob - self.history[-1] < -np.sqrt(np.finfo(float).eps):
+            log.debug(
+                "EM log-likelihood decreased from %r to %r at iteration %d",
+                self.history[-1],
+                log_prob,
+                self.iter + 1,
+            )
+        log.debug("EM iteration %d: log-likelihood %r", self.iter + 1, log_prob)
+        self.history.append(log_prob)
+        self.iter += 1
+
+
+class _GuardedGaussianHMM(GaussianHMM):
+    """GaussianHMM with our initialisation and a guarded diagonal M-step.
+
+    The M-step floors every variance at ``min_covar`` (hmmlearn's diagonal M-step does not):
+    the expected complete log-likelihood is unimodal in each variance, so the clipped value is
+    the constrained maximiser and EM stays monotone. States without posterior mass and
+    transition rows without counts keep their previous values instead of becoming NaN or zero.
+    """
+
+    def _init(self, X: np.ndarray, lengths: np.ndarray | None = None) -> None:
+        # startprob_, transmat_, means_ and covars_ are set by the caller.
+        self._check_and_set_n_features(X)
+
+    def _do_mstep(self, stats: dict[str, np.ndarray]) -> None:
+        old_means, old_covars = self.means_.copy(), self._covars_.copy()
+        old_transmat = self.transmat_.copy()
+        # 0/0 for states or rows without posterior mass; those are restored below.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            super()._do_mstep(stats)
+        empty = stats["post"] < _EMPTY_STATE_MASS
+        self.means_[empty] = old_means[empty]
+        self._covars_[empty] = old_covars[empty]
+        no_counts = ~(self.transmat_.sum(axis=1) > 0)
+        self.transmat_[no_counts] = old_transmat[no_counts]
+        np.maximum(self._covars_, self.min_covar, out=self._covars_)
+
+
+def _initial_parameters(
+    X: np.ndarray, lengths: np.ndarray, n: int, topology: str, min_covar: float, seed: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Start values: state j gets the j-th of n equal time chunks of every sequence.
+
+    Returns startprob (n,), transmat (n, n), means (n, n_features), covars (n, n_features).
+    """
+    n_features = X.shape[1]
+    sums = np.zeros((n, n_features))
+    squares = np.zeros((n, n_features))
+    counts = np.zeros(n)
+    offset = 0
+    for length in lengths:
+        edges = np.round(np.linspace(0, length, n + 1)).astype(np.int64) + offset
+        for j in range(n):
+            chunk = X[edges[j] : edges[j + 1]]
+            sums[j] += chunk.sum(axis=0)
+            squares[j] += (chunk**2).sum(axis=0)
+            counts[j] += chunk.shape[0]
+        offset += length
+    global_mean, global_var = X.mean(axis=0), X.var(axis=0)
+    means = np.empty((n, n_features))
+    covars = np.empty((n, n_features))
+    rng = np.random.default_rng(seed)
+    for j in range(n):
+        if counts[j] >= 1:
+            means[j] = sums[j] / counts[j]
+        else:  # no frame fell in this chunk: a draw near the global mean
+            means[j] = global_mean + 0.1 * np.sqrt(global_var) * rng.standard_normal(n_features)
+        if counts[j] >= 2:
+            covars[j] = squares[j] / counts[j] - means[j] ** 2
+        else:
+            covars[j] = global_var
+    np.maximum(covars, min_covar, out=covars)
+
+    # Self-loop matching the mean chunk duration d (expected stay 1 / (1 - a) = d).
+    duration = float(np.mean(lengths)) / n
+    stay = float(np.clip(1.0 - 1.0 / max(duration, 1.0), 0.1, 0.95))
+    if topology == "left-to-right":
+        startprob = np.zeros(n)
+        startprob[0] = 1.0
+        transmat = np.diag(np.full(n, stay))
+        transmat[np.arange(n - 1), np.arange(1, n)] = 1.0 - stay
+        transmat[n - 1, n - 1] = 1.0
+    else:
+        startprob = np.full(n, 1.0 / n)
+        off = (1.0 - stay) / (n - 1) if n > 1 else 0.0
+        transmat = np.full((n, n), off)
+        np.fill_diagonal(transmat, stay if n > 1 else 1.0)
+    return startprob, transmat, means, covars
+
+
+def _fit_symbol(
+    symbol: int,
+    X: np.ndarray,
+    lengths: np.ndarray,
+    *,
+    n_states: int,
+    topology: str,
+    n_iter: int,
+    tol: float,
+    min_covar: float,
+    seed: int,
+) -> tuple[int, _SymbolFit]:
+    """Baum-Welch for one symbol on its sequences (runs in a joblib or Dask worker)."""
+    began = time.perf_counter()
+    n = min(n_states, max(2, int(lengths.min())))
+    startprob, transmat, means, covars = _initial_parameters(
+        X, lengths, n, topology, min_covar, seed
+    )
+    model = _GuardedGaussianHMM(
+        n_components=n,
+        covariance_type="diag",
+        min_covar=min_covar,
+        covars_prior=0.0,  # plain maximum likelihood; min_covar guards the variances
+        n_iter=n_iter,
+        tol=tol,
+        params="stmc",
+        init_params="",
+        random_state=seed,
+        implementation="log",  # "scaling" exponentiates raw densities, which underflow here
+    )
+    model.monitor_ = _QuietMonitor(tol, n_iter, False)
+    model.startprob_, model.transmat_ = startprob, transmat
+    model.means_, model.covars_ = means, covars
+    model.fit(X, lengths)
+    fit = _SymbolFit(
+        startprob=np.asarray(model.startprob_, dtype=np.float64),
+        transmat=np.asarray(model.transmat_, dtype=np.float64),
+        means=np.asarray(model.means_, dtype=np.float64),
+        covars=np.array(model._covars_, dtype=np.float64),
+        history=np.array(model.monitor_.history, dtype=np.float64),
+        seconds=time.perf_counter() - began,
+    )
+    log.debug(
+        "symbol %d: %d states, %d EM iterations, %.2f s", symbol, n, fit.history.size, fit.seconds
+    )
+    return symbol, fit
+
+
+def _symbol_seeds(random_state: int | np.random.Generator | None, n_symbols: int) -> list[int]:
+    """One independent seed per symbol, fixed by random_state alone."""
+    if isinstance(random_state, np.random.Generator):
+        entropy = int(random_state.integers(2**63))
+    else:
+        entropy = random_state
+    children = np.random.SeedSequence(entropy).spawn(n_symbols)
+    return [int(c.generate_state(1)[0]) for c in children]
+
+
+# ---------------------------------------------------------------------- scoring
+
+
+def _features(X: np.ndarray) -> np.ndarray:
+    """``[X**2, X, 1]``, shape (n_frames, 2 n_features + 1)."""
+    z = np.empty((X.shape[0], 2 * X.shape[1] + 1))
+    np.square(X, out=z[:, : X.shape[1]])
+    z[:, X.shape[1] : -1] = X
+    z[:, -1] = 1.0
+    return z
+
+
+def _frame_chunks(block: _Block, start: int, end: int) -> Iterator[tuple[int, int]]:
+    """Frame ranges of one sequence whose emission block fits the chunk budget."""
+    size = max(1, _CHUNK_CELLS // block.w_t.shape[0])
+    for first in range(start, end, size):
+        yield first, min(first + size, end)
+
+
+def _emissions(block: _Block, z: np.ndarray) -> np.ndarray:
+    """Log-densities of all states of a block of symbols: (n_frames, n_states * n_block).
+
+    One BLAS gemm, ~97 % of the arithmetic of scoring. The output buffer is reused per thread:
+    a fresh one of tens of MB costs more in page faults than the product itself.
+    """
+    n_cells = z.shape[0] * block.w_t.shape[0]
+    buffer = getattr(_BUFFERS, "emissions", None)
+    if buffer is None or buffer.size < n_cells:
+        buffer = _BUFFERS.emissions = np.empty(n_cells)
+    out = buffer[:n_cells].reshape(z.shape[0], block.w_t.shape[0])
+    np.dot(z, block.w_t.T, out=out)
+    return out
+
+
+def _score_hmmlearn(
+    bank: HMMBank, X: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray:
+    if bank._hmmlearn_models is None:
+        bank._hmmlearn_models = [bank.to_hmmlearn(k) for k in range(bank.n_symbols_)]
+    out = np.empty((starts.shape[0], bank.n_symbols_))
+    for q, (a, e) in enumerate(zip(starts, ends, strict=True)):
+        for k, model in enumerate(bank._hmmlearn_models):
+            out[q, k] = model.score(X[a:e])
+    return out
+
+
+def _score_numpy(bank: HMMBank, X: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    z = _features(X)
+    out = np.empty((starts.shape[0], bank.n_symbols_))
+    for block in bank._blocks:
+        out[:, block.start : block.stop] = _forward_numpy(block, bank._banded, z, starts, ends)
+    return out
+
+
+def _forward_numpy(
+    block: _Block, banded: bool, z: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray:
+    """Log-space forward pass (Rabiner 1989 eq. 19-21) vectorised over a block of symbols.
+
+    Returns log P(sequence | symbol), shape (n_sequences, n_block).
+    """
+    n_states, n_block = block.log_startprob.shape
+    out = np.empty((starts.shape[0], n_block))
+    log_next = block.log_next[1:]
+    for q, (start, end) in enumerate(zip(starts, ends, strict=True)):
+        log_alpha = block.log_startprob
+        for a, e in _frame_chunks(block, start, end):
+            log_b = _emissions(block, z[a:e]).reshape(e - a, n_states, n_block)
+            for t in range(e - a):
+                if a + t == start:
+                    log_alpha = block.log_startprob + log_b[t]
+                    continue
+                if banded:
+                    stay = log_alpha + block.log_stay
+                    stay[1:] = np.logaddexp(stay[1:], log_alpha[:-1] + log_next)
+                    log_alpha = stay
+                else:
+                    log_alpha = _logsumexp(log_alpha[:, None, :] + block.log_transmat, axis=0)
+                log_alpha += log_b[t]
+        out[q] = _logsumexp(log_alpha, axis=0)
+    return out
+
+
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    """log(sum(exp(a))) along axis; all -inf gives -inf (a state or symbol out of reach)."""
+    top = np.max(a, axis=axis, keepdims=True)
+    top[~np.isfinite(top)] = 0.0
+    with np.errstate(divide="ignore"):  # log(0) = -inf is the right answer there
+        return np.log(np.sum(np.exp(a - top), axis=axis)) + np.squeeze(top, axis=axis)
+
+
+def _score_compiled(
+    bank: HMMBank, X: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray:
+    """Emissions by BLAS, forward pass in a numba kernel; one thread per block of symbols.
+
+    With several blocks BLAS is held to one thread for the call (process-wide, through
+    threadpoolctl): the blocks already use every core, and OpenBLAS threads spinning next to
+    the kernels on a shared 2-core machine made the whole call 1.5-2x slower.
+    """
+    z = _features(X)
+    out = np.empty((starts.shape[0], bank.n_symbols_))
+
+    def run(block: _Block) -> None:
+        out[:, block.start : block.stop] = _forward_compiled(block, bank._banded, z, starts, ends)
+
+    if len(bank._blocks) == 1:
+        run(bank._blocks[0])
+        return out
+    with _blas_limit():
+        for done in _executor().map(run, bank._blocks):
+            assert done is None
+    return out
+
+
+def _forward_compiled(
+    block: _Block, banded: bool, z: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray:
+    from app.learning import _kernels  # numba compiles (or loads its cache) on first use
+
+    n_states, n_block = block.log_startprob.shape
+    out = np.empty((starts.shape[0], n_block))
+    log_alpha = np.full((n_states + 1, n_block), -np.inf)  # row 0: see _kernels.forward_log
+    for q, (start, end) in enumerate(zip(starts, ends, strict=True)):
+        for a, e in _frame_chunks(block, start, end):
+            _kernels.forward_log(
+                _emissions(block, z[a:e]),
+                log_alpha,
+                a == start,
+                block.log_startprob,
+                block.log_stay,
+                block.log_next,
+                block.log_transmat,
+                banded,
+            )
+        out[q] = _kernels.logsumexp_states(log_alpha[1:])
+    return out
+
+
+def _n_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+@functools.cache
+def _executor() -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=_n_cpus(), thread_name_prefix="hmm-bank")
+
+
+@functools.cache
+def _threadpool_controller() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def _blas_limit() -> Any:
+    return _threadpool_controller().limit(limits=1, user_api="blas")
+
+
+_SCORERS: dict[str, Callable[[HMMBank, np.ndarray, np.ndarray, np.ndarray], np.ndarray]] = {
+    "hmmlearn": _score_hmmlearn,
+    "numpy": _score_numpy,
+    "compiled": _score_compiled,
+}
+
+
+# ---------------------------------------------------------------------- validation
+
+
+def _check_frames(X: ArrayLike, name: str) -> np.ndarray:
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[0] == 0 or X.shape[1] == 0:
+        raise ValueError(f"{name} must have shape (n_frames, n_features) (got {X.shape})")
+    bad = ~np.isfinite(X)
+    if np.any(bad):
+        rows = np.unique(np.nonzero(bad)[0])
+        raise ValueError(
+            f"{name} has {int(bad.sum())} non-finite values (NaN/inf) in rows {rows[:10].tolist()}"
+        )
+    return np.ascontiguousarray(X)
+
+
+def _check_lengths(lengths: ArrayLike, n_frames: int) -> np.ndarray:
+    lengths = np.atleast_1d(np.asarray(lengths))
+    if lengths.ndim != 1 or lengths.size == 0:
+        raise ValueError(f"lengths must be a non-empty 1-D array (got shape {lengths.shape})")
+    if not np.issubdtype(lengths.dtype, np.integer):
+        as_int = lengths.astype(np.int64)
+        if not np.array_equal(as_int, lengths):
+            raise ValueError(f"lengths must be integers (got {lengths[:10].tolist()})")
+        lengths = as_int
+    lengths = lengths.astype(np.int64)
+    if np.any(lengths <= 0):
+        raise ValueError(f"lengths must be positive (got {lengths[lengths <= 0][:10].tolist()})")
+    if int(lengths.sum()) != n_frames:
+        raise ValueError(f"lengths sum to {int(lengths.sum())} but X has {n_frames} frames")
+    return lengths
+
+
+def _check_symbols(symbols: ArrayLike, n_sequences: int) -> np.ndarray:
+    symbols = np.atleast_1d(np.asarray(symbols))
+    if symbols.shape != (n_sequences,):
+        raise ValueError(
+            f"symbols must have one entry per sequence ({n_sequences}) (got shape {symbols.shape})"
+        )
+    if not np.issubdtype(symbols.dtype, np.integer):
+        raise ValueError(f"symbols must be integers (got dtype {symbols.dtype})")
+    if np.any(symbols < 0):
+        raise ValueError(f"symbols must be >= 0 (got {np.unique(symbols[symbols < 0]).tolist()})")
+    present = np.zeros(int(symbols.max()) + 1, dtype=bool)
+    present[symbols] = True
+    if not np.all(present):
+        raise ValueError(
+            f"symbols must cover 0..{present.size - 1}; no sequence has symbols "
+            f"{np.flatnonzero(~present)[:10].tolist()}"
+        )
+    return symbols.astype(np.int64)
+
+
+def _check_distributions(a: np.ndarray, name: str) -> None:
+    if not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ValueError(f"{name} must be finite and >= 0 (smallest {np.nanmin(a)!r})")
+    sums = a.sum(axis=-1)
+    if not np.allclose(sums, 1.0):
+        bad = np.argwhere(~np.isclose(sums, 1.0))[:5]
+        raise ValueError(
+            f"{name} rows must sum to 1 (got sums {[float(sums[tuple(i)]) for i in bad]} at "
+            f"{bad.tolist()})"
+        )
+
+
+__all__: Sequence[str] = ("COVARIANCE_TYPES", "IMPLEMENTATIONS", "TOPOLOGIES", "HMMBank")
