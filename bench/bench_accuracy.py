@@ -11,6 +11,8 @@ docs/accuracy.md.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import re
 import sys
 import tempfile
@@ -90,11 +92,17 @@ def main() -> int:
             ("CMU, subject 7 held out", build_pairs_cmu, args.data / "cmu", fold_by_split_column),
         ):
             pairs = Path(tmp) / f"{builder.__name__}.csv"
-            builder.main([str(clips), "-o", str(pairs)])
+            with contextlib.redirect_stdout(io.StringIO()):
+                builder.main([str(clips), "-o", str(pairs)])
             segments = read_pairs(pairs, split_column="split")
             features = load_segment_features(segments, clips, FeatureConfig())
-            for preset in ("paper", "default"):
-                run(name, segments, features, list(folds(segments)), PRESETS[preset])
+            configs = (
+                PRESETS["paper"],
+                PRESETS["default"].replace(name="default, generation only", use_training_sentences=False),
+                PRESETS["default"],
+            )
+            for config in configs:
+                run(name, segments, features, list(folds(segments)), config)
     return 0
 
 
