@@ -42,6 +42,23 @@ STYLE_FOLDS = (
 )
 
 
+ABLATIONS = (
+    PRESETS["default"],
+    PRESETS["default"].replace(name="variance floor 1.0", min_covar=1.0),
+    PRESETS["default"].replace(name="floor 0.5, 12 states", min_covar=0.5, n_states=12),
+    PRESETS["default"].replace(
+        name="floor 0.2, 12 states, PCA 12", min_covar=0.2, n_states=12, pca_components=12
+    ),
+    PRESETS["default"].replace(
+        name="mean removed, floor 1e-3, 12 states, PCA 12",
+        remove_sequence_mean=True,
+        min_covar=1e-3,
+        n_states=12,
+        pca_components=12,
+    ),
+)
+
+
 def folds_by_style(segments):  # type: ignore[no-untyped-def]
     styles = [re.match(r"dataset-1_[a-z-]+_([a-z-]+)_", s.clip)[1] for s in segments]
     for held_out in STYLE_FOLDS:
@@ -82,6 +99,9 @@ def run(name, segments, features, folds, config, k=5):  # type: ignore[no-untype
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument(
+        "--ablations", action="store_true", help="Bandai only: default with one setting changed"
+    )
     args = parser.parse_args()
     print("| data | config | test segments | symbols | acc@1 | acc@2 | acc@3 | acc@4 | acc@5 |"
           " BLEU-4 | ROUGE-L | symbol acc | time |")
@@ -96,7 +116,9 @@ def main() -> int:
                 builder.main([str(clips), "-o", str(pairs)])
             segments = read_pairs(pairs, split_column="split")
             features = load_segment_features(segments, clips, FeatureConfig())
-            configs = (
+            if args.ablations and builder is build_pairs_cmu:
+                continue
+            configs = ABLATIONS if args.ablations else (
                 PRESETS["paper"],
                 PRESETS["default"].replace(name="default, generation only", use_training_sentences=False),
                 PRESETS["default"],
