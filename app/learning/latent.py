@@ -299,7 +299,8 @@ class MotionLanguageModel:
             )
         p = (weights / weights.sum()) @ self.p_latent_given_symbol_ @ self.p_word_given_latent_
         with np.errstate(divide="ignore"):  # words with probability 0 under every symbol
-            return np.log(p)
+            out: NDArray[np.float64] = np.log(p)
+        return out
 
     def log_likelihood(self, counts: ArrayLike | sp.spmatrix | sp.sparray) -> float:
         """L = sum_{l, w} n(l, w) log P(w | l) of (e.g. held-out) counts under the model."""

@@ -238,7 +238,8 @@ class NGramModel:
         """Rows of ids, shape (n, m), to int64 keys that sort like the rows."""
         m = rows.shape[1]
         powers = self.n_words_ ** np.arange(m - 1, -1, -1, dtype=np.int64)
-        return rows @ powers
+        keys: NDArray[np.int64] = rows @ powers
+        return keys
 
     def _rows(self, keys: NDArray[np.int64], m: int) -> NDArray[np.int64]:
         rows = np.empty((len(keys), m), dtype=np.int64)
@@ -296,7 +297,7 @@ class NGramModel:
         else:
             p1 = c1 / total
         p1.flags.writeable = False
-        self._p1 = p1
+        self._p1: NDArray[np.float64] = p1
 
         # Higher levels: per context, the discounted mass of each seen word and the backoff weight.
         self._ctx_index: list[dict[int, int]] = [{}]
@@ -365,7 +366,7 @@ class NGramModel:
         if ci is None:
             return lower
         start, stop = self._ctx_start[m - 1][ci], self._ctx_start[m - 1][ci + 1]
-        p = self._gamma[m - 1][ci] * lower
+        p: NDArray[np.float64] = self._gamma[m - 1][ci] * lower
         p[self.ngrams_[m - 1][start:stop, -1]] += self._alpha[m - 1][start:stop]
         p.flags.writeable = False
         if cache:
@@ -390,13 +391,14 @@ class NGramModel:
         return p
 
     def _floored(
-        self, p: float | NDArray[np.float64], word: int | NDArray[np.int64] | None = None
-    ) -> float | NDArray[np.float64]:
+        self, p: NDArray[np.float64], word: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
         """Mix in the MLE floor; ``word`` names the ids of ``p`` when it is not a full vector."""
         if self.smoothing != "mle" or self.floor == 0:
             return p
         uniform = self._uniform if word is None else self._uniform[word]
-        return (1.0 - self.floor) * p + self.floor * uniform
+        floored: NDArray[np.float64] = (1.0 - self.floor) * p + self.floor * uniform
+        return floored
 
     def log_prob_next(self, context: Sequence[int]) -> NDArray[np.float64]:
         """log P(w | context) for every id w, shape (n_words,), read-only and cached.
@@ -419,7 +421,7 @@ class NGramModel:
             return cached
         p = self._floored(self._prob_vector(ctx, cache=False))
         with np.errstate(divide="ignore"):  # ids outside T: log 0 = -inf
-            out = np.log(p)
+            out: NDArray[np.float64] = np.log(p)
         out.flags.writeable = False
         self._log_cache.put(ctx, out)
         return out
@@ -434,7 +436,9 @@ class NGramModel:
         cached = self._log_cache.get(ctx)
         if cached is not None:
             return float(cached[word])
-        p = float(self._floored(self._prob_scalar(word, ctx), word))
+        p = self._prob_scalar(word, ctx)
+        if self.smoothing == "mle":
+            p = (1.0 - self.floor) * p + self.floor * float(self._uniform[word])
         return float(np.log(p)) if p > 0 else -np.inf
 
     def score_sentence(self, ids: Sequence[int]) -> float:
@@ -572,8 +576,9 @@ class NGramModel:
 
     @staticmethod
     def _log(p: NDArray[np.float64]) -> NDArray[np.float64]:
-        with np.errstate(divide="ignore"):  # zero probabilities are -inf bounds
-            return np.log(p)
+        with np.errstate(divide="ignore"):  # zero probabilities are -inf
+            out: NDArray[np.float64] = np.log(p)
+        return out
 
     def clear_cache(self) -> None:
         """Drop the cached context distributions."""

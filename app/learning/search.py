@@ -125,7 +125,7 @@ class _Objective:
 
     def score(self, raw: float, n: int) -> float:
         if self.length_normalise:
-            return raw / n**self.length_alpha + self.word_bonus * n
+            return float(raw / float(n) ** self.length_alpha + self.word_bonus * n)
         return raw + self.word_bonus * n
 
 
@@ -165,30 +165,26 @@ def _weighted(lpw: NDArray[np.float64], word_weight: float) -> NDArray[np.float6
 
 
 @njit(cache=True, nogil=True)
-def _bound_step_kernel(
-    state_start,
-    entry_word,
-    entry_next,
-    entry_log_prob,  # pragma: no cover
-    state_log_backoff,
-    state_parent,
-    gain,
-    after,
-    floor_term,
-    out,
-):
-    # States are ordered so that a parent comes before its children.
+def _bound_step_kernel(  # pragma: no cover (compiled)
+    state_start: NDArray[np.int64],
+    entry_next: NDArray[np.int64],
+    entry_base: NDArray[np.float64],
+    state_log_backoff: NDArray[np.float64],
+    state_parent: NDArray[np.int64],
+    after: NDArray[np.float64],
+    floor_term: float,
+    out: NDArray[np.float64],
+) -> None:
+    # out[s] = max(floor, max_e base[e] + after[next[e]], backoff[s] + out[parent[s]]); a
+    # parent's index is below its children's, so it is final when they read it.
+    # max() compiles to a select, not a hard-to-predict branch (1.5x faster here).
     for s in range(len(out)):
         best = floor_term
         for e in range(state_start[s], state_start[s + 1]):
-            value = entry_log_prob[e] + gain[entry_word[e]] + after[entry_next[e]]
-            if value > best:
-                best = value
+            best = max(best, entry_base[e] + after[entry_next[e]])
         parent = state_parent[s]
         if parent >= 0:
-            value = state_log_backoff[s] + out[parent]
-            if value > best:
-                best = value
+            best = max(best, state_log_backoff[s] + out[parent])
         out[s] = best
 
 
@@ -200,18 +196,24 @@ def _floor_term(
     return float(graph.log_floor + np.max(gain) + np.max(after))
 
 
+def _entry_base(graph: BackoffGraph, gain: NDArray[np.float64]) -> NDArray[np.float64]:
+    """log P(word | state) + gain[word] per graph entry, shape (n_entries,)."""
+    return graph.entry_log_prob + gain[graph.entry_word]
+
+
 def _bound_step_compiled(
-    graph: BackoffGraph, gain: NDArray[np.float64], after: NDArray[np.float64]
+    graph: BackoffGraph,
+    gain: NDArray[np.float64],
+    after: NDArray[np.float64],
+    base: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     out = np.empty(graph.n_states)
     _bound_step_kernel(
         graph.state_start,
-        graph.entry_word,
         graph.entry_next,
-        graph.entry_log_prob,
+        _entry_base(graph, gain) if base is None else base,
         graph.state_log_backoff,
         graph.state_parent,
-        gain,
         after,
         _floor_term(graph, gain, after),
         out,
@@ -220,19 +222,18 @@ def _bound_step_compiled(
 
 
 def _bound_step_numpy(
-    graph: BackoffGraph, gain: NDArray[np.float64], after: NDArray[np.float64]
+    graph: BackoffGraph,
+    gain: NDArray[np.float64],
+    after: NDArray[np.float64],
+    base: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     out = np.empty(graph.n_states)
     floor_term = _floor_term(graph, gain, after)
+    base = _entry_base(graph, gain) if base is None else base
     for level in range(len(graph.level_offset) - 1):
         lo, hi = graph.level_offset[level], graph.level_offset[level + 1]
         first, last = graph.state_start[lo], graph.state_start[hi]
-        entries = slice(first, last)
-        vals = (
-            graph.entry_log_prob[entries]
-            + gain[graph.entry_word[entries]]
-            + after[graph.entry_next[entries]]
-        )
+        vals = base[first:last] + after[graph.entry_next[first:last]]
         best = np.maximum.reduceat(vals, graph.state_start[lo:hi] - first)
         if level:  # parents sit on the level below, already filled in
             best = np.maximum(best, graph.state_log_backoff[lo:hi] + out[graph.state_parent[lo:hi]])
@@ -248,6 +249,7 @@ def _bound_step(
     gain: NDArray[np.float64],
     after: NDArray[np.float64],
     implementation: str = "compiled",
+    base: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
     """U(s) = max_w [log P(w | s) + gain[w] + after[state after w]], bounded, for every state.
 
@@ -257,6 +259,8 @@ def _bound_step(
     gain : array, shape (n_words,)
     after : array, shape (n_states,)
     implementation : {"compiled", "numpy"}
+    base : array, shape (n_entries,), optional
+        ``_entry_base(graph, gain)``, when the caller reuses it across steps.
 
     Returns
     -------
@@ -267,7 +271,7 @@ def _bound_step(
         words count at no less than their backed-off probability. The MLE floor is bounded by
         log_floor + max(gain) + max(after).
     """
-    return _BOUND_STEP[implementation](graph, gain, after)
+    return _BOUND_STEP[implementation](graph, gain, after, base)
 
 
 @dataclass(frozen=True)
@@ -301,26 +305,31 @@ def _gain_bounds(
     if heuristic == "none":
         return _GainBound(np.zeros((max_words + 1, 1)), None, 0.0)
     graph = lm.backoff_graph()
+    rows = np.empty((max_words + 1, graph.n_states))
     zeros = np.zeros(graph.n_states)
-    u0 = zeros
+    rows[0] = 0.0
     if lm.end_token:
         eos_only = np.full(len(gain_word), -np.inf)
         eos_only[EOS_ID] = 0.0
-        u0 = _bound_step(graph, eos_only, zeros)
-    d1 = _bound_step(graph, gain_word, zeros)
+        rows[0] = _bound_step(graph, eos_only, zeros)
+    base = _entry_base(graph, gain_word)
+    d1 = _bound_step(graph, gain_word, zeros, base=base)
     slope = float(d1.max())
-    rows = [u0]
     best = np.full(graph.n_states, -np.inf)  # max over min_len <= j <= m of U_j + bonus * j
     for m in range(1, max_words + 1):
-        rows.append(d1 if not lm.end_token and m == 1 else _bound_step(graph, gain_word, rows[-1]))
+        rows[m] = (
+            d1
+            if not lm.end_token and m == 1
+            else _bound_step(graph, gain_word, rows[m - 1], base=base)
+        )
         if m >= min_len:
-            best = np.maximum(best, rows[-1] + bonus * m)
+            best = np.maximum(best, rows[m] + bonus * m)
         if full or m < min_len or m == max_words or slope + bonus > 0:
             continue
-        tail = d1 + rows[-1].max()
+        tail = d1 + rows[m].max()
         if np.all((tail + bonus * (m + 1) <= best) | np.isneginf(best)):
-            return _GainBound(np.array(rows), tail, slope)
-    return _GainBound(np.array(rows), None, slope)
+            return _GainBound(rows[: m + 1], tail, slope)
+    return _GainBound(rows, None, slope)
 
 
 class _Search:
@@ -364,10 +373,10 @@ class _Search:
         self.sum_words: list[float] = [0.0]
         self.sum_lm: list[float] = [0.0]
         self.state: list[tuple[int, ...]] = [(BOS_ID,) * self.n_ctx]
-        # Per expanded node: children in f order (ids, f, lm log-prob), how many children are
-        # valid, and whether all of them are sorted.
+        # Per expanded node: its valid children in f order (ids, f, lm log-prob), and whether
+        # that is all of them (else only the best _CHUNK were sorted).
         self.children: dict[
-            int, tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], int, bool]
+            int, tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], bool]
         ] = {}
         self.heap: list[tuple[float, int, int, int, int, float]] = []
         self.counter = 0
@@ -435,19 +444,32 @@ class _Search:
         )
 
     def sorted_children(self, node: int, full: bool) -> None:
-        """Compute and store ``node``'s children in f order (top chunk, or all if ``full``)."""
+        """Compute and store ``node``'s children in f order (top chunk, or all if ``full``).
+
+        f of child w = raw(node) + gain(w) + log P(w | node) + h(L + 1, state after w).
+        """
         lm_vec = self.lm.log_prob_next(self.state[node])
         h = self.h_row(self.length[node] + 1)
         if self.use_states:
             h = h[self.lm.child_states(self.state[node])]
-        f = self.raw[node] + self.gain_word + lm_vec + h
-        valid = np.flatnonzero(f > -np.inf)
-        if not full and len(valid) > _CHUNK:
-            top = valid[np.argpartition(-f[valid], _CHUNK - 1)[:_CHUNK]]
+        f = h + lm_vec
+        f += self.gain_word
+        if full:
+            top = np.flatnonzero(f > -np.inf)
+            if node in self.children:  # keep the ranks already handed out (ties)
+                chunk = self.children[node][0]
+                rest = np.setdiff1d(top, chunk, assume_unique=True)
+                order = np.concatenate([chunk, rest[np.argsort(-f[rest], kind="stable")]])
+                self.children[node] = (order, f[order] + self.raw[node], lm_vec[order], True)
+                return
         else:
-            top, full = valid, True
+            top = np.argpartition(-f, _CHUNK - 1)[:_CHUNK] if len(f) > _CHUNK else np.arange(len(f))
         order = top[np.argsort(-f[top], kind="stable")]
-        self.children[node] = (order, f[order], lm_vec[order], len(valid), full)
+        f_order = f[order]
+        n_valid = int(np.count_nonzero(f_order > -np.inf))
+        order, f_order = order[:n_valid], f_order[:n_valid] + self.raw[node]
+        # A chunk that ends in an invalid child holds all valid children.
+        self.children[node] = (order, f_order, lm_vec[order], full or n_valid < len(top))
 
     def stop_lm(self, node: int) -> float:
         return float(self.lm.log_prob_next(self.state[node])[EOS_ID]) if self.end else 0.0
@@ -468,7 +490,7 @@ class _Search:
                 self.push(float(f[0]), _CHILD, node, 0)
 
     def make_child(self, parent: int, rank: int) -> int:
-        order, _, lm_vals, _, _ = self.children[parent]
+        order, _, lm_vals, _ = self.children[parent]
         word, lm_val = int(order[rank]), float(lm_vals[rank])
         self.parent.append(parent)
         self.word.append(word)
@@ -481,12 +503,14 @@ class _Search:
 
     def push_sibling(self, parent: int, rank: int) -> None:
         """Push the child of ``parent`` ranked ``rank`` (sorting the rest if needed)."""
-        order, f, _, n_valid, full = self.children[parent]
-        if rank >= n_valid:
-            return
-        if rank >= len(order) and not full:
+        order, f, _, full = self.children[parent]
+        if rank >= len(order):
+            if full:
+                return
             self.sorted_children(parent, full=True)
-            f = self.children[parent][1]
+            order, f = self.children[parent][:2]
+            if rank >= len(order):
+                return
         self.push(float(f[rank]), _CHILD, parent, rank)
 
     # ------------------------------------------------------------------ loops

@@ -332,3 +332,20 @@ def test_describes_symbols_end_to_end() -> None:
         assert verb in best, best
         other = "waves" if verb == "walks" else "walks"
         assert all(other not in vocab.decode(s.ids) for s in found)
+
+
+@pytest.mark.parametrize("ties", [False, True])
+@pytest.mark.parametrize("normalise", [False, True])
+def test_k_best_equals_brute_force_beyond_first_sorted_chunk(
+    ties: bool, normalise: bool, rng: np.random.Generator
+) -> None:
+    n_words = 33  # 30 words: more children than one sorted chunk
+    if ties:  # every word once: equal unigram probabilities, equal P(w | motion)
+        lm = NGramModel(1, end_token=False).fit([[w] for w in range(3, n_words)], n_words)
+        log_p_word = np.full(n_words, -np.log(n_words))
+    else:
+        lm = NGramModel(2).fit(small_corpus(rng, n_words=n_words, n_sentences=80), n_words)
+        log_p_word = np.log(rng.dirichlet(np.ones(n_words)))
+    found = k_best_sentences(log_p_word, lm, 80, max_words=2, length_normalise=normalise)
+    expected, everything = brute_force(log_p_word, lm, 80, max_words=2, length_normalise=normalise)
+    assert_matches_brute_force(found, expected, everything)
