@@ -108,11 +108,22 @@ def main() -> None:
             f"BLAS: {b['internal_api']} {b.get('version')} kernel={b.get('architecture')} "
             f"threads={b['num_threads']}"
         )
+    # Measured before and after the timings, best of both: the machine is shared, and a
+    # neighbour's burst during one measurement would make the floor look lower than it is.
     rate = gemm_rate()
-    print(f"peak GEMM (2000x2000 float64, best of 5): {rate / 1e9:.1f} GFLOP/s")
 
     rng = np.random.default_rng(args.seed)
     X = rng.standard_normal((args.frames, args.features))
+    # numba warm-up, excluded from every timing below: compiles the kernels or loads them
+    # from numba's on-disk cache (app/learning/__pycache__).
+    began = time.perf_counter()
+    from app.learning import _kernels
+
+    random_bank(2, args.states, args.features, rng).score(X)
+    warm_up = time.perf_counter() - began
+    stats = _kernels.forward_log.stats
+    how = "loaded from cache" if stats.cache_hits else "compiled"
+    print(f"numba warm-up: {warm_up * 1e3:.0f} ms (kernels {how})")
     repeats = {"hmmlearn": args.hmmlearn_repeats, "numpy": args.repeats, "compiled": args.repeats}
     rows = []
     floors = []
@@ -132,9 +143,15 @@ def main() -> None:
             base_ms = ms if impl == "hmmlearn" else base_ms
             rows.append((n_symbols, impl, ms, base_ms / ms, rel, warm[impl]))
         matmul, forward = flops(args.frames, args.features, n_symbols, args.states)
-        floor_ms = (matmul + forward) / rate * 1e3
-        floors.append((n_symbols, matmul, forward, floor_ms, base_ms / floor_ms))
+        floors.append((n_symbols, matmul, forward, 0.0, 0.0))  # filled in at the end
 
+    rate = max(rate, gemm_rate())
+    for i, (n_symbols, matmul, forward, _, _) in enumerate(floors):
+        floor_ms = (matmul + forward) / rate * 1e3
+        base_ms = next(r[2] for r in rows if r[0] == n_symbols and r[1] == "hmmlearn")
+        floors[i] = (n_symbols, matmul, forward, floor_ms, base_ms / floor_ms)
+    print(f"peak GEMM (2000x2000 float64, best of 5, before and after): {rate / 1e9:.1f} GFLOP/s")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
     print()
     print(
         f"{args.frames} frames x {args.features} dims, {args.states}-state left-to-right, float64"

@@ -68,7 +68,7 @@ def main() -> None:
         from distributed import LocalCluster
 
         with LocalCluster(
-            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
         ) as cluster:
             timed("Dask LocalCluster 2 workers", scheduler_address=cluster.scheduler_address)
 

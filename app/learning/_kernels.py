@@ -1,20 +1,20 @@
 """Compiled forward pass for scoring clips against a whole bank of HMMs at once.
 
 Flat functions over plain arrays (as HL's ``_hmmc``): the caller validates, the kernels only
-index. The bank is laid out state-major: state ``j`` of symbol ``s`` is column
+index. A block of symbols is laid out state-major: state ``j`` of symbol ``s`` is column
 ``j * n_symbols + s`` of the log-emission block (one matrix product of the features
 ``[X**2, X, 1]`` with the stacked Gaussian parameters), and the forward variables are an array
-of shape (n_states, n_symbols). The innermost loops run over symbols, contiguous in memory, so
-LLVM vectorises them.
+of shape (1 + n_states, n_symbols). The innermost loops run over symbols, contiguous in
+memory, so LLVM vectorises them.
 
 The pass runs in log space (Rabiner 1989 eq. 19-21 with logs) like hmmlearn's
 ``_hmmc.forward_log``. A scaled pass in linear space (eq. 91-93) is cheaper but not exact here:
 for a clip far from a symbol the forward variables of its states differ by thousands of nats,
-and a state whose scaled value underflows to 0 can later carry the mass (errors of ~0.5 % of
-the log-likelihood were seen on fitted banks). The cost is the ``log(exp(x) + exp(y))`` of every
-state and frame; libm's scalar ``exp``/``log1p`` cost ~15 ns a pair, so `_exp_neg` and
-`_log1p_unit` below are branch-free polynomial versions that vectorise (~2 ns a pair, error
-< 3e-16 absolute).
+and a state whose scaled value underflows to 0 can later carry the mass (on a fitted bank a
+first scaled version was off by ~0.5 % of the log-likelihood, up to 29 %). The cost is the
+``log(exp(x) + exp(y))`` of every state and frame; libm's scalar ``exp``/``log1p`` cost ~15 ns
+a pair, so `_exp_neg` and `_log1p_unit` below are branch-free polynomial versions that
+vectorise (~2.5 ns a pair, error < 3e-16 absolute).
 """
 
 from __future__ import annotations

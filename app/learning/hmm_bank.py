@@ -10,7 +10,6 @@ states of all symbols are one matrix product, and the forward pass runs over all
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
 import threading
@@ -749,7 +748,7 @@ def _score_compiled(
     if len(bank._blocks) == 1:
         run(bank._blocks[0])
         return out
-    with _blas_limit():
+    with _BLAS_LIMIT:
         for done in _executor().map(run, bank._blocks):
             assert done is None
     return out
@@ -786,18 +785,47 @@ def _n_cpus() -> int:
         return os.cpu_count() or 1
 
 
-@functools.cache
+_EXECUTORS: dict[int, ThreadPoolExecutor] = {}
+
+
 def _executor() -> ThreadPoolExecutor:
-    return ThreadPoolExecutor(max_workers=_n_cpus(), thread_name_prefix="hmm-bank")
+    """The scoring thread pool of this process (threads do not survive a fork: one per pid)."""
+    pid = os.getpid()
+    if pid not in _EXECUTORS:
+        _EXECUTORS[pid] = ThreadPoolExecutor(max_workers=_n_cpus(), thread_name_prefix="hmm-bank")
+    return _EXECUTORS[pid]
 
 
-@functools.cache
-def _threadpool_controller() -> ThreadpoolController:
-    return ThreadpoolController()
+class _SingleThreadedBlas:
+    """Hold BLAS at one thread while any scoring call needs it (reference counted).
+
+    threadpoolctl's limit is process-wide; nested or concurrent scoring calls must not restore
+    the original thread count while another one is still running.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._users = 0
+        self._controller: ThreadpoolController | None = None  # finding the libraries: ~3 ms
+        self._limit: Any = None
+
+    def __enter__(self) -> None:
+        with self._lock:
+            if self._users == 0:
+                if self._controller is None:
+                    self._controller = ThreadpoolController()
+                self._limit = self._controller.limit(limits=1, user_api="blas")
+            self._users += 1
+
+    def __exit__(self, *exc: object) -> None:
+        with self._lock:
+            self._users -= 1
+            if self._users == 0:
+                self._limit.restore_original_limits()
+                self._limit = None
 
 
-def _blas_limit() -> Any:
-    return _threadpool_controller().limit(limits=1, user_api="blas")
+_BLAS_LIMIT = _SingleThreadedBlas()
 
 
 _SCORERS: dict[str, Callable[[HMMBank, np.ndarray, np.ndarray, np.ndarray], np.ndarray]] = {

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 from hmmlearn.hmm import GaussianHMM
+from threadpoolctl import threadpool_info
 
 from app.learning import _kernels
 from app.learning.hmm_bank import HMMBank
@@ -109,6 +112,22 @@ def test_score_fitted_bank_matches_hmmlearn_on_every_sequence(implementation: st
     np.testing.assert_allclose(bank.score(X[: lengths[0]], implementation=implementation), got[0])
 
 
+def test_score_concurrent_calls_agree_and_restore_blas_threads(rng) -> None:
+    bank = random_bank(rng, 200, 5, 4)
+    X = rng.standard_normal((30, 4))
+    expected = bank.score(X, implementation="numpy")
+
+    def blas_threads() -> list[int]:
+        return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+
+    before = blas_threads()
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda _: bank.score(X), range(8)))
+    for got in results:
+        np.testing.assert_allclose(got, expected, rtol=1e-12)
+    assert blas_threads() == before
+
+
 def test_score_padded_symbol_equals_its_unpadded_model(fitted) -> None:
     bank, X, lengths, _ = fitted
     assert bank.n_states_.tolist() == [8, 8, 8, 6, 8]
@@ -198,7 +217,7 @@ def test_fit_on_dask_cluster_equals_joblib(fitted, capsys) -> None:
     distributed = pytest.importorskip("distributed")
     bank, X, lengths, symbols = fitted
     with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0"
     ) as cluster:
         remote = HMMBank(
             8, n_iter=15, random_state=3, scheduler_address=cluster.scheduler_address, progress=True
