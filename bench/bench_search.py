@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import heapq
 import platform
+import textwrap
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -254,10 +255,7 @@ def main() -> None:
     print(table)
 
     if args.markdown is not None:
-        section = [
-            "",
-            "## k-best search",
-            "",
+        intro = (
             f"`bench/bench_search.py` (seed {SEED}): a {N_WORDS}-word vocabulary, "
             f"{N_SENTENCES} Zipfian template sentences ({n_tokens} tokens), a trigram "
             "Kneser-Ney model with EOS (and the paper's bigram MLE without EOS), "
@@ -269,11 +267,9 @@ def main() -> None:
             f"recompute every LM vector) is capped at {args.naive_cap} expansions and run on "
             f"{args.naive_queries} queries, so its times are lower bounds. The first search on "
             f"a model builds its backoff graph and loads the compiled kernel: {t_first * 1e3:.0f} "
-            "ms here.",
-            "",
-            table,
-            "",
-        ]
+            "ms here."
+        )
+        section = ["", "## k-best search", "", textwrap.fill(intro, width=100), "", table, ""]
         with args.markdown.open("a", encoding="utf-8") as fh:
             fh.write("\n".join(section))
         print(f"appended to {args.markdown}")
