@@ -25,6 +25,11 @@ distinct w seen after h:
   ``discount=None`` estimates D = n1 / (n1 + 2 n2) per order from the count-of-counts.
 
 An unseen context always backs off to its shorter context, for every smoothing.
+
+:meth:`NGramModel.log_prob_next` is the search's hot path: one full-vocabulary vector per context,
+built from the shorter context's vector plus the stored words, kept in an LRU cache.
+:meth:`NGramModel.backoff_graph` lays the model out as a graph over contexts for the search's
+admissible bound (``app.learning.search``).
 """
 
 from __future__ import annotations

@@ -21,10 +21,11 @@ s. ``heuristic="backoff"`` computes U per query by a max-plus recursion over the
 as a graph of contexts (:meth:`~app.learning.ngram.NGramModel.backoff_graph`):
 U_m(s) = max_w [word_weight log P(w | motion) + log P(w | s) + U_{m-1}(s after w)]. It is exact
 over each context's stored n-grams and bounds the backed-off words through the shorter context,
-so it is admissible and nearly tight (it is the exact best completion whenever the best words
-are stored n-grams). The recursion stops early once longer continuations cannot matter (they
-are then bounded by max U times a per-word rate), and its inner loop is a numba kernel
-(O(n_ngrams) per step; a numpy twin is kept for tests).
+so it is admissible and nearly tight (where the best continuation runs through stored n-grams it
+is the exact best completion). Without normalisation the recursion stops once longer
+continuations cannot matter (beyond that, U_m <= D1 + max U_{m_stop} + (m - m_stop - 1) * the
+best one-word gain). Its inner loop is a numba kernel here, O(n_ngrams) per step, with a numpy
+twin for the tests.
 
 Sentences leave the heap in score order, so **the result is the exact top k** whenever the
 search finishes within ``max_expansions`` node expansions (``SearchResult.exact``).
