@@ -19,10 +19,14 @@ vectorise (~2.5 ns a pair, error < 3e-16 absolute).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any, cast
+
 import numpy as np
-from llvmlite import ir
+from llvmlite import ir  # type: ignore[import-untyped]
 from numba import njit, types
 from numba.extending import intrinsic
+from numpy.typing import NDArray
 
 # log(exp(x) + exp(y)) differs from max(x, y) by < exp(-FAR) = 4e-18 when |x - y| > FAR: below
 # the rounding of max(x, y) whenever |max(x, y)| > 0.04, so such terms are dropped.
@@ -35,27 +39,32 @@ _LN2_LO = 1.90821492927058770002e-10
 _SHIFTER = 6755399441055744.0  # 1.5 * 2**52: adding it rounds to an integer kept in the low bits
 _SQRT2_M1 = 0.41421356237309503
 _MANTISSA = (1 << 52) - 1
-_KERNEL = {"cache": True, "nogil": True, "fastmath": {"contract"}, "error_model": "numpy"}
 
 
+# Bit casts between int64 and float64 (LLVM bitcast), for 2**k and for the exponent of x.
 @intrinsic
-def _f64_from_bits(typingctx, bits):
-    def codegen(context, builder, signature, args):
+def _f64_from_bits_intrinsic(typingctx: Any, bits: Any) -> Any:
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.bitcast(args[0], ir.DoubleType())
 
     return types.float64(types.int64), codegen
 
 
 @intrinsic
-def _bits_from_f64(typingctx, x):
-    def codegen(context, builder, signature, args):
+def _bits_from_f64_intrinsic(typingctx: Any, x: Any) -> Any:
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         return builder.bitcast(args[0], ir.IntType(64))
 
     return types.int64(types.float64), codegen
 
 
-@njit(inline="always", **_KERNEL)
-def _exp_neg(d):
+# numba calls an intrinsic without its typing context argument; tell mypy so.
+_f64_from_bits = cast(Callable[[int], float], _f64_from_bits_intrinsic)
+_bits_from_f64 = cast(Callable[[float], int], _bits_from_f64_intrinsic)
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _exp_neg(d: float) -> float:
     """exp(d) for -700 < d <= 0: 2**k exp(r), |r| <= ln 2 / 2, Taylor degree 12 (Estrin)."""
     shifted = d * _LOG2E + _SHIFTER
     k = shifted - _SHIFTER
@@ -70,8 +79,8 @@ def _exp_neg(d):
     return p * _f64_from_bits((_bits_from_f64(shifted) + 1023) << 52)
 
 
-@njit(inline="always", **_KERNEL)
-def _log1p_unit(u):
+@njit(inline="always", cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _log1p_unit(u: float) -> float:
     """log(1 + u) for 0 <= u <= 1: 2 atanh(s) with |s| <= 3 - 2 sqrt(2), series to s**19."""
     big = u > _SQRT2_M1
     # log(1 + u) = log 2 + log((1 + u) / 2) above sqrt(2) - 1 keeps |s| small on both sides.
@@ -86,8 +95,8 @@ def _log1p_unit(u):
     return 2.0 * s * ((a + z4 * b) + (z4 * z4) * c) + (_LN2 if big else 0.0)
 
 
-@njit(inline="always", **_KERNEL)
-def _log_pos(x):
+@njit(inline="always", cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _log_pos(x: float) -> float:
     """log(x) for a normal, positive, finite x: exponent * log 2 + log1p(mantissa - 1)."""
     bits = _bits_from_f64(x)
     exponent = (bits >> 52) - 1023
@@ -95,8 +104,8 @@ def _log_pos(x):
     return exponent * _LN2 + _log1p_unit(mantissa - 1.0)
 
 
-@njit(inline="always", **_KERNEL)
-def _logaddexp(x, y):
+@njit(inline="always", cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _logaddexp(x: float, y: float) -> float:
     """log(exp(x) + exp(y)); -inf when both are -inf."""
     hi = max(x, y)
     d = min(x, y) - hi  # <= 0, -inf or NaN (both -inf)
@@ -112,8 +121,14 @@ def _logaddexp(x, y):
 # loop scalar (4x slower).
 
 
-@njit(**_KERNEL)
-def _first_frame(row, log_alpha, u0, u1, log_startprob):
+@njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _first_frame(
+    row: NDArray[np.float64],
+    log_alpha: NDArray[np.float64],
+    u0: np.uint64,
+    u1: np.uint64,
+    log_startprob: NDArray[np.float64],
+) -> None:
     n_symbols = log_alpha.shape[1]
     for j in range(log_alpha.shape[0]):
         alpha = log_alpha[j]
@@ -127,8 +142,17 @@ def _first_frame(row, log_alpha, u0, u1, log_startprob):
                 alpha[s] = start[s] + emission[s]
 
 
-@njit(**_KERNEL)
-def _block_banded(log_b, log_alpha, first, u0, u1, log_startprob, log_stay, log_next):
+@njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _block_banded(
+    log_b: NDArray[np.float64],
+    log_alpha: NDArray[np.float64],
+    first: bool,
+    u0: np.uint64,
+    u1: np.uint64,
+    log_startprob: NDArray[np.float64],
+    log_stay: NDArray[np.float64],
+    log_next: NDArray[np.float64],
+) -> None:
     n_states, n_symbols = log_alpha.shape[0] - 1, log_alpha.shape[1]
     if first:
         _first_frame(log_b[0], log_alpha, u0, u1, log_startprob)
@@ -143,8 +167,17 @@ def _block_banded(log_b, log_alpha, first, u0, u1, log_startprob, log_stay, log_
                 alpha[s] = _logaddexp(alpha[s] + stay[s], prev[s] + move[s]) + emission[s]
 
 
-@njit(**_KERNEL)
-def _block_dense(log_b, log_alpha, work, first, u0, u1, log_startprob, log_transmat):
+@njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def _block_dense(
+    log_b: NDArray[np.float64],
+    log_alpha: NDArray[np.float64],
+    work: NDArray[np.float64],
+    first: bool,
+    u0: np.uint64,
+    u1: np.uint64,
+    log_startprob: NDArray[np.float64],
+    log_transmat: NDArray[np.float64],
+) -> None:
     n_states, n_symbols = log_alpha.shape[0] - 1, log_alpha.shape[1]
     top = np.empty(n_symbols)
     total = np.empty(n_symbols)
@@ -178,8 +211,17 @@ def _block_dense(log_b, log_alpha, work, first, u0, u1, log_startprob, log_trans
                 alpha[s] = out[s]
 
 
-@njit(**_KERNEL)
-def forward_log(log_b, log_alpha, first, log_startprob, log_stay, log_next, log_transmat, banded):
+@njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def forward_log(
+    log_b: NDArray[np.float64],
+    log_alpha: NDArray[np.float64],
+    first: bool,
+    log_startprob: NDArray[np.float64],
+    log_stay: NDArray[np.float64],
+    log_next: NDArray[np.float64],
+    log_transmat: NDArray[np.float64],
+    banded: bool,
+) -> None:
     """Advance the log forward variables of every symbol over consecutive frames, in place.
 
     Parameters
@@ -209,8 +251,8 @@ def forward_log(log_b, log_alpha, first, log_startprob, log_stay, log_next, log_
         _block_dense(log_b, log_alpha, work, first, u0, u1, log_startprob, log_transmat)
 
 
-@njit(**_KERNEL)
-def logsumexp_states(log_alpha):
+@njit(cache=True, nogil=True, fastmath={"contract"}, error_model="numpy")
+def logsumexp_states(log_alpha: NDArray[np.float64]) -> NDArray[np.float64]:
     """log sum_j exp(log_alpha[j, s]) for each symbol: (n_rows, n_symbols) -> (n_symbols,)."""
     n_states, n_symbols = log_alpha.shape
     top = np.full(n_symbols, -np.inf)

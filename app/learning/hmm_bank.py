@@ -14,19 +14,19 @@ import logging
 import os
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass
 from typing import Any
 
-import joblib
+import joblib  # type: ignore[import-untyped]
 import numpy as np
-from hmmlearn.base import ConvergenceMonitor
-from hmmlearn.hmm import GaussianHMM
+from hmmlearn.base import ConvergenceMonitor  # type: ignore[import-untyped]
+from hmmlearn.hmm import GaussianHMM  # type: ignore[import-untyped]
 from numpy.typing import ArrayLike, NDArray
-from threadpoolctl import ThreadpoolController
-from tqdm.auto import tqdm
+from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
+from tqdm.auto import tqdm  # type: ignore[import-untyped]
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +88,13 @@ class HMMBank:
         Baum-Welch iterations run.
     log_likelihoods_ : tuple of arrays, shape (n_iter_[k],)
         hmmlearn's monitor history for each symbol: total log-likelihood before each M-step.
+
+    Notes
+    -----
+    `fit` and `from_arrays` precompute the stacked scoring parameters; a bank whose learned
+    arrays are changed by hand must be rebuilt with ``from_arrays(bank.to_arrays())``.
+    Scoring with the compiled implementation keeps a reusable emission buffer per thread
+    (n_frames * n_states * n_symbols doubles, at most 64 MB).
     """
 
     def __init__(
@@ -163,7 +170,9 @@ class HMMBank:
         for k, fit in self._run(tasks(), n_symbols):
             fits[k] = fit
         done = [f for f in fits if f is not None]
-        assert len(done) == n_symbols, "a symbol's fit went missing"
+        if len(done) != n_symbols:  # a backend that dropped results; should not happen
+            missing = [k for k, f in enumerate(fits) if f is None]
+            raise RuntimeError(f"no fit came back for symbols {missing[:10]}")
 
         n_states, n_features = self.n_states, X.shape[1]
         self.startprob_ = np.zeros((n_symbols, n_states))
@@ -202,7 +211,7 @@ class HMMBank:
             if self.scheduler_address is not None:
                 from distributed import Client  # heavy import, only when a cluster is used
 
-                client = stack.enter_context(Client(self.scheduler_address))
+                client = stack.enter_context(Client(self.scheduler_address))  # type: ignore[no-untyped-call]
                 stack.enter_context(joblib.parallel_config(backend="dask", client=client))
                 n_jobs = -1
             bar = stack.enter_context(
@@ -245,7 +254,7 @@ class HMMBank:
         }
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, ArrayLike], **hyper: Any) -> HMMBank:
+    def from_arrays(cls, arrays: Mapping[str, ArrayLike], **hyper: Any) -> HMMBank:
         """Build a fitted bank from arrays.
 
         Parameters
@@ -360,7 +369,8 @@ class HMMBank:
             ``log P(X | symbol)``, equal to ``to_hmmlearn(symbol).score(X)``.
         """
         X = self._check_score_input(X)
-        return self._score(X, np.array([X.shape[0]]), implementation)[0]
+        log_prob: NDArray[np.float64] = self._score(X, np.array([X.shape[0]]), implementation)[0]
+        return log_prob
 
     def score_many(
         self, X: ArrayLike, lengths: ArrayLike, *, implementation: str = "compiled"
@@ -412,8 +422,9 @@ class HMMBank:
         and each block is stored state-major, state ``j`` of its symbol ``s`` at
         ``j * n_block + s``, so that the forward pass runs over contiguous symbols.
         """
-        idx = np.arange(self.n_states)
-        band = np.zeros((self.n_states, self.n_states), dtype=bool)
+        n_states = self.startprob_.shape[1]
+        idx = np.arange(n_states)
+        band = np.zeros((n_states, n_states), dtype=bool)
         band[idx, idx] = True
         band[idx[:-1], idx[1:]] = True
         self._banded = bool(np.all(self.transmat_[:, ~band] == 0.0))
@@ -486,7 +497,7 @@ class _SymbolFit:
     seconds: float
 
 
-class _QuietMonitor(ConvergenceMonitor):
+class _QuietMonitor(ConvergenceMonitor):  # type: ignore[misc]
     """hmmlearn's convergence monitor, reporting at debug level instead of stderr/warning."""
 
     def report(self, log_prob: float) -> None:
@@ -502,7 +513,7 @@ class _QuietMonitor(ConvergenceMonitor):
         self.iter += 1
 
 
-class _GuardedGaussianHMM(GaussianHMM):
+class _GuardedGaussianHMM(GaussianHMM):  # type: ignore[misc]
     """GaussianHMM with our initialisation and a guarded diagonal M-step.
 
     The M-step floors every variance at ``min_covar`` (hmmlearn's diagonal M-step does not):
@@ -631,10 +642,11 @@ def _fit_symbol(
 
 def _symbol_seeds(random_state: int | np.random.Generator | None, n_symbols: int) -> list[int]:
     """One independent seed per symbol, fixed by random_state alone."""
-    if isinstance(random_state, np.random.Generator):
-        entropy = int(random_state.integers(2**63))
-    else:
-        entropy = random_state
+    entropy: int | None = (
+        int(random_state.integers(2**63))
+        if isinstance(random_state, np.random.Generator)
+        else random_state
+    )
     children = np.random.SeedSequence(entropy).spawn(n_symbols)
     return [int(c.generate_state(1)[0]) for c in children]
 
@@ -727,7 +739,8 @@ def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
     top = np.max(a, axis=axis, keepdims=True)
     top[~np.isfinite(top)] = 0.0
     with np.errstate(divide="ignore"):  # log(0) = -inf is the right answer there
-        return np.log(np.sum(np.exp(a - top), axis=axis)) + np.squeeze(top, axis=axis)
+        out: np.ndarray = np.log(np.sum(np.exp(a - top), axis=axis)) + np.squeeze(top, axis=axis)
+    return out
 
 
 def _score_compiled(
@@ -749,8 +762,7 @@ def _score_compiled(
         run(bank._blocks[0])
         return out
     with _BLAS_LIMIT:
-        for done in _executor().map(run, bank._blocks):
-            assert done is None
+        list(_executor().map(run, bank._blocks))  # list(): re-raises a block's exception
     return out
 
 

@@ -92,9 +92,9 @@ def test_score_random_bank_matches_hmmlearn(implementation: str, topology: str, 
 def test_score_clip_far_from_bank_matches_hmmlearn(implementation: str, rng) -> None:
     # Far from every state the forward variables of a symbol's states differ by thousands of
     # nats: a scaled (linear-space) forward pass loses states that later carry the mass.
-    bank = random_bank(rng, 20, 10, 8)
-    bank.covars_[:] = 0.01
-    bank._prepare()
+    arrays = random_bank(rng, 20, 10, 8).to_arrays()
+    arrays["covars"][:] = 0.01
+    bank = HMMBank.from_arrays(arrays)
     X = 3.0 * rng.standard_normal((60, 8))
     expected = hmmlearn_scores(bank, X)
     assert expected.max() < -1e4
