@@ -121,7 +121,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from app.training import demo_data, service
 
     out = Path(args.dir)
-    pairs = demo_data.write_demo_dataset(out, n_clips_per_action=args.clips_per_action, seed=args.seed)
+    pairs = demo_data.write_demo_dataset(
+        out, n_clips_per_action=args.clips_per_action, seed=args.seed
+    )
     print(f"generated demo clips and sentences in {out} ({pairs})")
     model_path = out / "demo.msm"
     service.train(
@@ -140,6 +142,110 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _apply_data_dir(args: argparse.Namespace) -> None:
+    """--data-dir wins over the environment; settings are read after this."""
+    import os
+
+    from app.config import get_settings
+
+    if getattr(args, "data_dir", None):
+        os.environ["MOTIONSCRIBE_DATA_DIR"] = str(Path(args.data_dir).resolve())
+    get_settings.cache_clear()
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import os
+    import subprocess
+
+    import uvicorn
+
+    from app.config import get_settings
+    from app.migrate import upgrade
+
+    _apply_data_dir(args)
+    settings = get_settings()
+    if args.host not in {"127.0.0.1", "localhost", "::1"} and settings.environment == "local":
+        log.warning(
+            "listening on %s with environment=local; set MOTIONSCRIBE_ENVIRONMENT", args.host
+        )
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    upgrade(settings.resolved_database_url)  # before the worker starts claiming jobs
+    worker = None
+    if not args.no_worker:
+        worker = subprocess.Popen([sys.executable, "-m", "worker.main"], env=os.environ.copy())
+    try:
+        uvicorn.run(
+            "app.main:create_app",
+            factory=True,
+            host=args.host,
+            port=args.port,
+            log_level="info" if args.verbose else "warning",
+        )
+    finally:
+        if worker is not None:
+            worker.terminate()
+            try:
+                worker.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+    return 0
+
+
+def cmd_worker(args: argparse.Namespace) -> int:
+    from worker.main import main as worker_main
+
+    _apply_data_dir(args)
+    return worker_main()
+
+
+def cmd_users_create(args: argparse.Namespace) -> int:
+    import getpass
+
+    from app.config import get_settings
+    from app.db import make_engine, make_session_factory
+    from app.migrate import upgrade
+    from app.users import service as user_service
+
+    _apply_data_dir(args)
+    settings = get_settings()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    upgrade(settings.resolved_database_url)
+    password = args.password
+    if args.ask_password:
+        password = getpass.getpass(f"password for {args.name}: ")
+    engine = make_engine(settings.resolved_database_url)
+    with make_session_factory(engine)() as session:
+        user = user_service.create(
+            session=session, name=args.name, role=args.role, password=password
+        )
+        print(f"created {user.role} {user.name} (id {user.id})")
+        if args.token:
+            # The token alone on the last line, so scripts can take it with `tail -n 1`.
+            print(user_service.issue_token(session=session, user=user, name="cli"))
+    engine.dispose()
+    return 0
+
+
+def cmd_users_token(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+    from app.db import make_engine, make_session_factory
+    from app.errors import NotFound
+    from app.migrate import upgrade
+    from app.users import service as user_service
+
+    _apply_data_dir(args)
+    settings = get_settings()
+    upgrade(settings.resolved_database_url)
+    engine = make_engine(settings.resolved_database_url)
+    with make_session_factory(engine)() as session:
+        user = user_service.get_by_name(session=session, name=args.name)
+        if user is None:
+            raise NotFound(f"no user {args.name!r}")
+        print(user_service.issue_token(session=session, user=user, name=args.label))
+    engine.dispose()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="motionscribe", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
@@ -150,7 +256,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--annotations", required=True, type=Path, help="pairs.csv (see README)")
         p.add_argument("--joint-map", help="JSON file {key joint: rig joint name} for unusual rigs")
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--jobs", type=int, default=1, help="parallel HMM fits (joblib); -1 = all cores")
+        p.add_argument(
+            "--jobs", type=int, default=1, help="parallel HMM fits (joblib); -1 = all cores"
+        )
         p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
         p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
@@ -185,6 +293,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("-q", "--quiet", action="store_true")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("serve", help="run the web service (and a worker) on the embedded default")
+    p.add_argument("--data-dir", help="database, media and models live here (default from env)")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8000)
+    p.add_argument("--no-worker", action="store_true", help="do not start a worker alongside")
+    p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("worker", help="run a background worker (render and train jobs)")
+    p.add_argument("--data-dir")
+    p.set_defaults(func=cmd_worker)
+
+    users = sub.add_parser("users", help="manage users and API tokens").add_subparsers(
+        dest="users_command", required=True
+    )
+    p = users.add_parser("create", help="create a user")
+    p.add_argument("name")
+    p.add_argument("--role", required=True, choices=["annotator", "researcher", "admin"])
+    p.add_argument("--data-dir")
+    p.add_argument("--password", help="sign-in password (or --ask-password)")
+    p.add_argument("--ask-password", action="store_true")
+    p.add_argument("--token", action="store_true", help="also issue an API token (last line)")
+    p.set_defaults(func=cmd_users_create)
+    p = users.add_parser("token", help="issue a new API token for a user")
+    p.add_argument("name")
+    p.add_argument("--data-dir")
+    p.add_argument("--label", default="cli")
+    p.set_defaults(func=cmd_users_token)
     return parser
 
 

@@ -35,3 +35,127 @@ def rng() -> np.random.Generator:
     seed = 20261214
     print(f"random seed: {seed}")
     return np.random.default_rng(seed)
+
+
+# --- databases: every API test runs on SQLite and on a real PostgreSQL --------------------------
+
+POSTGRES_URL_ENV = "MOTIONSCRIBE_TEST_POSTGRES_URL"
+DEFAULT_POSTGRES_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+
+
+def _postgres_admin_url() -> str:
+    return os.environ.get(POSTGRES_URL_ENV, DEFAULT_POSTGRES_URL)
+
+
+def _fresh_postgres_database() -> str | None:
+    """Create a throw-away database for this test session; None if no server answers."""
+    import uuid
+
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import OperationalError
+
+    admin_url = make_url(_postgres_admin_url())
+    name = f"motionscribe_test_{uuid.uuid4().hex[:10]}"
+    try:
+        engine = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+        with engine.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{name}"'))
+        engine.dispose()
+    except OperationalError:
+        return None
+    return admin_url.set(database=name).render_as_string(hide_password=False)
+
+
+def _drop_postgres_database(url: str) -> None:
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+
+    name = make_url(url).database
+    engine = create_engine(make_url(_postgres_admin_url()), isolation_level="AUTOCOMMIT")
+    with engine.connect() as connection:
+        connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+    engine.dispose()
+
+
+@pytest.fixture(scope="session", params=["sqlite", "postgresql"])
+def database_url(request, tmp_path_factory):
+    """A migrated, empty database URL per backend. PostgreSQL is required in CI."""
+    from app.migrate import upgrade
+
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path_factory.mktemp('db') / 'test.db'}"
+        upgrade(url)
+        yield url
+        return
+    url = _fresh_postgres_database()
+    if url is None:
+        if os.environ.get("CI"):
+            pytest.fail(
+                f"PostgreSQL not reachable at {_postgres_admin_url()} (set {POSTGRES_URL_ENV})"
+            )
+        pytest.skip(f"PostgreSQL not reachable at {_postgres_admin_url()}")
+    upgrade(url)
+    yield url
+    _drop_postgres_database(url)
+
+
+def _empty_all_tables(engine) -> None:
+    from sqlalchemy import text
+
+    from app.db import Base, import_all_models
+
+    import_all_models()
+    tables = [t.name for t in reversed(Base.metadata.sorted_tables)]
+    with engine.begin() as connection:
+        if engine.dialect.name == "postgresql":
+            connection.execute(text(f"TRUNCATE {', '.join(tables)} RESTART IDENTITY CASCADE"))
+        else:
+            for table in tables:
+                connection.execute(text(f"DELETE FROM {table}"))
+            connection.execute(text("DELETE FROM sqlite_sequence")) if _has_sqlite_sequence(
+                connection
+            ) else None
+
+
+def _has_sqlite_sequence(connection) -> bool:
+    from sqlalchemy import text
+
+    return bool(
+        connection.execute(text("SELECT 1 FROM sqlite_master WHERE name='sqlite_sequence'")).first()
+    )
+
+
+@pytest.fixture()
+def settings(database_url, tmp_path):
+    from app.config import Settings
+
+    return Settings(
+        data_dir=tmp_path / "data",
+        database_url=database_url,
+        annotations_per_minute=10_000,
+        login_per_minute=10_000,
+    )
+
+
+@pytest.fixture()
+def app(settings):
+    from app.main import create_app
+
+    application = create_app(settings, migrate=False)
+    _empty_all_tables(application.state.engine)
+    yield application
+    application.state.engine.dispose()
+
+
+@pytest.fixture()
+def client(app):
+    from fastapi.testclient import TestClient
+
+    with TestClient(app) as test_client:
+        yield test_client
+
+
+@pytest.fixture()
+def session_factory(app):
+    return app.state.session_factory

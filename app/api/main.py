@@ -1,0 +1,32 @@
+"""All JSON routers, assembled in one place."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.api.routes import (
+    annotations,
+    auth,
+    clips,
+    describe,
+    export,
+    models,
+    segments,
+    stats,
+    tasks,
+    training,
+    users,
+)
+
+api_router = APIRouter()
+api_router.include_router(auth.router, tags=["auth"])
+api_router.include_router(users.router, tags=["users"])
+api_router.include_router(clips.router, tags=["clips"])
+api_router.include_router(tasks.router, tags=["tasks"])
+api_router.include_router(annotations.router, tags=["annotations"])
+api_router.include_router(segments.router, tags=["segments"])
+api_router.include_router(training.router, tags=["training"])
+api_router.include_router(models.router, tags=["models"])
+api_router.include_router(describe.router, tags=["describe"])
+api_router.include_router(export.router, tags=["export"])
+api_router.include_router(stats.router, tags=["stats"])

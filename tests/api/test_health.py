@@ -1,0 +1,33 @@
+from sqlalchemy import create_engine
+
+from tests.utils import make_user
+
+
+def test_read_healthz(client):
+    response = client.get("/healthz")
+    assert response.status_code == 200
+    assert response.json()["status"] == "ok"
+
+
+def test_read_openapi_lists_api(client):
+    schema = client.get("/openapi.json").json()
+    assert schema["info"]["title"] == "MotionScribe"
+
+
+def test_migrations_match_models(database_url):
+    from alembic.autogenerate import compare_metadata
+    from alembic.migration import MigrationContext
+
+    from app.db import Base, import_all_models
+
+    import_all_models()
+    engine = create_engine(database_url)
+    with engine.connect() as connection:
+        diff = compare_metadata(MigrationContext.configure(connection), Base.metadata)
+    engine.dispose()
+    assert diff == [], f"models and migrations disagree: {diff}"
+
+
+def test_bearer_token_identifies_user(client, session_factory):
+    _, headers = make_user(session_factory, "admin")
+    assert client.get("/healthz", headers=headers).status_code == 200

@@ -1,0 +1,28 @@
+"""Plain builder functions for tests (no fixtures hidden inside)."""
+
+from __future__ import annotations
+
+import itertools
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.users import service as user_service
+from app.users.models import User
+
+_names = itertools.count(1)
+
+
+def make_user(
+    session_factory: sessionmaker[Session],
+    role: str = "annotator",
+    *,
+    name: str | None = None,
+    password: str | None = "correct horse battery",
+) -> tuple[User, dict[str, str]]:
+    """A user of ``role`` and the Authorization headers of a fresh token for it."""
+    with session_factory() as session:
+        user = user_service.create(
+            session=session, name=name or f"{role}-{next(_names)}", role=role, password=password
+        )
+        token = user_service.issue_token(session=session, user=user)
+    return user, {"Authorization": f"Bearer {token}"}
