@@ -103,12 +103,19 @@ def main() -> int:
         "--ablations", action="store_true", help="Bandai only: default with one setting changed"
     )
     args = parser.parse_args()
-    print("| data | config | test segments | symbols | acc@1 | acc@2 | acc@3 | acc@4 | acc@5 |"
-          " BLEU-4 | ROUGE-L | symbol acc | time |")
+    print(
+        "| data | config | test segments | symbols | acc@1 | acc@2 | acc@3 | acc@4 | acc@5 |"
+        " BLEU-4 | ROUGE-L | symbol acc | time |"
+    )
     print("|" + "---|" * 13)
     with tempfile.TemporaryDirectory() as tmp:
         for name, builder, clips, folds in (
-            ("Bandai-1, 4-fold by style", build_pairs_bandai, args.data / "bandai-1", folds_by_style),
+            (
+                "Bandai-1, 4-fold by style",
+                build_pairs_bandai,
+                args.data / "bandai-1",
+                folds_by_style,
+            ),
             ("CMU, subject 7 held out", build_pairs_cmu, args.data / "cmu", fold_by_split_column),
         ):
             pairs = Path(tmp) / f"{builder.__name__}.csv"
@@ -118,10 +125,16 @@ def main() -> int:
             features = load_segment_features(segments, clips, FeatureConfig())
             if args.ablations and builder is build_pairs_cmu:
                 continue
-            configs = ABLATIONS if args.ablations else (
-                PRESETS["paper"],
-                PRESETS["default"].replace(name="default, generation only", use_training_sentences=False),
-                PRESETS["default"],
+            configs = (
+                ABLATIONS
+                if args.ablations
+                else (
+                    PRESETS["paper"],
+                    PRESETS["default"].replace(
+                        name="default, generation only", use_training_sentences=False
+                    ),
+                    PRESETS["default"],
+                )
             )
             for config in configs:
                 run(name, segments, features, list(folds(segments)), config)

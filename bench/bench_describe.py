@@ -56,7 +56,9 @@ def main() -> int:
         t0 = time.perf_counter()
         x = extract_features(motion, FeatureConfig())
         t1 = time.perf_counter()
-        log_likelihoods = describer.bank.score(describer.normaliser.transform(x), implementation=implementation)
+        log_likelihoods = describer.bank.score(
+            describer.normaliser.transform(x), implementation=implementation
+        )
         t2 = time.perf_counter()
         symbols, weights = describer.symbol_weights(log_likelihoods, len(x))
         describer.rank_sentences(symbols, weights, 5)
@@ -69,7 +71,10 @@ def main() -> int:
         runs = [describe_once(implementation) for _ in range(args.repeats)]
         rows[implementation] = {stage: percentiles([r[stage] for r in runs]) for stage in runs[0]}
     print(f"\nDescribe a 10 s clip, {describer.n_symbols} symbols, k=5, {args.repeats} runs\n")
-    print("| bank scoring | features p50 ms | bank p50 ms | sentences p50 ms | total p50 ms | total p99 ms | speed-up (p50) |")
+    print(
+        "| bank scoring | features p50 ms | bank p50 ms | sentences p50 ms | total p50 ms"
+        " | total p99 ms | speed-up (p50) |"
+    )
     print("|---|---|---|---|---|---|---|")
     base = rows["hmmlearn"]["total"][0]
     for implementation, row in rows.items():

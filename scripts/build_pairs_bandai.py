@@ -4,8 +4,9 @@ The dataset has no sentences, only file names ``dataset-1_{action}_{style}_{id}.
 for a crowd: each clip gets sentences from ``--annotators`` simulated annotators. As crowds do for
 short motions, most converge on one plain wording: with probability ``--agreement`` an annotator
 writes the action's first phrasing with the subject "a person"; otherwise they pick any subject
-word and phrasing, and one time in three add an adverb for the style. The split column holds out whole styles (a style is one
-recording session of the actor), which is the validation the prototype found honest. The
+word and phrasing, and one time in three add an adverb for the style. The split column holds
+out whole styles (a style is one recording session of the actor), which is the validation the
+prototype found honest. The
 ``label`` column (the action) is used only to score symbol recognition, never for training.
 
     python scripts/build_pairs_bandai.py ../shared/data/bandai-1 -o bandai-pairs.csv
@@ -101,7 +102,9 @@ def main(argv: list[str] | None = None) -> int:
             continue
         action, style = match["action"], match["style"]
         split = "test" if style in TEST_STYLES else "train"
-        for i, sentence in enumerate(sentences_for(action, style, args.annotators, args.agreement, rng)):
+        for i, sentence in enumerate(
+            sentences_for(action, style, args.annotators, args.agreement, rng)
+        ):
             subject = sentence.split(" ")[0].lower()
             subject = "a person" if subject == "a" else subject
             rows.append(

@@ -28,7 +28,10 @@ import numpy as np
 RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     (r"^slow walk", ("walks slowly", "is walking slowly", "walks forward slowly")),
     (r"^brisk walk", ("walks briskly", "walks quickly", "walks forward quickly")),
-    (r"^walk on uneven", ("walks on uneven ground", "walks over uneven terrain", "walks carefully")),
+    (
+        r"^walk on uneven",
+        ("walks on uneven ground", "walks over uneven terrain", "walks carefully"),
+    ),
     (r"^walk", ("walks forward", "is walking", "walks straight ahead")),
     (r"^run", ("runs forward", "jogs forward", "is running")),
     (r"^jump", ("jumps and balances", "jumps forward", "jumps and lands")),

@@ -129,7 +129,9 @@ class Describer:
         """log P(segment | symbol) for every symbol, shape (n_symbols,)."""
         return self.bank.score(self.normaliser.transform(features))
 
-    def symbol_weights(self, log_likelihoods: np.ndarray, n_frames: int) -> tuple[np.ndarray, np.ndarray]:
+    def symbol_weights(
+        self, log_likelihoods: np.ndarray, n_frames: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The symbols used for generation and their weights (summing to 1), best first."""
         order = np.argsort(-log_likelihoods, kind="stable")
         if not self.config.soft_recognition:
@@ -155,7 +157,9 @@ class Describer:
             weights=[weight_of.get(int(i), 0.0) for i in listed],
         )
 
-    def rank_sentences(self, symbols: np.ndarray, weights: np.ndarray, k: int) -> list[ScoredSentence]:
+    def rank_sentences(
+        self, symbols: np.ndarray, weights: np.ndarray, k: int
+    ) -> list[ScoredSentence]:
         """Eq. (26) search for the weighted symbols, merged with their training sentences."""
         config = self.config
         # log P(w | mixture) = log sum_l weight_l P(w | l)
@@ -229,7 +233,9 @@ class Describer:
         config = DescriberConfig(**meta["config"])
 
         def part(prefix: str) -> dict[str, np.ndarray]:
-            return {k[len(prefix) + 1 :]: v for k, v in arrays.items() if k.startswith(prefix + ".")}
+            return {
+                k[len(prefix) + 1 :]: v for k, v in arrays.items() if k.startswith(prefix + ".")
+            }
 
         normaliser = PoseNormaliser.from_arrays(
             part("normaliser"),
@@ -247,11 +253,15 @@ class Describer:
         for start, length, symbol, count in zip(
             starts, lengths, arrays["sentences.symbol"], arrays["sentences.count"], strict=True
         ):
-            symbol_sentences[int(symbol)][tuple(int(i) for i in ids[start : start + length])] = int(count)
+            symbol_sentences[int(symbol)][tuple(int(i) for i in ids[start : start + length])] = int(
+                count
+            )
         symbol_segments: list[list[int]] = [[] for _ in range(n_symbols)]
         for symbol, index in zip(arrays["segments.symbol"], arrays["segments.index"], strict=True):
             symbol_segments[int(symbol)].append(int(index))
-        return cls(config, normaliser, bank, language, ngram, vocabulary, symbol_sentences, symbol_segments)
+        return cls(
+            config, normaliser, bank, language, ngram, vocabulary, symbol_sentences, symbol_segments
+        )
 
 
 def fit_describer(
@@ -303,7 +313,9 @@ def fit_describer(
     ).fit(np.concatenate(sequences), np.array([len(s) for s in sequences]), symbols)
 
     vocabulary = Vocabulary.build(s for sentences in tokens for s in sentences)
-    encoded = [[tuple(int(i) for i in vocabulary.encode(s)) for s in sentences] for sentences in tokens]
+    encoded = [
+        [tuple(int(i) for i in vocabulary.encode(s)) for s in sentences] for sentences in tokens
+    ]
     counts = np.zeros((n_symbols, len(vocabulary)))
     symbol_sentences: list[Counter[tuple[int, ...]]] = [Counter() for _ in range(n_symbols)]
     symbol_segments: list[list[int]] = [[] for _ in range(n_symbols)]

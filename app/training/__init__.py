@@ -1,1 +1,1 @@
-"""Training and evaluation services: datasets on disk, model files, the train/describe/evaluate flows."""
+"""Training and evaluation: datasets on disk, model files, the train/describe/evaluate flows."""

@@ -13,7 +13,7 @@ SUBJECTS = ("a person", "he", "someone")
 
 
 def write_demo_dataset(out: Path, *, n_clips_per_action: int = 6, seed: int = 0) -> Path:
-    """Write ``out/clips/*.bvh`` and ``out/pairs.csv`` (3 sentences a clip); returns the CSV path."""
+    """Write ``out/clips/*.bvh`` and ``out/pairs.csv`` (3 sentences a clip); return the CSV."""
     rng = np.random.default_rng(seed)
     clips_dir = out / "clips"
     clips_dir.mkdir(parents=True, exist_ok=True)

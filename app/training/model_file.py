@@ -35,8 +35,10 @@ def _digest(array: np.ndarray) -> str:
     return hashlib.sha256(_contiguous(array).tobytes()).hexdigest()
 
 
-def save_model(path: str | os.PathLike[str], arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
-    """Write ``arrays`` and ``meta`` atomically (temp file + rename): a crash leaves no half file."""
+def save_model(
+    path: str | os.PathLike[str], arrays: dict[str, np.ndarray], meta: dict[str, Any]
+) -> Path:
+    """Write ``arrays`` and ``meta`` atomically (temp file + rename): no half-written file."""
     path = Path(path)
     for name, array in arrays.items():
         if array.dtype == object:
@@ -83,7 +85,9 @@ def load_model(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dic
         except (ValueError, zipfile.BadZipFile, OSError) as e:
             raise ModelFileError(f"{path}: corrupt manifest ({e})") from None
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT_NAME:
-            raise ModelFileError(f"{path}: not a MotionScribe model file (format is not {FORMAT_NAME})")
+            raise ModelFileError(
+                f"{path}: not a MotionScribe model file (format is not {FORMAT_NAME})"
+            )
         version = manifest.get("version")
         if not isinstance(version, int) or version > FORMAT_VERSION or version < 1:
             raise ModelFileError(
@@ -100,6 +104,8 @@ def load_model(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dic
             except (ValueError, OSError, zipfile.BadZipFile, EOFError) as e:
                 raise ModelFileError(f"{path}: array {name!r} is corrupt ({e})") from None
             if _digest(array) != info.get("sha256"):
-                raise ModelFileError(f"{path}: checksum mismatch in array {name!r}: file is corrupt")
+                raise ModelFileError(
+                    f"{path}: checksum mismatch in array {name!r}: file is corrupt"
+                )
             arrays[name] = array
     return arrays, manifest.get("meta", {})

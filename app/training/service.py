@@ -34,6 +34,7 @@ from app.training.dataset import (
 from app.training.model_file import load_model, save_model
 
 log = logging.getLogger(__name__)
+DEFAULT_FEATURES = FeatureConfig()
 
 
 @dataclass
@@ -81,7 +82,8 @@ def train_model(
         "n_segments": len(segments),
         "n_sentences": sum(len(s.sentences) for s in segments),
         "segments": [
-            {"clip": s.clip, "start_s": s.start_s, "end_s": s.end_s, "label": s.label} for s in segments
+            {"clip": s.clip, "start_s": s.start_s, "end_s": s.end_s, "label": s.label}
+            for s in segments
         ],
     }
     return TrainedModel(describer, feature_config, meta)
@@ -93,7 +95,7 @@ def train(
     pairs_path: str | os.PathLike[str],
     out: str | os.PathLike[str],
     config: DescriberConfig,
-    feature_config: FeatureConfig = FeatureConfig(),
+    feature_config: FeatureConfig = DEFAULT_FEATURES,
     random_state: int = 0,
     n_jobs: int = 1,
     scheduler_address: str | None = None,
@@ -223,7 +225,7 @@ def evaluate(
     clips_dir: str | os.PathLike[str],
     pairs_path: str | os.PathLike[str],
     configs: Sequence[DescriberConfig],
-    feature_config: FeatureConfig = FeatureConfig(),
+    feature_config: FeatureConfig = DEFAULT_FEATURES,
     test_fraction: float | None = 0.2,
     split_column: str | None = None,
     k: int = 5,
@@ -242,7 +244,9 @@ def evaluate(
     seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
     references = [[tokenize(s) for s in segments[i].sentences] for i in test_idx]
     ceiling = float(
-        np.mean([any(normalise_sentence(s) in seen for s in segments[i].sentences) for i in test_idx])
+        np.mean(
+            [any(normalise_sentence(s) in seen for s in segments[i].sentences) for i in test_idx]
+        )
     )
     results = []
     for config in configs:

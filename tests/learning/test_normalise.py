@@ -22,5 +22,7 @@ def test_pose_normaliser_removes_each_sequence_mean(rng):
 def test_pose_normaliser_round_trips_arrays(rng):
     sequences = [rng.normal(size=(30, 5))]
     fitted = PoseNormaliser(False, 2).fit(sequences)
-    loaded = PoseNormaliser.from_arrays(fitted.to_arrays(), remove_sequence_mean=False, n_components=2)
+    loaded = PoseNormaliser.from_arrays(
+        fitted.to_arrays(), remove_sequence_mean=False, n_components=2
+    )
     np.testing.assert_allclose(loaded.transform(sequences[0]), fitted.transform(sequences[0]))

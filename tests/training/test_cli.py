@@ -56,8 +56,18 @@ def bandai_subset(shared_data, tmp_path_factory):
 def test_train_and_describe_held_out_clip(bandai_subset, capsys):
     model = bandai_subset["root"] / "model.msm"
     code = main(
-        ["train", "--clips", str(bandai_subset["clips"]), "--annotations", str(bandai_subset["train"]),
-         "--out", str(model), "--jobs", "2", "-q"]
+        [
+            "train",
+            "--clips",
+            str(bandai_subset["clips"]),
+            "--annotations",
+            str(bandai_subset["train"]),
+            "--out",
+            str(model),
+            "--jobs",
+            "2",
+            "-q",
+        ]
     )
     assert code == 0, capsys.readouterr().err
     assert "motion symbols" in capsys.readouterr().out
@@ -72,8 +82,19 @@ def test_train_and_describe_held_out_clip(bandai_subset, capsys):
 @pytest.mark.slow
 def test_evaluate_reports_both_configs(bandai_subset, capsys):
     code = main(
-        ["evaluate", "--clips", str(bandai_subset["clips"]), "--annotations", str(bandai_subset["pairs"]),
-         "--split-column", "split", "-k", "2", "--json", "-q"]
+        [
+            "evaluate",
+            "--clips",
+            str(bandai_subset["clips"]),
+            "--annotations",
+            str(bandai_subset["pairs"]),
+            "--split-column",
+            "split",
+            "-k",
+            "2",
+            "--json",
+            "-q",
+        ]
     )
     assert code == 0, capsys.readouterr().err
     results = {r["config"]: r for r in json.loads(capsys.readouterr().out)}
@@ -103,7 +124,9 @@ def test_train_reports_bad_clip_with_line(bandai_subset, tmp_path, capsys):
         "clip,start_s,end_s,sentence\ngood.bvh,,,A person walks.\nbad.bvh,,,A person walks.\n"
     )
     out = tmp_path / "model.msm"
-    code = main(["train", "--clips", str(clips), "--annotations", str(pairs), "--out", str(out), "-q"])
+    code = main(
+        ["train", "--clips", str(clips), "--annotations", str(pairs), "--out", str(out), "-q"]
+    )
     assert code == 2
     err = capsys.readouterr().err
     assert "bad.bvh" in err and "line" in err
@@ -113,7 +136,17 @@ def test_train_reports_bad_clip_with_line(bandai_subset, tmp_path, capsys):
 def test_train_reports_missing_clip(tmp_path, capsys):
     pairs = tmp_path / "pairs.csv"
     pairs.write_text("clip,start_s,end_s,sentence\nabsent.bvh,,,A person walks.\n")
-    code = main(["train", "--clips", str(tmp_path), "--annotations", str(pairs),
-                 "--out", str(tmp_path / "m.msm"), "-q"])
+    code = main(
+        [
+            "train",
+            "--clips",
+            str(tmp_path),
+            "--annotations",
+            str(pairs),
+            "--out",
+            str(tmp_path / "m.msm"),
+            "-q",
+        ]
+    )
     assert code == 2
     assert "clip not found" in capsys.readouterr().err

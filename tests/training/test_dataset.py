@@ -21,7 +21,11 @@ def test_read_pairs_groups_rows_into_segments(tmp_path):
         "b.bvh,,,Someone waves.,x,train\n",
     )
     segments = read_pairs(path, split_column="split")
-    assert [s.key for s in segments] == [("a.bvh", 0.0, 2.5), ("a.bvh", 2.5, None), ("b.bvh", None, None)]
+    assert [s.key for s in segments] == [
+        ("a.bvh", 0.0, 2.5),
+        ("a.bvh", 2.5, None),
+        ("b.bvh", None, None),
+    ]
     assert segments[0].sentences == ["A person walks.", "He walks."]
     assert [s.split for s in segments] == ["train", "test", "train"]
 

@@ -81,10 +81,15 @@ def test_load_model_refuses_newer_version(tmp_path):
 def test_load_model_refuses_pickled_array(tmp_path):
     path = tmp_path / "evil.msm"
     with zipfile.ZipFile(path, "w") as z:
-        manifest = {"format": "motionscribe-model", "version": 1, "meta": {},
-                    "arrays": {"x": {"sha256": "0"}}}
+        manifest = {
+            "format": "motionscribe-model",
+            "version": 1,
+            "meta": {},
+            "arrays": {"x": {"sha256": "0"}},
+        }
         z.writestr("manifest.json", json.dumps(manifest))
         import io
+
         buffer = io.BytesIO()
         np.save(buffer, np.array([{"a": 1}], dtype=object), allow_pickle=True)
         z.writestr("x.npy", buffer.getvalue())
