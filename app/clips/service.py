@@ -1,0 +1,124 @@
+"""Clips: validated upload (the learner's BVH reader decides), dedupe by SHA-256, media paths."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.clips.models import Clip
+from app.errors import InvalidInput, NotFound
+from app.jobs import service as job_service
+from app.motion.bvh import BVHParseError, Motion, parse_bvh
+from app.motion.skeleton import RigMappingError, map_key_joints
+
+
+def detect_rig(motion: Motion) -> str:
+    names = motion.joint_names
+    if any(n.startswith("CC_Base_") for n in names):
+        return "iclone"
+    if {"UpperArm_L", "LowerLeg_R", "Hips"} <= set(names):
+        return "bandai"
+    return "other"
+
+
+def parse_upload(filename: str, data: bytes) -> Motion:
+    """The parsed motion, or InvalidInput carrying the reader's message (with its line)."""
+    if not data:
+        raise InvalidInput(f"{filename}: empty file")
+    try:
+        motion = parse_bvh(data)
+    except BVHParseError as e:
+        raise InvalidInput(f"{filename}: not a valid BVH file: {e}") from None
+    if motion.n_frames < 2:
+        raise InvalidInput(
+            f"{filename}: the motion has {motion.n_frames} frame(s); need at least 2"
+        )
+    try:
+        map_key_joints(motion.joint_names)
+    except RigMappingError as e:
+        raise InvalidInput(f"{filename}: {e}") from None
+    return motion
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".upload-")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def create_from_upload(
+    *, session: Session, media_dir: Path, filename: str, data: bytes, uploaded_by: int | None
+) -> tuple[Clip, bool]:
+    """(clip, created). A file already uploaded (same SHA-256) returns the existing clip.
+
+    The BVH is validated first; the file and the row (with its render job) are written so that
+    a failure leaves neither behind.
+    """
+    digest = hashlib.sha256(data).hexdigest()
+    existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
+    if existing is not None:
+        return existing, False
+    motion = parse_upload(filename, data)
+    relative = f"clips/{digest}.bvh"
+    path = media_dir / relative
+    wrote_file = not path.exists()
+    if wrote_file:
+        _write_atomically(path, data)
+    try:
+        clip = Clip(
+            name=Path(filename).name[:255] or "clip.bvh",
+            sha256=digest,
+            rig=detect_rig(motion),
+            n_joints=len(motion.joints),
+            fps=motion.fps,
+            n_frames=motion.n_frames,
+            duration_s=motion.duration_s,
+            bvh_path=relative,
+            uploaded_by=uploaded_by,
+        )
+        session.add(clip)
+        session.flush()
+        job_service.enqueue(session=session, kind="render", payload={"clip_id": clip.id})
+        session.commit()
+    except BaseException:
+        session.rollback()
+        if wrote_file:
+            path.unlink(missing_ok=True)
+        # Two uploads of the same file racing: the loser returns the winner's clip.
+        existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
+        if existing is not None:
+            return existing, False
+        raise
+    return clip, True
+
+
+def get(*, session: Session, clip_id: int) -> Clip:
+    clip = session.get(Clip, clip_id)
+    if clip is None:
+        raise NotFound(f"clip {clip_id} not found")
+    return clip
+
+
+def list_all(*, session: Session, offset: int = 0, limit: int = 100) -> list[Clip]:
+    return list(session.scalars(select(Clip).order_by(Clip.id).offset(offset).limit(limit)))
+
+
+def delete(*, session: Session, media_dir: Path, clip_id: int) -> None:
+    """Delete the row (cascading to annotations and segments), then its files."""
+    clip = get(session=session, clip_id=clip_id)
+    paths = [p for p in (clip.bvh_path, clip.video_path, clip.poster_path) if p]
+    session.delete(clip)
+    session.commit()
+    for relative in paths:
+        (media_dir / relative).unlink(missing_ok=True)
