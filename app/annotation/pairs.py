@@ -1,0 +1,116 @@
+"""The (segment, sentence) pairs in the database, as rows of the learner's pairs format.
+
+Training and the admin export both read them from here, so an export feeds ``motionscribe
+train/evaluate`` exactly as the worker's training sees the data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.annotation.models import Annotation, Segment, segment_annotations
+from app.clips.models import Clip
+from app.users.models import User
+
+# The learner's columns first (README "The pairs format"), then what the export adds.
+PAIRS_COLUMNS = ("clip", "start_s", "end_s", "sentence", "annotator", "subject", "time_s")
+EXPORT_COLUMNS = (
+    *PAIRS_COLUMNS,
+    "segment_id",
+    "annotation_id",
+    "clip_id",
+    "clip_name",
+    "start_frame",
+    "end_frame",
+    "fps",
+    "annotation_created_at",
+    "annotation_updated_at",
+)
+
+
+@dataclass(frozen=True)
+class PairRow:
+    segment_id: int
+    annotation_id: int
+    clip_id: int
+    clip_path: str  # the BVH, relative to the media directory
+    clip_name: str
+    fps: float
+    start_frame: int
+    end_frame: int
+    sentence: str
+    annotator: str
+    subject: str
+    time_s: float
+    created_at: datetime
+    updated_at: datetime
+
+    @property
+    def start_s(self) -> float:
+        return self.start_frame / self.fps
+
+    @property
+    def end_s(self) -> float:
+        return self.end_frame / self.fps
+
+
+def frame_to_seconds_text(frame: int, fps: float) -> str:
+    """Seconds written so that ``round(float(text) * fps)`` gives the frame back exactly."""
+    return repr(frame / fps)
+
+
+def list_pairs(*, session: Session) -> list[PairRow]:
+    """Every (segment, linked annotation) pair, ordered by segment then annotation."""
+    query = (
+        select(Segment, Annotation, Clip, User.name)
+        .join(segment_annotations, segment_annotations.c.segment_id == Segment.id)
+        .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
+        .join(Clip, Clip.id == Segment.clip_id)
+        .join(User, User.id == Annotation.annotator_id)
+        .order_by(Segment.id, Annotation.id)
+    )
+    return [
+        PairRow(
+            segment_id=segment.id,
+            annotation_id=annotation.id,
+            clip_id=clip.id,
+            clip_path=clip.bvh_path,
+            clip_name=clip.name,
+            fps=clip.fps,
+            start_frame=segment.start_frame,
+            end_frame=segment.end_frame,
+            sentence=annotation.sentence,
+            annotator=annotator,
+            subject=annotation.subject,
+            time_s=annotation.time_s,
+            created_at=annotation.created_at,
+            updated_at=annotation.updated_at,
+        )
+        for segment, annotation, clip, annotator in session.execute(query)
+    ]
+
+
+def as_pairs_record(row: PairRow) -> dict[str, str]:
+    """One CSV record in EXPORT_COLUMNS order; ``clip`` is relative to the media directory."""
+    return {
+        "clip": row.clip_path,
+        "start_s": frame_to_seconds_text(row.start_frame, row.fps),
+        "end_s": frame_to_seconds_text(row.end_frame, row.fps),
+        "sentence": row.sentence,
+        "annotator": row.annotator,
+        "subject": row.subject,
+        "time_s": repr(row.time_s),
+        "segment_id": str(row.segment_id),
+        "annotation_id": str(row.annotation_id),
+        "clip_id": str(row.clip_id),
+        "clip_name": row.clip_name,
+        "start_frame": str(row.start_frame),
+        "end_frame": str(row.end_frame),
+        "fps": repr(row.fps),
+        "annotation_created_at": row.created_at.isoformat(),
+        "annotation_updated_at": row.updated_at.isoformat(),
+    }
