@@ -42,7 +42,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     @app.exception_handler(AppError)
     async def _app_error(_request: Request, exc: AppError) -> JSONResponse:
         # One error body shape for every domain error: {"detail": "..."}.
-        return JSONResponse(status_code=exc.status_code, content={"detail": str(exc)})
+        # Some carry headers (RateLimited: Retry-After).
+        headers = getattr(exc, "headers", None)
+        return JSONResponse(
+            status_code=exc.status_code, content={"detail": str(exc)}, headers=headers
+        )
 
     @app.get("/healthz", tags=["health"])
     def healthz() -> dict[str, str]:
@@ -52,6 +56,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         return {"status": "ok", "version": __version__}
 
     app.include_router(api_router, prefix="/api/v1")
+    from app.web.main import web_router
+
+    app.include_router(web_router)
     if STATIC_DIR.is_dir():
         from fastapi.staticfiles import StaticFiles
 
