@@ -7,10 +7,12 @@ from fastapi import APIRouter
 from app.api.routes import (
     annotations,
     auth,
+    boundaries,
     clips,
     describe,
     export,
     models,
+    progress,
     segments,
     stats,
     tasks,
@@ -30,3 +32,5 @@ api_router.include_router(models.router, tags=["models"])
 api_router.include_router(describe.router, tags=["describe"])
 api_router.include_router(export.router, tags=["export"])
 api_router.include_router(stats.router, tags=["stats"])
+api_router.include_router(progress.router, tags=["progress"])
+api_router.include_router(boundaries.router, tags=["segments"])
