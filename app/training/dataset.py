@@ -18,6 +18,12 @@ label      no        a ground-truth motion label, used only to score recognition
 
 Rows with the same clip, start_s and end_s are several annotators' sentences for one segment.
 Other columns (ids, timestamps) are carried along and ignored.
+
+Spreadsheet safety: the admin export prefixes one ``'`` to a text cell that a spreadsheet would
+run as a formula (it starts with ``= + - @``, a tab or a CR, possibly after quotes; OWASP "CSV
+injection"). ``read_pairs`` strips that one quote again from ``sentence`` (``restore_cell``), so a
+sentence round-trips exactly; a hand-written sentence that itself starts with ``'=`` loses its
+quote.
 """
 
 from __future__ import annotations
@@ -39,6 +45,24 @@ from app.motion.skeleton import RigMappingError
 REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
 OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label")
 SPLITS = frozenset({"train", "test"})
+# A cell starting with one of these is run as a formula by spreadsheets (OWASP CSV injection).
+FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
+
+
+def neutralise_cell(value: str) -> str:
+    """``value`` with one ``'`` in front when a spreadsheet would run it as a formula.
+
+    Values made of quotes before such a character get one more quote too, so that
+    ``restore_cell(neutralise_cell(v)) == v`` for every string.
+    """
+    return "'" + value if value.lstrip("'").startswith(FORMULA_PREFIXES) else value
+
+
+def restore_cell(value: str) -> str:
+    """Undo ``neutralise_cell``: drop the one quote it adds; other values are unchanged."""
+    if value.startswith("'") and value[1:].lstrip("'").startswith(FORMULA_PREFIXES):
+        return value[1:]
+    return value
 
 
 @dataclass
@@ -98,7 +122,7 @@ def read_pairs(path: str | os.PathLike[str], *, split_column: str | None = None)
             for row in reader:
                 line = reader.line_num
                 clip = (row["clip"] or "").strip()
-                sentence = " ".join((row["sentence"] or "").split())
+                sentence = " ".join(restore_cell(row["sentence"] or "").split())
                 if not clip:
                     raise InvalidInput(f"line {line}: empty clip")
                 if not sentence:
