@@ -1,0 +1,112 @@
+"""Request and response bodies of annotations, segments, tasks and the sentence check.
+
+Only the types are checked here; every value rule (time within the clip, sentence quality, frame
+bounds) lives in the services, so each rejection is one ``{"detail": "..."}`` message that says
+what to fix.
+"""
+
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import BaseModel, Field
+
+
+class SentenceCheckRequest(BaseModel):
+    sentence: str
+
+
+class SentenceCheckPublic(BaseModel):
+    ok: bool
+    sentence: str = Field(description="The sentence as it would be stored (whitespace normalised)")
+    problems: list[str] = Field(description="What to fix, one message per failed rule")
+
+
+class AnnotationCreate(BaseModel):
+    time_s: float = Field(description="Playback time in seconds, within [0, clip duration]")
+    subject: str = Field(description="The sentence's subject, e.g. 'a person' (free text, <= 64)")
+    sentence: str
+
+
+class AnnotationUpdate(BaseModel):
+    """Fields left out (or null) keep their value; a new sentence is checked again."""
+
+    time_s: float | None = None
+    subject: str | None = None
+    sentence: str | None = None
+
+
+class AnnotationPublic(BaseModel):
+    id: int
+    clip_id: int
+    annotator_id: int
+    annotator: str = Field(description="The annotator's user name")
+    time_s: float
+    subject: str
+    sentence: str = Field(description="Stored as typed (whitespace normalised); render escaped")
+    created_at: datetime
+    updated_at: datetime
+
+
+class LinkedAnnotation(BaseModel):
+    id: int
+    sentence: str
+    subject: str
+    time_s: float
+    annotator_id: int
+    annotator: str
+
+
+class SegmentCreate(BaseModel):
+    start_s: float
+    end_s: float
+    annotation_ids: list[int] = Field(default_factory=list)
+
+
+class SegmentUpdate(BaseModel):
+    """Bounds left out keep their value. ``annotation_ids`` replaces the links; ``add_`` and
+    ``remove_annotation_ids`` change them (applied after a replacement)."""
+
+    start_s: float | None = None
+    end_s: float | None = None
+    annotation_ids: list[int] | None = None
+    add_annotation_ids: list[int] = Field(default_factory=list)
+    remove_annotation_ids: list[int] = Field(default_factory=list)
+
+
+class SegmentPublic(BaseModel):
+    id: int
+    clip_id: int
+    fps: float
+    start_frame: int = Field(description="First frame of the segment (clip's own frame rate)")
+    end_frame: int = Field(description="One past the last frame (exclusive)")
+    start_s: float = Field(description="start_frame / fps")
+    end_s: float = Field(description="end_frame / fps")
+    author_id: int | None
+    annotations: list[LinkedAnnotation]
+    warnings: list[str] = Field(description="Overlaps with other segments, stray annotations")
+    created_at: datetime
+    updated_at: datetime
+
+
+class TaskClip(BaseModel):
+    id: int
+    name: str
+    fps: float
+    n_frames: int
+    duration_s: float
+    render_status: str
+    video_url: str
+    poster_url: str
+
+
+class TaskPublic(BaseModel):
+    clip_id: int
+    time_s: float = Field(description="Where to start playback and what to describe")
+    subject: str = Field(description="Subject word suggested for the sentence")
+    segment_id: int | None = Field(
+        default=None, description="The segment lacking sentences that time_s lies in, if any"
+    )
+    reason: str = Field(description="Why this clip was chosen (the score's terms)")
+    score: float
+    clip: TaskClip

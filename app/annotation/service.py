@@ -1,0 +1,414 @@
+"""Annotations (sentences at a playback time) and segments (frame ranges linked to sentences).
+
+Access rules:
+
+- Annotations: annotators (and above) write them; annotators read only their own, researchers
+  and admins read all. Only the author or an admin may change or delete one. Touching another
+  user's annotation is ``NotYours`` (403), not 404: ids are sequential, so hiding existence would
+  protect nothing, and a 403 tells an API client the id is right but the permission is missing.
+  The content of another's annotation is never returned to an annotator.
+- Segments: researchers and admins create, change and delete any segment (they curate together).
+
+Segments are stored as frame indices of the clip's own frame rate: ``start_frame = floor(start_s
+* fps + 1/2)`` (the nearest frame, halves up), ``end_frame`` likewise and exclusive, with
+``0 <= start_frame < end_frame <= n_frames``; they are shown back as ``frame / fps`` seconds, so
+a round trip through the API, the pairs export and the learner selects exactly the same frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Sequence
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session, selectinload
+
+from app.annotation.models import Annotation, Segment
+from app.annotation.quality import check_sentence, normalise_subject, require_good_sentence
+from app.annotation.schemas import (
+    AnnotationCreate,
+    AnnotationPublic,
+    AnnotationUpdate,
+    LinkedAnnotation,
+    SegmentCreate,
+    SegmentPublic,
+    SegmentUpdate,
+    SentenceCheckPublic,
+)
+from app.clips import service as clip_service
+from app.clips.models import Clip
+from app.errors import AppError, InvalidInput, NotFound
+from app.users.models import User
+
+log = logging.getLogger(__name__)
+
+MAX_SUBJECT_CHARS = 64  # the column's width
+MAX_LIST_LIMIT = 1000
+
+
+class NotYours(AppError):
+    """The object exists but belongs to another user (403)."""
+
+    # TODO: move to app/errors.py as a shared Forbidden once its owner adds one.
+    status_code = 403
+
+
+# --- sentences ---------------------------------------------------------------------------------
+def check(*, sentence: str, max_chars: int, min_words: int) -> SentenceCheckPublic:
+    """The quality verdict the annotation page shows before submission."""
+    result = check_sentence(sentence, max_chars=max_chars, min_words=min_words)
+    return SentenceCheckPublic(ok=result.ok, sentence=result.sentence, problems=result.problems)
+
+
+# --- annotations -------------------------------------------------------------------------------
+def _check_time(time_s: float, clip: Clip) -> float:
+    if not math.isfinite(time_s) or not 0.0 <= time_s <= clip.duration_s:
+        raise InvalidInput(
+            f"time_s {time_s!r} is outside clip {clip.id}: give a time between 0 and "
+            f"{clip.duration_s:g} s"
+        )
+    return float(time_s)
+
+
+def _annotation_public(annotation: Annotation, annotator: str) -> AnnotationPublic:
+    return AnnotationPublic(
+        id=annotation.id,
+        clip_id=annotation.clip_id,
+        annotator_id=annotation.annotator_id,
+        annotator=annotator,
+        time_s=annotation.time_s,
+        subject=annotation.subject,
+        sentence=annotation.sentence,
+        created_at=annotation.created_at,
+        updated_at=annotation.updated_at,
+    )
+
+
+def _user_names(session: Session, user_ids: Iterable[int]) -> dict[int, str]:
+    ids = sorted(set(user_ids))
+    if not ids:
+        return {}
+    return dict(session.execute(select(User.id, User.name).where(User.id.in_(ids))).all())
+
+
+def _get_annotation(session: Session, annotation_id: int) -> Annotation:
+    annotation = session.get(Annotation, annotation_id)
+    if annotation is None:
+        raise NotFound(f"annotation {annotation_id} not found")
+    return annotation
+
+
+def _require_change_right(annotation: Annotation, user: User) -> None:
+    if annotation.annotator_id != user.id and not user.has_role("admin"):
+        raise NotYours(
+            f"annotation {annotation.id} belongs to another annotator; you may change only your own"
+        )
+
+
+def create_annotation(
+    *,
+    session: Session,
+    clip_id: int,
+    annotator: User,
+    annotation_in: AnnotationCreate,
+    max_chars: int,
+    min_words: int,
+) -> AnnotationPublic:
+    """Store a sentence written at ``time_s`` of a clip, after the quality checks."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    time_s = _check_time(annotation_in.time_s, clip)
+    subject = normalise_subject(annotation_in.subject, max_chars=MAX_SUBJECT_CHARS)
+    sentence = require_good_sentence(
+        annotation_in.sentence, max_chars=max_chars, min_words=min_words
+    )
+    annotation = Annotation(
+        clip_id=clip.id,
+        annotator_id=annotator.id,
+        time_s=time_s,
+        subject=subject,
+        sentence=sentence,
+    )
+    session.add(annotation)
+    session.commit()
+    log.debug("annotation %d on clip %d by %s", annotation.id, clip.id, annotator.name)
+    return _annotation_public(annotation, annotator.name)
+
+
+def list_annotations(
+    *,
+    session: Session,
+    clip_id: int,
+    user: User,
+    annotator: str | None = None,
+    offset: int = 0,
+    limit: int = 100,
+) -> list[AnnotationPublic]:
+    """A clip's annotations by id: an annotator's own, or (researchers, admins) everyone's,
+    optionally only those of the user named ``annotator``."""
+    clip_service.get(session=session, clip_id=clip_id)
+    if offset < 0 or not 1 <= limit <= MAX_LIST_LIMIT:
+        raise InvalidInput(f"need offset >= 0 and 1 <= limit <= {MAX_LIST_LIMIT}")
+    query = (
+        select(Annotation, User.name)
+        .join(User, User.id == Annotation.annotator_id)
+        .where(Annotation.clip_id == clip_id)
+    )
+    if not user.has_role("researcher"):
+        if annotator is not None and annotator != user.name:
+            raise NotYours("annotators see only their own annotations")
+        query = query.where(Annotation.annotator_id == user.id)
+    elif annotator is not None:
+        query = query.where(User.name == annotator)
+    rows = session.execute(query.order_by(Annotation.id).offset(offset).limit(limit))
+    return [_annotation_public(annotation, name) for annotation, name in rows]
+
+
+def get_annotation(*, session: Session, annotation_id: int, user: User) -> AnnotationPublic:
+    annotation = _get_annotation(session, annotation_id)
+    if annotation.annotator_id != user.id and not user.has_role("researcher"):
+        raise NotYours(
+            f"annotation {annotation_id} belongs to another annotator; annotators see only "
+            "their own"
+        )
+    names = _user_names(session, [annotation.annotator_id])
+    return _annotation_public(annotation, names.get(annotation.annotator_id, "?"))
+
+
+def update_annotation(
+    *,
+    session: Session,
+    annotation_id: int,
+    user: User,
+    annotation_in: AnnotationUpdate,
+    max_chars: int,
+    min_words: int,
+) -> AnnotationPublic:
+    """Change one's own annotation (admins: anyone's); a new sentence is checked again."""
+    annotation = _get_annotation(session, annotation_id)
+    _require_change_right(annotation, user)
+    if annotation_in.time_s is not None:
+        clip = clip_service.get(session=session, clip_id=annotation.clip_id)
+        annotation.time_s = _check_time(annotation_in.time_s, clip)
+    if annotation_in.subject is not None:
+        annotation.subject = normalise_subject(annotation_in.subject, max_chars=MAX_SUBJECT_CHARS)
+    if annotation_in.sentence is not None:
+        annotation.sentence = require_good_sentence(
+            annotation_in.sentence, max_chars=max_chars, min_words=min_words
+        )
+    session.commit()
+    names = _user_names(session, [annotation.annotator_id])
+    return _annotation_public(annotation, names.get(annotation.annotator_id, "?"))
+
+
+def delete_annotation(*, session: Session, annotation_id: int, user: User) -> None:
+    """Delete one's own annotation (admins: anyone's); its segment links go with it."""
+    annotation = _get_annotation(session, annotation_id)
+    _require_change_right(annotation, user)
+    session.delete(annotation)
+    session.commit()
+
+
+# --- segments ----------------------------------------------------------------------------------
+def seconds_to_frame(seconds: float, fps: float) -> int:
+    """The nearest frame index of ``seconds`` at ``fps`` (halves round up)."""
+    return math.floor(seconds * fps + 0.5)
+
+
+def _frames(clip: Clip, start_s: float, end_s: float) -> tuple[int, int]:
+    if not (math.isfinite(start_s) and math.isfinite(end_s)):
+        raise InvalidInput(f"segment bounds must be finite numbers (got {start_s!r}, {end_s!r})")
+    start, end = seconds_to_frame(start_s, clip.fps), seconds_to_frame(end_s, clip.fps)
+    if not 0 <= start < end <= clip.n_frames:
+        raise InvalidInput(
+            f"segment {start_s:g}-{end_s:g} s is frames {start}-{end} of clip {clip.id} "
+            f"({clip.n_frames} frames at {clip.fps:g} fps, {clip.duration_s:g} s): need "
+            f"0 <= start < end <= {clip.n_frames}, i.e. 0 <= start_s < end_s <= "
+            f"{clip.duration_s:g} and at least one frame apart"
+        )
+    return start, end
+
+
+def _annotations_of_clip(session: Session, clip_id: int, ids: Sequence[int]) -> list[Annotation]:
+    """The annotations ``ids`` (deduplicated, in order), or InvalidInput naming the bad ids."""
+    wanted = list(dict.fromkeys(int(i) for i in ids))
+    if not wanted:
+        return []
+    found = {a.id: a for a in session.scalars(select(Annotation).where(Annotation.id.in_(wanted)))}
+    missing = [i for i in wanted if i not in found]
+    foreign = [i for i in wanted if i in found and found[i].clip_id != clip_id]
+    if missing or foreign:
+        details = [f"{i} belongs to clip {found[i].clip_id}" for i in foreign]
+        details += [f"{i} does not exist" for i in missing]
+        raise InvalidInput(
+            f"annotation ids {sorted(missing + foreign)} are not annotations of clip "
+            f"{clip_id} ({'; '.join(details)}); link only sentences written for this clip"
+        )
+    return [found[i] for i in wanted]
+
+
+def _overlap_warnings(segment: Segment, others: Iterable[Segment], fps: float) -> list[str]:
+    warnings = []
+    for other in sorted(others, key=lambda s: (s.start_frame, s.id)):
+        if other.id == segment.id:
+            continue
+        overlap = min(segment.end_frame, other.end_frame) - max(
+            segment.start_frame, other.start_frame
+        )
+        if overlap > 0:
+            warnings.append(
+                f"overlaps segment {other.id} ({other.start_frame / fps:.3f}-"
+                f"{other.end_frame / fps:.3f} s) by {overlap} frames ({overlap / fps:.3f} s)"
+            )
+    return warnings
+
+
+def _segment_public(
+    segment: Segment, clip: Clip, others: Iterable[Segment], names: dict[int, str]
+) -> SegmentPublic:
+    fps = clip.fps
+    start_s, end_s = segment.start_frame / fps, segment.end_frame / fps
+    warnings = _overlap_warnings(segment, others, fps)
+    for a in segment.annotations:
+        if not start_s <= a.time_s <= end_s:
+            warnings.append(
+                f"annotation {a.id} was written at {a.time_s:.3f} s, outside this segment "
+                f"({start_s:.3f}-{end_s:.3f} s)"
+            )
+    return SegmentPublic(
+        id=segment.id,
+        clip_id=segment.clip_id,
+        fps=fps,
+        start_frame=segment.start_frame,
+        end_frame=segment.end_frame,
+        start_s=start_s,
+        end_s=end_s,
+        author_id=segment.author_id,
+        annotations=[
+            LinkedAnnotation(
+                id=a.id,
+                sentence=a.sentence,
+                subject=a.subject,
+                time_s=a.time_s,
+                annotator_id=a.annotator_id,
+                annotator=names.get(a.annotator_id, "?"),
+            )
+            for a in segment.annotations
+        ],
+        warnings=warnings,
+        created_at=segment.created_at,
+        updated_at=segment.updated_at,
+    )
+
+
+def _clip_segments(session: Session, clip_id: int) -> list[Segment]:
+    return list(
+        session.scalars(
+            select(Segment)
+            .where(Segment.clip_id == clip_id)
+            .options(selectinload(Segment.annotations))
+            .order_by(Segment.start_frame, Segment.id)
+        )
+    )
+
+
+def _publish(session: Session, segments: Sequence[Segment], clip: Clip) -> list[SegmentPublic]:
+    others = _clip_segments(session, clip.id)
+    names = _user_names(session, (a.annotator_id for s in segments for a in s.annotations))
+    return [_segment_public(s, clip, others, names) for s in segments]
+
+
+def _links_changed(session: Session, auto_train_threshold: int) -> None:
+    """Let training schedule an automatic run once enough new pairs have arrived.
+
+    Called inside the transaction that changed the links, so the segment and a scheduled run
+    are committed together (or not at all).
+    """
+    try:
+        from app.training.runs import maybe_schedule_auto_run
+    except ImportError:
+        # TODO: drop this guard once app.training.runs (the training helper's module) is merged.
+        log.warning("app.training.runs is missing: no automatic training run scheduled")
+        return
+    maybe_schedule_auto_run(session=session, threshold=auto_train_threshold)
+
+
+def _get_segment(session: Session, segment_id: int) -> Segment:
+    segment = session.get(Segment, segment_id)
+    if segment is None:
+        raise NotFound(f"segment {segment_id} not found")
+    return segment
+
+
+def create_segment(
+    *,
+    session: Session,
+    clip_id: int,
+    author: User,
+    segment_in: SegmentCreate,
+    auto_train_threshold: int,
+) -> SegmentPublic:
+    """A segment ``[start_s, end_s)`` of a clip, linked to sentences written for that clip."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    start, end = _frames(clip, segment_in.start_s, segment_in.end_s)
+    annotations = _annotations_of_clip(session, clip.id, segment_in.annotation_ids)
+    segment = Segment(clip_id=clip.id, start_frame=start, end_frame=end, author_id=author.id)
+    segment.annotations = annotations
+    session.add(segment)
+    session.flush()
+    if annotations:
+        _links_changed(session, auto_train_threshold)
+    session.commit()
+    return _publish(session, [segment], clip)[0]
+
+
+def list_segments(*, session: Session, clip_id: int) -> list[SegmentPublic]:
+    """A clip's segments by start frame, with their sentences and warnings."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    return _publish(session, _clip_segments(session, clip.id), clip)
+
+
+def get_segment(*, session: Session, segment_id: int) -> SegmentPublic:
+    segment = _get_segment(session, segment_id)
+    clip = clip_service.get(session=session, clip_id=segment.clip_id)
+    return _publish(session, [segment], clip)[0]
+
+
+def update_segment(
+    *,
+    session: Session,
+    segment_id: int,
+    segment_in: SegmentUpdate,
+    auto_train_threshold: int,
+) -> SegmentPublic:
+    """New bounds (each optional) and links: replaced by ``annotation_ids``, then changed by
+    ``add_annotation_ids`` and ``remove_annotation_ids``."""
+    segment = _get_segment(session, segment_id)
+    clip = clip_service.get(session=session, clip_id=segment.clip_id)
+    if segment_in.start_s is not None or segment_in.end_s is not None:
+        start_s = segment_in.start_s
+        end_s = segment_in.end_s
+        segment.start_frame, segment.end_frame = _frames(
+            clip,
+            segment.start_frame / clip.fps if start_s is None else start_s,
+            segment.end_frame / clip.fps if end_s is None else end_s,
+        )
+    before = [a.id for a in segment.annotations]
+    ids = list(before if segment_in.annotation_ids is None else segment_in.annotation_ids)
+    ids += [i for i in segment_in.add_annotation_ids if i not in ids]
+    removed = set(segment_in.remove_annotation_ids)
+    ids = [i for i in ids if i not in removed]
+    if set(ids) != set(before):
+        segment.annotations = _annotations_of_clip(session, clip.id, ids)
+    session.flush()
+    if set(ids) - set(before):
+        _links_changed(session, auto_train_threshold)
+    session.commit()
+    return _publish(session, [segment], clip)[0]
+
+
+def delete_segment(*, session: Session, segment_id: int) -> None:
+    """Delete a segment and its links; the annotations stay."""
+    segment = _get_segment(session, segment_id)
+    session.delete(segment)
+    session.commit()
