@@ -1,0 +1,1 @@
+"""Dataset statistics: counts, vocabulary, sentence lengths, annotator agreement and outliers."""
