@@ -1,0 +1,134 @@
+"""docker-compose.yml and the Dockerfile, checked without Docker (not on our machines).
+
+The compose file must parse, name the three services with their images, commands, health
+checks and volumes; every command must be one the ``motionscribe`` CLI accepts; the environment
+must make valid production settings; and nothing the image needs may be left out by
+.dockerignore.
+"""
+
+import fnmatch
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+from sqlalchemy.engine import make_url
+
+from app.cli import build_parser
+from app.config import Settings
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="module")
+def compose():
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+def test_compose_declares_db_web_and_worker(compose):
+    services = compose["services"]
+    assert set(services) == {"db", "web", "worker"}
+    db = services["db"]
+    assert db["image"] == "postgres:16"
+    assert "pg_isready" in " ".join(db["healthcheck"]["test"])
+    assert any(v.endswith(":/var/lib/postgresql/data") for v in db["volumes"])
+    for name in ("web", "worker"):
+        assert services[name]["build"] == "."
+        assert services[name]["depends_on"]["db"] == {"condition": "service_healthy"}
+    # The worker starts after web has applied the migrations.
+    assert services["worker"]["depends_on"]["web"] == {"condition": "service_healthy"}
+    assert "/healthz" in " ".join(services["web"]["healthcheck"]["test"])
+    assert set(compose["volumes"]) >= {"pgdata", "media"}
+
+
+def test_compose_commands_are_valid_cli_invocations(compose):
+    parser = build_parser()
+    web = compose["services"]["web"]["command"]
+    assert web[0] == "motionscribe"
+    args = parser.parse_args(web[1:])
+    assert (args.command, args.host, args.port, args.no_worker) == ("serve", "0.0.0.0", 8000, True)
+    worker = compose["services"]["worker"]["command"]
+    assert worker[0] == "motionscribe" and parser.parse_args(worker[1:]).command == "worker"
+    assert compose["services"]["web"]["ports"][0].endswith(":8000")
+
+
+def substitute(value, variables):
+    """Compose's ${NAME}, ${NAME:-default} and ${NAME:?error} interpolation."""
+
+    def replace(match):
+        name, op, arg = match.group(1), match.group(2), match.group(3)
+        if name in variables:
+            return variables[name]
+        if op == ":?":
+            raise KeyError(f"{name}: {arg}")
+        return arg or ""
+
+    return re.sub(r"\$\{(\w+)(?:(:-|:\?)([^}]*))?\}", replace, value)
+
+
+def test_compose_environment_makes_production_settings(compose, tmp_path):
+    web, worker = compose["services"]["web"], compose["services"]["worker"]
+    assert web["environment"] == worker["environment"]
+    env = web["environment"]
+    assert env["MOTIONSCRIBE_ENVIRONMENT"] == "production"
+    # The secret comes from the host environment, and compose refuses to start without it.
+    with pytest.raises(KeyError, match="MOTIONSCRIBE_SECRET_KEY"):
+        substitute(env["MOTIONSCRIBE_SECRET_KEY"], {})
+    resolved = {
+        k: substitute(v, {"MOTIONSCRIBE_SECRET_KEY": "s3cret-for-the-test"}) for k, v in env.items()
+    }
+    url = make_url(resolved["DATABASE_URL"])
+    assert (url.drivername, url.host, url.port, url.database) == (
+        "postgresql+psycopg",
+        "db",
+        5432,
+        compose["services"]["db"]["environment"]["POSTGRES_DB"],
+    )
+    assert url.username == compose["services"]["db"]["environment"]["POSTGRES_USER"]
+    settings = Settings(
+        database_url=resolved["DATABASE_URL"],
+        environment=resolved["MOTIONSCRIBE_ENVIRONMENT"],
+        secret_key=resolved["MOTIONSCRIBE_SECRET_KEY"],
+        data_dir=Path(resolved["MOTIONSCRIBE_DATA_DIR"]),
+    )
+    assert settings.resolved_database_url == resolved["DATABASE_URL"]
+    # Web and worker share the data directory (clips, renders, model files) on one volume.
+    data_dir = resolved["MOTIONSCRIBE_DATA_DIR"]
+    for service in (web, worker):
+        assert f"media:{data_dir}" in service["volumes"]
+
+
+def test_dockerfile_installs_the_project_and_serves():
+    text = (ROOT / "Dockerfile").read_text()
+    assert text.splitlines()[1] == "FROM python:3.11-slim"
+    assert "pip install -e ." in text
+    cmd = re.search(r"^CMD (\[.*\])$", text, re.M)
+    assert cmd is not None
+    assert yaml.safe_load(cmd.group(1)) == [
+        "motionscribe",
+        "serve",
+        "--host",
+        "0.0.0.0",
+        "--port",
+        "8000",
+        "--no-worker",
+    ]
+
+
+def ignored(path, patterns):
+    return any(fnmatch.fnmatch(path, p) or fnmatch.fnmatch(path.split("/")[0], p) for p in patterns)
+
+
+def test_dockerignore_keeps_what_the_image_needs():
+    patterns = [
+        line.strip()
+        for line in (ROOT / ".dockerignore").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
+    needed = ["pyproject.toml", "README.md", "alembic.ini", "app/main.py", "worker/main.py"]
+    needed += ["migrations/env.py", "templates/base.html", "static"]
+    for path in needed:
+        assert (ROOT / path).exists(), path
+        assert not ignored(path, patterns), path
+    for path in (".venv", ".git", "motionscribe.egg-info", ".env"):
+        assert ignored(path, patterns), path
