@@ -11,10 +11,12 @@ import secrets
 from collections.abc import Callable, Iterator
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Request, Response
 from itsdangerous import BadSignature, URLSafeTimedSerializer
 from sqlalchemy.orm import Session
 
+from app import ratelimit
+from app.config import Settings
 from app.db import session_scope
 from app.errors import AppError
 from app.users import service as user_service
@@ -27,6 +29,7 @@ SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 
 class Unauthorized(AppError):
     status_code = 401
+    headers = {"WWW-Authenticate": "Bearer"}
 
 
 class Forbidden(AppError):
@@ -40,6 +43,20 @@ def get_session(request: Request) -> Iterator[Session]:
 SessionDep = Annotated[Session, Depends(get_session)]
 
 
+def app_settings(request: Request) -> Settings:
+    settings: Settings = request.app.state.settings
+    return settings
+
+
+SettingsDep = Annotated[Settings, Depends(app_settings)]
+
+
+def client_ip(request: Request) -> str | None:
+    """The peer address. Behind a reverse proxy, run uvicorn with --proxy-headers (and
+    --forwarded-allow-ips) so this is the client's, not the proxy's."""
+    return request.client.host if request.client else None
+
+
 def serializer(request: Request) -> URLSafeTimedSerializer:
     return URLSafeTimedSerializer(request.app.state.settings.secret_key, salt="ms-session")
 
@@ -48,6 +65,31 @@ def new_session_cookie(request: Request, user: User) -> tuple[str, str]:
     """(cookie value, csrf token) for a freshly signed-in user."""
     csrf = secrets.token_urlsafe(24)
     return serializer(request).dumps({"uid": user.id, "csrf": csrf}), csrf
+
+
+def set_session_cookie(request: Request, response: Response, user: User) -> str:
+    """Sign ``user`` in on ``response``; returns the session's CSRF token."""
+    value, csrf = new_session_cookie(request, user)
+    response.set_cookie(
+        SESSION_COOKIE,
+        value,
+        max_age=SESSION_MAX_AGE_S,
+        path="/",
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+    )
+    return csrf
+
+
+def clear_session_cookie(request: Request, response: Response) -> None:
+    response.delete_cookie(
+        SESSION_COOKIE,
+        path="/",
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+    )
 
 
 def read_session_cookie(request: Request) -> dict[str, Any] | None:
@@ -108,3 +150,13 @@ def require_role(role: str) -> Callable[[User], User]:
 AnnotatorUser = Annotated[User, Depends(require_role("annotator"))]
 ResearcherUser = Annotated[User, Depends(require_role("researcher"))]
 AdminUser = Annotated[User, Depends(require_role("admin"))]
+
+
+def annotation_rate_limit(user: AnnotatorUser, settings: SettingsDep) -> User:
+    """The signed-in annotator, after counting one submission against their rate limit."""
+    ratelimit.limit_annotations(user, settings)
+    return user
+
+
+# For routes that accept sentences: the user, rate limited (429 + Retry-After; admins exempt).
+AnnotationSubmitter = Annotated[User, Depends(annotation_rate_limit)]

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import secrets
+from datetime import UTC, timedelta
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
-from sqlalchemy import select
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.db import utcnow
@@ -16,6 +18,7 @@ from app.users.models import ROLES, ApiToken, User
 
 _hasher = PasswordHasher()
 TOKEN_PREFIX = "ms_"
+TOKEN_USE_RESOLUTION = timedelta(minutes=1)
 
 
 def _token_digest(token: str) -> str:
@@ -38,6 +41,56 @@ def create(*, session: Session, name: str, role: str, password: str | None = Non
         raise Conflict(f"user {name!r} already exists")
     user = User(name=name, role=role, password_hash=_hasher.hash(password) if password else None)
     session.add(user)
+    try:
+        session.commit()
+    except IntegrityError:
+        # Two creations of one name racing: the unique constraint decides, the loser is told.
+        session.rollback()
+        raise Conflict(f"user {name!r} already exists") from None
+    return user
+
+
+def list_all(*, session: Session, offset: int = 0, limit: int = 100) -> list[User]:
+    return list(session.scalars(select(User).order_by(User.id).offset(offset).limit(limit)))
+
+
+def _n_other_active_admins(session: Session, user: User) -> int:
+    query = select(func.count()).where(
+        User.role == "admin", User.is_active.is_(True), User.id != user.id
+    )
+    return int(session.scalar(query) or 0)
+
+
+def update(
+    *,
+    session: Session,
+    user: User,
+    role: str | None = None,
+    is_active: bool | None = None,
+    password: str | None = None,
+) -> User:
+    """Change a user's role, active flag or password (None leaves a field as it is).
+
+    Refuses to demote or deactivate the last active admin, which would leave nobody able to
+    manage users except through the command line.
+    """
+    if role is not None and role not in ROLES:
+        raise InvalidInput(f"role must be one of {', '.join(sorted(ROLES))} (got {role!r})")
+    if password is not None and len(password) < 8:
+        raise InvalidInput("password must have at least 8 characters")
+    loses_admin = (
+        user.role == "admin"
+        and user.is_active
+        and ((role is not None and role != "admin") or is_active is False)
+    )
+    if loses_admin and _n_other_active_admins(session, user) == 0:
+        raise Conflict(f"{user.name} is the last active admin; make another admin first")
+    if role is not None:
+        user.role = role
+    if is_active is not None:
+        user.is_active = is_active
+    if password is not None:
+        user.password_hash = _hasher.hash(password)
     session.commit()
     return user
 
@@ -73,20 +126,41 @@ def set_password(*, session: Session, user: User, password: str) -> None:
     session.commit()
 
 
-def issue_token(*, session: Session, user: User, name: str = "token") -> str:
-    """A new bearer token; only its digest is stored, so this is the one time it is seen."""
+def create_token(*, session: Session, user: User, name: str = "token") -> tuple[ApiToken, str]:
+    """(row, token): a new bearer token; only its digest is stored, so this is the one time
+    it is seen."""
     token = TOKEN_PREFIX + secrets.token_urlsafe(32)
-    session.add(ApiToken(user_id=user.id, name=name[:64], token_sha256=_token_digest(token)))
+    row = ApiToken(
+        user_id=user.id, name=name.strip()[:64] or "token", token_sha256=_token_digest(token)
+    )
+    session.add(row)
     session.commit()
-    return token
+    return row, token
+
+
+def issue_token(*, session: Session, user: User, name: str = "token") -> str:
+    """A new bearer token (see ``create_token``)."""
+    return create_token(session=session, user=user, name=name)[1]
+
+
+def list_tokens(*, session: Session, user: User) -> list[ApiToken]:
+    return list(
+        session.scalars(select(ApiToken).where(ApiToken.user_id == user.id).order_by(ApiToken.id))
+    )
 
 
 def user_for_token(*, session: Session, token: str) -> User | None:
     row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == _token_digest(token)))
     if row is None or row.revoked or not row.user.is_active:
         return None
-    row.last_used_at = utcnow()
-    session.commit()
+    now = utcnow()
+    last = row.last_used_at
+    if last is not None and last.tzinfo is None:  # SQLite hands back naive UTC
+        last = last.replace(tzinfo=UTC)
+    # Record use at most once a minute: a write on every request would serialise SQLite.
+    if last is None or now - last > TOKEN_USE_RESOLUTION:
+        row.last_used_at = now
+        session.commit()
     return row.user
 
 

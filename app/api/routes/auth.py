@@ -1,7 +1,104 @@
-"""Auth routes (to be filled in)."""
+"""Sign in and out with a password (browsers get the signed session cookie), and who am I."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Request, Response, status
+from pydantic import ValidationError
+
+from app import ratelimit
+from app.api import deps
+from app.api.deps import CurrentUser, SessionDep, SettingsDep
+from app.errors import AppError, InvalidInput
+from app.users import service as user_service
+from app.users.models import User
+from app.users.schemas import LoginRequest, LoginResult, Me, UserPublic
 
 router = APIRouter()
+
+# A sign-in body is two short strings; refuse to buffer more than this.
+LOGIN_MAX_BODY_BYTES = 8 * 1024
+_LOGIN_BODY = {
+    "required": True,
+    "content": {
+        "application/json": {"schema": LoginRequest.model_json_schema()},
+        "application/x-www-form-urlencoded": {"schema": LoginRequest.model_json_schema()},
+    },
+}
+
+
+class WrongCredentials(AppError):
+    status_code = 401
+
+
+async def _read_body(request: Request, max_bytes: int) -> bytes:
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > max_bytes:
+            raise InvalidInput(f"request body over {max_bytes} bytes")
+    return bytes(body)
+
+
+async def login_request(request: Request) -> LoginRequest:
+    """The sign-in form, sent as JSON or as an HTML form."""
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    raw: Any
+    if content_type == "application/json":
+        try:
+            raw = json.loads(await _read_body(request, LOGIN_MAX_BODY_BYTES))
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            raise InvalidInput("the body is not valid JSON") from None
+    elif content_type in {"application/x-www-form-urlencoded", "multipart/form-data"}:
+        async with request.form(max_files=0, max_fields=8, max_part_size=4096) as form:
+            raw = {key: value for key, value in form.items() if isinstance(value, str)}
+    else:
+        raise InvalidInput("send name and password as JSON or as a form")
+    try:
+        return LoginRequest.model_validate(raw)
+    except ValidationError:
+        raise InvalidInput("send a user name and a password (as JSON or form fields)") from None
+
+
+@router.post("/auth/login", openapi_extra={"requestBody": _LOGIN_BODY})
+def login(
+    request: Request,
+    response: Response,
+    credentials: Annotated[LoginRequest, Depends(login_request)],
+    session: SessionDep,
+    settings: SettingsDep,
+) -> LoginResult:
+    """Sign in with name and password; sets the session cookie and returns the CSRF token."""
+    ratelimit.limit_login(
+        name=credentials.name, client_ip=deps.client_ip(request), settings=settings
+    )
+    user = user_service.authenticate(
+        session=session, name=credentials.name.strip(), password=credentials.password
+    )
+    if user is None:
+        raise WrongCredentials("wrong user name or password")
+    csrf = deps.set_session_cookie(request, response, user)
+    return LoginResult(user=UserPublic.model_validate(user), csrf_token=csrf)
+
+
+@router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT)
+def logout(
+    request: Request,
+    response: Response,
+    _user: Annotated[User | None, Depends(deps.optional_user)],
+) -> None:
+    """Sign out: clears the session cookie (a signed-in browser must send its CSRF token)."""
+    deps.clear_session_cookie(request, response)
+
+
+@router.get("/auth/me")
+def read_me(request: Request, user: CurrentUser) -> Me:
+    """The signed-in user, how they signed in, and (for cookie sessions) the CSRF token."""
+    auth = getattr(request.state, "auth", "token")
+    return Me(
+        user=UserPublic.model_validate(user),
+        csrf_token=getattr(request.state, "csrf", None) if auth == "cookie" else None,
+        auth=auth,
+    )

@@ -1,0 +1,81 @@
+"""Users, sign-in and API tokens as the API shows them (never a password hash or token digest)."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+
+
+def _as_utc(value: datetime) -> datetime:
+    # SQLite hands back naive datetimes (stored as UTC); PostgreSQL aware ones. Same JSON for both.
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+UtcDatetime = Annotated[datetime, AfterValidator(_as_utc)]
+
+# Long enough for any passphrase; short enough that hashing one cannot be used to burn CPU.
+PASSWORD_MAX_CHARS = 1024
+
+
+class UserPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    name: str
+    role: str
+    is_active: bool
+    created_at: UtcDatetime
+
+
+class UserCreate(BaseModel):
+    name: str = Field(max_length=64)
+    # Checked by the service against ROLES, so a bad role gets the one-line error shape.
+    role: str = Field(max_length=16)
+    # None: an API-only account that signs in with tokens, never with a password.
+    password: str | None = Field(default=None, max_length=PASSWORD_MAX_CHARS)
+
+
+class UserUpdate(BaseModel):
+    role: str | None = Field(default=None, max_length=16)
+    is_active: bool | None = None
+    password: str | None = Field(default=None, max_length=PASSWORD_MAX_CHARS)
+
+
+class LoginRequest(BaseModel):
+    name: str = Field(max_length=64)
+    password: str = Field(max_length=PASSWORD_MAX_CHARS)
+
+
+class LoginResult(BaseModel):
+    user: UserPublic
+    # Send it back as the X-CSRF-Token header on every cookie-authenticated POST/PATCH/DELETE.
+    csrf_token: str
+
+
+class Me(BaseModel):
+    user: UserPublic
+    # Null for bearer-token requests, which need no CSRF token.
+    csrf_token: str | None
+    auth: Literal["cookie", "token"]
+
+
+class TokenCreate(BaseModel):
+    name: str = Field(default="token", min_length=1, max_length=64)
+
+
+class TokenPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    user_id: int
+    name: str
+    created_at: UtcDatetime
+    last_used_at: UtcDatetime | None
+    revoked: bool
+
+
+class TokenIssued(TokenPublic):
+    # The bearer token in clear; shown in this response only (the database keeps its SHA-256).
+    token: str
