@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -273,6 +273,8 @@ def fit_describer(
     n_jobs: int = 1,
     scheduler_address: str | None = None,
     progress: bool = False,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    on_progress: Callable[[str, float], None] | None = None,
 ) -> Describer:
     """Train every module from segments and the sentences written for them.
 
@@ -280,6 +282,9 @@ def fit_describer(
     ----------
     segment_features : per segment, features of shape (n_frames_i, n_features)
     segment_sentences : per segment, its sentences as typed
+    bank_reuse : earlier HMM fits by fit key, passed to `HMMBank.fit` as ``reuse``
+    on_progress : called with (stage, fraction done): ``"fit HMMs"`` after each symbol,
+        ``"language"`` at the start (0) and end (1) of the language modules
     """
     if len(segment_features) != len(segment_sentences):
         raise ValueError(
@@ -299,6 +304,10 @@ def fit_describer(
     n_symbols = int(symbols.max()) + 1
     log.info("%d segments grouped into %d motion symbols", len(tokens), n_symbols)
 
+    def symbol_done(n_done: int, n_symbols: int) -> None:
+        if on_progress is not None:
+            on_progress("fit HMMs", n_done / n_symbols)
+
     normaliser = PoseNormaliser(config.remove_sequence_mean, config.pca_components)
     normaliser.fit(segment_features)
     sequences = [normaliser.transform(f) for f in segment_features]
@@ -310,7 +319,15 @@ def fit_describer(
         scheduler_address=scheduler_address,
         random_state=random_state,
         progress=progress,
-    ).fit(np.concatenate(sequences), np.array([len(s) for s in sequences]), symbols)
+    ).fit(
+        np.concatenate(sequences),
+        np.array([len(s) for s in sequences]),
+        symbols,
+        reuse=bank_reuse,
+        on_symbol=symbol_done,
+    )
+    if on_progress is not None:
+        on_progress("language", 0.0)
 
     vocabulary = Vocabulary.build(s for sentences in tokens for s in sentences)
     encoded = [
@@ -330,6 +347,8 @@ def fit_describer(
     ngram = NGramModel(
         config.ngram_order, smoothing=config.smoothing, end_token=config.end_token
     ).fit([ids for sentences in encoded for ids in sentences], len(vocabulary))
+    if on_progress is not None:
+        on_progress("language", 1.0)
     return Describer(
         config, normaliser, bank, language, ngram, vocabulary, symbol_sentences, symbol_segments
     )

@@ -10,6 +10,8 @@ states of all symbols are one matrix product, and the forward pass runs over all
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import os
 import threading
@@ -20,6 +22,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass
 from typing import Any
 
+import hmmlearn  # type: ignore[import-untyped]
 import joblib  # type: ignore[import-untyped]
 import numpy as np
 from hmmlearn.base import ConvergenceMonitor  # type: ignore[import-untyped]
@@ -44,6 +47,8 @@ _CHUNK_CELLS = 1 << 23
 _MIN_BLOCK_SYMBOLS = 64
 _BUFFERS = threading.local()
 _LOG_2PI = float(np.log(2.0 * np.pi))
+# Part of every fit key: bump it when `_fit_symbol` or `_initial_parameters` changes results.
+_FIT_ALGORITHM_VERSION = 1
 
 
 class HMMBank:
@@ -88,6 +93,11 @@ class HMMBank:
         Baum-Welch iterations run.
     log_likelihoods_ : tuple of arrays, shape (n_iter_[k],)
         hmmlearn's monitor history for each symbol: total log-likelihood before each M-step.
+    fit_keys_ : tuple of str, length n_symbols
+        SHA-256 of everything each symbol's fit depends on (see `fit`; not set by
+        `from_arrays`).
+    reused_ : array of bool, shape (n_symbols,)
+        Symbols whose parameters `fit` took from ``reuse`` instead of refitting.
 
     Notes
     -----
@@ -124,7 +134,15 @@ class HMMBank:
 
     # ------------------------------------------------------------------ fitting
 
-    def fit(self, X: ArrayLike, lengths: ArrayLike, symbols: ArrayLike) -> HMMBank:
+    def fit(
+        self,
+        X: ArrayLike,
+        lengths: ArrayLike,
+        symbols: ArrayLike,
+        *,
+        reuse: Mapping[str, Mapping[str, ArrayLike]] | None = None,
+        on_symbol: Callable[[int, int], None] | None = None,
+    ) -> HMMBank:
         """Fit one HMM per symbol.
 
         Parameters
@@ -136,6 +154,15 @@ class HMMBank:
         symbols : array of int, shape (n_sequences,)
             Symbol of each sequence, covering ``0 .. n_symbols - 1``; several sequences may
             share a symbol.
+        reuse : mapping of str to parameters, optional
+            Fitted parameters of earlier fits by fit key (an earlier bank's ``fit_keys_[k]`` ->
+            its ``symbol_parameters(k)``). A symbol whose key is in it takes those parameters
+            instead of being refit. The key hashes the exact inputs of the symbol's fit (its
+            frames and lengths in order, the hyperparameters, the library versions, and the
+            seed when the seed can change the result); Baum-Welch from our deterministic
+            start is a function of those alone, so the result equals a refit.
+        on_symbol : callable(n_done, n_symbols), optional
+            Called in this thread after each symbol is done (reused ones first, at once).
 
         Returns
         -------
@@ -149,10 +176,26 @@ class HMMBank:
         ends = np.cumsum(lengths)
         starts = ends - lengths
         seeds = _symbol_seeds(self.random_state, n_symbols)
+        members = [np.flatnonzero(symbols == k) for k in range(n_symbols)]
+        keys = tuple(
+            self._fit_key(X, starts[rows], ends[rows], seeds[k]) for k, rows in enumerate(members)
+        )
+        fits: list[_SymbolFit | None] = [None] * n_symbols
+        for k, key in enumerate(keys):
+            if reuse is not None and key in reuse:
+                fits[k] = _SymbolFit.reused(reuse[key], self._used_states(lengths[members[k]]))
+        reused = np.array([f is not None for f in fits])
+        n_done = int(reused.sum())
+        if n_done:
+            log.info("reusing the fitted HMMs of %d of %d symbols", n_done, n_symbols)
+        if on_symbol is not None:
+            on_symbol(n_done, n_symbols)
 
         def tasks() -> Iterator[Any]:
             for k in range(n_symbols):
-                rows = np.flatnonzero(symbols == k)
+                if reused[k]:
+                    continue
+                rows = members[k]
                 X_k = np.concatenate([X[starts[i] : ends[i]] for i in rows])
                 yield joblib.delayed(_fit_symbol)(
                     k,
@@ -166,9 +209,12 @@ class HMMBank:
                     seed=seeds[k],
                 )
 
-        fits: list[_SymbolFit | None] = [None] * n_symbols
-        for k, fit in self._run(tasks(), n_symbols):
-            fits[k] = fit
+        if n_done < n_symbols:  # (no cluster connection when everything is reused)
+            for k, fit in self._run(tasks(), n_symbols - n_done):
+                fits[k] = fit
+                n_done += 1
+                if on_symbol is not None:
+                    on_symbol(n_done, n_symbols)
         done = [f for f in fits if f is not None]
         if len(done) != n_symbols:  # a backend that dropped results; should not happen
             missing = [k for k, f in enumerate(fits) if f is None]
@@ -192,6 +238,8 @@ class HMMBank:
         self.fit_seconds_ = np.array([f.seconds for f in done])
         self.n_iter_ = np.array([f.history.shape[0] for f in done], dtype=np.int64)
         self.log_likelihoods_ = tuple(f.history for f in done)
+        self.fit_keys_ = keys
+        self.reused_ = reused
         self.n_symbols_, self.n_features_ = n_symbols, n_features
         n_padded = int(np.sum(self.n_states_ < n_states))
         if n_padded:
@@ -221,6 +269,54 @@ class HMMBank:
             for k, fit in parallel(jobs):
                 bar.update()
                 yield k, fit
+
+    def _used_states(self, lengths: np.ndarray) -> int:
+        """States a symbol uses: ``n_states``, fewer when its shortest sequence is shorter."""
+        return min(self.n_states, max(2, int(lengths.min())))
+
+    def _fit_key(self, X: np.ndarray, starts: np.ndarray, ends: np.ndarray, seed: int) -> str:
+        """SHA-256 of one symbol's fit inputs: hyperparameters, versions, lengths and frames.
+
+        The seed only enters `_initial_parameters` for a state chunk that no frame falls in;
+        otherwise it is left out, so a symbol that changes index keeps its key.
+        """
+        lengths = ends - starts
+        n = self._used_states(lengths)
+        header = {
+            "algorithm": _FIT_ALGORITHM_VERSION,
+            "hmmlearn": hmmlearn.__version__,
+            "numpy": np.__version__,
+            "n_states": int(self.n_states),
+            "covariance_type": self.covariance_type,
+            "topology": self.topology,
+            "n_iter": int(self.n_iter),
+            "tol": float(self.tol),
+            "min_covar": float(self.min_covar),
+            "n_features": int(X.shape[1]),
+            "lengths": lengths.tolist(),
+            "seed": seed if _has_empty_chunk(lengths, n) else None,
+        }
+        digest = hashlib.sha256(json.dumps(header, sort_keys=True).encode())
+        for a, e in zip(starts, ends, strict=True):
+            digest.update(X[a:e].data)  # X is C-contiguous float64: rows in order
+        return digest.hexdigest()
+
+    def symbol_parameters(self, symbol: int) -> dict[str, np.ndarray]:
+        """Symbol ``symbol``'s fitted parameters without padding states (an entry of ``reuse``).
+
+        Returns ``startprob`` (n,), ``transmat`` (n, n), ``means`` and ``covars``
+        (n, n_features), with n = ``n_states_[symbol]``.
+        """
+        self._check_fitted()
+        if not 0 <= symbol < self.n_symbols_:
+            raise ValueError(f"symbol must be in 0..{self.n_symbols_ - 1} (got {symbol})")
+        n = int(self.n_states_[symbol])
+        return {
+            "startprob": self.startprob_[symbol, :n].copy(),
+            "transmat": self.transmat_[symbol, :n, :n].copy(),
+            "means": self.means_[symbol, :n].copy(),
+            "covars": self.covars_[symbol, :n].copy(),
+        }
 
     def _check_hyperparameters(self) -> None:
         if not (isinstance(self.n_states, int | np.integer) and self.n_states >= 1):
@@ -496,6 +592,20 @@ class _SymbolFit:
     history: np.ndarray  # (n_iter_run,)
     seconds: float
 
+    @classmethod
+    def reused(cls, parameters: Mapping[str, ArrayLike], n: int) -> _SymbolFit:
+        """A fit taken over from an earlier bank (no EM history, no fit time)."""
+        arrays = {
+            name: np.array(parameters[name], dtype=np.float64)
+            for name in ("startprob", "transmat", "means", "covars")
+        }
+        if arrays["startprob"].shape != (n,) or arrays["transmat"].shape != (n, n):
+            raise ValueError(
+                f"reused parameters have {arrays['startprob'].shape} start probabilities and "
+                f"{arrays['transmat'].shape} transitions; the symbol uses {n} states"
+            )
+        return cls(history=np.empty(0), seconds=0.0, **arrays)
+
 
 class _QuietMonitor(ConvergenceMonitor):  # type: ignore[misc]
     """hmmlearn's convergence monitor, reporting at debug level instead of stderr/warning."""
@@ -553,7 +663,7 @@ def _initial_parameters(
     counts = np.zeros(n)
     offset = 0
     for length in lengths:
-        edges = np.round(np.linspace(0, length, n + 1)).astype(np.int64) + offset
+        edges = _chunk_edges(int(length), n) + offset
         for j in range(n):
             chunk = X[edges[j] : edges[j + 1]]
             sums[j] += chunk.sum(axis=0)
@@ -590,6 +700,19 @@ def _initial_parameters(
         transmat = np.full((n, n), off)
         np.fill_diagonal(transmat, stay if n > 1 else 1.0)
     return startprob, transmat, means, covars
+
+
+def _chunk_edges(length: int, n: int) -> np.ndarray:
+    """Frame edges of n equal time chunks of a sequence, shape (n + 1,)."""
+    return np.round(np.linspace(0, length, n + 1)).astype(np.int64)
+
+
+def _has_empty_chunk(lengths: np.ndarray, n: int) -> bool:
+    """Whether some state's chunk gets no frame of any sequence (its start mean is random)."""
+    counts = np.zeros(n, dtype=np.int64)
+    for length in lengths:
+        counts += np.diff(_chunk_edges(int(length), n))
+    return bool(np.any(counts == 0))
 
 
 def _fit_symbol(

@@ -11,7 +11,7 @@ import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +23,9 @@ from app.errors import InvalidInput, ModelFileError
 from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
 from app.learning.evaluation import EvaluationReport, evaluate_sentences
 from app.learning.text import normalise_sentence, tokenize
-from app.motion.features import FeatureConfig
+from app.motion.bvh import Motion
+from app.motion.features import FeatureConfig, extract_features
+from app.motion.skeleton import RigMappingError
 from app.training.dataset import (
     Segment,
     clip_features,
@@ -62,7 +64,10 @@ def train_model(
     n_jobs: int = 1,
     scheduler_address: str | None = None,
     progress: bool = False,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    on_progress: Callable[[str, float], None] | None = None,
 ) -> TrainedModel:
+    """Fit a describer; ``bank_reuse`` (see `bank_reuse_from`) skips HMMs fitted before."""
     started = time.perf_counter()
     try:
         describer = fit_describer(
@@ -73,6 +78,8 @@ def train_model(
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
             progress=progress,
+            bank_reuse=bank_reuse,
+            on_progress=on_progress,
         )
     except ValueError as e:
         raise InvalidInput(f"cannot train: {e}") from None
@@ -85,8 +92,20 @@ def train_model(
             {"clip": s.clip, "start_s": s.start_s, "end_s": s.end_s, "label": s.label}
             for s in segments
         ],
+        # What each symbol's HMM was fitted from, so a later training can reuse it.
+        "symbol_fit_keys": list(describer.bank.fit_keys_),
+        "n_symbols_reused": int(describer.bank.reused_.sum()),
     }
     return TrainedModel(describer, feature_config, meta)
+
+
+def bank_reuse_from(model: TrainedModel) -> dict[str, dict[str, np.ndarray]]:
+    """A model's fitted HMMs by fit key (empty for model files from before fit keys)."""
+    keys = model.meta.get("symbol_fit_keys") or []
+    bank = model.describer.bank
+    if len(keys) != bank.n_symbols_:
+        return {}
+    return {key: bank.symbol_parameters(k) for k, key in enumerate(keys)}
 
 
 def train(
@@ -145,11 +164,45 @@ def describe_clip(
     k: int = 5,
 ) -> Description:
     """Describe one BVH clip (or the segment [start_s, end_s] of it)."""
+    _check_describe_request(start_s, end_s, k)
+    features = clip_features(Path(clip_path), model.features)
+    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k)
+
+
+def describe_motion(
+    model: TrainedModel,
+    motion: Motion,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    k: int = 5,
+) -> Description:
+    """Describe a parsed motion (e.g. an upload held in memory) or its [start_s, end_s]."""
+    _check_describe_request(start_s, end_s, k)
+    try:
+        features = extract_features(motion, model.features)
+    except RigMappingError as e:
+        raise InvalidInput(str(e)) from None
+    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k)
+
+
+def _check_describe_request(start_s: float | None, end_s: float | None, k: int) -> None:
     if k < 1 or k > 100:
         raise InvalidInput(f"k must be between 1 and 100 (got {k})")
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise InvalidInput(f"end {end_s} s is not after start {start_s} s")
-    features = clip_features(Path(clip_path), model.features)
+
+
+def describe_features(
+    model: TrainedModel,
+    features: np.ndarray,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    k: int = 5,
+) -> Description:
+    """Describe a clip's features, shape (n_frames, n_dims) at ``model.features.fps``."""
+    _check_describe_request(start_s, end_s, k)
     piece = segment_features(features, model.features.fps, start_s, end_s)
     if piece is None or len(piece) < 2:
         duration = len(features) / model.features.fps
@@ -240,6 +293,40 @@ def evaluate(
     train_idx, test_idx = split_segments(
         segments, test_fraction=test_fraction, use_split_column=split_column is not None, seed=seed
     )
+    return evaluate_split(
+        segments,
+        features,
+        train_idx,
+        test_idx,
+        configs,
+        feature_config,
+        k=k,
+        seed=seed,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        progress=progress,
+    )
+
+
+def evaluate_split(
+    segments: Sequence[Segment],
+    features: Sequence[np.ndarray],
+    train_idx: Sequence[int],
+    test_idx: Sequence[int],
+    configs: Sequence[DescriberConfig],
+    feature_config: FeatureConfig = DEFAULT_FEATURES,
+    *,
+    k: int = 5,
+    seed: int = 0,
+    n_jobs: int = 1,
+    scheduler_address: str | None = None,
+    progress: bool = False,
+    on_progress: Callable[[str, float], None] | None = None,
+) -> list[EvaluationResult]:
+    """Train each config on ``train_idx``, describe the ``test_idx`` segments, score top-k.
+
+    ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`.
+    """
     train_segments = [segments[i] for i in train_idx]
     seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
     references = [[tokenize(s) for s in segments[i].sentences] for i in test_idx]
@@ -259,6 +346,7 @@ def evaluate(
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
             progress=progress,
+            on_progress=on_progress,
         )
         top_k, correct, timings, examples = [], [], [], []
         for i in test_idx:
