@@ -5,16 +5,21 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
-from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy import ColumnElement, exists, func, select
+from sqlalchemy.orm import InstrumentedAttribute, Session
 
-from app.clips.models import Clip
+from app.annotation.models import Annotation, Segment
+from app.clips.models import RENDER_STATUSES, Clip
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.motion.bvh import BVHParseError, Motion, parse_bvh
 from app.motion.skeleton import RigMappingError, map_key_joints
+
+MEDIA_KINDS = frozenset({"video", "poster"})
+MAX_SEARCH_WORDS = 10
 
 
 def detect_rig(motion: Motion) -> str:
@@ -63,7 +68,10 @@ def create_from_upload(
     """(clip, created). A file already uploaded (same SHA-256) returns the existing clip.
 
     The BVH is validated first; the file and the row (with its render job) are written so that
-    a failure leaves neither behind.
+    a failure leaves neither behind. The row is flushed before the file is written: the unique
+    SHA-256 makes a racing upload of the same bytes wait (PostgreSQL: on the index entry;
+    SQLite: on the write lock) and then fail, so only the winner writes the file, and a loser
+    never deletes the winner's file.
     """
     digest = hashlib.sha256(data).hexdigest()
     existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
@@ -72,9 +80,7 @@ def create_from_upload(
     motion = parse_upload(filename, data)
     relative = f"clips/{digest}.bvh"
     path = media_dir / relative
-    wrote_file = not path.exists()
-    if wrote_file:
-        _write_atomically(path, data)
+    wrote_file = False
     try:
         clip = Clip(
             name=Path(filename).name[:255] or "clip.bvh",
@@ -90,15 +96,19 @@ def create_from_upload(
         session.add(clip)
         session.flush()
         job_service.enqueue(session=session, kind="render", payload={"clip_id": clip.id})
+        session.flush()
+        _write_atomically(path, data)
+        wrote_file = True
         session.commit()
     except BaseException:
         session.rollback()
-        if wrote_file:
-            path.unlink(missing_ok=True)
-        # Two uploads of the same file racing: the loser returns the winner's clip.
+        # Two uploads of the same file racing: the loser returns the winner's clip (whose file
+        # has these very bytes, so it stays even if this request wrote it).
         existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
         if existing is not None:
             return existing, False
+        if wrote_file:
+            path.unlink(missing_ok=True)
         raise
     return clip, True
 
@@ -112,6 +122,92 @@ def get(*, session: Session, clip_id: int) -> Clip:
 
 def list_all(*, session: Session, offset: int = 0, limit: int = 100) -> list[Clip]:
     return list(session.scalars(select(Clip).order_by(Clip.id).offset(offset).limit(limit)))
+
+
+def _like_pattern(word: str) -> str:
+    escaped = word.replace("!", "!!").replace("%", "!%").replace("_", "!_")
+    return f"%{escaped}%"
+
+
+def _search_filters(q: str | None, render_status: str | None) -> list[ColumnElement[bool]]:
+    filters: list[ColumnElement[bool]] = []
+    if render_status is not None:
+        if render_status not in RENDER_STATUSES:
+            raise InvalidInput(
+                f"render_status must be one of {', '.join(sorted(RENDER_STATUSES))} "
+                f"(got {render_status!r})"
+            )
+        filters.append(Clip.render_status == render_status)
+    words = (q or "").split()
+    if len(words) > MAX_SEARCH_WORDS:
+        raise InvalidInput(f"search for at most {MAX_SEARCH_WORDS} words (got {len(words)})")
+    for word in words:
+        # Each word somewhere in the clip's sentences (case-insensitive substring).
+        filters.append(
+            exists().where(
+                Annotation.clip_id == Clip.id,
+                Annotation.sentence.ilike(_like_pattern(word), escape="!"),
+            )
+        )
+    return filters
+
+
+def search(
+    *,
+    session: Session,
+    q: str | None = None,
+    render_status: str | None = None,
+    offset: int = 0,
+    limit: int = 100,
+) -> tuple[list[Clip], int]:
+    """(one page of clips, oldest first; the number matching). ``q``: words that must all
+    appear in the clip's sentences."""
+    filters = _search_filters(q, render_status)
+    total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
+    page = session.scalars(
+        select(Clip).where(*filters).order_by(Clip.id).offset(offset).limit(limit)
+    )
+    return list(page), int(total)
+
+
+def _count_by_clip(
+    session: Session, column: InstrumentedAttribute[int], clip_ids: Sequence[int]
+) -> dict[int, int]:
+    rows = session.execute(
+        select(column, func.count()).where(column.in_(clip_ids)).group_by(column)
+    ).all()
+    return {int(clip_id): int(n) for clip_id, n in rows}
+
+
+def count_children(*, session: Session, clip_ids: Sequence[int]) -> dict[int, tuple[int, int]]:
+    """{clip id: (n_annotations, n_segments)} for the given clips (missing ids count 0)."""
+    counts = dict.fromkeys(clip_ids, (0, 0))
+    if not clip_ids:
+        return counts
+    n_annotations = _count_by_clip(session, Annotation.clip_id, clip_ids)
+    n_segments = _count_by_clip(session, Segment.clip_id, clip_ids)
+    for clip_id in clip_ids:
+        counts[clip_id] = (int(n_annotations.get(clip_id, 0)), int(n_segments.get(clip_id, 0)))
+    return counts
+
+
+def media_file(*, media_dir: Path, clip: Clip, kind: str) -> Path:
+    """The clip's rendered ``video`` or ``poster`` on disk, or NotFound saying why not."""
+    if kind not in MEDIA_KINDS:
+        raise InvalidInput(f"media kind must be one of {', '.join(sorted(MEDIA_KINDS))}")
+    relative = clip.video_path if kind == "video" else clip.poster_path
+    if not relative:
+        state = {
+            "pending": "it is waiting to be rendered",
+            "rendering": "it is being rendered",
+            "failed": f"its render failed: {clip.render_error or 'no error recorded'}",
+        }.get(clip.render_status, f"render status {clip.render_status}")
+        raise NotFound(f"clip {clip.id} has no {kind} yet: {state}")
+    root = media_dir.resolve()
+    path = (root / relative).resolve()
+    if not path.is_relative_to(root) or not path.is_file():
+        raise NotFound(f"clip {clip.id}: the {kind} file is missing from the media directory")
+    return path
 
 
 def delete(*, session: Session, media_dir: Path, clip_id: int) -> None:

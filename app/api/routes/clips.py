@@ -1,7 +1,194 @@
-"""Clips routes (to be filled in)."""
+"""Motion clips: upload (validated BVH, deduplicated), browse and search, rendered media."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+import mimetypes
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Query, Request, Response, status
+from fastapi.responses import FileResponse
+from starlette.datastructures import UploadFile
+
+from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
+from app.clips import service as clip_service
+from app.clips.models import Clip
+from app.clips.schemas import ClipPublic
+from app.errors import AppError, InvalidInput
 
 router = APIRouter()
+
+# Room for the multipart framing (boundaries, part headers, a few small fields) on top of the
+# file itself; the file's own bytes are then held to the limit exactly.
+MULTIPART_OVERHEAD_BYTES = 64 * 1024
+READ_CHUNK_BYTES = 1024 * 1024
+_UPLOAD_BODY = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["file"],
+                "properties": {"file": {"type": "string", "format": "binary"}},
+            }
+        }
+    },
+}
+
+
+class UploadTooLarge(AppError):
+    status_code = 413
+
+
+@dataclass(frozen=True)
+class Upload:
+    filename: str
+    data: bytes
+
+
+def _too_large(max_bytes: int) -> UploadTooLarge:
+    return UploadTooLarge(f"the upload is larger than the limit of {max_bytes} bytes")
+
+
+def _limited_receive(
+    receive: Callable[[], Awaitable[dict[str, Any]]], max_body: int, max_bytes: int
+) -> Callable[[], Awaitable[dict[str, Any]]]:
+    """``receive`` that stops the request once its body passes ``max_body`` bytes, so an
+    oversized upload is refused while it arrives, whatever Content-Length said."""
+    seen = 0
+
+    async def limited() -> dict[str, Any]:
+        nonlocal seen
+        message = await receive()
+        if message["type"] == "http.request":
+            seen += len(message.get("body", b""))
+            if seen > max_body:
+                raise _too_large(max_bytes)
+        return message
+
+    return limited
+
+
+async def read_upload(request: Request, _user: ResearcherUser, settings: SettingsDep) -> Upload:
+    """The multipart ``file`` field, read under the size limit (after the role check)."""
+    max_bytes = settings.upload_max_bytes
+    max_body = max_bytes + MULTIPART_OVERHEAD_BYTES
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if content_type != "multipart/form-data":
+        raise InvalidInput("send the BVH file as the multipart/form-data field 'file'")
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > max_body:
+        raise _too_large(max_bytes)
+    limited = Request(request.scope, _limited_receive(request.receive, max_body, max_bytes))
+    async with limited.form(max_files=1, max_fields=8, max_part_size=64 * 1024) as form:
+        upload = form.get("file")
+        if not isinstance(upload, UploadFile):
+            raise InvalidInput("send the BVH file as the multipart/form-data field 'file'")
+        data = bytearray()
+        while chunk := await upload.read(READ_CHUNK_BYTES):
+            data += chunk
+            if len(data) > max_bytes:
+                raise _too_large(max_bytes)
+        return Upload(filename=upload.filename or "clip.bvh", data=bytes(data))
+
+
+def _public(session: SessionDep, clip: Clip) -> ClipPublic:
+    n_annotations, n_segments = clip_service.count_children(session=session, clip_ids=[clip.id])[
+        clip.id
+    ]
+    return ClipPublic.from_clip(clip, n_annotations=n_annotations, n_segments=n_segments)
+
+
+@router.post(
+    "/clips",
+    status_code=status.HTTP_201_CREATED,
+    openapi_extra={"requestBody": _UPLOAD_BODY},
+    responses={200: {"model": ClipPublic, "description": "The same file was uploaded before"}},
+)
+def create_clip(
+    user: ResearcherUser,
+    upload: Annotated[Upload, Depends(read_upload)],
+    session: SessionDep,
+    settings: SettingsDep,
+    response: Response,
+) -> ClipPublic:
+    """Upload one BVH file (201), or get the existing clip for a file seen before (200)."""
+    clip, created = clip_service.create_from_upload(
+        session=session,
+        media_dir=settings.media_dir,
+        filename=upload.filename,
+        data=upload.data,
+        uploaded_by=user.id,
+    )
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    return _public(session, clip)
+
+
+@router.get("/clips")
+def read_clips(
+    _user: AnnotatorUser,
+    session: SessionDep,
+    response: Response,
+    q: Annotated[str | None, Query(max_length=200)] = None,
+    render_status: str | None = None,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> list[ClipPublic]:
+    """List clips, oldest first; ``q`` keeps clips whose sentences contain every word.
+
+    The number of matching clips is in the X-Total-Count header.
+    """
+    clips, total = clip_service.search(
+        session=session, q=q, render_status=render_status, offset=offset, limit=limit
+    )
+    counts = clip_service.count_children(session=session, clip_ids=[c.id for c in clips])
+    response.headers["X-Total-Count"] = str(total)
+    return [
+        ClipPublic.from_clip(c, n_annotations=counts[c.id][0], n_segments=counts[c.id][1])
+        for c in clips
+    ]
+
+
+@router.get("/clips/{clip_id}")
+def read_clip(_user: AnnotatorUser, session: SessionDep, clip_id: int) -> ClipPublic:
+    """One clip."""
+    return _public(session, clip_service.get(session=session, clip_id=clip_id))
+
+
+@router.get(
+    "/clips/{clip_id}/video",
+    response_class=FileResponse,
+    responses={200: {"content": {"video/mp4": {}}}, 206: {"description": "A byte range"}},
+)
+def read_clip_video(
+    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: int
+) -> FileResponse:
+    """The clip's rendered MP4 (H.264); supports HTTP Range requests for seeking."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    path = clip_service.media_file(media_dir=settings.media_dir, clip=clip, kind="video")
+    return FileResponse(path, media_type="video/mp4")
+
+
+@router.get(
+    "/clips/{clip_id}/poster",
+    response_class=FileResponse,
+    responses={200: {"content": {"image/jpeg": {}, "image/png": {}}}},
+)
+def read_clip_poster(
+    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: int
+) -> FileResponse:
+    """The clip's poster image (a still of the rendered figure)."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    path = clip_service.media_file(media_dir=settings.media_dir, clip=clip, kind="poster")
+    media_type = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+    return FileResponse(path, media_type=media_type)
+
+
+@router.delete("/clips/{clip_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_clip(
+    _admin: AdminUser, session: SessionDep, settings: SettingsDep, clip_id: int
+) -> None:
+    """Delete a clip with its annotations, segments and media files."""
+    clip_service.delete(session=session, media_dir=settings.media_dir, clip_id=clip_id)
