@@ -210,7 +210,9 @@ def stored_annotation_ids(data_dir: Path) -> list[int]:
     return ids
 
 
-def setup(base: str, data_dir: Path, n_annotators: int, n_clips: int) -> tuple[list, list[str]]:
+def setup(
+    base: str, data_dir: Path, n_annotators: int, n_clips: int
+) -> tuple[list[tuple[int, float]], list[str]]:
     completed = subprocess.run(
         [*motionscribe_command(), "users", "create", "bench-admin", "--role", "admin"]
         + ["--data-dir", str(data_dir), "--token"],

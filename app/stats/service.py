@@ -280,21 +280,20 @@ def annotator_stats(
         )
         for name, counts in words.items()
     }
+    mean_rouge: dict[str, float] = {}
+    mean_time: dict[str, float] = {}
     for name, own in by_annotator.items():
         stats = result.setdefault(name, AnnotatorStats(name, 0, n_linked.get(name, 0), 0.0))
+        mean_rouge[name] = float(np.mean([p.rouge_l for p in own]))
+        mean_time[name] = float(np.mean([p.time_diff_s for p in own]))
         stats.n_pairs = len(own)
-        stats.mean_rouge_l = float(np.mean([p.rouge_l for p in own]))
+        stats.mean_rouge_l, stats.mean_time_diff_s = mean_rouge[name], mean_time[name]
         stats.mean_jaccard = float(np.mean([p.jaccard for p in own]))
-        stats.mean_time_diff_s = float(np.mean([p.time_diff_s for p in own]))
-    compared = {n: s for n, s in result.items() if s.mean_rouge_l is not None}
-    if len(compared) >= MIN_ANNOTATORS_FOR_FLAGS:
-        rouge_z = leave_one_out_z(
-            {n: float(s.mean_rouge_l) for n, s in compared.items()}, MIN_SPREAD
-        )
-        time_z = leave_one_out_z(
-            {n: float(s.mean_time_diff_s) for n, s in compared.items()}, MIN_SPREAD_S
-        )
-        for name, stats in compared.items():
+    if len(mean_rouge) >= MIN_ANNOTATORS_FOR_FLAGS:
+        rouge_z = leave_one_out_z(mean_rouge, MIN_SPREAD)
+        time_z = leave_one_out_z(mean_time, MIN_SPREAD_S)
+        for name in mean_rouge:
+            stats = result[name]
             stats.agreement_z, stats.time_z = rouge_z[name], time_z[name]
             if rouge_z[name] < -Z_FLAG:
                 stats.flags.append("low agreement")
