@@ -345,3 +345,22 @@ def test_export_kit_layout(client, session_factory, settings, rng):
 )
 def test_humanml3d_tokens_tag_and_lemmatise(sentence, tokens):
     assert humanml3d_tokens(sentence) == tokens
+
+
+def test_csv_chunks_stream_in_pieces_that_join_to_the_whole():
+    from datetime import UTC, datetime
+
+    from app.annotation.pairs import PairRow
+    from app.export.service import CSV_CHUNK_ROWS, csv_chunks
+
+    now = datetime(2026, 12, 14, tzinfo=UTC)
+    rows = [
+        PairRow(
+            i, i, 1, "clips/x.bvh", "x.bvh", 30.0, 0, 30, f"sentence {i}", "a", "he", 0.0, now, now
+        )
+        for i in range(2 * CSV_CHUNK_ROWS + 7)
+    ]
+    chunks = list(csv_chunks(rows))
+    assert len(chunks) == 3
+    parsed = read_csv("".join(chunks))
+    assert [r["sentence"] for r in parsed] == [f"sentence {i}" for i in range(len(rows))]
