@@ -96,9 +96,8 @@ def logout(
 @router.get("/auth/me")
 def read_me(request: Request, user: CurrentUser) -> Me:
     """The signed-in user, how they signed in, and (for cookie sessions) the CSRF token."""
-    auth = getattr(request.state, "auth", "token")
-    return Me(
-        user=UserPublic.model_validate(user),
-        csrf_token=getattr(request.state, "csrf", None) if auth == "cookie" else None,
-        auth=auth,
-    )
+    if getattr(request.state, "auth", "token") == "cookie":
+        return Me(
+            user=UserPublic.model_validate(user), csrf_token=request.state.csrf, auth="cookie"
+        )
+    return Me(user=UserPublic.model_validate(user), csrf_token=None, auth="token")

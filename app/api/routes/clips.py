@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import mimetypes
-from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import Annotated, Any
+from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import FileResponse
 from starlette.datastructures import UploadFile
+from starlette.types import Message, Receive
 
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
 from app.clips import service as clip_service
@@ -51,14 +51,12 @@ def _too_large(max_bytes: int) -> UploadTooLarge:
     return UploadTooLarge(f"the upload is larger than the limit of {max_bytes} bytes")
 
 
-def _limited_receive(
-    receive: Callable[[], Awaitable[dict[str, Any]]], max_body: int, max_bytes: int
-) -> Callable[[], Awaitable[dict[str, Any]]]:
+def _limited_receive(receive: Receive, max_body: int, max_bytes: int) -> Receive:
     """``receive`` that stops the request once its body passes ``max_body`` bytes, so an
     oversized upload is refused while it arrives, whatever Content-Length said."""
     seen = 0
 
-    async def limited() -> dict[str, Any]:
+    async def limited() -> Message:
         nonlocal seen
         message = await receive()
         if message["type"] == "http.request":
