@@ -7,9 +7,20 @@ what to fix.
 
 from __future__ import annotations
 
-from datetime import datetime
+from datetime import UTC, datetime
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, field_validator
+
+
+class _Timestamped(BaseModel):
+    created_at: datetime
+    updated_at: datetime
+
+    @field_validator("created_at", "updated_at")
+    @classmethod
+    def _utc(cls, value: datetime) -> datetime:
+        # SQLite hands timestamps back without their zone; every timestamp we write is UTC.
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value
 
 
 class SentenceCheckRequest(BaseModel):
@@ -36,7 +47,7 @@ class AnnotationUpdate(BaseModel):
     sentence: str | None = None
 
 
-class AnnotationPublic(BaseModel):
+class AnnotationPublic(_Timestamped):
     id: int
     clip_id: int
     annotator_id: int
@@ -44,8 +55,6 @@ class AnnotationPublic(BaseModel):
     time_s: float
     subject: str
     sentence: str = Field(description="Stored as typed (whitespace normalised); render escaped")
-    created_at: datetime
-    updated_at: datetime
 
 
 class LinkedAnnotation(BaseModel):
@@ -74,7 +83,7 @@ class SegmentUpdate(BaseModel):
     remove_annotation_ids: list[int] = Field(default_factory=list)
 
 
-class SegmentPublic(BaseModel):
+class SegmentPublic(_Timestamped):
     id: int
     clip_id: int
     fps: float
@@ -85,8 +94,6 @@ class SegmentPublic(BaseModel):
     author_id: int | None
     annotations: list[LinkedAnnotation]
     warnings: list[str] = Field(description="Overlaps with other segments, stray annotations")
-    created_at: datetime
-    updated_at: datetime
 
 
 class TaskClip(BaseModel):

@@ -319,10 +319,12 @@ def _publish(session: Session, segments: Sequence[Segment], clip: Clip) -> list[
 
 
 def _links_changed(session: Session, auto_train_threshold: int) -> None:
-    """Let training schedule an automatic run once enough new pairs have arrived.
+    """Let training queue an automatic run once enough new pairs have arrived.
 
-    Called inside the transaction that changed the links, so the segment and a scheduled run
-    are committed together (or not at all).
+    Called after the change is committed (the training side counts committed pairs and rolls
+    back when it queues nothing). A failure there is logged, not raised: the segment is saved,
+    and a 500 would make the client retry and create it twice; the next link change (or a
+    manual run) tries again.
     """
     try:
         from app.training.runs import maybe_schedule_auto_run
@@ -330,7 +332,11 @@ def _links_changed(session: Session, auto_train_threshold: int) -> None:
         # TODO: drop this guard once app.training.runs (the training helper's module) is merged.
         log.warning("app.training.runs is missing: no automatic training run scheduled")
         return
-    maybe_schedule_auto_run(session=session, threshold=auto_train_threshold)
+    try:
+        maybe_schedule_auto_run(session=session, threshold=auto_train_threshold)
+    except Exception:
+        session.rollback()
+        log.exception("could not schedule an automatic training run")
 
 
 def _get_segment(session: Session, segment_id: int) -> Segment:
@@ -355,10 +361,9 @@ def create_segment(
     segment = Segment(clip_id=clip.id, start_frame=start, end_frame=end, author_id=author.id)
     segment.annotations = annotations
     session.add(segment)
-    session.flush()
+    session.commit()
     if annotations:
         _links_changed(session, auto_train_threshold)
-    session.commit()
     return _publish(session, [segment], clip)[0]
 
 
@@ -400,10 +405,9 @@ def update_segment(
     ids = [i for i in ids if i not in removed]
     if set(ids) != set(before):
         segment.annotations = _annotations_of_clip(session, clip.id, ids)
-    session.flush()
+    session.commit()
     if set(ids) - set(before):
         _links_changed(session, auto_train_threshold)
-    session.commit()
     return _publish(session, [segment], clip)[0]
 
 

@@ -1,7 +1,111 @@
-"""Annotations routes (to be filled in)."""
+"""Annotations: sentences written at a playback time of a clip, and the sentence check."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request, Response
+
+from app.annotation import service as annotation_service
+from app.annotation.schemas import (
+    AnnotationCreate,
+    AnnotationPublic,
+    AnnotationUpdate,
+    SentenceCheckPublic,
+    SentenceCheckRequest,
+)
+from app.api.deps import AnnotatorUser, SessionDep
+from app.ratelimit import limit_annotations
 
 router = APIRouter()
+
+
+@router.post("/sentences/check", response_model=SentenceCheckPublic)
+def check_sentence(
+    body: SentenceCheckRequest, request: Request, user: AnnotatorUser
+) -> SentenceCheckPublic:
+    """Check a sentence against the quality rules without storing it."""
+    settings = request.app.state.settings
+    return annotation_service.check(
+        sentence=body.sentence,
+        max_chars=settings.sentence_max_chars,
+        min_words=settings.sentence_min_words,
+    )
+
+
+@router.post("/clips/{clip_id}/annotations", response_model=AnnotationPublic, status_code=201)
+def create_annotation(
+    clip_id: int,
+    body: AnnotationCreate,
+    request: Request,
+    session: SessionDep,
+    user: AnnotatorUser,
+) -> AnnotationPublic:
+    """Store a sentence for a clip at a playback time (quality-checked, rate limited)."""
+    settings = request.app.state.settings
+    limit_annotations(user, settings)
+    return annotation_service.create_annotation(
+        session=session,
+        clip_id=clip_id,
+        annotator=user,
+        annotation_in=body,
+        max_chars=settings.sentence_max_chars,
+        min_words=settings.sentence_min_words,
+    )
+
+
+@router.get("/clips/{clip_id}/annotations", response_model=list[AnnotationPublic])
+def read_annotations(
+    clip_id: int,
+    session: SessionDep,
+    user: AnnotatorUser,
+    annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
+) -> list[AnnotationPublic]:
+    """A clip's annotations: annotators get their own, researchers and admins everyone's."""
+    return annotation_service.list_annotations(
+        session=session,
+        clip_id=clip_id,
+        user=user,
+        annotator=annotator,
+        offset=offset,
+        limit=limit,
+    )
+
+
+@router.get("/annotations/{annotation_id}", response_model=AnnotationPublic)
+def read_annotation(
+    annotation_id: int, session: SessionDep, user: AnnotatorUser
+) -> AnnotationPublic:
+    """One annotation (annotators: only their own)."""
+    return annotation_service.get_annotation(
+        session=session, annotation_id=annotation_id, user=user
+    )
+
+
+@router.patch("/annotations/{annotation_id}", response_model=AnnotationPublic)
+def update_annotation(
+    annotation_id: int,
+    body: AnnotationUpdate,
+    request: Request,
+    session: SessionDep,
+    user: AnnotatorUser,
+) -> AnnotationPublic:
+    """Change one's own annotation (admins: anyone's); a new sentence is checked again."""
+    settings = request.app.state.settings
+    return annotation_service.update_annotation(
+        session=session,
+        annotation_id=annotation_id,
+        user=user,
+        annotation_in=body,
+        max_chars=settings.sentence_max_chars,
+        min_words=settings.sentence_min_words,
+    )
+
+
+@router.delete("/annotations/{annotation_id}", status_code=204)
+def delete_annotation(annotation_id: int, session: SessionDep, user: AnnotatorUser) -> Response:
+    """Delete one's own annotation (admins: anyone's)."""
+    annotation_service.delete_annotation(session=session, annotation_id=annotation_id, user=user)
+    return Response(status_code=204)

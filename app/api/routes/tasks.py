@@ -1,7 +1,24 @@
-"""Tasks routes (to be filled in)."""
+"""Tasks: the next clip, playback time and subject word for an annotator."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+
+from app.annotation import tasks as task_service
+from app.annotation.schemas import TaskPublic
+from app.api.deps import AnnotatorUser, SessionDep
 
 router = APIRouter()
+
+
+@router.get("/tasks/next", response_model=TaskPublic)
+def read_next_task(request: Request, session: SessionDep, user: AnnotatorUser) -> TaskPublic:
+    """The clip most in need of sentences for you, a playback time and a subject word."""
+    settings = request.app.state.settings
+    return task_service.next_task(
+        session=session,
+        user=user,
+        subject_words=settings.subject_words,
+        media_dir=settings.media_dir,
+        models_dir=settings.models_dir,
+    )

@@ -1,0 +1,551 @@
+"""The annotation task: which clip an annotator should describe next, at which time, about whom.
+
+The paper's crowd task shows a clip, a playback time and a subject word. The clip is chosen by a
+score; every term is a pure function below (tested on its own), and :func:`choose_task` only
+gathers their inputs from the database.
+
+Score of a clip c (higher first)::
+
+    need(c)         = 1 / (1 + a_c / max(d_c, 1 s))             a_c sentences, d_c seconds
+    no model:         score = need(c)
+    with a model:     score = W_NEED * need(c) + W_PERPLEXITY * perplexing(c)
+                              + W_DISAGREEMENT * disagreement(c)
+    perplexing(c)   = L_c / (L_c + L_ref)                       0 for a clip without sentences
+    disagreement(c) = 1 - max_s overlap(model's top sentence, s) over the crowd's sentences s
+
+``L_c`` is the per-word log-perplexity (nats per predicted token) of the clip's sentences under
+the active model's n-gram (the KIT Motion-Language dataset's perplexity-based selection), and
+``L_ref`` the median of ``L_c`` over the scored candidates, so a clip as perplexing as the median
+gets 1/2 whatever the model's scale. ``overlap`` is the Dice coefficient of the content words
+(see :func:`word_overlap`); the model's sentence is its best one for each segment of the clip
+that has linked sentences (else for the whole clip), and the clip takes its largest
+disagreement. With the default weights an unannotated clip (need 1) still beats an annotated clip
+of median perplexity, and is beaten by a clip the model finds clearly more perplexing than the
+rest or describes quite differently from the crowd.
+
+Candidates: clips the annotator has written at most ``max_own_per_clip - 1`` sentences for and
+none in the last ``recent_s`` seconds (if that leaves nothing, every clip); among them the clips
+whose render is ready, if any. Cost is bounded: perplexity is computed for at most ``n_scored``
+candidates (half the neediest, half a sample of the rest that rotates with the annotator's
+work), per-sentence scores are cached per model version, and the describer runs for at most
+``n_described`` top candidates, of which at most ``max_describe_calls`` uncached segments per
+request (a segment not yet described counts as agreeing, and is described on a later request).
+
+Playback time: the middle of the first segment that has no sentence (linked or written inside
+it), else the point of the clip with the fewest nearby sentences (Gaussian kernel of
+``bandwidth_s``; ties go to the point nearest the middle). Subject: ``subject_words`` in turn,
+by the number of sentences the annotator has written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import threading
+from collections import OrderedDict, defaultdict
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime, timedelta
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.annotation.models import Annotation, Segment, segment_annotations
+from app.annotation.schemas import TaskClip, TaskPublic
+from app.clips.models import Clip
+from app.db import utcnow
+from app.errors import AppError, NotFound
+from app.learning.text import tokenize
+from app.users.models import User
+
+if TYPE_CHECKING:
+    from app.learning.ngram import NGramModel
+    from app.learning.text import Vocabulary
+    from app.training.service import TrainedModel
+
+log = logging.getLogger(__name__)
+
+W_NEED = 1.0
+W_PERPLEXITY = 0.6
+W_DISAGREEMENT = 0.4
+# Words that say little about the motion; left out of the model/crowd overlap.
+STOPWORDS = frozenset(
+    "a an the and or then is are be being his her their its he she they someone person man "
+    "woman somebody human figure of to in on at with by".split()
+)
+DEFAULT_SUBJECT = "a person"
+
+
+@dataclass(frozen=True)
+class TaskPolicy:
+    max_own_per_clip: int = 3
+    recent_s: float = 600.0
+    n_scored: int = 200
+    n_described: int = 5
+    max_describe_calls: int = 2
+    bandwidth_s: float = 1.0
+
+
+# --- pure scoring ------------------------------------------------------------------------------
+def need_score(n_annotations: int, duration_s: float) -> float:
+    """1 / (1 + sentences per second): 1 for an unannotated clip, falling as sentences arrive.
+
+    Durations under a second count as one second, so a 0.2 s clip with one sentence is not
+    treated as five times as covered as a 1 s clip.
+    """
+    if n_annotations < 0:
+        raise ValueError(f"n_annotations must be >= 0 (got {n_annotations})")
+    return 1.0 / (1.0 + n_annotations / max(float(duration_s), 1.0))
+
+
+def log_perplexity(
+    ngram: NGramModel, vocabulary: Vocabulary, sentences: Sequence[str]
+) -> float | None:
+    """Per-token negative log-probability (nats) of ``sentences`` under ``ngram``.
+
+    ``-sum log P(s) / sum n_s``, where n_s counts the predicted tokens of s (its words, plus the
+    end token when the model predicts one); words outside the vocabulary score as UNK. None when
+    no sentence has a word.
+    """
+    total, n_tokens = 0.0, 0
+    for sentence in sentences:
+        log_p, n = sentence_log_prob(ngram, vocabulary, sentence)
+        total += log_p
+        n_tokens += n
+    if n_tokens == 0:
+        return None
+    return -total / n_tokens
+
+
+def sentence_log_prob(
+    ngram: NGramModel, vocabulary: Vocabulary, sentence: str
+) -> tuple[float, int]:
+    """(log P(sentence), number of predicted tokens); (0, 0) for a sentence without words."""
+    tokens = tokenize(sentence)
+    if not tokens:
+        return 0.0, 0
+    ids = vocabulary.encode(tokens).tolist()
+    return float(ngram.score_sentence(ids)), len(tokens) + int(bool(ngram.end_token))
+
+
+def perplexing_score(log_ppl: float | None, reference: float) -> float:
+    """L / (L + L_ref) in [0, 1): 1/2 at the reference, 0 without sentences."""
+    if log_ppl is None or log_ppl <= 0:
+        return 0.0
+    return log_ppl / (log_ppl + max(reference, 1e-9))
+
+
+def reference_perplexity(values: Sequence[float | None]) -> float:
+    """The median of the known per-word log-perplexities (1 nat if there are none)."""
+    known = [v for v in values if v is not None and v > 0]
+    return float(np.median(known)) if known else 1.0
+
+
+def content_words(sentence: str) -> set[str]:
+    return {w for w in tokenize(sentence) if w not in STOPWORDS}
+
+
+def word_overlap(a: str, b: str) -> float:
+    """Dice coefficient of the content words of two sentences, in [0, 1].
+
+    Two sentences without content words agree (1); one without against one with: 0.
+    """
+    wa, wb = content_words(a), content_words(b)
+    if not wa and not wb:
+        return 1.0
+    return 2.0 * len(wa & wb) / (len(wa) + len(wb))
+
+
+def disagreement(model_sentence: str, crowd_sentences: Sequence[str]) -> float:
+    """1 - the best overlap of the model's sentence with any crowd sentence (0 if no crowd)."""
+    if not crowd_sentences:
+        return 0.0
+    return 1.0 - max(word_overlap(model_sentence, s) for s in crowd_sentences)
+
+
+def task_score(
+    need: float, perplexing: float = 0.0, disagree: float = 0.0, *, has_model: bool = False
+) -> float:
+    """The clip's score (see the module docstring)."""
+    if not has_model:
+        return need
+    return W_NEED * need + W_PERPLEXITY * perplexing + W_DISAGREEMENT * disagree
+
+
+def playback_time(
+    duration_s: float, annotation_times: Sequence[float], *, bandwidth_s: float = 1.0
+) -> float:
+    """The time (s, 3 decimals) in ``[0, duration_s]`` with the fewest nearby sentences.
+
+    Candidate times are the centres of ``2 ceil(d / bandwidth) + 1`` equal bins (odd, so the
+    middle is one; at most 401); each gets ``sum_i exp(-((t - a_i) / bandwidth)^2 / 2)``. The
+    minimum wins; among ties (within 1e-9), the time nearest the middle of the clip.
+    """
+    if not duration_s > 0:
+        return 0.0
+    if not bandwidth_s > 0:
+        raise ValueError(f"bandwidth_s must be positive (got {bandwidth_s})")
+    n = 2 * int(min(200, math.ceil(duration_s / bandwidth_s))) + 1
+    grid = (np.arange(n) + 0.5) * (duration_s / n)
+    times = np.asarray(annotation_times, dtype=np.float64)
+    if times.size:
+        density = np.exp(-0.5 * ((grid[:, None] - times[None, :]) / bandwidth_s) ** 2).sum(axis=1)
+    else:
+        density = np.zeros(n)
+    best = np.flatnonzero(density <= density.min() + 1e-9)
+    pick = best[np.argmin(np.abs(grid[best] - duration_s / 2))]
+    return round(float(min(max(grid[pick], 0.0), duration_s)), 3)
+
+
+def pick_subject(subject_words: Sequence[str], n_done: int) -> str:
+    """The subject words in turn: the ``n_done``-th (modulo their number)."""
+    words = [w for w in subject_words if w.strip()]
+    if not words:
+        return DEFAULT_SUBJECT
+    return words[n_done % len(words)]
+
+
+def tie_break(user_id: int, clip_id: int) -> int:
+    """A stable per-(user, clip) order for equal scores, so annotators spread over clips."""
+    return int.from_bytes(hashlib.blake2b(f"{user_id}:{clip_id}".encode(), digest_size=8).digest())
+
+
+# --- caches of model-dependent values, one model version at a time -----------------------------
+class _VersionCache:
+    """A bounded LRU of values computed with one model version; a new version empties it."""
+
+    def __init__(self, maxsize: int) -> None:
+        self.maxsize = maxsize
+        self.version: Any = None
+        self._data: OrderedDict[Any, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, version: Any, key: Any) -> Any:
+        with self._lock:
+            if version != self.version or key not in self._data:
+                return None
+            self._data.move_to_end(key)
+            return self._data[key]
+
+    def put(self, version: Any, key: Any, value: Any) -> None:
+        with self._lock:
+            if version != self.version:
+                self.version = version
+                self._data.clear()
+            self._data[key] = value
+            while len(self._data) > self.maxsize:
+                self._data.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self.version = None
+            self._data.clear()
+
+
+_sentence_scores = _VersionCache(maxsize=100_000)  # (annotation id, sentence) -> (log P, n)
+_model_sentences = _VersionCache(maxsize=20_000)  # (clip sha256, frames | None) -> text | ""
+
+
+def clear_caches() -> None:
+    _sentence_scores.clear()
+    _model_sentences.clear()
+
+
+# --- database side -----------------------------------------------------------------------------
+@dataclass
+class _Candidate:
+    clip: Clip
+    n_annotations: int
+    need: float
+    perplexity: float | None = None
+    perplexing: float = 0.0
+    disagree: float = 0.0
+    score: float = 0.0
+
+
+def _clip_perplexities(
+    session: Session, candidates: list[_Candidate], version: Any, model: TrainedModel
+) -> None:
+    ngram, vocabulary = model.describer.ngram, model.describer.vocabulary
+    ids = [c.clip.id for c in candidates if c.n_annotations]
+    if not ids:
+        return
+    per_clip: dict[int, list[tuple[float, int]]] = defaultdict(list)
+    rows = session.execute(
+        select(Annotation.clip_id, Annotation.id, Annotation.sentence).where(
+            Annotation.clip_id.in_(ids)
+        )
+    )
+    for clip_id, annotation_id, sentence in rows:
+        key = (annotation_id, sentence)
+        scored = _sentence_scores.get(version, key)
+        if scored is None:
+            scored = sentence_log_prob(ngram, vocabulary, sentence)
+            _sentence_scores.put(version, key, scored)
+        per_clip[clip_id].append(scored)
+    for c in candidates:
+        pairs = per_clip.get(c.clip.id, [])
+        n_tokens = sum(n for _, n in pairs)
+        c.perplexity = -sum(lp for lp, _ in pairs) / n_tokens if n_tokens else None
+
+
+def _model_sentence(
+    model: TrainedModel,
+    version: Any,
+    clip: Clip,
+    span: tuple[int, int] | None,
+    media_dir: Path,
+    features_of: dict[int, np.ndarray],
+) -> str:
+    """The describer's best sentence for frames ``span`` of a clip (None: all); "" if it fails."""
+    from app.training.dataset import clip_features, segment_features
+
+    if clip.id not in features_of:
+        features_of[clip.id] = clip_features(media_dir / clip.bvh_path, model.features)
+    features = features_of[clip.id]
+    start_s, end_s = (None, None) if span is None else (span[0] / clip.fps, span[1] / clip.fps)
+    piece = segment_features(features, model.features.fps, start_s, end_s)
+    if piece is None or len(piece) < 2:
+        return ""
+    description = model.describer.describe(piece, k=1)
+    return description.sentences[0][0] if description.sentences else ""
+
+
+def _clip_disagreements(
+    session: Session,
+    candidates: list[_Candidate],
+    version: Any,
+    model: TrainedModel,
+    media_dir: Path,
+    policy: TaskPolicy,
+) -> None:
+    ids = [c.clip.id for c in candidates]
+    if not ids:
+        return
+    # Sentences linked to each segment, and every sentence of the clip (for clips w/o segments).
+    linked: dict[int, dict[tuple[int, int], list[str]]] = defaultdict(lambda: defaultdict(list))
+    for clip_id, start, end, sentence in session.execute(
+        select(Segment.clip_id, Segment.start_frame, Segment.end_frame, Annotation.sentence)
+        .join(segment_annotations, segment_annotations.c.segment_id == Segment.id)
+        .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
+        .where(Segment.clip_id.in_(ids))
+    ):
+        linked[clip_id][(start, end)].append(sentence)
+    sentences_of: dict[int, list[str]] = defaultdict(list)
+    for clip_id, sentence in session.execute(
+        select(Annotation.clip_id, Annotation.sentence).where(Annotation.clip_id.in_(ids))
+    ):
+        sentences_of[clip_id].append(sentence)
+
+    calls = 0
+    features_of: dict[int, np.ndarray] = {}
+    for c in candidates:
+        spans: list[tuple[tuple[int, int] | None, list[str]]] = list(linked[c.clip.id].items())
+        if not spans:
+            spans = [(None, sentences_of[c.clip.id])]
+        worst = 0.0
+        for span, crowd in spans:
+            key = (c.clip.sha256, span)
+            text = _model_sentences.get(version, key)
+            if text is None:
+                if calls >= policy.max_describe_calls:
+                    continue
+                calls += 1
+                try:
+                    text = _model_sentence(model, version, c.clip, span, media_dir, features_of)
+                except AppError as e:  # a clip file gone or unreadable: no opinion
+                    log.warning("cannot describe clip %d for the task score: %s", c.clip.id, e)
+                    text = ""
+                _model_sentences.put(version, key, text)
+            if text:
+                worst = max(worst, disagreement(text, crowd))
+        c.disagree = worst
+
+
+def _lacking_segment(
+    session: Session, clip: Clip, annotation_times: Sequence[float]
+) -> Segment | None:
+    """The first segment (by start) with no linked sentence and no sentence written inside it."""
+    n_links = (
+        select(func.count())
+        .select_from(segment_annotations)
+        .where(segment_annotations.c.segment_id == Segment.id)
+        .scalar_subquery()
+    )
+    for segment in session.scalars(
+        select(Segment)
+        .where(Segment.clip_id == clip.id, n_links == 0)
+        .order_by(Segment.start_frame, Segment.id)
+    ):
+        start_s, end_s = segment.start_frame / clip.fps, segment.end_frame / clip.fps
+        if not any(start_s <= t < end_s for t in annotation_times):
+            return segment
+    return None
+
+
+def _sample(candidates: list[_Candidate], n: int, seed: int) -> list[_Candidate]:
+    if len(candidates) <= n:
+        return candidates
+    half = n // 2
+    rest = candidates[half:]
+    picks = np.random.default_rng(seed).choice(len(rest), size=n - half, replace=False)
+    return candidates[:half] + [rest[i] for i in sorted(picks.tolist())]
+
+
+def choose_task(
+    *,
+    session: Session,
+    user: User,
+    subject_words: Sequence[str],
+    media_dir: Path,
+    model: tuple[Any, TrainedModel] | None = None,
+    policy: TaskPolicy | None = None,
+    now: datetime | None = None,
+) -> TaskPublic:
+    """The next task for ``user``; ``model`` is (version key, model) of the active model or None.
+
+    Raises NotFound when there is no clip at all.
+    """
+    policy = policy or TaskPolicy()
+    now = now or utcnow()
+    n_all = func.count(Annotation.id)
+    stats = session.execute(
+        select(Clip, n_all)
+        .outerjoin(Annotation, Annotation.clip_id == Clip.id)
+        .group_by(Clip.id)
+        .order_by(Clip.id)
+    )
+    clips = [_Candidate(clip, int(n), need_score(int(n), clip.duration_s)) for clip, n in stats]
+    if not clips:
+        raise NotFound("there are no clips to annotate yet: upload a clip first")
+    own = dict(
+        session.execute(
+            select(Annotation.clip_id, func.count())
+            .where(Annotation.annotator_id == user.id)
+            .group_by(Annotation.clip_id)
+        ).all()
+    )
+    recent = set(
+        session.scalars(
+            select(Annotation.clip_id)
+            .where(
+                Annotation.annotator_id == user.id,
+                Annotation.created_at >= now - timedelta(seconds=policy.recent_s),
+            )
+            .distinct()
+        )
+    )
+    n_done = sum(own.values())
+    eligible = [
+        c
+        for c in clips
+        if own.get(c.clip.id, 0) < policy.max_own_per_clip and c.clip.id not in recent
+    ]
+    notes = []
+    if not eligible:
+        eligible = clips
+        notes.append("you have annotated every clip a lot or recently, so all clips count")
+    ready = [c for c in eligible if c.clip.render_status == "ready"]
+    if not ready:
+        notes.append("no rendered clip among the candidates")
+    pool = ready or eligible
+    pool.sort(key=lambda c: (-c.need, tie_break(user.id, c.clip.id)))
+
+    if model is None:
+        for c in pool:
+            c.score = task_score(c.need)
+    else:
+        version, trained = model
+        pool = _sample(pool, policy.n_scored, seed=user.id * 1_000_003 + n_done)
+        _clip_perplexities(session, pool, version, trained)
+        reference = reference_perplexity([c.perplexity for c in pool])
+        for c in pool:
+            c.perplexing = perplexing_score(c.perplexity, reference)
+            c.score = task_score(c.need, c.perplexing, has_model=True)
+        pool.sort(key=lambda c: (-c.score, tie_break(user.id, c.clip.id)))
+        top = [c for c in pool[: policy.n_described] if c.n_annotations]
+        _clip_disagreements(session, top, version, trained, media_dir, policy)
+        for c in top:
+            c.score = task_score(c.need, c.perplexing, c.disagree, has_model=True)
+    best = min(pool, key=lambda c: (-c.score, tie_break(user.id, c.clip.id)))
+    clip = best.clip
+
+    times = list(session.scalars(select(Annotation.time_s).where(Annotation.clip_id == clip.id)))
+    segment = _lacking_segment(session, clip, times)
+    if segment is not None:
+        time_s = round((segment.start_frame + segment.end_frame) / 2 / clip.fps, 3)
+        where = f"the middle of segment {segment.id}, which has no sentence yet"
+    else:
+        time_s = playback_time(clip.duration_s, times, bandwidth_s=policy.bandwidth_s)
+        where = "the time with the fewest sentences nearby"
+    terms = f"need {best.need:.2f} ({best.n_annotations} sentences in {clip.duration_s:.1f} s)"
+    if model is not None:
+        ppl = "none" if best.perplexity is None else f"{best.perplexity:.2f} nats/word"
+        terms += (
+            f", perplexing {best.perplexing:.2f} (log-perplexity {ppl}),"
+            f" disagreement {best.disagree:.2f}"
+        )
+    reason = f"score {best.score:.3f}: {terms}; time is {where}"
+    if notes:
+        reason += "; " + "; ".join(notes)
+    return TaskPublic(
+        clip_id=clip.id,
+        time_s=time_s,
+        subject=pick_subject(subject_words, n_done),
+        segment_id=segment.id if segment is not None else None,
+        reason=reason,
+        score=best.score,
+        clip=TaskClip(
+            id=clip.id,
+            name=clip.name,
+            fps=clip.fps,
+            n_frames=clip.n_frames,
+            duration_s=clip.duration_s,
+            render_status=clip.render_status,
+            video_url=f"/api/v1/clips/{clip.id}/video",
+            poster_url=f"/api/v1/clips/{clip.id}/poster",
+        ),
+    )
+
+
+def active_model(*, session: Session, models_dir: Path) -> tuple[Any, TrainedModel] | None:
+    """(version id, model) of the active model version, or None before the first one."""
+    try:
+        from app.training.runs import load_active_model
+    except ImportError:
+        # TODO: drop this guard once app.training.runs (the training helper's module) is merged.
+        return None
+    try:
+        loaded = load_active_model(session=session, models_dir=models_dir)
+    except AppError as e:  # the active file missing or changed: choose as if untrained
+        log.warning("task selection without the model: %s", e)
+        return None
+    if loaded is None:
+        return None
+    version, trained = loaded
+    # The digest too: ids restart when a database is recreated, a model file's digest does not.
+    return (getattr(version, "id", None), getattr(version, "sha256", None)), trained
+
+
+def next_task(
+    *,
+    session: Session,
+    user: User,
+    subject_words: Sequence[str],
+    media_dir: Path,
+    models_dir: Path,
+    policy: TaskPolicy | None = None,
+) -> TaskPublic:
+    """The next task for ``user``, using the active model once one exists."""
+    return choose_task(
+        session=session,
+        user=user,
+        subject_words=subject_words,
+        media_dir=media_dir,
+        model=active_model(session=session, models_dir=models_dir),
+        policy=policy,
+    )

@@ -1,0 +1,311 @@
+"""Task selection: the pure scoring terms on their own, then the choice on both databases."""
+
+from __future__ import annotations
+
+import math
+from datetime import timedelta
+
+import numpy as np
+import pytest
+
+from app.annotation import tasks
+from app.annotation.models import Annotation, Segment
+from app.db import utcnow
+from app.learning.ngram import NGramModel
+from app.learning.text import Vocabulary, tokenize
+from app.motion.synthetic import make_clip
+from app.training import service as training_service
+from app.training.dataset import Segment as PairsSegment
+from app.training.dataset import clip_features
+from tests.api.test_annotations import add_clip
+from tests.utils import make_user
+
+SUBJECTS = ["a person", "he", "she"]
+
+
+# --- pure scoring ------------------------------------------------------------------------------
+def fit_ngram(sentences: list[str], **kwargs) -> tuple[NGramModel, Vocabulary]:
+    tokens = [tokenize(s) for s in sentences]
+    vocabulary = Vocabulary.build(tokens)
+    model = NGramModel(**kwargs).fit([vocabulary.encode(t) for t in tokens], len(vocabulary))
+    return model, vocabulary
+
+
+def test_need_score_falls_with_sentences_per_second():
+    assert tasks.need_score(0, 5.0) == 1.0
+    assert tasks.need_score(5, 5.0) == 0.5
+    assert tasks.need_score(2, 5.0) > tasks.need_score(2, 2.0) > tasks.need_score(3, 2.0)
+    assert tasks.need_score(1, 0.2) == tasks.need_score(1, 1.0) == 0.5  # at least 1 s
+    with pytest.raises(ValueError, match="n_annotations must be >= 0"):
+        tasks.need_score(-1, 1.0)
+
+
+def test_log_perplexity_matches_hand_worked_unigram():
+    # Unigram MLE without an end token: P(walk) = 2/4, P(fast) = P(slow) = 1/4.
+    model, vocabulary = fit_ngram(
+        ["walk fast", "walk slow"], order=1, smoothing="mle", floor=0.0, end_token=False
+    )
+    got = tasks.log_perplexity(model, vocabulary, ["Walk, fast!"])
+    assert got == pytest.approx(-(math.log(0.5) + math.log(0.25)) / 2)
+    assert tasks.log_perplexity(model, vocabulary, ["walk", "slow"]) == pytest.approx(
+        -(math.log(0.5) + math.log(0.25)) / 2
+    )
+    assert tasks.log_perplexity(model, vocabulary, ["...", ""]) is None
+
+
+def test_log_perplexity_higher_for_unusual_sentences():
+    model, vocabulary = fit_ngram(
+        ["a person walks forward", "someone walks forward", "a person waves a hand"] * 3
+    )
+    usual = tasks.log_perplexity(model, vocabulary, ["a person walks forward"])
+    unusual = tasks.log_perplexity(model, vocabulary, ["the acrobat juggles purple umbrellas"])
+    assert usual is not None and unusual is not None and unusual > 2 * usual
+
+
+def test_perplexing_score_half_at_reference():
+    assert tasks.perplexing_score(2.0, 2.0) == 0.5
+    assert tasks.perplexing_score(6.0, 2.0) == 0.75
+    assert tasks.perplexing_score(None, 2.0) == 0.0
+    assert tasks.reference_perplexity([1.0, None, 3.0, 2.0]) == 2.0
+    assert tasks.reference_perplexity([None]) == 1.0
+
+
+def test_word_overlap_and_disagreement():
+    assert tasks.word_overlap("a person walks forward", "He walks forward.") == 1.0
+    assert tasks.word_overlap("a person walks forward", "someone waves a hand") == 0.0
+    assert tasks.word_overlap("walks forward", "walks back") == 0.5
+    assert tasks.word_overlap("a person", "the man") == 1.0  # stop words only: no conflict
+    assert tasks.disagreement("a person walks forward", ["someone waves", "he walks"]) == (
+        pytest.approx(1 - 2 / 3)
+    )
+    assert tasks.disagreement("a person walks", []) == 0.0
+
+
+def test_task_score_formula():
+    assert tasks.task_score(0.4) == 0.4
+    assert tasks.task_score(0.4, 0.5, 1.0, has_model=True) == pytest.approx(
+        tasks.W_NEED * 0.4 + tasks.W_PERPLEXITY * 0.5 + tasks.W_DISAGREEMENT * 1.0
+    )
+    # An unannotated clip beats one of median perplexity that agrees with the model ...
+    assert tasks.task_score(1.0, has_model=True) > tasks.task_score(0.5, 0.5, has_model=True)
+    # ... and loses to one the model finds far more perplexing and describes differently.
+    assert tasks.task_score(1.0, has_model=True) < tasks.task_score(0.5, 0.8, 0.8, has_model=True)
+
+
+def test_playback_time_avoids_annotated_times():
+    assert tasks.playback_time(4.0, []) == 2.0
+    later = tasks.playback_time(4.0, [0.2, 0.5, 1.0, 1.5, 2.0])
+    assert later > 3.0
+    assert 0.0 <= tasks.playback_time(4.0, [3.9, 3.5, 3.0]) < 1.0
+    assert tasks.playback_time(0.0, [1.0]) == 0.0
+    assert 0 < tasks.playback_time(0.1, [0.05]) <= 0.1
+
+
+def test_pick_subject_rotates():
+    assert [tasks.pick_subject(SUBJECTS, n) for n in range(4)] == [
+        "a person",
+        "he",
+        "she",
+        "a person",
+    ]
+    assert tasks.pick_subject([], 3) == tasks.DEFAULT_SUBJECT
+
+
+# --- the choice, on both databases -------------------------------------------------------------
+def annotate(
+    session_factory, clip_id, user_id, n, *, sentence="a person walks forward", ago_s=3600
+):
+    with session_factory() as session:
+        for i in range(n):
+            session.add(
+                Annotation(
+                    clip_id=clip_id,
+                    annotator_id=user_id,
+                    time_s=0.1 * i,
+                    subject="a person",
+                    sentence=sentence,
+                    created_at=utcnow() - timedelta(seconds=ago_s),
+                )
+            )
+        session.commit()
+
+
+def choose(session_factory, settings, user, model=None, policy=None):
+    with session_factory() as session:
+        return tasks.choose_task(
+            session=session,
+            user=user,
+            subject_words=SUBJECTS,
+            media_dir=settings.media_dir,
+            model=model,
+            policy=policy,
+        )
+
+
+def test_next_task_prefers_under_annotated_clip(client, session_factory, settings):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in range(3)]
+    other, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, clips[0].id, other.id, 3)
+    annotate(session_factory, clips[1].id, other.id, 1)
+    me, headers = make_user(session_factory, "annotator")
+    response = client.get("/api/v1/tasks/next", headers=headers)
+    assert response.status_code == 200, response.text
+    task = response.json()
+    assert task["clip_id"] == clips[2].id and task["clip"]["id"] == clips[2].id
+    assert task["subject"] == "a person" and task["time_s"] == 2.0
+    assert task["clip"]["video_url"] == f"/api/v1/clips/{clips[2].id}/video"
+    assert task["reason"].startswith("score 1.000: need 1.00 (0 sentences in 4.0 s)")
+
+    annotate(session_factory, clips[2].id, other.id, 5)
+    assert choose(session_factory, settings, me).clip_id == clips[1].id
+
+
+def test_next_task_skips_clips_annotator_did_recently_or_a_lot(session_factory, settings):
+    fresh, busy = (add_clip(session_factory, settings, "walk", seed=s) for s in (10, 11))
+    other, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, busy.id, other.id, 4)
+    annotate(session_factory, fresh.id, me.id, 1, ago_s=10)  # recently
+    task = choose(session_factory, settings, me)
+    assert task.clip_id == busy.id and task.subject == "he"  # one sentence written: next subject
+    annotate(session_factory, busy.id, me.id, 3)  # a lot, long ago
+    fallback = choose(session_factory, settings, me)
+    assert "all clips count" in fallback.reason
+
+
+def test_next_task_prefers_rendered_clips(session_factory, settings):
+    pending = add_clip(session_factory, settings, "walk", seed=20, render_status="pending")
+    ready = add_clip(session_factory, settings, "wave", seed=21)
+    other, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, ready.id, other.id, 3)
+    assert choose(session_factory, settings, me).clip_id == ready.id
+    with session_factory() as session:
+        session.get(type(ready), ready.id).render_status = "failed"
+        session.commit()
+    task = choose(session_factory, settings, me)
+    assert task.clip_id == pending.id and "no rendered clip" in task.reason
+
+
+def test_next_task_time_in_segment_lacking_sentences(session_factory, settings):
+    clip = add_clip(session_factory, settings, "walk", seed=30, fps=30.0, duration_s=4.0)
+    me, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, clip.id, me.id, 1, ago_s=3600)  # at 0.0 s
+    with session_factory() as session:
+        covered = Segment(clip_id=clip.id, start_frame=0, end_frame=30)
+        bare = Segment(clip_id=clip.id, start_frame=60, end_frame=90)
+        session.add_all([covered, bare])
+        session.commit()
+        bare_id = bare.id
+    task = choose(session_factory, settings, me)
+    assert task.segment_id == bare_id and task.time_s == pytest.approx(2.5, abs=1e-3)
+
+
+def test_next_task_without_clips_not_found(client, session_factory):
+    _, headers = make_user(session_factory, "annotator")
+    response = client.get("/api/v1/tasks/next", headers=headers)
+    assert response.status_code == 404
+    assert response.json() == {"detail": "there are no clips to annotate yet: upload a clip first"}
+
+
+def test_next_task_needs_sign_in(client):
+    assert client.get("/api/v1/tasks/next").status_code == 401
+
+
+# --- with a model -----------------------------------------------------------------------------
+TRAINING = {
+    "walk": ["a person walks forward", "someone walks forward slowly"],
+    "wave": ["a person waves a hand", "someone waves hello"],
+    "squat": ["a person squats down", "someone squats and stands up"],
+}
+
+
+@pytest.fixture(scope="module")
+def tiny_model(tmp_path_factory):
+    """A real describer trained on six synthetic clips (well under a second)."""
+    folder = tmp_path_factory.mktemp("tiny-model")
+    rng = np.random.default_rng(7)
+    segments, features = [], []
+    for action, sentences in TRAINING.items():
+        for take in range(2):
+            path = folder / f"{action}{take}.bvh"
+            path.write_text(make_clip(action, rng=rng))
+            segments.append(PairsSegment(path.name, None, None, list(sentences)))
+            features.append(clip_features(path, training_service.DEFAULT_FEATURES))
+    config = training_service.config_by_name(
+        "default", n_states=4, n_iter=3, pca_components=8, latent_iter=20
+    )
+    model = training_service.train_model(
+        segments, features, config, training_service.DEFAULT_FEATURES
+    )
+    tasks.clear_caches()
+    yield (f"tiny-{id(model)}", model)
+    tasks.clear_caches()
+
+
+def test_next_task_with_model_prefers_perplexing_clip(session_factory, settings, tiny_model):
+    usual = add_clip(session_factory, settings, "walk", seed=40, duration_s=4.0)
+    odd = add_clip(session_factory, settings, "walk", seed=41, duration_s=4.0)
+    other, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, usual.id, other.id, 2, sentence="a person walks forward")
+    # One sentence more, so without a model the usual clip is the needier one.
+    annotate(session_factory, odd.id, other.id, 3, sentence="the acrobat juggles purple umbrellas")
+    assert choose(session_factory, settings, me).clip_id == usual.id
+    # Perplexity alone (the describer not asked): the odd sentences win.
+    alone = choose(
+        session_factory, settings, me, model=tiny_model, policy=tasks.TaskPolicy(n_described=0)
+    )
+    assert alone.clip_id == odd.id, alone.reason
+    assert "disagreement 0.00" in alone.reason
+    task = choose(session_factory, settings, me, model=tiny_model)
+    assert task.clip_id == odd.id, task.reason
+
+
+def test_next_task_with_model_prefers_clip_where_model_and_crowd_disagree(
+    session_factory, settings, tiny_model
+):
+    walking = add_clip(session_factory, settings, "walk", seed=50, duration_s=4.0)
+    waving = add_clip(session_factory, settings, "wave", seed=51, duration_s=4.0)
+    other, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    # The same sentence on both (same need, same perplexity); it is wrong for the waving clip.
+    for clip in (walking, waving):
+        annotate(session_factory, clip.id, other.id, 2, sentence="a person walks forward")
+    task = choose(session_factory, settings, me, model=tiny_model)
+    assert task.clip_id == waving.id, task.reason
+    assert "disagreement 1.00" in task.reason
+
+
+def test_read_next_task_uses_active_model_version(client, session_factory, settings, tiny_model):
+    import hashlib
+
+    from app.training.models import ModelVersion
+
+    path = training_service.save_trained_model(settings.models_dir / "tiny.msm", tiny_model[1])
+    with session_factory() as session:
+        session.add(
+            ModelVersion(
+                path=path.name,
+                sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+                n_symbols=tiny_model[1].describer.n_symbols,
+                is_active=True,
+            )
+        )
+        session.commit()
+    walking = add_clip(session_factory, settings, "walk", seed=60, duration_s=4.0)
+    waving = add_clip(session_factory, settings, "wave", seed=61, duration_s=4.0)
+    other, _ = make_user(session_factory, "annotator")
+    _, headers = make_user(session_factory, "annotator")
+    for clip in (walking, waving):
+        annotate(session_factory, clip.id, other.id, 2, sentence="a person walks forward")
+    task = client.get("/api/v1/tasks/next", headers=headers).json()
+    assert task["clip_id"] == waving.id, task["reason"]
+    assert "disagreement 1.00" in task["reason"]
+    # A changed model file: chosen as if no model were trained, not an error.
+    path.write_bytes(b"corrupt")
+    from app.training.runs import MODEL_CACHE
+
+    MODEL_CACHE.clear()
+    fallback = client.get("/api/v1/tasks/next", headers=headers)
+    assert fallback.status_code == 200 and "perplexing" not in fallback.json()["reason"]
