@@ -1,7 +1,58 @@
-"""The annotate page (to be filled in)."""
+"""The annotate page: the paper's crowd task (video, playback time, subject word, sentence).
+
+The page itself is a shell; static/js/annotate.js drives it over the JSON API (tasks/next,
+clips/{id}/annotations, sentences/check, progress). The server renders what is known up front
+(the subject words, the length limit, the annotator's progress) so the page is complete at once.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from app.annotation import progress as progress_service
+from app.api.deps import SessionDep, SettingsDep
+from app.clips import service as clip_service
+from app.errors import NotFound
+from app.web.context import forbidden, page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)
+
+# How far before the task's playback time the video starts, so the motion is seen coming.
+CUE_LEAD_S = 1.0
+
+
+@router.get("/annotate")
+def annotate_page(
+    request: Request, session: SessionDep, settings: SettingsDep, clip: int | None = None
+) -> Response:
+    user = page_user(request, session)
+    if user is None:
+        return sign_in_redirect(request)
+    if not user.has_role("annotator"):
+        return forbidden(request, user, "annotator")
+    clip_error = None
+    if clip is not None:
+        try:
+            clip_service.get(session=session, clip_id=clip)
+        except NotFound as e:
+            clip_error, clip = str(e), None
+    progress = progress_service.get_progress(session=session, user=user)
+    return render(
+        request,
+        "annotate.html",
+        user,
+        progress=progress,
+        config={
+            "user_id": user.id,
+            "user_name": user.name,
+            "subject_words": list(settings.subject_words),
+            "max_chars": settings.sentence_max_chars,
+            "cue_lead_s": CUE_LEAD_S,
+            "clip_id": clip,
+            "progress": progress.model_dump(mode="json"),
+        },
+        subject_words=settings.subject_words,
+        max_chars=settings.sentence_max_chars,
+        clip_error=clip_error,
+    )

@@ -1,0 +1,325 @@
+"""The annotate page in a real Chromium: tasks by keyboard, quality messages, own sentences."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from playwright.sync_api import expect
+from sqlalchemy import select
+
+from app.annotation.models import Annotation
+from app.clips import service as clip_service
+from app.clips.models import Clip
+from app.motion.synthetic import make_clip
+from tests.utils import make_user
+from tests.web.conftest import shoot, sign_in
+
+CLIP_S = 4.0
+FPS = 30
+
+
+@pytest.fixture(scope="session")
+def media(tmp_path_factory):
+    """A tiny H.264 MP4 and PNG poster (ffmpeg's test pattern), standing in for a rendered clip."""
+    import imageio_ffmpeg
+
+    folder = tmp_path_factory.mktemp("media")
+    ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
+    source = ["-f", "lavfi", "-i", f"testsrc=size=320x180:rate={FPS}:duration={CLIP_S}"]
+    subprocess.run(
+        [ffmpeg, "-loglevel", "error", "-y", *source, "-c:v", "libx264", "-pix_fmt", "yuv420p"]
+        + ["-movflags", "+faststart", str(folder / "clip.mp4")],
+        check=True,
+    )
+    subprocess.run(
+        [ffmpeg, "-loglevel", "error", "-y", *source, "-frames:v", "1", str(folder / "poster.png")],
+        check=True,
+    )
+    return folder
+
+
+@pytest.fixture()
+def dialogs(page):
+    """Every JavaScript dialog the page opens (there must be none)."""
+    opened: list[str] = []
+
+    def on_dialog(dialog):
+        opened.append(dialog.message)
+        dialog.dismiss()
+
+    page.on("dialog", on_dialog)
+    yield opened
+    assert opened == [], f"the page opened dialogs: {opened}"
+
+
+def add_clips(session_factory, settings, actions, *, media=None) -> list[int]:
+    """Upload synthetic clips; with ``media``, give each a rendered video and poster."""
+    ids = []
+    rng = np.random.default_rng(7)
+    with session_factory() as session:
+        for action in actions:
+            data = make_clip(action, rng=rng, fps=FPS, duration_s=CLIP_S).encode()
+            clip, _ = clip_service.create_from_upload(
+                session=session,
+                media_dir=settings.media_dir,
+                filename=f"{action}.bvh",
+                data=data,
+                uploaded_by=None,
+            )
+            if media is not None:
+                (settings.media_dir / "renders").mkdir(parents=True, exist_ok=True)
+                video, poster = f"renders/{clip.id}.mp4", f"renders/{clip.id}.png"
+                shutil.copy(media / "clip.mp4", settings.media_dir / video)
+                shutil.copy(media / "poster.png", settings.media_dir / poster)
+                clip.video_path, clip.poster_path, clip.render_status = video, poster, "ready"
+                session.commit()
+            ids.append(clip.id)
+    return ids
+
+
+def own_annotations(session_factory, user_id: int) -> list[Annotation]:
+    with session_factory() as session:
+        return list(
+            session.scalars(
+                select(Annotation).where(Annotation.annotator_id == user_id).order_by(Annotation.id)
+            )
+        )
+
+
+def add_annotation(session_factory, clip_id: int, user_id: int, sentence: str, time_s=1.5) -> int:
+    with session_factory() as session:
+        annotation = Annotation(
+            clip_id=clip_id,
+            annotator_id=user_id,
+            time_s=time_s,
+            subject="a person",
+            sentence=sentence,
+        )
+        session.add(annotation)
+        session.commit()
+        return annotation.id
+
+
+def open_annotate(page, live_server, name: str, query: str = "") -> None:
+    sign_in(page, live_server, name)
+    page.goto(f"{live_server}/annotate{query}")
+    expect(page.locator("#annotate")).to_have_attribute("data-busy", "false")
+
+
+def video_state(page) -> dict:
+    return page.evaluate(
+        "() => { const v = document.getElementById('video');"
+        " return {t: v.currentTime, paused: v.paused, ready: v.readyState}; }"
+    )
+
+
+def test_annotator_completes_three_tasks_by_keyboard(
+    live_server, page, dialogs, session_factory, settings, media
+):
+    anna, _ = make_user(session_factory, "annotator", name="anna")
+    add_clips(session_factory, settings, ["walk", "wave", "jump"], media=media)
+    open_annotate(page, live_server, "anna")
+    root = page.locator("#annotate")
+
+    # The video is cued a little before the task's time and plays; the subject word is shown.
+    task = root.get_attribute("data-task")
+    time_s = float(task.split("@")[1])
+    expect(page.locator("#video")).to_be_visible()
+    expect(page.locator("#render-notice")).to_be_hidden()
+    page.wait_for_function("() => !document.getElementById('video').paused")
+    assert video_state(page)["t"] >= max(0.0, time_s - 1.0) - 0.05
+    expect(page.locator("#subject-word")).to_be_visible()
+    assert page.evaluate("document.activeElement.id") == "sentence"
+
+    # Esc leaves the box; then Space pauses, the arrows step one frame, / returns to the box.
+    page.keyboard.press("Escape")
+    page.keyboard.press("Space")
+    page.wait_for_function("() => document.getElementById('video').paused")
+    before = video_state(page)["t"]
+    page.keyboard.press("ArrowRight")
+    page.wait_for_function(
+        f"() => Math.abs(document.getElementById('video').currentTime - {before + 1 / FPS}) < 1e-3"
+    )
+    page.keyboard.press("Shift+ArrowLeft")
+    page.wait_for_function(
+        f"() => Math.abs(document.getElementById('video').currentTime - "
+        f"{max(0.0, before + 1 / FPS - 1)}) < 1e-3"
+    )
+    page.keyboard.press("/")
+    assert page.evaluate("document.activeElement.id") == "sentence"
+
+    sentences = [
+        "a person walks forward with long steps",
+        "the person waves the right hand above the head",
+        "someone jumps up and lands on both feet",
+    ]
+    tasks = []
+    for i, sentence in enumerate(sentences):
+        task = root.get_attribute("data-task")
+        tasks.append(task)
+        if i == 1:
+            # Ctrl+Space plays and pauses while typing; Space itself types.
+            page.evaluate("document.getElementById('video').pause()")
+            page.keyboard.press("Control+Space")
+            page.wait_for_function("() => !document.getElementById('video').paused")
+            page.keyboard.press("Control+Space")
+            page.wait_for_function("() => document.getElementById('video').paused")
+        page.keyboard.type(sentence)
+        expect(page.locator("#sentence")).to_have_value(sentence)
+        page.keyboard.press("Enter")
+        expect(page.locator("#save-status")).to_contain_text(f"Saved: “{sentence}”")
+        expect(root).to_have_attribute("data-busy", "false")
+        expect(page.locator("#sentence")).to_have_value("")
+        assert root.get_attribute("data-task") != task
+        assert page.evaluate("document.activeElement.id") == "sentence"
+        if i == 0:
+            shoot(page, "annotate")
+
+    expect(page.locator("#p-today")).to_have_text("3")
+    expect(page.locator("#p-total")).to_have_text("3")
+    expect(page.locator("#leaderboard li.you")).to_contain_text("anna")
+    saved = own_annotations(session_factory, anna.id)
+    assert [a.sentence for a in saved] == sentences
+    assert [f"{a.clip_id}@{a.time_s:g}" for a in saved] == [
+        f"{t.split('@')[0]}@{float(t.split('@')[1]):g}" for t in tasks
+    ]
+
+
+def test_quality_problem_shows_before_submit_and_nothing_is_saved(
+    live_server, page, dialogs, session_factory, settings
+):
+    bert, _ = make_user(session_factory, "annotator", name="bert")
+    add_clips(session_factory, settings, ["bow"])
+    open_annotate(page, live_server, "bert")
+    page.keyboard.type("asdf qwer")
+    problems = page.locator("#sentence-problems")
+    # Before any submission: the check runs while typing and says what to fix.
+    expect(problems.locator("li").first).to_be_visible()
+    expect(problems).to_contain_text("write at least 3")
+    expect(problems).to_contain_text("'asdf'")
+    expect(problems).to_have_class("an-problems warn")
+    assert own_annotations(session_factory, bert.id) == []
+
+    page.keyboard.press("Enter")
+    expect(page.locator("#save-status")).to_contain_text("Not saved")
+    expect(problems).to_have_class("an-problems error")
+    expect(problems).to_contain_text("write at least 3")
+    expect(page.locator("#sentence")).to_have_value("asdf qwer")
+    assert own_annotations(session_factory, bert.id) == []
+
+
+def test_clip_without_video_shows_notice_and_annotates_by_time_in_free_mode(
+    live_server, page, dialogs, session_factory, settings
+):
+    cleo, _ = make_user(session_factory, "annotator", name="cleo")
+    (clip_id,) = add_clips(session_factory, settings, ["squat"])
+    with session_factory() as session:
+        assert session.get(Clip, clip_id).render_status == "pending"
+    open_annotate(page, live_server, "cleo")
+    expect(page.locator("#render-notice")).to_contain_text("waiting to be rendered")
+    expect(page.locator("#render-notice")).to_contain_text("annotate by time")
+    expect(page.locator("#video")).to_be_hidden()
+
+    page.keyboard.press("Escape")
+    page.keyboard.press("m")  # free mode: stamped with the current time
+    expect(page.locator("#annotate")).to_have_attribute("data-mode", "free")
+    page.keyboard.press("Home")
+    expect(page.locator("#stamp")).to_have_text("0.00 s")
+    page.keyboard.press("Shift+ArrowRight")
+    page.keyboard.press("Shift+ArrowRight")
+    page.keyboard.press("ArrowLeft")
+    stamp = 2 - 1 / FPS
+    expect(page.locator("#stamp")).to_have_text(f"{stamp:.2f} s")
+    page.keyboard.press("/")
+    page.keyboard.type("a person bends the knees and squats down")
+    page.keyboard.press("Alt+ArrowRight")  # while typing: one frame forward
+    expect(page.locator("#stamp")).to_have_text("2.00 s")
+    page.keyboard.press("Enter")
+    expect(page.locator("#save-status")).to_contain_text("Saved")
+    (saved,) = own_annotations(session_factory, cleo.id)
+    assert saved.clip_id == clip_id and saved.time_s == pytest.approx(2.0, abs=1e-3)
+    assert saved.subject == settings.subject_words[0]
+    expect(page.locator(".an-own-item")).to_have_count(1)
+    shoot(page, "annotate-no-video")
+
+
+def test_own_sentences_show_markup_as_text(live_server, page, dialogs, session_factory, settings):
+    dora, _ = make_user(session_factory, "annotator", name="dora")
+    (clip_id,) = add_clips(session_factory, settings, ["kick"])
+    markup = "<script>alert(1)</script> a person walks"
+    add_annotation(session_factory, clip_id, dora.id, markup)
+    add_annotation(session_factory, clip_id, dora.id, '<img src=x onerror="alert(2)"> kicks', 0.5)
+    open_annotate(page, live_server, "dora", f"?clip={clip_id}")
+    texts = page.locator(".an-own-text")
+    expect(texts).to_have_count(2)
+    # Listed by time: the 0.5 s one first; the text is shown as typed, not run.
+    assert texts.nth(1).text_content() == markup
+    assert texts.nth(0).text_content() == '<img src=x onerror="alert(2)"> kicks'
+    assert page.locator("#own-list script, #own-list img").count() == 0
+
+    # Typed markup is shown escaped in the quality messages too.
+    page.locator("#sentence").fill("")
+    page.locator("#sentence").focus()
+    page.keyboard.type("<b onmouseover=alert(3)>a person</b> walks forward")
+    expect(page.locator("#sentence-problems")).to_contain_text("remove the markup")
+    assert page.locator("#sentence-problems b").count() == 0
+
+
+def test_edit_and_delete_own_sentence(live_server, page, dialogs, session_factory, settings):
+    emil, _ = make_user(session_factory, "annotator", name="emil")
+    (clip_id,) = add_clips(session_factory, settings, ["punch"])
+    keep = add_annotation(session_factory, clip_id, emil.id, "a person punches with the fist")
+    drop = add_annotation(session_factory, clip_id, emil.id, "a person stands still there", 3.0)
+    open_annotate(page, live_server, "emil", f"?clip={clip_id}")
+    item = page.locator(f'.an-own-item[data-id="{keep}"]')
+    item.locator("button.edit").click()
+    box = page.locator(f"#edit-{keep}")
+    expect(box).to_be_focused()
+    # A rejected edit keeps the text and says why next to the field.
+    box.fill("qq zz")
+    page.keyboard.press("Enter")
+    expect(page.locator(f"#edit-{keep}-error")).to_contain_text("Not saved")
+    expect(box).to_have_value("qq zz")
+    edited = "a person punches forward with the right fist"
+    box.fill(edited)
+    page.keyboard.press("Enter")
+    expect(item.locator(".an-item-status")).to_have_text("Saved")
+    expect(item.locator(".an-own-text")).to_have_text(edited)
+
+    other = page.locator(f'.an-own-item[data-id="{drop}"]')
+    other.locator("button.delete").click()
+    other.locator("button.danger").click()
+    expect(other).to_have_count(0)
+    rows = own_annotations(session_factory, emil.id)
+    assert [(a.id, a.sentence) for a in rows] == [(keep, edited)]
+
+
+def test_annotate_page_fits_a_phone(live_server, browser, session_factory, settings, media):
+    make_user(session_factory, "annotator", name="fay")
+    add_clips(session_factory, settings, ["turn-left"], media=media)
+    context = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True)
+    try:
+        page = context.new_page()
+        open_annotate(page, live_server, "fay")
+        expect(page.locator("#video")).to_be_visible()
+        width = page.evaluate("document.documentElement.scrollWidth")
+        assert width <= 390, f"horizontal scroll: the page is {width} px wide"
+        video_box = page.locator(".an-video-box").bounding_box()
+        assert video_box["width"] >= 370
+        sentence = page.locator("#sentence")
+        expect(sentence).to_be_visible()
+        box = sentence.bounding_box()
+        assert box["x"] >= 0 and box["x"] + box["width"] <= 390
+        assert box["y"] + box["height"] <= 844, "the sentence box is below the first screen"
+        shoot(page, "annotate-phone")
+    finally:
+        context.close()
+
+
+def test_annotate_page_asks_to_sign_in(client):
+    response = client.get("/annotate?clip=3", follow_redirects=False)
+    assert response.status_code == 303
+    assert response.headers["location"] == "/login?next=/annotate%3Fclip%3D3"
