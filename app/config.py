@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -44,6 +45,8 @@ class Settings(BaseSettings):
     worker_poll_s: float = 1.0
     auto_train_threshold: int = 50  # new (segment, sentence) pairs that trigger a training run
     train_config: str = "default"
+    # DescriberConfig fields set over the run's preset (JSON): '{"n_states": 8, "n_iter": 5}'.
+    train_overrides: dict[str, Any] = {}
     train_jobs: int = 1
     dask_scheduler: str | None = None
 

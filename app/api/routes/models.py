@@ -1,7 +1,36 @@
-"""Models routes (to be filled in)."""
+"""Model versions: list them, choose the active one (researchers)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Request
+
+from app.api.deps import ResearcherUser, SessionDep
+from app.training import runs as run_service
+from app.training.schemas import ModelVersionPublic
 
 router = APIRouter()
+
+
+@router.get("/models")
+def read_models(
+    _user: ResearcherUser,
+    session: SessionDep,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> list[ModelVersionPublic]:
+    """List model versions, newest first; exactly one is active once a run succeeded."""
+    versions = run_service.list_versions(session=session, offset=offset, limit=limit)
+    return [ModelVersionPublic.model_validate(v) for v in versions]
+
+
+@router.post("/models/{version_id}/activate")
+def activate_model(
+    _user: ResearcherUser, request: Request, session: SessionDep, version_id: int
+) -> ModelVersionPublic:
+    """Make this version the one describe uses (the previous one is deactivated)."""
+    version = run_service.activate(
+        session=session, version_id=version_id, models_dir=request.app.state.settings.models_dir
+    )
+    return ModelVersionPublic.model_validate(version)

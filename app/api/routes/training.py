@@ -1,7 +1,42 @@
-"""Training routes (to be filled in)."""
+"""Training runs: queue one, list them, follow one's progress (researchers)."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query, status
+
+from app.api.deps import ResearcherUser, SessionDep
+from app.training import runs as run_service
+from app.training.schemas import TrainingRunCreate, TrainingRunPublic
 
 router = APIRouter()
+
+
+@router.post("/training-runs", status_code=status.HTTP_201_CREATED)
+def create_training_run(
+    user: ResearcherUser, session: SessionDep, body: TrainingRunCreate | None = None
+) -> TrainingRunPublic:
+    """Queue a training run on every segment with linked sentences (409 if there is none)."""
+    run = run_service.create_run(
+        session=session, requested_by=user.id, config=(body or TrainingRunCreate()).config
+    )
+    return TrainingRunPublic.model_validate(run)
+
+
+@router.get("/training-runs")
+def read_training_runs(
+    _user: ResearcherUser,
+    session: SessionDep,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 100,
+) -> list[TrainingRunPublic]:
+    """List training runs, newest first."""
+    runs = run_service.list_runs(session=session, offset=offset, limit=limit)
+    return [TrainingRunPublic.model_validate(r) for r in runs]
+
+
+@router.get("/training-runs/{run_id}")
+def read_training_run(_user: ResearcherUser, session: SessionDep, run_id: int) -> TrainingRunPublic:
+    """One run: status, stage, progress (0..1), timings, metrics and error."""
+    return TrainingRunPublic.model_validate(run_service.get_run(session=session, run_id=run_id))

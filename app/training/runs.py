@@ -1,0 +1,617 @@
+"""Training runs and model versions: queue a run, execute it in the worker, serve the active model.
+
+A run goes ``queued`` -> ``running`` -> ``succeeded`` | ``failed``. The worker's train job calls
+`execute_run`, which trains on every segment with linked sentences, evaluates on clips held out,
+trains the final model on everything, writes the model file and makes its version the single
+active one in one transaction. Until then the previous active version keeps serving; a failed run
+leaves no version and no file behind.
+
+HMMs are reused from the active model when a symbol's fit inputs are bit-identical (see
+`HMMBank.fit`'s ``reuse``), which makes the reuse equivalent to a refit. The fit inputs are the
+*normalised* frames, and the normaliser is fitted on all segments, so in practice symbols are
+reused when the segments stay the same and only their sentences change; adding or changing a
+segment refits every symbol.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import secrets
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sqlalchemy import func, select, text, update
+from sqlalchemy.orm import Session
+
+from app.annotation import pairs as pairs_service
+from app.annotation.models import segment_annotations
+from app.clips import service as clip_service
+from app.config import Settings
+from app.db import utcnow
+from app.errors import AppError, Conflict, InvalidInput, NotFound
+from app.jobs import service as job_service
+from app.learning.describer import PRESETS, DescriberConfig
+from app.training import service as training_service
+from app.training.dataset import Segment, clip_features, segment_features
+from app.training.models import ModelVersion, TrainingRun
+from app.training.service import TrainedModel
+
+log = logging.getLogger(__name__)
+
+TRIGGERS = frozenset({"manual", "auto"})
+# Share of the progress bar each stage fills, in the order they run.
+STAGE_SPANS: dict[str, tuple[float, float]] = {
+    "features": (0.0, 0.1),
+    "evaluate": (0.1, 0.45),
+    "fit HMMs": (0.45, 0.85),
+    "language": (0.85, 0.95),
+    "save": (0.95, 1.0),
+}
+# Below this there is no meaningful held-out part: train on all, report metrics as unavailable.
+MIN_EVAL_SEGMENTS = 6
+MIN_EVAL_CLIPS = 3
+TEST_FRACTION = 0.2
+EVAL_K = 5
+SEED = 0
+PROGRESS_COMMIT_S = 0.5  # at most two progress commits a second while HMMs are fitted
+MAX_K = 20
+
+
+# ------------------------------------------------------------------ runs
+
+
+def count_pairs(*, session: Session) -> int:
+    """(segment, sentence) pairs in the database: the links between segments and annotations."""
+    return int(session.scalar(select(func.count()).select_from(segment_annotations)) or 0)
+
+
+def create_run(
+    *,
+    session: Session,
+    requested_by: int | None,
+    config: str = "default",
+    trigger: str = "manual",
+) -> TrainingRun:
+    """Queue a run and its worker job in one commit; Conflict if there is nothing to learn."""
+    if config not in PRESETS:
+        raise InvalidInput(f"unknown config {config!r}: choose one of {', '.join(sorted(PRESETS))}")
+    if trigger not in TRIGGERS:
+        raise InvalidInput(f"unknown trigger {trigger!r}: one of {', '.join(sorted(TRIGGERS))}")
+    n_pairs = count_pairs(session=session)
+    if n_pairs == 0:
+        raise Conflict(
+            "nothing to train on: no segment has linked sentences yet "
+            "(create segments with annotation_ids first)"
+        )
+    run = TrainingRun(
+        status="queued",
+        stage="queued",
+        config=config,
+        trigger=trigger,
+        requested_by=requested_by,
+        n_pairs=n_pairs,
+    )
+    session.add(run)
+    session.flush()
+    job_service.enqueue(session=session, kind="train", payload={"run_id": run.id})
+    session.commit()
+    log.info("training run %d queued (%s, %s, %d pairs)", run.id, config, trigger, n_pairs)
+    return run
+
+
+def maybe_schedule_auto_run(*, session: Session, threshold: int) -> TrainingRun | None:
+    """Queue an ``auto`` run once ``threshold`` new pairs arrived since the last run; else None.
+
+    "Since the last run" counts from the pairs of the newest run (0 before any), failed ones
+    included, so a run that keeps failing is not requeued on every new pair. Nothing is queued
+    while a run is queued or running, or if ``threshold`` < 1 (auto-training off). Call it after
+    committing the change that added pairs.
+    """
+    if threshold < 1:
+        return None
+    _serialise_training(session)  # two annotators linking at once queue one run, not two
+    active = session.scalar(
+        select(func.count())
+        .select_from(TrainingRun)
+        .where(TrainingRun.status.in_(("queued", "running")))
+    )
+    if active:
+        session.rollback()
+        return None
+    baseline = session.scalar(
+        select(TrainingRun.n_pairs)
+        .where(TrainingRun.n_pairs.is_not(None))
+        .order_by(TrainingRun.id.desc())
+        .limit(1)
+    )
+    n_pairs = count_pairs(session=session)
+    if n_pairs - (baseline or 0) < threshold:
+        session.rollback()
+        return None
+    return create_run(session=session, requested_by=None, trigger="auto")
+
+
+def get_run(*, session: Session, run_id: int) -> TrainingRun:
+    run = session.get(TrainingRun, run_id)
+    if run is None:
+        raise NotFound(f"training run {run_id} not found")
+    return run
+
+
+def list_runs(*, session: Session, offset: int = 0, limit: int = 100) -> list[TrainingRun]:
+    """Newest first."""
+    query = select(TrainingRun).order_by(TrainingRun.id.desc()).offset(offset).limit(limit)
+    return list(session.scalars(query))
+
+
+# ------------------------------------------------------------------ the data of a run
+
+
+@dataclass
+class RunDataset:
+    """The segments a run learns from, in segment id order, with their features."""
+
+    segments: list[Segment]  # clip = the BVH path relative to the media directory
+    features: list[np.ndarray]  # per segment, shape (n_frames_i, n_dims)
+    segment_ids: list[int]
+    n_pairs: int
+    skipped: list[int] = field(default_factory=list)  # segments too short to learn from
+
+
+def gather_dataset(
+    *, session: Session, media_dir: Path, feature_config: Any = training_service.DEFAULT_FEATURES
+) -> RunDataset:
+    """Every segment with linked sentences, and its features (each clip file parsed once).
+
+    Segment bounds are the frames as seconds of the clip's own rate, exactly as the admin export
+    writes them, so the worker learns what ``motionscribe train`` learns from the export.
+    Segments shorter than two feature frames are skipped (listed in ``skipped``); a clip file
+    that is missing or unreadable fails the run (InvalidInput).
+    """
+    rows = pairs_service.list_pairs(session=session)
+    by_segment: dict[int, Segment] = {}
+    for row in rows:  # ordered by segment id, then annotation id
+        segment = by_segment.get(row.segment_id)
+        if segment is None:
+            segment = by_segment[row.segment_id] = Segment(row.clip_path, row.start_s, row.end_s)
+        segment.sentences.append(" ".join(row.sentence.split()))
+    cache: dict[str, np.ndarray] = {}
+    data = RunDataset([], [], [], len(rows))
+    for segment_id, segment in by_segment.items():
+        if segment.clip not in cache:
+            cache[segment.clip] = clip_features(media_dir / segment.clip, feature_config)
+        piece = segment_features(
+            cache[segment.clip], feature_config.fps, segment.start_s, segment.end_s
+        )
+        if piece is None or len(piece) < 2:
+            log.warning("segment %d is too short to learn from; skipped", segment_id)
+            data.skipped.append(segment_id)
+            continue
+        data.segments.append(segment)
+        data.features.append(piece)
+        data.segment_ids.append(segment_id)
+    if not data.segments:
+        raise InvalidInput(
+            f"none of the {len(by_segment)} segments with sentences is long enough to learn from"
+        )
+    return data
+
+
+# ------------------------------------------------------------------ executing a run
+
+
+class _Progress:
+    """Stage, progress and per-stage timings of a run, committed as they change (throttled)."""
+
+    def __init__(self, session: Session, run: TrainingRun) -> None:
+        self.session = session
+        self.run = run
+        self.timings: dict[str, float] = {}
+        self._stage: str | None = None
+        self._stage_started = 0.0
+        self._committed = 0.0
+
+    def enter(self, stage: str) -> None:
+        self.close()
+        self._stage, self._stage_started = stage, time.perf_counter()
+        self.run.stage = stage
+        self.run.progress = STAGE_SPANS[stage][0]
+        self._commit()
+
+    def close(self) -> None:
+        if self._stage is not None:
+            self.timings[self._stage] = round(time.perf_counter() - self._stage_started, 3)
+            self._stage = None
+
+    def within(self, fraction: float) -> None:
+        if self._stage is None:
+            return
+        low, high = STAGE_SPANS[self._stage]
+        self.run.progress = low + min(max(fraction, 0.0), 1.0) * (high - low)
+        if time.perf_counter() - self._committed >= PROGRESS_COMMIT_S:
+            self._commit()
+
+    def training(self, stage: str, fraction: float) -> None:
+        """`train_model`'s on_progress for the final model: its stages are ours."""
+        if stage != self._stage:
+            self.enter(stage)
+        self.within(fraction)
+
+    def evaluating(self, stage: str, fraction: float) -> None:
+        """`train_model`'s on_progress inside the evaluation: most of the "evaluate" stage."""
+        self.within(0.8 * fraction if stage == "fit HMMs" else 0.8 + 0.1 * fraction)
+
+    def _commit(self) -> None:
+        self.run.timings = dict(self.timings)
+        self.session.commit()
+        self._committed = time.perf_counter()
+
+
+def run_config(name: str, overrides: dict[str, Any]) -> DescriberConfig:
+    """The preset ``name`` with ``overrides`` (Settings.train_overrides) applied."""
+    try:
+        return training_service.config_by_name(name, **overrides)
+    except TypeError as e:
+        raise InvalidInput(f"train_overrides: {e}") from None
+
+
+def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
+    """The worker's train job: train, evaluate, save, and activate the new model version.
+
+    Re-running a run that already succeeded does nothing; re-running a failed or interrupted
+    one starts it over. On any error the run is marked failed with the message, nothing else is
+    left behind (no version, no model file; the previous active version stays active) and the
+    exception is re-raised for the job's retry bookkeeping.
+    """
+    run = get_run(session=session, run_id=run_id)
+    if run.status == "succeeded":
+        log.info("training run %d already succeeded; nothing to do", run_id)
+        return
+    models_dir = settings.models_dir
+    _remove_orphans(session=session, models_dir=models_dir, run_id=run_id)
+    run.status, run.stage, run.progress = "running", "starting", 0.0
+    run.error, run.started_at, run.finished_at = None, utcnow(), None
+    run.timings, run.metrics = {}, {}
+    session.commit()
+    started = time.perf_counter()
+    progress = _Progress(session, run)
+    written: Path | None = None
+    try:
+        config = run_config(run.config, settings.train_overrides)
+        feature_config = training_service.DEFAULT_FEATURES
+        progress.enter("features")
+        data = gather_dataset(
+            session=session, media_dir=settings.media_dir, feature_config=feature_config
+        )
+        run.n_segments, run.n_pairs = len(data.segments), data.n_pairs
+
+        progress.enter("evaluate")
+        metrics = _evaluate(data, config, settings, progress.evaluating)
+
+        previous = _active_model_or_none(session=session, models_dir=models_dir)
+        reuse = training_service.bank_reuse_from(previous[1]) if previous else {}
+        model = training_service.train_model(
+            data.segments,
+            data.features,
+            config,
+            feature_config,
+            random_state=SEED,
+            n_jobs=settings.train_jobs,
+            scheduler_address=settings.dask_scheduler,
+            bank_reuse=reuse,
+            on_progress=progress.training,
+        )
+        describer = model.describer
+        metrics.update(
+            n_segments=len(data.segments),
+            n_pairs=data.n_pairs,
+            n_symbols=describer.n_symbols,
+            n_words=len(describer.vocabulary),
+            n_symbols_reused=int(model.meta["n_symbols_reused"]),
+            reused_from_version=previous[0].id if previous else None,
+            skipped_segments=data.skipped,
+        )
+
+        progress.enter("save")
+        model.meta["run_id"] = run.id
+        model.meta["segment_ids"] = data.segment_ids
+        relative = f"run-{run.id}-{secrets.token_hex(4)}.msm"
+        written = training_service.save_trained_model(models_dir / relative, model)
+        progress.close()
+        timings = {**progress.timings, "total": round(time.perf_counter() - started, 3)}
+
+        _serialise_training(session)
+        session.execute(
+            update(ModelVersion).where(ModelVersion.is_active.is_(True)).values(is_active=False)
+        )
+        version = ModelVersion(
+            run_id=run.id,
+            path=relative,
+            sha256=_file_sha256(written),
+            n_symbols=describer.n_symbols,
+            symbol_segments={
+                str(symbol): [data.segment_ids[i] for i in members]
+                for symbol, members in enumerate(describer.symbol_segments)
+            },
+            metrics=metrics,
+            is_active=True,
+        )
+        session.add(version)
+        run.status, run.stage, run.progress = "succeeded", "done", 1.0
+        run.metrics, run.timings, run.finished_at = metrics, timings, utcnow()
+        session.commit()
+    except BaseException as e:
+        session.rollback()
+        if written is not None:
+            written.unlink(missing_ok=True)
+        _mark_failed(session=session, run_id=run_id, error=e, timings=progress.timings)
+        raise
+    log.info(
+        "training run %d: version %d active, %d symbols (%d reused) in %.1f s",
+        run.id,
+        version.id,
+        version.n_symbols,
+        metrics["n_symbols_reused"],
+        timings["total"],
+    )
+
+
+def _evaluate(
+    data: RunDataset,
+    config: DescriberConfig,
+    settings: Settings,
+    on_progress: Callable[[str, float], None],
+) -> dict[str, Any]:
+    """Metrics of a model trained without a held-out fifth of the clips (as `evaluate` does)."""
+    n_clips = len({s.clip for s in data.segments})
+    if len(data.segments) < MIN_EVAL_SEGMENTS or n_clips < MIN_EVAL_CLIPS:
+        return {
+            "evaluation": "unavailable",
+            "reason": (
+                f"{len(data.segments)} segments from {n_clips} clips; holding out needs at least "
+                f"{MIN_EVAL_SEGMENTS} segments from {MIN_EVAL_CLIPS} clips, so the model was "
+                "trained on all of them without a test"
+            ),
+        }
+    train_idx, test_idx = training_service.split_segments(
+        data.segments, test_fraction=TEST_FRACTION, use_split_column=False, seed=SEED
+    )
+    [result] = training_service.evaluate_split(
+        data.segments,
+        data.features,
+        train_idx,
+        test_idx,
+        [config],
+        training_service.DEFAULT_FEATURES,
+        k=EVAL_K,
+        seed=SEED,
+        n_jobs=settings.train_jobs,
+        scheduler_address=settings.dask_scheduler,
+        on_progress=on_progress,
+    )
+    scores = {name: _plain(value) for name, value in result.as_dict().items()}
+    scores["eval_n_symbols"] = scores.pop("n_symbols")  # of the model trained without the test
+    scores.pop("n_segments")  # = n_test_segments
+    return {
+        "evaluation": "held-out clips",
+        "k": EVAL_K,
+        "n_test_segments": len(test_idx),
+        **scores,
+        "test_segment_ids": [data.segment_ids[i] for i in test_idx],
+    }
+
+
+def _plain(value: Any) -> Any:
+    """JSON-ready: numpy scalars to Python numbers, NaN to None."""
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def _mark_failed(
+    *, session: Session, run_id: int, error: BaseException, timings: dict[str, float]
+) -> None:
+    message = str(error) if isinstance(error, AppError) else f"{type(error).__name__}: {error}"
+    try:
+        run = get_run(session=session, run_id=run_id)
+        run.status, run.error, run.finished_at = "failed", message[-4000:], utcnow()
+        run.timings = dict(timings)
+        session.commit()
+    except Exception:  # the database itself may be what failed; the job records the error
+        session.rollback()
+        log.exception("could not mark training run %d failed", run_id)
+    log.error("training run %d failed: %s", run_id, message)
+
+
+def _remove_orphans(*, session: Session, models_dir: Path, run_id: int) -> None:
+    """Files of an earlier attempt of this run that no version refers to (a killed worker)."""
+    if not models_dir.is_dir():
+        return
+    kept = set(session.scalars(select(ModelVersion.path).where(ModelVersion.run_id == run_id)))
+    for path in [*models_dir.glob(f"run-{run_id}-*.msm"), *models_dir.glob(f".run-{run_id}-*")]:
+        if path.name not in kept:
+            log.warning("removing %s left by an interrupted attempt of run %d", path, run_id)
+            path.unlink(missing_ok=True)
+
+
+def _serialise_training(session: Session) -> None:
+    """Hold the training lock until this transaction ends.
+
+    PostgreSQL: a transaction-scoped advisory lock. SQLite: take the single writer lock now with
+    a write that changes nothing (pysqlite opens the transaction at the first write, so the
+    reads that follow see everything committed before).
+    """
+    if session.get_bind().dialect.name == "postgresql":
+        session.execute(text("SELECT pg_advisory_xact_lock(7301)"))
+    else:
+        session.execute(text("UPDATE training_runs SET id = id WHERE id < 0"))
+
+
+def _file_sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+# ------------------------------------------------------------------ model versions
+
+
+def list_versions(*, session: Session, offset: int = 0, limit: int = 100) -> list[ModelVersion]:
+    """Newest first."""
+    query = select(ModelVersion).order_by(ModelVersion.id.desc()).offset(offset).limit(limit)
+    return list(session.scalars(query))
+
+
+def activate(*, session: Session, version_id: int, models_dir: Path | None = None) -> ModelVersion:
+    """Make ``version_id`` the one active version (the old one is deactivated in the same commit).
+
+    With ``models_dir``, refuses (Conflict) a version whose model file is gone.
+    """
+    _serialise_training(session)
+    version = session.get(ModelVersion, version_id)
+    if version is None:
+        session.rollback()
+        raise NotFound(f"model version {version_id} not found")
+    if models_dir is not None and not (models_dir / version.path).is_file():
+        session.rollback()
+        raise Conflict(f"model version {version_id} cannot be activated: its file is missing")
+    if not version.is_active:
+        session.execute(
+            update(ModelVersion).where(ModelVersion.is_active.is_(True)).values(is_active=False)
+        )
+        version.is_active = True
+    session.commit()
+    session.refresh(version)
+    return version
+
+
+class _ModelCache:
+    """Loaded models by (file, version id, checksum): describe loads a version once per process."""
+
+    def __init__(self, size: int = 2) -> None:
+        self._size = size
+        self._models: OrderedDict[tuple[str, int, str], TrainedModel] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, path: Path, version: ModelVersion) -> TrainedModel:
+        key = (str(path.resolve()), version.id, version.sha256)
+        with self._lock:  # one load at a time; others wait for it rather than load it again
+            model = self._models.get(key)
+            if model is None:
+                model = self._load(path, version)
+                self._models[key] = model
+                while len(self._models) > self._size:
+                    self._models.popitem(last=False)
+            self._models.move_to_end(key)
+            return model
+
+    @staticmethod
+    def _load(path: Path, version: ModelVersion) -> TrainedModel:
+        if not path.is_file() or _file_sha256(path) != version.sha256:
+            raise Conflict(
+                f"the active model version {version.id} cannot be used: its file {path.name} is "
+                "missing or changed; activate another version or train again"
+            )
+        return training_service.load_trained_model(path)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._models.clear()
+
+
+MODEL_CACHE = _ModelCache()
+
+
+def load_active_model(
+    *, session: Session, models_dir: Path
+) -> tuple[ModelVersion, TrainedModel] | None:
+    """The active version and its loaded model (cached in this process), or None."""
+    version = session.scalar(select(ModelVersion).where(ModelVersion.is_active.is_(True)))
+    if version is None:
+        return None
+    return version, MODEL_CACHE.get(models_dir / version.path, version)
+
+
+def _active_model_or_none(
+    *, session: Session, models_dir: Path
+) -> tuple[ModelVersion, TrainedModel] | None:
+    """The active model to reuse HMMs from; a broken one only costs the reuse."""
+    try:
+        return load_active_model(session=session, models_dir=models_dir)
+    except AppError as e:
+        log.warning("not reusing the active model's HMMs: %s", e)
+        return None
+
+
+# ------------------------------------------------------------------ describe
+
+
+@dataclass(frozen=True)
+class DescribedSymbol:
+    id: int
+    segment_ids: list[int]
+    log_likelihood: float
+    weight: float
+
+
+@dataclass(frozen=True)
+class DescribeResult:
+    model_version: int
+    sentences: list[tuple[str, float]]  # (text, score), best first
+    symbols: list[DescribedSymbol]  # best first
+
+
+def describe_upload(
+    *,
+    session: Session,
+    models_dir: Path,
+    filename: str,
+    data: bytes,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    k: int = 5,
+) -> DescribeResult:
+    """Describe an uploaded BVH with the active model. Stores nothing.
+
+    Conflict when no model is trained yet; InvalidInput with the reader's message for a bad
+    file, or for a segment outside the clip.
+    """
+    if not 1 <= k <= MAX_K:
+        raise InvalidInput(f"k must be between 1 and {MAX_K} (got {k})")
+    loaded = load_active_model(session=session, models_dir=models_dir)
+    if loaded is None:
+        raise Conflict(
+            "no model is trained yet: a researcher starts one with POST /api/v1/training-runs "
+            "once segments have linked sentences"
+        )
+    version, model = loaded
+    motion = clip_service.parse_upload(filename, data)
+    description = training_service.describe_motion(model, motion, start_s=start_s, end_s=end_s, k=k)
+    return DescribeResult(
+        model_version=version.id,
+        sentences=[(text, float(score)) for text, score in description.sentences],
+        symbols=[
+            DescribedSymbol(
+                id=symbol,
+                segment_ids=list(version.symbol_segments.get(str(symbol), [])),
+                log_likelihood=float(log_likelihood),
+                weight=float(weight),
+            )
+            for (symbol, log_likelihood), weight in zip(
+                description.symbols, description.weights, strict=True
+            )
+        ],
+    )

@@ -1,0 +1,62 @@
+"""JSON shapes of training runs, model versions and descriptions."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class TrainingRunCreate(BaseModel):
+    config: str = Field(default="default", description='learner preset: "default" or "paper"')
+
+
+class TrainingRunPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    status: str = Field(description="queued, running, succeeded or failed")
+    progress: float = Field(description="0..1")
+    stage: str
+    config: str
+    trigger: str = Field(description="manual or auto")
+    n_segments: int | None
+    n_pairs: int | None
+    timings: dict[str, Any] = Field(description="seconds per stage, and total")
+    metrics: dict[str, Any]
+    error: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class ModelVersionPublic(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    created_at: datetime
+    is_active: bool
+    n_symbols: int
+    metrics: dict[str, Any]
+    run_id: int | None
+
+
+class DescribedSentence(BaseModel):
+    text: str
+    score: float
+
+
+class DescribedSymbol(BaseModel):
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    segment_ids: list[int] = Field(description="the training segments behind this symbol")
+    log_likelihood: float
+    weight: float = Field(description="share in the sentence search (0 if only listed)")
+
+
+class DescriptionPublic(BaseModel):
+    model_version: int
+    sentences: list[DescribedSentence]
+    symbols: list[DescribedSymbol]

@@ -1,0 +1,143 @@
+"""POST /api/v1/describe: sentences for an uploaded clip, with the errors a client can act on."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+from sqlalchemy import func, select
+
+from app.annotation.models import Annotation, Segment
+from app.clips.models import Clip
+from app.jobs.models import Job
+from app.motion.synthetic import DEMO_SENTENCES, make_clip
+from app.training import runs as run_service
+from app.training.models import ModelVersion, TrainingRun
+from tests.api.test_training import build_dataset, train
+from tests.utils import make_user
+
+
+def upload(client, headers, data, **fields):
+    return client.post(
+        "/api/v1/describe",
+        headers=headers,
+        files={"file": ("new.bvh", data, "application/octet-stream")},
+        data={name: str(value) for name, value in fields.items()},
+    )
+
+
+def row_counts(session_factory):
+    with session_factory() as session:
+        return [
+            session.scalar(select(func.count()).select_from(table))
+            for table in (Clip, Annotation, Segment, Job, TrainingRun, ModelVersion)
+        ]
+
+
+def test_describe_new_clip_returns_sentences_and_symbols(client, session_factory, settings, rng):
+    actions_of = build_dataset(session_factory, settings, rng)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    before, files_before = row_counts(session_factory), sorted(settings.data_dir.rglob("*"))
+    data = make_clip("wave", rng=np.random.default_rng(99), duration_s=2.0).encode()
+    response = upload(client, headers, data, k=3)
+    assert response.status_code == 200, response.text
+    body = response.json()
+    with session_factory() as session:
+        active = session.scalar(select(ModelVersion).where(ModelVersion.is_active))
+    assert body["model_version"] == active.id
+    assert 1 <= len(body["sentences"]) <= 3
+    scores = [s["score"] for s in body["sentences"]]
+    assert scores == sorted(scores, reverse=True)
+    assert len(body["symbols"]) >= 3
+    top = body["symbols"][0]
+    assert set(top) == {"id", "segment_ids", "log_likelihood", "weight"}
+    assert top["weight"] > 0 and top["segment_ids"]
+    # The best symbol stands for wave segments, and the best sentence is a wave sentence.
+    assert Counter(actions_of[i] for i in top["segment_ids"]).most_common(1)[0][0] == "wave"
+    assert body["sentences"][0]["text"] in DEMO_SENTENCES["wave"]
+    # Nothing stored: no row, no file.
+    assert row_counts(session_factory) == before
+    assert sorted(settings.data_dir.rglob("*")) == files_before
+
+
+def test_describe_segment_of_a_clip(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    data = make_clip("squat", rng=rng, duration_s=3.0).encode()
+    response = upload(client, headers, data, start_s=0.5, end_s=2.5, k=1)
+    assert response.status_code == 200, response.text
+    assert len(response.json()["sentences"]) == 1
+    outside = upload(client, headers, data, start_s=10, end_s=12)
+    assert outside.status_code == 422 and "too few frames" in outside.json()["detail"]
+    reversed_ = upload(client, headers, data, start_s=2, end_s=1)
+    assert reversed_.status_code == 422 and "not after start" in reversed_.json()["detail"]
+
+
+def test_describe_before_any_model_is_409(client, session_factory, rng):
+    _, headers = make_user(session_factory, "annotator")
+    response = upload(client, headers, make_clip("walk", rng=rng).encode())
+    assert response.status_code == 409
+    assert "no model is trained yet" in response.json()["detail"]
+
+
+def test_describe_bad_bvh_is_422_with_the_reader_message(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    response = upload(client, headers, b"HIERARCHY\nROOT Hips\n{\n")
+    assert response.status_code == 422
+    assert response.json()["detail"].startswith("new.bvh: not a valid BVH file: line")
+    empty = upload(client, headers, b"")
+    assert empty.status_code == 422 and "empty file" in empty.json()["detail"]
+
+
+def test_describe_checks_k_and_the_fields(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    data = make_clip("walk", rng=rng).encode()
+    for k in (0, 21):
+        response = upload(client, headers, data, k=k)
+        assert response.status_code == 422 and "k must be between 1 and 20" in response.text
+    assert upload(client, headers, data, k="many").status_code == 422
+    assert upload(client, headers, data, start_s="soon").status_code == 422
+    no_file = client.post("/api/v1/describe", headers=headers, data={"k": "3"})
+    assert no_file.status_code == 422 and "field 'file'" in no_file.json()["detail"]
+
+
+def test_describe_over_the_size_limit_is_413(client, app, session_factory, rng):
+    _, headers = make_user(session_factory, "annotator")
+    app.state.settings.upload_max_bytes = 1000
+    response = upload(client, headers, make_clip("walk", rng=rng).encode())
+    assert response.status_code == 413
+    assert "larger than the limit of 1000 bytes" in response.json()["detail"]
+
+
+def test_describe_needs_a_signed_in_user(client):
+    response = client.post("/api/v1/describe", files={"file": ("a.bvh", b"x")})
+    assert response.status_code == 401
+    bad = client.post(
+        "/api/v1/describe", headers={"Authorization": "Bearer nope"}, files={"file": ("a", b"x")}
+    )
+    assert bad.status_code == 401
+
+
+def test_describe_loads_the_active_model_once(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    data = make_clip("walk", rng=rng).encode()
+    with session_factory() as session:
+        version, model = run_service.load_active_model(
+            session=session, models_dir=settings.models_dir
+        )
+        again = run_service.load_active_model(session=session, models_dir=settings.models_dir)
+        assert again[1] is model
+    assert upload(client, headers, data).json()["model_version"] == version.id
+    with session_factory() as session:
+        assert (
+            run_service.load_active_model(session=session, models_dir=settings.models_dir)[1]
+            is model
+        )

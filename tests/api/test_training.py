@@ -1,0 +1,393 @@
+"""Training runs: queueing, the train job end to end, failures, incremental refits, auto-runs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+
+from app.annotation.models import Annotation, Segment
+from app.clips import service as clip_service
+from app.clips.models import Clip
+from app.errors import Conflict, InvalidInput
+from app.jobs.models import Job
+from app.learning.hmm_bank import HMMBank
+from app.motion.synthetic import DEMO_SENTENCES, make_clip
+from app.training import runs as run_service
+from app.training import service as training_service
+from app.training.models import ModelVersion, TrainingRun
+from tests.utils import make_user
+
+ACTIONS = ("walk", "wave", "squat", "jump")
+# Small HMMs and short EM: the whole file trains a dozen models in seconds.
+SMALL = {"n_states": 4, "n_iter": 3, "pca_components": 8, "latent_iter": 20}
+BANK_ARRAYS = ("startprob", "transmat", "means", "covars", "n_states")
+
+
+def small(settings):
+    return settings.model_copy(update={"train_overrides": SMALL})
+
+
+def add_clip(session, settings, action, rng, *, author_id, annotator_id, n_sentences=2):
+    """Upload a synthetic clip of ``action``; one whole-clip segment with its sentences linked."""
+    data = make_clip(action, rng=rng, duration_s=2.0).encode()
+    clip, _ = clip_service.create_from_upload(
+        session=session,
+        media_dir=settings.media_dir,
+        filename=f"{action}.bvh",
+        data=data,
+        uploaded_by=author_id,
+    )
+    offset = int(rng.integers(len(DEMO_SENTENCES[action])))
+    annotations = [
+        Annotation(
+            clip_id=clip.id,
+            annotator_id=annotator_id,
+            time_s=1.0,
+            subject="a person",
+            sentence=DEMO_SENTENCES[action][(offset + j) % len(DEMO_SENTENCES[action])],
+        )
+        for j in range(n_sentences)
+    ]
+    segment = Segment(clip_id=clip.id, start_frame=0, end_frame=clip.n_frames, author_id=author_id)
+    segment.annotations = annotations
+    session.add_all([*annotations, segment])
+    session.commit()
+    return segment
+
+
+def build_dataset(session_factory, settings, rng, *, actions=ACTIONS, clips_per_action=4):
+    """Clips, sentences and segments for ``actions``; returns {segment id: action}."""
+    researcher, _ = make_user(session_factory, "researcher")
+    annotator, _ = make_user(session_factory, "annotator")
+    actions_of = {}
+    with session_factory() as session:
+        for action in actions:
+            for _ in range(clips_per_action):
+                segment = add_clip(
+                    session,
+                    settings,
+                    action,
+                    rng,
+                    author_id=researcher.id,
+                    annotator_id=annotator.id,
+                )
+                actions_of[segment.id] = action
+    return actions_of
+
+
+def train(session_factory, settings, **create):
+    """Create a run and execute it as the worker's train job does; returns the run id."""
+    with session_factory() as session:
+        run = run_service.create_run(session=session, requested_by=None, **create)
+        run_id = run.id
+    with session_factory() as session:
+        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+    return run_id
+
+
+def model_files(settings):
+    return sorted(p.name for p in settings.models_dir.iterdir())
+
+
+def test_create_training_run_without_pairs_is_409(client, session_factory):
+    _, headers = make_user(session_factory, "researcher")
+    response = client.post("/api/v1/training-runs", headers=headers)
+    assert response.status_code == 409
+    assert "no segment has linked sentences" in response.json()["detail"]
+
+
+def test_create_training_run_queues_run_and_train_job(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    _, headers = make_user(session_factory, "researcher")
+    response = client.post("/api/v1/training-runs", headers=headers, json={"config": "paper"})
+    assert response.status_code == 201, response.text
+    body = response.json()
+    assert body["status"] == "queued" and body["progress"] == 0.0
+    assert body["config"] == "paper" and body["trigger"] == "manual" and body["n_pairs"] == 8
+    for name in ("id", "stage", "timings", "metrics", "error", "created_at", "finished_at"):
+        assert name in body
+    with session_factory() as session:
+        job = session.scalar(select(Job).where(Job.kind == "train"))
+        assert job is not None and job.payload == {"run_id": body["id"]}
+    listed = client.get("/api/v1/training-runs", headers=headers).json()
+    assert [r["id"] for r in listed] == [body["id"]]
+
+
+def test_create_training_run_rejects_unknown_config(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    _, headers = make_user(session_factory, "researcher")
+    response = client.post("/api/v1/training-runs", headers=headers, json={"config": "best"})
+    assert response.status_code == 422
+    assert "unknown config 'best'" in response.json()["detail"]
+
+
+def test_training_routes_require_a_researcher(client, session_factory):
+    _, annotator = make_user(session_factory, "annotator")
+    assert client.get("/api/v1/training-runs").status_code == 401
+    assert client.post("/api/v1/training-runs").status_code == 401
+    assert client.get("/api/v1/training-runs", headers=annotator).status_code == 403
+    assert client.post("/api/v1/training-runs", headers=annotator).status_code == 403
+
+
+def test_read_training_run_not_found(client, session_factory):
+    _, headers = make_user(session_factory, "researcher")
+    response = client.get("/api/v1/training-runs/999", headers=headers)
+    assert response.status_code == 404 and response.json() == {
+        "detail": "training run 999 not found"
+    }
+
+
+def test_execute_run_trains_evaluates_and_activates_version(client, session_factory, settings, rng):
+    actions_of = build_dataset(session_factory, settings, rng)
+    run_id = train(session_factory, settings)
+    _, headers = make_user(session_factory, "researcher")
+    body = client.get(f"/api/v1/training-runs/{run_id}", headers=headers).json()
+    assert body["status"] == "succeeded" and body["progress"] == 1.0 and body["error"] is None
+    assert body["n_segments"] == 16 and body["n_pairs"] == 32
+    assert set(run_service.STAGE_SPANS) | {"total"} == set(body["timings"])
+    metrics = body["metrics"]
+    assert metrics["evaluation"] == "held-out clips" and metrics["n_test_segments"] >= 1
+    assert len(metrics["accuracy_at_k"]) == 5
+    assert metrics["accuracy_at_k"] == sorted(metrics["accuracy_at_k"])  # top-k only grows
+    for name in ("bleu4", "rouge_l", "symbol_accuracy"):
+        assert 0.0 <= metrics[name] <= 1.0
+    # Clean synthetic actions: most held-out segments get a sentence of their own action.
+    assert metrics["symbol_accuracy"] >= 0.5
+    assert metrics["n_symbols_reused"] == 0 and metrics["reused_from_version"] is None
+    with session_factory() as session:
+        [version] = session.scalars(select(ModelVersion))
+        assert version.is_active and version.run_id == run_id
+        path = settings.models_dir / version.path
+        assert model_files(settings) == [version.path]
+        assert run_service._file_sha256(path) == version.sha256
+        members = [i for ids in version.symbol_segments.values() for i in ids]
+        assert sorted(members) == sorted(actions_of)
+        model = training_service.load_trained_model(path)
+        assert model.describer.n_symbols == version.n_symbols == len(version.symbol_segments)
+        assert model.meta["segment_ids"] == sorted(actions_of)
+
+
+def test_execute_run_reports_progress_while_fitting(session_factory, settings, rng, monkeypatch):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    monkeypatch.setattr(run_service, "PROGRESS_COMMIT_S", 0.0)  # commit every update
+    seen = []
+    with session_factory() as session:
+        run_id = run_service.create_run(session=session, requested_by=None).id
+    # A second connection reads what the job has committed, as GET /training-runs/{id} does.
+    with session_factory() as worker, session_factory() as reader:
+        real_commit = worker.commit
+
+        def commit_and_look():
+            real_commit()
+            run = reader.get(TrainingRun, run_id)
+            reader.refresh(run)
+            seen.append((run.stage, run.progress))
+            reader.rollback()
+
+        monkeypatch.setattr(worker, "commit", commit_and_look)
+        run_service.execute_run(session=worker, run_id=run_id, settings=small(settings))
+    stages = [stage for stage, _ in seen]
+    for stage in ("features", "evaluate", "fit HMMs", "language", "save", "done"):
+        assert stage in stages
+    progress = [p for _, p in seen]
+    assert progress == sorted(progress) and progress[-1] == 1.0
+    assert len({p for s, p in seen if s == "fit HMMs"}) > 2  # moves within the stage
+
+
+def test_execute_run_failing_keeps_previous_model_and_leaves_no_file(
+    session_factory, settings, rng
+):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    first = train(session_factory, settings)
+    kept = model_files(settings)
+    with session_factory() as session:
+        run_id = run_service.create_run(session=session, requested_by=None).id
+        lost = session.scalars(select(Clip).order_by(Clip.id)).first()
+        (settings.media_dir / lost.bvh_path).unlink()
+        with pytest.raises(InvalidInput, match="clip not found"):
+            run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+    with session_factory() as session:
+        run = session.get(TrainingRun, run_id)
+        assert run.status == "failed" and "clip not found" in run.error
+        assert run.finished_at is not None
+        [active] = session.scalars(select(ModelVersion).where(ModelVersion.is_active))
+        assert active.run_id == first
+        assert session.scalar(select(func.count()).select_from(ModelVersion)) == 1
+    assert model_files(settings) == kept
+
+
+def test_execute_run_failing_to_save_keeps_previous_model(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    first = train(session_factory, settings)
+    with session_factory() as session:
+        run_id = run_service.create_run(session=session, requested_by=None).id
+    # The models folder replaced by a file: writing the model file fails at the "save" stage.
+    aside = settings.models_dir.with_name("models-aside")
+    settings.models_dir.rename(aside)
+    settings.models_dir.write_text("not a folder")
+    with session_factory() as session, pytest.raises(OSError):
+        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+    settings.models_dir.unlink()
+    aside.rename(settings.models_dir)
+    with session_factory() as session:
+        run = session.get(TrainingRun, run_id)
+        assert run.status == "failed" and run.stage == "save" and run.error
+        [active] = session.scalars(select(ModelVersion).where(ModelVersion.is_active))
+        assert active.run_id == first
+    assert len(model_files(settings)) == 1
+    # The job is retried: the same run succeeds now and replaces the active version.
+    with session_factory() as session:
+        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        run = session.get(TrainingRun, run_id)
+        assert run.status == "succeeded" and run.error is None
+        [active] = session.scalars(select(ModelVersion).where(ModelVersion.is_active))
+        assert active.run_id == run_id
+    assert len(model_files(settings)) == 2
+
+
+def test_execute_run_again_after_success_does_nothing(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    run_id = train(session_factory, settings)
+    with session_factory() as session:
+        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        assert session.scalar(select(func.count()).select_from(ModelVersion)) == 1
+
+
+def test_execute_run_with_few_segments_trains_on_all_without_metrics(
+    session_factory, settings, rng
+):
+    build_dataset(session_factory, settings, rng, actions=("walk", "wave"), clips_per_action=1)
+    run_id = train(session_factory, settings)
+    with session_factory() as session:
+        run = session.get(TrainingRun, run_id)
+        assert run.status == "succeeded"
+        assert (
+            run.metrics["evaluation"] == "unavailable"
+            and "trained on all" in (run.metrics["reason"])
+        )
+        assert "accuracy_at_k" not in run.metrics and run.metrics["n_segments"] == 2
+
+
+def test_incremental_run_reuses_unchanged_symbols_equal_to_full_refit(
+    session_factory, settings, rng
+):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    train(session_factory, settings)
+    # A new sentence for one existing segment: its symbol's sentences change, no frames do.
+    annotator, _ = make_user(session_factory, "annotator")
+    with session_factory() as session:
+        segment = session.scalars(select(Segment).order_by(Segment.id)).first()
+        extra = Annotation(
+            clip_id=segment.clip_id,
+            annotator_id=annotator.id,
+            time_s=0.5,
+            subject="he",
+            sentence="he walks forward with long steps",
+        )
+        segment.annotations.append(extra)
+        session.commit()
+    second = train(session_factory, settings)
+    with session_factory() as session:
+        run = session.get(TrainingRun, second)
+        version = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
+        data = run_service.gather_dataset(session=session, media_dir=settings.media_dir)
+    assert 0 < run.metrics["n_symbols_reused"] <= version.n_symbols
+    incremental = training_service.load_trained_model(settings.models_dir / version.path)
+    full = training_service.train_model(
+        data.segments,
+        data.features,
+        run_service.run_config("default", SMALL),
+        training_service.DEFAULT_FEATURES,
+        random_state=run_service.SEED,
+    )
+    assert full.meta["n_symbols_reused"] == 0
+    got, _ = incremental.describer.to_arrays()
+    want, _ = full.describer.to_arrays()
+    assert set(got) == set(want)
+    for name in want:
+        if name != "bank.fit_seconds":
+            np.testing.assert_array_equal(got[name], want[name], err_msg=name)
+    assert incremental.meta["symbol_fit_keys"] == full.meta["symbol_fit_keys"]
+
+
+def test_incremental_run_refits_everything_when_a_segment_is_added(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    train(session_factory, settings)
+    researcher, _ = make_user(session_factory, "researcher")
+    annotator, _ = make_user(session_factory, "annotator")
+    with session_factory() as session:
+        add_clip(session, settings, "walk", rng, author_id=researcher.id, annotator_id=annotator.id)
+    second = train(session_factory, settings)
+    with session_factory() as session:
+        # The normaliser is fitted on all segments, so every symbol's inputs changed.
+        assert session.get(TrainingRun, second).metrics["n_symbols_reused"] == 0
+
+
+def test_hmm_bank_fit_with_reuse_equals_refit(rng):
+    lengths = rng.integers(20, 40, size=9)
+    X = rng.normal(size=(int(lengths.sum()), 3)) + np.repeat(np.arange(9) % 3, lengths)[:, None]
+    symbols = np.arange(9) % 3
+    before = HMMBank(4, n_iter=5).fit(X, lengths, symbols)
+    changed = X.copy()
+    changed[: lengths[0]] += 0.5  # the first sequence belongs to symbol 0
+    reuse = {key: before.symbol_parameters(k) for k, key in enumerate(before.fit_keys_)}
+    calls = []
+    incremental = HMMBank(4, n_iter=5).fit(
+        changed, lengths, symbols, reuse=reuse, on_symbol=lambda done, n: calls.append(done)
+    )
+    full = HMMBank(4, n_iter=5).fit(changed, lengths, symbols)
+    assert incremental.reused_.tolist() == [False, True, True]
+    assert calls == [2, 3]
+    assert (
+        incremental.fit_keys_ == full.fit_keys_
+        and incremental.fit_keys_[1:] == (before.fit_keys_[1:])
+    )
+    for name in BANK_ARRAYS:
+        np.testing.assert_array_equal(
+            incremental.to_arrays()[name], full.to_arrays()[name], err_msg=name
+        )
+    # Different hyperparameters never reuse.
+    other = HMMBank(4, n_iter=6).fit(changed, lengths, symbols, reuse=reuse)
+    assert not other.reused_.any()
+
+
+def test_maybe_schedule_auto_run_after_threshold_new_pairs(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=2)  # 4 pairs
+    with session_factory() as session:
+        assert run_service.maybe_schedule_auto_run(session=session, threshold=5) is None
+        assert run_service.maybe_schedule_auto_run(session=session, threshold=0) is None
+        run = run_service.maybe_schedule_auto_run(session=session, threshold=4)
+        assert run is not None and run.trigger == "auto" and run.n_pairs == 4
+        # One run at a time: nothing more while it is queued.
+        assert run_service.maybe_schedule_auto_run(session=session, threshold=1) is None
+        run_id = run.id
+    with session_factory() as session:
+        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+    researcher, _ = make_user(session_factory, "researcher")
+    annotator, _ = make_user(session_factory, "annotator")
+    with session_factory() as session:
+        add_clip(session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id)
+        assert run_service.maybe_schedule_auto_run(session=session, threshold=3) is None  # 2 new
+        add_clip(session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id)
+        again = run_service.maybe_schedule_auto_run(session=session, threshold=3)
+        assert again is not None and again.n_pairs == 8
+        assert session.scalar(select(func.count()).select_from(Job).where(Job.kind == "train")) == 2
+
+
+def test_create_run_service_conflict_without_pairs(session_factory):
+    with session_factory() as session, pytest.raises(Conflict):
+        run_service.create_run(session=session, requested_by=None)
+
+
+def test_gather_dataset_skips_segments_too_short_to_learn(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=1)
+    with session_factory() as session:
+        segment = session.scalars(select(Segment)).one()
+        short = Segment(clip_id=segment.clip_id, start_frame=0, end_frame=1)
+        short.annotations = list(segment.annotations)
+        session.add(short)
+        session.commit()
+        data = run_service.gather_dataset(session=session, media_dir=settings.media_dir)
+        assert data.segment_ids == [segment.id] and data.skipped == [short.id]
+        assert data.n_pairs == 4
