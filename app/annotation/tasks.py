@@ -246,6 +246,10 @@ class _VersionCache:
             self._data.clear()
 
 
+# NGramModel's context cache is a plain OrderedDict, not safe for concurrent use; requests that
+# score with the shared model take turns (cheap: results are cached per version).
+# TODO: drop once app.learning.ngram's cache is thread-safe (describe requests share it too).
+_model_lock = threading.Lock()
 _sentence_scores = _VersionCache(maxsize=100_000)  # (annotation id, sentence) -> (log P, n)
 _model_sentences = _VersionCache(maxsize=20_000)  # (clip sha256, frames | None) -> text | ""
 
@@ -284,7 +288,8 @@ def _clip_perplexities(
         key = (annotation_id, sentence)
         scored = _sentence_scores.get(version, key)
         if scored is None:
-            scored = sentence_log_prob(ngram, vocabulary, sentence)
+            with _model_lock:
+                scored = sentence_log_prob(ngram, vocabulary, sentence)
             _sentence_scores.put(version, key, scored)
         per_clip[clip_id].append(scored)
     for c in candidates:
@@ -311,7 +316,8 @@ def _model_sentence(
     piece = segment_features(features, model.features.fps, start_s, end_s)
     if piece is None or len(piece) < 2:
         return ""
-    description = model.describer.describe(piece, k=1)
+    with _model_lock:
+        description = model.describer.describe(piece, k=1)
     return description.sentences[0][0] if description.sentences else ""
 
 
