@@ -419,10 +419,20 @@ async function submit() {
     store();
     if (inTask) await loadTask();
   } catch (error) {
-    showProblems(problemsFrom(error), "error");
-    setStatus(saveStatus, error instanceof ApiError && error.status === 429
-      ? `Not saved: ${error.message} Your sentence is still in the box.`
-      : "Not saved: fix what is listed above. Your sentence is still in the box.", "error");
+    const status = error instanceof ApiError ? error.status : 0;
+    if (status === 401 || status === 403) {
+      showProblems([]);
+      setStatus(saveStatus, `Not saved: ${error.message}. Sign in again (in another tab, so ` +
+        "this page keeps your sentence), then press Enter.", "error");
+    } else if (status === 429 || status === 0 || status >= 500) {
+      showProblems([]);
+      setStatus(saveStatus, `Not saved: ${error.message || "the server did not answer"}. ` +
+        "Your sentence is still in the box; press Enter to try again.", "error");
+    } else {
+      showProblems(problemsFrom(error), "error");
+      setStatus(saveStatus,
+        "Not saved: fix what is listed above. Your sentence is still in the box.", "error");
+    }
   } finally {
     state.saving = false;
     $("save").disabled = false;
@@ -652,6 +662,7 @@ document.addEventListener("keydown", (event) => {
 // --- start ------------------------------------------------------------------------------------
 async function start() {
   renderProgress(state.progress);
+  refreshProgress(); // "today" in this browser's time zone, not the server's
   const saved = stored();
   if (saved) {
     sentenceBox.value = saved.draft || "";

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from datetime import timedelta
 
 import numpy as np
 import pytest
@@ -121,6 +122,14 @@ def test_annotator_completes_three_tasks_by_keyboard(
 ):
     anna, _ = make_user(session_factory, "annotator", name="anna")
     add_clips(session_factory, settings, ["walk", "wave", "jump"], media=media)
+    # Seven older sentences on a clip still waiting for its video: the third save is the 10th.
+    (old_clip,) = add_clips(session_factory, settings, ["bow"])
+    for i in range(7):
+        add_annotation(session_factory, old_clip, anna.id, f"a person bows down number {i}")
+    with session_factory() as session:
+        for annotation in session.scalars(select(Annotation)):
+            annotation.created_at -= timedelta(days=30)
+        session.commit()
     open_annotate(page, live_server, "anna")
     root = page.locator("#annotate")
 
@@ -179,9 +188,11 @@ def test_annotator_completes_three_tasks_by_keyboard(
             shoot(page, "annotate")
 
     expect(page.locator("#p-today")).to_have_text("3")
-    expect(page.locator("#p-total")).to_have_text("3")
+    expect(page.locator("#p-total")).to_have_text("10")
+    expect(page.locator("#p-level")).to_have_text("1")
+    expect(page.locator("#thanks")).to_contain_text("Thank you! 10 sentences")
     expect(page.locator("#leaderboard li.you")).to_contain_text("anna")
-    saved = own_annotations(session_factory, anna.id)
+    saved = own_annotations(session_factory, anna.id)[7:]
     assert [a.sentence for a in saved] == sentences
     assert [f"{a.clip_id}@{a.time_s:g}" for a in saved] == [
         f"{t.split('@')[0]}@{float(t.split('@')[1]):g}" for t in tasks
