@@ -326,12 +326,9 @@ def _links_changed(session: Session, auto_train_threshold: int) -> None:
     and a 500 would make the client retry and create it twice; the next link change (or a
     manual run) tries again.
     """
-    try:
-        from app.training.runs import maybe_schedule_auto_run
-    except ImportError:
-        # TODO: drop this guard once app.training.runs (the training helper's module) is merged.
-        log.warning("app.training.runs is missing: no automatic training run scheduled")
-        return
+    # Imported here: training pulls in the whole learner, which annotation requests rarely need.
+    from app.training.runs import maybe_schedule_auto_run
+
     try:
         maybe_schedule_auto_run(session=session, threshold=auto_train_threshold)
     except Exception:

@@ -520,11 +520,8 @@ def choose_task(
 
 def active_model(*, session: Session, models_dir: Path) -> tuple[Any, TrainedModel] | None:
     """(version id, model) of the active model version, or None before the first one."""
-    try:
-        from app.training.runs import load_active_model
-    except ImportError:
-        # TODO: drop this guard once app.training.runs (the training helper's module) is merged.
-        return None
+    from app.training.runs import load_active_model  # the learner loads only when asked
+
     try:
         loaded = load_active_model(session=session, models_dir=models_dir)
     except AppError as e:  # the active file missing or changed: choose as if untrained
