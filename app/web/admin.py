@@ -1,7 +1,29 @@
-"""The admin page (to be filled in)."""
+"""The admin page: users and roles, API tokens, dataset statistics and exports.
+
+The page is a shell; static/js/admin.js works through the JSON API (``/api/v1/users``,
+``/api/v1/tokens``, ``/api/v1/stats``, ``/api/v1/export/...``), which checks the role again.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from app.api.deps import SessionDep
+from app.users.models import ROLE_RANK
+from app.web.context import forbidden, page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)
+
+ROLE = "admin"
+
+
+@router.get("/admin")
+def admin_page(request: Request, session: SessionDep) -> Response:
+    user = page_user(request, session)
+    if user is None:
+        return sign_in_redirect(request)
+    if not user.has_role(ROLE):
+        return forbidden(request, user, ROLE)
+    roles = sorted(ROLE_RANK, key=ROLE_RANK.__getitem__)
+    return render(request, "admin.html", user, roles=roles)

@@ -1,7 +1,79 @@
-"""The describe page (to be filled in)."""
+"""The describe page (any signed-in user): describe an uploaded BVH clip or a library clip.
+
+The page is a shell; static/js/describe.js posts the file to ``POST /api/v1/describe``. A library
+clip is described by fetching its stored BVH from the clips API and posting those bytes, so the
+picker is offered only when the API has a BVH download route (``CLIP_BVH_ROUTE``).
+
+The describe API names the training segments behind each recognised symbol by id;
+``/describe/segments/{id}`` sends a researcher on to that segment on its clip's segment page.
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import RedirectResponse, Response
+from starlette.routing import Route
+
+from app.annotation import service as annotation_service
+from app.api.deps import SessionDep
+from app.errors import NotFound
+from app.training.runs import MAX_K
+from app.web.context import forbidden, page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)
+
+API_PREFIX = "/api/v1"
+CLIP_BVH_ROUTE = f"{API_PREFIX}/clips/{{clip_id}}/bvh"
+DEFAULT_K = 5
+SEGMENT_ROLE = "researcher"  # the segment page's role
+
+
+def clip_bvh_route_exists(request: Request) -> bool:
+    """Whether the JSON API serves a clip's stored BVH (GET ``CLIP_BVH_ROUTE``)."""
+    return any(
+        isinstance(route, Route) and route.path == CLIP_BVH_ROUTE and "GET" in (route.methods or ())
+        for route in request.app.routes
+    )
+
+
+def _page(request: Request, user, status_code: int = 200, notice: str | None = None) -> Response:
+    return render(
+        request,
+        "describe.html",
+        user,
+        status_code=status_code,
+        notice=notice,
+        library_enabled=clip_bvh_route_exists(request),
+        clip_bvh_url=CLIP_BVH_ROUTE,
+        default_k=DEFAULT_K,
+        max_k=MAX_K,
+        link_segments=user.has_role(SEGMENT_ROLE),
+    )
+
+
+@router.get("/describe")
+def describe_page(request: Request, session: SessionDep) -> Response:
+    user = page_user(request, session)
+    if user is None:
+        return sign_in_redirect(request)
+    return _page(request, user)
+
+
+@router.get("/describe/segments/{segment_id}")
+def open_segment(request: Request, session: SessionDep, segment_id: int) -> Response:
+    """A symbol's training segment on its clip's segment page."""
+    user = page_user(request, session)
+    if user is None:
+        return sign_in_redirect(request)
+    if not user.has_role(SEGMENT_ROLE):
+        return forbidden(request, user, SEGMENT_ROLE)
+    try:
+        segment = annotation_service.get_segment(session=session, segment_id=segment_id)
+    except NotFound:
+        notice = (
+            f"Segment {segment_id} no longer exists (it was deleted after the model was trained)."
+        )
+        return _page(request, user, status_code=404, notice=notice)
+    return RedirectResponse(
+        f"/clips/{segment.clip_id}/segment#segment-{segment.id}", status_code=303
+    )

@@ -1,0 +1,289 @@
+// Admin page: users and roles, API tokens (shown once), dataset statistics and exports.
+// Every name, sentence and word from the server is added as a text node (h(), charts.js).
+import { api, h, toast } from "./api.js";
+import { hBarChart, histogram } from "./charts.js";
+
+const $ = (id) => document.getElementById(id);
+const ROLES = [...$("new-role").options].map((o) => o.value);
+let users = [];
+
+const parseTime = (s) => (s ? new Date(/[zZ]|[+-]\d\d:?\d\d$/.test(s) ? s : `${s}Z`) : null);
+function when(s) {
+  const d = parseTime(s);
+  return d ? d.toLocaleString(undefined, { dateStyle: "medium", timeStyle: "short" }) : "—";
+}
+const fixed = (x, d = 2) => (x === null || x === undefined ? "—" : Number(x).toFixed(d));
+const pct = (x) => (x === null || x === undefined ? "—" : `${Math.round(100 * x)} %`);
+
+function setFieldError(input, errorId, message) {
+  $(errorId).textContent = message;
+  if (message) input.setAttribute("aria-invalid", "true"); else input.removeAttribute("aria-invalid");
+}
+
+// --- users --------------------------------------------------------------------------------
+function userRow(user) {
+  const error = h("p", { class: "field-error row-error", role: "alert", id: `user-${user.id}-error` });
+  const role = h("select", { "aria-label": `Role of ${user.name}`, "aria-describedby": error.id,
+    "data-user": user.id, class: "role-select" },
+  ROLES.map((r) => h("option", { value: r, selected: r === user.role ? "" : null }, r)));
+  role.addEventListener("change", async () => {
+    error.textContent = "";
+    try {
+      const updated = await api(`/users/${user.id}`, { method: "PATCH", json: { role: role.value } });
+      Object.assign(user, updated);
+      toast(`${user.name} is now ${updated.role}`);
+    } catch (e) {
+      role.value = user.role;
+      error.textContent = e.message;
+    }
+  });
+  const toggle = h("button", { type: "button", class: user.is_active ? "danger-outline" : "",
+    "aria-label": `${user.is_active ? "Deactivate" : "Reactivate"} ${user.name}` },
+  user.is_active ? "Deactivate" : "Reactivate");
+  toggle.addEventListener("click", async () => {
+    error.textContent = "";
+    toggle.disabled = true;
+    try {
+      await api(`/users/${user.id}`, { method: "PATCH", json: { is_active: !user.is_active } });
+      toast(`${user.name} ${user.is_active ? "deactivated" : "reactivated"}`);
+      await loadUsers();
+      document.querySelector(`#user-${user.id} button`)?.focus();
+    } catch (e) {
+      error.textContent = e.message;
+      toggle.disabled = false;
+    }
+  });
+  const tokens = h("button", { type: "button", "aria-label": `API tokens of ${user.name}`,
+    onclick: () => { $("token-user").value = String(user.id); loadTokens(); $("token-name").focus(); } },
+  "Tokens");
+  return h("tr", { id: `user-${user.id}`, class: user.is_active ? "" : "inactive" },
+    h("td", {}, h("strong", {}, user.name)),
+    h("td", {}, role),
+    h("td", {}, h("span", { class: `badge ${user.is_active ? "succeeded" : "failed"}` },
+      user.is_active ? "active" : "deactivated")),
+    h("td", {}, when(user.created_at)),
+    h("td", { class: "actions" }, toggle, " ", tokens, error));
+}
+
+async function loadUsers() {
+  try {
+    users = await api("/users?limit=1000");
+    $("users-error").textContent = "";
+    $("users-table").tBodies[0].replaceChildren(...users.map(userRow));
+    const select = $("token-user");
+    const chosen = select.value;
+    select.replaceChildren(...users.map((u) => h("option", { value: u.id },
+      `${u.name} (${u.role}${u.is_active ? "" : ", deactivated"})`)));
+    if (chosen && users.some((u) => String(u.id) === chosen)) select.value = chosen;
+  } catch (e) {
+    $("users-error").textContent = `Could not load the users: ${e.message}`;
+  }
+}
+
+async function createUser(event) {
+  event.preventDefault();
+  const name = $("new-name"), role = $("new-role"), password = $("new-password");
+  for (const [input, id] of [[name, "new-name-error"], [role, "new-role-error"],
+    [password, "new-password-error"]]) setFieldError(input, id, "");
+  const value = name.value.trim();
+  if (!value) return setFieldError(name, "new-name-error", "Give the user a name."), name.focus();
+  if (!/^[A-Za-z0-9._-]+$/.test(value)) {
+    setFieldError(name, "new-name-error", "Use only letters, digits, “-”, “_” or “.”.");
+    return name.focus();
+  }
+  if (password.value && password.value.length < 8) {
+    setFieldError(password, "new-password-error", "A password needs at least 8 characters.");
+    return password.focus();
+  }
+  try {
+    const user = await api("/users", { method: "POST", json: { name: value, role: role.value,
+      password: password.value || null } });
+    toast(`Created ${user.name} (${user.role})`);
+    event.target.reset();
+    await loadUsers();
+    name.focus();
+  } catch (e) {
+    const message = e.message;
+    if (/password/i.test(message)) setFieldError(password, "new-password-error", message);
+    else if (/role/i.test(message)) setFieldError(role, "new-role-error", message);
+    else setFieldError(name, "new-name-error", message);
+  }
+}
+
+// --- tokens -------------------------------------------------------------------------------
+// DELETE answers 204 with an empty body that FastAPI still labels application/json, which
+// api.js tries to parse: that SyntaxError means the request succeeded. (Drop this once api.js
+// returns null for 204.)
+async function apiDelete(path) {
+  try {
+    await api(path, { method: "DELETE" });
+  } catch (e) {
+    if (!(e instanceof SyntaxError)) throw e;
+  }
+}
+
+async function loadTokens() {
+  const userId = $("token-user").value;
+  const body = $("tokens-table").tBodies[0];
+  $("token-user-error").textContent = "";
+  if (!userId) {
+    body.replaceChildren();
+    return;
+  }
+  try {
+    const tokens = await api(`/users/${userId}/tokens`);
+    body.replaceChildren(...(tokens.length ? tokens.map((t) => {
+      const revoke = t.revoked ? null : h("button", { type: "button", "aria-label":
+        `Revoke token ${t.name}`, class: "danger-outline" }, "Revoke");
+      revoke?.addEventListener("click", async () => {
+        revoke.disabled = true;
+        try {
+          await apiDelete(`/tokens/${t.id}`);
+          toast(`Token ${t.name} revoked`);
+          await loadTokens();
+        } catch (e) {
+          $("token-user-error").textContent = e.message;
+          revoke.disabled = false;
+        }
+      });
+      return h("tr", { id: `token-${t.id}` }, h("td", {}, t.name), h("td", {}, when(t.created_at)),
+        h("td", {}, when(t.last_used_at)),
+        h("td", {}, h("span", { class: `badge ${t.revoked ? "failed" : "succeeded"}` },
+          t.revoked ? "revoked" : "valid")),
+        h("td", {}, revoke));
+    }) : [h("tr", {}, h("td", { colspan: 5, class: "muted" }, "No tokens."))]));
+  } catch (e) {
+    $("token-user-error").textContent = e.message;
+  }
+}
+
+async function issueToken(event) {
+  event.preventDefault();
+  const userId = $("token-user").value;
+  const name = $("token-name");
+  setFieldError(name, "token-name-error", "");
+  if (!userId) return ($("token-user-error").textContent = "Choose a user first.");
+  if (!name.value.trim()) {
+    setFieldError(name, "token-name-error", "Give the token a name (e.g. what it is for).");
+    return name.focus();
+  }
+  try {
+    const issued = await api(`/users/${userId}/tokens`, { method: "POST",
+      json: { name: name.value.trim() } });
+    $("issued-token").hidden = false;
+    const field = $("issued-token-value");
+    field.value = issued.token;
+    field.focus();
+    field.select();
+    await loadTokens();
+  } catch (e) {
+    setFieldError(name, "token-name-error", e.message);
+  }
+}
+
+async function copyToken() {
+  const field = $("issued-token-value");
+  try {
+    await navigator.clipboard.writeText(field.value);
+    toast("Token copied");
+  } catch {
+    field.select();
+    toast("Press Ctrl+C to copy the selected token");
+  }
+}
+
+// --- statistics ---------------------------------------------------------------------------
+const binLabel = (b) => (b.hi === null ? `${b.lo}+` : b.hi === b.lo ? `${b.lo}` : `${b.lo}–${b.hi}`);
+
+function summary(s, unit = "") {
+  if (!s || !s.n) return "no data";
+  return `mean ${fixed(s.mean, 1)}${unit} · median ${fixed(s.median, 1)}${unit} · ` +
+    `${fixed(s.min, 0)}–${fixed(s.max, 0)}${unit} (n = ${s.n})`;
+}
+
+const figure = (caption, chart, id) => h("figure", { id }, chart, h("figcaption", {}, caption));
+
+function statsView(stats) {
+  const c = stats.counts;
+  const tile = (label, value, id) => h("div", { class: "stat", id }, h("span", { class: "stat-value" },
+    value), h("span", { class: "stat-label" }, label));
+  const tiles = h("div", { class: "stat-tiles" },
+    tile("clips", c.clips, "stat-clips"),
+    tile("annotated clips", c.annotated_clips, "stat-annotated-clips"),
+    tile("segments", c.segments, "stat-segments"),
+    tile("segments with sentences", c.segments_with_sentences, "stat-segments-linked"),
+    tile("sentences", c.annotations, "stat-sentences"),
+    tile("training pairs", c.pairs, "stat-pairs"),
+    tile("annotators", c.annotators, "stat-annotators"),
+    tile("vocabulary (words)", stats.vocabulary_size, "stat-vocabulary"));
+  const charts = h("div", { class: "stat-charts" },
+    figure(`Sentences per clip: ${summary(stats.sentences_per_clip)}`,
+      histogram(stats.sentences_per_clip_histogram.map((b) => ({ label: binLabel(b), count: b.count })),
+        { label: "Histogram of sentences per clip", xLabel: "sentences per clip", yLabel: "clips",
+          className: "sentences-per-clip" }), "hist-sentences-per-clip"),
+    figure(`Words per sentence: ${summary(stats.words_per_sentence)}`,
+      histogram(stats.words_per_sentence_histogram.map((b) => ({ label: binLabel(b), count: b.count })),
+        { label: "Histogram of words per sentence", xLabel: "words per sentence", yLabel: "sentences",
+          binWidth: 24, className: "words-per-sentence" }), "hist-words-per-sentence"),
+    stats.annotators.length ? figure("Sentences per annotator",
+      hBarChart(stats.annotators.map((a) => ({ label: a.annotator, value: a.n_sentences,
+        title: `${a.annotator}: ${a.n_sentences} sentences, ${a.n_linked} linked` })),
+      { label: "Sentences per annotator", className: "per-annotator" }), "bars-per-annotator")
+      : null,
+    stats.top_words.length ? figure("Most frequent words",
+      hBarChart(stats.top_words.slice(0, 12).map((w) => ({ label: w.word, value: w.count })),
+        { label: "Most frequent words", labelWidth: 110, rowHeight: 18, className: "top-words" }),
+      "bars-top-words") : null);
+
+  const a = stats.agreement;
+  const agreement = h("div", { class: "agreement" },
+    h("h3", {}, "Agreement between annotators of the same segment"),
+    a.n_pairs ? h("dl", { class: "metric-numbers" },
+      h("dt", {}, "Compared"), h("dd", {}, `${a.n_pairs} sentence pairs on ${a.n_segments_compared} segments`),
+      h("dt", {}, "ROUGE-L"), h("dd", {}, summary(a.rouge_l)),
+      h("dt", {}, "Word overlap (Jaccard)"), h("dd", {}, summary(a.jaccard)),
+      h("dt", {}, "BLEU-2"), h("dd", {}, summary(a.bleu2)),
+      h("dt", {}, "Timestamp distance"), h("dd", {}, summary(a.time_diff_s, " s")),
+      h("dt", {}, "Timestamps inside their segment"), h("dd", {}, pct(a.time_inside_segment)))
+      : h("p", { class: "muted" }, "No segment has sentences from two annotators yet."),
+    stats.annotators.length ? h("table", { class: "annotators-table", id: "annotators-table" },
+      h("thead", {}, h("tr", {}, ["Annotator", "Sentences", "Linked", "Words (mean)",
+        "ROUGE-L", "Jaccard", "Time diff", "Flags"].map((t) => h("th", { scope: "col" }, t)))),
+      h("tbody", {}, stats.annotators.map((row) => h("tr", { class: row.flags.length ? "flagged" : "" },
+        h("td", {}, row.annotator), h("td", {}, row.n_sentences), h("td", {}, row.n_linked),
+        h("td", {}, fixed(row.mean_words, 1)), h("td", {}, fixed(row.mean_rouge_l)),
+        h("td", {}, fixed(row.mean_jaccard)),
+        h("td", {}, row.mean_time_diff_s === null ? "—" : `${fixed(row.mean_time_diff_s, 1)} s`),
+        h("td", {}, row.flags.map((f) => h("span", { class: "badge failed" }, f))))))) : null);
+
+  const outliers = h("div", { class: "outliers" },
+    h("h3", {}, `Length outliers (${stats.n_length_outliers})`),
+    stats.length_fences ? h("p", { class: "muted small" },
+      `Sentences outside ${fixed(stats.length_fences[0], 1)}–${fixed(stats.length_fences[1], 1)}` +
+      " words (Tukey fences).") : null,
+    stats.length_outliers.length ? h("table", { id: "outliers-table" },
+      h("thead", {}, h("tr", {}, ["Sentence", "Words", "Kind", "Annotator"]
+        .map((t) => h("th", { scope: "col" }, t)))),
+      h("tbody", {}, stats.length_outliers.map((o) => h("tr", {},
+        h("td", { class: "sentence-cell" }, o.sentence), h("td", {}, o.n_words),
+        h("td", {}, o.kind), h("td", {}, o.annotator)))))
+      : h("p", { class: "muted" }, "None."));
+  return [tiles, charts, h("div", { class: "stat-columns" }, agreement, outliers)];
+}
+
+async function loadStats() {
+  try {
+    const stats = await api("/stats");
+    $("stats-error").textContent = "";
+    $("stats").replaceChildren(...statsView(stats));
+  } catch (e) {
+    $("stats-error").textContent = `Could not load the statistics: ${e.message}`;
+  }
+}
+
+$("create-user").addEventListener("submit", createUser);
+$("issue-token").addEventListener("submit", issueToken);
+$("token-user").addEventListener("change", () => { $("issued-token").hidden = true; loadTokens(); });
+$("copy-token").addEventListener("click", copyToken);
+loadUsers().then(loadTokens);
+loadStats();

@@ -1,0 +1,243 @@
+// Describe page: send a BVH (an uploaded file, or a library clip's stored BVH) to
+// POST /api/v1/describe and show the top-k sentences with their probabilities and the motion
+// symbols behind them. Every piece of user text is added as a text node (h()).
+import { api, ApiError, h } from "./api.js";
+
+const $ = (id) => document.getElementById(id);
+const form = $("describe-form");
+const libraryOn = form.dataset.library === "on";
+let clips = new Map(); // id -> clip JSON
+
+// Probabilities over the k returned sentences: softmax of their (log-space) scores.
+export function softmax(scores) {
+  if (!scores.length) return [];
+  const top = Math.max(...scores);
+  const exps = scores.map((s) => Math.exp(s - top));
+  const sum = exps.reduce((a, b) => a + b, 0);
+  return exps.map((e) => e / sum);
+}
+
+const source = () => (libraryOn ? form.querySelector('input[name="source"]:checked').value
+  : "upload");
+
+function clearErrors() {
+  for (const id of ["file-error", "clip-error", "range-error", "k-error", "describe-error"]) {
+    const el = $(id);
+    if (el) el.textContent = "";
+  }
+  for (const el of form.querySelectorAll("[aria-invalid]")) el.removeAttribute("aria-invalid");
+}
+
+function fieldError(id, input, message) {
+  $(id).textContent = message;
+  if (input) {
+    input.setAttribute("aria-invalid", "true");
+    input.focus();
+  }
+}
+
+// --- video of a library clip --------------------------------------------------------------
+function showVideo(clip) {
+  const box = $("describe-video");
+  const player = $("describe-player");
+  if (!clip || !clip.video_url) {
+    box.hidden = true;
+    player.removeAttribute("src");
+    return;
+  }
+  if (player.getAttribute("src") !== clip.video_url) {
+    player.src = clip.video_url;
+    if (clip.poster_url) player.poster = clip.poster_url;
+  }
+  box.hidden = false;
+}
+
+function seekToRange() {
+  const player = $("describe-player");
+  const start = parseFloat($("describe-start").value);
+  if (!$("describe-video").hidden && Number.isFinite(start)) player.currentTime = start;
+}
+
+async function loadClips() {
+  const select = $("describe-clip");
+  try {
+    const list = await api("/clips?limit=500");
+    clips = new Map(list.map((c) => [String(c.id), c]));
+    select.replaceChildren(h("option", { value: "" }, list.length ? "Choose a clip…"
+      : "The library is empty"),
+    ...list.map((c) => h("option", { value: c.id },
+      `${c.name} · ${c.duration_s.toFixed(1)} s${c.render_status === "ready" ? "" : ` · video ${c.render_status}`}`)));
+    const wanted = new URLSearchParams(location.search).get("clip");
+    if (wanted && clips.has(wanted)) {
+      form.querySelector('input[name="source"][value="library"]').checked = true;
+      select.value = wanted;
+      syncSource();
+    }
+  } catch (e) {
+    select.replaceChildren(h("option", { value: "" }, "Could not load the library"));
+    $("clip-error").textContent = e.message;
+  }
+}
+
+function syncSource() {
+  const which = source();
+  for (const box of form.querySelectorAll(".source")) {
+    box.hidden = !box.classList.contains(`source-${which}`);
+  }
+  showVideo(which === "library" ? clips.get($("describe-clip").value) : null);
+}
+
+// --- request ------------------------------------------------------------------------------
+async function bvhOf(clip) {
+  const url = form.dataset.clipBvhUrl.replace("{clip_id}", encodeURIComponent(clip.id));
+  const response = await fetch(url, { credentials: "same-origin" });
+  if (!response.ok) throw new ApiError(response.status, `could not fetch the clip's BVH (${response.status})`);
+  return response.blob();
+}
+
+function readRange() {
+  const startText = $("describe-start").value.trim();
+  const endText = $("describe-end").value.trim();
+  const start = startText === "" ? null : Number(startText);
+  const end = endText === "" ? null : Number(endText);
+  if ((start !== null && !(start >= 0)) || $("describe-start").validity.badInput) {
+    return { error: ["describe-start", "Start must be a number of seconds, 0 or more."] };
+  }
+  if ((end !== null && !(end > 0)) || $("describe-end").validity.badInput) {
+    return { error: ["describe-end", "End must be a positive number of seconds."] };
+  }
+  if (start !== null && end !== null && end <= start) {
+    return { error: ["describe-end", `End (${end} s) must be after start (${start} s).`] };
+  }
+  return { start, end };
+}
+
+async function describe(event) {
+  event.preventDefault();
+  clearErrors();
+  const data = new FormData();
+  const which = source();
+  let clip = null;
+  if (which === "upload") {
+    const file = $("describe-file").files[0];
+    if (!file) return fieldError("file-error", $("describe-file"), "Choose a BVH file to describe.");
+    data.append("file", file, file.name);
+  } else {
+    clip = clips.get($("describe-clip").value);
+    if (!clip) return fieldError("clip-error", $("describe-clip"), "Choose a clip from the library.");
+  }
+  const range = readRange();
+  if (range.error) return fieldError("range-error", $(range.error[0]), range.error[1]);
+  const k = Number($("describe-k").value);
+  const maxK = Number($("describe-k").max);
+  if (!Number.isInteger(k) || k < 1 || k > maxK) {
+    return fieldError("k-error", $("describe-k"), `k must be a whole number from 1 to ${maxK}.`);
+  }
+  if (range.start !== null) data.append("start_s", String(range.start));
+  if (range.end !== null) data.append("end_s", String(range.end));
+  data.append("k", String(k));
+
+  const button = $("describe-submit");
+  button.disabled = true;
+  button.textContent = "Describing…";
+  $("no-model").hidden = true;
+  try {
+    if (clip) data.append("file", await bvhOf(clip), `${clip.name}`);
+    const result = await api("/describe", { method: "POST", form: data });
+    showResult(result, clip, range);
+  } catch (e) {
+    showError(e, which);
+  } finally {
+    button.disabled = false;
+    button.textContent = "Describe";
+  }
+}
+
+function showError(e, which) {
+  if (e instanceof ApiError && e.status === 409) {
+    const box = $("no-model");
+    box.replaceChildren(h("strong", {}, "No model yet. "), String(e.message),
+      h("br"), "A researcher can train one on the ", h("a", { href: "/models" }, "Models page"),
+      ".");
+    box.hidden = false;
+    $("result").hidden = true;
+    $("result-hint").hidden = true;
+    return;
+  }
+  const message = e instanceof ApiError ? e.message : `Could not describe: ${e.message}`;
+  const client = e instanceof ApiError && e.status >= 400 && e.status < 500
+    && e.status !== 401 && e.status !== 403;
+  const target = which === "upload" ? ["file-error", $("describe-file")]
+    : ["clip-error", $("describe-clip")];
+  if (client && (e.status === 413 || /BVH|\bfile\b|upload/i.test(message))) {
+    fieldError(...target, message); // the reader's message, next to the file
+  } else if (client && /^k\b/.test(message)) {
+    fieldError("k-error", $("describe-k"), message);
+  } else if (client && /start_s|end_s|\bstart\b|segment \[/.test(message)) {
+    fieldError("range-error", $("describe-start"), message);
+  } else if (client) {
+    fieldError(...target, message);
+  } else {
+    $("describe-error").textContent = message;
+  }
+}
+
+// --- result -------------------------------------------------------------------------------
+// Researchers follow a segment id to its clip's segment page (/describe/segments/{id}
+// redirects to /clips/{clip_id}/segment#segment-{id}); others see the ids only.
+const linkSegments = form.dataset.linkSegments === "on";
+
+function segmentLink(id) {
+  const text = `segment ${id}`;
+  if (!linkSegments) return h("span", { class: "segment-ref" }, text);
+  return h("a", { class: "segment-ref", href: `/describe/segments/${encodeURIComponent(id)}` },
+    text);
+}
+
+function showResult(result, clip, range) {
+  const sentences = result.sentences || [];
+  const probs = softmax(sentences.map((s) => Number(s.score)));
+  $("result-hint").hidden = true;
+  $("result").hidden = false;
+  const where = clip ? clip.name : ($("describe-file").files[0]?.name || "upload");
+  const span = range.start !== null || range.end !== null
+    ? `, ${range.start ?? 0}–${range.end ?? "end"} s` : "";
+  $("result-meta").textContent = `${where}${span} · model version ${result.model_version ?? "?"}`
+    + ` · probabilities are the softmax of the ${sentences.length} scores`;
+  $("sentences").replaceChildren(...(sentences.length ? sentences.map((s, i) => {
+    const p = probs[i];
+    return h("li", { class: "sentence" },
+      h("span", { class: "rank", "aria-hidden": "true" }, `${i + 1}.`),
+      h("span", { class: "sentence-text" }, s.text),
+      h("span", { class: "prob", title: `score ${Number(s.score).toFixed(3)}` },
+        h("span", { class: "prob-bar", style: `width:${(p * 100).toFixed(1)}%` })),
+      h("span", { class: "prob-value" }, `${(p * 100).toFixed(1)} %`));
+  }) : [h("li", { class: "muted" }, "The model found no sentence.")]));
+  const symbols = result.symbols || [];
+  $("symbols").replaceChildren(...(symbols.length ? symbols.map((sym, i) => {
+    const ids = sym.segment_ids || [];
+    return h("li", { class: "symbol" },
+      h("span", { class: "symbol-name" }, `symbol ${sym.id ?? i}`),
+      h("span", { class: "muted" }, ` log-likelihood ${Number(sym.log_likelihood).toFixed(1)}`),
+      sym.weight ? h("span", { class: "muted" }, ` · weight ${(100 * sym.weight).toFixed(0)} %`)
+        : null,
+      ids.length ? h("span", { class: "segment-refs" }, " · learnt from ",
+        ids.slice(0, 8).flatMap((id, j) => (j ? [", ", segmentLink(id)] : [segmentLink(id)])),
+        ids.length > 8 ? ` and ${ids.length - 8} more` : "") : null);
+  }) : [h("li", { class: "muted" }, "No symbols returned.")]));
+  if (clip) {
+    showVideo(clip);
+    seekToRange();
+  }
+}
+
+form.addEventListener("submit", describe);
+if (libraryOn) {
+  for (const radio of form.querySelectorAll('input[name="source"]')) {
+    radio.addEventListener("change", syncSource);
+  }
+  $("describe-clip").addEventListener("change", () => { clearErrors(); syncSource(); });
+  loadClips();
+}
+$("describe-file").addEventListener("change", clearErrors);
+$("describe-start").addEventListener("change", seekToRange);

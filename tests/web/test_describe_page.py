@@ -1,0 +1,112 @@
+"""Describe page in Chromium: sentences with probabilities and symbols for an uploaded clip."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+from playwright.sync_api import expect
+
+from app.annotation.models import Segment
+from app.motion.synthetic import make_clip
+from tests.utils import make_user
+from tests.web.conftest import shoot, sign_in
+from tests.web.test_models_page import build_training_data, train_now
+
+MARKUP_SENTENCE = "<b>x</b> a person walks"
+MARKUP_FILENAME = '<img src=x onerror="window.pwned=1">.bvh'
+
+
+def test_describe_upload_shows_sentences_and_symbols(live_server, page, app, session_factory):
+    user, _ = make_user(session_factory, "researcher", name="dora")
+    settings = app.state.settings
+    build_training_data(
+        session_factory,
+        settings.media_dir,
+        user.id,
+        clips_per_action=2,
+        extra_sentences={"walk": MARKUP_SENTENCE},
+    )
+    train_now(session_factory, settings, user.id)
+    query = make_clip("walk", rng=np.random.default_rng(7)).encode()
+
+    sign_in(page, live_server, "dora")
+    page.goto(f"{live_server}/describe")
+    page.set_input_files(
+        "#describe-file",
+        files=[{"name": MARKUP_FILENAME, "mimeType": "text/plain", "buffer": query}],
+    )
+    page.fill("#describe-k", "4")
+    page.keyboard.press("Enter")  # submits the form from the k field
+    sentences = page.locator("#sentences li.sentence")
+    expect(sentences.first).to_be_visible(timeout=15_000)
+    n = sentences.count()
+    assert 1 <= n <= 4
+    texts = sentences.locator(".sentence-text").all_inner_texts()
+    assert all(t.strip() for t in texts)
+    shares = [float(s.rstrip(" %")) for s in sentences.locator(".prob-value").all_inner_texts()]
+    assert abs(sum(shares) - 100) < 0.1 * n  # softmax over the k returned scores
+    assert shares == sorted(shares, reverse=True)  # best first
+    widths = sentences.locator(".prob-bar").evaluate_all("els => els.map(e => e.style.width)")
+    assert widths[0] == f"{shares[0]:.1f}%"
+
+    # The file name is user text: shown as typed, never parsed as markup.
+    expect(page.locator("#result-meta")).to_contain_text(MARKUP_FILENAME)
+    assert page.evaluate("window.pwned") is None
+    assert page.locator("#result img, #result b").count() == 0
+
+    symbols = page.locator("#symbols li.symbol")
+    expect(symbols.first).to_contain_text("log-likelihood")
+    link = symbols.locator("a.segment-ref").first
+    segment_id = int(link.inner_text().split()[-1])
+    with session_factory() as session:
+        clip_id = session.get(Segment, segment_id).clip_id
+    shoot(page, "describe")
+    link.click()
+    page.wait_for_url(re.compile(rf"/clips/{clip_id}/segment#segment-{segment_id}$"))
+
+
+def test_describe_without_model_says_so(live_server, page, session_factory):
+    make_user(session_factory, "annotator", name="nico")
+    sign_in(page, live_server, "nico")
+    page.goto(f"{live_server}/describe")
+    page.set_input_files(
+        "#describe-file",
+        files=[
+            {
+                "name": "w.bvh",
+                "mimeType": "text/plain",
+                "buffer": make_clip("walk", rng=np.random.default_rng(1)).encode(),
+            }
+        ],
+    )
+    page.click("#describe-submit")
+    notice = page.locator("#no-model")
+    expect(notice).to_be_visible()
+    expect(notice).to_contain_text("No model yet")
+    expect(notice.locator("a")).to_have_attribute("href", "/models")
+    expect(page.locator("#result")).to_be_hidden()
+
+
+def test_describe_bad_input_errors_next_to_fields(live_server, page, app, session_factory):
+    user, _ = make_user(session_factory, "researcher", name="bert")
+    build_training_data(session_factory, app.state.settings.media_dir, user.id, clips_per_action=1)
+    train_now(session_factory, app.state.settings, user.id)
+    sign_in(page, live_server, "bert")
+    page.goto(f"{live_server}/describe")
+    page.click("#describe-submit")
+    expect(page.locator("#file-error")).to_have_text("Choose a BVH file to describe.")
+    page.set_input_files(
+        "#describe-file",
+        files=[{"name": "bad.bvh", "mimeType": "text/plain", "buffer": b"HIERARCHY\nROOT x\n"}],
+    )
+    page.fill("#describe-start", "2")
+    page.fill("#describe-end", "1")
+    page.keyboard.press("Enter")
+    expect(page.locator("#range-error")).to_contain_text("must be after start")
+    page.fill("#describe-end", "")
+    page.fill("#describe-start", "")
+    page.keyboard.press("Enter")
+    # The reader's own message, next to the file field.
+    expect(page.locator("#file-error")).not_to_be_empty()
+    expect(page.locator("#describe-file")).to_have_attribute("aria-invalid", "true")

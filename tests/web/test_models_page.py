@@ -1,0 +1,175 @@
+"""Models page in Chromium: start a run, watch its progress, read its metrics, activate a version.
+
+The live server has no worker, so a queued run stays queued until the test runs the train job
+itself (``app.training.runs.execute_run``) in a thread, as the worker would.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from playwright.sync_api import expect
+from sqlalchemy import select
+
+from app.annotation.models import Annotation, Segment
+from app.clips import service as clip_service
+from app.motion.synthetic import DEMO_SENTENCES, make_clip
+from app.training import runs as run_service
+from app.training.models import TrainingRun
+from tests.utils import make_user
+from tests.web.conftest import shoot, sign_in
+
+ACTIONS = ("walk", "wave", "squat")
+
+
+def build_training_data(
+    session_factory,
+    media_dir,
+    annotator_id: int,
+    *,
+    clips_per_action: int = 3,
+    extra_sentences: dict[str, str] | None = None,
+    seed: int = 0,
+) -> list[int]:
+    """Synthetic clips, two sentences each, one whole-clip segment linked to both; clip ids.
+
+    ``extra_sentences`` adds one more sentence (stored as typed, past the quality checks) to the
+    first clip of an action.
+    """
+    rng = np.random.default_rng(seed)
+    clip_ids = []
+    with session_factory() as session:
+        for action in ACTIONS:
+            phrasings = DEMO_SENTENCES[action]
+            for take in range(clips_per_action):
+                clip, _ = clip_service.create_from_upload(
+                    session=session,
+                    media_dir=media_dir,
+                    filename=f"{action}_{take + 1:02d}.bvh",
+                    data=make_clip(action, rng=rng).encode(),
+                    uploaded_by=annotator_id,
+                )
+                texts = [phrasings[take % len(phrasings)], phrasings[(take + 1) % len(phrasings)]]
+                if take == 0 and extra_sentences and action in extra_sentences:
+                    texts.append(extra_sentences[action])
+                annotations = [
+                    Annotation(
+                        clip_id=clip.id,
+                        annotator_id=annotator_id,
+                        time_s=0.5 + i,
+                        subject="a person",
+                        sentence=text,
+                    )
+                    for i, text in enumerate(texts)
+                ]
+                segment = Segment(
+                    clip_id=clip.id, start_frame=0, end_frame=clip.n_frames, author_id=annotator_id
+                )
+                segment.annotations = annotations
+                session.add_all([*annotations, segment])
+                session.commit()
+                clip_ids.append(clip.id)
+    return clip_ids
+
+
+def train_now(session_factory, settings, requested_by: int) -> int:
+    """Queue a run and execute it in this thread, as the worker's train job does; its id."""
+    with session_factory() as session:
+        run = run_service.create_run(session=session, requested_by=requested_by)
+        run_service.execute_run(session=session, run_id=run.id, settings=settings)
+        return run.id
+
+
+def _execute_in_thread(session_factory, settings, run_id: int) -> threading.Thread:
+    errors: list[BaseException] = []
+
+    def work() -> None:
+        try:
+            with session_factory() as session:
+                run_service.execute_run(session=session, run_id=run_id, settings=settings)
+        except BaseException as e:  # re-raised by the test through `errors`
+            errors.append(e)
+
+    thread = threading.Thread(target=work, daemon=True)
+    thread.errors = errors  # type: ignore[attr-defined]
+    thread.start()
+    return thread
+
+
+def test_start_run_shows_progress_then_metrics_chart(live_server, page, app, session_factory):
+    user, _ = make_user(session_factory, "researcher", name="rhea")
+    settings = app.state.settings
+    build_training_data(session_factory, settings.media_dir, user.id)
+    sign_in(page, live_server, "rhea")
+    page.goto(f"{live_server}/models")
+    expect(page.locator("#runs")).to_contain_text("No training runs yet")
+    expect(page.locator("#models-table")).to_contain_text("No model yet")
+
+    page.keyboard.press("t")  # the page's shortcut for "Start training"
+    expect(page.locator("#run-progress")).to_be_visible()
+    expect(page.locator("#progress-stage")).to_have_text("queued, waiting for a worker")
+    expect(page.locator("#start-training")).to_be_disabled()
+    with session_factory() as session:
+        run = session.scalars(select(TrainingRun)).one()
+        assert (run.status, run.requested_by) == ("queued", user.id)
+        # What a worker reports midway: the page must follow it while it polls.
+        run.status, run.stage, run.progress = "running", "fit HMMs", 0.5
+        session.commit()
+        run_id = run.id
+    expect(page.locator("#progress-stage")).to_have_text("fit HMMs")
+    expect(page.locator("#progress-text")).to_have_text("50 %")
+    assert page.locator("#run-progress-bar").get_attribute("value") == "0.5"
+
+    worker = _execute_in_thread(session_factory, settings, run_id)
+    expect(page.locator("#progress-text")).to_have_text("done", timeout=20_000)
+    worker.join(timeout=30)
+    assert not worker.errors, worker.errors
+    card = page.locator(f"#run-{run_id}")
+    expect(card).to_have_attribute("data-status", "succeeded")
+    expect(card.locator(".badge")).to_have_text("succeeded")
+    bars = card.locator("svg.accuracy-chart .bar rect")
+    expect(bars).to_have_count(5)  # accuracy@1..5
+    heights = [float(bars.nth(i).get_attribute("height")) for i in range(5)]
+    assert heights == sorted(heights) and heights[-1] > 0  # accuracy@k never falls with k
+    with session_factory() as session:
+        metrics = session.get(TrainingRun, run_id).metrics
+    expect(card.locator('[data-metric="bleu4"]')).to_have_text(f"{metrics['bleu4']:.3f}")
+    expect(card.locator('[data-metric="rouge_l"]')).to_have_text(f"{metrics['rouge_l']:.3f}")
+    expect(card.locator(".run-timings")).to_contain_text("fit HMMs")
+    expect(page.locator("#models-table tbody tr")).to_have_count(1)
+    expect(page.locator("#models-table .badge.active")).to_have_text("active")
+    expect(page.locator("#start-training")).to_be_enabled()
+    shoot(page, "models")
+
+
+def test_activate_older_version_marks_it_active(live_server, page, app, session_factory):
+    user, _ = make_user(session_factory, "researcher", name="rolf")
+    settings = app.state.settings
+    build_training_data(session_factory, settings.media_dir, user.id, clips_per_action=1)
+    first = train_now(session_factory, settings, user.id)
+    second = train_now(session_factory, settings, user.id)
+    with session_factory() as session:
+        versions = {v.run_id: v for v in run_service.list_versions(session=session)}
+        old, new = versions[first], versions[second]
+        assert new.is_active and not old.is_active
+        session.add(TrainingRun(status="failed", stage="features", error="<b>bad</b> file"))
+        session.commit()
+        old_id, new_id = old.id, new.id
+    sign_in(page, live_server, "rolf")
+    page.goto(f"{live_server}/models")
+    expect(page.locator(f"#model-{new_id} .badge.active")).to_be_visible()
+    # Too few clips to hold any out: the page says so instead of drawing an empty chart.
+    page.locator(f"#run-{second} summary").click()
+    expect(page.locator(f"#run-{second} .run-metrics-none")).to_contain_text("No test metrics")
+    failed = page.locator("details.run[data-status=failed]")
+    expect(failed).to_have_attribute("open", "")  # the newest run is open
+    expect(failed.locator(".run-error")).to_have_text("Error: <b>bad</b> file")
+    assert failed.locator(".run-error b").count() == 0
+
+    page.locator(f"#model-{old_id} button.activate").focus()
+    page.keyboard.press("Enter")
+    expect(page.locator(f"#model-{old_id} .badge.active")).to_be_visible()
+    expect(page.locator(f"#model-{new_id} button.activate")).to_be_visible()
+    with session_factory() as session:
+        assert [v.id for v in run_service.list_versions(session=session) if v.is_active] == [old_id]
