@@ -1,7 +1,64 @@
-"""The clips page (to be filled in)."""
+"""The clips page (researchers): the library with posters and live render status, filters and
+search by words in sentences, and upload of several BVH files at once.
+
+The first page of clips comes with the HTML (as JSON for static/js/clips.js, which renders it);
+after that the script reads and uploads through the JSON API (``/api/v1/clips``).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from app.api.deps import SessionDep
+from app.clips import service as clip_service
+from app.clips.models import RENDER_STATUSES
+from app.clips.schemas import ClipPublic
+from app.errors import InvalidInput
+from app.web.context import forbidden, page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)
+
+ROLE = "researcher"
+PAGE_SIZE = 60
+# Display order of the render-status filter.
+STATUS_ORDER = ("pending", "rendering", "ready", "failed")
+
+
+@router.get("/clips")
+def clips_page(
+    request: Request, session: SessionDep, q: str = "", render_status: str = ""
+) -> Response:
+    user = page_user(request, session)
+    if user is None:
+        return sign_in_redirect(request)
+    if not user.has_role(ROLE):
+        return forbidden(request, user, ROLE)
+    status = render_status if render_status in RENDER_STATUSES else ""
+    error = None
+    try:
+        clips, total = clip_service.search(
+            session=session, q=q or None, render_status=status or None, limit=PAGE_SIZE
+        )
+    except InvalidInput as e:
+        clips, total, error = [], 0, str(e)
+    counts = clip_service.count_children(session=session, clip_ids=[c.id for c in clips])
+    initial = [
+        ClipPublic.from_clip(c, n_annotations=counts[c.id][0], n_segments=counts[c.id][1])
+        for c in clips
+    ]
+    return render(
+        request,
+        "clips.html",
+        user,
+        initial={
+            "clips": [c.model_dump(mode="json") for c in initial],
+            "total": total,
+            "page_size": PAGE_SIZE,
+            "upload_max_bytes": request.app.state.settings.upload_max_bytes,
+        },
+        q=q,
+        render_status=status,
+        statuses=STATUS_ORDER,
+        search_error=error,
+    )

@@ -1,7 +1,40 @@
-"""The segment page (to be filled in)."""
+"""The segment page (researchers): a clip's video over a timeline drawn to scale, where
+segments are marked by keys or by dragging, adjusted, linked to sentences and checked.
+
+The page carries the clip; static/js/segment.js loads segments, sentences and the boundary
+suggestions from the JSON API and changes them there (``/api/v1/clips/{id}/segments``,
+``/api/v1/segments/{id}``, ``/api/v1/clips/{id}/boundaries``).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
+from fastapi.responses import Response
+
+from app.api.deps import SessionDep
+from app.clips import service as clip_service
+from app.clips.schemas import ClipPublic
+from app.errors import NotFound
+from app.web.context import forbidden, page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)
+
+ROLE = "researcher"
+
+
+@router.get("/clips/{clip_id}/segment")
+def segment_page(request: Request, session: SessionDep, clip_id: int) -> Response:
+    user = page_user(request, session)
+    if user is None:
+        return sign_in_redirect(request)
+    if not user.has_role(ROLE):
+        return forbidden(request, user, ROLE)
+    try:
+        clip = clip_service.get(session=session, clip_id=clip_id)
+    except NotFound as e:
+        return render(request, "segment.html", user, status_code=404, clip=None, missing=str(e))
+    n_annotations, n_segments = clip_service.count_children(session=session, clip_ids=[clip.id])[
+        clip.id
+    ]
+    public = ClipPublic.from_clip(clip, n_annotations=n_annotations, n_segments=n_segments)
+    return render(request, "segment.html", user, clip=public.model_dump(mode="json"))

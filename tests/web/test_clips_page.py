@@ -1,0 +1,190 @@
+"""The clips page in Chromium: library grid with posters and live badges, search and filter,
+several uploads at once with a per-file outcome."""
+
+from __future__ import annotations
+
+import numpy as np
+from sqlalchemy import func, select
+
+from app.annotation.models import Annotation
+from app.clips import service as clip_service
+from app.clips.models import Clip
+from app.jobs.models import Job
+from app.motion.synthetic import make_clip
+from tests.utils import make_user
+from tests.web.conftest import shoot, sign_in
+
+TIMEOUT_MS = 15_000
+
+
+def add_clip(session_factory, media_dir, action: str, seed: int, name: str) -> int:
+    data = make_clip(action, rng=np.random.default_rng(seed), duration_s=2.5).encode()
+    with session_factory() as session:
+        clip, created = clip_service.create_from_upload(
+            session=session, media_dir=media_dir, filename=name, data=data, uploaded_by=None
+        )
+        assert created
+        return clip.id
+
+
+def render_clip(session_factory, media_dir, clip_id: int) -> bool:
+    """Run the worker's render job of the clip directly; False if the worker has no render."""
+    try:
+        from worker.jobs import render
+    except ImportError:
+        return False
+    with session_factory() as session:
+        for job in session.scalars(select(Job).where(Job.kind == "render")):
+            if job.payload.get("clip_id") == clip_id:
+                render(session, job, media_dir=media_dir)
+                return True
+    return False
+
+
+def add_sentence(session_factory, clip_id: int, annotator_id: int, time_s: float, text: str):
+    with session_factory() as session:
+        annotation = Annotation(
+            clip_id=clip_id,
+            annotator_id=annotator_id,
+            time_s=time_s,
+            subject="a person",
+            sentence=text,
+        )
+        session.add(annotation)
+        session.commit()
+        return annotation.id
+
+
+def card(page, clip_id: int):
+    return page.locator(f'.clip-card[data-clip-id="{clip_id}"]')
+
+
+def test_clips_page_lists_posters_badges_search_and_live_status(
+    live_server, page, session_factory, settings
+):
+    _, _ = make_user(session_factory, "researcher", name="rhea")
+    annotator, _ = make_user(session_factory, "annotator", name="abe")
+    media = settings.media_dir
+    hostile = "<img src=x onerror=alert(1)>.bvh"
+    ready_id = add_clip(session_factory, media, "squat", 1, "squat-deep.bvh")
+    pending_id = add_clip(session_factory, media, "wave", 2, hostile)
+    rendered = render_clip(session_factory, media, ready_id)
+    add_sentence(session_factory, ready_id, annotator.id, 1.0, "a person squats down slowly")
+    dialogs = []
+    page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
+
+    sign_in(page, live_server, "rhea")
+    page.goto(f"{live_server}/clips")
+    assert page.locator(".clip-card").count() == 2
+    assert card(page, ready_id).locator(".clip-counts").inner_text() == "1 sentence · 0 segments"
+    assert card(page, pending_id).locator(".clip-name").inner_text() == hostile  # shown as text
+    assert card(page, pending_id).locator('[data-role="status"]').inner_text() == "pending"
+    assert card(page, ready_id).locator(".clip-name a").get_attribute("href") == (
+        f"/clips/{ready_id}/segment"
+    )
+    if rendered:
+        badge = card(page, ready_id).locator('[data-role="status"]')
+        assert badge.inner_text() == "ready"
+        poster = card(page, ready_id).locator("img.clip-poster")
+        page.wait_for_function(
+            "img => img.complete && img.naturalWidth > 0", arg=poster.element_handle()
+        )
+
+    # Search by a word of the sentences, then by render status.
+    page.fill("#clip-q", "squats")
+    page.keyboard.press("Enter")
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 1")
+    assert card(page, ready_id).count() == 1
+    assert "matching sentences with “squats”" in page.locator("#clips-total").inner_text()
+    page.fill("#clip-q", "")
+    page.keyboard.press("Enter")
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 2")
+    page.select_option("#clip-status", "pending")
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 1")
+    assert card(page, pending_id).count() == 1
+    page.select_option("#clip-status", "")
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 2")
+
+    # A clip rendered while the page is open: its badge turns ready by itself.
+    if render_clip(session_factory, media, pending_id):
+        page.wait_for_selector(
+            f'.clip-card[data-clip-id="{pending_id}"] [data-role="status"]:text("ready")',
+            timeout=TIMEOUT_MS,
+        )
+        assert card(page, pending_id).locator("img.clip-poster").count() == 1
+    assert dialogs == []
+
+
+def test_clips_page_uploads_two_files_with_per_file_outcome(
+    live_server, page, session_factory, settings
+):
+    make_user(session_factory, "researcher", name="ruth")
+    bow_id = add_clip(session_factory, settings.media_dir, "bow", 3, "bow.bvh")
+    render_clip(session_factory, settings.media_dir, bow_id)
+    good = make_clip("walk", rng=np.random.default_rng(5), duration_s=2.0).encode()
+    lines = make_clip("jump", rng=np.random.default_rng(6), duration_s=1.0).splitlines()
+    frames_at = next(i for i, line in enumerate(lines) if line.startswith("Frame Time"))
+    lines[frames_at + 3] = "0.0 1.0 oops 2.0"  # a broken data row
+    broken = "\n".join(lines).encode()
+
+    sign_in(page, live_server, "ruth")
+    page.goto(f"{live_server}/clips")
+    assert page.locator(".clip-card").count() == 1
+    page.set_input_files(
+        "#upload-files",
+        [
+            {"name": "good-walk.bvh", "mimeType": "text/plain", "buffer": good},
+            {"name": "broken-jump.bvh", "mimeType": "text/plain", "buffer": broken},
+        ],
+    )
+    good_row = page.locator(".upload-item", has_text="good-walk.bvh")
+    bad_row = page.locator(".upload-item", has_text="broken-jump.bvh")
+    page.wait_for_selector('.upload-item[data-state="uploaded"]', timeout=TIMEOUT_MS)
+    page.wait_for_selector('.upload-item[data-state="error"]', timeout=TIMEOUT_MS)
+    assert "uploaded as clip #" in good_row.locator(".upload-status").inner_text()
+    assert good_row.locator("progress").evaluate("p => p.value") == 100
+    error = bad_row.locator(".upload-status").inner_text()
+    assert "broken-jump.bvh: not a valid BVH file" in error and "line" in error, error
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 2")
+    new_card = page.locator(".clip-card", has_text="good-walk.bvh")
+    assert new_card.locator('[data-role="status"]').inner_text() == "pending"
+    new_id = int(new_card.get_attribute("data-clip-id"))
+    if render_clip(session_factory, settings.media_dir, new_id):  # the badge follows by itself
+        new_card.locator('[data-role="status"]:text("ready")').wait_for(timeout=TIMEOUT_MS)
+        new_card.locator("img.clip-poster").wait_for(timeout=TIMEOUT_MS)
+        page.wait_for_function(
+            "() => [...document.querySelectorAll('img.clip-poster')]"
+            ".every(img => img.complete && img.naturalWidth > 0)"
+        )
+    shoot(page, "clips")
+
+    # The same file dropped on the drop zone again: reported as a duplicate, not stored twice.
+    page.evaluate(
+        """([name, text]) => {
+            const transfer = new DataTransfer();
+            transfer.items.add(new File([text], name, {type: "text/plain"}));
+            const zone = document.getElementById("dropzone");
+            zone.dispatchEvent(new DragEvent("dragover", {dataTransfer: transfer, bubbles: true,
+                                                          cancelable: true}));
+            zone.dispatchEvent(new DragEvent("drop", {dataTransfer: transfer, bubbles: true,
+                                                      cancelable: true}));
+        }""",
+        ["again-walk.bvh", good.decode()],
+    )
+    page.wait_for_selector('.upload-item[data-state="duplicate"]', timeout=TIMEOUT_MS)
+    duplicate = page.locator('.upload-item[data-state="duplicate"] .upload-status').inner_text()
+    assert duplicate.startswith("already uploaded as clip #") and "good-walk.bvh" in duplicate
+    with session_factory() as session:
+        names = sorted(session.scalars(select(Clip.name)))
+        assert names == ["bow.bvh", "good-walk.bvh"]
+        assert session.scalar(select(func.count()).select_from(Clip)) == 2
+
+
+def test_clips_page_needs_researcher(live_server, page, session_factory):
+    make_user(session_factory, "annotator", name="ann")
+    sign_in(page, live_server, "ann")
+    response = page.goto(f"{live_server}/clips")
+    assert response.status == 403
+    assert "researcher" in page.locator("main").inner_text()
+    response = page.goto(f"{live_server}/clips/1/segment")
+    assert response.status == 403

@@ -1,0 +1,231 @@
+"""The segment page in Chromium: marking by keys and by dragging (with snapping), adjusting,
+linking sentences by clicking, warnings, and what ends up in the database."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+
+from app.annotation.models import Segment
+from app.clips import service as clip_service
+from app.motion.bvh import write_bvh
+from tests.motion.test_boundaries import walk_then_squat
+from tests.utils import make_user
+from tests.web.conftest import shoot, sign_in
+from tests.web.test_clips_page import add_sentence, render_clip
+
+TIMEOUT_MS = 15_000
+X0 = 8  # the timeline's left and right margin (segment.js)
+CURVE_Y = 36  # inside the speed-curve band: a drag there starts a new segment
+MARKER_Y = 22 + 30 + 8  # the sentence markers' band
+LANE_Y = 22 + 30 + 16 + 10 + 9  # middle of the first segment lane
+
+
+def add_walk_squat_clip(session_factory, media_dir) -> tuple[int, float, int]:
+    motion, junction = walk_then_squat(4)
+    with session_factory() as session:
+        clip, _ = clip_service.create_from_upload(
+            session=session,
+            media_dir=media_dir,
+            filename="walk-then-squat.bvh",
+            data=write_bvh(motion, precision=6).encode(),
+            uploaded_by=None,
+        )
+        return clip.id, junction, clip.n_frames
+
+
+def frame_x(page, frame: int, n_frames: int) -> float:
+    box = page.locator("#timeline").bounding_box()
+    return box["x"] + X0 + frame / n_frames * (box["width"] - 2 * X0)
+
+
+def canvas_y(page, y: float) -> float:
+    return page.locator("#timeline").bounding_box()["y"] + y
+
+
+def segments_in_db(session_factory, clip_id: int) -> list[tuple[int, int, list[int]]]:
+    with session_factory() as session:
+        rows = session.scalars(
+            select(Segment).where(Segment.clip_id == clip_id).order_by(Segment.id)
+        )
+        return [(s.start_frame, s.end_frame, sorted(a.id for a in s.annotations)) for s in rows]
+
+
+def wait_saved(page, text: str) -> None:
+    page.wait_for_function(
+        "t => document.getElementById('save-state').textContent.includes(t)", arg=text
+    )
+
+
+def test_segment_page_marks_by_keys_and_drag_links_sentences_and_warns(
+    live_server, page, session_factory, settings
+):
+    make_user(session_factory, "researcher", name="rosa")
+    annotator, _ = make_user(session_factory, "annotator", name="ada")
+    clip_id, junction, n = add_walk_squat_clip(session_factory, settings.media_dir)
+    has_video = render_clip(session_factory, settings.media_dir, clip_id)
+    s1 = add_sentence(session_factory, clip_id, annotator.id, 1.0, "a person walks forward")
+    s2 = add_sentence(session_factory, clip_id, annotator.id, 2.2, "someone takes a few steps")
+    s3 = add_sentence(session_factory, clip_id, annotator.id, 5.5, "<script>alert(1)</script>")
+    dialogs = []
+    page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
+
+    sign_in(page, live_server, "rosa")
+    page.goto(f"{live_server}/clips/{clip_id}/segment")
+    page.wait_for_selector("#timeline[data-loaded=true]")
+    if has_video:
+        page.wait_for_function("document.getElementById('video')?.readyState >= 1")
+    assert page.locator(".sentence-item").count() == 3
+    assert page.locator(
+        f'.sentence-item[data-annotation-id="{s3}"] .sentence-text'
+    ).inner_text() == ("<script>alert(1)</script>")
+    boundaries = [
+        int(f) for f in page.locator("#timeline").get_attribute("data-boundaries").split(",")
+    ]
+    assert any(abs(f / 30.0 - junction) <= 0.35 for f in boundaries), (boundaries, junction)
+
+    # 1. By keys: start at frame 15, end 2 s + 3 frames later, Enter saves.
+    page.locator("#timeline").focus()
+    page.keyboard.press("Home")
+    for _ in range(15):
+        page.keyboard.press(".")
+    page.keyboard.press("[")
+    page.keyboard.press("Shift+.")
+    page.keyboard.press("Shift+.")
+    for _ in range(4):
+        page.keyboard.press(".")
+    page.keyboard.press(",")
+    assert page.locator("#timeline").get_attribute("data-frame") == "78"
+    assert "frame 78 / " in page.locator("#time-readout").inner_text()
+    page.keyboard.press("]")
+    assert page.input_value("#sel-start") == "15" and page.input_value("#sel-end") == "78"
+    assert "not saved" in page.locator("#selection-state").inner_text()
+    page.keyboard.press("Enter")
+    wait_saved(page, "frames 15–78")
+    page.wait_for_selector(".segment-item.selected")
+    assert segments_in_db(session_factory, clip_id) == [(15, 78, [])]
+    first_id = int(page.locator(".segment-item.selected").get_attribute("data-segment-id"))
+
+    # 2. Link two sentences to it by clicking them; click one again to unlink, and re-link.
+    for sid in (s1, s2):
+        page.click(f'.sentence-item[data-annotation-id="{sid}"] .sentence-toggle')
+        page.wait_for_selector(
+            f'.sentence-item[data-annotation-id="{sid}"] .sentence-toggle[aria-pressed="true"]'
+        )
+    assert segments_in_db(session_factory, clip_id) == [(15, 78, sorted([s1, s2]))]
+    page.click(f'.sentence-item[data-annotation-id="{s2}"] .sentence-toggle')
+    page.wait_for_selector(
+        f'.sentence-item[data-annotation-id="{s2}"] .sentence-toggle[aria-pressed="false"]'
+    )
+    assert segments_in_db(session_factory, clip_id) == [(15, 78, [s1])]
+    page.click(f'.sentence-item[data-annotation-id="{s2}"] .sentence-toggle')
+    page.wait_for_selector(
+        f'.sentence-item[data-annotation-id="{s2}"] .sentence-toggle[aria-pressed="true"]'
+    )
+
+    # 3. By dragging on the timeline, ending a few pixels from a suggested boundary: it snaps.
+    target = min(boundaries, key=lambda f: abs(f / 30.0 - junction))
+    start = target - 45
+    page.mouse.move(frame_x(page, start, n), canvas_y(page, CURVE_Y))
+    page.mouse.down()
+    page.mouse.move(frame_x(page, start + 20, n), canvas_y(page, CURVE_Y), steps=4)
+    page.mouse.move(frame_x(page, target, n) + 4, canvas_y(page, CURVE_Y), steps=4)
+    indicator = page.locator("#snap-indicator").inner_text()
+    assert f"suggested boundary at frame {target}" in indicator, indicator
+    page.mouse.up()
+    assert page.input_value("#sel-end") == str(target)
+    drag_start = int(page.input_value("#sel-start"))
+    assert abs(drag_start - start) <= 1
+    page.click("#save-segment")
+    wait_saved(page, f"frames {drag_start}–{target}")
+    second = (drag_start, target, [])
+    assert segments_in_db(session_factory, clip_id) == [(15, 78, sorted([s1, s2])), second]
+
+    # Overlap (segments 1 and 2 share frames 60..78 or so), empty and unlinked warnings.
+    page.wait_for_selector('#warnings [data-warning="overlap"]')
+    overlap = page.locator('#warnings [data-warning="overlap"]').inner_text()
+    assert f"overlap by {78 - drag_start} frames" in overlap, overlap
+    assert page.locator('#warnings [data-warning="empty"]').count() == 1
+    assert (
+        "1 sentence is not linked"
+        in page.locator('#warnings [data-warning="unlinked"]').inner_text()
+    )
+
+    # 4. Drag the first segment's end handle back before the second starts: PATCH, exact frames.
+    page.keyboard.press("Escape")
+    page.click(f'.segment-item[data-segment-id="{first_id}"] .segment-select')
+    handle_x = frame_x(page, 78, n)
+    new_end = drag_start - 2
+    page.mouse.move(handle_x, canvas_y(page, LANE_Y))
+    page.mouse.down()
+    page.mouse.move(frame_x(page, new_end, n), canvas_y(page, LANE_Y), steps=5)
+    page.mouse.up()
+    wait_saved(page, f"now frames 15–{new_end}")
+    assert segments_in_db(session_factory, clip_id)[0] == (15, new_end, sorted([s1, s2]))
+    page.wait_for_function("!document.querySelector('#warnings [data-warning=overlap]')")
+    shoot(page, "segment")
+    assert dialogs == []
+
+
+def test_segment_page_speed_loop_jump_and_edit(live_server, page, session_factory, settings):
+    make_user(session_factory, "researcher", name="remy")
+    clip_id, _, n = add_walk_squat_clip(session_factory, settings.media_dir)
+    with session_factory() as session:
+        session.add_all(
+            [
+                Segment(clip_id=clip_id, start_frame=10, end_frame=40),
+                Segment(clip_id=clip_id, start_frame=60, end_frame=90),
+            ]
+        )
+        session.commit()
+    annotator, _ = make_user(session_factory, "annotator", name="ali")
+    add_sentence(session_factory, clip_id, annotator.id, 2.0, "a person <b>walks</b> on")
+    sign_in(page, live_server, "remy")
+    page.goto(f"{live_server}/clips/{clip_id}/segment")
+    page.wait_for_selector("#timeline[data-loaded=true]")
+    # No video rendered: the page runs on its own clock and says so.
+    assert page.locator("#video").count() == 0
+    assert "No video yet (pending)" in page.locator("#no-video-text").inner_text()
+    # A sentence marker's tooltip shows the sentence as text.
+    page.mouse.move(frame_x(page, 60, n), canvas_y(page, MARKER_Y))
+    assert page.locator("#timeline-tip").inner_text() == "2.00 s · ali: “a person <b>walks</b> on”"
+    page.locator("#timeline").focus()
+    # Speed: - and = walk through 0.25x .. 2x.
+    page.keyboard.press("-")
+    assert page.input_value("#speed") == "0.75"
+    for _ in range(5):
+        page.keyboard.press("=")
+    assert page.input_value("#speed") == "2"
+    # Jump: J next, K previous; the selected segment's start is the playhead.
+    page.keyboard.press("j")
+    assert page.locator("#timeline").get_attribute("data-frame") == "10"
+    page.keyboard.press("PageDown")
+    assert page.locator("#timeline").get_attribute("data-frame") == "60"
+    page.keyboard.press("k")
+    assert page.locator("#timeline").get_attribute("data-frame") == "10"
+    # Loop inside the selected segment: playback wraps from its end back to its start.
+    page.keyboard.press("l")
+    assert page.is_checked("#loop")
+    page.keyboard.press("Space")
+    page.wait_for_timeout(1200)  # 30 frames at 2x take 0.5 s
+    frame = int(page.locator("#timeline").get_attribute("data-frame"))
+    page.keyboard.press("Space")
+    assert 10 <= frame <= 40, frame
+    # Edit bounds in the list, and move the end to the playhead with }.
+    seg = page.locator(".segment-item").nth(1)
+    seg.locator("text=Edit").click()
+    seg.locator("input").nth(0).fill("55")
+    seg.locator("input").nth(1).fill("95")
+    seg.locator("input").nth(1).press("Enter")
+    wait_saved(page, "now frames 55–95")
+    assert segments_in_db(session_factory, clip_id)[1][:2] == (55, 95)
+    page.locator(".segment-item").nth(1).locator(".segment-select").click()
+    page.locator("#timeline").focus()
+    page.keyboard.press("End")
+    page.keyboard.press("}")
+    wait_saved(page, f"now frames 55–{n}")
+    assert segments_in_db(session_factory, clip_id)[1][:2] == (55, n)
+    # Delete asks first.
+    page.once("dialog", lambda d: d.accept())
+    page.keyboard.press("Delete")
+    wait_saved(page, "deleted")
+    assert len(segments_in_db(session_factory, clip_id)) == 1
