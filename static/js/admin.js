@@ -86,14 +86,16 @@ async function createUser(event) {
   for (const [input, id] of [[name, "new-name-error"], [role, "new-role-error"],
     [password, "new-password-error"]]) setFieldError(input, id, "");
   const value = name.value.trim();
-  if (!value) return setFieldError(name, "new-name-error", "Give the user a name."), name.focus();
+  const refuse = (input, errorId, message) => {
+    setFieldError(input, errorId, message);
+    input.focus();
+  };
+  if (!value) return refuse(name, "new-name-error", "Give the user a name.");
   if (!/^[A-Za-z0-9._-]+$/.test(value)) {
-    setFieldError(name, "new-name-error", "Use only letters, digits, “-”, “_” or “.”.");
-    return name.focus();
+    return refuse(name, "new-name-error", "Use only letters, digits, “-”, “_” or “.”.");
   }
   if (password.value && password.value.length < 8) {
-    setFieldError(password, "new-password-error", "A password needs at least 8 characters.");
-    return password.focus();
+    return refuse(password, "new-password-error", "A password needs at least 8 characters.");
   }
   try {
     const user = await api("/users", { method: "POST", json: { name: value, role: role.value,
@@ -162,10 +164,14 @@ async function issueToken(event) {
   const userId = $("token-user").value;
   const name = $("token-name");
   setFieldError(name, "token-name-error", "");
-  if (!userId) return ($("token-user-error").textContent = "Choose a user first.");
+  if (!userId) {
+    $("token-user-error").textContent = "Choose a user first.";
+    return;
+  }
   if (!name.value.trim()) {
     setFieldError(name, "token-name-error", "Give the token a name (e.g. what it is for).");
-    return name.focus();
+    name.focus();
+    return;
   }
   try {
     const issued = await api(`/users/${userId}/tokens`, { method: "POST",

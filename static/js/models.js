@@ -6,7 +6,10 @@ import { barChart, lineChart } from "./charts.js";
 const POLL_MS = 1000;
 const DONE = new Set(["succeeded", "failed"]);
 const $ = (id) => document.getElementById(id);
-const openRuns = new Set(); // runs whose details the user has open (kept across refreshes)
+// Runs whose details are open / were closed by the user, kept across refreshes.
+const openRuns = new Set();
+const closedRuns = new Set();
+let shownRuns = ""; // the runs JSON last drawn: redraw only on change (keeps focus and scroll)
 let tracking = null; // id of the run being polled
 
 // --- formatting ---------------------------------------------------------------------------
@@ -100,6 +103,8 @@ async function track(runId) {
     openRuns.add(run.id);
     toast(run.status === "succeeded" ? `Run #${run.id} succeeded` : `Run #${run.id} failed`);
     await refresh();
+// Runs can also start without this page (auto-training, other researchers): look now and then.
+setInterval(() => { if (tracking === null && !document.hidden) refreshRuns(); }, 15000);
   }
 }
 
@@ -167,9 +172,15 @@ function timingsBlock(run) {
 
 function runItem(run, isLatest) {
   const details = h("details", { class: "run", id: `run-${run.id}`, "data-status": run.status });
-  if (openRuns.has(run.id) || (isLatest && !openRuns.size)) details.open = true;
+  if (openRuns.has(run.id) || (isLatest && !closedRuns.has(run.id))) details.open = true;
   details.addEventListener("toggle", () => {
-    if (details.open) openRuns.add(run.id); else openRuns.delete(run.id);
+    if (details.open) {
+      openRuns.add(run.id);
+      closedRuns.delete(run.id);
+    } else {
+      openRuns.delete(run.id);
+      closedRuns.add(run.id);
+    }
   });
   const pairs = run.n_pairs != null ? `${run.n_pairs} pairs` : null;
   const segs = run.n_segments != null ? `${run.n_segments} segments` : null;
@@ -214,6 +225,9 @@ async function refreshRuns() {
     const runs = await api("/training-runs");
     runs.sort((a, b) => b.id - a.id);
     $("runs-error").textContent = "";
+    const json = JSON.stringify(runs);
+    if (json === shownRuns) return;
+    shownRuns = json;
     const list = $("runs");
     list.replaceChildren(...(runs.length ? runs.map((r, i) => runItem(r, i === 0))
       : [h("p", { class: "muted" }, "No training runs yet. Start one above.")]));
@@ -289,3 +303,5 @@ document.addEventListener("keydown", (e) => {
   }
 });
 refresh();
+// Runs can also start without this page (auto-training, other researchers): look now and then.
+setInterval(() => { if (tracking === null && !document.hidden) refreshRuns(); }, 15000);

@@ -8,7 +8,9 @@ import numpy as np
 from playwright.sync_api import expect
 
 from app.annotation.models import Segment
+from app.clips.models import Clip
 from app.motion.synthetic import make_clip
+from app.web.describe import CLIP_BVH_ROUTE
 from tests.utils import make_user
 from tests.web.conftest import shoot, sign_in
 from tests.web.test_models_page import build_training_data, train_now
@@ -88,10 +90,24 @@ def test_describe_without_model_says_so(live_server, page, session_factory):
     expect(page.locator("#result")).to_be_hidden()
 
 
-def test_describe_bad_input_errors_next_to_fields(live_server, page, app, session_factory):
+def _serve_clip_bvh(app) -> None:
+    """Stand-in for ``GET /api/v1/clips/{id}/bvh``, which the clips API does not have yet: the
+    page offers library clips only when that route exists."""
+    from fastapi.responses import FileResponse
+
+    def read_clip_bvh(clip_id: int) -> FileResponse:
+        with app.state.session_factory() as session:
+            clip = session.get(Clip, clip_id)
+            return FileResponse(app.state.settings.media_dir / clip.bvh_path)
+
+    app.add_api_route(CLIP_BVH_ROUTE, read_clip_bvh, methods=["GET"])
+
+
+def test_describe_errors_next_to_fields_then_library_clip(live_server, page, app, session_factory):
     user, _ = make_user(session_factory, "researcher", name="bert")
     build_training_data(session_factory, app.state.settings.media_dir, user.id, clips_per_action=1)
     train_now(session_factory, app.state.settings, user.id)
+    _serve_clip_bvh(app)
     sign_in(page, live_server, "bert")
     page.goto(f"{live_server}/describe")
     page.click("#describe-submit")
@@ -108,5 +124,16 @@ def test_describe_bad_input_errors_next_to_fields(live_server, page, app, sessio
     page.fill("#describe-start", "")
     page.keyboard.press("Enter")
     # The reader's own message, next to the file field.
-    expect(page.locator("#file-error")).not_to_be_empty()
+    expect(page.locator("#file-error")).to_contain_text("not a valid BVH file")
     expect(page.locator("#describe-file")).to_have_attribute("aria-invalid", "true")
+
+    # A library clip: its stored BVH is fetched and described.
+    page.check('input[name="source"][value="library"]')
+    expect(page.locator("#describe-file")).to_be_hidden()
+    with session_factory() as session:
+        wave_id = session.query(Clip).filter_by(name="wave_01.bvh").one().id
+    page.select_option("#describe-clip", value=str(wave_id))
+    page.fill("#describe-end", "1.5")
+    page.keyboard.press("Enter")
+    expect(page.locator("#sentences li.sentence").first).to_be_visible()
+    expect(page.locator("#result-meta")).to_contain_text("wave_01.bvh, 0–1.5 s")
