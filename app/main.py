@@ -6,6 +6,7 @@ import logging
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
 
@@ -47,6 +48,15 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         return JSONResponse(
             status_code=exc.status_code, content={"detail": str(exc)}, headers=headers
         )
+
+    @app.exception_handler(RequestValidationError)
+    async def _request_invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # The same {"detail": "..."} shape for malformed requests, naming each bad field.
+        problems = []
+        for error in exc.errors():
+            where = ".".join(str(part) for part in error.get("loc", ()) if part != "body")
+            problems.append(f"{where}: {error.get('msg', 'invalid')}" if where else error["msg"])
+        return JSONResponse(status_code=422, content={"detail": "; ".join(problems)})
 
     @app.get("/healthz", tags=["health"])
     def healthz() -> dict[str, str]:

@@ -31,3 +31,12 @@ def test_migrations_match_models(database_url):
 def test_bearer_token_identifies_user(client, session_factory):
     _, headers = make_user(session_factory, "admin")
     assert client.get("/healthz", headers=headers).status_code == 200
+
+
+def test_malformed_request_gets_one_error_shape(client, session_factory):
+    _, headers = make_user(session_factory, "admin")
+    response = client.post("/api/v1/users", json={"role": 5}, headers=headers)
+    assert response.status_code == 422
+    body = response.json()
+    assert list(body) == ["detail"] and isinstance(body["detail"], str), body
+    assert "name" in body["detail"]
