@@ -1,0 +1,211 @@
+"""The renderer (pure frames) and the media writer (MP4 + poster, atomic)."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from app.clips import media
+from app.motion.bvh import Joint, Motion, read_bvh
+from app.motion.render import MotionRenderer, RenderConfig
+from app.motion.skeleton import forward_kinematics, map_key_joints
+from app.motion.synthetic import make_motion
+
+
+def probe(path: Path) -> dict[str, object]:
+    """Codec line and decoded frame count of a video, read from ffmpeg itself."""
+    exe = media.ffmpeg_exe()
+    info = subprocess.run(
+        [exe, "-hide_banner", "-i", str(path)], capture_output=True, text=True
+    ).stderr
+    stream = re.search(r"Stream #\S+.*?: Video: (.*)", info)
+    assert stream is not None, info
+    decoded = subprocess.run(
+        [exe, "-hide_banner", "-nostats", "-i", str(path), "-f", "null", "-"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stderr
+    # "-f null" reports the frames it decoded: "frame=  125 fps=..." (last progress line).
+    frames = re.findall(r"frame=\s*(\d+)", decoded)
+    size = re.search(r"(\d{2,5})x(\d{2,5})", stream.group(1))
+    assert size is not None
+    return {
+        "video": stream.group(1),
+        "frames": int(frames[-1]) if frames else -1,
+        "size": (int(size.group(1)), int(size.group(2))),
+    }
+
+
+def top_level_boxes(path: Path) -> list[str]:
+    """MP4 box types at the top level, in file order."""
+    data = path.read_bytes()
+    boxes, offset = [], 0
+    while offset + 8 <= len(data):
+        size = int.from_bytes(data[offset : offset + 4], "big")
+        boxes.append(data[offset + 4 : offset + 8].decode("latin-1"))
+        if size == 1:
+            size = int.from_bytes(data[offset + 8 : offset + 16], "big")
+        if size < 8:
+            break
+        offset += size
+    return boxes
+
+
+def orange_mask(frame: np.ndarray) -> np.ndarray:
+    """Pixels of the right-side limbs (orange), which nothing else in the scene resembles."""
+    rgb = frame[..., :3].astype(np.int32)
+    return (rgb[..., 0] - rgb[..., 2] > 50) & (rgb[..., 0] > 60)
+
+
+def figure_mask(frame: np.ndarray) -> np.ndarray:
+    rgb = frame[..., :3].astype(np.int32)
+    blue = rgb[..., 2] - rgb[..., 0] > 60
+    return orange_mask(frame) | blue
+
+
+def with_z_up_root(motion: Motion) -> Motion:
+    """The same motion under a new root turned +90 degrees about X: Y-up becomes Z-up."""
+    world = Joint("World", -1, np.zeros(3), ("Zrotation", "Yrotation", "Xrotation"))
+    joints = [world] + [
+        Joint(j.name, j.parent + 1, j.offset, j.channels, j.is_end_site) for j in motion.joints
+    ]
+    turn = np.tile([0.0, 0.0, 90.0], (motion.n_frames, 1))
+    frames = np.concatenate([turn, motion.frames], axis=1)
+    offsets = tuple(np.cumsum([0] + [len(j.channels) for j in joints[:-1]]).tolist())
+    return Motion(tuple(joints), motion.frame_time, frames, offsets)
+
+
+def test_render_frames_at_capped_fps(rng):
+    motion = make_motion("wave", rng=rng, fps=60.0, duration_s=2.0)
+    renderer = MotionRenderer(motion)
+    frames = list(renderer.frames())
+    assert renderer.fps == 30.0
+    assert len(frames) == renderer.n_frames == 60  # times 0, 1/30, ..., 59/30 within 119/60 s
+    assert frames[0].shape == (360, 640, 3) and frames[0].dtype == np.uint8
+    padded = next(renderer.frames(pixel_format="rgb0"))
+    assert padded.shape == (360, 640, 4)
+    np.testing.assert_array_equal(padded[..., :3], frames[0])
+
+
+def test_render_z_up_clip_like_y_up(rng):
+    motion = make_motion("kick", rng=rng, duration_s=1.5)
+    z_up = with_z_up_root(motion)
+    a = MotionRenderer(motion)
+    b = MotionRenderer(z_up)
+    np.testing.assert_allclose(b.up, [0.0, 0.0, 1.0])
+    fa, fb = a.frame(20).astype(int), b.frame(20).astype(int)
+    # Same pictures up to rounding at a few polygon edges.
+    assert np.mean(np.any(fa != fb, axis=-1)) < 0.002
+    assert figure_mask(fa.astype(np.uint8)).sum() > 2000
+
+
+def test_render_camera_follows_walker(rng):
+    motion = make_motion("walk", rng=rng, duration_s=8.0)
+    key = map_key_joints(motion.joint_names)
+    pelvis, _ = forward_kinematics(motion, joints=[key["pelvis"]])
+    travel = np.linalg.norm(pelvis[-1, 0, [0, 2]] - pelvis[0, 0, [0, 2]])
+    renderer = MotionRenderer(motion)
+    assert travel > 2.0 * renderer.body_scale  # several metres: a fixed camera would lose it
+    first, last = renderer.frame(0), renderer.frame(renderer.n_frames - 1)
+    for frame in (first, last):
+        ys, xs = np.nonzero(figure_mask(frame))
+        assert len(xs) > 2000
+        assert 0.3 * 640 < xs.mean() < 0.7 * 640
+        assert 0.2 * 360 < ys.mean() < 0.8 * 360
+    # The floor moved under the figure: the grid differs where the figure is not.
+    background = ~(figure_mask(first) | figure_mask(last))
+    assert np.mean(np.any(first != last, axis=-1)[background]) > 0.01
+
+
+def test_render_shades_limbs(rng):
+    renderer = MotionRenderer(make_motion("squat", rng=rng, duration_s=2.0))
+    frame = renderer.frame(0)
+    colours = {tuple(c) for c in frame[orange_mask(frame)]}
+    assert len(colours) >= 3  # Lambert bands and the outline, not one flat colour
+    brightness = frame[orange_mask(frame)].astype(int).sum(axis=1)
+    assert brightness.max() - brightness.min() > 150
+
+
+def test_poster_index_picks_kick_apex(rng):
+    motion = make_motion("kick", rng=rng, duration_s=3.0)
+    renderer = MotionRenderer(motion)
+    key = map_key_joints(motion.joint_names)
+    ankles, _ = forward_kinematics(motion, joints=[key["l_ankle"], key["r_ankle"]])
+    height = ankles[:, :, 1].max(axis=1)  # Y-up clip, same frame rate as the rendering
+    index = renderer.poster_index()
+    assert height[index] > np.median(height) + 0.5 * (height.max() - np.median(height))
+
+
+def test_render_config_rejects_odd_size():
+    with pytest.raises(ValueError, match="even"):
+        RenderConfig(width=641)
+
+
+def test_render_rejects_unmappable_rig():
+    joint = Joint("Blob", -1, np.zeros(3), ("Xposition", "Yposition", "Zposition"))
+    motion = Motion((joint,), 1 / 30, np.zeros((3, 3)), (0,))
+    with pytest.raises(ValueError, match="pelvis"):
+        MotionRenderer(motion)
+
+
+@pytest.mark.shared_data
+def test_write_clip_media_bandai_clip(shared_data, tmp_path):
+    motion = read_bvh(shared_data / "bandai-1" / "dataset-1_bow_active_001.bvh")
+    result = media.write_clip_media(motion=motion, media_dir=tmp_path, clip_id=7)
+    video = tmp_path / result.video_path
+    assert result.video_path == "videos/7.mp4" and result.poster_path == "posters/7.png"
+    info = probe(video)
+    assert str(info["video"]).startswith("h264")
+    assert "yuv420p" in str(info["video"])
+    assert info["size"] == (640, 360)
+    expected = int(np.floor((motion.n_frames - 1) * motion.frame_time * 30 + 1e-6)) + 1
+    assert info["frames"] == result.n_frames == expected
+    boxes = top_level_boxes(video)
+    assert boxes.index("moov") < boxes.index("mdat")  # +faststart: playable while loading
+    with Image.open(tmp_path / result.poster_path) as poster:
+        assert poster.format == "PNG" and poster.size == (640, 360)
+        assert figure_mask(np.asarray(poster.convert("RGB"))).sum() > 2000
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["7.mp4", "7.png"]
+
+
+@pytest.mark.shared_data
+def test_write_clip_media_cmu_clip_at_30_fps(shared_data, tmp_path):
+    motion = read_bvh(shared_data / "cmu" / "002_01.bvh")
+    result = media.write_clip_media(motion=motion, media_dir=tmp_path, clip_id=1)
+    info = probe(tmp_path / result.video_path)
+    assert re.search(r"\b30 fps\b", str(info["video"]))
+    assert info["frames"] == result.n_frames
+    assert abs(result.n_frames / 30.0 - motion.duration_s) < 0.1
+
+
+def test_write_clip_media_failure_keeps_old_files(rng, tmp_path):
+    motion = make_motion("jump", rng=rng, duration_s=1.0)
+    first = media.write_clip_media(motion=motion, media_dir=tmp_path, clip_id=3)
+    before = (tmp_path / first.video_path).read_bytes()
+    with pytest.raises(media.EncodeError, match="ffmpeg exited"):
+        media.write_clip_media(
+            motion=motion,
+            media_dir=tmp_path,
+            clip_id=3,
+            options=media.EncodeOptions(preset="no-such-preset"),
+        )
+    assert (tmp_path / first.video_path).read_bytes() == before
+    assert sorted(p.name for p in tmp_path.rglob("*") if p.is_file()) == ["3.mp4", "3.png"]
+
+
+def test_write_clip_media_removes_stale_temporaries(rng, tmp_path):
+    stale = tmp_path / "videos" / ".tmp-5-abc.mp4"
+    other = tmp_path / "videos" / ".tmp-50-abc.mp4"  # another clip's render, still running
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"half a video")
+    other.write_bytes(b"half a video")
+    media.write_clip_media(
+        motion=make_motion("bow", rng=rng, duration_s=1.0), media_dir=tmp_path, clip_id=5
+    )
+    assert not stale.exists() and other.exists()
