@@ -1,10 +1,286 @@
-"""The worker process: claim jobs from the database and run them (to be filled in)."""
+"""The worker process: claim jobs from the database and run them (``motionscribe worker``).
+
+One loop per process: claim the oldest runnable job with a lease of ``job_lease_s``, run it in
+a thread while this (main) thread renews the lease every third of it and watches for signals,
+then record the outcome. A job that raises is retried after a growing delay until it has failed
+``job_max_attempts`` times; then it stays ``failed`` with its error. The rules themselves
+(leases, attempts, ownership) live in :mod:`app.jobs.service`.
+
+Shutdown: the first SIGTERM or SIGINT stops claiming and gives the running job
+``SHUTDOWN_GRACE_S`` to finish; a job still running then (or at a second signal) is released
+back to the queue without counting the attempt, and the process exits 0 at once. ``motionscribe
+serve`` sends SIGTERM and waits 10 s before killing, so a worker under it always exits cleanly.
+"""
 
 from __future__ import annotations
 
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any
+
+from sqlalchemy.exc import SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.config import Settings, get_settings
+from app.db import import_all_models, make_engine, make_session_factory
+from app.jobs import service as job_service
+from app.jobs.models import Job
+from worker import jobs
+
+log = logging.getLogger(__name__)
+
+JobFunction = Callable[..., None]
+JOB_FUNCTIONS: dict[str, JobFunction] = {"render": jobs.render, "train": jobs.train}
+SHUTDOWN_GRACE_S = 5.0
+RETRY_BASE_S = 5.0  # first retry delay; doubles per attempt, at most RETRY_MAX_S
+RETRY_MAX_S = 300.0
+_TICK_S = 0.1  # how often the main thread looks at the running job and the stop flags
+
+
+def job_arguments(settings: Settings) -> dict[str, dict[str, Any]]:
+    """Keyword arguments of each job function, from the settings."""
+    return {"render": {"media_dir": settings.media_dir}, "train": {"settings": settings}}
+
+
+def default_worker_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+@dataclass
+class _Outcome:
+    status: str  # "succeeded", "failed" or "abandoned"
+    error: str | None = None
+
+
+class Worker:
+    """The claim loop; :meth:`run` until :meth:`request_stop`, or :meth:`run_once` in tests.
+
+    Parameters
+    ----------
+    session_factory : sessionmaker
+    settings : Settings
+        ``job_lease_s``, ``job_max_attempts``, ``worker_poll_s`` and the jobs' arguments.
+    functions : mapping of str to callable, optional
+        Job kind -> ``function(session, job, **arguments[kind])``; default :data:`JOB_FUNCTIONS`.
+    arguments : mapping of str to dict, optional
+        Default :func:`job_arguments` of the settings.
+    worker_id : str, optional
+        Default ``hostname:pid``.
+    retry_base_s : float
+        Delay before the first retry of a failed job (doubling per attempt).
+    """
+
+    def __init__(
+        self,
+        *,
+        session_factory: sessionmaker[Session],
+        settings: Settings,
+        functions: Mapping[str, JobFunction] | None = None,
+        arguments: Mapping[str, dict[str, Any]] | None = None,
+        worker_id: str | None = None,
+        retry_base_s: float = RETRY_BASE_S,
+        shutdown_grace_s: float = SHUTDOWN_GRACE_S,
+    ) -> None:
+        self.session_factory = session_factory
+        self.settings = settings
+        self.functions = dict(JOB_FUNCTIONS if functions is None else functions)
+        self.arguments = dict(job_arguments(settings) if arguments is None else arguments)
+        self.worker_id = worker_id or default_worker_id()
+        self.retry_base_s = retry_base_s
+        self.shutdown_grace_s = shutdown_grace_s
+        self.abandoned_thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._abandon = threading.Event()
+        self._stop_time = 0.0
+
+    # --- control ----------------------------------------------------------------------------
+
+    def request_stop(self, *, abandon: bool = False) -> None:
+        """Stop claiming; with ``abandon``, also give up the running job now."""
+        if not self._stop.is_set():
+            self._stop_time = time.monotonic()
+            self._stop.set()
+        if abandon:
+            self._abandon.set()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def run(self) -> None:
+        """Claim and run jobs until a stop is requested; idle polls every ``worker_poll_s``."""
+        log.info(
+            "worker %s started: lease %.0f s, %d attempts, poll %.1f s, kinds %s",
+            self.worker_id,
+            self.settings.job_lease_s,
+            self.settings.job_max_attempts,
+            self.settings.worker_poll_s,
+            ",".join(sorted(self.functions)),
+        )
+        while not self._stop.is_set():
+            try:
+                worked = self.run_once()
+            except SQLAlchemyError:
+                log.exception("database error in the claim loop; retrying")
+                worked = False
+            if self.abandoned_thread is not None:
+                break
+            if not worked:
+                self._stop.wait(self.settings.worker_poll_s)
+        log.info("worker %s stopped", self.worker_id)
+
+    # --- one job ----------------------------------------------------------------------------
+
+    def run_once(self) -> bool:
+        """Claim one job and run it to its outcome; False if there was none to claim."""
+        with self.session_factory() as session:
+            job = job_service.claim(
+                session=session,
+                worker_id=self.worker_id,
+                lease_s=self.settings.job_lease_s,
+                kinds=frozenset(self.functions),
+                max_attempts=self.settings.job_max_attempts,
+            )
+            if job is None:
+                return False
+            session.expunge(job)
+        attempt = job.attempts
+        started = time.perf_counter()
+        outcome = self._execute(job)
+        seconds = time.perf_counter() - started
+        with self.session_factory() as session:
+            session.add(job)
+            if outcome.status == "succeeded":
+                recorded = job_service.finish(session=session, job=job, worker_id=self.worker_id)
+                status = "succeeded" if recorded else None
+            elif outcome.status == "failed":
+                status = job_service.fail(
+                    session=session,
+                    job=job,
+                    error=outcome.error or "unknown error",
+                    worker_id=self.worker_id,
+                    max_attempts=self.settings.job_max_attempts,
+                    retry_in_s=min(RETRY_MAX_S, self.retry_base_s * 2 ** (attempt - 1)),
+                )
+            else:
+                recorded = job_service.release(session=session, job=job, worker_id=self.worker_id)
+                status = "released" if recorded else None
+        last_line = (outcome.error or "").strip().splitlines()[-1:] or [""]
+        log.info(
+            "job %d %s %s: %s in %.2f s (attempt %d of %d)%s",
+            job.id,
+            job.kind,
+            _describe_payload(job.payload),
+            outcome.status if status is None else status,
+            seconds,
+            attempt,
+            self.settings.job_max_attempts,
+            f": {last_line[0]}" if outcome.error else "",
+        )
+        if status is None:
+            log.warning("job %d was taken over by another worker; outcome not recorded", job.id)
+        return True
+
+    def _execute(self, job: Job) -> _Outcome:
+        """Run the job's function in a thread; renew its lease here meanwhile."""
+        function = self.functions.get(job.kind)
+        if function is None:
+            return _Outcome("failed", f"no function for job kind {job.kind!r}")
+        kwargs = self.arguments.get(job.kind, {})
+        result: list[_Outcome] = []
+        done = threading.Event()
+
+        def target() -> None:
+            try:
+                with self.session_factory() as session:
+                    own = session.get(Job, job.id)
+                    if own is None:
+                        raise LookupError(f"job {job.id} vanished")
+                    function(session, own, **kwargs)
+                result.append(_Outcome("succeeded"))
+            except BaseException:  # the job's failure is data for the queue, not a crash here
+                result.append(_Outcome("failed", traceback.format_exc(limit=20)))
+            finally:
+                done.set()
+
+        thread = threading.Thread(target=target, name=f"job-{job.id}", daemon=True)
+        thread.start()
+        renew_every = max(self.settings.job_lease_s / 3.0, _TICK_S)
+        next_renewal = time.monotonic() + renew_every
+        while not done.wait(_TICK_S):
+            now = time.monotonic()
+            if self._abandon.is_set() or (
+                self._stop.is_set() and now - self._stop_time > self.shutdown_grace_s
+            ):
+                log.warning("shutting down: giving job %d back to the queue", job.id)
+                self.abandoned_thread = thread
+                return _Outcome("abandoned")
+            if now >= next_renewal:
+                next_renewal = now + renew_every
+                self._renew(job)
+        thread.join()
+        return result[0]
+
+    def _renew(self, job: Job) -> None:
+        try:
+            with self.session_factory() as session:
+                held = job_service.renew_lease(
+                    session=session,
+                    job=job,
+                    worker_id=self.worker_id,
+                    lease_s=self.settings.job_lease_s,
+                )
+        except SQLAlchemyError:
+            log.exception("could not renew the lease of job %d; trying again", job.id)
+            return
+        if not held:
+            log.warning("lost the lease of job %d (another worker may be running it)", job.id)
+
+
+def _describe_payload(payload: Mapping[str, Any]) -> str:
+    return " ".join(f"{k}={v}" for k, v in sorted(payload.items())) or "-"
+
 
 def main() -> int:
-    raise SystemExit("worker not implemented yet")
+    """Run a worker with the settings from the environment until SIGTERM/SIGINT; exit 0."""
+    if not logging.getLogger().handlers:
+        logging.basicConfig(
+            level=logging.INFO,
+            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+            stream=sys.stderr,
+        )
+    settings = get_settings()
+    import_all_models()  # the ORM needs every table the jobs' rows refer to
+    engine = make_engine(settings.resolved_database_url)
+    worker = Worker(session_factory=make_session_factory(engine), settings=settings)
+
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        again = worker.stopping
+        log.info("%s: %s", signal.Signals(signum).name, "abandoning" if again else "stopping")
+        worker.request_stop(abandon=again)
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        worker.run()
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if worker.abandoned_thread is not None and worker.abandoned_thread.is_alive():
+        # The job's thread cannot be stopped from outside; its work is void now that the job
+        # is back in the queue, so leave at once rather than wait for it.
+        logging.shutdown()
+        os._exit(0)
+    engine.dispose()
+    return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,81 @@
+"""The worker's jobs: plain functions of a session and a claimed job (``worker/main.py`` claims
+and schedules them). Each commits its own changes and raises on failure, so the claim loop can
+record the error and retry."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from sqlalchemy import update
+from sqlalchemy.orm import Session
+
+from app.clips import media
+from app.clips.models import Clip
+from app.jobs.models import Job
+from app.motion.bvh import read_bvh
+
+if TYPE_CHECKING:
+    from app.config import Settings
+
+log = logging.getLogger(__name__)
+
+
+def render(session: Session, job: Job, *, media_dir: Path) -> None:
+    """Render the clip ``job.payload["clip_id"]`` to its MP4 and poster.
+
+    The clip goes ``rendering`` -> ``ready`` (with ``video_path`` and ``poster_path``), or
+    ``failed`` with ``render_error`` (and the exception re-raised). A clip deleted before or
+    during the render is not an error: there is nothing left to render, and files written for
+    it meanwhile are removed.
+    """
+    clip_id = int(job.payload["clip_id"])
+    clip = session.get(Clip, clip_id)
+    if clip is None:
+        log.info("clip %d no longer exists; nothing to render", clip_id)
+        return
+    clip.render_status, clip.render_error = "rendering", None
+    bvh_path = media_dir / clip.bvh_path
+    session.commit()
+    try:
+        motion = read_bvh(bvh_path)
+        result = media.write_clip_media(motion=motion, media_dir=media_dir, clip_id=clip_id)
+    except Exception as e:
+        session.rollback()
+        session.execute(
+            update(Clip)
+            .where(Clip.id == clip_id)
+            .values(render_status="failed", render_error=f"{type(e).__name__}: {e}"[:2000])
+        )
+        session.commit()
+        raise
+    updated = session.execute(
+        update(Clip)
+        .where(Clip.id == clip_id)
+        .values(
+            video_path=result.video_path,
+            poster_path=result.poster_path,
+            render_status="ready",
+            render_error=None,
+        )
+    )
+    session.commit()
+    if updated.rowcount == 0:  # deleted while rendering: its files would be orphans
+        media.remove_clip_media(media_dir, clip_id)
+        log.info("clip %d was deleted while rendering; its media were removed", clip_id)
+        return
+    log.info(
+        "clip %d rendered: %d frames at %g fps in %.2f s",
+        clip_id,
+        result.n_frames,
+        result.fps,
+        result.seconds,
+    )
+
+
+def train(session: Session, job: Job, *, settings: Settings) -> None:
+    """Run the training run ``job.payload["run_id"]`` (the training service does the work)."""
+    from app.training.runs import execute_run  # imports the learner only when training
+
+    execute_run(session=session, run_id=int(job.payload["run_id"]), settings=settings)
