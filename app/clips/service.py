@@ -18,7 +18,7 @@ from app.jobs import service as job_service
 from app.motion.bvh import BVHParseError, Motion, parse_bvh
 from app.motion.skeleton import RigMappingError, map_key_joints
 
-MEDIA_KINDS = frozenset({"video", "poster"})
+MEDIA_KINDS = frozenset({"video", "poster", "bvh"})
 MAX_SEARCH_WORDS = 10
 
 
@@ -192,10 +192,10 @@ def count_children(*, session: Session, clip_ids: Sequence[int]) -> dict[int, tu
 
 
 def media_file(*, media_dir: Path, clip: Clip, kind: str) -> Path:
-    """The clip's rendered ``video`` or ``poster`` on disk, or NotFound saying why not."""
+    """The clip's ``bvh``, rendered ``video`` or ``poster`` on disk, or NotFound saying why not."""
     if kind not in MEDIA_KINDS:
         raise InvalidInput(f"media kind must be one of {', '.join(sorted(MEDIA_KINDS))}")
-    relative = clip.video_path if kind == "video" else clip.poster_path
+    relative = {"video": clip.video_path, "poster": clip.poster_path, "bvh": clip.bvh_path}[kind]
     if not relative:
         state = {
             "pending": "it is waiting to be rendered",

@@ -23,7 +23,10 @@ export async function api(path, { method = "GET", json, form, signal } = {}) {
   const response = await fetch(`/api/v1${path}`, { method, headers, body, signal,
                                                    credentials: "same-origin" });
   const type = response.headers.get("content-type") || "";
-  const data = type.includes("application/json") ? await response.json() : await response.text();
+  // 204 No Content has no body even when labelled JSON.
+  const empty = response.status === 204 || response.headers.get("content-length") === "0";
+  const data = empty ? null
+    : type.includes("application/json") ? await response.json() : await response.text();
   if (!response.ok) {
     let detail = data && data.detail !== undefined ? data.detail : data;
     if (Array.isArray(detail)) detail = detail.map((d) => d.msg || JSON.stringify(d)).join("; ");

@@ -414,3 +414,17 @@ def test_delete_clip_removes_row_children_and_files(client, session_factory, set
         remaining = session.get(Clip, other_id)
     assert [str(p) for p in _stored_files(settings)] == [remaining.bvh_path]
     _error(client.delete(f"{CLIPS}/{clip_id}", headers=admin_headers), 404, "not found")
+
+
+def test_read_clip_bvh_returns_uploaded_bytes(client, session_factory):
+    from app.motion.synthetic import make_clip
+
+    _, researcher = make_user(session_factory, "researcher")
+    _, annotator = make_user(session_factory, "annotator")
+    data = make_clip("bow", rng=np.random.default_rng(3)).encode()
+    created = client.post(
+        "/api/v1/clips", files={"file": ("bow.bvh", data)}, headers=researcher
+    ).json()
+    response = client.get(f"/api/v1/clips/{created['id']}/bvh", headers=annotator)
+    assert response.status_code == 200 and response.content == data
+    assert client.get(f"/api/v1/clips/{created['id']}/bvh").status_code == 401

@@ -184,6 +184,20 @@ def read_clip_poster(
     return FileResponse(path, media_type=media_type)
 
 
+@router.get(
+    "/clips/{clip_id}/bvh",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
+def read_clip_bvh(
+    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: int
+) -> FileResponse:
+    """The clip's BVH file as uploaded (e.g. to describe a library clip)."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    path = clip_service.media_file(media_dir=settings.media_dir, clip=clip, kind="bvh")
+    return FileResponse(path, media_type="application/octet-stream", filename=clip.name)
+
+
 @router.delete("/clips/{clip_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_clip(
     _admin: AdminUser, session: SessionDep, settings: SettingsDep, clip_id: int
