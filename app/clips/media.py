@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 
 VIDEO_DIR = "videos"
 POSTER_DIR = "posters"
-POSTER_SUPERSAMPLE = 3  # the poster is one frame: antialias it properly
+POSTER_SUPERSAMPLE = 2  # the poster is one still frame: antialias it (4 samples a pixel)
 _TMP_PREFIX = ".tmp-"
 
 
