@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import update
+from sqlalchemy import CursorResult, update
 from sqlalchemy.orm import Session
 
 from app.clips import media
@@ -50,7 +50,7 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
         )
         session.commit()
         raise
-    updated = session.execute(
+    updated: CursorResult[Any] = session.execute(  # type: ignore[assignment]
         update(Clip)
         .where(Clip.id == clip_id)
         .values(

@@ -74,7 +74,7 @@ def poster_path(clip_id: int) -> str:
 
 
 def ffmpeg_exe() -> str:
-    import imageio_ffmpeg
+    import imageio_ffmpeg  # type: ignore[import-untyped]
 
     return str(imageio_ffmpeg.get_ffmpeg_exe())
 
@@ -161,7 +161,7 @@ def encode_mp4(
                         f"frame {n} has shape {frame.shape} {frame.dtype}, expected "
                         f"({height}, {width}, {channels}) uint8"
                     )
-                stdin.write(memoryview(np.ascontiguousarray(frame)).cast("B"))
+                stdin.write(np.ascontiguousarray(frame).data)  # no copy when contiguous
                 n += 1
             stdin.close()
         except BrokenPipeError:

@@ -18,7 +18,7 @@ import logging
 from datetime import timedelta
 from typing import Any
 
-from sqlalchemy import ColumnElement, literal, or_, select, update
+from sqlalchemy import ColumnElement, CursorResult, literal, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db import utcnow
@@ -65,7 +65,7 @@ def claim(
     expired = (Job.status == "running") & (Job.lease_until < now)
     # Look before writing, so an idle poll takes no write lock (SQLite has only one).
     if session.scalar(select(Job.id).where(expired, Job.attempts >= limit).limit(1)) is not None:
-        exhausted = session.execute(
+        exhausted: CursorResult[Any] = session.execute(  # type: ignore[assignment]
             update(Job)
             .where(expired, Job.attempts >= limit)
             .values(
@@ -89,7 +89,7 @@ def claim(
         if job_id is None:
             session.commit()  # ends the read; unlike rollback, keeps the caller's objects loaded
             return None
-        claimed = session.execute(
+        claimed: CursorResult[Any] = session.execute(  # type: ignore[assignment]
             update(Job)
             .where(Job.id == job_id, runnable)
             .values(
@@ -114,22 +114,24 @@ def _owned(job: Job, worker_id: str | None) -> ColumnElement[bool]:
 
 
 def _apply(session: Session, job: Job, worker_id: str | None, values: dict[str, Any]) -> bool:
-    result = session.execute(update(Job).where(_owned(job, worker_id)).values(**values))
+    result: CursorResult[Any] = session.execute(  # type: ignore[assignment]
+        update(Job).where(_owned(job, worker_id)).values(**values)
+    )
     session.commit()
     if job in session:
         session.refresh(job)
-    return result.rowcount == 1
+    return bool(result.rowcount == 1)
 
 
 def renew_lease(*, session: Session, job: Job, worker_id: str, lease_s: float) -> bool:
     """Extend the lease while a long job runs; False if the job was taken from us."""
-    result = session.execute(
+    result: CursorResult[Any] = session.execute(  # type: ignore[assignment]
         update(Job)
         .where(_owned(job, worker_id))
         .values(lease_until=utcnow() + timedelta(seconds=lease_s))
     )
     session.commit()
-    return result.rowcount == 1
+    return bool(result.rowcount == 1)
 
 
 def finish(*, session: Session, job: Job, worker_id: str | None = None) -> bool:

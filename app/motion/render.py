@@ -638,9 +638,10 @@ def _head_geometry(pts: NDArray[np.float64], cam: _Camera, scale: float, ss: int
     r = radius * f  # (n,)
 
     light = cam.rotation @ cam.light  # camera frame, z towards the viewer
-    hl = light[:2] if light[2] > 0 else light[:2] / max(np.linalg.norm(light[:2]), 1e-12)
-    hl = hl * min(1.0, _MAX_HIGHLIGHT / max(np.linalg.norm(hl), 1e-12))
-    hl_dir = hl / max(np.linalg.norm(hl), 1e-12)
+    planar = float(np.linalg.norm(light[:2]))
+    hl = light[:2] if light[2] > 0 else light[:2] / max(planar, 1e-12)
+    hl = hl * min(1.0, _MAX_HIGHLIGHT / max(float(np.linalg.norm(hl)), 1e-12))
+    hl_dir = hl / max(float(np.linalg.norm(hl)), 1e-12)
     rho = _LAYER_RHO[1:]
     centres = (1.0 - rho)[:, None] * hl[None, :]  # (K, 2) in radii, y up
     edges = centres - rho[:, None] * hl_dir[None, :]
@@ -648,9 +649,7 @@ def _head_geometry(pts: NDArray[np.float64], cam: _Camera, scale: float, ss: int
     nz = np.sqrt(np.clip(1.0 - np.sum(mids * mids, axis=1), 0.0, 1.0))
     intensity = _AMBIENT + _DIFFUSE * np.maximum(0.0, mids @ light[:2] + nz * light[2])
     intensity = np.concatenate([[_OUTLINE], intensity])
-    colours = [
-        tuple(int(v) for v in np.clip(np.asarray(_HEAD_COLOUR) * i, 0, 255)) for i in intensity
-    ]
+    colours = [_rgb(np.asarray(_HEAD_COLOUR) * i) for i in intensity]
     offsets = np.concatenate([[[0.0, 0.0]], centres])  # (K+1, 2)
     rad = _LAYER_RHO[None, :] * r[:, None]  # (n, K+1)
     rad[:, 0] += ss
@@ -687,7 +686,13 @@ _GRID_COLOUR = np.array([150.0, 157.0, 170.0])
 
 def _floor_colour(t: NDArray[np.float64]) -> NDArray[np.float64]:
     near, far = np.array([200.0, 204.0, 210.0]), np.array([226.0, 230.0, 236.0])
-    return near + (far - near) * t[..., None]
+    colour: NDArray[np.float64] = near + (far - near) * t[..., None]
+    return colour
+
+
+def _rgb(colour: NDArray[np.float64]) -> tuple[int, int, int]:
+    r, g, b = (int(v) for v in np.clip(colour, 0, 255))
+    return r, g, b
 
 
 def _grid_geometry(
@@ -749,8 +754,7 @@ def _grid_palette() -> list[tuple[int, int, int]]:
     for k in range(_FADE_LEVELS):
         t = (k + 0.5) / _FADE_LEVELS
         floor = _floor_colour(np.array(0.3))
-        colour = _GRID_COLOUR + (floor - _GRID_COLOUR) * t**1.5
-        out.append(tuple(int(v) for v in colour))
+        out.append(_rgb(_GRID_COLOUR + (floor - _GRID_COLOUR) * t**1.5))
     return out
 
 
