@@ -9,7 +9,9 @@ then record the outcome. A job that raises is retried after a growing delay unti
 Shutdown: the first SIGTERM or SIGINT stops claiming and gives the running job
 ``SHUTDOWN_GRACE_S`` to finish; a job still running then (or at a second signal) is released
 back to the queue without counting the attempt, and the process exits 0 at once. ``motionscribe
-serve`` sends SIGTERM and waits 10 s before killing, so a worker under it always exits cleanly.
+serve`` starts ``python -m worker.main`` and sends SIGTERM when it stops; since serve may die
+without doing so (kill -9, or uvicorn re-raising the signal that stopped it), a worker started
+that way also shuts down the same way when its parent process is gone.
 """
 
 from __future__ import annotations
@@ -98,6 +100,7 @@ class Worker:
         self.retry_base_s = retry_base_s
         self.shutdown_grace_s = shutdown_grace_s
         self.abandoned_thread: threading.Thread | None = None
+        self.parent_pid: int | None = None  # stop when this process is no longer our parent
         self._stop = threading.Event()
         self._abandon = threading.Event()
         self._stop_time = 0.0
@@ -116,6 +119,12 @@ class Worker:
     def stopping(self) -> bool:
         return self._stop.is_set()
 
+    def _check_parent(self) -> None:
+        if self.parent_pid is not None and not self._stop.is_set():
+            if os.getppid() != self.parent_pid:
+                log.info("parent process %d is gone: stopping", self.parent_pid)
+                self.request_stop()
+
     def run(self) -> None:
         """Claim and run jobs until a stop is requested; idle polls every ``worker_poll_s``."""
         log.info(
@@ -127,6 +136,9 @@ class Worker:
             ",".join(sorted(self.functions)),
         )
         while not self._stop.is_set():
+            self._check_parent()
+            if self._stop.is_set():
+                break
             try:
                 worked = self.run_once()
             except SQLAlchemyError:
@@ -217,6 +229,7 @@ class Worker:
         renew_every = max(self.settings.job_lease_s / 3.0, _TICK_S)
         next_renewal = time.monotonic() + renew_every
         while not done.wait(_TICK_S):
+            self._check_parent()
             now = time.monotonic()
             if self._abandon.is_set() or (
                 self._stop.is_set() and now - self._stop_time > self.shutdown_grace_s
@@ -250,8 +263,12 @@ def _describe_payload(payload: Mapping[str, Any]) -> str:
     return " ".join(f"{k}={v}" for k, v in sorted(payload.items())) or "-"
 
 
-def main() -> int:
-    """Run a worker with the settings from the environment until SIGTERM/SIGINT; exit 0."""
+def main(*, watch_parent: bool = False) -> int:
+    """Run a worker with the settings from the environment until SIGTERM/SIGINT; exit 0.
+
+    ``watch_parent``: also stop when the parent process exits (``python -m worker.main``, as
+    ``motionscribe serve`` starts it; ``motionscribe worker`` runs without).
+    """
     if not logging.getLogger().handlers:
         logging.basicConfig(
             level=logging.INFO,
@@ -262,6 +279,8 @@ def main() -> int:
     import_all_models()  # the ORM needs every table the jobs' rows refer to
     engine = make_engine(settings.resolved_database_url)
     worker = Worker(session_factory=make_session_factory(engine), settings=settings)
+    if watch_parent:
+        worker.parent_pid = os.getppid()
 
     def on_signal(signum: int, _frame: FrameType | None) -> None:
         again = worker.stopping
@@ -284,4 +303,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(watch_parent=True))

@@ -367,3 +367,46 @@ def test_worker_killed_mid_job_is_finished_by_another(
     assert abs(int(info["frames"]) - round(clip.duration_s * 30)) <= 1
     # The killed render's temporaries are gone; only the finished files remain.
     assert media_files(settings) == [clip.poster_path, clip.video_path]
+
+
+def test_worker_stops_when_parent_dies(settings, database_url, tmp_path):
+    # As under `motionscribe serve`: serve can die without signalling its worker.
+    log = tmp_path / "worker.log"
+    env = {
+        **os.environ,
+        "MOTIONSCRIBE_DATA_DIR": str(settings.data_dir),
+        "DATABASE_URL": database_url,
+    }
+    parent = subprocess.Popen(
+        ["sh", "-c", f'"{sys.executable}" -m worker.main >"{log}" 2>&1 & echo $!; wait'],
+        cwd=REPO_ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert parent.stdout is not None
+    pid = int(parent.stdout.readline())
+
+    def gone() -> bool:
+        try:
+            state = Path(f"/proc/{pid}/status").read_text()
+        except FileNotFoundError:
+            return True
+        return "\nState:\tZ" in state  # exited, not yet reaped by its new parent
+
+    try:
+        wait_until(
+            lambda: log.exists() and "started" in log.read_text(),
+            timeout=30,
+            what="the worker to start",
+        )
+        parent.kill()
+        parent.wait(10)
+        wait_until(gone, timeout=15, what="the orphaned worker to exit")
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if not gone():
+            os.kill(pid, signal.SIGKILL)
+    text = log.read_text()
+    assert "is gone: stopping" in text and "stopped" in text
