@@ -175,14 +175,19 @@ class Worker:
                 recorded = job_service.finish(session=session, job=job, worker_id=self.worker_id)
                 status = "succeeded" if recorded else None
             elif outcome.status == "failed":
+                retry_in_s = min(RETRY_MAX_S, self.retry_base_s * 2 ** (attempt - 1))
                 status = job_service.fail(
                     session=session,
                     job=job,
                     error=outcome.error or "unknown error",
                     worker_id=self.worker_id,
                     max_attempts=self.settings.job_max_attempts,
-                    retry_in_s=min(RETRY_MAX_S, self.retry_base_s * 2 ** (attempt - 1)),
+                    retry_in_s=retry_in_s,
                 )
+                if status is not None:
+                    status = (
+                        f"failed, retry in {retry_in_s:g} s" if status == "queued" else "failed"
+                    )
             else:
                 recorded = job_service.release(session=session, job=job, worker_id=self.worker_id)
                 status = "released" if recorded else None
