@@ -38,6 +38,7 @@ from app.db import utcnow
 from app.errors import AppError, Conflict, InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.learning.describer import PRESETS, DescriberConfig
+from app.motion.features import FeatureConfig
 from app.training import service as training_service
 from app.training.dataset import Segment, clip_features, segment_features
 from app.training.models import ModelVersion, TrainingRun
@@ -166,7 +167,10 @@ class RunDataset:
 
 
 def gather_dataset(
-    *, session: Session, media_dir: Path, feature_config: Any = training_service.DEFAULT_FEATURES
+    *,
+    session: Session,
+    media_dir: Path,
+    feature_config: FeatureConfig = training_service.DEFAULT_FEATURES,
 ) -> RunDataset:
     """Every segment with linked sentences, and its features (each clip file parsed once).
 
