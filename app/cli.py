@@ -153,8 +153,13 @@ def _apply_data_dir(args: argparse.Namespace) -> None:
     get_settings.cache_clear()
 
 
+def _exit_on_signal(signum: int, _frame: object) -> None:
+    raise SystemExit(0)
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import os
+    import signal
     import subprocess
 
     import uvicorn
@@ -173,6 +178,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
     worker = None
     if not args.no_worker:
         worker = subprocess.Popen([sys.executable, "-m", "worker.main"], env=os.environ.copy())
+    # uvicorn re-raises the SIGTERM that stopped it once it has shut down; with the default
+    # action that kills this process before `finally`, orphaning the worker. Exit instead.
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
         uvicorn.run(
             "app.main:create_app",

@@ -29,6 +29,19 @@ def _motionscribe(*args: str, env: dict[str, str]) -> subprocess.CompletedProces
     )
 
 
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split()[2]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
 @pytest.fixture()
 def clean_env(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("MOTIONSCRIBE_")}
@@ -94,6 +107,16 @@ def test_serve_embedded_default_answers_healthz_and_tokens(tmp_path, clean_env):
             "users", "create", "root", "--role", "admin", "--data-dir", str(data_dir), env=clean_env
         )
         assert duplicate.returncode == 2 and "already exists" in duplicate.stderr
+
+        # SIGTERM stops the service and the worker it started (no orphan left claiming jobs).
+        children = _children(server.pid)
+        assert children, "serve started no worker process"
+        server.terminate()
+        assert server.wait(timeout=30) == 0
+        deadline = time.monotonic() + 15
+        while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not any(_alive(pid) for pid in children), "worker outlived serve"
     finally:
         server.terminate()
         try:
