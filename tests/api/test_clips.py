@@ -2,6 +2,7 @@
 
 import hashlib
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import anyio
 import httpx
@@ -190,7 +191,9 @@ def test_create_clip_stops_reading_oversized_stream_413(app, headers, session_fa
                 headers={**headers, "content-type": f"multipart/form-data; boundary={boundary}"},
             )
 
-    response = anyio.run(post)
+    # Its own thread: the browser tests' Playwright keeps an event loop in the main thread.
+    with ThreadPoolExecutor(1) as pool:
+        response = pool.submit(anyio.run, post).result()
     _error(response, 413, "limit of 1000 bytes")
     assert sent < 200_000, f"read {sent} of {len(body)} bytes before refusing"
     assert _counts(session_factory) == (0, 0) and _stored_files(settings) == []
