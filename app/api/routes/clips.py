@@ -3,26 +3,21 @@
 from __future__ import annotations
 
 import mimetypes
-from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import FileResponse
-from starlette.datastructures import UploadFile
-from starlette.types import Message, Receive
 
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
+from app.api.uploads import Upload, read_file_upload
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic
-from app.errors import AppError, InvalidInput
 
 router = APIRouter()
 
 # Room for the multipart framing (boundaries, part headers, a few small fields) on top of the
 # file itself; the file's own bytes are then held to the limit exactly.
-MULTIPART_OVERHEAD_BYTES = 64 * 1024
-READ_CHUNK_BYTES = 1024 * 1024
 _UPLOAD_BODY = {
     "required": True,
     "content": {
@@ -37,58 +32,11 @@ _UPLOAD_BODY = {
 }
 
 
-class UploadTooLarge(AppError):
-    status_code = 413
-
-
-@dataclass(frozen=True)
-class Upload:
-    filename: str
-    data: bytes
-
-
-def _too_large(max_bytes: int) -> UploadTooLarge:
-    return UploadTooLarge(f"the upload is larger than the limit of {max_bytes} bytes")
-
-
-def _limited_receive(receive: Receive, max_body: int, max_bytes: int) -> Receive:
-    """``receive`` that stops the request once its body passes ``max_body`` bytes, so an
-    oversized upload is refused while it arrives, whatever Content-Length said."""
-    seen = 0
-
-    async def limited() -> Message:
-        nonlocal seen
-        message = await receive()
-        if message["type"] == "http.request":
-            seen += len(message.get("body", b""))
-            if seen > max_body:
-                raise _too_large(max_bytes)
-        return message
-
-    return limited
-
-
 async def read_upload(request: Request, _user: ResearcherUser, settings: SettingsDep) -> Upload:
     """The multipart ``file`` field, read under the size limit (after the role check)."""
-    max_bytes = settings.upload_max_bytes
-    max_body = max_bytes + MULTIPART_OVERHEAD_BYTES
-    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
-    if content_type != "multipart/form-data":
-        raise InvalidInput("send the BVH file as the multipart/form-data field 'file'")
-    declared = request.headers.get("content-length", "")
-    if declared.isdigit() and int(declared) > max_body:
-        raise _too_large(max_bytes)
-    limited = Request(request.scope, _limited_receive(request.receive, max_body, max_bytes))
-    async with limited.form(max_files=1, max_fields=8, max_part_size=64 * 1024) as form:
-        upload = form.get("file")
-        if not isinstance(upload, UploadFile):
-            raise InvalidInput("send the BVH file as the multipart/form-data field 'file'")
-        data = bytearray()
-        while chunk := await upload.read(READ_CHUNK_BYTES):
-            data += chunk
-            if len(data) > max_bytes:
-                raise _too_large(max_bytes)
-        return Upload(filename=upload.filename or "clip.bvh", data=bytes(data))
+    return await read_file_upload(
+        request, max_bytes=settings.upload_max_bytes, default_name="clip.bvh"
+    )
 
 
 def _public(session: SessionDep, clip: Clip) -> ClipPublic:
