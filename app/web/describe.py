@@ -1,8 +1,8 @@
 """The describe page (any signed-in user): describe an uploaded BVH clip or a library clip.
 
 The page is a shell; static/js/describe.js posts the file to ``POST /api/v1/describe``. A library
-clip is described by fetching its stored BVH from the clips API and posting those bytes, so the
-picker is offered only when the API has a BVH download route (``CLIP_BVH_ROUTE``).
+clip is described by fetching its stored BVH from the clips API (``CLIP_BVH_ROUTE``) and posting
+those bytes.
 
 The describe API names the training segments behind each recognised symbol by id;
 ``/describe/segments/{id}`` sends a researcher on to that segment on its clip's segment page.
@@ -12,7 +12,6 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 from fastapi.responses import RedirectResponse, Response
-from starlette.routing import Route
 
 from app.annotation import service as annotation_service
 from app.api.deps import SessionDep
@@ -28,14 +27,6 @@ DEFAULT_K = 5
 SEGMENT_ROLE = "researcher"  # the segment page's role
 
 
-def clip_bvh_route_exists(request: Request) -> bool:
-    """Whether the JSON API serves a clip's stored BVH (GET ``CLIP_BVH_ROUTE``)."""
-    return any(
-        isinstance(route, Route) and route.path == CLIP_BVH_ROUTE and "GET" in (route.methods or ())
-        for route in request.app.routes
-    )
-
-
 def _page(request: Request, user, status_code: int = 200, notice: str | None = None) -> Response:
     return render(
         request,
@@ -43,7 +34,6 @@ def _page(request: Request, user, status_code: int = 200, notice: str | None = N
         user,
         status_code=status_code,
         notice=notice,
-        library_enabled=clip_bvh_route_exists(request),
         clip_bvh_url=CLIP_BVH_ROUTE,
         default_k=DEFAULT_K,
         max_k=MAX_K,

@@ -10,7 +10,6 @@ from playwright.sync_api import expect
 from app.annotation.models import Segment
 from app.clips.models import Clip
 from app.motion.synthetic import make_clip
-from app.web.describe import CLIP_BVH_ROUTE
 from tests.utils import make_user
 from tests.web.conftest import shoot, sign_in
 from tests.web.test_models_page import build_training_data, train_now
@@ -90,24 +89,10 @@ def test_describe_without_model_says_so(live_server, page, session_factory):
     expect(page.locator("#result")).to_be_hidden()
 
 
-def _serve_clip_bvh(app) -> None:
-    """Stand-in for ``GET /api/v1/clips/{id}/bvh``, which the clips API does not have yet: the
-    page offers library clips only when that route exists."""
-    from fastapi.responses import FileResponse
-
-    def read_clip_bvh(clip_id: int) -> FileResponse:
-        with app.state.session_factory() as session:
-            clip = session.get(Clip, clip_id)
-            return FileResponse(app.state.settings.media_dir / clip.bvh_path)
-
-    app.add_api_route(CLIP_BVH_ROUTE, read_clip_bvh, methods=["GET"])
-
-
 def test_describe_errors_next_to_fields_then_library_clip(live_server, page, app, session_factory):
     user, _ = make_user(session_factory, "researcher", name="bert")
     build_training_data(session_factory, app.state.settings.media_dir, user.id, clips_per_action=1)
     train_now(session_factory, app.state.settings, user.id)
-    _serve_clip_bvh(app)
     sign_in(page, live_server, "bert")
     page.goto(f"{live_server}/describe")
     page.click("#describe-submit")
