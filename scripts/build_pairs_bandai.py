@@ -62,14 +62,28 @@ STYLE_ADVERBS: dict[str, str] = {
 
 SUBJECTS = ("a person", "a person", "he", "someone")
 TEST_STYLES = ("angry", "old", "childish", "feminine")
-FILE_NAME = re.compile(r"^dataset-1_(?P<action>[a-z-]+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$")
+FILE_NAME = re.compile(
+    r"^dataset-(?P<dataset>\d+)_(?P<action>[a-z-]+)_(?P<style>[a-z-]+)_(?P<take>\d+)\.bvh$"
+)
+
+
+def phrases_of(action: str) -> tuple[str, ...]:
+    """The phrasings of an action; an action we have none for is named by its words."""
+    if action in ACTION_PHRASES:
+        return ACTION_PHRASES[action]
+    words = action.replace("-", " ")
+    return (f"does a {words} motion", f"performs a {words}")
+
+
+def adverb_of(style: str) -> str:
+    return STYLE_ADVERBS.get(style, f"in a {style.replace('-', ' ')} way")
 
 
 def sentences_for(
     action: str, style: str, n_annotators: int, agreement: float, rng: np.random.Generator
 ) -> list[str]:
-    phrases = ACTION_PHRASES[action]
-    adverb = STYLE_ADVERBS[style]
+    phrases = phrases_of(action)
+    adverb = adverb_of(style)
     sentences = []
     for _ in range(n_annotators):
         if rng.random() < agreement:
@@ -86,22 +100,26 @@ def sentences_for(
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("data_dir", type=Path, help="folder holding dataset-1_*.bvh")
+    parser.add_argument("data_dir", type=Path, help="folder holding dataset-N_*.bvh")
     parser.add_argument("-o", "--out", type=Path, required=True, help="pairs.csv to write")
     parser.add_argument("--annotators", type=int, default=4, help="sentences per clip")
     parser.add_argument("--agreement", type=float, default=0.5, help="share of plain wordings")
     parser.add_argument("--seed", type=int, default=2015)
+    parser.add_argument(
+        "--test-styles", default=",".join(TEST_STYLES), help="comma-separated styles to hold out"
+    )
     args = parser.parse_args(argv)
+    test_styles = {s.strip() for s in args.test_styles.split(",") if s.strip()}
 
     rng = np.random.default_rng(args.seed)
     rows = []
-    for path in sorted(args.data_dir.glob("dataset-1_*.bvh")):
+    for path in sorted(args.data_dir.glob("dataset-*_*.bvh")):
         match = FILE_NAME.match(path.name)
-        if not match or match["action"] not in ACTION_PHRASES:
+        if not match:
             print(f"skipping {path.name}: unknown name pattern or action", file=sys.stderr)
             continue
         action, style = match["action"], match["style"]
-        split = "test" if style in TEST_STYLES else "train"
+        split = "test" if style in test_styles else "train"
         for i, sentence in enumerate(
             sentences_for(action, style, args.annotators, args.agreement, rng)
         ):
