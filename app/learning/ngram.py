@@ -35,6 +35,7 @@ admissible bound (``app.learning.search``).
 from __future__ import annotations
 
 import logging
+import threading
 from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -94,27 +95,35 @@ class BackoffGraph:
 
 
 class _LRU:
-    """A small least-recently-used cache of read-only vectors."""
+    """A small least-recently-used cache of read-only vectors.
+
+    Locked: one fitted model serves concurrent requests (the web service's threads), and an
+    unlocked get/move_to_end can race an eviction.
+    """
 
     def __init__(self, maxsize: int) -> None:
         self.maxsize = maxsize
         self._data: OrderedDict[tuple[int, ...], NDArray[np.float64]] = OrderedDict()
+        self._lock = threading.Lock()
 
     def get(self, key: tuple[int, ...]) -> NDArray[np.float64] | None:
-        value = self._data.get(key)
-        if value is not None:
-            self._data.move_to_end(key)
-        return value
+        with self._lock:
+            value = self._data.get(key)
+            if value is not None:
+                self._data.move_to_end(key)
+            return value
 
     def put(self, key: tuple[int, ...], value: NDArray[np.float64]) -> None:
         if self.maxsize <= 0:
             return
-        self._data[key] = value
-        if len(self._data) > self.maxsize:
-            self._data.popitem(last=False)
+        with self._lock:
+            self._data[key] = value
+            if len(self._data) > self.maxsize:
+                self._data.popitem(last=False)
 
     def clear(self) -> None:
-        self._data.clear()
+        with self._lock:
+            self._data.clear()
 
 
 class NGramModel:

@@ -318,3 +318,20 @@ def test_backoff_graph_describes_the_model(
         np.testing.assert_array_equal(
             graph.entry_next[entries], [lm.context_state([*lm._context(history), w]) for w in words]
         )
+
+
+def test_log_prob_next_is_safe_from_many_threads():
+    """One model serves concurrent requests: a tiny cache evicting all the time must not fail."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    rng = np.random.default_rng(11)
+    sentences = [list(rng.integers(3, 40, size=rng.integers(2, 8))) for _ in range(300)]
+    model = NGramModel(3, cache_size=2).fit(sentences, 40)
+    contexts = [tuple(rng.integers(3, 40, size=2)) for _ in range(400)]
+    expected = [NGramModel(3, cache_size=0).fit(sentences, 40).log_prob_next(c) for c in contexts]
+
+    def work(i: int) -> bool:
+        return bool(np.array_equal(model.log_prob_next(contexts[i]), expected[i]))
+
+    with ThreadPoolExecutor(8) as pool:
+        assert all(pool.map(work, range(len(contexts))))
