@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import logging
+import threading
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -21,6 +24,16 @@ log = logging.getLogger(__name__)
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
 
 
+def _warm(app: FastAPI) -> None:
+    from app.training.runs import load_active_model
+
+    try:
+        with app.state.session_factory() as session:
+            load_active_model(session=session, models_dir=app.state.settings.models_dir)
+    except Exception as e:  # noqa: BLE001 - a broken model is reported when it is used
+        log.warning("could not preload the active model: %s", e)
+
+
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
     settings = settings or get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
@@ -31,7 +44,15 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         upgrade(url)
     engine = make_engine(url)
 
+    @asynccontextmanager
+    async def lifespan(application: FastAPI) -> AsyncIterator[None]:
+        # Load the active model (and compile the scoring kernels) in the background, so the
+        # first describe does not pay for it; failures only cost the warm-up.
+        threading.Thread(target=_warm, args=(application,), daemon=True, name="warm").start()
+        yield
+
     app = FastAPI(
+        lifespan=lifespan,
         title="MotionScribe",
         version=__version__,
         description="Crowd-sourced sentences for human motion, and a learner that describes it.",
