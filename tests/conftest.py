@@ -21,7 +21,7 @@ def shared_data_dir() -> Path | None:
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """Path to ../shared/data. Skips locally when absent; in CI (CI=true) its absence is an error."""
+    """Path to ../shared/data. Skipped locally when absent; in CI (CI=true) absence fails."""
     path = shared_data_dir()
     if path is None:
         if os.environ.get("CI"):
