@@ -6,6 +6,7 @@ import itertools
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.annotation.models import Annotation
 from app.users import service as user_service
 from app.users.models import User
 
@@ -26,3 +27,24 @@ def make_user(
         )
         token = user_service.issue_token(session=session, user=user)
     return user, {"Authorization": f"Bearer {token}"}
+
+
+def add_annotation(
+    session_factory: sessionmaker[Session],
+    clip_id: int,
+    annotator_id: int,
+    sentence: str,
+    time_s: float = 1.5,
+) -> int:
+    """An annotation stored as typed, past the quality checks (for markup and edge cases)."""
+    with session_factory() as session:
+        annotation = Annotation(
+            clip_id=clip_id,
+            annotator_id=annotator_id,
+            time_s=time_s,
+            subject="a person",
+            sentence=sentence,
+        )
+        session.add(annotation)
+        session.commit()
+        return annotation.id

@@ -15,7 +15,7 @@ from app.annotation.models import Annotation
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.motion.synthetic import make_clip
-from tests.utils import make_user
+from tests.utils import add_annotation, make_user
 from tests.web.conftest import shoot, sign_in
 
 CLIP_S = 4.0
@@ -88,20 +88,6 @@ def own_annotations(session_factory, user_id: int) -> list[Annotation]:
                 select(Annotation).where(Annotation.annotator_id == user_id).order_by(Annotation.id)
             )
         )
-
-
-def add_annotation(session_factory, clip_id: int, user_id: int, sentence: str, time_s=1.5) -> int:
-    with session_factory() as session:
-        annotation = Annotation(
-            clip_id=clip_id,
-            annotator_id=user_id,
-            time_s=time_s,
-            subject="a person",
-            sentence=sentence,
-        )
-        session.add(annotation)
-        session.commit()
-        return annotation.id
 
 
 def open_annotate(page, live_server, name: str, query: str = "") -> None:

@@ -6,12 +6,11 @@ from __future__ import annotations
 import numpy as np
 from sqlalchemy import func, select
 
-from app.annotation.models import Annotation
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.jobs.models import Job
 from app.motion.synthetic import make_clip
-from tests.utils import make_user
+from tests.utils import add_annotation, make_user
 from tests.web.conftest import shoot, sign_in
 
 TIMEOUT_MS = 15_000
@@ -41,20 +40,6 @@ def render_clip(session_factory, media_dir, clip_id: int) -> bool:
     return False
 
 
-def add_sentence(session_factory, clip_id: int, annotator_id: int, time_s: float, text: str):
-    with session_factory() as session:
-        annotation = Annotation(
-            clip_id=clip_id,
-            annotator_id=annotator_id,
-            time_s=time_s,
-            subject="a person",
-            sentence=text,
-        )
-        session.add(annotation)
-        session.commit()
-        return annotation.id
-
-
 def card(page, clip_id: int):
     return page.locator(f'.clip-card[data-clip-id="{clip_id}"]')
 
@@ -69,7 +54,7 @@ def test_clips_page_lists_posters_badges_search_and_live_status(
     ready_id = add_clip(session_factory, media, "squat", 1, "squat-deep.bvh")
     pending_id = add_clip(session_factory, media, "wave", 2, hostile)
     rendered = render_clip(session_factory, media, ready_id)
-    add_sentence(session_factory, ready_id, annotator.id, 1.0, "a person squats down slowly")
+    add_annotation(session_factory, ready_id, annotator.id, "a person squats down slowly", 1.0)
     dialogs = []
     page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
 

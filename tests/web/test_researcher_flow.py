@@ -12,9 +12,8 @@ from sqlalchemy import select
 from app.annotation.models import Segment
 from app.motion.bvh import write_bvh
 from tests.motion.test_boundaries import walk_then_squat
-from tests.utils import make_user
+from tests.utils import add_annotation, make_user
 from tests.web.conftest import shoot, sign_in
-from tests.web.test_clips_page import add_sentence
 from tests.web.test_models_page import build_training_data
 from tests.web.test_segment_page import CURVE_Y, canvas_y, frame_x, wait_saved
 
@@ -48,8 +47,10 @@ def test_researcher_uploads_segments_links_trains_and_sees_metrics(
         card = page.locator(".clip-card", has_text="walk-squat.bvh")
         clip_id = int(card.get_attribute("data-clip-id"))
         card.locator('[data-role="status"]:text("ready")').wait_for(timeout=TIMEOUT_MS)
-        first = add_sentence(session_factory, clip_id, annotator.id, 1.0, "a person walks forward")
-        second = add_sentence(session_factory, clip_id, annotator.id, 5.0, "a person squats down")
+        first = add_annotation(
+            session_factory, clip_id, annotator.id, "a person walks forward", 1.0
+        )
+        second = add_annotation(session_factory, clip_id, annotator.id, "a person squats down", 5.0)
 
         # 2. The segment page plays the rendered video.
         page.goto(f"{live_server}/clips/{clip_id}/segment")

@@ -9,9 +9,9 @@ from app.annotation.models import Segment
 from app.clips import service as clip_service
 from app.motion.bvh import write_bvh
 from tests.motion.test_boundaries import walk_then_squat
-from tests.utils import make_user
+from tests.utils import add_annotation, make_user
 from tests.web.conftest import shoot, sign_in
-from tests.web.test_clips_page import add_sentence, render_clip
+from tests.web.test_clips_page import render_clip
 
 TIMEOUT_MS = 15_000
 X0 = 8  # the timeline's left and right margin (segment.js)
@@ -63,9 +63,9 @@ def test_segment_page_marks_by_keys_and_drag_links_sentences_and_warns(
     annotator, _ = make_user(session_factory, "annotator", name="ada")
     clip_id, junction, n = add_walk_squat_clip(session_factory, settings.media_dir)
     has_video = render_clip(session_factory, settings.media_dir, clip_id)
-    s1 = add_sentence(session_factory, clip_id, annotator.id, 1.0, "a person walks forward")
-    s2 = add_sentence(session_factory, clip_id, annotator.id, 2.2, "someone takes a few steps")
-    s3 = add_sentence(session_factory, clip_id, annotator.id, 5.5, "<script>alert(1)</script>")
+    s1 = add_annotation(session_factory, clip_id, annotator.id, "a person walks forward", 1.0)
+    s2 = add_annotation(session_factory, clip_id, annotator.id, "someone takes a few steps", 2.2)
+    s3 = add_annotation(session_factory, clip_id, annotator.id, "<script>alert(1)</script>", 5.5)
     dialogs = []
     page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
 
@@ -178,7 +178,7 @@ def test_segment_page_speed_loop_jump_and_edit(live_server, page, session_factor
         )
         session.commit()
     annotator, _ = make_user(session_factory, "annotator", name="ali")
-    add_sentence(session_factory, clip_id, annotator.id, 2.0, "a person <b>walks</b> on")
+    add_annotation(session_factory, clip_id, annotator.id, "a person <b>walks</b> on", 2.0)
     sign_in(page, live_server, "remy")
     page.goto(f"{live_server}/clips/{clip_id}/segment")
     page.wait_for_selector("#timeline[data-loaded=true]")
