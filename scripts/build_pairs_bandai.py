@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
                 }
             )
     if not rows:
-        print(f"no dataset-1_*.bvh files in {args.data_dir}", file=sys.stderr)
+        print(f"no dataset-N_*.bvh files in {args.data_dir}", file=sys.stderr)
         return 1
     with args.out.open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]))

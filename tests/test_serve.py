@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -12,11 +11,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.utils import free_port
 
 
 def _motionscribe(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
@@ -53,7 +48,7 @@ def clean_env(tmp_path):
 @pytest.mark.slow
 def test_serve_embedded_default_answers_healthz_and_tokens(tmp_path, clean_env):
     data_dir = tmp_path / "data"
-    port = _free_port()
+    port = free_port()
     server = subprocess.Popen(
         [
             sys.executable,

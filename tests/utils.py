@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import socket
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -48,3 +49,10 @@ def add_annotation(
         session.add(annotation)
         session.commit()
         return annotation.id
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
