@@ -146,11 +146,19 @@ def _apply_data_dir(args: argparse.Namespace) -> None:
     """--data-dir wins over the environment; settings are read after this."""
     import os
 
+    from pydantic import ValidationError
+
     from app.config import get_settings
 
     if getattr(args, "data_dir", None):
         os.environ["MOTIONSCRIBE_DATA_DIR"] = str(Path(args.data_dir).resolve())
     get_settings.cache_clear()
+    try:
+        get_settings()
+    except ValidationError as e:
+        # A bad environment is the operator's to fix: say which setting, not a traceback.
+        problems = "; ".join(str(err["msg"]).removeprefix("Value error, ") for err in e.errors())
+        raise InvalidInput(f"configuration: {problems}") from None
 
 
 def _exit_on_signal(signum: int, _frame: object) -> None:
@@ -164,15 +172,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
-    from app.config import get_settings
+    from app.config import LOOPBACK_HOSTS, MAKE_SECRET_HINT, get_settings, secret_problem
     from app.migrate import upgrade
 
     _apply_data_dir(args)
     settings = get_settings()
-    if args.host not in {"127.0.0.1", "localhost", "::1"} and settings.environment == "local":
-        log.warning(
-            "listening on %s with environment=local; set MOTIONSCRIBE_ENVIRONMENT", args.host
-        )
+    if args.host not in LOOPBACK_HOSTS:
+        # Anyone who can reach the port could forge a session signed with a known secret.
+        problem = secret_problem(settings.secret_key)
+        if problem:
+            raise InvalidInput(
+                f"refusing to listen on {args.host}: {problem}; {MAKE_SECRET_HINT}"
+            )
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade(settings.resolved_database_url)  # before the worker starts claiming jobs
     worker = None

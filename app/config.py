@@ -14,6 +14,28 @@ from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 DEFAULT_SECRET = "change-me-local-only"
+SECRET_MIN_CHARS = 32
+LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
+MAKE_SECRET_HINT = (
+    "make one with: export MOTIONSCRIBE_SECRET_KEY=$(python3 -c "
+    "'import secrets; print(secrets.token_urlsafe(32))')"
+)
+
+
+def secret_problem(secret_key: str) -> str | None:
+    """Why ``secret_key`` cannot sign cookies that strangers can reach, or None if it can.
+
+    The default is public (it is in this file), and a short secret can be guessed offline from
+    one signed cookie.
+    """
+    if secret_key == DEFAULT_SECRET:
+        return "MOTIONSCRIBE_SECRET_KEY is not set (the built-in default is public)"
+    if len(secret_key) < SECRET_MIN_CHARS:
+        return (
+            f"MOTIONSCRIBE_SECRET_KEY is {len(secret_key)} characters; "
+            f"it must be at least {SECRET_MIN_CHARS}"
+        )
+    return None
 
 
 class Settings(BaseSettings):
@@ -65,11 +87,13 @@ class Settings(BaseSettings):
         return self.data_dir / "models"
 
     @model_validator(mode="after")
-    def _refuse_default_secret(self) -> Settings:
-        if self.environment != "local" and self.secret_key == DEFAULT_SECRET:
-            raise ValueError(
-                "MOTIONSCRIBE_SECRET_KEY must be set to a private value outside local use"
-            )
+    def _refuse_weak_secret(self) -> Settings:
+        if self.environment != "local":
+            problem = secret_problem(self.secret_key)
+            if problem:
+                raise ValueError(
+                    f"{problem} (MOTIONSCRIBE_ENVIRONMENT={self.environment}); {MAKE_SECRET_HINT}"
+                )
         return self
 
 

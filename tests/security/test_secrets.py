@@ -1,0 +1,122 @@
+"""Attack 1 of issue 8: sessions forged with a public or guessable signing secret.
+
+The built-in default secret is in the source, so any cookie signed with it can be forged. Serving
+beyond loopback with it (or with a short secret) must be refused before the port opens.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+from pydantic import ValidationError
+
+from app.config import DEFAULT_SECRET, SECRET_MIN_CHARS, Settings
+from tests.utils import free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+STRONG_SECRET = "k" * SECRET_MIN_CHARS
+
+
+@pytest.fixture()
+def clean_env():
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MOTIONSCRIBE_")}
+    env.pop("DATABASE_URL", None)
+    env["PYTHONPATH"] = str(ROOT)
+    return env
+
+
+def _serve(data_dir: Path, host: str, port: int, env: dict[str, str]) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "serve", "--data-dir", str(data_dir)]
+        + ["--host", host, "--port", str(port), "--no-worker"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+@pytest.mark.parametrize(
+    ("secret", "environment"),
+    [
+        (None, None),  # no secret at all: the public default
+        (DEFAULT_SECRET, None),
+        ("short-secret", None),
+        (None, "local"),
+        ("", None),
+    ],
+    ids=["unset", "default", "short", "unset-local", "empty"],
+)
+def test_serve_refuses_public_host_without_strong_secret(tmp_path, clean_env, secret, environment):
+    if secret is not None:
+        clean_env["MOTIONSCRIBE_SECRET_KEY"] = secret
+    if environment is not None:
+        clean_env["MOTIONSCRIBE_ENVIRONMENT"] = environment
+    port = free_port()
+    server = _serve(tmp_path / "data", "0.0.0.0", port, clean_env)
+    try:
+        output, _ = server.communicate(timeout=60)
+    finally:
+        server.kill()
+    assert server.returncode not in (0, None), output
+    assert "MOTIONSCRIBE_SECRET_KEY" in output
+    assert "secrets.token_urlsafe" in output  # how to make one
+    assert "Traceback" not in output
+    # Refused before anything was set up or opened.
+    assert not (tmp_path / "data" / "motionscribe.db").exists()
+    with pytest.raises(httpx.ConnectError):
+        httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
+
+
+@pytest.mark.slow
+def test_serve_public_host_with_strong_secret_starts(tmp_path, clean_env):
+    clean_env["MOTIONSCRIBE_SECRET_KEY"] = STRONG_SECRET
+    port = free_port()
+    server = _serve(tmp_path / "data", "0.0.0.0", port, clean_env)
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                pass
+            assert server.poll() is None, server.stdout.read()
+            assert time.monotonic() < deadline, "service did not become ready"
+            time.sleep(0.2)
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+
+
+@pytest.mark.parametrize("secret", ["", "x" * (SECRET_MIN_CHARS - 1), DEFAULT_SECRET])
+def test_production_settings_refuse_weak_secret(secret):
+    with pytest.raises(ValidationError, match="MOTIONSCRIBE_SECRET_KEY"):
+        Settings(environment="production", secret_key=secret)
+
+
+def test_production_settings_accept_strong_secret():
+    assert Settings(environment="production", secret_key=STRONG_SECRET).secret_key == STRONG_SECRET
+
+
+def test_cli_names_the_variable_when_production_secret_is_empty(tmp_path, clean_env):
+    clean_env["MOTIONSCRIBE_ENVIRONMENT"] = "production"
+    clean_env["MOTIONSCRIBE_SECRET_KEY"] = ""
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", "users", "create", "eve", "--role", "admin"]
+        + ["--password", "whatever-password", "--data-dir", str(tmp_path / "data")],
+        env=clean_env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode != 0
+    assert "MOTIONSCRIBE_SECRET_KEY" in done.stderr
+    assert "Traceback" not in done.stderr
+    assert not (tmp_path / "data" / "motionscribe.db").exists()
