@@ -181,9 +181,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         # Anyone who can reach the port could forge a session signed with a known secret.
         problem = secret_problem(settings.secret_key)
         if problem:
-            raise InvalidInput(
-                f"refusing to listen on {args.host}: {problem}; {MAKE_SECRET_HINT}"
-            )
+            raise InvalidInput(f"refusing to listen on {args.host}: {problem}; {MAKE_SECRET_HINT}")
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     upgrade(settings.resolved_database_url)  # before the worker starts claiming jobs
     worker = None

@@ -75,7 +75,8 @@ def test_compose_environment_makes_production_settings(compose, tmp_path):
     with pytest.raises(KeyError, match="MOTIONSCRIBE_SECRET_KEY"):
         substitute(env["MOTIONSCRIBE_SECRET_KEY"], {})
     resolved = {
-        k: substitute(v, {"MOTIONSCRIBE_SECRET_KEY": "s3cret-for-the-test-" + "x" * 32}) for k, v in env.items()
+        k: substitute(v, {"MOTIONSCRIBE_SECRET_KEY": "s3cret-for-the-test-" + "x" * 32})
+        for k, v in env.items()
     }
     url = make_url(resolved["DATABASE_URL"])
     assert (url.drivername, url.host, url.port, url.database) == (
