@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import Column, ForeignKey, String, Table
+from sqlalchemy import Column, ForeignKey, Index, String, Table
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.db import Base, utcnow
@@ -54,3 +54,25 @@ class Segment(Base):
     annotations: Mapped[list[Annotation]] = relationship(
         secondary=segment_annotations, back_populates="segments", order_by=Annotation.id
     )
+
+
+class TaskSkip(Base):
+    """An annotator passing on a clip's task; that clip waits until the annotator's others are done.
+
+    ``reason`` is one of ``SKIP_REASONS`` or None; several annotators skipping a clip as a broken
+    video flag it for researchers.
+    """
+
+    __tablename__ = "task_skips"
+    __table_args__ = (Index("ix_task_skips_annotator_clip", "annotator_id", "clip_id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    annotator_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"))
+    clip_id: Mapped[int] = mapped_column(ForeignKey("clips.id", ondelete="CASCADE"), index=True)
+    time_s: Mapped[float]
+    reason: Mapped[str | None] = mapped_column(String(32), default=None)
+    comment: Mapped[str | None] = mapped_column(String(1000), default=None)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
+SKIP_REASONS = frozenset({"unclear", "broken_video", "other"})

@@ -117,3 +117,26 @@ class TaskPublic(BaseModel):
     reason: str = Field(description="Why this clip was chosen (the score's terms)")
     score: float
     clip: TaskClip
+
+
+class TaskSkipCreate(BaseModel):
+    clip_id: int
+    time_s: float = Field(description="The task's playback time")
+    reason: str | None = Field(
+        default=None, description="Why: 'unclear', 'broken_video' or 'other' (optional)"
+    )
+    comment: str | None = Field(default=None, max_length=1000, description="Optional free text")
+
+
+class TaskSkipPublic(BaseModel):
+    id: int
+    clip_id: int
+    time_s: float
+    reason: str | None
+    comment: str | None
+    created_at: datetime
+
+    @field_validator("created_at")
+    @classmethod
+    def _utc(cls, value: datetime) -> datetime:
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value

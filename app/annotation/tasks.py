@@ -24,12 +24,14 @@ of median perplexity, and is beaten by a clip the model finds clearly more perpl
 rest or describes quite differently from the crowd.
 
 Candidates: clips the annotator has written at most ``max_own_per_clip - 1`` sentences for and
-none in the last ``recent_s`` seconds (if that leaves nothing, every clip); among them the clips
-whose render is ready, if any. Cost is bounded: perplexity is computed for at most ``n_scored``
-candidates (half the neediest, half a sample of the rest that rotates with the annotator's
-work), per-sentence scores are cached per model version, and the describer runs for at most
-``n_described`` top candidates, of which at most ``max_describe_calls`` uncached segments per
-request (a segment not yet described counts as agreeing, and is described on a later request).
+none in the last ``recent_s`` seconds (if that leaves nothing, every clip); of those, the clips
+the annotator has not skipped (if every one is skipped, the one skipped longest ago); among them
+the clips whose render is ready, if any. Cost is bounded: perplexity is computed for at most
+``n_scored`` candidates (half the neediest, half a sample of the rest that rotates with the
+annotator's work), per-sentence scores are cached per model version, and the describer runs for
+at most ``n_described`` top candidates, of which at most ``max_describe_calls`` uncached segments
+per request (a segment not yet described counts as agreeing, and is described on a later
+request).
 
 Playback time: the middle of the first segment that has no sentence (linked or written inside
 it), else the point of the clip with the fewest nearby sentences (Gaussian kernel of
@@ -54,11 +56,11 @@ import numpy as np
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.annotation.models import Annotation, Segment, segment_annotations
-from app.annotation.schemas import TaskClip, TaskPublic
+from app.annotation.models import SKIP_REASONS, Annotation, Segment, TaskSkip, segment_annotations
+from app.annotation.schemas import TaskClip, TaskPublic, TaskSkipCreate, TaskSkipPublic
 from app.clips.models import Clip
 from app.db import utcnow
-from app.errors import AppError, NotFound
+from app.errors import AppError, InvalidInput, NotFound
 from app.learning.text import tokenize
 from app.users.models import User
 
@@ -455,6 +457,20 @@ def choose_task(
     if not eligible:
         eligible = clips
         notes.append("you have annotated every clip a lot or recently, so all clips count")
+    last_skip = dict(
+        session.execute(
+            select(TaskSkip.clip_id, func.max(TaskSkip.created_at))
+            .where(TaskSkip.annotator_id == user.id)
+            .group_by(TaskSkip.clip_id)
+        ).all()
+    )
+    not_skipped = [c for c in eligible if c.clip.id not in last_skip]
+    if not_skipped:
+        eligible = not_skipped
+    else:
+        # Everything left was skipped: come back to the clip passed on longest ago.
+        eligible = [min(eligible, key=lambda c: (last_skip[c.clip.id], c.clip.id))]
+        notes.append("you have skipped every other clip, so this is the one skipped longest ago")
     ready = [c for c in eligible if c.clip.render_status == "ready"]
     if not ready:
         notes.append("no rendered clip among the candidates")
@@ -515,6 +531,40 @@ def choose_task(
             video_url=f"/api/v1/clips/{clip.id}/video",
             poster_url=f"/api/v1/clips/{clip.id}/poster",
         ),
+    )
+
+
+def skip_task(*, session: Session, user: User, skip_in: TaskSkipCreate) -> TaskSkipPublic:
+    """Record that ``user`` passes on a clip's task (with an optional reason and comment)."""
+    clip = session.get(Clip, skip_in.clip_id)
+    if clip is None:
+        raise NotFound(f"clip {skip_in.clip_id} not found")
+    if not math.isfinite(skip_in.time_s) or not 0.0 <= skip_in.time_s <= clip.duration_s:
+        raise InvalidInput(
+            f"time_s {skip_in.time_s!r} is outside clip {clip.id}: give a time between 0 and "
+            f"{clip.duration_s:g} s"
+        )
+    if skip_in.reason is not None and skip_in.reason not in SKIP_REASONS:
+        raise InvalidInput(
+            f"reason {skip_in.reason!r} is not one of {', '.join(sorted(SKIP_REASONS))}"
+        )
+    comment = " ".join((skip_in.comment or "").split()) or None
+    skip = TaskSkip(
+        annotator_id=user.id,
+        clip_id=clip.id,
+        time_s=float(skip_in.time_s),
+        reason=skip_in.reason,
+        comment=comment,
+    )
+    session.add(skip)
+    session.commit()
+    return TaskSkipPublic(
+        id=skip.id,
+        clip_id=skip.clip_id,
+        time_s=skip.time_s,
+        reason=skip.reason,
+        comment=skip.comment,
+        created_at=skip.created_at,
     )
 
 

@@ -328,9 +328,27 @@ async function anotherClip() {
   }
 }
 
+async function skipTask() {
+  // Tell the server, so this clip waits until the annotator's other clips are done.
+  const task = state.task;
+  const reasonBox = $("skip-reason");
+  if (task) {
+    try {
+      await api("/tasks/skip", { method: "POST", json: {
+        clip_id: task.clip_id, time_s: task.time_s, reason: reasonBox.value || null,
+      } });
+    } catch (error) {
+      toast(`Could not skip this task: ${error.message}`);
+      return;
+    }
+    reasonBox.value = "";
+  }
+  await loadTask();
+}
+
 $("skip").addEventListener("click", () => {
   saveStatus.textContent = "";
-  if (state.mode === "task") loadTask();
+  if (state.mode === "task") skipTask();
   else anotherClip();
   sentenceBox.focus();
 });
@@ -651,10 +669,15 @@ document.addEventListener("keydown", (event) => {
     event.preventDefault();
     sentenceBox.focus();
   } else if (event.key === "r" || event.key === "R") {
+    event.preventDefault();
     replay();
   } else if (event.key === "n" || event.key === "N") {
+    // The skip moves focus into the sentence box while this key is still down: without
+    // preventDefault the "n" would be typed into it.
+    event.preventDefault();
     $("skip").click();
   } else if (event.key === "m" || event.key === "M") {
+    event.preventDefault();
     setMode(state.mode === "task" ? "free" : "task");
   }
 });

@@ -208,6 +208,60 @@ def test_next_task_without_clips_not_found(client, session_factory):
     assert response.json() == {"detail": "there are no clips to annotate yet: upload a clip first"}
 
 
+def test_skip_task_offers_other_clips_until_the_rest_are_done(client, session_factory, settings):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in (40, 41)]
+    _, headers = make_user(session_factory, "annotator")
+    seen = []
+    for _ in range(2):
+        task = client.get("/api/v1/tasks/next", headers=headers).json()
+        seen.append(task["clip_id"])
+        skipped = client.post(
+            "/api/v1/tasks/skip",
+            json={"clip_id": task["clip_id"], "time_s": task["time_s"], "reason": "unclear"},
+            headers=headers,
+        )
+        assert skipped.status_code == 201, skipped.text
+        assert skipped.json()["reason"] == "unclear"
+    # Both clips were offered once each, not the same one twice.
+    assert sorted(seen) == sorted(c.id for c in clips)
+    # Everything is skipped: the clip skipped longest ago comes back first, and says why.
+    again = client.get("/api/v1/tasks/next", headers=headers).json()
+    assert again["clip_id"] == seen[0]
+    assert "skipped every other clip" in again["reason"]
+
+
+def test_skip_task_is_per_annotator(client, session_factory, settings):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in (42, 43)]
+    _, mine = make_user(session_factory, "annotator")
+    _, theirs = make_user(session_factory, "annotator")
+    first = client.get("/api/v1/tasks/next", headers=theirs).json()["clip_id"]
+    client.post("/api/v1/tasks/skip", json={"clip_id": first, "time_s": 1.0}, headers=mine)
+    assert client.get("/api/v1/tasks/next", headers=theirs).json()["clip_id"] == first
+    assert client.get("/api/v1/tasks/next", headers=mine).json()["clip_id"] != first
+    assert {c.id for c in clips} >= {first}
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "message"),
+    [
+        ({"clip_id": 999999, "time_s": 1.0}, 404, "clip 999999 not found"),
+        ({"time_s": 1.0}, 422, "clip_id"),
+        ({"clip_id": None, "time_s": 99.0}, 422, "outside clip"),
+        ({"clip_id": None, "time_s": 1.0, "reason": "bored"}, 422, "broken_video"),
+    ],
+)
+def test_skip_task_bad_input(client, session_factory, settings, body, status, message):
+    clip = add_clip(session_factory, settings, "walk", seed=44, duration_s=4.0)
+    if "clip_id" in body and body["clip_id"] is None:
+        body = {**body, "clip_id": clip.id}
+    _, headers = make_user(session_factory, "annotator")
+    response = client.post("/api/v1/tasks/skip", json=body, headers=headers)
+    assert response.status_code == status, response.text
+    assert message in response.json()["detail"]
+    with session_factory() as session:
+        assert session.query(tasks.TaskSkip).count() == 0
+
+
 def test_next_task_needs_sign_in(client):
     assert client.get("/api/v1/tasks/next").status_code == 401
 

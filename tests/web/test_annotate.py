@@ -185,6 +185,61 @@ def test_annotator_completes_three_tasks_by_keyboard(
     ]
 
 
+def test_skip_brings_another_task_and_shortcuts_never_type(
+    live_server, page, dialogs, session_factory, settings, media
+):
+    from app.annotation.models import TaskSkip
+
+    gus, _ = make_user(session_factory, "annotator", name="gus")
+    clip_ids = add_clips(session_factory, settings, ["walk", "wave", "jump"], media=media)
+    open_annotate(page, live_server, "gus")
+    root = page.locator("#annotate")
+    sentence = page.locator("#sentence")
+
+    # Shortcut letters act, and are never typed into the sentence box they move focus to.
+    page.keyboard.press("Escape")
+    page.keyboard.press("m")
+    expect(root).to_have_attribute("data-mode", "free")
+    page.keyboard.press("Escape")
+    page.keyboard.press("m")
+    expect(root).to_have_attribute("data-mode", "task")
+    page.keyboard.press("Escape")
+    page.keyboard.press("r")
+    expect(sentence).to_have_value("")
+
+    # Every skip (button with a reason, or N) brings a clip not offered before.
+    offered = [root.get_attribute("data-task")]
+    page.locator("#skip-reason").select_option("broken_video")
+    page.locator("#skip").click()
+    expect(root).not_to_have_attribute("data-task", offered[-1])
+    expect(root).to_have_attribute("data-busy", "false")
+    offered.append(root.get_attribute("data-task"))
+    expect(page.locator("#skip-reason")).to_have_value("")  # the reason was for that task only
+    page.keyboard.press("Escape")
+    page.keyboard.press("n")
+    expect(root).not_to_have_attribute("data-task", offered[-1])
+    expect(root).to_have_attribute("data-busy", "false")
+    offered.append(root.get_attribute("data-task"))
+    expect(sentence).to_have_value("")
+    assert page.evaluate("document.activeElement.id") == "sentence"
+    assert sorted(int(t.split("@")[0]) for t in offered) == sorted(clip_ids)
+
+    with session_factory() as session:
+        skips = session.scalars(select(TaskSkip).order_by(TaskSkip.id)).all()
+        assert [(s.annotator_id, s.reason) for s in skips] == [
+            (gus.id, "broken_video"),
+            (gus.id, None),
+        ]
+        assert [s.clip_id for s in skips] == [int(t.split("@")[0]) for t in offered[:2]]
+
+    # A sentence typed after the shortcuts holds exactly what was typed.
+    page.keyboard.type("a person jumps up with both feet")
+    page.keyboard.press("Enter")
+    expect(page.locator("#save-status")).to_contain_text("Saved")
+    (saved,) = own_annotations(session_factory, gus.id)
+    assert saved.sentence == "a person jumps up with both feet"
+
+
 def test_quality_problem_shows_before_submit_and_nothing_is_saved(
     live_server, page, dialogs, session_factory, settings
 ):
