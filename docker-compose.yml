@@ -4,7 +4,8 @@
 #   POSTGRES_PASSWORD=... docker compose up -d --build
 #   docker compose exec web motionscribe users create admin --role admin --token
 #
-# The web service applies the migrations when it starts; the worker waits until web is healthy.
+# The web service applies the migrations when it starts; the worker waits until web is ready
+# (GET /readyz: database reachable, schema at head, templates installed, active model loads).
 # Clips, renders and model files live in the shared "media" volume (/data in both containers).
 # POSTGRES_PASSWORD goes into a URL: keep it to letters, digits and "-._~" or percent-encode it.
 
@@ -31,7 +32,9 @@ services:
     volumes:
       - pgdata:/var/lib/postgresql/data
     healthcheck:
-      test: ["CMD-SHELL", "pg_isready -U motionscribe -d motionscribe"]
+      # Over TCP: the image's first-boot init server listens on the socket only, so a socket
+      # check would pass before the real server is up.
+      test: ["CMD-SHELL", "pg_isready -h 127.0.0.1 -U motionscribe -d motionscribe"]
       interval: 5s
       timeout: 5s
       retries: 12
@@ -49,7 +52,7 @@ services:
         - CMD
         - python
         - -c
-        - "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3)"
+        - "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=3)"
       interval: 10s
       timeout: 5s
       retries: 6
@@ -58,6 +61,10 @@ services:
   worker:
     <<: *motionscribe
     command: ["motionscribe", "worker"]
+    # Restarted whenever it exits unless stopped by hand (a crash, the database going away);
+    # SIGTERM gives the running job its 5 s grace before the job is handed back to the queue.
+    restart: unless-stopped
+    stop_grace_period: 15s
     depends_on:
       db:
         condition: service_healthy

@@ -186,7 +186,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     upgrade(settings.resolved_database_url)  # before the worker starts claiming jobs
     worker = None
     if not args.no_worker:
-        worker = subprocess.Popen([sys.executable, "-m", "worker.main"], env=os.environ.copy())
+        from app import readiness
+
+        process = subprocess.Popen([sys.executable, "-m", "worker.main"], env=os.environ.copy())
+        readiness.watch_embedded_worker(
+            lambda: None if process.poll() is None else f"exited with status {process.returncode}"
+        )
+        worker = process
     # uvicorn re-raises the SIGTERM that stopped it once it has shut down; with the default
     # action that kills this process before `finally`, orphaning the worker. Exit instead.
     signal.signal(signal.SIGTERM, _exit_on_signal)

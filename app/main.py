@@ -6,7 +6,6 @@ import logging
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -18,10 +17,12 @@ from app.api.main import api_router
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.errors import AppError
-from app.migrate import upgrade
+from app.migrate import head_revisions, upgrade
+from app.readiness import check_readiness
+from app.resources import resource_path
 
 log = logging.getLogger(__name__)
-STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+STATIC_DIR = resource_path("static")
 
 
 def _warm(app: FastAPI) -> None:
@@ -86,12 +87,37 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             connection.execute(text("SELECT 1"))
         return {"status": "ok", "version": __version__}
 
+    heads = head_revisions()
+
+    @app.get("/readyz", tags=["health"])
+    def readyz() -> JSONResponse:
+        """Ready to serve: database, schema at head, templates, embedded worker, active model."""
+        from app.web.templating import TEMPLATES_DIR
+
+        checks = check_readiness(
+            engine=engine,
+            session_factory=app.state.session_factory,
+            models_dir=settings.models_dir,
+            templates_dir=TEMPLATES_DIR,
+            static_dir=STATIC_DIR,
+            heads=heads,
+        )
+        ready = all(c.ok for c in checks)
+        return JSONResponse(
+            status_code=200 if ready else 503,
+            content={
+                "status": "ready" if ready else "not ready",
+                "version": __version__,
+                "checks": {c.name: {"ok": c.ok, "detail": c.detail} for c in checks},
+            },
+        )
+
     app.include_router(api_router, prefix="/api/v1")
     from app.web.main import web_router
 
     app.include_router(web_router)
-    if STATIC_DIR.is_dir():
-        from fastapi.staticfiles import StaticFiles
+    from fastapi.staticfiles import StaticFiles
 
-        app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    # check_dir: a package installed without its static files fails here, not with 404s later.
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     return app

@@ -30,15 +30,33 @@ def test_compose_declares_db_web_and_worker(compose):
     assert set(services) == {"db", "web", "worker"}
     db = services["db"]
     assert db["image"] == "postgres:16"
-    assert "pg_isready" in " ".join(db["healthcheck"]["test"])
+    # Over TCP, so the image's socket-only first-boot init server does not count as ready.
+    (probe,) = [part for part in db["healthcheck"]["test"] if "pg_isready" in part]
+    assert probe.split()[:3] == ["pg_isready", "-h", "127.0.0.1"], probe
     assert any(v.endswith(":/var/lib/postgresql/data") for v in db["volumes"])
     for name in ("web", "worker"):
         assert services[name]["build"] == "."
         assert services[name]["depends_on"]["db"] == {"condition": "service_healthy"}
     # The worker starts after web has applied the migrations.
     assert services["worker"]["depends_on"]["web"] == {"condition": "service_healthy"}
-    assert "/healthz" in " ".join(services["web"]["healthcheck"]["test"])
+    assert "/readyz" in " ".join(services["web"]["healthcheck"]["test"])
     assert set(compose["volumes"]) >= {"pgdata", "media"}
+    # A worker that crashes (or loses its database) comes back by itself.
+    assert services["worker"]["restart"] in {"unless-stopped", "always", "on-failure"}
+
+
+def test_compose_healthcheck_commands_run_and_name_real_routes(compose):
+    """Each health check is valid Python (or pg_isready) and asks for a route the app serves."""
+    from app.main import create_app
+
+    settings = Settings(data_dir=Path("/nonexistent"), database_url="sqlite://")
+    routes = {getattr(r, "path", None) for r in create_app(settings, migrate=False).routes}
+    web = compose["services"]["web"]["healthcheck"]["test"]
+    assert web[:3] == ["CMD", "python", "-c"], web
+    compile(web[3], "healthcheck", "exec")
+    for url in re.findall(r"https?://[^'\"]+", web[3]):
+        path = "/" + url.split("/", 3)[3]
+        assert path in routes, f"{path} is not a route of the app"
 
 
 def test_compose_commands_are_valid_cli_invocations(compose):
@@ -99,10 +117,16 @@ def test_compose_environment_makes_production_settings(compose, tmp_path):
         assert f"media:{data_dir}" in service["volumes"]
 
 
-def test_dockerfile_installs_the_project_and_serves():
+def test_dockerfile_installs_the_wheel_and_serves():
     text = (ROOT / "Dockerfile").read_text()
-    assert text.splitlines()[1] == "FROM python:3.11-slim"
-    assert "pip install -e ." in text
+    stages = re.findall(r"^FROM (\S+)(?: AS (\w+))?$", text, re.M)
+    assert stages == [("python:3.11-slim", "wheel"), ("python:3.11-slim", "")]
+    # The image runs the built wheel from site-packages, not an editable checkout.
+    assert "pip install -e" not in text and "python -m build --wheel" in text
+    assert re.search(r"pip install --no-deps /tmp/dist/motionscribe-\*\.whl", text)
+    assert "pip check" in text
+    for source in re.findall(r"^COPY (?!--from)(\S+) ", text, re.M):
+        assert (ROOT / source).exists(), source
     cmd = re.search(r"^CMD (\[.*\])$", text, re.M)
     assert cmd is not None
     assert yaml.safe_load(cmd.group(1)) == [
@@ -129,7 +153,7 @@ def test_dockerignore_keeps_what_the_image_needs():
         if line.strip() and not line.startswith("#")
     ]
     needed = ["pyproject.toml", "README.md", "alembic.ini", "app/main.py", "worker/main.py"]
-    needed += ["migrations/env.py", "templates/base.html", "static"]
+    needed += ["migrations/env.py", "templates/base.html", "static", "app/_resources/templates"]
     for path in needed:
         assert (ROOT / path).exists(), path
         assert not ignored(path, patterns), path

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from fastapi.templating import Jinja2Templates
 
-TEMPLATES_DIR = Path(__file__).resolve().parent.parent.parent / "templates"
+from app.resources import resource_path
+
+TEMPLATES_DIR = resource_path("templates")
 
 templates = Jinja2Templates(directory=TEMPLATES_DIR)
