@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import Column, ForeignKey, Index, String, Table
+from sqlalchemy import JSON, Column, ForeignKey, Index, String, Table
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.db import Base, utcnow
@@ -30,6 +30,16 @@ class Annotation(Base):
     sentence: Mapped[str] = mapped_column(String(1000))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    # Review: pending until a researcher approves or rejects it; rejected sentences (with the
+    # reason shown to their author) stay out of training and exports; an edit makes it pending.
+    status: Mapped[str] = mapped_column(
+        String(16), default="pending", server_default="pending", index=True
+    )
+    review_reason: Mapped[str | None] = mapped_column(String(500), default=None)
+    reviewed_by: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL"), default=None
+    )
+    reviewed_at: Mapped[datetime | None] = mapped_column(default=None)
 
     segments: Mapped[list[Segment]] = relationship(
         secondary=segment_annotations, back_populates="annotations"
@@ -76,3 +86,23 @@ class TaskSkip(Base):
 
 
 SKIP_REASONS = frozenset({"unclear", "broken_video", "other"})
+REVIEW_STATUSES = frozenset({"pending", "approved", "rejected"})
+REVIEW_VERDICTS = frozenset({"approved", "rejected"})
+# What training and the exports read by default: everything but the rejected sentences.
+USABLE_STATUSES = frozenset({"pending", "approved"})
+
+
+class Guidance(Base):
+    """The annotators' instructions with good and bad examples, edited by admins (one row)."""
+
+    __tablename__ = "guidance"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    instructions: Mapped[str] = mapped_column(String(5000))
+    # [{"sentence": "...", "why": "..."}, ...]
+    good_examples: Mapped[list[dict[str, str]]] = mapped_column(JSON, default=list)
+    bad_examples: Mapped[list[dict[str, str]]] = mapped_column(JSON, default=list)
+    updated_by: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL"), default=None
+    )
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)

@@ -1,19 +1,28 @@
 """The (segment, sentence) pairs in the database, as rows of the learner's pairs format.
 
 Training and the admin export both read them from here, so an export feeds ``motionscribe
-train/evaluate`` exactly as the worker's training sees the data.
+train/evaluate`` exactly as the worker's training sees the data. Rejected sentences (see
+``app.annotation.review``) are left out unless asked for.
 """
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.annotation.models import Annotation, Segment, segment_annotations
+from app.annotation.models import (
+    REVIEW_STATUSES,
+    USABLE_STATUSES,
+    Annotation,
+    Segment,
+    segment_annotations,
+)
 from app.clips.models import Clip
+from app.errors import InvalidInput
 from app.users.models import User
 
 # The learner's columns first (README "The pairs format"), then what the export adds.
@@ -29,6 +38,7 @@ EXPORT_COLUMNS = (
     "fps",
     "annotation_created_at",
     "annotation_updated_at",
+    "status",
 )
 
 
@@ -48,6 +58,7 @@ class PairRow:
     time_s: float
     created_at: datetime
     updated_at: datetime
+    status: str = "pending"  # the sentence's review status
 
     @property
     def start_s(self) -> float:
@@ -58,19 +69,38 @@ class PairRow:
         return self.end_frame / self.fps
 
 
+def parse_statuses(text: str | None) -> frozenset[str]:
+    """The review statuses a ``?status=`` names: comma-separated, or ``all``; none given: all
+    but the rejected."""
+    if text is None or not text.strip():
+        return USABLE_STATUSES
+    names = {part.strip() for part in text.split(",") if part.strip()}
+    if names == {"all"}:
+        return REVIEW_STATUSES
+    unknown = sorted(names - REVIEW_STATUSES)
+    if unknown:
+        raise InvalidInput(
+            f"status {', '.join(unknown)} is not one of {', '.join(sorted(REVIEW_STATUSES))} "
+            "or all (give several separated by commas)"
+        )
+    return frozenset(names)
+
+
 def frame_to_seconds_text(frame: int, fps: float) -> str:
     """Seconds written so that ``round(float(text) * fps)`` gives the frame back exactly."""
     return repr(frame / fps)
 
 
-def list_pairs(*, session: Session) -> list[PairRow]:
-    """Every (segment, linked annotation) pair, ordered by segment then annotation."""
+def list_pairs(*, session: Session, statuses: Collection[str] = USABLE_STATUSES) -> list[PairRow]:
+    """Every (segment, linked annotation) pair whose sentence has one of the review
+    ``statuses`` (by default all but the rejected), ordered by segment then annotation."""
     query = (
         select(Segment, Annotation, Clip, User.name)
         .join(segment_annotations, segment_annotations.c.segment_id == Segment.id)
         .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
         .join(Clip, Clip.id == Segment.clip_id)
         .join(User, User.id == Annotation.annotator_id)
+        .where(Annotation.status.in_(sorted(statuses)))
         .order_by(Segment.id, Annotation.id)
     )
     return [
@@ -89,6 +119,7 @@ def list_pairs(*, session: Session) -> list[PairRow]:
             time_s=annotation.time_s,
             created_at=annotation.created_at,
             updated_at=annotation.updated_at,
+            status=annotation.status,
         )
         for segment, annotation, clip, annotator in session.execute(query)
     ]
@@ -113,4 +144,5 @@ def as_pairs_record(row: PairRow) -> dict[str, str]:
         "fps": repr(row.fps),
         "annotation_created_at": row.created_at.isoformat(),
         "annotation_updated_at": row.updated_at.isoformat(),
+        "status": row.status,
     }

@@ -55,6 +55,70 @@ class AnnotationPublic(_Timestamped):
     time_s: float
     subject: str
     sentence: str = Field(description="Stored as typed (whitespace normalised); render escaped")
+    status: str = Field(
+        default="pending", description="Review: 'pending', 'approved' or 'rejected'"
+    )
+    review_reason: str | None = Field(
+        default=None, description="Why it was rejected (or the reviewer's note on approval)"
+    )
+    reviewed_at: datetime | None = None
+
+    @field_validator("reviewed_at")
+    @classmethod
+    def _utc_reviewed(cls, value: datetime | None) -> datetime | None:
+        return value.replace(tzinfo=UTC) if value is not None and value.tzinfo is None else value
+
+
+class AnnotationListItem(AnnotationPublic):
+    """An annotation with what the review queue shows beside it."""
+
+    clip_name: str
+    clip_duration_s: float
+    clip_fps: float
+    video_url: str | None = Field(description="The clip's rendered video, once ready")
+    reviewer: str | None = Field(description="Who reviewed it last, if anyone")
+    annotator_flags: list[str] = Field(
+        description="The author's agreement flags ('low agreement', 'far timestamps')"
+    )
+
+
+class ReviewCreate(BaseModel):
+    verdict: str = Field(description="'approved' or 'rejected'")
+    reason: str | None = Field(
+        default=None, description="Required when rejecting: shown to the annotator (<= 500)"
+    )
+
+
+class BulkReviewCreate(BaseModel):
+    """Annotations chosen by ids, by annotator and/or by an agreement flag (all given must
+    match), among those whose current status is ``status`` (null: any status)."""
+
+    verdict: str = Field(description="'approved' or 'rejected'")
+    reason: str | None = None
+    annotation_ids: list[int] | None = Field(default=None, description="At most 1000 ids")
+    annotator: str | None = Field(default=None, description="Every sentence of this user (name)")
+    flag: str | None = Field(
+        default=None, description="Every sentence of the annotators with this agreement flag"
+    )
+    status: str | None = Field(default="pending", description="Only those with this status now")
+
+
+class FlaggedAnnotator(BaseModel):
+    annotator: str
+    flags: list[str]
+    n_pending: int = Field(description="Their sentences still pending review")
+
+
+class ReviewSummary(BaseModel):
+    counts: dict[str, int] = Field(description="Sentences by review status")
+    flagged: list[FlaggedAnnotator] = Field(description="Annotators with agreement flags")
+
+
+class BulkReviewPublic(BaseModel):
+    verdict: str
+    n_matched: int = Field(description="Annotations the selection picked")
+    n_changed: int = Field(description="Of those, how many had another verdict before")
+    annotation_ids: list[int]
 
 
 class LinkedAnnotation(BaseModel):

@@ -80,6 +80,9 @@ def _annotation_public(annotation: Annotation, annotator: str) -> AnnotationPubl
         time_s=annotation.time_s,
         subject=annotation.subject,
         sentence=annotation.sentence,
+        status=annotation.status,
+        review_reason=annotation.review_reason,
+        reviewed_at=annotation.reviewed_at,
         created_at=annotation.created_at,
         updated_at=annotation.updated_at,
     )
@@ -184,9 +187,14 @@ def update_annotation(
     max_chars: int,
     min_words: int,
 ) -> AnnotationPublic:
-    """Change one's own annotation (admins: anyone's); a new sentence is checked again."""
+    """Change one's own annotation (admins: anyone's); a new sentence is checked again.
+
+    A changed annotation is pending review again: a verdict on the old text does not hold for
+    the new one (and a rejected sentence, once fixed, goes back to the reviewers).
+    """
     annotation = _get_annotation(session, annotation_id)
     _require_change_right(annotation, user)
+    before = (annotation.time_s, annotation.subject, annotation.sentence)
     if annotation_in.time_s is not None:
         clip = clip_service.get(session=session, clip_id=annotation.clip_id)
         annotation.time_s = _check_time(annotation_in.time_s, clip)
@@ -196,6 +204,11 @@ def update_annotation(
         annotation.sentence = require_good_sentence(
             annotation_in.sentence, max_chars=max_chars, min_words=min_words
         )
+    if (annotation.time_s, annotation.subject, annotation.sentence) != before:
+        annotation.status = "pending"
+        annotation.review_reason = None
+        annotation.reviewed_by = None
+        annotation.reviewed_at = None
     session.commit()
     names = _user_names(session, [annotation.annotator_id])
     return _annotation_public(annotation, names.get(annotation.annotator_id, "?"))

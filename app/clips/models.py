@@ -33,3 +33,5 @@ class Clip(Base):
         ForeignKey("users.id", ondelete="SET NULL"), default=None
     )
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # Broken-video reports (skips with reason broken_video) before this time are dealt with.
+    reports_cleared_at: Mapped[datetime | None] = mapped_column(default=None)

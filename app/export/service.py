@@ -26,12 +26,13 @@ import json
 import logging
 import tempfile
 import zipfile
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import IO
 
 from sqlalchemy.orm import Session
 
+from app.annotation.models import USABLE_STATUSES
 from app.annotation.pairs import EXPORT_COLUMNS, PairRow, as_pairs_record, list_pairs
 from app.export._tagger import humanml3d_tokens
 from app.training.dataset import neutralise_cell
@@ -69,9 +70,12 @@ def csv_chunks(rows: Iterable[PairRow]) -> Iterator[str]:
     yield buffer.getvalue()
 
 
-def dataset_csv(*, session: Session) -> Iterator[str]:
-    """The pairs export as CSV text chunks. The query runs now; the rows are formatted lazily."""
-    rows = list_pairs(session=session)
+def dataset_csv(*, session: Session, statuses: Collection[str] = USABLE_STATUSES) -> Iterator[str]:
+    """The pairs export as CSV text chunks. The query runs now; the rows are formatted lazily.
+
+    ``statuses``: the review statuses of the sentences exported (default: all but rejected).
+    """
+    rows = list_pairs(session=session, statuses=statuses)
     log.info("exporting %d (segment, sentence) pairs as CSV", len(rows))
     return csv_chunks(rows)
 

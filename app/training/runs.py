@@ -31,7 +31,7 @@ from sqlalchemy import func, select, text, update
 from sqlalchemy.orm import Session
 
 from app.annotation import pairs as pairs_service
-from app.annotation.models import segment_annotations
+from app.annotation.models import Annotation, segment_annotations
 from app.clips import service as clip_service
 from app.config import Settings
 from app.db import utcnow
@@ -69,8 +69,14 @@ MAX_K = 20
 
 
 def count_pairs(*, session: Session) -> int:
-    """(segment, sentence) pairs in the database: the links between segments and annotations."""
-    return int(session.scalar(select(func.count()).select_from(segment_annotations)) or 0)
+    """(segment, sentence) pairs training would use: links to sentences not rejected."""
+    query = (
+        select(func.count())
+        .select_from(segment_annotations)
+        .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
+        .where(Annotation.status != "rejected")
+    )
+    return int(session.scalar(query) or 0)
 
 
 def create_run(

@@ -6,15 +6,21 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
 
+from app.annotation import review as review_service
 from app.annotation import service as annotation_service
 from app.annotation.schemas import (
     AnnotationCreate,
+    AnnotationListItem,
     AnnotationPublic,
     AnnotationUpdate,
+    BulkReviewCreate,
+    BulkReviewPublic,
+    ReviewCreate,
+    ReviewSummary,
     SentenceCheckPublic,
     SentenceCheckRequest,
 )
-from app.api.deps import AnnotatorUser, SessionDep
+from app.api.deps import AnnotatorUser, ResearcherUser, SessionDep
 from app.ratelimit import limit_annotations
 
 router = APIRouter()
@@ -109,3 +115,60 @@ def delete_annotation(annotation_id: int, session: SessionDep, user: AnnotatorUs
     """Delete one's own annotation (admins: anyone's)."""
     annotation_service.delete_annotation(session=session, annotation_id=annotation_id, user=user)
     return Response(status_code=204)
+
+
+@router.get("/annotations", response_model=list[AnnotationListItem])
+def read_all_annotations(
+    session: SessionDep,
+    user: AnnotatorUser,
+    response: Response,
+    status: Annotated[str | None, Query(description="pending, approved or rejected")] = None,
+    annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
+    clip_id: Annotated[int | None, Query(ge=1)] = None,
+    flag: Annotated[
+        str | None, Query(description="Only annotators with this agreement flag (researchers)")
+    ] = None,
+    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
+) -> list[AnnotationListItem]:
+    """Annotations across clips, oldest first (annotators: their own); X-Total-Count header."""
+    items, total = review_service.list_annotations(
+        session=session,
+        user=user,
+        status=status,
+        annotator=annotator,
+        clip_id=clip_id,
+        flag=flag,
+        offset=offset,
+        limit=limit,
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return items
+
+
+@router.post("/annotations/{annotation_id}/review", response_model=AnnotationPublic)
+def review_annotation(
+    annotation_id: int, body: ReviewCreate, session: SessionDep, user: ResearcherUser
+) -> AnnotationPublic:
+    """Approve or reject a sentence (a rejection needs a reason, which its author sees)."""
+    return review_service.review_annotation(
+        session=session,
+        annotation_id=annotation_id,
+        reviewer=user,
+        verdict=body.verdict,
+        reason=body.reason,
+    )
+
+
+@router.post("/annotations/bulk-review", response_model=BulkReviewPublic)
+def bulk_review_annotations(
+    body: BulkReviewCreate, session: SessionDep, user: ResearcherUser
+) -> BulkReviewPublic:
+    """One verdict for many sentences: by ids, by annotator and/or by agreement flag."""
+    return review_service.bulk_review(session=session, reviewer=user, body=body)
+
+
+@router.get("/review/summary", response_model=ReviewSummary)
+def read_review_summary(session: SessionDep, user: ResearcherUser) -> ReviewSummary:
+    """How many sentences are pending, approved and rejected, and the flagged annotators."""
+    return review_service.summary(session=session)

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
+from app.annotation.pairs import parse_statuses
 from app.api.deps import AdminUser, SessionDep
 from app.export import service as export_service
 
@@ -20,9 +23,20 @@ def _attachment(filename: str) -> dict[str, str]:
     response_class=StreamingResponse,
     responses={200: {"content": {"text/csv": {}}}},
 )
-def export_dataset_csv(session: SessionDep, _admin: AdminUser) -> StreamingResponse:
+def export_dataset_csv(
+    session: SessionDep,
+    _admin: AdminUser,
+    status: Annotated[
+        str | None,
+        Query(
+            max_length=100,
+            description="Review statuses to export, comma-separated (pending, approved, "
+            "rejected) or 'all'; default: all but rejected",
+        ),
+    ] = None,
+) -> StreamingResponse:
     """Every (segment, sentence) pair in the learner's pairs format, plus ids and timestamps."""
-    chunks = export_service.dataset_csv(session=session)
+    chunks = export_service.dataset_csv(session=session, statuses=parse_statuses(status))
     return StreamingResponse(
         chunks, media_type="text/csv; charset=utf-8", headers=_attachment("motionscribe-pairs.csv")
     )

@@ -1,0 +1,290 @@
+"""Review of sentences by researchers: approve or reject (with a reason), one by one or in bulk.
+
+Every annotation is ``pending`` until reviewed. A rejected sentence stays in the database (its
+author sees it with the reason and may fix it, which makes it pending again) but is left out of
+training and of every export by default (``app.annotation.pairs.list_pairs``). Bulk review picks
+sentences by ids, by annotator and by the agreement flags of ``app.stats`` (an annotator whose
+sentences agree much less than the others' with the rest of the crowd), so a flag can be acted on.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy.orm import Session
+
+from app.annotation.models import REVIEW_STATUSES, REVIEW_VERDICTS, Annotation
+from app.annotation.schemas import (
+    AnnotationListItem,
+    AnnotationPublic,
+    BulkReviewCreate,
+    BulkReviewPublic,
+    FlaggedAnnotator,
+    ReviewSummary,
+)
+from app.annotation.service import MAX_LIST_LIMIT, NotYours, get_annotation
+from app.clips.models import Clip
+from app.db import utcnow
+from app.errors import InvalidInput, NotFound
+from app.users.models import User
+
+log = logging.getLogger(__name__)
+
+MAX_REASON_CHARS = 500
+MAX_BULK_IDS = 1000
+UPDATE_CHUNK = 500
+AGREEMENT_FLAGS = frozenset({"low agreement", "far timestamps"})
+
+
+def _check_verdict(verdict: str, reason: str | None) -> str | None:
+    """The reason to store (whitespace-normalised), or InvalidInput saying what is wrong."""
+    if verdict not in REVIEW_VERDICTS:
+        raise InvalidInput(f"verdict must be 'approved' or 'rejected' (got {verdict!r})")
+    text = " ".join((reason or "").split()) or None
+    if verdict == "rejected" and text is None:
+        raise InvalidInput("give a reason when rejecting: the annotator sees it and can fix it")
+    if text is not None and len(text) > MAX_REASON_CHARS:
+        raise InvalidInput(
+            f"the reason has {len(text)} characters; shorten it to at most {MAX_REASON_CHARS}"
+        )
+    return text
+
+
+def review_annotation(
+    *, session: Session, annotation_id: int, reviewer: User, verdict: str, reason: str | None
+) -> AnnotationPublic:
+    """Approve or reject one annotation (rejecting needs a reason)."""
+    text = _check_verdict(verdict, reason)
+    if session.get(Annotation, annotation_id) is None:
+        raise NotFound(f"annotation {annotation_id} not found")
+    _apply_verdict(session, [annotation_id], reviewer=reviewer, verdict=verdict, reason=text)
+    session.commit()
+    session.expire_all()
+    log.info("annotation %d %s by %s", annotation_id, verdict, reviewer.name)
+    return get_annotation(session=session, annotation_id=annotation_id, user=reviewer)
+
+
+def _apply_verdict(
+    session: Session, ids: Sequence[int], *, reviewer: User, verdict: str, reason: str | None
+) -> None:
+    """Set the verdict of ``ids`` (in chunks: SQLite caps the parameters of one statement).
+
+    ``updated_at`` is kept: it says when the sentence was last written, which a review is not.
+    """
+    now = utcnow()
+    for lo in range(0, len(ids), UPDATE_CHUNK):
+        session.execute(
+            update(Annotation)
+            .where(Annotation.id.in_(ids[lo : lo + UPDATE_CHUNK]))
+            .values(
+                status=verdict,
+                review_reason=reason,
+                reviewed_by=reviewer.id,
+                reviewed_at=now,
+                updated_at=Annotation.updated_at,
+            )
+            .execution_options(synchronize_session=False)
+        )
+
+
+def annotator_flags(*, session: Session) -> dict[str, list[str]]:
+    """{annotator name: agreement flags} for the annotators that have any (see app.stats)."""
+    from app.stats import service as stats_service  # the statistics need the text metrics
+
+    stats = stats_service.dataset_stats(session=session)
+    return {a.annotator: list(a.flags) for a in stats.annotators if a.flags}
+
+
+def _check_flag(flag: str) -> None:
+    if flag not in AGREEMENT_FLAGS:
+        raise InvalidInput(
+            f"flag must be one of {', '.join(repr(f) for f in sorted(AGREEMENT_FLAGS))} "
+            f"(got {flag!r})"
+        )
+
+
+def _check_status(status: str) -> None:
+    if status not in REVIEW_STATUSES:
+        raise InvalidInput(
+            f"status must be one of {', '.join(sorted(REVIEW_STATUSES))} (got {status!r})"
+        )
+
+
+@dataclass(frozen=True)
+class _Filters:
+    where: list[ColumnElement[bool]]
+    flags: dict[str, list[str]] | None  # computed only when a flag was asked for
+
+
+def _filters(
+    session: Session,
+    *,
+    status: str | None,
+    annotator: str | None,
+    clip_id: int | None,
+    flag: str | None,
+) -> _Filters:
+    where: list[ColumnElement[bool]] = []
+    if status is not None:
+        _check_status(status)
+        where.append(Annotation.status == status)
+    if annotator is not None:
+        where.append(User.name == annotator)
+    if clip_id is not None:
+        where.append(Annotation.clip_id == clip_id)
+    flags = None
+    if flag is not None:
+        _check_flag(flag)
+        flags = annotator_flags(session=session)
+        where.append(User.name.in_(sorted(n for n, f in flags.items() if flag in f)))
+    return _Filters(where, flags)
+
+
+def list_annotations(
+    *,
+    session: Session,
+    user: User,
+    status: str | None = None,
+    annotator: str | None = None,
+    clip_id: int | None = None,
+    flag: str | None = None,
+    offset: int = 0,
+    limit: int = 100,
+) -> tuple[list[AnnotationListItem], int]:
+    """(one page, oldest first; the number matching) of annotations across clips.
+
+    Annotators get only their own (``annotator`` may name only themselves; no ``flag``);
+    researchers and admins everyone's.
+    """
+    if offset < 0 or not 1 <= limit <= MAX_LIST_LIMIT:
+        raise InvalidInput(f"need offset >= 0 and 1 <= limit <= {MAX_LIST_LIMIT}")
+    if not user.has_role("researcher"):
+        if annotator is not None and annotator != user.name:
+            raise NotYours("annotators see only their own annotations")
+        if flag is not None:
+            raise NotYours("agreement flags are for researchers")
+        annotator = user.name
+    filters = _filters(session, status=status, annotator=annotator, clip_id=clip_id, flag=flag)
+    base = (
+        select(Annotation, User.name, Clip)
+        .join(User, User.id == Annotation.annotator_id)
+        .join(Clip, Clip.id == Annotation.clip_id)
+        .where(*filters.where)
+    )
+    total = session.scalar(select(func.count()).select_from(base.subquery())) or 0
+    rows = session.execute(base.order_by(Annotation.id).offset(offset).limit(limit)).all()
+    reviewer_ids = {a.reviewed_by for a, _, _ in rows if a.reviewed_by is not None}
+    reviewers = (
+        dict(session.execute(select(User.id, User.name).where(User.id.in_(reviewer_ids))).all())
+        if reviewer_ids
+        else {}
+    )
+    flags = filters.flags
+    if flags is None and user.has_role("researcher") and rows:
+        flags = annotator_flags(session=session)
+    items = []
+    for annotation, name, clip in rows:
+        items.append(
+            AnnotationListItem(
+                id=annotation.id,
+                clip_id=annotation.clip_id,
+                annotator_id=annotation.annotator_id,
+                annotator=name,
+                time_s=annotation.time_s,
+                subject=annotation.subject,
+                sentence=annotation.sentence,
+                status=annotation.status,
+                review_reason=annotation.review_reason,
+                reviewed_at=annotation.reviewed_at,
+                created_at=annotation.created_at,
+                updated_at=annotation.updated_at,
+                clip_name=clip.name,
+                clip_duration_s=clip.duration_s,
+                clip_fps=clip.fps,
+                video_url=f"/api/v1/clips/{clip.id}/video" if clip.video_path else None,
+                reviewer=reviewers.get(annotation.reviewed_by) if annotation.reviewed_by else None,
+                annotator_flags=(flags or {}).get(name, []),
+            )
+        )
+    return items, int(total)
+
+
+def summary(*, session: Session) -> ReviewSummary:
+    """Sentences by status (every status, 0 included) and the flagged annotators."""
+    counts = dict.fromkeys(sorted(REVIEW_STATUSES), 0)
+    for status, n in session.execute(
+        select(Annotation.status, func.count()).group_by(Annotation.status)
+    ):
+        counts[status] = int(n)
+    flags = annotator_flags(session=session)
+    pending = dict(
+        session.execute(
+            select(User.name, func.count())
+            .join(Annotation, Annotation.annotator_id == User.id)
+            .where(Annotation.status == "pending", User.name.in_(sorted(flags)))
+            .group_by(User.name)
+        ).all()
+    )
+    flagged = [
+        FlaggedAnnotator(annotator=name, flags=flags[name], n_pending=int(pending.get(name, 0)))
+        for name in sorted(flags)
+    ]
+    return ReviewSummary(counts=counts, flagged=flagged)
+
+
+def _selected_ids(session: Session, body: BulkReviewCreate) -> list[int]:
+    ids: Sequence[int] | None = body.annotation_ids
+    if ids is None and body.annotator is None and body.flag is None:
+        raise InvalidInput(
+            "choose the sentences: give annotation_ids, an annotator or an agreement flag"
+        )
+    if ids is not None:
+        if not ids:
+            raise InvalidInput("annotation_ids is empty: give at least one id")
+        if len(ids) > MAX_BULK_IDS:
+            raise InvalidInput(f"give at most {MAX_BULK_IDS} annotation ids at once")
+        wanted = sorted(set(ids))
+        found = set(session.scalars(select(Annotation.id).where(Annotation.id.in_(wanted))))
+        missing = [i for i in wanted if i not in found]
+        if missing:
+            raise InvalidInput(f"annotations {missing} do not exist; nothing was changed")
+    if (
+        body.annotator is not None
+        and session.scalar(select(User.id).where(User.name == body.annotator)) is None
+    ):
+        raise NotFound(f"user {body.annotator!r} not found")
+    filters = _filters(
+        session, status=body.status, annotator=body.annotator, clip_id=None, flag=body.flag
+    )
+    query = (
+        select(Annotation.id).join(User, User.id == Annotation.annotator_id).where(*filters.where)
+    )
+    if ids is not None:
+        query = query.where(Annotation.id.in_(sorted(set(ids))))
+    return list(session.scalars(query.order_by(Annotation.id)))
+
+
+def bulk_review(*, session: Session, reviewer: User, body: BulkReviewCreate) -> BulkReviewPublic:
+    """Give one verdict to every annotation the selection picks, in one transaction."""
+    text = _check_verdict(body.verdict, body.reason)
+    ids = _selected_ids(session, body)
+    n_changed = 0
+    for lo in range(0, len(ids), UPDATE_CHUNK):
+        chunk = ids[lo : lo + UPDATE_CHUNK]
+        n_changed += (
+            session.scalar(
+                select(func.count())
+                .select_from(Annotation)
+                .where(Annotation.id.in_(chunk), Annotation.status != body.verdict)
+            )
+            or 0
+        )
+    _apply_verdict(session, ids, reviewer=reviewer, verdict=body.verdict, reason=text)
+    session.commit()
+    log.info("%d annotations %s in bulk by %s", len(ids), body.verdict, reviewer.name)
+    return BulkReviewPublic(
+        verdict=body.verdict, n_matched=len(ids), n_changed=int(n_changed), annotation_ids=ids
+    )
