@@ -204,3 +204,28 @@ class TaskSkipPublic(BaseModel):
     @classmethod
     def _utc(cls, value: datetime) -> datetime:
         return value.replace(tzinfo=UTC) if value.tzinfo is None else value
+
+
+class PairingCreate(BaseModel):
+    actions: list[str] = Field(
+        description="Applied in order: 'whole_clip', 'boundaries', 'link_inside'"
+    )
+
+
+class BulkPairingCreate(PairingCreate):
+    clip_ids: list[int] = Field(description="The clips (at most 500)")
+
+
+class PairingLink(BaseModel):
+    segment_id: int
+    annotation_id: int
+
+
+class PairingResult(BaseModel):
+    clip_id: int
+    clip_name: str
+    created_segment_ids: list[int] = Field(default_factory=list)
+    links: list[PairingLink] = Field(
+        default_factory=list, description="The (segment, sentence) links made"
+    )
+    notes: list[str] = Field(default_factory=list, description="What was skipped, and why")

@@ -331,7 +331,7 @@ def _publish(session: Session, segments: Sequence[Segment], clip: Clip) -> list[
     return [_segment_public(s, clip, others, names) for s in segments]
 
 
-def _links_changed(session: Session, auto_train_threshold: int) -> None:
+def links_changed(session: Session, auto_train_threshold: int) -> None:
     """Let training queue an automatic run once enough new pairs have arrived.
 
     Called after the change is committed (the training side counts committed pairs and rolls
@@ -373,7 +373,7 @@ def create_segment(
     session.add(segment)
     session.commit()
     if annotations:
-        _links_changed(session, auto_train_threshold)
+        links_changed(session, auto_train_threshold)
     return _publish(session, [segment], clip)[0]
 
 
@@ -417,7 +417,7 @@ def update_segment(
         segment.annotations = _annotations_of_clip(session, clip.id, ids)
     session.commit()
     if set(ids) - set(before):
-        _links_changed(session, auto_train_threshold)
+        links_changed(session, auto_train_threshold)
     return _publish(session, [segment], clip)[0]
 
 

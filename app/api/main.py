@@ -12,6 +12,7 @@ from app.api.routes import (
     describe,
     export,
     models,
+    pairing,
     progress,
     segments,
     stats,
@@ -34,3 +35,4 @@ api_router.include_router(export.router, tags=["export"])
 api_router.include_router(stats.router, tags=["stats"])
 api_router.include_router(progress.router, tags=["progress"])
 api_router.include_router(boundaries.router, tags=["segments"])
+api_router.include_router(pairing.router, tags=["segments"])
