@@ -14,9 +14,17 @@ class AppError(Exception):
 
 
 class InvalidInput(AppError):
-    """The input is malformed: a bad BVH, a pairs.csv without a required column, ..."""
+    """The input is malformed: a bad BVH, a pairs.csv without a required column, ...
+
+    ``problems``, when given, lists each problem on its own (the message joins them), so a page
+    can show them one a line without splitting the message at punctuation.
+    """
 
     status_code = 422
+
+    def __init__(self, message: str, problems: list[str] | None = None) -> None:
+        super().__init__(message)
+        self.problems = list(problems or [])
 
 
 class NotFound(AppError):

@@ -67,9 +67,10 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         # One error body shape for every domain error: {"detail": "..."}.
         # Some carry headers (RateLimited: Retry-After).
         headers = getattr(exc, "headers", None)
-        return JSONResponse(
-            status_code=exc.status_code, content={"detail": str(exc)}, headers=headers
-        )
+        content: dict[str, object] = {"detail": str(exc)}
+        if getattr(exc, "problems", None):  # each problem on its own, for forms to list
+            content["problems"] = exc.problems  # type: ignore[attr-defined]
+        return JSONResponse(status_code=exc.status_code, content=content, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def _request_invalid(_request: Request, exc: RequestValidationError) -> JSONResponse:

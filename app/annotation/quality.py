@@ -175,7 +175,9 @@ def require_good_sentence(sentence: str, *, max_chars: int, min_words: int) -> s
     """The normalised sentence, or InvalidInput (422) listing every problem."""
     result = check_sentence(sentence, max_chars=max_chars, min_words=min_words)
     if not result.ok:
-        raise InvalidInput("sentence rejected: " + "; ".join(result.problems))
+        raise InvalidInput(
+            "sentence rejected: " + "; ".join(result.problems), problems=result.problems
+        )
     return result.sentence
 
 

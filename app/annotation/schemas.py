@@ -229,3 +229,25 @@ class PairingResult(BaseModel):
         default_factory=list, description="The (segment, sentence) links made"
     )
     notes: list[str] = Field(default_factory=list, description="What was skipped, and why")
+
+
+class GuidanceExample(BaseModel):
+    sentence: str
+    why: str = ""
+
+
+class GuidanceUpdate(BaseModel):
+    instructions: str = Field(description="Plain text; blank lines separate paragraphs")
+    good_examples: list[GuidanceExample] = Field(default_factory=list)
+    bad_examples: list[GuidanceExample] = Field(default_factory=list)
+
+
+class GuidancePublic(GuidanceUpdate):
+    updated_at: datetime | None
+    updated_by: str | None
+    is_default: bool = Field(description="No admin has edited them yet")
+
+    @field_validator("updated_at")
+    @classmethod
+    def _utc(cls, value: datetime | None) -> datetime | None:
+        return value.replace(tzinfo=UTC) if value is not None and value.tzinfo is None else value

@@ -11,6 +11,7 @@ from app.api.routes import (
     clips,
     describe,
     export,
+    guidance,
     models,
     pairing,
     progress,
@@ -36,3 +37,4 @@ api_router.include_router(stats.router, tags=["stats"])
 api_router.include_router(progress.router, tags=["progress"])
 api_router.include_router(boundaries.router, tags=["segments"])
 api_router.include_router(pairing.router, tags=["segments"])
+api_router.include_router(guidance.router, tags=["annotations"])

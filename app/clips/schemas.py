@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated
 
-from pydantic import AfterValidator, BaseModel
+from pydantic import AfterValidator, BaseModel, Field
 
 from app.clips.models import Clip
 
@@ -38,9 +38,23 @@ class ClipPublic(BaseModel):
     created_at: UtcDatetime
     n_annotations: int
     n_segments: int
+    n_broken_reports: int = Field(
+        default=0, description="Annotators who reported the video broken (since last cleared)"
+    )
+    flagged_broken: bool = Field(
+        default=False, description="Reported broken by several annotators: needs a look"
+    )
 
     @classmethod
-    def from_clip(cls, clip: Clip, *, n_annotations: int, n_segments: int) -> ClipPublic:
+    def from_clip(
+        cls,
+        clip: Clip,
+        *,
+        n_annotations: int,
+        n_segments: int,
+        n_broken_reports: int = 0,
+        flag_at: int = 2,
+    ) -> ClipPublic:
         base = f"{API_PREFIX}/clips/{clip.id}"
         return cls(
             id=clip.id,
@@ -59,4 +73,18 @@ class ClipPublic(BaseModel):
             created_at=clip.created_at,
             n_annotations=n_annotations,
             n_segments=n_segments,
+            n_broken_reports=n_broken_reports,
+            flagged_broken=n_broken_reports >= flag_at,
         )
+
+
+class ClipReport(BaseModel):
+    """An annotator's skip of the clip's task: the reason, the comment, when."""
+
+    id: int
+    annotator: str
+    reason: str | None
+    comment: str | None
+    time_s: float
+    created_at: UtcDatetime
+    open: bool = Field(description="Written after the reports were last cleared")

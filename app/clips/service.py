@@ -6,20 +6,26 @@ import hashlib
 import os
 import tempfile
 from collections.abc import Sequence
+from datetime import UTC
 from pathlib import Path
 
-from sqlalchemy import ColumnElement, exists, func, select
+from sqlalchemy import ColumnElement, ScalarSelect, exists, func, select
 from sqlalchemy.orm import InstrumentedAttribute, Session
 
-from app.annotation.models import Annotation, Segment
+from app.annotation.models import Annotation, Segment, TaskSkip
 from app.clips.models import RENDER_STATUSES, Clip
+from app.clips.schemas import ClipPublic, ClipReport
+from app.db import utcnow
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.motion.bvh import BVHParseError, Motion, parse_bvh
 from app.motion.skeleton import RigMappingError, map_key_joints
+from app.users.models import User
 
 MEDIA_KINDS = frozenset({"video", "poster", "bvh"})
 MAX_SEARCH_WORDS = 10
+# Distinct annotators reporting a broken video before the clip is flagged for researchers.
+BROKEN_REPORTS_TO_FLAG = 2
 
 
 def detect_rig(motion: Motion) -> str:
@@ -129,8 +135,26 @@ def _like_pattern(word: str) -> str:
     return f"%{escaped}%"
 
 
-def _search_filters(q: str | None, render_status: str | None) -> list[ColumnElement[bool]]:
+def _open_broken_reports() -> ScalarSelect[int]:
+    """Per clip (correlated): distinct annotators who skipped it as a broken video since the
+    clip's reports were last cleared."""
+    return (
+        select(func.count(func.distinct(TaskSkip.annotator_id)))
+        .where(
+            TaskSkip.clip_id == Clip.id,
+            TaskSkip.reason == "broken_video",
+            (Clip.reports_cleared_at.is_(None)) | (TaskSkip.created_at > Clip.reports_cleared_at),
+        )
+        .scalar_subquery()
+    )
+
+
+def _search_filters(
+    q: str | None, render_status: str | None, flagged: bool = False
+) -> list[ColumnElement[bool]]:
     filters: list[ColumnElement[bool]] = []
+    if flagged:
+        filters.append(_open_broken_reports() >= BROKEN_REPORTS_TO_FLAG)
     if render_status is not None:
         if render_status not in RENDER_STATUSES:
             raise InvalidInput(
@@ -157,12 +181,13 @@ def search(
     session: Session,
     q: str | None = None,
     render_status: str | None = None,
+    flagged: bool = False,
     offset: int = 0,
     limit: int = 100,
 ) -> tuple[list[Clip], int]:
     """(one page of clips, oldest first; the number matching). ``q``: words that must all
-    appear in the clip's sentences."""
-    filters = _search_filters(q, render_status)
+    appear in the clip's sentences; ``flagged``: only clips flagged as broken."""
+    filters = _search_filters(q, render_status, flagged)
     total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
     page = session.scalars(
         select(Clip).where(*filters).order_by(Clip.id).offset(offset).limit(limit)
@@ -189,6 +214,70 @@ def count_children(*, session: Session, clip_ids: Sequence[int]) -> dict[int, tu
     for clip_id in clip_ids:
         counts[clip_id] = (int(n_annotations.get(clip_id, 0)), int(n_segments.get(clip_id, 0)))
     return counts
+
+
+def broken_report_counts(*, session: Session, clip_ids: Sequence[int]) -> dict[int, int]:
+    """{clip id: open broken-video reports (distinct annotators)} for the given clips."""
+    if not clip_ids:
+        return {}
+    rows = session.execute(
+        select(Clip.id, _open_broken_reports()).where(Clip.id.in_(clip_ids))
+    ).all()
+    return {int(clip_id): int(n or 0) for clip_id, n in rows}
+
+
+def publish(*, session: Session, clips: Sequence[Clip]) -> list[ClipPublic]:
+    """The clips as the API shows them, with their counts and broken-video reports."""
+    ids = [c.id for c in clips]
+    counts = count_children(session=session, clip_ids=ids)
+    reports = broken_report_counts(session=session, clip_ids=ids)
+    return [
+        ClipPublic.from_clip(
+            c,
+            n_annotations=counts[c.id][0],
+            n_segments=counts[c.id][1],
+            n_broken_reports=reports.get(c.id, 0),
+            flag_at=BROKEN_REPORTS_TO_FLAG,
+        )
+        for c in clips
+    ]
+
+
+def list_reports(*, session: Session, clip_id: int) -> list[ClipReport]:
+    """Every skip of the clip's task, newest first, with its reason and comment."""
+    clip = get(session=session, clip_id=clip_id)
+    rows = session.execute(
+        select(TaskSkip, User.name)
+        .join(User, User.id == TaskSkip.annotator_id)
+        .where(TaskSkip.clip_id == clip.id)
+        .order_by(TaskSkip.created_at.desc(), TaskSkip.id.desc())
+    )
+    cleared = clip.reports_cleared_at
+    if cleared is not None and cleared.tzinfo is None:
+        cleared = cleared.replace(tzinfo=UTC)
+    out = []
+    for skip, name in rows:
+        created = skip.created_at if skip.created_at.tzinfo else skip.created_at.replace(tzinfo=UTC)
+        out.append(
+            ClipReport(
+                id=skip.id,
+                annotator=name,
+                reason=skip.reason,
+                comment=skip.comment,
+                time_s=skip.time_s,
+                created_at=created,
+                open=cleared is None or created > cleared,
+            )
+        )
+    return out
+
+
+def clear_reports(*, session: Session, clip_id: int) -> ClipPublic:
+    """Mark the clip's reports as dealt with (the flag goes until new reports arrive)."""
+    clip = get(session=session, clip_id=clip_id)
+    clip.reports_cleared_at = utcnow()
+    session.commit()
+    return publish(session=session, clips=[clip])[0]
 
 
 def media_file(*, media_dir: Path, clip: Clip, kind: str) -> Path:

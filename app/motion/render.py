@@ -161,8 +161,13 @@ PIXEL_FORMATS = frozenset({"rgb24", "rgb0"})
 
 
 def output_fps(fps: float, max_fps: float) -> float:
-    """Frame rate of the rendering: the clip's own, capped at ``max_fps``."""
-    return min(float(fps), float(max_fps))
+    """Frame rate of the rendering: the clip's own, capped at ``max_fps``.
+
+    A clip at the cap up to the rounding of its BVH frame time (``1 / 0.0333333`` is
+    30.0000003) keeps its own rate, so it is not resampled for a rounding error.
+    """
+    fps, max_fps = float(fps), float(max_fps)
+    return fps if fps <= max_fps * (1 + 1e-4) else max_fps
 
 
 class MotionRenderer:
@@ -199,8 +204,14 @@ class MotionRenderer:
             raise ValueError("motion has no frames")
         points, self.body_scale, self.up = _body_points(motion)
         self.fps = output_fps(motion.fps, self.config.max_fps)
-        last_time = (motion.n_frames - 1) * motion.frame_time
-        self.n_frames = int(math.floor(last_time * self.fps + 1e-6)) + 1
+        if self.fps == motion.fps:
+            # One video frame per BVH frame: a frame stepped on the segment page is a frame.
+            self.n_frames = motion.n_frames
+        else:
+            # Times k / fps up to the last BVH frame's time. BVH files round the frame time
+            # (0.0166667), so a relative tolerance keeps the last frame an exact multiple hits.
+            last_time = (motion.n_frames - 1) * motion.frame_time
+            self.n_frames = int(math.floor(last_time * self.fps * (1 + 1e-5) + 1e-6)) + 1
         self._points = _resample(points, motion.frame_time, self.fps, self.n_frames)
         self._camera = _Camera.follow(self._points, self.body_scale, self.fps, self.config)
         self._background: dict[int, Image.Image] = {}

@@ -119,6 +119,21 @@ def authenticate(*, session: Session, name: str, password: str) -> User | None:
     return user
 
 
+def is_deactivated(*, session: Session, name: str, password: str) -> bool:
+    """True when ``name`` and ``password`` match a deactivated account.
+
+    Sign-in tells such a user why they cannot get in; the right password is needed first, so
+    this says nothing about accounts to someone who only guesses names.
+    """
+    user = get_by_name(session=session, name=name)
+    if user is None or user.is_active or user.password_hash is None:
+        return False
+    try:
+        return bool(_hasher.verify(user.password_hash, password))
+    except (VerificationError, InvalidHashError):
+        return False
+
+
 def set_password(*, session: Session, user: User, password: str) -> None:
     if len(password) < 8:
         raise InvalidInput("password must have at least 8 characters")

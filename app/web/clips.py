@@ -13,7 +13,6 @@ from fastapi.responses import Response
 from app.api.deps import SessionDep
 from app.clips import service as clip_service
 from app.clips.models import RENDER_STATUSES
-from app.clips.schemas import ClipPublic
 from app.errors import InvalidInput
 from app.web.context import forbidden, page_user, render, sign_in_redirect
 
@@ -42,11 +41,7 @@ def clips_page(
         )
     except InvalidInput as e:
         clips, total, error = [], 0, str(e)
-    counts = clip_service.count_children(session=session, clip_ids=[c.id for c in clips])
-    initial = [
-        ClipPublic.from_clip(c, n_annotations=counts[c.id][0], n_segments=counts[c.id][1])
-        for c in clips
-    ]
+    initial = clip_service.publish(session=session, clips=clips)
     return render(
         request,
         "clips.html",

@@ -15,6 +15,8 @@ from app.web.context import page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)
 
+DEACTIVATED_MESSAGE = "This account is deactivated. Ask an admin to reactivate it."
+
 
 def _safe_next(target: str | None) -> str:
     """Only local paths: never redirect a signed-in user to another site."""
@@ -53,12 +55,15 @@ def login(
         return render(request, "login.html", None, status_code=429, error=str(e), name=name)
     user = user_service.authenticate(session=session, name=name.strip(), password=password)
     if user is None:
+        deactivated = user_service.is_deactivated(
+            session=session, name=name.strip(), password=password
+        )
         return render(
             request,
             "login.html",
             None,
-            status_code=401,
-            error="Wrong user name or password.",
+            status_code=403 if deactivated else 401,
+            error=DEACTIVATED_MESSAGE if deactivated else "Wrong user name or password.",
             name=name,
             next=_safe_next(next),
         )
@@ -86,6 +91,19 @@ def logout(
     response = RedirectResponse("/login", status_code=303)
     response.delete_cookie(SESSION_COOKIE)
     return response
+
+
+@router.get("/favicon.ico")
+def favicon() -> Response:
+    """The icon, for clients that ask for it before reading a page's <link rel="icon">."""
+    from fastapi.responses import FileResponse
+
+    from app.resources import resource_path
+
+    path = resource_path("static") / "favicon.svg"
+    return FileResponse(
+        path, media_type="image/svg+xml", headers={"Cache-Control": "max-age=86400"}
+    )
 
 
 @router.get("/")

@@ -13,7 +13,6 @@ from fastapi.responses import Response
 
 from app.api.deps import SessionDep
 from app.clips import service as clip_service
-from app.clips.schemas import ClipPublic
 from app.errors import NotFound
 from app.web.context import forbidden, page_user, render, sign_in_redirect
 
@@ -33,8 +32,5 @@ def segment_page(request: Request, session: SessionDep, clip_id: int) -> Respons
         clip = clip_service.get(session=session, clip_id=clip_id)
     except NotFound as e:
         return render(request, "segment.html", user, status_code=404, clip=None, missing=str(e))
-    n_annotations, n_segments = clip_service.count_children(session=session, clip_ids=[clip.id])[
-        clip.id
-    ]
-    public = ClipPublic.from_clip(clip, n_annotations=n_annotations, n_segments=n_segments)
+    public = clip_service.publish(session=session, clips=[clip])[0]
     return render(request, "segment.html", user, clip=public.model_dump(mode="json"))

@@ -73,11 +73,17 @@ def test_login_wrong_credentials_401(client, session_factory, name, password):
     _assert_error(client.get("/api/v1/auth/me"), 401, "sign in")
 
 
-def test_login_inactive_user_401(client, session_factory):
+def test_login_deactivated_user_told_why_only_with_right_password(client, session_factory):
     user, _ = make_user(session_factory, "annotator", name="gone")
     with session_factory() as session:
         user_service.update(session=session, user=session.get(type(user), user.id), is_active=False)
-    _assert_error(_login(client, "gone"), 401)
+    _assert_error(_login(client, "gone"), 403, "deactivated")
+    # A wrong password learns nothing about the account.
+    _assert_error(_login(client, "gone", "not the password"), 401, "wrong user name or password")
+    page = client.post("/login", data={"name": "gone", "password": PASSWORD})
+    assert page.status_code == 403 and "This account is deactivated" in page.text
+    page = client.post("/login", data={"name": "gone", "password": "not the password"})
+    assert page.status_code == 401 and "Wrong user name or password" in page.text
 
 
 def test_login_token_only_user_cannot_sign_in(client, session_factory):

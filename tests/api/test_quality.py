@@ -134,3 +134,28 @@ def test_check_sentence_endpoint_lists_problems(client, session_factory):
 def test_check_sentence_endpoint_needs_sign_in(client):
     response = client.post("/api/v1/sentences/check", json={"sentence": "a person walks"})
     assert response.status_code == 401
+
+
+def test_rejected_sentence_lists_problems_whole_even_with_semicolons(client, session_factory):
+    from tests.api.test_annotations import add_clip
+
+    # Problems carry ";" inside ("...1 word; write at least 3"): the body lists them one by one,
+    # so a page never has to split the joined message.
+    settings = client.app.state.settings
+    clip = add_clip(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    response = client.post(
+        f"/api/v1/clips/{clip.id}/annotations",
+        json={"time_s": 0.5, "subject": "he", "sentence": "xqzvk!!!"},
+        headers=headers,
+    )
+    assert response.status_code == 422
+    body = response.json()
+    assert body["problems"][0] == "the sentence has 1 word; write at least 3"
+    assert body["detail"] == "sentence rejected: " + "; ".join(body["problems"])
+
+
+def test_favicon_is_served(client):
+    response = client.get("/favicon.ico")
+    assert response.status_code == 200 and response.headers["content-type"] == "image/svg+xml"
+    assert client.get("/static/favicon.svg").status_code == 200

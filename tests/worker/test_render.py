@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from app.clips import media
-from app.motion.bvh import Joint, Motion, read_bvh
+from app.motion.bvh import Joint, Motion, parse_bvh, read_bvh, write_bvh
 from app.motion.render import MotionRenderer, RenderConfig
 from app.motion.skeleton import forward_kinematics, map_key_joints
 from app.motion.synthetic import make_motion
@@ -93,6 +93,21 @@ def test_render_frames_at_capped_fps(rng):
     np.testing.assert_array_equal(padded[..., :3], frames[0])
 
 
+@pytest.mark.parametrize("frame_time", ["0.0333333", "0.033333", "0.04"])
+def test_write_clip_media_keeps_every_frame_of_the_bvh(rng, tmp_path, frame_time):
+    # 90 frames in, 90 out: the BVH's rounded frame time must not cost the last frame.
+    text = write_bvh(make_motion("wave", rng=rng, fps=30.0, duration_s=3.0), precision=6)
+    text = re.sub(r"Frame Time:\s*\S+", f"Frame Time: {frame_time}", text)
+    motion = parse_bvh(text.encode())
+    assert motion.n_frames == 90
+    result = media.write_clip_media(motion=motion, media_dir=tmp_path, clip_id=1)
+    assert result.n_frames == 90
+    import imageio_ffmpeg
+
+    n_frames, _seconds = imageio_ffmpeg.count_frames_and_secs(str(tmp_path / result.video_path))
+    assert n_frames == 90
+
+
 def test_render_z_up_clip_like_y_up(rng):
     motion = make_motion("kick", rng=rng, duration_s=1.5)
     z_up = with_z_up_root(motion)
@@ -164,8 +179,7 @@ def test_write_clip_media_bandai_clip(shared_data, tmp_path):
     assert str(info["video"]).startswith("h264")
     assert "yuv420p" in str(info["video"])
     assert info["size"] == (640, 360)
-    expected = int(np.floor((motion.n_frames - 1) * motion.frame_time * 30 + 1e-6)) + 1
-    assert info["frames"] == result.n_frames == expected
+    assert info["frames"] == result.n_frames == motion.n_frames  # every BVH frame, no fewer
     boxes = top_level_boxes(video)
     assert boxes.index("moov") < boxes.index("mdat")  # +faststart: playable while loading
     with Image.open(tmp_path / result.poster_path) as poster:

@@ -78,6 +78,10 @@ def login(
         session=session, name=credentials.name.strip(), password=credentials.password
     )
     if user is None:
+        if user_service.is_deactivated(
+            session=session, name=credentials.name.strip(), password=credentials.password
+        ):
+            raise deps.Forbidden("this account is deactivated: ask an admin to reactivate it")
         raise WrongCredentials("wrong user name or password")
     csrf = deps.set_session_cookie(request, response, user)
     return LoginResult(user=UserPublic.model_validate(user), csrf_token=csrf)

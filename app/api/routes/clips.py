@@ -12,7 +12,7 @@ from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, S
 from app.api.uploads import Upload, read_file_upload
 from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.clips.schemas import ClipPublic
+from app.clips.schemas import ClipPublic, ClipReport
 
 router = APIRouter()
 
@@ -40,10 +40,7 @@ async def read_upload(request: Request, _user: ResearcherUser, settings: Setting
 
 
 def _public(session: SessionDep, clip: Clip) -> ClipPublic:
-    n_annotations, n_segments = clip_service.count_children(session=session, clip_ids=[clip.id])[
-        clip.id
-    ]
-    return ClipPublic.from_clip(clip, n_annotations=n_annotations, n_segments=n_segments)
+    return clip_service.publish(session=session, clips=[clip])[0]
 
 
 @router.post(
@@ -79,6 +76,9 @@ def read_clips(
     response: Response,
     q: Annotated[str | None, Query(max_length=200)] = None,
     render_status: str | None = None,
+    flagged: Annotated[
+        bool, Query(description="Only clips several annotators reported as broken")
+    ] = False,
     offset: Annotated[int, Query(ge=0)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> list[ClipPublic]:
@@ -87,20 +87,33 @@ def read_clips(
     The number of matching clips is in the X-Total-Count header.
     """
     clips, total = clip_service.search(
-        session=session, q=q, render_status=render_status, offset=offset, limit=limit
+        session=session,
+        q=q,
+        render_status=render_status,
+        flagged=flagged,
+        offset=offset,
+        limit=limit,
     )
-    counts = clip_service.count_children(session=session, clip_ids=[c.id for c in clips])
     response.headers["X-Total-Count"] = str(total)
-    return [
-        ClipPublic.from_clip(c, n_annotations=counts[c.id][0], n_segments=counts[c.id][1])
-        for c in clips
-    ]
+    return clip_service.publish(session=session, clips=clips)
 
 
 @router.get("/clips/{clip_id}")
 def read_clip(_user: AnnotatorUser, session: SessionDep, clip_id: int) -> ClipPublic:
     """One clip."""
     return _public(session, clip_service.get(session=session, clip_id=clip_id))
+
+
+@router.get("/clips/{clip_id}/reports", response_model=list[ClipReport])
+def read_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: int) -> list[ClipReport]:
+    """What annotators said when they skipped the clip (reason, comment), newest first."""
+    return clip_service.list_reports(session=session, clip_id=clip_id)
+
+
+@router.post("/clips/{clip_id}/reports/clear")
+def clear_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: int) -> ClipPublic:
+    """Mark the clip's broken-video reports as dealt with: the flag goes until new ones come."""
+    return clip_service.clear_reports(session=session, clip_id=clip_id)
 
 
 @router.get(

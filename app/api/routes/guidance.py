@@ -1,0 +1,23 @@
+"""The annotators' instructions with good and bad examples (admins edit them)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from app.annotation import guidance as guidance_service
+from app.annotation.schemas import GuidancePublic, GuidanceUpdate
+from app.api.deps import AdminUser, AnnotatorUser, SessionDep
+
+router = APIRouter()
+
+
+@router.get("/guidance", response_model=GuidancePublic)
+def read_guidance(session: SessionDep, _user: AnnotatorUser) -> GuidancePublic:
+    """The instructions and examples the annotate page shows."""
+    return guidance_service.get_guidance(session=session)
+
+
+@router.put("/guidance", response_model=GuidancePublic)
+def update_guidance(body: GuidanceUpdate, session: SessionDep, user: AdminUser) -> GuidancePublic:
+    """Replace the instructions and the good and bad examples."""
+    return guidance_service.update_guidance(session=session, editor=user, guidance_in=body)
