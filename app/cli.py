@@ -1,6 +1,7 @@
 """The ``motionscribe`` command: train, describe and evaluate from the shell, and a demo.
 
-Errors the user can act on (``AppError``) print one line on stderr and exit with status 2.
+Exit status: 0 done; 1 failed (an error the user can act on, ``AppError``, printed as one line
+on stderr); 2 usage (a wrong option or argument, from argparse); 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
@@ -8,13 +9,20 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import socket
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from app import __version__
 from app.errors import AppError, InvalidInput
 
 log = logging.getLogger(__name__)
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+# Commands that run until stopped log at INFO by default; the others print their own results
+# and log only warnings unless -v.
+SERVICE_COMMANDS = frozenset({"serve", "worker"})
 
 
 def _feature_config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
@@ -44,7 +52,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         random_state=args.seed,
         n_jobs=args.jobs,
         scheduler_address=args.scheduler,
-        progress=not args.quiet,
+        progress=not _quiet(args),
     )
     describer = model.describer
     print(
@@ -98,7 +106,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         seed=args.seed,
         n_jobs=args.jobs,
         scheduler_address=args.scheduler,
-        progress=not args.quiet,
+        progress=not _quiet(args),
     )
     if args.json:
         print(json.dumps([r.as_dict() for r in results], indent=2))
@@ -131,7 +139,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         pairs_path=pairs,
         out=model_path,
         config=service.config_by_name("default"),
-        progress=not args.quiet,
+        progress=not _quiet(args),
     )
     model = service.load_trained_model(model_path)
     for action, clip in demo_data.write_demo_queries(out, seed=args.seed + 1).items():
@@ -165,6 +173,24 @@ def _exit_on_signal(signum: int, _frame: object) -> None:
     raise SystemExit(0)
 
 
+def _listen(host: str, port: int) -> tuple[socket.socket, str]:
+    """A bound, listening socket and its URL; bound here (not by uvicorn) so the start line
+    names the real port (``--port 0`` picks a free one) and a taken port fails before the
+    worker starts."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+        sock.listen(2048)
+    except OSError as e:
+        sock.close()
+        raise InvalidInput(f"cannot listen on {host}:{port}: {e.strerror or e}") from None
+    bound_port = sock.getsockname()[1]
+    shown = f"[{host}]" if family == socket.AF_INET6 else host
+    return sock, f"http://{shown}:{bound_port}"
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import os
     import signal
@@ -172,7 +198,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     import uvicorn
 
+    from app import metrics
     from app.config import LOOPBACK_HOSTS, MAKE_SECRET_HINT, get_settings, secret_problem
+    from app.logs import LOG_FORMAT_ENV, LOG_LEVEL_ENV
     from app.migrate import upgrade
 
     _apply_data_dir(args)
@@ -183,12 +211,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         if problem:
             raise InvalidInput(f"refusing to listen on {args.host}: {problem}; {MAKE_SECRET_HINT}")
     settings.data_dir.mkdir(parents=True, exist_ok=True)
+    # Before anything records a metric; the worker started below inherits the directory.
+    metrics.use_multiprocess_dir(settings.data_dir / "metrics")
     upgrade(settings.resolved_database_url)  # before the worker starts claiming jobs
+    sock, url = _listen(args.host, args.port)
     worker = None
     if not args.no_worker:
         from app import readiness
 
-        process = subprocess.Popen([sys.executable, "-m", "worker.main"], env=os.environ.copy())
+        env = os.environ.copy()
+        env[LOG_LEVEL_ENV] = logging.getLevelName(logging.getLogger().level)
+        env[LOG_FORMAT_ENV] = args.log_format
+        process = subprocess.Popen([sys.executable, "-m", "worker.main"], env=env)
         readiness.watch_embedded_worker(
             lambda: None if process.poll() is None else f"exited with status {process.returncode}"
         )
@@ -196,14 +230,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # uvicorn re-raises the SIGTERM that stopped it once it has shut down; with the default
     # action that kills this process before `finally`, orphaning the worker. Exit instead.
     signal.signal(signal.SIGTERM, _exit_on_signal)
+    config = uvicorn.Config(
+        "app.main:create_app",
+        factory=True,
+        host=args.host,
+        port=sock.getsockname()[1],
+        log_config=None,  # our handler and format (app.logs); our access line (app.middleware)
+        access_log=False,
+        proxy_headers=True,
+        forwarded_allow_ips=args.forwarded_allow_ips,
+        root_path=args.root_path,
+        server_header=False,
+    )
+    log.info(
+        "listening on %s (data %s%s)",
+        url,
+        settings.data_dir,
+        ", no worker" if args.no_worker else f", worker pid {worker.pid}" if worker else "",
+    )
     try:
-        uvicorn.run(
-            "app.main:create_app",
-            factory=True,
-            host=args.host,
-            port=args.port,
-            log_level="info" if args.verbose else "warning",
-        )
+        uvicorn.Server(config).run(sockets=[sock])
     finally:
         if worker is not None:
             worker.terminate()
@@ -215,9 +261,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_worker(args: argparse.Namespace) -> int:
-    from worker.main import main as worker_main
+    from app import metrics
+    from app.config import get_settings
 
     _apply_data_dir(args)
+    metrics.use_multiprocess_dir(get_settings().data_dir / "metrics")
+    from worker.main import main as worker_main
+
     return worker_main()
 
 
@@ -269,99 +319,177 @@ def cmd_users_token(args: argparse.Namespace) -> int:
     return 0
 
 
+def _common_options() -> argparse.ArgumentParser:
+    """-v, -q and --log-format, accepted before or after the subcommand.
+
+    Defaults are SUPPRESS so a subcommand's parser does not overwrite what was given before it.
+    """
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=argparse.SUPPRESS,
+        help="log more: DEBUG for serve and worker, INFO for the other commands",
+    )
+    common.add_argument(
+        "-q",
+        "--quiet",
+        action="count",
+        default=argparse.SUPPRESS,
+        help="log less (warnings only for serve and worker, errors otherwise); no progress bars",
+    )
+    common.add_argument(
+        "--log-format",
+        choices=["text", "json"],
+        default=argparse.SUPPRESS,
+        help="text lines for people (default) or one JSON object a line for log shippers",
+    )
+    return common
+
+
+def _quiet(args: argparse.Namespace) -> bool:
+    return bool(getattr(args, "quiet", 0))
+
+
+def log_level(args: argparse.Namespace) -> int:
+    """INFO for serve and worker, WARNING otherwise; each -v one step more, -q one step less."""
+    base = logging.INFO if args.command in SERVICE_COMMANDS else logging.WARNING
+    steps = getattr(args, "verbose", 0) - getattr(args, "quiet", 0)
+    return min(logging.CRITICAL, max(logging.DEBUG, base - 10 * steps))
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="motionscribe", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
-    sub = parser.add_subparsers(dest="command", required=True)
+    common = _common_options()
+    parser = argparse.ArgumentParser(
+        prog="motionscribe",
+        description=__doc__.splitlines()[0],
+        epilog="Exit status: 0 done, 1 failed (the message says why), 2 wrong usage, "
+        "130 interrupted.",
+        parents=[common],
+    )
+    parser.add_argument("--version", action="version", version=f"motionscribe {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, help_text: str) -> argparse.ArgumentParser:
+        return sub.add_parser(name, help=help_text, description=help_text, parents=[common])
+
+    def data_dir_option(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--data-dir",
+            help="database (SQLite), media and model files live here "
+            "(default: $MOTIONSCRIBE_DATA_DIR, else ./motionscribe-data)",
+        )
 
     def learner_options(p: argparse.ArgumentParser) -> None:
         p.add_argument("--clips", required=True, type=Path, help="folder the clip paths start from")
         p.add_argument("--annotations", required=True, type=Path, help="pairs.csv (see README)")
         p.add_argument("--joint-map", help="JSON file {key joint: rig joint name} for unusual rigs")
-        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
         p.add_argument(
             "--jobs", type=int, default=1, help="parallel HMM fits (joblib); -1 = all cores"
         )
         p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
-        p.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
 
-    p = sub.add_parser("train", help="train a model file from clips and sentences")
+    p = command("train", "train a model file from clips and sentences")
     learner_options(p)
     p.add_argument("--out", required=True, type=Path, help="model file to write (.msm)")
-    p.add_argument("--config", default="default", help="paper | default")
+    p.add_argument("--config", default="default", help="paper | default (default: default)")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("describe", help="describe a BVH clip with a trained model")
-    p.add_argument("model", type=Path)
-    p.add_argument("clip", type=Path)
+    p = command("describe", "describe a BVH clip with a trained model")
+    p.add_argument("model", type=Path, help="a model file (.msm) from train or the web service")
+    p.add_argument("clip", type=Path, help="the BVH file to describe")
     p.add_argument("--start", type=float, help="segment start (s)")
     p.add_argument("--end", type=float, help="segment end (s)")
-    p.add_argument("-k", type=int, default=5, help="number of sentences")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("-k", type=int, default=5, help="number of sentences (default 5)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a ranked list")
     p.set_defaults(func=cmd_describe)
 
-    p = sub.add_parser("evaluate", help="train on part of the data, score sentences on the rest")
+    p = command("evaluate", "train on part of the data, score sentences on the rest")
     learner_options(p)
     split = p.add_mutually_exclusive_group()
-    split.add_argument("--test-fraction", type=float, default=0.2, help="random share of clips")
+    split.add_argument(
+        "--test-fraction", type=float, default=0.2, help="random share of clips (default 0.2)"
+    )
     split.add_argument("--split-column", help="column whose value 'test' marks test segments")
-    p.add_argument("-k", type=int, default=5)
+    p.add_argument("-k", type=int, default=5, help="sentences scored per segment (default 5)")
     p.add_argument("--config", default="paper,default", help="comma-separated: paper,default")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("demo", help="generate synthetic clips and sentences, train, describe")
+    p = command("demo", "generate synthetic clips and sentences, train, describe")
     p.add_argument("--dir", default="demo", help="where to write the demo data (default ./demo)")
-    p.add_argument("--clips-per-action", type=int, default=6)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("-q", "--quiet", action="store_true")
+    p.add_argument(
+        "--clips-per-action", type=int, default=6, help="synthetic clips per action (default 6)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("serve", help="run the web service (and a worker) on the embedded default")
-    p.add_argument("--data-dir", help="database, media and models live here (default from env)")
-    p.add_argument("--host", default="127.0.0.1")
-    p.add_argument("--port", type=int, default=8000)
+    p = command("serve", "run the web service (and a worker) on the embedded default")
+    data_dir_option(p)
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1; others need MOTIONSCRIBE_SECRET_KEY)",
+    )
+    p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0 = any free)")
     p.add_argument("--no-worker", action="store_true", help="do not start a worker alongside")
+    p.add_argument(
+        "--forwarded-allow-ips",
+        default="127.0.0.1",
+        metavar="IPS",
+        help="comma-separated proxy addresses (or '*') whose X-Forwarded-For/-Proto are "
+        "trusted for the client address and https (default 127.0.0.1)",
+    )
+    p.add_argument(
+        "--root-path",
+        default="",
+        metavar="PATH",
+        help="the path prefix a reverse proxy serves the site under, e.g. /motionscribe",
+    )
     p.set_defaults(func=cmd_serve)
 
-    p = sub.add_parser("worker", help="run a background worker (render and train jobs)")
-    p.add_argument("--data-dir")
+    p = command("worker", "run a background worker (render and train jobs)")
+    data_dir_option(p)
     p.set_defaults(func=cmd_worker)
 
-    users = sub.add_parser("users", help="manage users and API tokens").add_subparsers(
-        dest="users_command", required=True
+    users = command("users", "manage users and API tokens").add_subparsers(
+        dest="users_command", required=True, metavar="ACTION"
     )
-    p = users.add_parser("create", help="create a user")
-    p.add_argument("name")
-    p.add_argument("--role", required=True, choices=["annotator", "researcher", "admin"])
-    p.add_argument("--data-dir")
+    p = users.add_parser("create", help="create a user", parents=[common])
+    p.add_argument("name", help="sign-in name")
+    p.add_argument(
+        "--role", required=True, choices=["annotator", "researcher", "admin"], help="what they do"
+    )
+    data_dir_option(p)
     p.add_argument("--password", help="sign-in password (or --ask-password)")
-    p.add_argument("--ask-password", action="store_true")
+    p.add_argument("--ask-password", action="store_true", help="read the password from the tty")
     p.add_argument("--token", action="store_true", help="also issue an API token (last line)")
     p.set_defaults(func=cmd_users_create)
-    p = users.add_parser("token", help="issue a new API token for a user")
-    p.add_argument("name")
-    p.add_argument("--data-dir")
-    p.add_argument("--label", default="cli")
+    p = users.add_parser("token", help="issue a new API token for a user", parents=[common])
+    p.add_argument("name", help="the user's sign-in name")
+    data_dir_option(p)
+    p.add_argument("--label", default="cli", help="a name for the token (default cli)")
     p.set_defaults(func=cmd_users_token)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from app.logs import configure_logging
+
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(
-        level=logging.INFO if args.verbose else logging.WARNING,
-        format="%(levelname)s %(name)s: %(message)s",
-    )
+    args.log_format = getattr(args, "log_format", "text")
+    configure_logging(log_level(args), args.log_format)
     try:
         return int(args.func(args))
     except AppError as e:
         print(f"motionscribe {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

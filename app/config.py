@@ -50,6 +50,9 @@ class Settings(BaseSettings):
     # Refuse the default secret unless the service only listens locally (serve sets this).
     environment: str = "local"  # local | production
 
+    # GET /metrics answers only "Authorization: Bearer <this>"; empty = /metrics is off (404).
+    metrics_token: str = ""
+
     upload_max_bytes: int = 200 * 1024 * 1024
     subject_words: list[str] = ["a person", "he", "she", "someone"]
 

@@ -3,20 +3,22 @@
 from __future__ import annotations
 
 import logging
+import secrets
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from sqlalchemy import text
 
-from app import __version__
+from app import __version__, metrics
 from app.api.main import api_router
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.errors import AppError
+from app.middleware import RequestMiddleware
 from app.migrate import head_revisions, upgrade
 from app.readiness import check_readiness
 from app.resources import resource_path
@@ -113,6 +115,21 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             },
         )
 
+    @app.get("/metrics", include_in_schema=False)
+    def read_metrics(request: Request) -> Response:
+        """Prometheus text; only with the metrics token, and 404 when none is configured."""
+        token = settings.metrics_token
+        if not token:
+            return JSONResponse(status_code=404, content={"detail": "Not Found"})
+        scheme, _, sent = request.headers.get("authorization", "").partition(" ")
+        if scheme.lower() != "bearer" or not secrets.compare_digest(sent.strip(), token):
+            return JSONResponse(
+                status_code=401,
+                content={"detail": "send Authorization: Bearer <MOTIONSCRIBE_METRICS_TOKEN>"},
+                headers={"WWW-Authenticate": "Bearer"},
+            )
+        return Response(metrics.render(app.state.session_factory), media_type=metrics.CONTENT_TYPE)
+
     app.include_router(api_router, prefix="/api/v1")
     from app.web.main import web_router
 
@@ -121,4 +138,6 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
     # check_dir: a package installed without its static files fails here, not with 404s later.
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    # Outermost, so the access line and the request metrics see every response, errors too.
+    app.add_middleware(RequestMiddleware)
     return app

@@ -5,12 +5,14 @@ record the error and retry."""
 from __future__ import annotations
 
 import logging
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import CursorResult, update
 from sqlalchemy.orm import Session
 
+from app import metrics
 from app.clips import media
 from app.clips.models import Clip
 from app.jobs.models import Job
@@ -78,4 +80,6 @@ def train(session: Session, job: Job, *, settings: Settings) -> None:
     """Run the training run ``job.payload["run_id"]`` (the training service does the work)."""
     from app.training.runs import execute_run  # imports the learner only when training
 
+    started = time.perf_counter()
     execute_run(session=session, run_id=int(job.payload["run_id"]), settings=settings)
+    metrics.instruments().training_seconds.observe(time.perf_counter() - started)

@@ -20,7 +20,6 @@ import logging
 import os
 import signal
 import socket
-import sys
 import threading
 import time
 import traceback
@@ -32,10 +31,18 @@ from typing import Any
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
+from app import metrics
 from app.config import Settings, get_settings
 from app.db import import_all_models, make_engine, make_session_factory
 from app.jobs import service as job_service
 from app.jobs.models import Job
+from app.logs import (
+    LOG_FORMAT_ENV,
+    LOG_LEVEL_ENV,
+    configure_logging,
+    reset_request_id,
+    set_request_id,
+)
 from worker import jobs
 
 log = logging.getLogger(__name__)
@@ -165,6 +172,13 @@ class Worker:
             if job is None:
                 return False
             session.expunge(job)
+        token = set_request_id(job.request_id)
+        try:
+            return self._run_claimed(job)
+        finally:
+            reset_request_id(token)
+
+    def _run_claimed(self, job: Job) -> bool:
         attempt = job.attempts
         started = time.perf_counter()
         outcome = self._execute(job)
@@ -191,6 +205,10 @@ class Worker:
             else:
                 recorded = job_service.release(session=session, job=job, worker_id=self.worker_id)
                 status = "released" if recorded else None
+        metrics.instruments().jobs.labels(
+            kind=job.kind, outcome=_outcome_label(outcome.status, status)
+        ).inc()
+        metrics.instruments().job_seconds.labels(kind=job.kind).observe(seconds)
         last_line = (outcome.error or "").strip().splitlines()[-1:] or [""]
         log.info(
             "job %d %s %s: %s in %.2f s (attempt %d of %d)%s",
@@ -217,6 +235,7 @@ class Worker:
         done = threading.Event()
 
         def target() -> None:
+            set_request_id(job.request_id)  # a new thread starts with an empty context
             try:
                 with self.session_factory() as session:
                     own = session.get(Job, job.id)
@@ -264,6 +283,15 @@ class Worker:
             log.warning("lost the lease of job %d (another worker may be running it)", job.id)
 
 
+def _outcome_label(outcome: str, recorded: str | None) -> str:
+    """succeeded, retried, failed, released, or lost (another worker had taken the job over)."""
+    if recorded is None:
+        return "lost"
+    if outcome == "failed":
+        return "retried" if recorded.startswith("failed, retry") else "failed"
+    return outcome if outcome != "abandoned" else "released"
+
+
 def _describe_payload(payload: Mapping[str, Any]) -> str:
     return " ".join(f"{k}={v}" for k, v in sorted(payload.items())) or "-"
 
@@ -275,12 +303,15 @@ def main(*, watch_parent: bool = False) -> int:
     ``motionscribe serve`` starts it; ``motionscribe worker`` runs without).
     """
     if not logging.getLogger().handlers:
-        logging.basicConfig(
-            level=logging.INFO,
-            format="%(asctime)s %(levelname)s %(name)s: %(message)s",
-            stream=sys.stderr,
+        # Started by serve (python -m worker.main): log as serve was told to.
+        level = os.environ.get(LOG_LEVEL_ENV, "INFO").upper()
+        configure_logging(
+            logging.getLevelNamesMapping().get(level, logging.INFO),
+            os.environ.get(LOG_FORMAT_ENV, "text"),
         )
     settings = get_settings()
+    if metrics.multiprocess_dir() is None:
+        metrics.use_multiprocess_dir(settings.data_dir / "metrics")
     import_all_models()  # the ORM needs every table the jobs' rows refer to
     engine = make_engine(settings.resolved_database_url)
     worker = Worker(session_factory=make_session_factory(engine), settings=settings)

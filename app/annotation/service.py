@@ -24,6 +24,7 @@ from collections.abc import Iterable, Sequence
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
+from app import metrics
 from app.annotation.models import Annotation, Segment
 from app.annotation.quality import check_sentence, normalise_subject, require_good_sentence
 from app.annotation.schemas import (
@@ -134,6 +135,7 @@ def create_annotation(
     )
     session.add(annotation)
     session.commit()
+    metrics.instruments().annotations_created.inc()
     log.debug("annotation %d on clip %d by %s", annotation.id, clip.id, annotator.name)
     return _annotation_public(annotation, annotator.name)
 
@@ -372,6 +374,7 @@ def create_segment(
     segment.annotations = annotations
     session.add(segment)
     session.commit()
+    metrics.instruments().segments_created.inc()
     if annotations:
         links_changed(session, auto_train_threshold)
     return _publish(session, [segment], clip)[0]

@@ -113,6 +113,7 @@ def optional_user(request: Request, session: SessionDep) -> User | None:
         if user is None:
             raise Unauthorized("invalid or revoked API token")
         request.state.auth = "token"
+        request.state.user_id = user.id  # for the access log
         return user
     data = read_session_cookie(request)
     if data is None:
@@ -126,6 +127,7 @@ def optional_user(request: Request, session: SessionDep) -> User | None:
             raise Forbidden("missing or wrong CSRF token")
     request.state.auth = "cookie"
     request.state.csrf = data.get("csrf")
+    request.state.user_id = user.id  # for the access log
     return user
 
 

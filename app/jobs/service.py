@@ -15,15 +15,17 @@ the UPDATE re-checks that the job is still runnable, so a job is handed to one w
 from __future__ import annotations
 
 import logging
-from datetime import timedelta
+from dataclasses import dataclass
+from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import ColumnElement, CursorResult, literal, or_, select, update
+from sqlalchemy import ColumnElement, CursorResult, func, literal, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db import utcnow
 from app.errors import InvalidInput
 from app.jobs.models import JOB_KINDS, Job
+from app.logs import current_request_id
 
 log = logging.getLogger(__name__)
 
@@ -31,12 +33,17 @@ _CLAIM_TRIES = 5  # candidates tried when other workers take them first
 
 
 def enqueue(*, session: Session, kind: str, payload: dict[str, Any], max_attempts: int = 3) -> Job:
-    """Add a job to the session; the caller commits, so the job lands with what it is for."""
+    """Add a job to the session; the caller commits, so the job lands with what it is for.
+
+    A job queued while serving a request carries that request's id into the worker's logs.
+    """
     if kind not in JOB_KINDS:
         raise InvalidInput(f"unknown job kind {kind!r}")
     if max_attempts < 1:
         raise InvalidInput(f"max_attempts must be at least 1 (got {max_attempts})")
-    job = Job(kind=kind, payload=payload, max_attempts=max_attempts)
+    job = Job(
+        kind=kind, payload=payload, max_attempts=max_attempts, request_id=current_request_id()
+    )
     session.add(job)
     return job
 
@@ -186,3 +193,21 @@ def release(*, session: Session, job: Job, worker_id: str) -> bool:
             "run_after": utcnow(),
         },
     )
+
+
+@dataclass(frozen=True)
+class QueueSummary:
+    queued_by_kind: dict[str, int]
+    oldest_created_at: datetime | None  # of the jobs still queued
+
+
+def queue_summary(*, session: Session) -> QueueSummary:
+    """How many jobs wait for a worker, by kind, and since when the oldest waits."""
+    rows = session.execute(
+        select(Job.kind, func.count(), func.min(Job.created_at))
+        .where(Job.status == "queued")
+        .group_by(Job.kind)
+    ).all()
+    counts = dict.fromkeys(JOB_KINDS, 0) | {kind: int(n) for kind, n, _ in rows}
+    oldest = min((first for _, _, first in rows if first is not None), default=None)
+    return QueueSummary(counts, oldest)

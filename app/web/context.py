@@ -23,6 +23,7 @@ def page_user(request: Request, session: Session) -> User | None:
     if user is None or not user.is_active:
         return None
     request.state.csrf = data.get("csrf")
+    request.state.user_id = user.id  # for the access log
     return user
 
 

@@ -109,7 +109,7 @@ def test_describe_refuses_foreign_model_file(tmp_path, capsys):
     fake.write_text("not a model")
     clip = tmp_path / "clip.bvh"
     clip.write_text("HIERARCHY\n")
-    assert main(["describe", str(fake), str(clip)]) == 2
+    assert main(["describe", str(fake), str(clip)]) == 1
     assert "not a MotionScribe model file" in capsys.readouterr().err
 
 
@@ -127,7 +127,7 @@ def test_train_reports_bad_clip_with_line(bandai_subset, tmp_path, capsys):
     code = main(
         ["train", "--clips", str(clips), "--annotations", str(pairs), "--out", str(out), "-q"]
     )
-    assert code == 2
+    assert code == 1
     err = capsys.readouterr().err
     assert "bad.bvh" in err and "line" in err
     assert not out.exists(), "a failed training run must not leave a model file"
@@ -148,5 +148,5 @@ def test_train_reports_missing_clip(tmp_path, capsys):
             "-q",
         ]
     )
-    assert code == 2
+    assert code == 1
     assert "clip not found" in capsys.readouterr().err

@@ -62,11 +62,11 @@ def test_users_create_bad_role_fails_with_message(data_dir, capsys):
     assert "--role" in err and "superuser" in err
 
 
-def test_users_create_duplicate_name_exits_2(data_dir, capsys):
+def test_users_create_duplicate_name_exits_1(data_dir, capsys):
     args = ["users", "create", "root", "--role", "admin", "--data-dir", str(data_dir)]
     assert main(args) == 0
     capsys.readouterr()
-    assert main(args) == 2
+    assert main(args) == 1
     err = capsys.readouterr().err
     assert "already exists" in err and "root" in err
 
@@ -78,5 +78,5 @@ def test_users_token_issues_another_working_token(data_dir, capsys):
     token = capsys.readouterr().out.splitlines()[-1]
     response = _me(data_dir, token)
     assert response.status_code == 200 and response.json()["user"]["role"] == "researcher"
-    assert main(["users", "token", "nobody", "--data-dir", str(data_dir)]) == 2
+    assert main(["users", "token", "nobody", "--data-dir", str(data_dir)]) == 1
     assert "no user 'nobody'" in capsys.readouterr().err

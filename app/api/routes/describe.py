@@ -8,6 +8,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
 
+from app import metrics
 from app.api.deps import CurrentUser, SessionDep
 from app.api.uploads import read_file_upload
 from app.errors import InvalidInput
@@ -94,15 +95,16 @@ def describe(
     session: SessionDep,
 ) -> DescriptionPublic:
     """Top-k sentences and the recognised motion symbols of a clip, or of [start_s, end_s]."""
-    result = run_service.describe_upload(
-        session=session,
-        models_dir=request.app.state.settings.models_dir,
-        filename=body.filename,
-        data=body.data,
-        start_s=body.start_s,
-        end_s=body.end_s,
-        k=body.k,
-    )
+    with metrics.instruments().describe_seconds.time():
+        result = run_service.describe_upload(
+            session=session,
+            models_dir=request.app.state.settings.models_dir,
+            filename=body.filename,
+            data=body.data,
+            start_s=body.start_s,
+            end_s=body.end_s,
+            k=body.k,
+        )
     return DescriptionPublic(
         model_version=result.model_version,
         sentences=[DescribedSentence(text=t, score=s) for t, s in result.sentences],

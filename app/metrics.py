@@ -1,0 +1,208 @@
+"""Prometheus metrics, safe across processes (``serve``, its worker, more serve processes).
+
+Each process writes its samples to files in ``PROMETHEUS_MULTIPROC_DIR`` (prometheus-client's
+multiprocess mode; ``serve`` and ``worker`` set it to ``<data dir>/metrics`` unless the
+environment already names one), and ``GET /metrics`` sums every process's files. The files are
+named ``<kind>_<host>-<pid>.db`` rather than by pid alone, so two containers sharing the data
+volume (each its own pid 1) never write the same file. Without the variable (tests, one
+process) the samples stay in this process's memory.
+
+What the database knows (queue depth, the oldest queued job, the active model) is read at
+scrape time instead of being counted, so it is right however many processes there are.
+"""
+
+from __future__ import annotations
+
+import functools
+import glob
+import logging
+import os
+import socket
+from collections.abc import Iterator
+from datetime import UTC
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from prometheus_client import (
+    CONTENT_TYPE_LATEST,
+    REGISTRY,
+    CollectorRegistry,
+    Counter,
+    Histogram,
+    generate_latest,
+    values,
+)
+from prometheus_client.core import GaugeMetricFamily, Metric
+from prometheus_client.multiprocess import MultiProcessCollector
+from prometheus_client.registry import Collector
+from sqlalchemy import select
+
+if TYPE_CHECKING:
+    from sqlalchemy.orm import Session, sessionmaker
+
+log = logging.getLogger(__name__)
+
+MULTIPROC_ENV = "PROMETHEUS_MULTIPROC_DIR"
+PREFIX = "motionscribe"
+CONTENT_TYPE = CONTENT_TYPE_LATEST
+
+
+def _process_identifier() -> str:
+    return f"{socket.gethostname()}-{os.getpid()}"
+
+
+def multiprocess_dir() -> Path | None:
+    value = os.environ.get(MULTIPROC_ENV)
+    return Path(value) if value else None
+
+
+def use_multiprocess_dir(path: Path) -> Path:
+    """Before any metric is recorded in this process: keep its samples in files under ``path``
+    (unless the environment already names a directory, which wins). Child processes inherit
+    the choice. Returns the directory in use."""
+    if instruments.cache_info().currsize:
+        raise RuntimeError("use_multiprocess_dir must come before the first metric is recorded")
+    chosen = Path(os.environ.setdefault(MULTIPROC_ENV, str(path)))
+    chosen.mkdir(parents=True, exist_ok=True)
+    values.ValueClass = values.MultiProcessValue(process_identifier=_process_identifier)
+    _remove_dead_processes(chosen)
+    return chosen
+
+
+def _remove_dead_processes(path: Path) -> None:
+    """Drop the files of this host's processes that are gone (a restart), so the directory stays
+    bounded; the counters they held restart, which Prometheus's rate() expects."""
+    host = socket.gethostname()
+    for file in glob.glob(str(path / f"*_{host}-*.db")):
+        pid_text = file.rsplit("-", 1)[-1].removesuffix(".db")
+        if pid_text.isdigit() and int(pid_text) != os.getpid() and not _alive(int(pid_text)):
+            Path(file).unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+if multiprocess_dir() is not None:  # the variable was set before this module was imported
+    values.ValueClass = values.MultiProcessValue(process_identifier=_process_identifier)
+
+# Seconds: requests and describe are fast, training is slow.
+_FAST_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
+_SLOW_BUCKETS = (1.0, 5.0, 15.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0, 3600.0, 7200.0)
+
+
+class Instruments:
+    """The process's metrics. Created on first use, after :func:`use_multiprocess_dir` chose
+    where samples go (a metric without labels takes its storage when it is constructed)."""
+
+    def __init__(self) -> None:
+        self.requests = Counter(
+            f"{PREFIX}_http_requests",
+            "HTTP requests by method, route template and status",
+            ["method", "route", "status"],
+        )
+        self.request_seconds = Histogram(
+            f"{PREFIX}_http_request_duration_seconds",
+            "HTTP request latency by method, route template and status",
+            ["method", "route", "status"],
+            buckets=_FAST_BUCKETS,
+        )
+        self.annotations_created = Counter(
+            f"{PREFIX}_annotations_created", "Sentences stored by annotators"
+        )
+        self.segments_created = Counter(
+            f"{PREFIX}_segments_created", "Segments marked by researchers"
+        )
+        self.describe_seconds = Histogram(
+            f"{PREFIX}_describe_duration_seconds",
+            "Time to describe one clip with the active model",
+            buckets=_FAST_BUCKETS,
+        )
+        self.jobs = Counter(
+            f"{PREFIX}_jobs",
+            "Worker jobs run, by kind and outcome (succeeded, retried, failed, released, lost)",
+            ["kind", "outcome"],
+        )
+        self.job_seconds = Histogram(
+            f"{PREFIX}_job_duration_seconds",
+            "Worker job run time by kind",
+            ["kind"],
+            buckets=_SLOW_BUCKETS,
+        )
+        self.training_seconds = Histogram(
+            f"{PREFIX}_training_duration_seconds",
+            "Training run time, from the worker picking it up to the model activated",
+            buckets=_SLOW_BUCKETS,
+        )
+
+
+@functools.cache
+def instruments() -> Instruments:
+    return Instruments()
+
+
+def observe_request(*, method: str, route: str, status: int, seconds: float) -> None:
+    labels = {"method": method, "route": route, "status": str(status)}
+    instruments().requests.labels(**labels).inc()
+    instruments().request_seconds.labels(**labels).observe(seconds)
+
+
+class DatabaseCollector(Collector):
+    """Gauges read from the database at scrape time: the job queue and the active model."""
+
+    def __init__(self, session_factory: sessionmaker[Session]) -> None:
+        self.session_factory = session_factory
+
+    def collect(self) -> Iterator[Metric]:
+        from app.db import utcnow
+        from app.jobs import service as job_service
+        from app.training.models import ModelVersion
+
+        depth = GaugeMetricFamily(
+            f"{PREFIX}_jobs_queued", "Jobs waiting for a worker, by kind", labels=["kind"]
+        )
+        oldest = GaugeMetricFamily(
+            f"{PREFIX}_job_queue_oldest_age_seconds",
+            "Age of the oldest job waiting for a worker (0 when none waits)",
+        )
+        active = GaugeMetricFamily(
+            f"{PREFIX}_active_model_version", "Id of the active model version (0: none yet)"
+        )
+        with self.session_factory() as session:
+            queue = job_service.queue_summary(session=session)
+            active_id = session.scalar(
+                select(ModelVersion.id).where(ModelVersion.is_active.is_(True))
+            )
+        for kind, n in sorted(queue.queued_by_kind.items()):
+            depth.add_metric([kind], n)
+        age = 0.0
+        if queue.oldest_created_at is not None:
+            first = queue.oldest_created_at
+            if first.tzinfo is None:  # SQLite hands back naive UTC
+                first = first.replace(tzinfo=UTC)
+            age = max(0.0, (utcnow() - first).total_seconds())
+        oldest.add_metric([], age)
+        active.add_metric([], float(active_id or 0))
+        yield depth
+        yield oldest
+        yield active
+
+
+def render(session_factory: sessionmaker[Session]) -> bytes:
+    """The Prometheus text exposition of every process's metrics and the database gauges."""
+    registry = CollectorRegistry()
+    directory = multiprocess_dir()
+    if directory is not None:
+        MultiProcessCollector(registry, path=str(directory))
+        text = generate_latest(registry)
+    else:
+        text = generate_latest(REGISTRY)
+    gauges = CollectorRegistry()
+    gauges.register(DatabaseCollector(session_factory))
+    return text + generate_latest(gauges)
