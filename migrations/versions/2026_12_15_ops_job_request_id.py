@@ -1,7 +1,7 @@
 """jobs.request_id: the id of the request that queued a job, for the worker's log lines
 
 Revision ID: 20261215_ops_job_request_id
-Revises: 0002
+Revises: 20261215_workflow
 Create Date: 2026-12-15 12:00:00
 """
 
@@ -13,7 +13,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "20261215_ops_job_request_id"
-down_revision: str | None = "0002"
+down_revision: str | None = "20261215_workflow"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
