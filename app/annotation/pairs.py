@@ -7,6 +7,7 @@ train/evaluate`` exactly as the worker's training sees the data. Rejected senten
 
 from __future__ import annotations
 
+import re
 from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime
@@ -23,6 +24,7 @@ from app.annotation.models import (
 )
 from app.clips.models import Clip
 from app.errors import InvalidInput
+from app.motion.bvh import nominal_fps
 from app.users.models import User
 
 # The learner's columns first (README "The pairs format"), then what the export adds.
@@ -44,7 +46,7 @@ EXPORT_COLUMNS = (
 
 @dataclass(frozen=True)
 class PairRow:
-    segment_id: int
+    segment_id: int | None  # None: a sentence not linked to any segment (a whole-clip row)
     annotation_id: int
     clip_id: int
     clip_path: str  # the BVH, relative to the media directory
@@ -86,9 +88,24 @@ def parse_statuses(text: str | None) -> frozenset[str]:
     return frozenset(names)
 
 
+def decimal_text(value: float, places: int = 6) -> str:
+    """At most ``places`` decimals, trailing zeros dropped: 1.0 -> "1", 0.9999990000000001 ->
+    "0.999999" (no binary float noise in a file people read)."""
+    text = f"{value:.{places}f}".rstrip("0").rstrip(".")
+    return "0" if text in ("", "-0") else text
+
+
 def frame_to_seconds_text(frame: int, fps: float) -> str:
-    """Seconds written so that ``round(float(text) * fps)`` gives the frame back exactly."""
-    return repr(frame / fps)
+    """The frame's time in the BVH (frame x Frame Time) with at most 6 decimals; reading it
+    back, ``round(float(text) * fps)`` is the frame again for any clip under ~10^5 s."""
+    return decimal_text(frame / fps)
+
+
+def export_clip_path(clip_id: int, clip_name: str) -> str:
+    """The clip's readable, unique path in an export: ``clips/<id>-<name>.bvh``."""
+    stem = clip_name[:-4] if clip_name.lower().endswith(".bvh") else clip_name
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._-")[:80] or "clip"
+    return f"clips/{clip_id}-{safe}.bvh"
 
 
 def list_pairs(*, session: Session, statuses: Collection[str] = USABLE_STATUSES) -> list[PairRow]:
@@ -125,23 +142,61 @@ def list_pairs(*, session: Session, statuses: Collection[str] = USABLE_STATUSES)
     ]
 
 
+def list_unlinked(
+    *, session: Session, statuses: Collection[str] = USABLE_STATUSES
+) -> list[PairRow]:
+    """Sentences not yet linked to any segment, each as a whole-clip row at its own time,
+    ordered by clip, time and annotation."""
+    linked = select(segment_annotations.c.annotation_id).where(
+        segment_annotations.c.annotation_id == Annotation.id
+    )
+    query = (
+        select(Annotation, Clip, User.name)
+        .join(Clip, Clip.id == Annotation.clip_id)
+        .join(User, User.id == Annotation.annotator_id)
+        .where(~linked.exists(), Annotation.status.in_(sorted(statuses)))
+        .order_by(Clip.id, Annotation.time_s, Annotation.id)
+    )
+    return [
+        PairRow(
+            segment_id=None,
+            annotation_id=annotation.id,
+            clip_id=clip.id,
+            clip_path=clip.bvh_path,
+            clip_name=clip.name,
+            fps=clip.fps,
+            start_frame=0,
+            end_frame=clip.n_frames,
+            sentence=annotation.sentence,
+            annotator=annotator,
+            subject=annotation.subject,
+            time_s=annotation.time_s,
+            created_at=annotation.created_at,
+            updated_at=annotation.updated_at,
+            status=annotation.status,
+        )
+        for annotation, clip, annotator in session.execute(query)
+    ]
+
+
 def as_pairs_record(row: PairRow) -> dict[str, str]:
-    """One CSV record in EXPORT_COLUMNS order; ``clip`` is relative to the media directory."""
+    """One CSV record in EXPORT_COLUMNS order; ``clip`` is the export's ``clips/<id>-<name>.bvh``
+    (the dataset zip carries the files under those names); ``fps`` the BVH's nominal rate."""
     return {
-        "clip": row.clip_path,
+        "clip": export_clip_path(row.clip_id, row.clip_name),
         "start_s": frame_to_seconds_text(row.start_frame, row.fps),
         "end_s": frame_to_seconds_text(row.end_frame, row.fps),
         "sentence": row.sentence,
         "annotator": row.annotator,
         "subject": row.subject,
-        "time_s": repr(row.time_s),
-        "segment_id": str(row.segment_id),
+        "time_s": decimal_text(row.time_s),
+        "segment_id": "" if row.segment_id is None else str(row.segment_id),
         "annotation_id": str(row.annotation_id),
         "clip_id": str(row.clip_id),
         "clip_name": row.clip_name,
         "start_frame": str(row.start_frame),
         "end_frame": str(row.end_frame),
-        "fps": repr(row.fps),
+        "fps": decimal_text(nominal_fps(row.fps)),
         "annotation_created_at": row.created_at.isoformat(),
         "annotation_updated_at": row.updated_at.isoformat(),
         "status": row.status,

@@ -3,16 +3,21 @@
 Every export is built from ``app.annotation.pairs.list_pairs``, the same (segment, sentence)
 pairs the worker trains on, so what an admin downloads is what the model learnt from.
 
-- ``dataset_csv``: README's pairs format (``EXPORT_COLUMNS``); ``clip`` is the BVH path relative
-  to the media directory, so ``motionscribe train --clips <data dir>/media --annotations
-  export.csv`` reads it as is. Free-text cells (sentence, annotator, subject, clip name) that a
-  spreadsheet would run as formulas get one leading ``'`` (``dataset.neutralise_cell``);
-  ``read_pairs`` strips it from the sentence again. Numbers, ids, paths and timestamps are written
-  by the service and never start with a formula character (times are >= 0), so they stay numbers.
-- ``humanml3d_zip``: HumanML3D's text layout (Guo et al., CVPR 2022): ``texts/<segment id>.txt``
-  with one ``caption#tokens#start#end`` line per sentence, tokens ``word/POS`` from the offline
-  tagger in ``_tagger`` (HumanML3D used spaCy), ``0.0#0.0`` because each caption covers its whole
-  segment; ``index.csv`` maps segment ids to clip and frames, ``all.txt`` lists the ids.
+- ``dataset_csv``: README's pairs format (``EXPORT_COLUMNS``); ``clip`` is the readable, unique
+  ``clips/<clip id>-<name>.bvh`` under which ``dataset_zip`` ships each BVH beside ``pairs.csv``,
+  so ``motionscribe train --clips <unzipped> --annotations <unzipped>/pairs.csv`` reads an
+  export as it is. Seconds are the frame's time in the BVH (frame x Frame Time) with at most 6
+  decimals, ``fps`` the rate the Frame Time stands for (30, not 30.0003); with
+  ``include_unlinked`` the sentences no segment links yet follow as whole-clip rows. Free-text
+  cells (sentence, annotator, subject, clip name) that a spreadsheet would run as formulas get
+  one leading ``'`` (``dataset.neutralise_cell``); ``read_pairs`` strips it from the sentence
+  again. Numbers, ids, paths and timestamps are written by the service and never start with a
+  formula character (times are >= 0), so they stay numbers.
+- ``humanml3d_zip``: HumanML3D's layout (Guo et al., CVPR 2022; see ``HUMANML3D_README``):
+  ``index.csv`` with its four columns and frames at 20 fps, ``HumanML3D/texts/<6-digit id>.txt``
+  with one ``caption#tokens#start#end`` line per sentence (tokens ``word/POS`` from the offline
+  tagger in ``_tagger``; HumanML3D used spaCy), train/val/test split files by clip (80/5/15 by
+  default), and the BVHs.
 - ``kit_zip``: the KIT Motion-Language layout (Plappert et al. 2016): ``<id:05d>_annotations.json``
   (a JSON list of sentences) and ``<id:05d>_meta.json`` per motion (here: per segment), with the
   keys the KIT Motion Annotation Tool's dataset export writes plus a ``motionscribe`` block.
@@ -21,19 +26,31 @@ pairs the worker trains on, so what an admin downloads is what the model learnt 
 from __future__ import annotations
 
 import csv
+import functools
+import hashlib
 import io
 import json
 import logging
+import math
 import tempfile
 import zipfile
 from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO
 
 from sqlalchemy.orm import Session
 
 from app.annotation.models import USABLE_STATUSES
-from app.annotation.pairs import EXPORT_COLUMNS, PairRow, as_pairs_record, list_pairs
+from app.annotation.pairs import (
+    EXPORT_COLUMNS,
+    PairRow,
+    as_pairs_record,
+    export_clip_path,
+    list_pairs,
+    list_unlinked,
+)
+from app.errors import InvalidInput, NotFound
 from app.export._tagger import humanml3d_tokens
 from app.training.dataset import neutralise_cell
 
@@ -70,12 +87,18 @@ def csv_chunks(rows: Iterable[PairRow]) -> Iterator[str]:
     yield buffer.getvalue()
 
 
-def dataset_csv(*, session: Session, statuses: Collection[str] = USABLE_STATUSES) -> Iterator[str]:
+def dataset_csv(
+    *,
+    session: Session,
+    statuses: Collection[str] = USABLE_STATUSES,
+    include_unlinked: bool = False,
+) -> Iterator[str]:
     """The pairs export as CSV text chunks. The query runs now; the rows are formatted lazily.
 
     ``statuses``: the review statuses of the sentences exported (default: all but rejected).
+    ``include_unlinked``: also the sentences no segment links yet, as whole-clip rows.
     """
-    rows = list_pairs(session=session, statuses=statuses)
+    rows = _rows(session, statuses, include_unlinked)
     log.info("exporting %d (segment, sentence) pairs as CSV", len(rows))
     return csv_chunks(rows)
 
@@ -121,64 +144,179 @@ def humanml3d_text(segment: ExportSegment) -> str:
     return "".join(lines)
 
 
-HUMANML3D_INDEX_COLUMNS = (
-    "source_path",
-    "start_frame",
-    "end_frame",
+# HumanML3D's index.csv has exactly these columns (pandas and line-splitting readers alike);
+# what MotionScribe adds goes into HumanML3D/motionscribe.csv instead.
+HUMANML3D_INDEX_COLUMNS = ("source_path", "start_frame", "end_frame", "new_name")
+HUMANML3D_FPS = 20  # HumanML3D's motions are resampled to 20 fps; its frame indices count those
+HUMANML3D_SPLIT_FILES = ("train", "val", "test")
+HUMANML3D_SPLIT = (0.80, 0.05, 0.15)  # HumanML3D's train/val/test shares
+SEGMENTS_COLUMNS = (
     "new_name",
+    "segment_id",
     "clip_id",
     "clip_name",
+    "clip",
+    "split",
     "fps",
+    "start_frame",
+    "end_frame",
     "start_s",
     "end_s",
     "n_texts",
 )
 
-HUMANML3D_README = """MotionScribe export in the HumanML3D text layout.
+HUMANML3D_README = """MotionScribe export in the HumanML3D layout (Guo et al., CVPR 2022).
 
-texts/<segment id>.txt  one line per sentence: caption#tokens#start#end
-                        tokens are word/POS (Universal POS; nouns and verbs as lemmas) from
-                        MotionScribe's offline tagger, an imitation of the spaCy tagging HumanML3D
-                        used; start#end is 0.0#0.0: every caption covers its whole segment.
-index.csv               source_path (BVH, relative to the service's media directory),
-                        start_frame, end_frame (end exclusive, the clip's own frame rate),
-                        new_name (= the text file's name without .txt), clip and time columns.
-all.txt                 every segment id, one per line (HumanML3D's split files have this form).
-Motion features (new_joints/, new_joint_vecs/) are not included: compute them from the BVHs.
+index.csv                    source_path,start_frame,end_frame,new_name as HumanML3D's: the
+                             motion's source (a BVH in clips/ here) and the segment's frames
+                             [start_frame, end_frame) at 20 fps (resample the BVH to 20 fps
+                             first, as HumanML3D's pose_data are); new_name is <id>.npy.
+HumanML3D/texts/<id>.txt     one line per sentence: caption#tokens#start#end; tokens are word/POS
+                             (Universal POS; nouns and verbs as lemmas) from MotionScribe's
+                             offline tagger, an imitation of HumanML3D's spaCy tagging;
+                             start#end is 0.0#0.0: every caption covers its whole segment.
+HumanML3D/train.txt val.txt test.txt
+                             the ids of each split, one a line (always all three, empty when a
+                             split has no clip); train_val.txt is train and val, all.txt all.
+                             A clip's segments share a split, chosen from the clip's id alone,
+                             so a clip keeps its split in every later export.
+HumanML3D/motionscribe.csv   what MotionScribe knows besides: segment and clip ids, the clip's
+                             name, its frames and seconds at its own frame rate, the split.
+clips/<clip id>-<name>.bvh   the motion capture the segments come from.
+<id> is the segment id in six digits (000042), so it stays the same in every export.
+Motion features (new_joints/, new_joint_vecs/, Mean.npy, Std.npy) are not included: compute
+them from the BVHs with HumanML3D's motion_representation.
 """
 
 
-def _index_row(segment: ExportSegment) -> list[str]:
-    first = segment.first
-    record = as_pairs_record(first)
-    return [
-        first.clip_path,
-        str(first.start_frame),
-        str(first.end_frame),
-        str(segment.segment_id),
-        str(first.clip_id),
-        neutralise_cell(first.clip_name),
-        repr(first.fps),
-        record["start_s"],
-        record["end_s"],
-        str(len(segment.rows)),
-    ]
+def humanml3d_id(segment_id: int) -> str:
+    """HumanML3D's six-digit motion id (``000042``), from the stable segment id."""
+    return f"{segment_id:06d}"
 
 
-def write_humanml3d(rows: Sequence[PairRow], out: IO[bytes]) -> int:
+def parse_split(text: str | None) -> tuple[float, float, float]:
+    """``?split=80,5,15`` (any scale; shares of train, val, test) -> fractions summing to 1."""
+    if text is None or not text.strip():
+        return HUMANML3D_SPLIT
+    try:
+        parts = [float(part) for part in text.split(",")]
+    except ValueError:
+        raise InvalidInput(f"split must be three numbers train,val,test (got {text!r})") from None
+    if len(parts) != 3 or any(not math.isfinite(p) or p < 0 for p in parts) or sum(parts) <= 0:
+        raise InvalidInput(
+            f"split must be three shares >= 0 for train,val,test, e.g. 80,5,15 (got {text!r})"
+        )
+    total = sum(parts)
+    return (parts[0] / total, parts[1] / total, parts[2] / total)
+
+
+def clip_split(clip_id: int, shares: tuple[float, float, float] = HUMANML3D_SPLIT) -> str:
+    """ "train", "val" or "test" for every segment of a clip: a hash of the clip id placed on
+    [0, 1), so the split is deterministic and a clip never changes split as the data grows
+    (a model trained on an earlier export's train set is never tested on its own clips)."""
+    digest = hashlib.sha256(f"motionscribe-split:{clip_id}".encode()).digest()
+    u = int.from_bytes(digest[:8], "big") / 2.0**64
+    if u < shares[0]:
+        return "train"
+    return "val" if u < shares[0] + shares[1] else "test"
+
+
+def _frames_at(frame: int, fps: float, rate: int) -> int:
+    return round(frame * rate / fps)
+
+
+def write_humanml3d(
+    rows: Sequence[PairRow],
+    out: IO[bytes],
+    *,
+    media_dir: Path,
+    shares: tuple[float, float, float] = HUMANML3D_SPLIT,
+) -> int:
     """Write the HumanML3D archive of ``rows`` to ``out``; returns the number of segments."""
     segments = group_segments(rows)
     index = io.StringIO()
-    writer = csv.writer(index, lineterminator="\n")
-    writer.writerow(HUMANML3D_INDEX_COLUMNS)
+    index_writer = csv.writer(index, lineterminator="\n")
+    index_writer.writerow(HUMANML3D_INDEX_COLUMNS)
+    ours = io.StringIO()
+    ours_writer = csv.writer(ours, lineterminator="\n")
+    ours_writer.writerow(SEGMENTS_COLUMNS)
+    splits: dict[str, list[str]] = {name: [] for name in HUMANML3D_SPLIT_FILES}
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for segment in segments:
-            archive.writestr(f"texts/{segment.segment_id}.txt", humanml3d_text(segment))
-            writer.writerow(_index_row(segment))
+            first = segment.first
+            motion_id = humanml3d_id(segment.segment_id)
+            split = clip_split(first.clip_id, shares)
+            splits[split].append(motion_id)
+            archive.writestr(f"HumanML3D/texts/{motion_id}.txt", humanml3d_text(segment))
+            start = _frames_at(first.start_frame, first.fps, HUMANML3D_FPS)
+            end = max(start + 1, _frames_at(first.end_frame, first.fps, HUMANML3D_FPS))
+            clip = export_clip_path(first.clip_id, first.clip_name)
+            index_writer.writerow([f"./{clip}", start, end, f"{motion_id}.npy"])
+            record = as_pairs_record(first)
+            ours_writer.writerow(
+                [
+                    motion_id,
+                    segment.segment_id,
+                    first.clip_id,
+                    neutralise_cell(first.clip_name),
+                    clip,
+                    split,
+                    record["fps"],
+                    first.start_frame,
+                    first.end_frame,
+                    record["start_s"],
+                    record["end_s"],
+                    len(segment.rows),
+                ]
+            )
         archive.writestr("index.csv", index.getvalue())
-        archive.writestr("all.txt", "".join(f"{s.segment_id}\n" for s in segments))
+        for name, ids in splits.items():
+            archive.writestr(f"HumanML3D/{name}.txt", "".join(f"{i}\n" for i in ids))
+        train_val = splits["train"] + splits["val"]
+        archive.writestr("HumanML3D/train_val.txt", "".join(f"{i}\n" for i in train_val))
+        every = [humanml3d_id(s.segment_id) for s in segments]
+        archive.writestr("HumanML3D/all.txt", "".join(f"{i}\n" for i in every))
+        archive.writestr("HumanML3D/motionscribe.csv", ours.getvalue())
         archive.writestr("README.txt", HUMANML3D_README)
+        _write_clips(archive, rows, media_dir)
     return len(segments)
+
+
+def _write_clips(archive: zipfile.ZipFile, rows: Iterable[PairRow], media_dir: Path) -> None:
+    """Each clip the rows name, once, as ``clips/<id>-<name>.bvh``."""
+    written: set[int] = set()
+    for row in rows:
+        if row.clip_id in written:
+            continue
+        written.add(row.clip_id)
+        source = media_dir / row.clip_path
+        if not source.is_file():
+            raise NotFound(f"clip {row.clip_id}'s BVH is missing from the media directory")
+        archive.write(source, export_clip_path(row.clip_id, row.clip_name))
+
+
+DATASET_README = """MotionScribe dataset export: the pairs the learner trains on, and their clips.
+
+pairs.csv                    one row per (segment, sentence) in the pairs format of MotionScribe's
+                             README (clip, start_s, end_s, sentence, annotator, subject, time_s,
+                             then ids, frames, the clip's frame rate, review status); rows
+                             without a segment_id are sentences not linked yet, as whole-clip
+                             rows at their time (only with ?include=unlinked).
+clips/<clip id>-<name>.bvh   the motion capture, under the names the clip column uses.
+
+Train and evaluate on it as it is:
+    motionscribe train --clips . --annotations pairs.csv --out model.msm
+    motionscribe evaluate --clips . --annotations pairs.csv
+"""
+
+
+def write_dataset(rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path) -> int:
+    """pairs.csv and every clip it names; returns the number of rows."""
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("pairs.csv", "".join(csv_chunks(rows)))
+        archive.writestr("README.txt", DATASET_README)
+        _write_clips(archive, rows, media_dir)
+    return len(rows)
 
 
 def kit_meta(segment: ExportSegment) -> dict[str, object]:
@@ -238,14 +376,40 @@ def _archive(
     except BaseException:
         spool.close()
         raise
-    log.info("exported %d segments (%d sentences) with %s", n, len(rows), write.__name__)
+    name = getattr(write, "__name__", None) or getattr(write, "func", write).__name__
+    log.info("exported %d items (%d sentences) with %s", n, len(rows), name)
     spool.seek(0)
     return spool
 
 
-def humanml3d_zip(*, session: Session) -> IO[bytes]:
+def _rows(session: Session, statuses: Collection[str], include_unlinked: bool) -> list[PairRow]:
+    rows = list_pairs(session=session, statuses=statuses)
+    if include_unlinked:
+        rows += list_unlinked(session=session, statuses=statuses)
+    return rows
+
+
+def dataset_zip(
+    *,
+    session: Session,
+    media_dir: Path,
+    statuses: Collection[str] = USABLE_STATUSES,
+    include_unlinked: bool = False,
+) -> IO[bytes]:
+    """pairs.csv with its clips as an open binary file at position 0 (the caller closes it)."""
+    rows = _rows(session, statuses, include_unlinked)
+    return _archive(rows, functools.partial(write_dataset, media_dir=media_dir))
+
+
+def humanml3d_zip(
+    *,
+    session: Session,
+    media_dir: Path,
+    shares: tuple[float, float, float] = HUMANML3D_SPLIT,
+) -> IO[bytes]:
     """The HumanML3D archive as an open binary file at position 0 (the caller closes it)."""
-    return _archive(list_pairs(session=session), write_humanml3d)
+    write = functools.partial(write_humanml3d, media_dir=media_dir, shares=shares)
+    return _archive(list_pairs(session=session), write)
 
 
 def kit_zip(*, session: Session) -> IO[bytes]:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import logging
+import math
 import os
 import re
 from collections.abc import Sequence
@@ -783,3 +784,25 @@ def write_bvh(motion: Motion, *, precision: int = 10) -> str:
     row_format = " ".join([f"%.{precision}g"] * motion.n_channels)
     out.extend(row_format % tuple(row) for row in motion.frames.tolist())
     return "\n".join(out) + "\n"
+
+
+def nominal_fps(fps: float) -> float:
+    """The frame rate a BVH's ``Frame Time`` stands for: 0.033333 s is 30 fps, not 30.00003.
+
+    A Frame Time is written with a few decimals, so the rate meant lies within half a unit of
+    its last digit; of the rates in that interval the one with the fewest decimals is taken
+    (0.0333367 s -> 29.97). Rates with no short form come back rounded to 6 decimals.
+    """
+    if not (math.isfinite(fps) and fps > 0):
+        raise ValueError(f"fps must be a positive number, got {fps}")
+    frame_time = 1.0 / fps
+    for decimals in range(1, 18):
+        if abs(round(frame_time, decimals) - frame_time) <= 1e-15 * frame_time:
+            break
+    half_unit = 0.5 * 10.0**-decimals
+    low, high = 1.0 / (frame_time + half_unit), 1.0 / max(frame_time - half_unit, 1e-300)
+    for places in range(7):
+        candidate = round(fps, places)
+        if low <= candidate <= high:
+            return float(candidate)
+    return round(fps, 6)

@@ -1,6 +1,7 @@
 import csv
 import io
 import json
+import re
 import zipfile
 
 import numpy as np
@@ -10,12 +11,14 @@ from app import cli
 from app.annotation.models import Annotation, Segment
 from app.annotation.pairs import EXPORT_COLUMNS
 from app.clips import service as clip_service
+from app.export import service as export_service
 from app.export._tagger import humanml3d_tokens
 from app.motion.synthetic import DEMO_SENTENCES, make_clip
 from app.training.dataset import neutralise_cell, read_pairs, restore_cell
 from tests.utils import make_user
 
 CSV_URL = "/api/v1/export/dataset.csv"
+DATASET_URL = "/api/v1/export/dataset.zip"
 HUMANML3D_URL = "/api/v1/export/humanml3d.zip"
 KIT_URL = "/api/v1/export/kit.zip"
 
@@ -95,13 +98,14 @@ def test_export_dataset_csv_streams_one_row_per_pair(client, session_factory, se
         (str(seg_b), str(b1)),
     ]
     first = rows[0]
-    assert first["clip"].startswith("clips/") and (settings.media_dir / first["clip"]).is_file()
+    # Readable and unique: the clip id and its name, as dataset.zip carries the file.
+    assert first["clip"] == f"clips/{clip_id}-walk.bvh"
     assert first["annotator"] == "ann-one" and first["sentence"] == "a person walks forward"
     assert first["clip_name"] == "walk.bvh" and first["subject"] == "a person"
     # Seconds that give the stored frame indices back exactly at the clip's frame rate.
     assert round(float(first["start_s"]) * fps) == 7
     assert round(float(first["end_s"]) * fps) == n_frames - 5
-    assert float(rows[1]["time_s"]) == 1.25
+    assert rows[1]["time_s"] == "1.25" and first["fps"] == "30"
     assert first["annotation_created_at"][:4].isdigit()
 
 
@@ -173,10 +177,11 @@ def test_export_dataset_csv_neutralises_formulas_and_sentences_round_trip(
     assert segment.clip == rows[0]["clip"]
 
 
-def test_export_round_trip_through_motionscribe_evaluate(
+def test_export_round_trip_through_motionscribe_train_and_evaluate(
     client, session_factory, settings, tmp_path, capsys
 ):
-    """Export -> ``motionscribe evaluate``: 3 actions x 4 synthetic clips, 3 sentences each."""
+    """dataset.zip -> unzip -> ``motionscribe train`` and ``evaluate`` on it as it is:
+    3 actions x 4 synthetic clips, 3 sentences each, whole clips and inner segments."""
     rng = np.random.default_rng(7)
     _, admin = make_user(session_factory, "admin")
     annotators = [make_user(session_factory, "annotator")[0] for _ in range(3)]
@@ -185,7 +190,7 @@ def test_export_round_trip_through_motionscribe_evaluate(
         phrasings = DEMO_SENTENCES[action]
         for take in range(4):
             clip_id, n_frames, _ = add_clip(
-                session_factory, settings, action, rng, name=f"{action}_{take}.bvh"
+                session_factory, settings, action, rng, name=f"{action} take {take}.bvh"
             )
             # Whole clips and inner segments, so frame -> seconds -> frame is exercised.
             start, end = (0, n_frames) if take % 2 == 0 else (3, n_frames - 4)
@@ -200,28 +205,25 @@ def test_export_round_trip_through_motionscribe_evaluate(
                 ],
             )
             n_segments += 1
-    response = client.get(CSV_URL, headers=admin)
+    response = client.get(DATASET_URL, headers=admin)
     assert response.status_code == 200
-    export = tmp_path / "export.csv"
-    export.write_bytes(response.content)
-    assert len(read_pairs(export)) == n_segments
+    assert response.headers["content-type"] == "application/zip"
+    export = tmp_path / "export"
+    zipfile.ZipFile(io.BytesIO(response.content)).extractall(export)
+    pairs = export / "pairs.csv"
+    rows = read_csv(pairs.read_text())
+    assert {r["clip"] for r in rows} == {
+        p.relative_to(export).as_posix() for p in (export / "clips").iterdir()
+    }
+    assert "clips/1-walk_take_0.bvh" in {r["clip"] for r in rows}
+    assert len(read_pairs(pairs)) == n_segments
 
     capsys.readouterr()
-    status = cli.main(
-        [
-            "evaluate",
-            "--clips",
-            str(settings.media_dir),
-            "--annotations",
-            str(export),
-            "--test-fraction",
-            "0.25",
-            "-k",
-            "3",
-            "--json",
-            "-q",
-        ]
-    )
+    model = tmp_path / "model.msm"
+    args = ["--clips", str(export), "--annotations", str(pairs), "-q"]
+    assert cli.main(["train", *args, "--out", str(model)]) == 0, capsys.readouterr().err
+    assert model.is_file() and f"{n_segments} segments" in capsys.readouterr().out
+    status = cli.main(["evaluate", *args, "--test-fraction", "0.25", "-k", "3", "--json"])
     out = capsys.readouterr().out
     assert status == 0, out
     results = json.loads(out)
@@ -237,10 +239,24 @@ def test_export_round_trip_through_motionscribe_evaluate(
     assert default["accuracy_at_k"][-1] > 0
 
 
-def test_export_humanml3d_layout(client, session_factory, settings, rng):
+# HumanML3D's published layout (github.com/EricGuo5513/HumanML3D): index.csv at the top with
+# exactly these columns, a row like "./pose_data/KIT/3/kick_high_left02_poses.npy,0,117,
+# 000000.npy" (frames at 20 fps, end exclusive); HumanML3D/texts/<6 digits>.txt with
+# caption#tokens#from#to lines; HumanML3D/{train,val,test,train_val,all}.txt listing ids, one
+# a line (legacy/HumanML3D/val.txt: "012698\n012808\n...").
+PUBLISHED_INDEX_HEADER = "source_path,start_frame,end_frame,new_name"
+PUBLISHED_INDEX_ROW = re.compile(r"^\./[^,]+,\d+,\d+,\d{6}\.npy$")
+PUBLISHED_SPLIT_FILES = {"train.txt", "val.txt", "test.txt", "train_val.txt", "all.txt"}
+PUBLISHED_ID = re.compile(r"^\d{6}$")
+PUBLISHED_TEXT_LINE = re.compile(
+    r"^[^#]+#(?:[^#/ ]+/[A-Z]+(?: [^#/ ]+/[A-Z]+)*)?#\d+\.\d+#\d+\.\d+$"
+)
+
+
+def test_export_humanml3d_layout_matches_the_published_one(client, session_factory, settings, rng):
     _, admin = make_user(session_factory, "admin")
     who, _ = make_user(session_factory, "annotator")
-    clip_id, n_frames, fps = add_clip(session_factory, settings, "wave", rng)
+    clip_id, n_frames, fps = add_clip(session_factory, settings, "wave", rng, name="wave 1.bvh")
     seg, _ = add_segment(
         session_factory,
         clip_id,
@@ -256,10 +272,26 @@ def test_export_humanml3d_layout(client, session_factory, settings, rng):
     assert response.headers["content-type"] == "application/zip"
     assert "humanml3d.zip" in response.headers["content-disposition"]
     archive = zipfile.ZipFile(io.BytesIO(response.content))
-    assert set(archive.namelist()) == {f"texts/{seg}.txt", "index.csv", "all.txt", "README.txt"}
-    lines = archive.read(f"texts/{seg}.txt").decode().splitlines()
+    motion_id = f"{seg:06d}"
+    names = set(archive.namelist())
+    assert {f"HumanML3D/{n}" for n in PUBLISHED_SPLIT_FILES} <= names
+    assert {"index.csv", f"HumanML3D/texts/{motion_id}.txt", f"clips/{clip_id}-wave_1.bvh"} <= names
+
+    index = archive.read("index.csv").decode().splitlines()
+    assert index[0] == PUBLISHED_INDEX_HEADER
+    assert all(PUBLISHED_INDEX_ROW.match(row) for row in index[1:]), index
+    (row,) = read_csv("\n".join(index))
+    assert row["new_name"] == f"{motion_id}.npy"
+    assert row["source_path"] == f"./clips/{clip_id}-wave_1.bvh"
+    assert row["source_path"].removeprefix("./") in names
+    # Frames at HumanML3D's 20 fps.
+    assert (int(row["start_frame"]), int(row["end_frame"])) == (
+        round(6 * 20 / fps),
+        round((n_frames - 6) * 20 / fps),
+    )
+    lines = archive.read(f"HumanML3D/texts/{motion_id}.txt").decode().splitlines()
+    assert all(PUBLISHED_TEXT_LINE.match(line) for line in lines), lines
     fields = [line.split("#") for line in lines]
-    assert all(len(f) == 4 for f in fields)
     assert fields[0] == [
         "He raises his left hand and waves.",
         "he/PRON raise/VERB his/DET left/ADJ hand/NOUN and/CCONJ wave/VERB",
@@ -267,12 +299,57 @@ def test_export_humanml3d_layout(client, session_factory, settings, rng):
         "0.0",
     ]
     assert fields[1][0] == "a person waves hello"  # '#' separates fields: dropped from captions
-    (index,) = read_csv(archive.read("index.csv").decode())
-    assert index["new_name"] == str(seg) and index["clip_id"] == str(clip_id)
-    assert (settings.media_dir / index["source_path"]).is_file()
-    assert (int(index["start_frame"]), int(index["end_frame"])) == (6, n_frames - 6)
-    assert float(index["fps"]) == fps and index["n_texts"] == "2"
-    assert archive.read("all.txt").decode() == f"{seg}\n"
+    splits = {
+        name: archive.read(f"HumanML3D/{name}").decode().splitlines()
+        for name in PUBLISHED_SPLIT_FILES
+    }
+    assert all(PUBLISHED_ID.match(i) for ids in splits.values() for i in ids)
+    assert splits["all.txt"] == [motion_id]
+    assert sorted(splits["train.txt"] + splits["val.txt"] + splits["test.txt"]) == [motion_id]
+    assert splits["train_val.txt"] == splits["train.txt"] + splits["val.txt"]
+    (ours,) = read_csv(archive.read("HumanML3D/motionscribe.csv").decode())
+    assert ours["segment_id"] == str(seg) and ours["clip_id"] == str(clip_id)
+    assert ours["split"] == export_service.clip_split(clip_id)
+    assert (ours["start_frame"], ours["fps"], ours["n_texts"]) == ("6", "30", "2")
+
+
+def test_humanml3d_split_is_by_clip_deterministic_and_stable(
+    client, session_factory, settings, rng
+):
+    _, admin = make_user(session_factory, "admin")
+    who, _ = make_user(session_factory, "annotator")
+    segments = {}
+    for i in range(24):
+        clip_id, n_frames, _ = add_clip(session_factory, settings, "walk", rng, name=f"w{i}.bvh")
+        for start, end in ((0, n_frames // 2), (n_frames // 2, n_frames)):
+            seg, _ = add_segment(session_factory, clip_id, start, end, [(who.id, "he walks", 0.1)])
+            segments[f"{seg:06d}"] = clip_id
+
+    def splits(query=""):
+        archive = zipfile.ZipFile(
+            io.BytesIO(client.get(HUMANML3D_URL + query, headers=admin).content)
+        )
+        return {
+            name: archive.read(f"HumanML3D/{name}.txt").decode().split()
+            for name in ("train", "val", "test")
+        }
+
+    first = splits()
+    assert first == splits()  # deterministic
+    assert sorted(sum(first.values(), [])) == sorted(segments)  # every segment once
+    for name, ids in first.items():
+        # Both segments of a clip in the same split.
+        assert all(export_service.clip_split(segments[i]) == name for i in ids)
+    assert len(first["train"]) > len(first["test"]) > 0
+    # The admin's shares; every file is there even when its split is empty.
+    only_train = splits("?split=100,0,0")
+    assert only_train == {"train": sorted(segments), "val": [], "test": []}
+    assert client.get(HUMANML3D_URL + "?split=80,5", headers=admin).status_code == 422
+    # More data later: clips keep their split.
+    clip_id, n_frames, _ = add_clip(session_factory, settings, "walk", rng, name="late.bvh")
+    add_segment(session_factory, clip_id, 0, n_frames, [(who.id, "he walks", 0.1)])
+    later = splits()
+    assert all(set(first[name]) <= set(later[name]) for name in first)
 
 
 def test_export_kit_layout(client, session_factory, settings, rng):
@@ -364,3 +441,88 @@ def test_csv_chunks_stream_in_pieces_that_join_to_the_whole():
     assert len(chunks) == 3
     parsed = read_csv("".join(chunks))
     assert [r["sentence"] for r in parsed] == [f"sentence {i}" for i in range(len(rows))]
+
+
+def test_export_dataset_csv_writes_frame_times_and_rates_without_float_noise(
+    client, session_factory, settings, rng
+):
+    """Frame Time 0.033333 is 30 fps in the fps column; seconds are frame x Frame Time with at
+    most 6 decimals (the issue saw start_s=0.9999990000000001, fps=30.000030000029998)."""
+    _, admin = make_user(session_factory, "admin")
+    who, _ = make_user(session_factory, "annotator")
+    text = re.sub(r"Frame Time: \S+", "Frame Time: 0.033333", make_clip("walk", rng=rng))
+    with session_factory() as session:
+        clip, _ = clip_service.create_from_upload(
+            session=session,
+            media_dir=settings.media_dir,
+            filename="walk.bvh",
+            data=text.encode(),
+            uploaded_by=None,
+        )
+        clip_id, fps = clip.id, clip.fps
+    assert fps != 30.0  # what the database holds: 1 / 0.033333
+    add_segment(session_factory, clip_id, 30, 61, [(who.id, "a person walks", 0.1 + 0.2)])
+    (row,) = read_csv(client.get(CSV_URL, headers=admin).text)
+    assert (row["start_s"], row["end_s"], row["fps"]) == ("0.99999", "2.033313", "30")
+    assert row["time_s"] == "0.3"
+    assert round(float(row["start_s"]) * fps) == 30 and round(float(row["end_s"]) * fps) == 61
+    for column in ("start_s", "end_s", "time_s", "fps"):
+        assert re.fullmatch(r"\d+(\.\d{1,6})?", row[column]), (column, row[column])
+
+
+def test_export_include_unlinked_adds_whole_clip_rows_at_their_time(
+    client, session_factory, settings, rng, tmp_path
+):
+    _, admin = make_user(session_factory, "admin")
+    who, _ = make_user(session_factory, "annotator", name="writer")
+    clip_id, n_frames, fps = add_clip(session_factory, settings, "bow", rng)
+    seg, _ = add_segment(session_factory, clip_id, 0, 20, [(who.id, "he bows", 0.2)])
+    with session_factory() as session:
+        session.add_all(
+            [
+                Annotation(
+                    clip_id=clip_id, annotator_id=who.id, time_s=t, subject="he", sentence=text
+                )
+                for t, text in ((1.5, "he stands up again"), (0.75, "he bends forward"))
+            ]
+        )
+        session.commit()
+    linked_only = read_csv(client.get(CSV_URL, headers=admin).text)
+    assert [r["segment_id"] for r in linked_only] == [str(seg)]
+    response = client.get(CSV_URL + "?include=unlinked", headers=admin)
+    assert response.status_code == 200
+    rows = read_csv(response.text)
+    assert [(r["segment_id"], r["sentence"], r["time_s"]) for r in rows] == [
+        (str(seg), "he bows", "0.2"),
+        ("", "he bends forward", "0.75"),  # by time within the clip
+        ("", "he stands up again", "1.5"),
+    ]
+    whole = rows[1]
+    assert (whole["start_s"], whole["start_frame"], whole["end_frame"]) == ("0", "0", str(n_frames))
+    assert round(float(whole["end_s"]) * fps) == n_frames
+    # The learner reads the unlinked sentences of a clip as one whole-clip segment.
+    path = tmp_path / "pairs.csv"
+    path.write_bytes(response.content)
+    segments = read_pairs(path)
+    assert [s.sentences for s in segments] == [
+        ["he bows"],
+        ["he bends forward", "he stands up again"],
+    ]
+    bad = client.get(CSV_URL + "?include=everything", headers=admin)
+    assert bad.status_code == 422 and "unlinked" in bad.json()["detail"]
+
+
+def test_export_dataset_zip_refuses_when_a_clip_file_is_missing(
+    client, session_factory, settings, rng
+):
+    _, admin = make_user(session_factory, "admin")
+    who, _ = make_user(session_factory, "annotator")
+    clip_id, n_frames, _ = add_clip(session_factory, settings, "walk", rng)
+    add_segment(session_factory, clip_id, 0, n_frames, [(who.id, "he walks", 0.1)])
+    for path in (settings.media_dir / "clips").glob("*.bvh"):
+        path.unlink()
+    response = client.get(DATASET_URL, headers=admin)
+    assert response.status_code == 404
+    assert response.json() == {
+        "detail": f"clip {clip_id}'s BVH is missing from the media directory"
+    }

@@ -418,3 +418,31 @@ def test_parse_bvh_fuzz_truncation_and_corruption() -> None:
             assert np.isfinite(motion.frames).all()
             outcomes["ok"] += 1
     assert outcomes["error"] > 200 and outcomes["ok"] > 5, outcomes
+
+
+@pytest.mark.parametrize(
+    ("frame_time", "fps"),
+    [
+        ("0.033333", 30.0),
+        ("0.0333333", 30.0),
+        ("0.03333333333", 30.0),
+        ("0.0083333", 120.0),
+        ("0.041667", 24.0),
+        ("0.016667", 60.0),
+        ("0.0333667", 29.97),
+        ("0.01", 100.0),
+        ("0.04", 25.0),
+        ("0.05", 20.0),
+    ],
+)
+def test_nominal_fps_is_the_rate_the_frame_time_stands_for(frame_time, fps):
+    from app.motion.bvh import nominal_fps
+
+    assert nominal_fps(1.0 / float(frame_time)) == fps
+
+
+def test_nominal_fps_refuses_nonsense():
+    from app.motion.bvh import nominal_fps
+
+    with pytest.raises(ValueError, match="positive"):
+        nominal_fps(0.0)

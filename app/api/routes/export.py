@@ -8,7 +8,8 @@ from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
 from app.annotation.pairs import parse_statuses
-from app.api.deps import AdminUser, SessionDep
+from app.api.deps import AdminUser, SessionDep, SettingsDep
+from app.errors import InvalidInput
 from app.export import service as export_service
 
 router = APIRouter()
@@ -16,6 +17,31 @@ router = APIRouter()
 
 def _attachment(filename: str) -> dict[str, str]:
     return {"Content-Disposition": f'attachment; filename="{filename}"'}
+
+
+StatusQuery = Annotated[
+    str | None,
+    Query(
+        max_length=100,
+        description="Review statuses to export, comma-separated (pending, approved, "
+        "rejected) or 'all'; default: all but rejected",
+    ),
+]
+IncludeQuery = Annotated[
+    str | None,
+    Query(
+        max_length=20,
+        description="'unlinked': also the sentences no segment links yet, as whole-clip rows",
+    ),
+]
+
+
+def _include_unlinked(include: str | None) -> bool:
+    if include is None or include.strip() in ("", "linked"):
+        return False
+    if include.strip() == "unlinked":
+        return True
+    raise InvalidInput(f"include must be 'unlinked' (got {include!r})")
 
 
 @router.get(
@@ -26,19 +52,43 @@ def _attachment(filename: str) -> dict[str, str]:
 def export_dataset_csv(
     session: SessionDep,
     _admin: AdminUser,
-    status: Annotated[
-        str | None,
-        Query(
-            max_length=100,
-            description="Review statuses to export, comma-separated (pending, approved, "
-            "rejected) or 'all'; default: all but rejected",
-        ),
-    ] = None,
+    status: StatusQuery = None,
+    include: IncludeQuery = None,
 ) -> StreamingResponse:
     """Every (segment, sentence) pair in the learner's pairs format, plus ids and timestamps."""
-    chunks = export_service.dataset_csv(session=session, statuses=parse_statuses(status))
+    chunks = export_service.dataset_csv(
+        session=session,
+        statuses=parse_statuses(status),
+        include_unlinked=_include_unlinked(include),
+    )
     return StreamingResponse(
         chunks, media_type="text/csv; charset=utf-8", headers=_attachment("motionscribe-pairs.csv")
+    )
+
+
+@router.get(
+    "/export/dataset.zip",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/zip": {}}}},
+)
+def export_dataset_zip(
+    session: SessionDep,
+    settings: SettingsDep,
+    _admin: AdminUser,
+    status: StatusQuery = None,
+    include: IncludeQuery = None,
+) -> StreamingResponse:
+    """pairs.csv and the BVH clips it names: unzip, then train or evaluate on it as it is."""
+    archive = export_service.dataset_zip(
+        session=session,
+        media_dir=settings.media_dir,
+        statuses=parse_statuses(status),
+        include_unlinked=_include_unlinked(include),
+    )
+    return StreamingResponse(
+        export_service.file_chunks(archive),
+        media_type="application/zip",
+        headers=_attachment("motionscribe-dataset.zip"),
     )
 
 
@@ -47,9 +97,22 @@ def export_dataset_csv(
     response_class=StreamingResponse,
     responses={200: {"content": {"application/zip": {}}}},
 )
-def export_humanml3d(session: SessionDep, _admin: AdminUser) -> StreamingResponse:
-    """The sentences in the HumanML3D text layout (one caption#tokens#start#end file a segment)."""
-    archive = export_service.humanml3d_zip(session=session)
+def export_humanml3d(
+    session: SessionDep,
+    settings: SettingsDep,
+    _admin: AdminUser,
+    split: Annotated[
+        str | None,
+        Query(
+            max_length=50,
+            description="train,val,test shares by clip, e.g. 80,5,15 (HumanML3D's, the default)",
+        ),
+    ] = None,
+) -> StreamingResponse:
+    """The segments in HumanML3D's layout: six-digit ids, 20 fps frames, train/val/test."""
+    archive = export_service.humanml3d_zip(
+        session=session, media_dir=settings.media_dir, shares=export_service.parse_split(split)
+    )
     return StreamingResponse(
         export_service.file_chunks(archive),
         media_type="application/zip",
