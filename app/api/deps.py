@@ -52,8 +52,13 @@ SettingsDep = Annotated[Settings, Depends(app_settings)]
 
 
 def client_ip(request: Request) -> str | None:
-    """The peer address. Behind a reverse proxy, run uvicorn with --proxy-headers (and
-    --forwarded-allow-ips) so this is the client's, not the proxy's."""
+    """The client's address: the one place rate limits, logs and audits take it from.
+
+    ``serve`` runs uvicorn with its proxy-headers handling: when the peer is one of
+    ``--forwarded-allow-ips``, uvicorn has already replaced the peer address with the client's
+    from ``X-Forwarded-For`` (and the scheme with ``X-Forwarded-Proto``); from anyone else those
+    headers are ignored, so a client cannot choose its own address.
+    """
     return request.client.host if request.client else None
 
 

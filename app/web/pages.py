@@ -9,7 +9,13 @@ from urllib.parse import urlparse
 from fastapi import APIRouter, Form, Request
 from fastapi.responses import RedirectResponse, Response
 
-from app.api.deps import SESSION_COOKIE, SESSION_MAX_AGE_S, SessionDep, new_session_cookie
+from app.api.deps import (
+    SESSION_COOKIE,
+    SESSION_MAX_AGE_S,
+    SessionDep,
+    client_ip,
+    new_session_cookie,
+)
 from app.users import service as user_service
 from app.web.context import page_user, render, sign_in_redirect
 
@@ -48,7 +54,7 @@ def login(
     try:
         limit_login(
             name=name,
-            client_ip=request.client.host if request.client else None,
+            client_ip=client_ip(request),
             settings=request.app.state.settings,
         )
     except RateLimited as e:
