@@ -271,6 +271,40 @@ def cmd_worker(args: argparse.Namespace) -> int:
     return worker_main()
 
 
+def cmd_migrate(args: argparse.Namespace) -> int:
+    from app.config import get_settings
+    from app.db import make_engine
+    from app.migrate import current_revisions, head_revisions, upgrade
+
+    _apply_data_dir(args)
+    settings = get_settings()
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    url = settings.resolved_database_url
+    engine = make_engine(url)
+    try:
+        with engine.connect() as connection:
+            before = current_revisions(connection)
+        heads = head_revisions()
+        if args.check:
+            at = ", ".join(sorted(before)) or "no revision (never migrated)"
+            if before != heads:
+                raise AppError(
+                    f"the database is at {at}; head is {', '.join(sorted(heads))}: "
+                    "run motionscribe migrate"
+                )
+            print(f"the database is at head ({at})")
+            return 0
+        upgrade(url)
+        with engine.connect() as connection:
+            after = current_revisions(connection)
+    finally:
+        engine.dispose()
+    was = ", ".join(sorted(before)) or "empty"
+    now = ", ".join(sorted(after))
+    print(f"database migrated from {was} to {now}" if before != after else f"already at {now}")
+    return 0
+
+
 def cmd_users_create(args: argparse.Namespace) -> int:
     import getpass
 
@@ -449,6 +483,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="the path prefix a reverse proxy serves the site under, e.g. /motionscribe",
     )
     p.set_defaults(func=cmd_serve)
+
+    p = command("migrate", "bring the database schema to this version (serve does it too)")
+    data_dir_option(p)
+    p.add_argument(
+        "--check", action="store_true", help="only say whether it is at head (exit 1 if not)"
+    )
+    p.set_defaults(func=cmd_migrate)
 
     p = command("worker", "run a background worker (render and train jobs)")
     data_dir_option(p)

@@ -159,3 +159,41 @@ def test_dockerignore_keeps_what_the_image_needs():
         assert not ignored(path, patterns), path
     for path in (".venv", ".git", "motionscribe.egg-info", ".env"):
         assert ignored(path, patterns), path
+
+
+def test_compose_names_only_paths_and_volumes_that_exist(compose):
+    declared = set(compose["volumes"])
+    for name, service in compose["services"].items():
+        if "build" in service:
+            context = ROOT / service["build"]
+            assert (context / "Dockerfile").is_file(), name
+        for volume in service.get("volumes", []):
+            source, target = volume.split(":")[:2]
+            assert source in declared, f"{name}: volume {source} is not declared"
+            assert target.startswith("/"), f"{name}: {target} is not an absolute path"
+        for variable, value in (service.get("environment") or {}).items():
+            if variable.endswith("_DIR"):
+                mounted = [v.split(":")[1] for v in service.get("volumes", [])]
+                assert value in mounted, f"{name}: {variable}={value} is not on a volume"
+
+
+def test_docs_name_only_commands_and_options_the_cli_has():
+    """Every `motionscribe ...` line in README and docs/operations.md parses."""
+    parser = build_parser()
+    checked = 0
+    for doc in ("README.md", "docs/operations.md"):
+        for line in (ROOT / doc).read_text().splitlines():
+            line = line.strip()
+            command = re.sub(r"^(\S*/)?motionscribe\s+", "", line)
+            if command == line or line.startswith(("#", "|", "`")):
+                continue
+            words = [w for w in command.split() if w not in ("\\",)]
+            words = [w for w in re.sub(r"\[[^\]]*\]", "", " ".join(words)).split()]
+            if not words or words[0] not in parser._subparsers._group_actions[0].choices:
+                continue
+            try:
+                parser.parse_args(words)
+            except SystemExit as e:
+                raise AssertionError(f"{doc}: motionscribe {' '.join(words)}") from e
+            checked += 1
+    assert checked >= 5, checked  # the code-block lines of both documents

@@ -80,3 +80,16 @@ def test_users_token_issues_another_working_token(data_dir, capsys):
     assert response.status_code == 200 and response.json()["user"]["role"] == "researcher"
     assert main(["users", "token", "nobody", "--data-dir", str(data_dir)]) == 1
     assert "no user 'nobody'" in capsys.readouterr().err
+
+
+def test_migrate_brings_a_database_to_head_and_check_says_so(data_dir, capsys):
+    from app.migrate import head_revisions
+
+    (head,) = head_revisions()
+    assert main(["migrate", "--check", "--data-dir", str(data_dir)]) == 1
+    assert "never migrated" in capsys.readouterr().err
+    assert main(["migrate", "--data-dir", str(data_dir)]) == 0
+    assert capsys.readouterr().out.strip() == f"database migrated from empty to {head}"
+    assert main(["migrate", "--data-dir", str(data_dir)]) == 0
+    assert capsys.readouterr().out.strip() == f"already at {head}"
+    assert main(["migrate", "--check", "--data-dir", str(data_dir)]) == 0
