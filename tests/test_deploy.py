@@ -188,7 +188,7 @@ def test_docs_name_only_commands_and_options_the_cli_has():
             if command == line or line.startswith(("#", "|", "`")):
                 continue
             words = [w for w in command.split() if w not in ("\\",)]
-            words = [w for w in re.sub(r"\[[^\]]*\]", "", " ".join(words)).split()]
+            words = re.sub(r"\[[^\]]*\]", "", " ".join(words)).split()
             if not words or words[0] not in parser._subparsers._group_actions[0].choices:
                 continue
             try:
