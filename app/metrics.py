@@ -64,7 +64,9 @@ def use_multiprocess_dir(path: Path) -> Path:
         raise RuntimeError("use_multiprocess_dir must come before the first metric is recorded")
     chosen = Path(os.environ.setdefault(MULTIPROC_ENV, str(path)))
     chosen.mkdir(parents=True, exist_ok=True)
-    values.ValueClass = values.MultiProcessValue(process_identifier=_process_identifier)
+    values.ValueClass = values.MultiProcessValue(  # type: ignore[no-untyped-call]
+        process_identifier=_process_identifier
+    )
     _remove_dead_processes(chosen)
     return chosen
 
@@ -90,7 +92,9 @@ def _alive(pid: int) -> bool:
 
 
 if multiprocess_dir() is not None:  # the variable was set before this module was imported
-    values.ValueClass = values.MultiProcessValue(process_identifier=_process_identifier)
+    values.ValueClass = values.MultiProcessValue(  # type: ignore[no-untyped-call]
+        process_identifier=_process_identifier
+    )
 
 # Seconds: requests and describe are fast, training is slow.
 _FAST_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0)
@@ -199,7 +203,7 @@ def render(session_factory: sessionmaker[Session]) -> bytes:
     registry = CollectorRegistry()
     directory = multiprocess_dir()
     if directory is not None:
-        MultiProcessCollector(registry, path=str(directory))
+        MultiProcessCollector(registry, path=str(directory))  # type: ignore[no-untyped-call]
         text = generate_latest(registry)
     else:
         text = generate_latest(REGISTRY)

@@ -115,7 +115,9 @@ class ExportSegment:
 
     @property
     def segment_id(self) -> int:
-        return self.first.segment_id
+        segment_id = self.first.segment_id
+        assert segment_id is not None, "group_segments takes linked pairs only"
+        return segment_id
 
     @property
     def sentences(self) -> list[str]:
@@ -126,6 +128,8 @@ def group_segments(rows: Sequence[PairRow]) -> list[ExportSegment]:
     """Pairs grouped by segment, in segment id order (``list_pairs`` sorts by segment)."""
     groups: dict[int, list[PairRow]] = {}
     for row in rows:
+        if row.segment_id is None:
+            raise ValueError(f"annotation {row.annotation_id} is not linked to a segment")
         groups.setdefault(row.segment_id, []).append(row)
     return [ExportSegment(tuple(g)) for _, g in sorted(groups.items())]
 
