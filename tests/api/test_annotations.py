@@ -75,7 +75,9 @@ def test_create_annotation_rejects_bad_sentence_with_message(client, session_fac
     assert response.status_code == 422
     assert response.json() == {
         "detail": "sentence rejected: the sentence uses 1 distinct word; use at least 3 "
-        "different words"
+        "different words",
+        # Each problem on its own too, for forms to list (main.py's AppError handler).
+        "problems": ["the sentence uses 1 distinct word; use at least 3 different words"],
     }
     with session_factory() as session:
         assert session.scalar(select(func.count()).select_from(Annotation)) == 0
