@@ -96,10 +96,12 @@ def _new_segments(
         session.flush()
         existing.append((start, end))
         result.created_segment_ids.append(segment.id)
-    if n_skipped:
+    if n_skipped == 1 and len(spans) == 1:
+        result.notes.append(f"{what}: not created, it would overlap segments already there")
+    elif n_skipped:
         result.notes.append(
-            f"{what}: {n_skipped} of {len(spans)} segment{'s' if len(spans) != 1 else ''} not "
-            "created because they would overlap segments already there"
+            f"{what}: {n_skipped} of {len(spans)} segments not created, they would overlap "
+            "segments already there"
         )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
+from app.annotation import guidance as guidance_service
 from app.annotation import progress as progress_service
 from app.api.deps import SessionDep, SettingsDep
 from app.clips import service as clip_service
@@ -20,6 +21,27 @@ router = APIRouter(include_in_schema=False)
 
 # How far before the task's playback time the video starts, so the motion is seen coming.
 CUE_LEAD_S = 1.0
+# Sentences per batch: the page counts "task 7 of 20" and says when a batch is done.
+BATCH_SIZE = 20
+# Subjects a sentence may start with besides the configured subject words; in free mode the
+# stored subject is the one the sentence starts with.
+COMMON_SUBJECTS = (
+    "a person",
+    "the person",
+    "a man",
+    "the man",
+    "a woman",
+    "the woman",
+    "someone",
+    "somebody",
+    "he",
+    "she",
+    "they",
+    "a figure",
+    "the figure",
+    "a dancer",
+    "the dancer",
+)
 
 
 @router.get("/annotate")
@@ -51,7 +73,14 @@ def annotate_page(
             "cue_lead_s": CUE_LEAD_S,
             "clip_id": clip,
             "progress": progress.model_dump(mode="json"),
+            "batch_size": BATCH_SIZE,
+            "subject_phrases": sorted(
+                {w.strip().lower() for w in [*settings.subject_words, *COMMON_SUBJECTS]} - {""},
+                key=len,
+                reverse=True,
+            ),
         },
+        guidance=guidance_service.get_guidance(session=session),
         subject_words=settings.subject_words,
         max_chars=settings.sentence_max_chars,
         clip_error=clip_error,

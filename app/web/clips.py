@@ -26,7 +26,11 @@ STATUS_ORDER = ("pending", "rendering", "ready", "failed")
 
 @router.get("/clips")
 def clips_page(
-    request: Request, session: SessionDep, q: str = "", render_status: str = ""
+    request: Request,
+    session: SessionDep,
+    q: str = "",
+    render_status: str = "",
+    flagged: bool = False,
 ) -> Response:
     user = page_user(request, session)
     if user is None:
@@ -37,7 +41,11 @@ def clips_page(
     error = None
     try:
         clips, total = clip_service.search(
-            session=session, q=q or None, render_status=status or None, limit=PAGE_SIZE
+            session=session,
+            q=q or None,
+            render_status=status or None,
+            flagged=flagged,
+            limit=PAGE_SIZE,
         )
     except InvalidInput as e:
         clips, total, error = [], 0, str(e)
@@ -54,6 +62,7 @@ def clips_page(
         },
         q=q,
         render_status=status,
+        flagged=flagged,
         statuses=STATUS_ORDER,
         search_error=error,
     )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.web import admin, annotate, clips, describe, models, pages, segment
+from app.web import admin, annotate, clips, describe, models, pages, review, segment
 
 web_router = APIRouter(include_in_schema=False)
 web_router.include_router(pages.router)
@@ -14,3 +14,4 @@ web_router.include_router(segment.router)
 web_router.include_router(models.router)
 web_router.include_router(describe.router)
 web_router.include_router(admin.router)
+web_router.include_router(review.router)

@@ -252,7 +252,7 @@ function statsView(stats) {
       h("dt", {}, "Timestamp distance"), h("dd", {}, summary(a.time_diff_s, " s")),
       h("dt", {}, "Timestamps inside their segment"), h("dd", {}, pct(a.time_inside_segment)))
       : h("p", { class: "muted" }, "No segment has sentences from two annotators yet."),
-    stats.annotators.length ? h("table", { class: "annotators-table", id: "annotators-table" },
+    stats.annotators.length ? h("div", { class: "table-scroll" }, h("table", { class: "annotators-table", id: "annotators-table" },
       h("thead", {}, h("tr", {}, ["Annotator", "Sentences", "Linked", "Words (mean)",
         "ROUGE-L", "Jaccard", "Time diff", "Flags"].map((t) => h("th", { scope: "col" }, t)))),
       h("tbody", {}, stats.annotators.map((row) => h("tr", { class: row.flags.length ? "flagged" : "" },
@@ -260,19 +260,19 @@ function statsView(stats) {
         h("td", {}, fixed(row.mean_words, 1)), h("td", {}, fixed(row.mean_rouge_l)),
         h("td", {}, fixed(row.mean_jaccard)),
         h("td", {}, row.mean_time_diff_s === null ? "—" : `${fixed(row.mean_time_diff_s, 1)} s`),
-        h("td", {}, row.flags.map((f) => h("span", { class: "badge failed" }, f))))))) : null);
+        h("td", {}, row.flags.map((f) => h("span", { class: "badge failed" }, f)))))))) : null);
 
   const outliers = h("div", { class: "outliers" },
     h("h3", {}, `Length outliers (${stats.n_length_outliers})`),
     stats.length_fences ? h("p", { class: "muted small" },
       `Sentences outside ${fixed(stats.length_fences[0], 1)}–${fixed(stats.length_fences[1], 1)}` +
       " words (Tukey fences).") : null,
-    stats.length_outliers.length ? h("table", { id: "outliers-table" },
+    stats.length_outliers.length ? h("div", { class: "table-scroll" }, h("table", { id: "outliers-table" },
       h("thead", {}, h("tr", {}, ["Sentence", "Words", "Kind", "Annotator"]
         .map((t) => h("th", { scope: "col" }, t)))),
       h("tbody", {}, stats.length_outliers.map((o) => h("tr", {},
         h("td", { class: "sentence-cell" }, o.sentence), h("td", {}, o.n_words),
-        h("td", {}, o.kind), h("td", {}, o.annotator)))))
+        h("td", {}, o.kind), h("td", {}, o.annotator))))))
       : h("p", { class: "muted" }, "None."));
   return [tiles, charts, h("div", { class: "stat-columns" }, agreement, outliers)];
 }

@@ -39,6 +39,7 @@ const state = {
   checkAbort: null,
   checkTimer: null,
   checkAvailable: true,
+  lastSave: null, // {annotation, task, mode, clip}: what Ctrl+Z (Undo) takes back
   pollTimer: null,
   loadSeq: 0,
   onMetadata: null, // what to do once the video just set has loaded its metadata
@@ -67,10 +68,21 @@ function setStatus(el, text, kind = "") {
 }
 
 function problemsFrom(error) {
-  // Quality rejections arrive as one message "sentence rejected: a; b"; list them one a line.
-  const detail = error instanceof ApiError ? String(error.detail) : String(error);
-  const rejected = detail.match(/^sentence rejected: (.*)$/s);
-  return rejected ? rejected[1].split("; ") : [detail];
+  // Quality rejections list their problems one by one (a problem may itself contain ";").
+  if (error instanceof ApiError && error.problems && error.problems.length) return error.problems;
+  return [error instanceof ApiError ? String(error.detail) : String(error)];
+}
+
+// Free mode: the subject is the one the sentence starts with ("she turns..." -> "she"), if it
+// starts with a known subject; else the Subject field.
+function leadingSubject(sentence) {
+  const text = sentence.trim().toLowerCase();
+  for (const phrase of config.subject_phrases || []) {
+    if (text.startsWith(phrase) && !/[\p{L}\p{N}']/u.test(text.charAt(phrase.length))) {
+      return phrase;
+    }
+  }
+  return null;
 }
 
 function store() {
@@ -328,30 +340,51 @@ async function anotherClip() {
   }
 }
 
-async function skipTask() {
-  // Tell the server, so this clip waits until the annotator's other clips are done.
+async function skipTask(reason = null) {
+  // Tell the server, so this clip waits until the annotator's other clips are done; with
+  // reason "broken_video" it counts as a report that flags the clip for researchers.
   const task = state.task;
   const reasonBox = $("skip-reason");
-  if (task) {
+  const commentBox = $("skip-comment");
+  const inTask = state.mode === "task" && task && state.clip && task.clip_id === state.clip.id;
+  const clip = state.clip;
+  if (clip) {
     try {
       await api("/tasks/skip", { method: "POST", json: {
-        clip_id: task.clip_id, time_s: task.time_s, reason: reasonBox.value || null,
+        clip_id: clip.id,
+        time_s: inTask ? task.time_s : Math.round(now() * 1000) / 1000,
+        reason: reason || reasonBox.value || null,
+        comment: commentBox.value.trim() || null,
       } });
     } catch (error) {
       toast(`Could not skip this task: ${error.message}`);
-      return;
+      return false;
     }
     reasonBox.value = "";
+    commentBox.value = "";
   }
-  await loadTask();
+  if (state.mode === "task") await loadTask();
+  else await anotherClip();
+  return true;
+}
+
+async function flagClip() {
+  saveStatus.textContent = "";
+  if (!state.clip) return;
+  const name = state.clip.name;
+  if (await skipTask("broken_video")) toast(`Thank you: ${name} is reported as broken.`, 3500);
+  sentenceBox.focus();
 }
 
 $("skip").addEventListener("click", () => {
   saveStatus.textContent = "";
-  if (state.mode === "task") skipTask();
-  else anotherClip();
+  if (state.mode === "task" || $("skip-reason").value || $("skip-comment").value.trim()) {
+    skipTask();
+  } else anotherClip();
   sentenceBox.focus();
 });
+$("flag-clip").addEventListener("click", flagClip);
+$("undo-save").addEventListener("click", undoSave);
 $("play").addEventListener("click", togglePlay);
 $("replay").addEventListener("click", replay);
 $("step-back").addEventListener("click", () => step(-1 / fps()));
@@ -412,10 +445,18 @@ async function submit() {
   }
   const task = state.task;
   const inTask = state.mode === "task" && task && task.clip_id === state.clip.id;
+  let subject = inTask ? task.subject : subjectBox.value || "a person";
+  if (!inTask) {
+    const lead = leadingSubject(text);
+    if (lead && lead !== subject.trim().toLowerCase()) {
+      subject = lead; // the sentence says who: store that, and show it in the field
+      subjectBox.value = lead;
+      showPrompt();
+    }
+  }
   const body = inTask
-    ? { time_s: task.time_s, subject: task.subject, sentence: text }
-    : { time_s: Math.round(now() * 1000) / 1000, subject: subjectBox.value || "a person",
-        sentence: text };
+    ? { time_s: task.time_s, subject, sentence: text }
+    : { time_s: Math.round(now() * 1000) / 1000, subject, sentence: text };
   const clip = state.clip;
   state.saving = true;
   root.dataset.busy = "true";
@@ -433,6 +474,8 @@ async function submit() {
       state.own.push(saved);
       renderOwn();
     }
+    state.lastSave = { annotation: saved, task: inTask ? task : null, mode: state.mode, clip };
+    $("undo-save").hidden = false;
     refreshProgress({ afterSave: true });
     store();
     if (inTask) await loadTask();
@@ -463,6 +506,37 @@ form.addEventListener("submit", (event) => {
   event.preventDefault();
   submit();
 });
+
+// Undo the last save: the sentence is deleted and comes back to the box, on its task.
+async function undoSave() {
+  const last = state.lastSave;
+  if (!last) return;
+  state.lastSave = null;
+  $("undo-save").hidden = true;
+  try {
+    await api(`/annotations/${last.annotation.id}`, { method: "DELETE" });
+  } catch (error) {
+    setStatus(saveStatus, `Could not undo: ${error.message}`, "error");
+    return;
+  }
+  state.loadSeq++; // a task still loading must not replace the one coming back
+  if (last.task) {
+    state.task = last.task;
+    root.dataset.task = `${last.task.clip_id}@${last.task.time_s}`;
+    if (state.mode !== "task") setMode("task");
+    setClip(last.task.clip, { cue: cueTime(), autoplay: false });
+  } else if (!state.clip || state.clip.id !== last.clip.id) {
+    setClip(last.clip, { cue: last.annotation.time_s, autoplay: false });
+  }
+  state.own = state.own.filter((a) => a.id !== last.annotation.id);
+  renderOwn();
+  showPrompt();
+  sentenceBox.value = last.annotation.sentence;
+  setStatus(saveStatus, "Undone: the sentence is back in the box; edit it and press Enter.", "ok");
+  refreshProgress();
+  store();
+  sentenceBox.focus();
+}
 
 // --- own sentences: list, edit inline, delete -------------------------------------------------
 async function loadOwn() {
@@ -498,6 +572,10 @@ function ownItem(a) {
       onclick: () => seek(a.time_s) }, fmt(a.time_s)),
     h("span", { class: "an-own-subject muted" }, a.subject),
     text,
+    a.status && a.status !== "pending"
+      ? h("span", { class: `badge review-${a.status}`, title: a.review_reason || "" },
+        a.status === "rejected" ? `rejected: ${a.review_reason || "no reason given"}` : a.status)
+      : null,
     h("span", { class: "an-own-actions" },
       h("button", { type: "button", class: "edit", onclick: () => startEdit(item, a) }, "Edit"),
       h("button", { type: "button", class: "delete", onclick: () => confirmDelete(item, a) },
@@ -529,6 +607,7 @@ function startEdit(item, a) {
       const updated = await api(`/annotations/${a.id}`, { method: "PATCH", json: body });
       Object.assign(a, updated);
       renderOwn();
+      loadFixes();
       const fresh = $("own-list").querySelector(`li[data-id="${a.id}"]`);
       if (fresh) {
         setStatus(fresh.querySelector(".an-item-status"), "Saved", "ok");
@@ -606,6 +685,15 @@ function renderProgress(p) {
   $("p-rank").textContent = p.rank
     ? `You are number ${p.rank} of ${p.n_ranked} this week.`
     : "Write a sentence to join this week's board.";
+  renderBatch(p);
+}
+
+function renderBatch(p) {
+  const size = config.batch_size || 20;
+  const done = p.today % size;
+  $("batch").textContent = `Task ${done + 1} of ${size} in this batch` +
+    (p.today >= size ? ` · ${p.today} sentences today` : "");
+  root.dataset.batch = `${done + 1}/${size}`;
 }
 
 async function refreshProgress({ afterSave = false } = {}) {
@@ -614,9 +702,13 @@ async function refreshProgress({ afterSave = false } = {}) {
     const p = await api(`/progress?utc_offset_min=${-new Date().getTimezoneOffset()}`);
     state.progress = p;
     renderProgress(p);
-    if (afterSave && p.thanks && (!before || p.total > before.total)) {
+    const size = config.batch_size || 20;
+    const batchDone = afterSave && p.today > 0 && p.today % size === 0 &&
+      (!before || p.today > before.today);
+    if (batchDone || (afterSave && p.thanks && (!before || p.total > before.total))) {
       const thanks = $("thanks");
-      thanks.textContent = p.thanks;
+      thanks.textContent = [batchDone ? `Batch done: ${size} sentences. Take a break, or keep ` +
+        "going: the next batch has started." : "", p.thanks || ""].filter(Boolean).join(" ");
       thanks.hidden = false;
       clearTimeout(thanks._timer);
       thanks._timer = setTimeout(() => { thanks.hidden = true; }, 12000);
@@ -635,6 +727,14 @@ document.addEventListener("keydown", (event) => {
   if (event.code === "Space" && event.ctrlKey) {
     event.preventDefault();
     togglePlay();
+    return;
+  }
+  if ((event.ctrlKey || event.metaKey) && !event.shiftKey && !event.altKey &&
+      (event.key === "z" || event.key === "Z") && state.lastSave &&
+      (!typing || (inSentence && !sentenceBox.value))) {
+    // Typing in a box with text, Ctrl+Z is the box's own undo; otherwise it takes back a save.
+    event.preventDefault();
+    undoSave();
     return;
   }
   if (typing) {
@@ -679,11 +779,92 @@ document.addEventListener("keydown", (event) => {
   } else if (event.key === "m" || event.key === "M") {
     event.preventDefault();
     setMode(state.mode === "task" ? "free" : "task");
+  } else if (event.key === "f" || event.key === "F") {
+    event.preventDefault(); // the flag moves focus to the sentence box: never type the "f"
+    flagClip();
   }
 });
 
+// --- sentences a reviewer rejected: the reason, and an edit that sends them back ---------------
+async function loadFixes() {
+  try {
+    const rows = await api("/annotations?status=rejected&limit=100");
+    renderFixes(rows);
+  } catch { /* the list is a help; the page works without it */ }
+}
+
+function renderFixes(rows) {
+  $("fix-section").hidden = rows.length === 0;
+  $("fix-count").textContent = rows.length ? `(${rows.length})` : "";
+  $("fix-list").replaceChildren(...rows.map(fixItem));
+}
+
+function fixItem(a) {
+  const item = h("li", { class: "an-own-item an-fix-item", "data-id": a.id },
+    h("span", { class: "an-fix-where muted" }, `${a.clip_name} · ${fmt(a.time_s)}`),
+    h("span", { class: "an-own-text" }, a.sentence),
+    h("span", { class: "badge review-rejected" }, `rejected: ${a.review_reason || "no reason"}`),
+    h("span", { class: "an-own-actions" },
+      h("button", { type: "button", class: "edit", onclick: () => editFix(item, a) }, "Fix it"),
+      h("a", { href: `/annotate?clip=${a.clip_id}`, class: "an-fix-open" }, "Open the clip")));
+  return item;
+}
+
+function editFix(item, a) {
+  const id = `fix-${a.id}`;
+  const box = h("textarea", { id, rows: "2", maxlength: String(config.max_chars),
+    class: "an-edit-box" });
+  box.value = a.sentence;
+  const error = h("p", { class: "field-error", id: `${id}-error`, role: "alert" });
+  box.setAttribute("aria-describedby", error.id);
+  const save = async () => {
+    try {
+      await api(`/annotations/${a.id}`, { method: "PATCH", json: { sentence: box.value } });
+      toast("Thank you: the sentence goes back for review.");
+      const own = state.own.find((x) => x.id === a.id);
+      if (own) { own.sentence = box.value; own.status = "pending"; renderOwn(); }
+      loadFixes();
+      sentenceBox.focus();
+    } catch (err) {
+      error.textContent = `Not saved: ${problemsFrom(err).join(" · ")}`;
+      box.focus();
+    }
+  };
+  box.addEventListener("keydown", (event) => {
+    if (event.key === "Enter" && !event.shiftKey) {
+      event.preventDefault();
+      event.stopPropagation();
+      save();
+    } else if (event.key === "Escape") {
+      event.preventDefault();
+      event.stopPropagation();
+      loadFixes();
+    }
+  });
+  item.replaceChildren(
+    h("label", { for: id, class: "an-edit-label" },
+      `Fix: ${a.review_reason || "rejected"} (${a.clip_name}, ${fmt(a.time_s)})`),
+    box, error,
+    h("span", { class: "an-own-actions" },
+      h("button", { type: "button", class: "primary save-fix", onclick: save }, "Save"),
+      h("button", { type: "button", onclick: () => loadFixes() }, "Cancel")));
+  box.focus();
+}
+
+// The instructions stay open until the annotator closes them (remembered in this browser).
+function setUpGuide() {
+  const guide = $("guide");
+  const key = `ms-guide-closed:${config.user_id}`;
+  try { guide.open = localStorage.getItem(key) !== "1"; } catch { guide.open = true; }
+  guide.addEventListener("toggle", () => {
+    try { localStorage.setItem(key, guide.open ? "0" : "1"); } catch { /* a nicety only */ }
+  });
+}
+
 // --- start ------------------------------------------------------------------------------------
 async function start() {
+  setUpGuide();
+  loadFixes();
   renderProgress(state.progress);
   refreshProgress(); // "today" in this browser's time zone, not the server's
   const saved = stored();

@@ -3,10 +3,12 @@
 const csrfToken = () => document.querySelector('meta[name="csrf-token"]')?.content || "";
 
 export class ApiError extends Error {
-  constructor(status, detail) {
+  constructor(status, detail, problems = null) {
     super(typeof detail === "string" ? detail : JSON.stringify(detail));
     this.status = status;
     this.detail = detail;
+    // Some 422s list each problem on its own: show those, never split the message.
+    this.problems = Array.isArray(problems) ? problems : null;
   }
 }
 
@@ -30,7 +32,7 @@ export async function api(path, { method = "GET", json, form, signal } = {}) {
   if (!response.ok) {
     let detail = data && data.detail !== undefined ? data.detail : data;
     if (Array.isArray(detail)) detail = detail.map((d) => d.msg || JSON.stringify(d)).join("; ");
-    throw new ApiError(response.status, detail);
+    throw new ApiError(response.status, detail, data && data.problems);
   }
   return data;
 }
@@ -39,9 +41,29 @@ export function toast(message, ms = 2200) {
   const el = document.getElementById("toast");
   if (!el) return;
   el.textContent = message;
+  el.classList.remove("has-action");
   el.classList.add("show");
   clearTimeout(el._timer);
   el._timer = setTimeout(() => el.classList.remove("show"), ms);
+}
+
+// A toast with one button (e.g. "Undo"), shown long enough to reach it; the button runs
+// ``action`` once and hides the toast.
+export function toastAction(message, label, action, ms = 8000) {
+  const el = document.getElementById("toast");
+  if (!el) return;
+  const button = document.createElement("button");
+  button.type = "button";
+  button.className = "toast-action";
+  button.textContent = label;
+  button.addEventListener("click", () => {
+    el.classList.remove("show", "has-action");
+    action();
+  }, { once: true });
+  el.replaceChildren(document.createTextNode(`${message} `), button);
+  el.classList.add("show", "has-action");
+  clearTimeout(el._timer);
+  el._timer = setTimeout(() => el.classList.remove("show", "has-action"), ms);
 }
 
 // Create an element: h("li", {class: "x", onclick: fn}, "text", child)

@@ -11,6 +11,11 @@ const form = document.getElementById("clip-filters");
 const qInput = document.getElementById("clip-q");
 const qError = document.getElementById("clip-q-error");
 const statusSelect = document.getElementById("clip-status");
+const flaggedBox = document.getElementById("clip-flagged");
+const bulkCount = document.getElementById("bulk-count");
+const bulkResult = document.getElementById("bulk-result");
+const bulkLink = document.getElementById("bulk-link");
+const uploadClear = document.getElementById("upload-clear");
 const fileInput = document.getElementById("upload-files");
 const dropzone = document.getElementById("dropzone");
 const uploadList = document.getElementById("upload-list");
@@ -25,8 +30,10 @@ const state = {
   total: initial.total,
   pageSize: initial.page_size,
   maxBytes: initial.upload_max_bytes,
-  query: { q: qInput.value.trim(), status: statusSelect.value },
+  query: { q: qInput.value.trim(), status: statusSelect.value, flagged: flaggedBox.checked },
   pollers: new Map(), // id -> {timer, attempt}
+  selected: new Set(), // clip ids chosen for bulk pairing
+  uploadRows: new Map(), // clip id -> upload row whose status follows the render
   listToken: 0,
 };
 
@@ -56,14 +63,72 @@ function poster(clip) {
   return h("div", { class: `clip-poster placeholder ${clip.render_status}` }, text);
 }
 
+// Names wrap after "_", "-" and "." so the whole name shows: Bandai names differ at the end
+// (dataset-1_bow_angry_001 / dataset-1_bow_happy_001), where an ellipsis would cut them.
+function breakableName(name) {
+  return name.split(/(?<=[_\-.])/).flatMap((part, i) => (i ? [h("wbr"), part] : [part]));
+}
+
+function reportsBlock(clip) {
+  if (!clip.n_broken_reports) return null;
+  const details = h("details", { class: "clip-reports" },
+    h("summary", {}, h("span", { class: `badge ${clip.flagged_broken ? "failed" : "pending"}`,
+      "data-role": "broken" }, `⚑ reported broken by ${plural(clip.n_broken_reports,
+      "annotator")}`)),
+    h("ul", { class: "clip-report-list" }, h("li", { class: "muted" }, "Loading…")),
+    h("button", { type: "button", class: "small", onclick: () => clearReports(clip) },
+      "Mark as dealt with"));
+  details.addEventListener("toggle", async () => {
+    if (!details.open) return;
+    const list = details.querySelector(".clip-report-list");
+    try {
+      const reports = await api(`/clips/${clip.id}/reports`);
+      const open = reports.filter((r) => r.open);
+      list.replaceChildren(...(open.length ? open.map((r) => h("li", {},
+        h("strong", {}, r.annotator), ` · ${r.reason ? r.reason.replace("_", " ") : "no reason"}`,
+        r.comment ? h("q", {}, r.comment) : null))
+        : [h("li", { class: "muted" }, "No open reports.")]));
+    } catch (err) {
+      list.replaceChildren(h("li", { class: "field-error" }, err.detail || String(err)));
+    }
+  });
+  return details;
+}
+
+async function clearReports(clip) {
+  try {
+    upsert(await api(`/clips/${clip.id}/reports/clear`, { method: "POST" }));
+    toast(`${clip.name}: reports marked as dealt with`);
+  } catch (err) {
+    toast(err.detail || String(err), 4000);
+  }
+}
+
 function card(clip) {
   const href = `/clips/${clip.id}/segment`;
-  return h("article", { class: "clip-card", "data-clip-id": clip.id,
-                        "data-status": clip.render_status },
+  const pick = h("input", { type: "checkbox", class: "clip-pick", id: `pick-${clip.id}`,
+                            "aria-label": `Select ${clip.name} for bulk pairing` });
+  pick.checked = state.selected.has(clip.id);
+  pick.addEventListener("change", () => {
+    if (pick.checked) state.selected.add(clip.id);
+    else state.selected.delete(clip.id);
+    updateBulk();
+  });
+  const pairMenu = h("details", { class: "clip-pair" }, h("summary", {}, "Pair…"),
+    h("div", { class: "clip-pair-actions" },
+      ...[["whole_clip", "Whole clip as one segment"],
+        ["boundaries", "Suggested boundaries as segments"],
+        ["link_inside", "Link sentences inside segments"]].map(([action, text]) =>
+        h("button", { type: "button", class: "small", "data-action": action,
+                      onclick: () => pairClips([clip.id], action) }, text))));
+  return h("article", { class: `clip-card${clip.flagged_broken ? " flagged" : ""}`,
+                        "data-clip-id": clip.id, "data-status": clip.render_status },
     h("a", { class: "clip-poster-link", href, tabindex: "-1", "aria-hidden": "true" },
       poster(clip)),
     h("div", { class: "clip-body" },
-      h("h2", { class: "clip-name" }, h("a", { href, title: clip.name }, clip.name)),
+      h("div", { class: "clip-title" }, pick,
+        h("h2", { class: "clip-name" }, h("a", { href, title: clip.name },
+          breakableName(clip.name)))),
       h("p", { class: "clip-meta muted" },
         `${fmtDuration(clip.duration_s)} · ${clip.n_frames} frames at ${Number(
           clip.fps.toFixed(2))} fps · ${clip.rig}`),
@@ -75,10 +140,63 @@ function card(clip) {
           `${plural(clip.n_annotations, "sentence")} · ${plural(clip.n_segments, "segment")}`)),
       clip.render_status === "failed" && clip.render_error
         ? h("p", { class: "field-error clip-error" }, clip.render_error) : null,
+      reportsBlock(clip),
       h("p", { class: "clip-actions" },
         h("a", { href, class: "button-link" }, "Segment"),
         clip.video_url ? h("a", { href: clip.video_url, class: "button-link secondary" },
-                           "Video") : null)));
+                           "Video") : null),
+      pairMenu));
+}
+
+// --- bulk pairing ----------------------------------------------------------------------------
+function updateBulk() {
+  for (const id of [...state.selected]) if (!state.clips.has(id)) state.selected.delete(id);
+  const n = state.selected.size;
+  bulkCount.textContent = n ? `· ${plural(n, "clip")} selected` : "· no clips selected";
+  for (const b of document.querySelectorAll("[data-bulk-action]")) b.disabled = n === 0;
+}
+
+async function pairClips(ids, action) {
+  const actions = [action];
+  if (action !== "link_inside" && bulkLink.checked) actions.push("link_inside");
+  const buttons = [...document.querySelectorAll("[data-bulk-action], .clip-pair button")];
+  for (const b of buttons) b.disabled = true;
+  bulkResult.textContent = `Working on ${plural(ids.length, "clip")}…`;
+  try {
+    const results = await api("/pairing", { method: "POST", json: { clip_ids: ids, actions } });
+    const segments = results.reduce((n, r) => n + r.created_segment_ids.length, 0);
+    const links = results.reduce((n, r) => n + r.links.length, 0);
+    const notes = results.flatMap((r) => r.notes.map((note) => `${r.clip_name}: ${note}`));
+    bulkResult.replaceChildren(
+      `${plural(results.length, "clip")}: ${plural(segments, "segment")} created, ` +
+      `${plural(links, "sentence")} linked.`,
+      notes.length ? h("ul", { class: "bulk-notes" }, notes.map((n) => h("li", {}, n))) : "");
+    toast(`${plural(segments, "segment")} created, ${plural(links, "sentence")} linked`);
+    for (const r of results) refreshClip(r.clip_id);
+  } catch (err) {
+    bulkResult.textContent = `Nothing was changed: ${err.detail || String(err)}`;
+  } finally {
+    for (const b of buttons) b.disabled = false;
+    updateBulk();
+  }
+}
+
+async function refreshClip(id) {
+  try { upsert(await api(`/clips/${id}`)); } catch { /* the next search shows it */ }
+}
+
+document.getElementById("select-all").addEventListener("click", () => {
+  for (const id of state.clips.keys()) state.selected.add(id);
+  for (const box of grid.querySelectorAll(".clip-pick")) box.checked = true;
+  updateBulk();
+});
+document.getElementById("select-none").addEventListener("click", () => {
+  state.selected.clear();
+  for (const box of grid.querySelectorAll(".clip-pick")) box.checked = false;
+  updateBulk();
+});
+for (const button of document.querySelectorAll("[data-bulk-action]")) {
+  button.addEventListener("click", () => pairClips([...state.selected], button.dataset.bulkAction));
 }
 
 function upsert(clip, { append = true } = {}) {
@@ -89,6 +207,7 @@ function upsert(clip, { append = true } = {}) {
   else if (append) grid.append(el);
   if (PENDING.has(clip.render_status)) startPolling(clip.id);
   else stopPolling(clip.id);
+  followUpload(clip);
   updateSummary();
 }
 
@@ -97,15 +216,15 @@ function updateSummary() {
   empty.hidden = shown > 0;
   more.hidden = shown >= state.total;
   const { q, status } = state.query;
-  const filters = [q && `sentences with “${q}”`, status && `render status ${status}`]
-    .filter(Boolean).join(", ");
+  const filters = [q && `sentences with “${q}”`, status && `render status ${status}`,
+    state.query.flagged && "reported broken"].filter(Boolean).join(", ");
   totalEl.textContent = `${plural(state.total, "clip")}${filters ? ` matching ${filters}` : ""}` +
     (shown < state.total ? ` (showing ${shown})` : "");
 }
 
 function matchesFilters(clip) {
   // Only the status filter can be checked here; a new clip has no sentences yet.
-  if (state.query.q) return false;
+  if (state.query.q || state.query.flagged) return false;
   return !state.query.status || state.query.status === clip.render_status;
 }
 
@@ -119,7 +238,10 @@ function startPolling(id) {
       const clip = await api(`/clips/${id}`);
       if (!state.pollers.has(id)) return;
       const before = state.clips.get(id);
-      if (!before || before.render_status !== clip.render_status ||
+      if (!before) {
+        followUpload(clip); // an upload filtered out of the grid: only its row follows
+        if (!PENDING.has(clip.render_status)) { stopPolling(id); return; }
+      } else if (before.render_status !== clip.render_status ||
           before.poster_url !== clip.poster_url) {
         upsert(clip);
         if (clip.render_status === "ready") toast(`${clip.name}: video ready`);
@@ -146,6 +268,7 @@ async function fetchClips({ offset = 0 } = {}) {
   const params = new URLSearchParams({ offset: String(offset), limit: String(state.pageSize) });
   if (state.query.q) params.set("q", state.query.q);
   if (state.query.status) params.set("render_status", state.query.status);
+  if (state.query.flagged) params.set("flagged", "true");
   const response = await fetch(`/api/v1/clips?${params}`, { credentials: "same-origin" });
   const body = await response.json().catch(() => null);
   if (!response.ok) throw new ApiError(response.status, body?.detail ?? response.statusText);
@@ -154,11 +277,13 @@ async function fetchClips({ offset = 0 } = {}) {
 
 async function runSearch() {
   const token = ++state.listToken;
-  state.query = { q: qInput.value.trim(), status: statusSelect.value };
+  state.query = { q: qInput.value.trim(), status: statusSelect.value,
+                  flagged: flaggedBox.checked };
   const url = new URL(window.location.href);
   url.search = "";
   if (state.query.q) url.searchParams.set("q", state.query.q);
   if (state.query.status) url.searchParams.set("render_status", state.query.status);
+  if (state.query.flagged) url.searchParams.set("flagged", "true");
   history.replaceState(null, "", url);
   try {
     const { clips, total } = await fetchClips();
@@ -189,6 +314,16 @@ qInput.addEventListener("input", () => {
   searchTimer = setTimeout(runSearch, 350);
 });
 statusSelect.addEventListener("change", runSearch);
+flaggedBox.addEventListener("change", runSearch);
+document.addEventListener("keydown", (event) => {
+  if (event.key !== "/" || event.ctrlKey || event.metaKey || event.altKey) return;
+  const t = event.target;
+  if (t instanceof HTMLElement && (t.isContentEditable || ["INPUT", "TEXTAREA", "SELECT"]
+    .includes(t.tagName))) return;
+  event.preventDefault(); // focus moves to the search box: the "/" must not land in it
+  qInput.focus();
+  qInput.select();
+});
 
 more.addEventListener("click", async () => {
   more.disabled = true;
@@ -210,12 +345,43 @@ let active = 0;
 function uploadRow(file) {
   const progress = h("progress", { max: "100", value: "0", "aria-label": `Upload of ${file.name}` });
   const status = h("span", { class: "upload-status", "data-role": "upload-status" }, "waiting");
+  const dismiss = h("button", { type: "button", class: "upload-dismiss small",
+                                "aria-label": `Dismiss ${file.name}`, title: "Dismiss" }, "×");
   const li = h("li", { class: "upload-item", "data-state": "waiting" },
     h("span", { class: "upload-name", title: file.name }, file.name),
     h("span", { class: "upload-size muted" }, fmtBytes(file.size)),
-    progress, status);
+    progress, status, dismiss);
+  const row = { li, progress, status, clipId: null };
+  dismiss.addEventListener("click", () => dismissRow(row));
   uploadList.prepend(li);
-  return { li, progress, status };
+  return row;
+}
+
+function dismissRow(row) {
+  if (row.clipId !== null) state.uploadRows.delete(row.clipId);
+  row.li.remove();
+  updateUploadTools();
+}
+
+const FINISHED = new Set(["uploaded", "duplicate", "error"]);
+function updateUploadTools() {
+  uploadClear.hidden = ![...uploadList.children].some((li) => FINISHED.has(li.dataset.state));
+}
+uploadClear.addEventListener("click", () => {
+  for (const li of [...uploadList.children]) {
+    if (FINISHED.has(li.dataset.state)) li.querySelector(".upload-dismiss").click();
+  }
+});
+
+// An uploaded clip's row says what its render is doing, until the video is ready.
+const RENDER_TEXT = { pending: "rendering queued", rendering: "rendering…", ready: "video ready",
+                      failed: "render failed" };
+function followUpload(clip) {
+  const row = state.uploadRows.get(clip.id);
+  if (!row) return;
+  row.render.textContent = RENDER_TEXT[clip.render_status] || clip.render_status;
+  row.li.dataset.render = clip.render_status;
+  if (!PENDING.has(clip.render_status)) state.uploadRows.delete(clip.id);
 }
 
 function finishRow(row, outcome, message, link) {
@@ -224,6 +390,7 @@ function finishRow(row, outcome, message, link) {
   if (link) row.status.append(" ", link);
   if (outcome !== "uploaded" && outcome !== "duplicate") row.progress.value = 0;
   else row.progress.value = 100;
+  updateUploadTools();
 }
 
 function sendFile(file, row) {
@@ -269,12 +436,16 @@ async function upload(file, row) {
   const { status, body } = await sendFile(file, row);
   const segmentLink = (clip) => h("a", { href: `/clips/${clip.id}/segment` }, "open");
   if (status === 201) {
-    finishRow(row, "uploaded", `uploaded as clip #${body.id}, rendering queued`,
-      segmentLink(body));
+    row.render = h("span", { class: "upload-render", "data-role": "render" }, "");
+    finishRow(row, "uploaded", `uploaded as clip #${body.id} · `);
+    row.status.append(row.render, " · ", segmentLink(body));
+    row.clipId = body.id;
+    state.uploadRows.set(body.id, row);
+    followUpload(body);
     if (matchesFilters(body)) {
       state.total += 1;
       upsert(body);
-    }
+    } else startPolling(body.id); // not in the grid, but its row still follows the render
   } else if (status === 200) {
     finishRow(row, "duplicate", `already uploaded as clip #${body.id} (${body.name})`,
       segmentLink(body));
@@ -331,3 +502,4 @@ dropzone.addEventListener("drop", (event) => {
 // --- start ---------------------------------------------------------------------------------
 for (const clip of initial.clips) upsert(clip);
 updateSummary();
+updateBulk();

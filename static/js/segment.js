@@ -1,7 +1,7 @@
 // Segment page: the clip's video over a timeline drawn to scale. Positions are frame indices of
 // the clip's own rate (a playhead at frame f sits at time f / fps; a segment [start, end) is
 // stored as exact frames by the API), so what is marked here is exactly what is saved.
-import { ApiError, api, h, toast } from "./api.js";
+import { ApiError, api, h, toast, toastAction } from "./api.js";
 
 const clip = JSON.parse(document.getElementById("clip-data").textContent);
 const FPS = clip.fps;
@@ -15,6 +15,8 @@ const SEEK_BIAS = 0.3; // seek into the frame, never onto its edge (float roundi
 const $ = (id) => document.getElementById(id);
 const el = {
   stage: $("stage"), noVideo: $("no-video"), noVideoText: $("no-video-text"),
+  overview: $("overview"), undo: $("undo"), redo: $("redo"),
+  pairLink: $("pair-link"), pairResult: $("pairing-result"),
   badge: $("render-badge"), saveState: $("save-state"),
   play: $("play"), back: $("step-back"), fwd: $("step-fwd"), readout: $("time-readout"),
   speed: $("speed"), loop: $("loop"),
@@ -48,6 +50,9 @@ const state = {
 const fmtS = (frame) => (frame / FPS).toFixed(3);
 const clampFrame = (f) => Math.max(0, Math.min(N, Math.round(f)));
 const segById = (id) => state.segments.find((s) => s.id === id) || null;
+// Segments are numbered 1..n along the clip (the list's order); the database id stays internal.
+const segNo = (seg) => state.segments.findIndex((s) => s.id === seg.id) + 1 || seg.no || "?";
+const segName = (seg) => `segment ${segNo(seg)}`;
 const plural = (n, one, many = `${one}s`) => `${n} ${n === 1 ? one : many}`;
 
 // --- players: the video, or a clock when there is no video yet -----------------------------
@@ -234,6 +239,72 @@ async function mutate(label, fn) {
   }
 }
 
+// --- undo and redo: every change to the segments goes on a history ------------------------
+// An entry knows how to undo and redo itself through the API. A deleted segment comes back
+// with a new database id; ``alias`` maps the ids entries recorded to the segment's id now.
+const history = { undo: [], redo: [], running: false };
+const alias = new Map();
+const live = (id) => { let x = id; while (alias.has(x)) x = alias.get(x); return x; };
+const MAX_HISTORY = 200;
+
+const apiCreate = (start, end, ids) => api(`/clips/${clip.id}/segments`, {
+  method: "POST", json: { start_s: start / FPS, end_s: end / FPS, annotation_ids: ids } });
+const apiPatch = (id, body) => api(`/segments/${live(id)}`, { method: "PATCH", json: body });
+const apiDelete = (id) => api(`/segments/${live(id)}`, { method: "DELETE" });
+async function recreate(id, start, end, ids) {
+  const seg = await apiCreate(start, end, ids);
+  if (seg.id !== live(id)) alias.set(live(id), seg.id);
+  return seg;
+}
+const boundsBody = (start, end) => ({ start_s: start / FPS, end_s: end / FPS });
+
+function record(entry) {
+  history.undo.push(entry);
+  if (history.undo.length > MAX_HISTORY) history.undo.shift();
+  history.redo.length = 0;
+  updateHistoryButtons();
+}
+
+function updateHistoryButtons() {
+  const last = history.undo[history.undo.length - 1];
+  const next = history.redo[history.redo.length - 1];
+  el.undo.disabled = !last || history.running;
+  el.redo.disabled = !next || history.running;
+  el.undo.title = last ? `Undo: ${last.label} (Ctrl+Z)` : "Nothing to undo";
+  el.redo.title = next ? `Redo: ${next.label} (Ctrl+Shift+Z)` : "Nothing to redo";
+  el.undo.dataset.depth = String(history.undo.length);
+  el.redo.dataset.depth = String(history.redo.length);
+}
+
+async function travel(kind, entry = null) {
+  if (history.running) return;
+  const from = kind === "undo" ? history.undo : history.redo;
+  const to = kind === "undo" ? history.redo : history.undo;
+  if (entry) {
+    const at = from.indexOf(entry);
+    if (at === -1) return;
+    from.splice(at, 1);
+  } else entry = from.pop();
+  if (!entry) { toast(kind === "undo" ? "Nothing to undo" : "Nothing to redo", 1200); return; }
+  history.running = true;
+  updateHistoryButtons();
+  try {
+    await mutate(`${kind === "undo" ? "undone" : "redone"}: ${entry.label}`, () => entry[kind]());
+    to.push(entry);
+    toast(`${kind === "undo" ? "Undone" : "Redone"}: ${entry.label}`, 1800);
+  } catch (err) {
+    toast(`Could not ${kind} ${entry.label}: ${err.detail || err}`, 5000);
+  } finally {
+    history.running = false;
+    await refreshSegments().catch(() => {});
+    if (state.selectedId !== null && !segById(state.selectedId)) state.selectedId = null;
+    renderAll();
+    updateHistoryButtons();
+  }
+}
+const undo = () => travel("undo");
+const redo = () => travel("redo");
+
 // --- selection (the new segment) and saved segments ----------------------------------------
 function markStart() {
   state.selectedId = null;
@@ -283,25 +354,27 @@ async function saveSelection() {
   const ids = [...state.pendingLinks];
   el.save.disabled = true;
   try {
-    const seg = await mutate(`segment frames ${start}–${end}`, () =>
-      api(`/clips/${clip.id}/segments`, {
-        method: "POST", json: { start_s: start / FPS, end_s: end / FPS, annotation_ids: ids },
-      }));
+    const seg = await mutate(`segment frames ${start}–${end}`, () => apiCreate(start, end, ids));
     await refreshSegments();
     state.selection = { start: null, end: null };
     state.pendingLinks.clear();
     state.selectedId = seg.id;
     el.selError.textContent = "";
-    toast(`Segment #${seg.id} saved: frames ${seg.start_frame}–${seg.end_frame}`);
+    const label = `new segment, frames ${seg.start_frame}–${seg.end_frame}`;
+    record({ label, undo: () => apiDelete(seg.id),
+             redo: () => recreate(seg.id, seg.start_frame, seg.end_frame, ids) });
+    toast(`Segment ${segNo(seg)} saved: frames ${seg.start_frame}–${seg.end_frame}`);
   } catch (err) {
     el.selError.textContent = err.detail || String(err);
   }
   renderAll();
 }
 
-async function patchSegment(seg, body, label) {
+// A change to a saved segment; ``entry`` (undo, redo, label) goes on the history if it worked.
+async function patchSegment(seg, body, label, entry = null) {
   try {
-    await mutate(label, () => api(`/segments/${seg.id}`, { method: "PATCH", json: body }));
+    await mutate(label, () => apiPatch(seg.id, body));
+    if (entry) record({ label, ...entry });
   } catch (err) {
     toast(err.detail || String(err), 4000);
   }
@@ -311,19 +384,70 @@ async function patchSegment(seg, body, label) {
 
 async function setBounds(seg, start, end) {
   if (start === seg.start_frame && end === seg.end_frame) return;
-  await patchSegment(seg, { start_s: start / FPS, end_s: end / FPS },
-                     `segment #${seg.id} now frames ${start}–${end}`);
+  const before = boundsBody(seg.start_frame, seg.end_frame);
+  const after = boundsBody(start, end);
+  await patchSegment(seg, after, `${segName(seg)} now frames ${start}–${end}`,
+    { undo: () => apiPatch(seg.id, before), redo: () => apiPatch(seg.id, after) });
 }
 
-async function deleteSegment(seg, { ask = true } = {}) {
-  if (ask && !window.confirm(`Delete segment #${seg.id} (frames ${seg.start_frame}–${seg.end_frame})? Its sentences stay.`)) return;
+// Deleting asks nothing: it can be undone (the toast's Undo, or Ctrl+Z).
+async function deleteSegment(seg) {
+  const kept = { start: seg.start_frame, end: seg.end_frame,
+                 ids: seg.annotations.map((a) => a.id), no: segNo(seg) };
+  const label = `${segName(seg)} deleted (frames ${kept.start}–${kept.end})`;
   try {
-    await mutate(`segment #${seg.id} deleted`, () => api(`/segments/${seg.id}`, { method: "DELETE" }));
+    await mutate(label, () => apiDelete(seg.id));
     if (state.selectedId === seg.id) state.selectedId = null;
     await refreshSegments();
-    toast(`Segment #${seg.id} deleted`);
+    const entry = { label, undo: () => recreate(seg.id, kept.start, kept.end, kept.ids),
+                    redo: () => apiDelete(seg.id) };
+    record(entry);
+    toastAction(`Segment ${kept.no} deleted; its sentences stay.`, "Undo",
+      () => travel("undo", entry));
   } catch (err) {
     toast(err.detail || String(err), 4000);
+  }
+  renderAll();
+}
+
+// --- bulk pairing: whole clip, suggested boundaries, sentences inside segments -------------
+async function pair(action) {
+  const actions = [action];
+  if (action !== "link_inside" && el.pairLink.checked) actions.push("link_inside");
+  const names = { whole_clip: "whole clip as one segment",
+                  boundaries: "suggested boundaries as segments",
+                  link_inside: "sentences linked inside segments" };
+  const buttons = [...document.querySelectorAll("[data-pair-action]")];
+  for (const b of buttons) b.disabled = true;
+  try {
+    const result = await mutate(names[action], () =>
+      api(`/clips/${clip.id}/pairing`, { method: "POST", json: { actions } }));
+    await refreshSegments();
+    const createdIds = new Set(result.created_segment_ids);
+    const created = state.segments.filter((s) => createdIds.has(s.id)).map((s) => ({
+      id: s.id, start: s.start_frame, end: s.end_frame, ids: s.annotations.map((a) => a.id) }));
+    const extra = result.links.filter((l) => !createdIds.has(l.segment_id));
+    const summary = `${plural(created.length, "segment")} created, ` +
+      `${plural(result.links.length, "sentence")} linked`;
+    el.pairResult.replaceChildren(summary, ...result.notes.map((n) => h("span", {}, ` · ${n}`)));
+    if (created.length || extra.length) {
+      record({
+        label: `${names[action]} (${summary})`,
+        undo: async () => {
+          for (const c of created) await apiDelete(c.id);
+          for (const l of extra) await apiPatch(l.segment_id, { remove_annotation_ids: [l.annotation_id] });
+        },
+        redo: async () => {
+          for (const c of created) await recreate(c.id, c.start, c.end, c.ids);
+          for (const l of extra) await apiPatch(l.segment_id, { add_annotation_ids: [l.annotation_id] });
+        },
+      });
+    }
+    toast(summary);
+  } catch (err) {
+    el.pairResult.textContent = `Not done: ${err.detail || err}`;
+  } finally {
+    for (const b of buttons) b.disabled = false;
   }
   renderAll();
 }
@@ -360,8 +484,11 @@ async function toggleLink(annotation) {
     const linked = seg.annotations.some((a) => a.id === annotation.id);
     const body = linked ? { remove_annotation_ids: [annotation.id] }
       : { add_annotation_ids: [annotation.id] };
-    await patchSegment(seg, body, linked ? `sentence ${annotation.id} unlinked from #${seg.id}`
-      : `sentence ${annotation.id} linked to #${seg.id}`);
+    const reverse = linked ? { add_annotation_ids: [annotation.id] }
+      : { remove_annotation_ids: [annotation.id] };
+    await patchSegment(seg, body, linked ? `sentence unlinked from ${segName(seg)}`
+      : `sentence linked to ${segName(seg)}`,
+    { undo: () => apiPatch(seg.id, reverse), redo: () => apiPatch(seg.id, body) });
     return;
   }
   if (state.selection.start !== null || state.selection.end !== null) {
@@ -439,8 +566,8 @@ function snapFrame(frame, { exclude = null } = {}) {
   for (const f of state.boundaries) consider(f, "boundary", `suggested boundary at frame ${f} (${fmtS(f)} s)`);
   for (const seg of state.segments) {
     if (seg.id === exclude) continue;
-    consider(seg.start_frame, "edge", `start of segment #${seg.id} (frame ${seg.start_frame})`);
-    consider(seg.end_frame, "edge", `end of segment #${seg.id} (frame ${seg.end_frame})`);
+    consider(seg.start_frame, "edge", `start of ${segName(seg)} (frame ${seg.start_frame})`);
+    consider(seg.end_frame, "edge", `end of ${segName(seg)} (frame ${seg.end_frame})`);
   }
   state.snap = best;
   return best ? best.frame : clampFrame(frame);
@@ -483,12 +610,24 @@ function hitTest(x, y) {
 }
 
 // --- drawing -------------------------------------------------------------------------------
-const COLORS = {
-  axis: "#5b6676", grid: "#e6e9ef", curve: "#c9d6ee", seg: "#7aa2e3", segSel: "#2f6fdb",
-  segEmpty: "#e0a63a", overlap: "#b3261e", sel: "rgba(47,111,219,.16)", selEdge: "#2f6fdb",
-  marker: "#1e7b3a", markerLinked: "#5b6676", boundary: "#e07b00", playhead: "#d22",
-  snap: "#e07b00", text: "#1d2430",
-};
+// Colours follow the page's light or dark scheme (app.css variables).
+const DARK = window.matchMedia("(prefers-color-scheme: dark)");
+let COLORS = themeColors();
+function themeColors() {
+  const css = getComputedStyle(document.documentElement);
+  const v = (name, fallback) => css.getPropertyValue(name).trim() || fallback;
+  const dark = DARK.matches;
+  return {
+    axis: v("--muted", "#5b6676"), grid: v("--line", "#e6e9ef"),
+    curve: dark ? "#2b3c5a" : "#c9d6ee", seg: dark ? "#5b8ae0" : "#7aa2e3",
+    segSel: v("--accent", "#2f6fdb"), segEmpty: "#e0a63a", overlap: v("--error", "#b3261e"),
+    sel: dark ? "rgba(109,158,255,.2)" : "rgba(47,111,219,.16)", selEdge: v("--accent", "#2f6fdb"),
+    marker: v("--ok", "#1e7b3a"), markerLinked: v("--muted", "#5b6676"), boundary: "#e07b00",
+    playhead: dark ? "#ff6b6b" : "#d22", snap: "#e07b00", text: v("--fg", "#1d2430"),
+    barText: "#10151d", selText: dark ? "#0d1420" : "#fff", view: v("--accent", "#2f6fdb"),
+  };
+}
+DARK.addEventListener("change", () => { COLORS = themeColors(); render(); });
 
 function tickStep(pxPerSecond) {
   for (const s of [0.1, 0.2, 0.5, 1, 2, 5, 10, 15, 30, 60, 120, 300]) {
@@ -628,14 +767,15 @@ function render() {
       g.strokeRect(x0 + 0.5, y + 0.5, Math.max(1, x1 - x0) - 1, LAYOUT.lane - 5);
       g.setLineDash([]);
     }
-    g.fillStyle = selected ? "#fff" : COLORS.text;
+    g.fillStyle = selected ? COLORS.selText : COLORS.barText;
     g.textAlign = "left";
     if (x1 - x0 > 26) {
       g.save();
       g.beginPath();
       g.rect(x0, y, x1 - x0, LAYOUT.lane - 4);
       g.clip();
-      g.fillText(`#${seg.id} · ${seg.annotations.length}`, x0 + 4, y + 11);
+      const n = seg.annotations.length;
+      g.fillText(`${segNo(seg)} · ${n ? plural(n, "sentence") : "no sentences"}`, x0 + 4, y + 11);
       g.restore();
     }
     if (selected) {
@@ -678,6 +818,66 @@ function render() {
   g.lineWidth = 1;
 
   renderReadout();
+  renderOverview();
+}
+
+// --- overview strip: the whole clip, with the zoomed part framed (shown only when zoomed) ----
+const OVERVIEW_H = 22;
+const zoomed = () => state.view.from > 0.5 || state.view.to < N - 0.5;
+const overviewX = (frame) => X0 + (frame / N) * (width() - 2 * X0);
+
+function renderOverview() {
+  const canvas = el.overview;
+  const show = zoomed();
+  canvas.hidden = !show;
+  if (!show) return;
+  const w = width();
+  const dpr = window.devicePixelRatio || 1;
+  canvas.style.height = `${OVERVIEW_H}px`;
+  if (canvas.width !== Math.round(w * dpr) || canvas.height !== Math.round(OVERVIEW_H * dpr)) {
+    canvas.width = Math.round(w * dpr);
+    canvas.height = Math.round(OVERVIEW_H * dpr);
+  }
+  const g = canvas.getContext("2d");
+  g.setTransform(dpr, 0, 0, dpr, 0, 0);
+  g.clearRect(0, 0, w, OVERVIEW_H);
+  g.fillStyle = COLORS.grid;
+  g.fillRect(X0, OVERVIEW_H / 2 - 1, w - 2 * X0, 2);
+  for (const seg of state.segments) {
+    g.fillStyle = seg.id === state.selectedId ? COLORS.segSel : COLORS.seg;
+    const a = overviewX(seg.start_frame), b = overviewX(seg.end_frame);
+    g.fillRect(a, 6, Math.max(1, b - a), OVERVIEW_H - 12);
+  }
+  const a = overviewX(state.view.from), b = overviewX(state.view.to);
+  g.strokeStyle = COLORS.view;
+  g.lineWidth = 2;
+  g.strokeRect(a + 1, 1, Math.max(2, b - a - 2), OVERVIEW_H - 2);
+  g.lineWidth = 1;
+  g.fillStyle = COLORS.playhead;
+  g.fillRect(Math.round(overviewX(state.frame)) - 1, 0, 2, OVERVIEW_H);
+  canvas.setAttribute("aria-valuetext",
+    `showing frames ${Math.round(state.view.from)} to ${Math.round(state.view.to)} of ${N}`);
+}
+
+// Click or drag on the overview: the zoomed window centres on that point of the clip.
+function moveViewTo(x) {
+  const span = state.view.to - state.view.from;
+  const centre = ((x - X0) / (width() - 2 * X0)) * N;
+  const from = Math.max(0, Math.min(N - span, centre - span / 2));
+  state.view = { from, to: from + span };
+  render();
+}
+let overviewDrag = false;
+el.overview.addEventListener("pointerdown", (event) => {
+  overviewDrag = true;
+  el.overview.setPointerCapture(event.pointerId);
+  moveViewTo(event.clientX - el.overview.getBoundingClientRect().left);
+});
+el.overview.addEventListener("pointermove", (event) => {
+  if (overviewDrag) moveViewTo(event.clientX - el.overview.getBoundingClientRect().left);
+});
+for (const type of ["pointerup", "pointercancel"]) {
+  el.overview.addEventListener(type, () => { overviewDrag = false; });
 }
 
 function renderReadout() {
@@ -723,14 +923,14 @@ function segmentItem(seg) {
                          "data-segment-id": seg.id },
     h("button", { type: "button", class: "segment-select", "aria-pressed": String(selected),
                   onclick: () => selectSegment(seg.id) },
-      h("strong", {}, `#${seg.id}`), ` frames ${seg.start_frame}–${seg.end_frame}`,
+      h("strong", {}, `Segment ${segNo(seg)}`), ` frames ${seg.start_frame}–${seg.end_frame}`,
       h("span", { class: "muted" }, ` · ${fmtS(seg.start_frame)}–${fmtS(seg.end_frame)} s · ${frames} frames`)),
     h("span", { class: "segment-sentences" }, plural(seg.annotations.length, "sentence")),
     h("span", { class: "segment-buttons" },
-      h("button", { type: "button", class: "small", "aria-label": `Edit segment #${seg.id}`,
+      h("button", { type: "button", class: "small", "aria-label": `Edit ${segName(seg)}`,
                     onclick: () => { state.editing = state.editing === seg.id ? null : seg.id; renderLists(); } },
         "Edit"),
-      h("button", { type: "button", class: "small danger", "aria-label": `Delete segment #${seg.id}`,
+      h("button", { type: "button", class: "small danger", "aria-label": `Delete ${segName(seg)}`,
                     onclick: () => deleteSegment(seg) }, "Delete")));
   if (seg.annotations.length) {
     item.append(h("ul", { class: "segment-linked" },
@@ -750,7 +950,7 @@ function editForm(seg) {
   const end = h("input", { id: endId, type: "number", min: "0", max: String(N), step: "1",
                            value: String(seg.end_frame), "aria-describedby": errId });
   const error = h("p", { id: errId, class: "field-error", role: "alert" });
-  const form = h("form", { class: "segment-edit", "aria-label": `Bounds of segment #${seg.id}` },
+  const form = h("form", { class: "segment-edit", "aria-label": `Bounds of ${segName(seg)}` },
     h("div", { class: "stack" }, h("label", { for: startId }, "Start frame"), start),
     h("div", { class: "stack" }, h("label", { for: endId }, "End frame (exclusive)"), end),
     h("button", { type: "submit", class: "primary small" }, "Save"),
@@ -785,7 +985,9 @@ function sentenceItem(a, linkedTo, target) {
       h("span", { class: "sentence-time" }, `${a.time_s.toFixed(2)} s`),
       h("span", { class: "sentence-text" }, a.sentence),
       h("span", { class: "sentence-meta muted" },
-        `${a.annotator}${linkedTo.length ? ` · in ${linkedTo.map((id) => `#${id}`).join(", ")}` : " · not linked"}`)),
+        `${a.annotator}${linkedTo.length ? ` · in ${linkedTo.map((id) => `segment ${segNo({ id })}`).join(", ")}` : " · not linked"}`),
+      a.status === "rejected" ? h("span", { class: "sentence-meta badge review-rejected" },
+        `rejected: ${a.review_reason || ""}`) : null),
     h("button", { type: "button", class: "small sentence-seek", title: "Move the playhead here",
                   "aria-label": `Go to ${a.time_s.toFixed(2)} s`,
                   onclick: () => seekTo(Math.floor(a.time_s * FPS + 0.5)) }, "▶"));
@@ -795,15 +997,15 @@ function renderWarnings() {
   const items = [];
   for (const { a, b, frames } of overlapping()) {
     items.push(h("li", { class: "warn", "data-warning": "overlap" },
-      `Segments #${a.id} and #${b.id} overlap by ${frames} frames (${fmtS(frames)} s).`));
+      `Segments ${segNo(a)} and ${segNo(b)} overlap by ${frames} frames (${fmtS(frames)} s).`));
   }
   for (const seg of state.segments) {
     if (!seg.annotations.length) {
       items.push(h("li", { class: "warn", "data-warning": "empty" },
-        `Segment #${seg.id} has no sentences.`));
+        `Segment ${segNo(seg)} has no sentences.`));
     }
     for (const w of seg.warnings.filter((w) => !w.startsWith("overlaps"))) {
-      items.push(h("li", { class: "warn", "data-warning": "server" }, `Segment #${seg.id}: ${w}.`));
+      items.push(h("li", { class: "warn", "data-warning": "server" }, `Segment ${segNo(seg)}: ${w}.`));
     }
   }
   const linkedIds = new Set(state.segments.flatMap((s) => s.annotations.map((x) => x.id)));
@@ -839,7 +1041,7 @@ function renderLists() {
     ? state.annotations.map((a) => sentenceItem(a, linkedTo.get(a.id) || [], target))
     : [h("li", { class: "muted" }, "No sentences for this clip yet.")]));
   const help = document.getElementById("sentence-help");
-  help.textContent = seg ? `Click a sentence to link it to segment #${seg.id}, or again to unlink it.`
+  help.textContent = seg ? `Click a sentence to link it to ${segName(seg)}, or again to unlink it.`
     : state.selection.start !== null ? "Click sentences to link them to the new segment when it is saved."
       : "Select a segment (or mark a new one), then click sentences to link or unlink them.";
   renderSelection();
@@ -959,7 +1161,7 @@ function showTip(hit, x, y) {
     text = `Suggested boundary: frame ${hit.frame} (${fmtS(hit.frame)} s)`;
   } else if (hit.kind === "bar" || hit.kind === "start" || hit.kind === "end") {
     const s = hit.seg;
-    text = `Segment #${s.id}: frames ${s.start_frame}–${s.end_frame} · ${plural(s.annotations.length, "sentence")}` +
+    text = `Segment ${segNo(s)}: frames ${s.start_frame}–${s.end_frame} · ${plural(s.annotations.length, "sentence")}` +
       (hit.kind === "bar" ? "" : " (drag to adjust)");
   }
   if (!text) { hideTip(); return; }
@@ -981,6 +1183,14 @@ function isTyping(target) {
 }
 
 document.addEventListener("keydown", (event) => {
+  const mod = event.ctrlKey || event.metaKey;
+  if (mod && !event.altKey && ["z", "Z", "y", "Y"].includes(event.key)) {
+    if (isTyping(event.target)) return; // a field's own undo
+    event.preventDefault();
+    if (event.key === "y" || event.key === "Y" || event.shiftKey) redo();
+    else undo();
+    return;
+  }
   if (event.ctrlKey || event.metaKey || event.altKey) return;
   const { key, code, shiftKey } = event;
   const target = event.target;
@@ -1035,6 +1245,11 @@ el.fwd.addEventListener("click", () => step(1));
 el.speed.addEventListener("change", () => setSpeed(Number(el.speed.value)));
 el.loop.addEventListener("change", () => setLoop(el.loop.checked));
 el.save.addEventListener("click", saveSelection);
+el.undo.addEventListener("click", undo);
+el.redo.addEventListener("click", redo);
+for (const button of document.querySelectorAll("[data-pair-action]")) {
+  button.addEventListener("click", () => pair(button.dataset.pairAction));
+}
 el.clear.addEventListener("click", clearSelection);
 el.zoomIn.addEventListener("click", () => zoom(0.5));
 el.zoomOut.addEventListener("click", () => zoom(2));
@@ -1080,6 +1295,7 @@ async function followRender() {
 }
 
 updatePlayButton();
+updateHistoryButtons();
 renderAll();
 loadAll();
 followRender();
