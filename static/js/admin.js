@@ -1,10 +1,15 @@
 // Admin page: users and roles, API tokens (shown once), dataset statistics and exports.
 // Every name, sentence and word from the server is added as a text node (h(), charts.js).
-import { api, h, toast } from "./api.js";
+import { api, confirmAction, h, toast } from "./api.js";
 import { hBarChart, histogram } from "./charts.js";
 
 const $ = (id) => document.getElementById(id);
 const ROLES = [...$("new-role").options].map((o) => o.value);
+const ROLE_MEANS = {
+  annotator: "They will only write sentences.",
+  researcher: "They can upload clips, mark segments, review sentences and train models.",
+  admin: "They can do everything, including managing users and exporting the dataset.",
+};
 let users = [];
 
 const parseTime = (s) => (s ? new Date(/[zZ]|[+-]\d\d:?\d\d$/.test(s) ? s : `${s}Z`) : null);
@@ -28,6 +33,13 @@ function userRow(user) {
   ROLES.map((r) => h("option", { value: r, selected: r === user.role ? "" : null }, r)));
   role.addEventListener("change", async () => {
     error.textContent = "";
+    const sure = await confirmAction(`Make ${user.name} ${role.value === "admin" ? "an" : "a"} ` +
+      `${role.value}? ${ROLE_MEANS[role.value] || ""}`, `Make ${role.value}`);
+    if (!sure) {
+      role.value = user.role;
+      role.focus();
+      return;
+    }
     try {
       const updated = await api(`/users/${user.id}`, { method: "PATCH", json: { role: role.value } });
       Object.assign(user, updated);
@@ -42,6 +54,12 @@ function userRow(user) {
   user.is_active ? "Deactivate" : "Reactivate");
   toggle.addEventListener("click", async () => {
     error.textContent = "";
+    if (user.is_active && !await confirmAction(`Deactivate ${user.name}? They can no longer ` +
+      "sign in and their API tokens stop working; their sentences stay.", "Deactivate",
+    { danger: true })) {
+      toggle.focus();
+      return;
+    }
     toggle.disabled = true;
     try {
       await api(`/users/${user.id}`, { method: "PATCH", json: { is_active: !user.is_active } });
@@ -86,16 +104,20 @@ async function createUser(event) {
   for (const [input, id] of [[name, "new-name-error"], [role, "new-role-error"],
     [password, "new-password-error"]]) setFieldError(input, id, "");
   const value = name.value.trim();
-  const refuse = (input, errorId, message) => {
-    setFieldError(input, errorId, message);
-    input.focus();
-  };
-  if (!value) return refuse(name, "new-name-error", "Give the user a name.");
-  if (!/^[A-Za-z0-9._-]+$/.test(value)) {
-    return refuse(name, "new-name-error", "Use only letters, digits, “-”, “_” or “.”.");
+  // Check everything, show every problem at once, and put the focus on the first.
+  const problems = [];
+  if (!value) problems.push([name, "new-name-error", "Give the user a name."]);
+  else if (!/^[A-Za-z0-9._-]+$/.test(value)) {
+    problems.push([name, "new-name-error", "Use only letters, digits, “-”, “_” or “.”."]);
   }
   if (password.value && password.value.length < 8) {
-    return refuse(password, "new-password-error", "A password needs at least 8 characters.");
+    problems.push([password, "new-password-error", "A password needs at least 8 characters."]);
+  }
+  if (!ROLES.includes(role.value)) problems.push([role, "new-role-error", "Choose a role."]);
+  for (const [input, errorId, message] of problems) setFieldError(input, errorId, message);
+  if (problems.length) {
+    problems[0][0].focus();
+    return;
   }
   try {
     const user = await api("/users", { method: "POST", json: { name: value, role: role.value,
@@ -287,6 +309,48 @@ async function loadStats() {
   }
 }
 
+// --- annotator instructions ----------------------------------------------------------------
+// Examples are edited one a line, "sentence | why".
+const exampleLines = (examples) => examples.map((e) => (e.why ? `${e.sentence} | ${e.why}` : e.sentence))
+  .join("\n");
+const parseExamples = (text) => text.split("\n").map((line) => line.trim()).filter(Boolean)
+  .map((line) => {
+    const [sentence, ...why] = line.split("|");
+    return { sentence: sentence.trim(), why: why.join("|").trim() };
+  });
+
+async function loadGuidance() {
+  try {
+    const g = await api("/guidance");
+    $("guide-instructions").value = g.instructions;
+    $("guide-good").value = exampleLines(g.good_examples);
+    $("guide-bad").value = exampleLines(g.bad_examples);
+    $("guide-state").textContent = g.is_default ? "The built-in text (not edited yet)."
+      : `Last edited by ${g.updated_by || "?"} on ${when(g.updated_at)}.`;
+  } catch (e) {
+    $("guide-error").textContent = `Could not load the instructions: ${e.message}`;
+  }
+}
+
+async function saveGuidance(event) {
+  event.preventDefault();
+  $("guide-error").replaceChildren();
+  try {
+    await api("/guidance", { method: "PUT", json: {
+      instructions: $("guide-instructions").value,
+      good_examples: parseExamples($("guide-good").value),
+      bad_examples: parseExamples($("guide-bad").value),
+    } });
+    toast("Instructions saved: annotators see them on their next task");
+    await loadGuidance();
+  } catch (e) {
+    const problems = e.problems && e.problems.length ? e.problems : [e.message];
+    $("guide-error").replaceChildren(h("ul", {}, problems.map((p) => h("li", {}, p))));
+  }
+}
+
+$("guidance-form").addEventListener("submit", saveGuidance);
+loadGuidance();
 $("create-user").addEventListener("submit", createUser);
 $("issue-token").addEventListener("submit", issueToken);
 $("token-user").addEventListener("change", () => { $("issued-token").hidden = true; loadTokens(); });

@@ -80,3 +80,23 @@ export function h(tag, attrs = {}, ...children) {
   }
   return el;
 }
+
+// Ask before a change that is hard to take back; resolves true when confirmed. A modal
+// <dialog>, not window.confirm, so it is styled, labelled and works in every browser test.
+export function confirmAction(message, confirmLabel = "Confirm", { danger = false } = {}) {
+  return new Promise((resolve) => {
+    const dialog = h("dialog", { class: "confirm-dialog", "aria-label": "Confirm" },
+      h("p", { class: "confirm-text" }, message));
+    const yes = h("button", { type: "button", class: danger ? "danger confirm-yes" : "primary confirm-yes" },
+      confirmLabel);
+    const no = h("button", { type: "button", class: "confirm-no" }, "Cancel");
+    dialog.append(h("div", { class: "confirm-actions" }, no, yes));
+    let answer = false;
+    yes.addEventListener("click", () => { answer = true; dialog.close(); });
+    no.addEventListener("click", () => dialog.close());
+    dialog.addEventListener("close", () => { dialog.remove(); resolve(answer); });
+    document.body.append(dialog);
+    dialog.showModal();
+    no.focus(); // the safe choice has the focus: Enter alone does not confirm
+  });
+}

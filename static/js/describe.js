@@ -112,26 +112,38 @@ function readRange() {
   return { start, end };
 }
 
+// Results of an earlier request must not sit beside an error about the new one.
+function hideResult() {
+  $("result").hidden = true;
+  $("result-hint").hidden = false;
+}
+
 async function describe(event) {
   event.preventDefault();
   clearErrors();
   const data = new FormData();
   const which = source();
   let clip = null;
+  const problems = []; // every problem at once: [error id, input, message]
   if (which === "upload") {
     const file = $("describe-file").files[0];
-    if (!file) return fieldError("file-error", $("describe-file"), "Choose a BVH file to describe.");
-    data.append("file", file, file.name);
+    if (!file) problems.push(["file-error", $("describe-file"), "Choose a BVH file to describe."]);
+    else data.append("file", file, file.name);
   } else {
     clip = clips.get($("describe-clip").value);
-    if (!clip) return fieldError("clip-error", $("describe-clip"), "Choose a clip from the library.");
+    if (!clip) problems.push(["clip-error", $("describe-clip"), "Choose a clip from the library."]);
   }
   const range = readRange();
-  if (range.error) return fieldError("range-error", $(range.error[0]), range.error[1]);
+  if (range.error) problems.push(["range-error", $(range.error[0]), range.error[1]]);
   const k = Number($("describe-k").value);
   const maxK = Number($("describe-k").max);
   if (!Number.isInteger(k) || k < 1 || k > maxK) {
-    return fieldError("k-error", $("describe-k"), `k must be a whole number from 1 to ${maxK}.`);
+    problems.push(["k-error", $("describe-k"), `k must be a whole number from 1 to ${maxK}.`]);
+  }
+  if (problems.length) {
+    hideResult();
+    for (const [id, input, message] of [...problems].reverse()) fieldError(id, input, message);
+    return; // fieldError focused each in reverse, so the first problem has the focus
   }
   if (range.start !== null) data.append("start_s", String(range.start));
   if (range.end !== null) data.append("end_s", String(range.end));
@@ -154,6 +166,7 @@ async function describe(event) {
 }
 
 function showError(e, which) {
+  hideResult();
   if (e instanceof ApiError && e.status === 409) {
     const box = $("no-model");
     box.replaceChildren(h("strong", {}, "No model yet. "), String(e.message),

@@ -354,15 +354,18 @@ async function saveSelection() {
   const ids = [...state.pendingLinks];
   el.save.disabled = true;
   try {
-    const seg = await mutate(`segment frames ${start}–${end}`, () => apiCreate(start, end, ids));
+    const seg = await mutate(`segment frames ${start}–${end}`, async () => {
+      const made = await apiCreate(start, end, ids);
+      record({ label: `new segment, frames ${made.start_frame}–${made.end_frame}`,
+               undo: () => apiDelete(made.id),
+               redo: () => recreate(made.id, made.start_frame, made.end_frame, ids) });
+      return made;
+    });
     await refreshSegments();
     state.selection = { start: null, end: null };
     state.pendingLinks.clear();
     state.selectedId = seg.id;
     el.selError.textContent = "";
-    const label = `new segment, frames ${seg.start_frame}–${seg.end_frame}`;
-    record({ label, undo: () => apiDelete(seg.id),
-             redo: () => recreate(seg.id, seg.start_frame, seg.end_frame, ids) });
     toast(`Segment ${segNo(seg)} saved: frames ${seg.start_frame}–${seg.end_frame}`);
   } catch (err) {
     el.selError.textContent = err.detail || String(err);
@@ -373,8 +376,10 @@ async function saveSelection() {
 // A change to a saved segment; ``entry`` (undo, redo, label) goes on the history if it worked.
 async function patchSegment(seg, body, label, entry = null) {
   try {
-    await mutate(label, () => apiPatch(seg.id, body));
-    if (entry) record({ label, ...entry });
+    await mutate(label, async () => {
+      await apiPatch(seg.id, body);
+      if (entry) record({ label, ...entry });
+    });
   } catch (err) {
     toast(err.detail || String(err), 4000);
   }
@@ -395,13 +400,15 @@ async function deleteSegment(seg) {
   const kept = { start: seg.start_frame, end: seg.end_frame,
                  ids: seg.annotations.map((a) => a.id), no: segNo(seg) };
   const label = `${segName(seg)} deleted (frames ${kept.start}–${kept.end})`;
+  const entry = { label, undo: () => recreate(seg.id, kept.start, kept.end, kept.ids),
+                  redo: () => apiDelete(seg.id) };
   try {
-    await mutate(label, () => apiDelete(seg.id));
+    await mutate(label, async () => {
+      await apiDelete(seg.id);
+      record(entry);
+    });
     if (state.selectedId === seg.id) state.selectedId = null;
     await refreshSegments();
-    const entry = { label, undo: () => recreate(seg.id, kept.start, kept.end, kept.ids),
-                    redo: () => apiDelete(seg.id) };
-    record(entry);
     toastAction(`Segment ${kept.no} deleted; its sentences stay.`, "Undo",
       () => travel("undo", entry));
   } catch (err) {
@@ -420,29 +427,20 @@ async function pair(action) {
   const buttons = [...document.querySelectorAll("[data-pair-action]")];
   for (const b of buttons) b.disabled = true;
   try {
-    const result = await mutate(names[action], () =>
-      api(`/clips/${clip.id}/pairing`, { method: "POST", json: { actions } }));
-    await refreshSegments();
-    const createdIds = new Set(result.created_segment_ids);
-    const created = state.segments.filter((s) => createdIds.has(s.id)).map((s) => ({
-      id: s.id, start: s.start_frame, end: s.end_frame, ids: s.annotations.map((a) => a.id) }));
-    const extra = result.links.filter((l) => !createdIds.has(l.segment_id));
-    const summary = `${plural(created.length, "segment")} created, ` +
-      `${plural(result.links.length, "sentence")} linked`;
+    let summary = "";
+    const result = await mutate(names[action], async () => {
+      const done = await api(`/clips/${clip.id}/pairing`, { method: "POST", json: { actions } });
+      await refreshSegments();
+      const createdIds = new Set(done.created_segment_ids);
+      const created = state.segments.filter((s) => createdIds.has(s.id)).map((s) => ({
+        id: s.id, start: s.start_frame, end: s.end_frame, ids: s.annotations.map((a) => a.id) }));
+      const extra = done.links.filter((l) => !createdIds.has(l.segment_id));
+      summary = `${plural(created.length, "segment")} created, ` +
+        `${plural(done.links.length, "sentence")} linked`;
+      if (created.length || extra.length) recordPairing(names[action], summary, created, extra);
+      return done;
+    });
     el.pairResult.replaceChildren(summary, ...result.notes.map((n) => h("span", {}, ` · ${n}`)));
-    if (created.length || extra.length) {
-      record({
-        label: `${names[action]} (${summary})`,
-        undo: async () => {
-          for (const c of created) await apiDelete(c.id);
-          for (const l of extra) await apiPatch(l.segment_id, { remove_annotation_ids: [l.annotation_id] });
-        },
-        redo: async () => {
-          for (const c of created) await recreate(c.id, c.start, c.end, c.ids);
-          for (const l of extra) await apiPatch(l.segment_id, { add_annotation_ids: [l.annotation_id] });
-        },
-      });
-    }
     toast(summary);
   } catch (err) {
     el.pairResult.textContent = `Not done: ${err.detail || err}`;
@@ -450,6 +448,21 @@ async function pair(action) {
     for (const b of buttons) b.disabled = false;
   }
   renderAll();
+}
+
+// Undo removes the segments it created and the links it made to segments already there.
+function recordPairing(name, summary, created, extra) {
+  record({
+    label: `${name} (${summary})`,
+    undo: async () => {
+      for (const c of created) await apiDelete(c.id);
+      for (const l of extra) await apiPatch(l.segment_id, { remove_annotation_ids: [l.annotation_id] });
+    },
+    redo: async () => {
+      for (const c of created) await recreate(c.id, c.start, c.end, c.ids);
+      for (const l of extra) await apiPatch(l.segment_id, { add_annotation_ids: [l.annotation_id] });
+    },
+  });
 }
 
 function selectSegment(id, { seek = true } = {}) {
@@ -884,6 +897,7 @@ function renderReadout() {
   el.readout.textContent = `frame ${state.frame} / ${N} · ${fmtS(state.frame)} s`;
   el.canvas.setAttribute("aria-valuenow", String(state.frame));
   el.canvas.dataset.frame = String(state.frame);
+  el.canvas.dataset.view = `${Math.round(state.view.from)}-${Math.round(state.view.to)}`;
   el.canvas.setAttribute("aria-valuetext", `frame ${state.frame}, ${fmtS(state.frame)} seconds`);
   el.snap.textContent = state.drag && state.snap ? `Snapped to the ${state.snap.label}` : "";
   el.snap.classList.toggle("active", Boolean(state.drag && state.snap));

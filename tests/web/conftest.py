@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 import threading
 import time
 from pathlib import Path
@@ -89,3 +90,27 @@ def sign_in(page, base_url: str, name: str, password: str = "correct horse batte
 
 def shoot(page, name: str) -> None:
     page.screenshot(path=str(screenshot_dir() / f"{name}.png"), full_page=True)
+
+
+MEDIA_CLIP_S = 4.0
+MEDIA_FPS = 30
+
+
+@pytest.fixture(scope="session")
+def media(tmp_path_factory):
+    """A tiny H.264 MP4 and PNG poster (ffmpeg's test pattern), standing in for a rendered clip."""
+    import imageio_ffmpeg
+
+    folder = tmp_path_factory.mktemp("media")
+    ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
+    source = ["-f", "lavfi", "-i", f"testsrc=size=320x180:rate={MEDIA_FPS}:duration={MEDIA_CLIP_S}"]
+    subprocess.run(
+        [ffmpeg, "-loglevel", "error", "-y", *source, "-c:v", "libx264", "-pix_fmt", "yuv420p"]
+        + ["-movflags", "+faststart", str(folder / "clip.mp4")],
+        check=True,
+    )
+    subprocess.run(
+        [ffmpeg, "-loglevel", "error", "-y", *source, "-frames:v", "1", str(folder / "poster.png")],
+        check=True,
+    )
+    return folder

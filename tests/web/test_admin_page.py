@@ -67,10 +67,15 @@ def test_admin_sees_stats_and_manages_users_and_tokens(live_server, page, app, s
     assert "sentence" in response.text().splitlines()[0]
     shoot(page, "admin")
 
-    # Create a user from the keyboard; a bad name is refused next to the field.
+    # Create a user from the keyboard; every problem shows at once, each next to its field.
     page.fill("#new-name", "<b>mal</b>")
+    page.fill("#new-password", "short")
+    page.locator("#new-name").focus()
     page.keyboard.press("Enter")
     expect(page.locator("#new-name-error")).to_contain_text("letters, digits")
+    expect(page.locator("#new-password-error")).to_contain_text("at least 8 characters")
+    expect(page.locator("#new-name")).to_be_focused()
+    page.fill("#new-password", "")
     page.fill("#new-name", "otto")
     page.keyboard.press("Enter")
     expect(page.locator("#new-name-error")).to_contain_text("already exists")
@@ -86,10 +91,21 @@ def test_admin_sees_stats_and_manages_users_and_tokens(live_server, page, app, s
         assert rosa.role == "researcher" and rosa.password_hash
         rosa_id = rosa.id
 
-    # Change her role, then deactivate her.
+    # Change her role, then deactivate her: each asks first, and Cancel changes nothing.
     row.locator("select.role-select").select_option("admin")
+    dialog = page.locator("dialog.confirm-dialog")
+    expect(dialog).to_contain_text("Make rosa an admin?")
+    dialog.get_by_role("button", name="Cancel").click()
+    expect(row.locator("select.role-select")).to_have_value("researcher")
+    with session_factory() as session:
+        assert session.get(User, rosa_id).role == "researcher"
+    row.locator("select.role-select").select_option("admin")
+    dialog.get_by_role("button", name="Make admin").click()
     expect(page.locator("#toast")).to_contain_text("rosa is now admin")
     row.get_by_role("button", name="Deactivate rosa").click()
+    expect(dialog).to_contain_text("Deactivate rosa?")
+    shoot(page, "admin-confirm")
+    dialog.get_by_role("button", name="Deactivate").click()
     expect(row.locator(".badge")).to_have_text("deactivated")
     with session_factory() as session:
         rosa = session.get(User, rosa_id)
@@ -98,6 +114,7 @@ def test_admin_sees_stats_and_manages_users_and_tokens(live_server, page, app, s
     # The last active admin cannot demote themselves: the error sits in their row.
     ada_row = page.locator(f"#user-{admin.id}")
     ada_row.locator("select.role-select").select_option("annotator")
+    dialog.get_by_role("button", name="Make annotator").click()
     expect(ada_row.locator(".row-error")).to_contain_text("last active admin")
     expect(ada_row.locator("select.role-select")).to_have_value("admin")
 
@@ -119,3 +136,39 @@ def test_admin_sees_stats_and_manages_users_and_tokens(live_server, page, app, s
     expect(token_row.locator(".badge")).to_have_text("revoked")
     me = httpx.get(f"{live_server}/api/v1/auth/me", headers={"Authorization": f"Bearer {token}"})
     assert me.status_code == 401
+
+
+def test_admin_edits_the_instructions_annotators_see(live_server, page, session_factory):
+    make_user(session_factory, "admin", name="adele")
+    make_user(session_factory, "annotator", name="anke")
+    sign_in(page, live_server, "adele")
+    page.goto(f"{live_server}/admin")
+    expect(page.locator("#guide-state")).to_contain_text("built-in")
+    # Every problem is listed, and nothing is saved.
+    page.fill("#guide-instructions", " ")
+    page.fill("#guide-good", "|why without a sentence")
+    page.click("#guidance-form button[type=submit]")
+    errors = page.locator("#guide-error li")
+    expect(errors).to_have_count(2)
+    expect(errors.nth(0)).to_contain_text("instructions are empty")
+    expect(errors.nth(1)).to_contain_text("good example 1 has no sentence")
+    page.fill("#guide-instructions", "Say what the <b>body</b> does.\n\nOne motion per sentence.")
+    page.fill("#guide-good", "a person bows deeply | one motion, how it is done")
+    page.fill("#guide-bad", "nice | says nothing")
+    page.click("#guidance-form button[type=submit]")
+    expect(page.locator("#guide-state")).to_contain_text("Last edited by adele")
+
+    page.context.clear_cookies()
+    sign_in(page, live_server, "anke")
+    page.goto(f"{live_server}/annotate")
+    guide = page.locator("#guide")
+    expect(guide).to_have_attribute("open", "")
+    expect(guide.locator(".an-guide-text p")).to_have_count(2)
+    expect(guide.locator(".an-guide-text p").first).to_have_text("Say what the <b>body</b> does.")
+    expect(guide.locator(".an-examples.good li")).to_contain_text("a person bows deeply")
+    expect(guide.locator(".an-examples.bad li")).to_contain_text("says nothing")
+    assert guide.locator("b").count() == 0
+    # Closed once, it stays closed on the next visit.
+    guide.locator("summary").click()
+    page.reload()
+    expect(page.locator("#guide")).not_to_have_attribute("open", "")

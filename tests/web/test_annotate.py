@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import subprocess
 from datetime import timedelta
 
 import numpy as np
@@ -20,26 +19,6 @@ from tests.web.conftest import shoot, sign_in
 
 CLIP_S = 4.0
 FPS = 30
-
-
-@pytest.fixture(scope="session")
-def media(tmp_path_factory):
-    """A tiny H.264 MP4 and PNG poster (ffmpeg's test pattern), standing in for a rendered clip."""
-    import imageio_ffmpeg
-
-    folder = tmp_path_factory.mktemp("media")
-    ffmpeg = imageio_ffmpeg.get_ffmpeg_exe()
-    source = ["-f", "lavfi", "-i", f"testsrc=size=320x180:rate={FPS}:duration={CLIP_S}"]
-    subprocess.run(
-        [ffmpeg, "-loglevel", "error", "-y", *source, "-c:v", "libx264", "-pix_fmt", "yuv420p"]
-        + ["-movflags", "+faststart", str(folder / "clip.mp4")],
-        check=True,
-    )
-    subprocess.run(
-        [ffmpeg, "-loglevel", "error", "-y", *source, "-frames:v", "1", str(folder / "poster.png")],
-        check=True,
-    )
-    return folder
 
 
 @pytest.fixture()
@@ -375,3 +354,107 @@ def test_annotate_page_asks_to_sign_in(client):
     response = client.get("/annotate?clip=3", follow_redirects=False)
     assert response.status_code == 303
     assert response.headers["location"] == "/login?next=/annotate%3Fclip%3D3"
+
+
+def test_annotator_comments_flags_undoes_and_fixes_a_rejected_sentence(
+    live_server, page, dialogs, session_factory, settings, media
+):
+    from app.annotation.models import TaskSkip
+
+    ivy, _ = make_user(session_factory, "annotator", name="ivy")
+    reviewer, _ = make_user(session_factory, "researcher", name="rex")
+    clip_ids = add_clips(session_factory, settings, ["walk", "wave", "jump", "bow"], media=media)
+    rejected = add_annotation(session_factory, clip_ids[3], ivy.id, "a person sits on a chair", 1.0)
+    with session_factory() as session:
+        row = session.get(Annotation, rejected)
+        row.status, row.review_reason, row.reviewed_by = "rejected", "the person bows", reviewer.id
+        session.commit()
+    open_annotate(page, live_server, "ivy")
+    root = page.locator("#annotate")
+    sentence = page.locator("#sentence")
+    expect(page.locator("#batch")).to_have_text("Task 2 of 20 in this batch")  # 1 done today
+    expect(page.locator("#guide")).to_have_attribute("open", "")
+
+    # The rejected sentence is listed with its reason; fixing it sends it back for review.
+    fix = page.locator(f'.an-fix-item[data-id="{rejected}"]')
+    expect(fix).to_contain_text("rejected: the person bows")
+    fix.get_by_role("button", name="Fix it").click()
+    page.locator(f"#fix-{rejected}").fill("a person bows down politely")
+    page.keyboard.press("Enter")
+    expect(page.locator("#fix-section")).to_be_hidden()
+    with session_factory() as session:
+        row = session.get(Annotation, rejected)
+        assert (row.sentence, row.status, row.review_reason) == (
+            "a person bows down politely",
+            "pending",
+            None,
+        )
+
+    # Skip with a reason and a comment typed with shortcut letters: they are text there.
+    first = root.get_attribute("data-task")
+    page.locator("#skip-reason").select_option("unclear")
+    page.locator("#skip-comment").fill("")
+    page.locator("#skip-comment").focus()
+    page.keyboard.type("turns and moves fast")
+    expect(page.locator("#skip-comment")).to_have_value("turns and moves fast")
+    expect(root).to_have_attribute("data-mode", "task")  # the "m" in the comment did not switch
+    page.locator("#skip").click()
+    expect(root).not_to_have_attribute("data-task", first)
+    expect(page.locator("#skip-comment")).to_have_value("")
+    # F flags the clip as broken and brings another task; the "f" is never typed.
+    second = root.get_attribute("data-task")
+    page.keyboard.press("Escape")
+    page.keyboard.press("f")
+    expect(root).not_to_have_attribute("data-task", second)
+    expect(page.locator("#toast")).to_contain_text("reported as broken")
+    expect(sentence).to_have_value("")
+    with session_factory() as session:
+        skips = session.scalars(select(TaskSkip).order_by(TaskSkip.id)).all()
+        assert [(s.clip_id, s.reason, s.comment) for s in skips] == [
+            (int(first.split("@")[0]), "unclear", "turns and moves fast"),
+            (int(second.split("@")[0]), "broken_video", None),
+        ]
+
+    # Problems containing ";" show whole, one a line.
+    page.keyboard.type("xqzvk")
+    page.keyboard.press("Enter")
+    expect(page.locator("#sentence-problems li").first).to_have_text(
+        "the sentence has 1 word; write at least 3"
+    )
+
+    # Save, then undo the save: the sentence is deleted and back in the box, on its task.
+    task = root.get_attribute("data-task")
+    sentence.fill("a person jumps high with both feet")
+    page.keyboard.press("Enter")
+    expect(page.locator("#save-status")).to_contain_text("Saved")
+    expect(root).not_to_have_attribute("data-task", task)
+    expect(page.locator("#batch")).to_have_text("Task 3 of 20 in this batch")
+    page.keyboard.press("Control+z")  # the box is empty: Ctrl+Z takes back the save
+    expect(page.locator("#save-status")).to_contain_text("Undone")
+    expect(sentence).to_have_value("a person jumps high with both feet")
+    expect(root).to_have_attribute("data-task", task)
+    assert [a.id for a in own_annotations(session_factory, ivy.id)] == [rejected]
+    expect(page.locator("#batch")).to_have_text("Task 2 of 20 in this batch")
+
+    # Free mode: a sentence starting with another subject is stored with that subject.
+    page.keyboard.press("Escape")
+    page.keyboard.press("m")
+    expect(page.locator("#subject")).to_have_value("a person")
+    sentence.fill("she turns around on the spot")
+    page.keyboard.press("Enter")
+    expect(page.locator("#save-status")).to_contain_text("Saved")
+    expect(page.locator("#subject")).to_have_value("she")
+    saved = own_annotations(session_factory, ivy.id)[-1]
+    assert (saved.sentence, saved.subject) == ("she turns around on the spot", "she")
+
+    # ? opens the list of this page's shortcuts, Esc closes it; nothing is typed anywhere.
+    page.keyboard.press("Escape")
+    page.keyboard.press("?")
+    overlay = page.locator("#help-overlay")
+    expect(overlay).to_be_visible()
+    expect(overlay).to_contain_text("flag the clip as broken")
+    shoot(page, "annotate-help")
+    page.keyboard.press("Escape")
+    expect(overlay).to_be_hidden()
+    expect(sentence).to_have_value("")
+    shoot(page, "annotate-workflow")

@@ -173,3 +173,89 @@ def test_clips_page_needs_researcher(live_server, page, session_factory):
     assert "researcher" in page.locator("main").inner_text()
     response = page.goto(f"{live_server}/clips/1/segment")
     assert response.status == 403
+
+
+def test_clips_page_bulk_pairing_broken_flags_full_names_and_upload_rows(
+    live_server, page, session_factory, settings
+):
+    from playwright.sync_api import expect
+
+    from app.annotation.models import Segment, TaskSkip
+
+    make_user(session_factory, "researcher", name="rolf")
+    annotators = [make_user(session_factory, "annotator")[0] for _ in range(2)]
+    media = settings.media_dir
+    names = [
+        "dataset-1_walk-right_feminine_001.bvh",
+        "dataset-1_walk-right_feminine_002.bvh",
+        "x.bvh",
+    ]
+    ids = [add_clip(session_factory, media, "bow", i, n) for i, n in enumerate(names)]
+    for clip_id in ids:
+        add_annotation(session_factory, clip_id, annotators[0].id, "a person bows down", 1.0)
+    with session_factory() as session:
+        session.add_all(
+            TaskSkip(
+                annotator_id=a.id,
+                clip_id=ids[2],
+                time_s=0.5,
+                reason="broken_video",
+                comment="the figure jumps about" if i == 0 else None,
+            )
+            for i, a in enumerate(annotators)
+        )
+        session.commit()
+    sign_in(page, live_server, "rolf")
+    page.goto(f"{live_server}/clips")
+
+    # Names that differ only at the end show whole (wrapped, never cut).
+    for clip_id, name in zip(ids, names, strict=True):
+        title = card(page, clip_id).locator("h2.clip-name")
+        expect(title).to_have_text(name)
+        assert title.evaluate("e => e.scrollWidth <= e.clientWidth + 1"), name
+
+    # Reported broken by two annotators: flagged, with their comment, until dealt with.
+    broken = card(page, ids[2])
+    expect(broken.locator('[data-role="broken"]')).to_have_text("⚑ reported broken by 2 annotators")
+    page.check("#clip-flagged")
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 1")
+    broken.locator(".clip-reports summary").click()
+    expect(broken.locator(".clip-report-list")).to_contain_text("the figure jumps about")
+    broken.get_by_role("button", name="Mark as dealt with").click()
+    expect(broken.locator('[data-role="broken"]')).to_have_count(0)
+    page.uncheck("#clip-flagged")
+    page.wait_for_function("document.querySelectorAll('.clip-card').length === 3")
+
+    # A selection of two clips: one whole-clip segment each, with the sentences linked.
+    card(page, ids[0]).locator(".clip-pick").check()
+    card(page, ids[1]).locator(".clip-pick").check()
+    expect(page.locator("#bulk-count")).to_have_text("· 2 clips selected")
+    page.click('[data-bulk-action="whole_clip"]')
+    expect(page.locator("#bulk-result")).to_contain_text("2 clips: 2 segments created, 2 sentences")
+    expect(card(page, ids[0]).locator(".clip-counts")).to_have_text("1 sentence · 1 segment")
+    # Per clip, from its card; again on a paired clip: nothing new, and it says why.
+    card(page, ids[2]).locator(".clip-pair summary").click()
+    card(page, ids[2]).locator('[data-action="whole_clip"]').click()
+    expect(card(page, ids[2]).locator(".clip-counts")).to_have_text("1 sentence · 1 segment")
+    card(page, ids[0]).locator(".clip-pair summary").click()
+    card(page, ids[0]).locator('[data-action="whole_clip"]').click()
+    expect(page.locator("#bulk-result")).to_contain_text("would overlap")
+    with session_factory() as session:
+        segments = session.scalars(select(Segment).order_by(Segment.clip_id)).all()
+        assert [(s.clip_id, s.start_frame, len(s.annotations)) for s in segments] == [
+            (i, 0, 1) for i in ids
+        ]
+    shoot(page, "clips-bulk")
+
+    # An upload's row follows its render to "video ready", then can be dismissed.
+    walk = make_clip("walk", rng=np.random.default_rng(9), duration_s=1.5).encode()
+    page.set_input_files(
+        "#upload-files", [{"name": "new-walk.bvh", "mimeType": "text/plain", "buffer": walk}]
+    )
+    row = page.locator(".upload-item", has_text="new-walk.bvh")
+    expect(row.locator('[data-role="render"]')).to_have_text("rendering queued")
+    new_id = int(page.locator(".clip-card", has_text="new-walk.bvh").get_attribute("data-clip-id"))
+    if render_clip(session_factory, media, new_id):
+        expect(row.locator('[data-role="render"]')).to_have_text("video ready", timeout=TIMEOUT_MS)
+    row.get_by_role("button", name="Dismiss new-walk.bvh").click()
+    expect(page.locator(".upload-item")).to_have_count(0)

@@ -122,3 +122,12 @@ def test_describe_errors_next_to_fields_then_library_clip(live_server, page, app
     page.keyboard.press("Enter")
     expect(page.locator("#sentences li.sentence").first).to_be_visible()
     expect(page.locator("#result-meta")).to_contain_text("wave_01.bvh, 0–1.5 s")
+
+    # A new request with two problems: both show at once, and the old result goes away.
+    page.fill("#describe-start", "3")
+    page.fill("#describe-end", "2")
+    page.fill("#describe-k", "0")
+    page.click("#describe-submit")
+    expect(page.locator("#range-error")).to_contain_text("must be after start")
+    expect(page.locator("#k-error")).to_contain_text("whole number from 1")
+    expect(page.locator("#result")).to_be_hidden()

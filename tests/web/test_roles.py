@@ -7,9 +7,9 @@ from playwright.sync_api import expect
 from tests.utils import make_user
 from tests.web.conftest import sign_in
 
-RESEARCHER_PAGES = ("/clips", "/models", "/clips/1/segment")
+RESEARCHER_PAGES = ("/clips", "/models", "/clips/1/segment", "/review")
 ADMIN_PAGES = ("/admin",)
-NAV_LINKS = ("Annotate", "Clips", "Models", "Describe", "Admin")
+NAV_LINKS = ("Annotate", "Clips", "Models", "Review", "Describe", "Admin")
 
 
 def _nav(page) -> list[str]:
@@ -39,7 +39,7 @@ def test_nav_and_pages_follow_the_role(live_server, page, session_factory):
     make_user(session_factory, "researcher", name="resi")
     make_user(session_factory, "admin", name="adam")
     sign_in(page, live_server, "resi")
-    assert _nav(page) == ["Annotate", "Clips", "Models", "Describe"]
+    assert _nav(page) == ["Annotate", "Clips", "Models", "Review", "Describe"]
     assert page.goto(f"{live_server}/models").status == 200
     expect(page.locator("h1")).to_have_text("Models")
     assert page.goto(f"{live_server}/admin").status == 403

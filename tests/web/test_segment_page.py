@@ -3,6 +3,7 @@ linking sentences by clicking, warnings, and what ends up in the database."""
 
 from __future__ import annotations
 
+from playwright.sync_api import expect
 from sqlalchemy import select
 
 from app.annotation.models import Segment
@@ -224,8 +225,111 @@ def test_segment_page_speed_loop_jump_and_edit(live_server, page, session_factor
     page.keyboard.press("}")
     wait_saved(page, f"now frames 55–{n}")
     assert segments_in_db(session_factory, clip_id)[1][:2] == (55, n)
-    # Delete asks first.
-    page.once("dialog", lambda d: d.accept())
+    # Delete asks nothing: the toast's Undo (or Ctrl+Z) brings the segment back.
+    dialogs = []
+    page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
     page.keyboard.press("Delete")
     wait_saved(page, "deleted")
     assert len(segments_in_db(session_factory, clip_id)) == 1
+    expect(page.locator("#toast")).to_contain_text("Segment 2 deleted")
+    page.locator("#toast .toast-action").click()
+    wait_saved(page, "undone: segment 2 deleted")
+    assert [s[:2] for s in segments_in_db(session_factory, clip_id)] == [(10, 40), (55, n)]
+    assert dialogs == []
+
+
+def test_segment_page_undo_redo_bulk_pairing_numbers_and_overview(
+    live_server, page, session_factory, settings
+):
+    make_user(session_factory, "researcher", name="ursa")
+    clip_id, junction, n = add_walk_squat_clip(session_factory, settings.media_dir)
+    annotator, _ = make_user(session_factory, "annotator", name="abel")
+    early = add_annotation(session_factory, clip_id, annotator.id, "a person walks forward", 0.5)
+    late = add_annotation(
+        session_factory, clip_id, annotator.id, "a person squats down low", junction + 1.0
+    )
+    dialogs = []
+    page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
+    sign_in(page, live_server, "ursa")
+    page.goto(f"{live_server}/clips/{clip_id}/segment")
+    page.wait_for_selector("#timeline[data-loaded=true]")
+    expect(page.locator("#undo")).to_be_disabled()
+    timeline = page.locator("#timeline")
+
+    # Create by keys, then undo (the segment is gone) and redo (it is back, same frames).
+    timeline.focus()
+    page.keyboard.press("Home")
+    for _ in range(10):
+        page.keyboard.press(".")
+    page.keyboard.press("[")
+    page.keyboard.press("Shift+.")
+    page.keyboard.press("]")
+    page.keyboard.press("Enter")
+    wait_saved(page, "segment frames 10–")
+    end = 10 + round(settings_fps(session_factory, clip_id))
+    assert [s[:2] for s in segments_in_db(session_factory, clip_id)] == [(10, end)]
+    page.keyboard.press("Control+z")
+    wait_saved(page, "undone: new segment")
+    assert segments_in_db(session_factory, clip_id) == []
+    page.keyboard.press("Control+Shift+z")
+    wait_saved(page, "redone: new segment")
+    assert [s[:2] for s in segments_in_db(session_factory, clip_id)] == [(10, end)]
+
+    # Link a sentence by clicking it, move the end with }, then undo both, newest first.
+    page.locator(".segment-item .segment-select").first.click()
+    page.locator(f'.sentence-item[data-annotation-id="{early}"] .sentence-toggle').click()
+    wait_saved(page, "sentence linked to segment 1")
+    timeline.focus()
+    page.keyboard.press("End")
+    page.keyboard.press("}")
+    wait_saved(page, f"segment 1 now frames 10–{n}")
+    assert segments_in_db(session_factory, clip_id)[0] == (10, n, [early])
+    page.keyboard.press("Control+z")
+    wait_saved(page, "undone: segment 1 now frames")
+    assert segments_in_db(session_factory, clip_id)[0] == (10, end, [early])
+    page.click("#undo")
+    wait_saved(page, "undone: sentence linked")
+    assert segments_in_db(session_factory, clip_id)[0] == (10, end, [])
+    page.keyboard.press("Control+y")
+    wait_saved(page, "redone: sentence linked")
+    assert segments_in_db(session_factory, clip_id)[0] == (10, end, [early])
+
+    # Bulk: the suggested boundaries become segments (none overlapping the existing one) and
+    # the sentences inside are linked; the list and the bars count 1..n along the clip.
+    page.locator("#undo").click()  # unlink again, so the pairing can link it
+    wait_saved(page, "undone: sentence linked")
+    page.click('[data-pair-action="boundaries"]')
+    wait_saved(page, "suggested boundaries as segments")
+    expect(page.locator("#pairing-result")).to_contain_text("segments created")
+    rows = segments_in_db(session_factory, clip_id)
+    assert len(rows) >= 2
+    labels = page.locator(".segment-item .segment-select strong").all_inner_texts()
+    assert labels == [f"Segment {i}" for i in range(1, len(rows) + 1)]
+    linked = {a for _, _, ids in rows for a in ids}
+    assert late in linked
+    shoot(page, "segment-bulk")
+    page.keyboard.press("Control+z")
+    wait_saved(page, "undone: suggested boundaries")
+    assert segments_in_db(session_factory, clip_id) == [(10, end, [])]
+
+    # Zoomed in, the overview strip shows the whole clip; a click on it moves the view there.
+    expect(page.locator("#overview")).to_be_hidden()
+    page.click("#zoom-in")
+    page.click("#zoom-in")
+    expect(page.locator("#overview")).to_be_visible()
+    before = timeline.get_attribute("data-view")
+    box = page.locator("#overview").bounding_box()
+    page.mouse.click(box["x"] + box["width"] * 0.05, box["y"] + box["height"] / 2)
+    after = timeline.get_attribute("data-view")
+    assert after != before and after.startswith("0-"), (before, after)
+    shoot(page, "segment-zoomed")
+    page.click("#zoom-fit")
+    expect(page.locator("#overview")).to_be_hidden()
+    assert dialogs == []
+
+
+def settings_fps(session_factory, clip_id: int) -> float:
+    from app.clips.models import Clip
+
+    with session_factory() as session:
+        return session.get(Clip, clip_id).fps

@@ -1,0 +1,100 @@
+"""Every page at 1366x768 and at a phone's 390x844: no horizontal scroll, no failed request (the
+favicon included), the "?" overlay of the page's shortcuts, and a dark scheme when the system
+asks for one. Screenshots of each land in test-output/screenshots/."""
+
+from __future__ import annotations
+
+from playwright.sync_api import expect
+
+from app.users import service as user_service
+from app.users.models import User
+from tests.utils import add_annotation, make_user
+from tests.web.conftest import shoot, sign_in
+from tests.web.test_annotate import add_clips
+
+SIZES = {"desktop": (1366, 768), "phone": (390, 844)}
+
+
+def _pages(clip_id: int) -> dict[str, str]:
+    return {
+        "home": "/",
+        "annotate": "/annotate",
+        "clips": "/clips",
+        "segment": f"/clips/{clip_id}/segment",
+        "review": "/review",
+        "models": "/models",
+        "describe": "/describe",
+        "admin": "/admin",
+    }
+
+
+def test_every_page_fits_has_shortcut_help_no_failed_requests_and_dark_mode(
+    live_server, browser, session_factory, settings, media
+):
+    admin, _ = make_user(session_factory, "admin", name="pat")
+    (clip_id,) = add_clips(session_factory, settings, ["walk"], media=media)
+    add_annotation(session_factory, clip_id, admin.id, "a person walks forward slowly", 1.0)
+    for size, (width, height) in SIZES.items():
+        _check_every_page(browser, live_server, clip_id, size, width, height)
+
+    # Dark mode follows the system setting; the clips page's "/" goes to the search box and is
+    # not typed into it.
+    context = browser.new_context(viewport={"width": 1366, "height": 768}, color_scheme="dark")
+    page = context.new_page()
+    try:
+        sign_in(page, live_server, "pat")
+        for name in ("clips", "segment", "review"):
+            page.goto(f"{live_server}{_pages(clip_id)[name]}")
+            page.wait_for_load_state("networkidle")
+            background = page.evaluate("getComputedStyle(document.body).backgroundColor")
+            assert background == "rgb(18, 22, 29)", (name, background)
+            shoot(page, f"page-{name}-dark")
+        page.goto(f"{live_server}/clips")
+        page.keyboard.press("/")
+        expect(page.locator("#clip-q")).to_be_focused()
+        expect(page.locator("#clip-q")).to_have_value("")
+    finally:
+        context.close()
+
+
+def _check_every_page(browser, live_server, clip_id, size, width, height) -> None:
+    context = browser.new_context(viewport={"width": width, "height": height})
+    page = context.new_page()
+    failed: list[str] = []
+    page.on("response", lambda r: failed.append(f"{r.status} {r.url}") if r.status >= 400 else None)
+    page.on("pageerror", lambda e: failed.append(f"error {e}"))
+    try:
+        page.goto(f"{live_server}/login")
+        shoot(page, f"page-login-{size}")
+        sign_in(page, live_server, "pat")
+        for name, path in _pages(clip_id).items():
+            page.goto(f"{live_server}{path}")
+            page.wait_for_load_state("networkidle")
+            scroll = page.evaluate("document.documentElement.scrollWidth")
+            assert scroll <= width, f"{path} at {width} px is {scroll} px wide"
+            # "?" opens the page's shortcuts (with no field focused), Esc closes them.
+            page.evaluate("document.activeElement && document.activeElement.blur()")
+            page.keyboard.press("?")
+            expect(page.locator("#help-overlay")).to_be_visible()
+            page.keyboard.press("Escape")
+            expect(page.locator("#help-overlay")).to_be_hidden()
+            if name == "models":  # no run yet: no empty "Run :" progress bar
+                expect(page.locator("#run-progress")).to_be_hidden()
+            shoot(page, f"page-{name}-{size}")
+        assert failed == [], failed
+    finally:
+        context.close()
+
+
+def test_deactivated_user_is_told_why_at_sign_in(live_server, page, session_factory):
+    user, _ = make_user(session_factory, "annotator", name="gone")
+    with session_factory() as session:
+        user_service.update(session=session, user=session.get(User, user.id), is_active=False)
+    sign_in(page, live_server, "gone")
+    expect(page.locator("#login-error")).to_have_text(
+        "This account is deactivated. Ask an admin to reactivate it."
+    )
+    page.fill("#password", "a wrong password")
+    with page.expect_navigation():
+        page.keyboard.press("Enter")
+    expect(page.locator("#login-error")).to_have_text("Wrong user name or password.")
