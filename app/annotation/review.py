@@ -10,13 +10,20 @@ sentences agree much less than the others' with the rest of the crowd), so a fla
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy import ColumnElement, case, func, select, update
 from sqlalchemy.orm import Session
 
-from app.annotation.models import REVIEW_STATUSES, REVIEW_VERDICTS, Annotation
+from app.annotation.models import (
+    REVIEW_STATUSES,
+    REVIEW_VERDICTS,
+    Annotation,
+    Segment,
+    segment_annotations,
+)
 from app.annotation.schemas import (
     AnnotationListItem,
     AnnotationPublic,
@@ -90,12 +97,50 @@ def _apply_verdict(
         )
 
 
+def _data_fingerprint(session: Session) -> tuple[object, ...]:
+    """What the agreement flags depend on, from three aggregate queries: any new, edited,
+    reviewed or deleted sentence, and any change to the segments or their links, changes it."""
+    sa = segment_annotations.c
+    annotations = select(
+        func.count(Annotation.id),
+        func.max(Annotation.id),
+        func.max(Annotation.updated_at),
+        func.max(Annotation.reviewed_at),
+        func.sum(case((Annotation.status == "rejected", 1), else_=0)),
+    )
+    links = select(func.count(), func.sum(sa.segment_id), func.sum(sa.annotation_id * 7919))
+    segments = select(func.count(Segment.id), func.max(Segment.updated_at))
+    row = (
+        *session.execute(annotations).one(),
+        *session.execute(links.select_from(segment_annotations)).one(),
+        *session.execute(segments).one(),
+    )
+    return (str(session.get_bind().engine.url), *row)
+
+
+_flags_cache: dict[tuple[object, ...], dict[str, list[str]]] = {}
+_flags_lock = threading.Lock()
+
+
 def annotator_flags(*, session: Session) -> dict[str, list[str]]:
-    """{annotator name: agreement flags} for the annotators that have any (see app.stats)."""
+    """{annotator name: agreement flags} for the annotators that have any (see app.stats).
+
+    The statistics read every sentence; the review page asks after every verdict, so the
+    answer is kept until the data it depends on changes (``_data_fingerprint``).
+    """
     from app.stats import service as stats_service  # the statistics need the text metrics
 
+    key = _data_fingerprint(session)
+    with _flags_lock:
+        cached = _flags_cache.get(key)
+    if cached is not None:
+        return {name: list(flags) for name, flags in cached.items()}
     stats = stats_service.dataset_stats(session=session)
-    return {a.annotator: list(a.flags) for a in stats.annotators if a.flags}
+    flags = {a.annotator: list(a.flags) for a in stats.annotators if a.flags}
+    with _flags_lock:
+        _flags_cache.clear()  # one entry: the current data
+        _flags_cache[key] = flags
+    return {name: list(f) for name, f in flags.items()}
 
 
 def _check_flag(flag: str) -> None:

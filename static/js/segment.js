@@ -218,6 +218,17 @@ async function refreshSegments() {
   sortSegments();
 }
 
+// The server's answer goes into the page at once, before "Saved" shows: a key pressed right
+// after (Delete, Ctrl+Z) acts on the segment as it now is, not on the one before the change.
+function keepSegment(updated) {
+  state.segments = state.segments.filter((s) => s.id !== updated.id);
+  state.segments.push(updated);
+  sortSegments();
+}
+function dropSegment(id) {
+  state.segments = state.segments.filter((s) => s.id !== id);
+}
+
 function showSaveState(text, isError = false) {
   el.saveState.textContent = text;
   el.saveState.classList.toggle("error", isError);
@@ -289,7 +300,10 @@ async function travel(kind, entry = null) {
   history.running = true;
   updateHistoryButtons();
   try {
-    await mutate(`${kind === "undo" ? "undone" : "redone"}: ${entry.label}`, () => entry[kind]());
+    await mutate(`${kind === "undo" ? "undone" : "redone"}: ${entry.label}`, async () => {
+      await entry[kind]();
+      await refreshSegments(); // the page shows the result before it says "Saved"
+    });
     to.push(entry);
     toast(`${kind === "undo" ? "Undone" : "Redone"}: ${entry.label}`, 1800);
   } catch (err) {
@@ -356,6 +370,7 @@ async function saveSelection() {
   try {
     const seg = await mutate(`segment frames ${start}–${end}`, async () => {
       const made = await apiCreate(start, end, ids);
+      keepSegment(made);
       record({ label: `new segment, frames ${made.start_frame}–${made.end_frame}`,
                undo: () => apiDelete(made.id),
                redo: () => recreate(made.id, made.start_frame, made.end_frame, ids) });
@@ -377,7 +392,7 @@ async function saveSelection() {
 async function patchSegment(seg, body, label, entry = null) {
   try {
     await mutate(label, async () => {
-      await apiPatch(seg.id, body);
+      keepSegment(await apiPatch(seg.id, body));
       if (entry) record({ label, ...entry });
     });
   } catch (err) {
@@ -405,6 +420,7 @@ async function deleteSegment(seg) {
   try {
     await mutate(label, async () => {
       await apiDelete(seg.id);
+      dropSegment(seg.id);
       record(entry);
     });
     if (state.selectedId === seg.id) state.selectedId = null;

@@ -92,6 +92,20 @@ def shoot(page, name: str) -> None:
     page.screenshot(path=str(screenshot_dir() / f"{name}.png"), full_page=True)
 
 
+SCREEN_SIZES = {"1366x768": (1366, 768), "390x844": (390, 844)}
+
+
+def shoot_sizes(page, name: str) -> None:
+    """Screenshots at a laptop's 1366x768 and a phone's 390x844, then the size it had."""
+    before = page.viewport_size
+    for label, (width, height) in SCREEN_SIZES.items():
+        page.set_viewport_size({"width": width, "height": height})
+        page.wait_for_timeout(150)  # layout and canvases follow the resize
+        page.screenshot(path=str(screenshot_dir() / f"{name}-{label}.png"), full_page=True)
+    if before:
+        page.set_viewport_size(before)
+
+
 MEDIA_CLIP_S = 4.0
 MEDIA_FPS = 30
 

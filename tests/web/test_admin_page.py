@@ -11,7 +11,7 @@ from app.annotation.models import Annotation
 from app.clips.models import Clip
 from app.users.models import User
 from tests.utils import make_user
-from tests.web.conftest import shoot, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in
 from tests.web.test_models_page import build_training_data
 
 # Long enough to fall outside the Tukey fences of the other sentences' lengths.
@@ -104,7 +104,7 @@ def test_admin_sees_stats_and_manages_users_and_tokens(live_server, page, app, s
     expect(page.locator("#toast")).to_contain_text("rosa is now admin")
     row.get_by_role("button", name="Deactivate rosa").click()
     expect(dialog).to_contain_text("Deactivate rosa?")
-    shoot(page, "admin-confirm")
+    shoot_sizes(page, "admin-confirm")
     dialog.get_by_role("button", name="Deactivate").click()
     expect(row.locator(".badge")).to_have_text("deactivated")
     with session_factory() as session:

@@ -15,7 +15,7 @@ from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.motion.synthetic import make_clip
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in
 
 CLIP_S = 4.0
 FPS = 30
@@ -457,4 +457,4 @@ def test_annotator_comments_flags_undoes_and_fixes_a_rejected_sentence(
     page.keyboard.press("Escape")
     expect(overlay).to_be_hidden()
     expect(sentence).to_have_value("")
-    shoot(page, "annotate-workflow")
+    shoot_sizes(page, "annotate-workflow")

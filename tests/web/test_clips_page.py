@@ -11,7 +11,7 @@ from app.clips.models import Clip
 from app.jobs.models import Job
 from app.motion.synthetic import make_clip
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in
 
 TIMEOUT_MS = 15_000
 
@@ -245,7 +245,7 @@ def test_clips_page_bulk_pairing_broken_flags_full_names_and_upload_rows(
         assert [(s.clip_id, s.start_frame, len(s.annotations)) for s in segments] == [
             (i, 0, 1) for i in ids
         ]
-    shoot(page, "clips-bulk")
+    shoot_sizes(page, "clips-bulk")
 
     # An upload's row follows its render to "video ready", then can be dismissed.
     walk = make_clip("walk", rng=np.random.default_rng(9), duration_s=1.5).encode()

@@ -8,7 +8,7 @@ from sqlalchemy import select
 
 from app.annotation.models import Annotation, Segment
 from tests.utils import make_user
-from tests.web.conftest import shoot, sign_in
+from tests.web.conftest import shoot_sizes, sign_in
 from tests.web.test_annotate import add_clips
 
 AGREEING = "a person walks forward with long steps"
@@ -77,7 +77,7 @@ def test_researcher_reviews_by_keyboard_and_rejects_a_flagged_annotator_in_bulk(
     expect(page.locator("#rv-counts")).to_have_text("14 pending · 1 approved · 1 rejected")
     page.keyboard.press("j")
     page.keyboard.press("k")
-    shoot(page, "review")
+    shoot_sizes(page, "review")
 
     # The flag is the way in: the flagged annotator's pending sentences, then all rejected.
     flagged = page.locator("#rv-flagged li", has_text="ann-odd")
@@ -106,5 +106,5 @@ def test_researcher_reviews_by_keyboard_and_rejects_a_flagged_annotator_in_bulk(
     assert by_odd <= odd
     # Their sentences no longer count for agreement: nobody is flagged now.
     expect(page.locator("#rv-flagged")).to_contain_text("No annotator is flagged")
-    shoot(page, "review-bulk")
+    shoot_sizes(page, "review-bulk")
     assert dialogs == []

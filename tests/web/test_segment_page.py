@@ -11,7 +11,7 @@ from app.clips import service as clip_service
 from app.motion.bvh import write_bvh
 from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in
 from tests.web.test_clips_page import render_clip
 
 TIMEOUT_MS = 15_000
@@ -307,7 +307,7 @@ def test_segment_page_undo_redo_bulk_pairing_numbers_and_overview(
     assert labels == [f"Segment {i}" for i in range(1, len(rows) + 1)]
     linked = {a for _, _, ids in rows for a in ids}
     assert late in linked
-    shoot(page, "segment-bulk")
+    shoot_sizes(page, "segment-bulk")
     page.keyboard.press("Control+z")
     wait_saved(page, "undone: suggested boundaries")
     assert segments_in_db(session_factory, clip_id) == [(10, end, [])]
@@ -322,7 +322,7 @@ def test_segment_page_undo_redo_bulk_pairing_numbers_and_overview(
     page.mouse.click(box["x"] + box["width"] * 0.05, box["y"] + box["height"] / 2)
     after = timeline.get_attribute("data-view")
     assert after != before and after.startswith("0-"), (before, after)
-    shoot(page, "segment-zoomed")
+    shoot_sizes(page, "segment-zoomed")
     page.click("#zoom-fit")
     expect(page.locator("#overview")).to_be_hidden()
     assert dialogs == []
