@@ -194,6 +194,37 @@ def test_serve_json_logs_request_ids_into_jobs_and_metrics_across_processes(tmp_
             text,
         ), text
         assert "motionscribe_job_queue_oldest_age_seconds 0.0" in text
+
+        # A second web process on the same data directory: either one reports both.
+        second = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--data-dir", str(data_dir), "--port",
+             "0", "--no-worker"],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        try:
+            second_base = None
+            while second_base is None:
+                found = re.search(r"listening on (http://\S+)", second.stdout.readline())
+                second_base = found.group(1) if found else None
+                assert second.poll() is None and time.monotonic() < deadline + 90
+            while True:
+                try:
+                    if httpx.get(f"{second_base}/readyz", timeout=5).status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    pass
+                time.sleep(0.2)
+            for _ in range(3):
+                assert httpx.get(f"{second_base}/api/v1/clips", headers=headers).status_code == 200
+        finally:
+            second.terminate()
+            second.wait(timeout=30)
+        text = httpx.get(f"{base}/metrics", headers={"Authorization": "Bearer scrape-me"}).text
+        assert re.search(
+            r'motionscribe_http_requests_total\{method="GET",route="/api/v1/clips",'
+            r'status="200"\} 3\.0',
+            text,
+        ), text
     finally:
         server.terminate()
         try:
