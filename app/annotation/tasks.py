@@ -421,9 +421,10 @@ def choose_task(
     policy = policy or TaskPolicy()
     now = now or utcnow()
     n_all = func.count(Annotation.id)
+    # A rejected sentence covers nothing: its clip needs another one as much as before.
     stats = session.execute(
         select(Clip, n_all)
-        .outerjoin(Annotation, Annotation.clip_id == Clip.id)
+        .outerjoin(Annotation, (Annotation.clip_id == Clip.id) & (Annotation.status != "rejected"))
         .group_by(Clip.id)
         .order_by(Clip.id)
     )

@@ -282,7 +282,10 @@ function statsView(stats) {
         h("td", {}, fixed(row.mean_words, 1)), h("td", {}, fixed(row.mean_rouge_l)),
         h("td", {}, fixed(row.mean_jaccard)),
         h("td", {}, row.mean_time_diff_s === null ? "—" : `${fixed(row.mean_time_diff_s, 1)} s`),
-        h("td", {}, row.flags.map((f) => h("span", { class: "badge failed" }, f)))))))) : null);
+        h("td", {}, row.flags.map((f) => h("span", { class: "badge failed" }, f)),
+          row.flags.length ? h("a", { class: "review-link", href:
+            `/review?annotator=${encodeURIComponent(row.annotator)}` }, " review their sentences")
+            : null)))))) : null);
 
   const outliers = h("div", { class: "outliers" },
     h("h3", {}, `Length outliers (${stats.n_length_outliers})`),

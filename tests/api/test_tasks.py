@@ -160,6 +160,21 @@ def test_next_task_prefers_under_annotated_clip(client, session_factory, setting
     assert choose(session_factory, settings, me).clip_id == clips[1].id
 
 
+def test_next_task_counts_no_rejected_sentence_as_coverage(session_factory, settings):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in (20, 21)]
+    other, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, clips[0].id, other.id, 4)
+    annotate(session_factory, clips[1].id, other.id, 2)
+    me, _ = make_user(session_factory, "annotator")
+    assert choose(session_factory, settings, me).clip_id == clips[1].id
+    with session_factory() as session:  # a reviewer rejects all four of clip 0's sentences
+        for annotation in session.query(Annotation).filter_by(clip_id=clips[0].id):
+            annotation.status = "rejected"
+        session.commit()
+    task = choose(session_factory, settings, me)
+    assert task.clip_id == clips[0].id and "(0 sentences in 4.0 s)" in task.reason
+
+
 def test_next_task_skips_clips_annotator_did_recently_or_a_lot(session_factory, settings):
     fresh, busy = (add_clip(session_factory, settings, "walk", seed=s) for s in (10, 11))
     other, _ = make_user(session_factory, "annotator")
