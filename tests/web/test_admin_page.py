@@ -170,5 +170,10 @@ def test_admin_edits_the_instructions_annotators_see(live_server, page, session_
     assert guide.locator("b").count() == 0
     # Closed once, it stays closed on the next visit.
     guide.locator("summary").click()
+    # The toggle event (which remembers it) comes a moment after the click.
+    page.wait_for_function(
+        "() => Object.keys(localStorage).some(k => k.startsWith('ms-guide-closed:')"
+        " && localStorage.getItem(k) === '1')"
+    )
     page.reload()
     expect(page.locator("#guide")).not_to_have_attribute("open", "")

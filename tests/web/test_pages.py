@@ -34,8 +34,7 @@ def test_every_page_fits_has_shortcut_help_no_failed_requests_and_dark_mode(
     admin, _ = make_user(session_factory, "admin", name="pat")
     (clip_id,) = add_clips(session_factory, settings, ["walk"], media=media)
     add_annotation(session_factory, clip_id, admin.id, "a person walks forward slowly", 1.0)
-    for size, (width, height) in SIZES.items():
-        _check_every_page(browser, live_server, clip_id, size, width, height)
+    _check_every_page(browser, live_server, clip_id)
 
     # Dark mode follows the system setting; the clips page's "/" goes to the search box and is
     # not typed into it.
@@ -57,21 +56,32 @@ def test_every_page_fits_has_shortcut_help_no_failed_requests_and_dark_mode(
         context.close()
 
 
-def _check_every_page(browser, live_server, clip_id, size, width, height) -> None:
-    context = browser.new_context(viewport={"width": width, "height": height})
+def _check_every_page(browser, live_server, clip_id) -> None:
+    """Each page is loaded once at the phone's size, checked, shot, then shot at 1366x768."""
+    (phone_w, phone_h), (desk_w, desk_h) = SIZES["phone"], SIZES["desktop"]
+    context = browser.new_context(viewport={"width": phone_w, "height": phone_h})
     page = context.new_page()
     failed: list[str] = []
     page.on("response", lambda r: failed.append(f"{r.status} {r.url}") if r.status >= 400 else None)
     page.on("pageerror", lambda e: failed.append(f"error {e}"))
+
+    def shoot_both(name: str) -> None:
+        shoot(page, f"page-{name}-phone")
+        page.set_viewport_size({"width": desk_w, "height": desk_h})
+        scroll = page.evaluate("document.documentElement.scrollWidth")
+        assert scroll <= desk_w, f"{name} at {desk_w} px is {scroll} px wide"
+        shoot(page, f"page-{name}-desktop")
+        page.set_viewport_size({"width": phone_w, "height": phone_h})
+
     try:
         page.goto(f"{live_server}/login")
-        shoot(page, f"page-login-{size}")
+        shoot_both("login")
         sign_in(page, live_server, "pat")
         for name, path in _pages(clip_id).items():
             page.goto(f"{live_server}{path}")
             page.wait_for_load_state("networkidle")
             scroll = page.evaluate("document.documentElement.scrollWidth")
-            assert scroll <= width, f"{path} at {width} px is {scroll} px wide"
+            assert scroll <= phone_w, f"{path} at {phone_w} px is {scroll} px wide"
             # "?" opens the page's shortcuts (with no field focused), Esc closes them.
             page.evaluate("document.activeElement && document.activeElement.blur()")
             page.keyboard.press("?")
@@ -80,7 +90,7 @@ def _check_every_page(browser, live_server, clip_id, size, width, height) -> Non
             expect(page.locator("#help-overlay")).to_be_hidden()
             if name == "models":  # no run yet: no empty "Run :" progress bar
                 expect(page.locator("#run-progress")).to_be_hidden()
-            shoot(page, f"page-{name}-{size}")
+            shoot_both(name)
         assert failed == [], failed
     finally:
         context.close()
