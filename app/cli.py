@@ -194,7 +194,6 @@ def _listen(host: str, port: int) -> tuple[socket.socket, str]:
 def cmd_serve(args: argparse.Namespace) -> int:
     import os
     import signal
-    import subprocess
 
     import uvicorn
 
@@ -215,18 +214,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
     metrics.use_multiprocess_dir(settings.data_dir / "metrics")
     upgrade(settings.resolved_database_url)  # before the worker starts claiming jobs
     sock, url = _listen(args.host, args.port)
-    worker = None
+    supervisor = None
     if not args.no_worker:
-        from app import readiness
+        from worker.supervisor import WorkerSupervisor
 
+        # The web processes read the worker's state from here for /healthz.
+        status_path = (settings.data_dir / "run" / f"worker-{os.getpid()}.json").resolve()
+        os.environ["MOTIONSCRIBE_WORKER_STATUS_FILE"] = str(status_path)
+        get_settings.cache_clear()
         env = os.environ.copy()
         env[LOG_LEVEL_ENV] = logging.getLevelName(logging.getLogger().level)
         env[LOG_FORMAT_ENV] = args.log_format
-        process = subprocess.Popen([sys.executable, "-m", "worker.main"], env=env)
-        readiness.watch_embedded_worker(
-            lambda: None if process.poll() is None else f"exited with status {process.returncode}"
+        supervisor = WorkerSupervisor(
+            status_path=status_path, env=env, backoff_base_s=settings.worker_restart_backoff_s
         )
-        worker = process
+        supervisor.start()
+        from app import readiness
+
+        readiness.watch_embedded_worker(
+            lambda: None if supervisor.state == "ok" else f"the worker is {supervisor.state}"
+        )
     # uvicorn re-raises the SIGTERM that stopped it once it has shut down; with the default
     # action that kills this process before `finally`, orphaning the worker. Exit instead.
     signal.signal(signal.SIGTERM, _exit_on_signal)
@@ -246,17 +253,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
         "listening on %s (data %s%s)",
         url,
         settings.data_dir,
-        ", no worker" if args.no_worker else f", worker pid {worker.pid}" if worker else "",
+        ", no worker"
+        if supervisor is None or supervisor.process is None
+        else f", worker pid {supervisor.process.pid}",
     )
     try:
         uvicorn.Server(config).run(sockets=[sock])
     finally:
-        if worker is not None:
-            worker.terminate()
-            try:
-                worker.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                worker.kill()
+        if supervisor is not None:
+            supervisor.stop()
     return 0
 
 

@@ -56,9 +56,21 @@ class Settings(BaseSettings):
     upload_max_bytes: int = 200 * 1024 * 1024
     subject_words: list[str] = ["a person", "he", "she", "someone"]
 
-    # Rate limits per user and minute (admin tokens are exempt).
+    # Rate limits per minute: failed sign-ins per (name, address) (5x that per address),
+    # sentences per user (admins exempt), describe calls per user.
     login_per_minute: int = 10
     annotations_per_minute: int = 60
+    describe_per_minute: int = 30
+    describe_concurrency: int = 2  # describe calls running at once, per web process
+    # Where rate limits are counted: empty = this database; redis://host:6379/0 = Redis.
+    redis_url: str = ""
+    session_max_age_s: float = 14 * 24 * 3600.0
+
+    # Request size and BVH limits, checked before the heavy work.
+    json_body_max_bytes: int = 1024 * 1024
+    bvh_max_joints: int = 1000
+    bvh_max_channels: int = 6000
+    bvh_max_values: int = 50_000_000  # frames x channels (400 MB as float64)
 
     # Sentence quality checks.
     sentence_min_words: int = 3
@@ -74,6 +86,10 @@ class Settings(BaseSettings):
     train_overrides: dict[str, Any] = {}
     train_jobs: int = 1
     dask_scheduler: str | None = None
+    # Set by `serve` for its web processes: where its worker supervisor writes the worker's
+    # state (/healthz). Empty: no embedded worker (--no-worker, or a separate `worker`).
+    worker_status_file: str = ""
+    worker_restart_backoff_s: float = 1.0  # first delay before restarting a dead worker
 
     @property
     def resolved_database_url(self) -> str:

@@ -69,5 +69,6 @@ def import_all_models() -> None:
     import app.annotation.models  # noqa: F401
     import app.clips.models  # noqa: F401
     import app.jobs.models  # noqa: F401
+    import app.ratelimit  # noqa: F401
     import app.training.models  # noqa: F401
     import app.users.models  # noqa: F401

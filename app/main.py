@@ -8,18 +8,19 @@ import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
+from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse, Response
-from sqlalchemy import text
+from fastapi.responses import JSONResponse
 
 from app import __version__, metrics
 from app.api.main import api_router
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.errors import AppError
+from app.health import Health, check_health
 from app.middleware import RequestMiddleware
 from app.migrate import head_revisions, upgrade
+from app.ratelimit import make_limiter
 from app.readiness import check_readiness
 from app.resources import resource_path
 
@@ -63,6 +64,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = make_session_factory(engine)
+    app.state.rate_limiter = make_limiter(engine=engine, redis_url=settings.redis_url or None)
 
     @app.exception_handler(AppError)
     async def _app_error(_request: Request, exc: AppError) -> JSONResponse:
@@ -83,12 +85,17 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
             problems.append(f"{where}: {error.get('msg', 'invalid')}" if where else error["msg"])
         return JSONResponse(status_code=422, content={"detail": "; ".join(problems)})
 
-    @app.get("/healthz", tags=["health"])
-    def healthz() -> dict[str, str]:
-        """Ready when the database answers."""
-        with engine.connect() as connection:
-            connection.execute(text("SELECT 1"))
-        return {"status": "ok", "version": __version__}
+    @app.get(
+        "/healthz",
+        tags=["health"],
+        responses={503: {"model": Health, "description": "The database or the worker is down"}},
+    )
+    def healthz(response: Response) -> Health:
+        """Alive: the database answers and the worker runs (or is external); 503 otherwise."""
+        health = check_health(app.state.session_factory, settings)
+        if health.status != "ok":
+            response.status_code = 503
+        return health
 
     heads = head_revisions()
 
@@ -131,9 +138,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         return Response(metrics.render(app.state.session_factory), media_type=metrics.CONTENT_TYPE)
 
     app.include_router(api_router, prefix="/api/v1")
+    from app.web.context import install_page_errors
     from app.web.main import web_router
 
     app.include_router(web_router)
+    install_page_errors(app)
     from fastapi.staticfiles import StaticFiles
 
     # check_dir: a package installed without its static files fails here, not with 404s later.

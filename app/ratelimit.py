@@ -1,10 +1,15 @@
-"""A small in-process sliding-window rate limiter (login attempts, annotation submissions).
+"""Rate limits shared by every web process: sign-in attempts, sentences, describe calls.
 
-The counts live in this process's memory: right for the embedded default (one ``serve``
-process), but every process of a multi-process deployment (several uvicorn workers, several web
-containers) counts on its own, so the effective limit is multiplied by the number of processes.
-Such deployments need a shared store (e.g. Redis or a PostgreSQL table) behind the same
-``check(key, limit, window_s)`` call. A restart forgets every count.
+The counts live where all processes see them: a table of this database by default (atomic
+upserts on SQLite and PostgreSQL, so the embedded default needs nothing more), or Redis when
+``MOTIONSCRIBE_REDIS_URL`` is set (one Lua script per hit). Both count the same way: a sliding
+window estimated from two fixed windows (the previous window's count weighted by how much of it
+still overlaps the sliding one, plus the current count), which needs one small row per key and
+admits at most ``limit`` events in any window, give or take the estimate's rounding.
+
+Refused events are not counted, so a client that keeps hammering is let in again as its old
+events age out; :meth:`RateLimiter.refund` takes back an event that should not count (a sign-in
+that succeeded: only failed attempts use up the budget).
 """
 
 from __future__ import annotations
@@ -12,22 +17,24 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections import deque
-from collections.abc import Callable
-from typing import TYPE_CHECKING
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any, Protocol
 
+from sqlalchemy import Float, String, case, delete, select, update
+from sqlalchemy.engine import Engine
+from sqlalchemy.orm import Mapped, mapped_column
+
+from app.db import Base
 from app.errors import AppError
 
-if TYPE_CHECKING:
-    from app.config import Settings
-    from app.users.models import User
-
-# A login's per-IP budget is this many times the per-name one: a class of annotators signing in
-# together from behind one NAT address must not lock each other out.
+# A login's per-address budget is this many times the per-(name, address) one: a class of
+# annotators signing in together from behind one NAT address must not lock each other out.
 LOGIN_IP_FACTOR = 5
-# Keys whose window has emptied are dropped every this many checks, so memory stays bounded by
-# the keys active within one window.
-_PURGE_EVERY = 1024
+# Rows untouched for this long are deleted (every _PURGE_EVERY hits): longer than any window.
+_STALE_S = 3600.0
+_PURGE_EVERY = 1000
 
 
 class RateLimited(AppError):
@@ -42,102 +49,319 @@ class RateLimited(AppError):
     @property
     def headers(self) -> dict[str, str]:
         # Retry-After takes whole seconds; round up so a client that waits is never early.
-        return {"Retry-After": str(max(1, math.ceil(self.retry_after)))}
+        return {"Retry-After": str(_whole_seconds(self.retry_after))}
 
 
-class SlidingWindowLimiter:
-    """At most ``limit`` events per key within any ``window_s`` seconds (an exact sliding log).
+def _whole_seconds(seconds: float) -> int:
+    return max(1, math.ceil(seconds))
 
-    Each key keeps the times of its accepted events (at most ``limit`` of them); a check drops
-    the ones older than the window and refuses when ``limit`` remain. Refused events are not
-    recorded, so a client that keeps hammering is let in again once its old events age out.
-    Thread-safe: sync routes run in a thread pool.
-    """
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
-        self._clock = clock
-        self._events: dict[str, deque[float]] = {}
-        self._lock = threading.Lock()
-        self._n_checks = 0
-        self._max_window_s = 0.0
+class RateLimitCounter(Base):
+    """One key's counts in its current and previous fixed window."""
 
-    def check(self, key: str, limit: int, window_s: float = 60.0) -> None:
-        """Record one event for ``key``, or raise RateLimited if the window is full.
+    __tablename__ = "rate_limit_counters"
 
-        A ``limit`` of 0 or less means no limit.
-        """
-        if limit <= 0:
-            return
-        with self._lock:
-            now = self._clock()
-            self._max_window_s = max(self._max_window_s, window_s)
-            self._n_checks += 1
-            if self._n_checks % _PURGE_EVERY == 0:
-                self._purge(now)
-            events = self._events.setdefault(key, deque())
-            while events and events[0] <= now - window_s:
-                events.popleft()
-            if len(events) >= limit:
-                retry_after = events[len(events) - limit] + window_s - now
-                raise RateLimited(
-                    f"too many requests: at most {limit} per {window_s:g} s; "
-                    f"try again in {max(1, math.ceil(retry_after))} s",
-                    retry_after=retry_after,
-                )
-            events.append(now)
+    name: Mapped[str] = mapped_column(String(255), primary_key=True)
+    window_index: Mapped[int]  # floor(time / window_s) of the current window
+    n_current: Mapped[int]
+    n_previous: Mapped[int]
+    updated_at: Mapped[float] = mapped_column(Float, index=True)  # Unix time, for the purge
+
+
+def retry_after_s(
+    *, n_previous: int, n_current: int, limit: int, window_s: float, elapsed: float
+) -> float:
+    """Seconds until one more event fits: the weighted estimate
+    ``n_previous * (1 - elapsed / window_s) + n_current`` must drop to ``limit - 1``."""
+    if n_current + 1 <= limit:
+        if n_previous == 0:
+            return 0.0
+        fraction = 1.0 - (limit - 1 - n_current) / n_previous
+        return max(0.0, fraction * window_s - elapsed)
+    # The current window alone is full: wait into the next one, where it becomes the previous.
+    fraction = 1.0 - (limit - 1) / n_current
+    return (window_s - elapsed) + max(0.0, fraction * window_s)
+
+
+class RateLimiter(Protocol):
+    def hit(self, key: str, limit: int, window_s: float) -> float | None:
+        """Count one event for ``key``: None if accepted, else seconds until one would be."""
+
+    def refund(self, key: str, window_s: float) -> None:
+        """Take back one event counted in the current window."""
 
     def reset(self) -> None:
         """Forget every count (tests; an admin clearing a lock-out)."""
+
+
+class DatabaseRateLimiter:
+    """Counters in ``rate_limit_counters``: one upsert per hit, atomic in one transaction."""
+
+    def __init__(self, engine: Engine, clock: Callable[[], float] = time.time) -> None:
+        self.engine = engine
+        self.clock = clock
+        self._n_hits = 0
+        self._lock = threading.Lock()
+
+    def _insert(self) -> Any:
+        if self.engine.dialect.name == "postgresql":
+            from sqlalchemy.dialects.postgresql import insert
+        else:
+            from sqlalchemy.dialects.sqlite import insert
+        return insert(RateLimitCounter)
+
+    def hit(self, key: str, limit: int, window_s: float) -> float | None:
+        if limit <= 0:
+            return None
+        now = self.clock()
+        index = math.floor(now / window_s)
+        elapsed = now - index * window_s
+        row = RateLimitCounter.__table__.c
+        statement = (
+            self._insert()
+            .values(name=key, window_index=index, n_current=1, n_previous=0, updated_at=now)
+            .on_conflict_do_update(
+                index_elements=["name"],
+                # Every right-hand side reads the row as it was (SQL's rule for SET).
+                set_={
+                    "n_previous": case(
+                        (row.window_index == index, row.n_previous),
+                        (row.window_index == index - 1, row.n_current),
+                        else_=0,
+                    ),
+                    "n_current": case((row.window_index == index, row.n_current + 1), else_=1),
+                    "window_index": index,
+                    "updated_at": now,
+                },
+            )
+            .returning(row.n_previous, row.n_current)
+        )
+        with self.engine.begin() as connection:
+            n_previous, n_current = connection.execute(statement).one()
+            estimate = n_previous * (1.0 - elapsed / window_s) + n_current
+            if estimate <= limit:
+                accepted = True
+            else:
+                accepted = False
+                # Refused events do not count; the row stays locked until this commit.
+                connection.execute(
+                    update(RateLimitCounter)
+                    .where(RateLimitCounter.name == key)
+                    .values(n_current=RateLimitCounter.n_current - 1)
+                )
+        self._maybe_purge(now)
+        if accepted:
+            return None
+        return retry_after_s(
+            n_previous=n_previous,
+            n_current=n_current - 1,
+            limit=limit,
+            window_s=window_s,
+            elapsed=elapsed,
+        )
+
+    def refund(self, key: str, window_s: float) -> None:
+        index = math.floor(self.clock() / window_s)
+        with self.engine.begin() as connection:
+            connection.execute(
+                update(RateLimitCounter)
+                .where(
+                    RateLimitCounter.name == key,
+                    RateLimitCounter.window_index == index,
+                    RateLimitCounter.n_current > 0,
+                )
+                .values(n_current=RateLimitCounter.n_current - 1)
+            )
+
+    def count(self, key: str) -> int:
+        with self.engine.connect() as connection:
+            value = connection.scalar(
+                select(RateLimitCounter.n_current).where(RateLimitCounter.name == key)
+            )
+        return int(value or 0)
+
+    def reset(self) -> None:
+        with self.engine.begin() as connection:
+            connection.execute(delete(RateLimitCounter))
+
+    def _maybe_purge(self, now: float) -> None:
         with self._lock:
-            self._events.clear()
-
-    def _purge(self, now: float) -> None:
-        horizon = now - self._max_window_s
-        stale = [k for k, ev in self._events.items() if not ev or ev[-1] <= horizon]
-        for key in stale:
-            del self._events[key]
-
-
-# The process's limiter; see the module docstring for what "per process" implies.
-LIMITER = SlidingWindowLimiter()
+            self._n_hits += 1
+            if self._n_hits % _PURGE_EVERY:
+                return
+        with self.engine.begin() as connection:
+            connection.execute(
+                delete(RateLimitCounter).where(RateLimitCounter.updated_at < now - _STALE_S)
+            )
 
 
-def check(key: str, limit: int, window_s: float = 60.0) -> None:
-    """``LIMITER.check``: record one event for ``key`` or raise RateLimited (429)."""
-    LIMITER.check(key, limit, window_s)
+# KEYS[1]: the counter's hash. ARGV: limit, window_s, now. Same arithmetic as the SQL above.
+_REDIS_HIT = """
+local limit = tonumber(ARGV[1])
+local window = tonumber(ARGV[2])
+local now = tonumber(ARGV[3])
+local index = math.floor(now / window)
+local elapsed = now - index * window
+local stored = redis.call('HMGET', KEYS[1], 'w', 'cur', 'prev')
+local w, cur, prev = tonumber(stored[1]), tonumber(stored[2]) or 0, tonumber(stored[3]) or 0
+if w == index then
+elseif w == index - 1 then prev = cur; cur = 0
+else prev = 0; cur = 0 end
+local accepted = 0
+if prev * (1 - elapsed / window) + cur + 1 <= limit then
+  cur = cur + 1
+  accepted = 1
+end
+redis.call('HSET', KEYS[1], 'w', index, 'cur', cur, 'prev', prev)
+redis.call('EXPIRE', KEYS[1], math.ceil(2 * window) + 1)
+return {accepted, prev, cur, tostring(elapsed)}
+"""
+_REDIS_REFUND = """
+local index = math.floor(tonumber(ARGV[2]) / tonumber(ARGV[1]))
+if tonumber(redis.call('HGET', KEYS[1], 'w')) == index then
+  local cur = tonumber(redis.call('HGET', KEYS[1], 'cur')) or 0
+  if cur > 0 then redis.call('HSET', KEYS[1], 'cur', cur - 1) end
+end
+return 0
+"""
 
 
-def reset() -> None:
-    LIMITER.reset()
+class RedisRateLimiter:
+    """The same counters in Redis hashes (``motionscribe:rl:<key>``), expiring by themselves."""
+
+    PREFIX = "motionscribe:rl:"
+
+    def __init__(self, url: str, clock: Callable[[], float] = time.time) -> None:
+        import redis  # only when configured: the embedded default needs no Redis
+
+        self.client = redis.Redis.from_url(url)
+        self.clock = clock
+        self._hit = self.client.register_script(_REDIS_HIT)
+        self._refund = self.client.register_script(_REDIS_REFUND)
+
+    def hit(self, key: str, limit: int, window_s: float) -> float | None:
+        if limit <= 0:
+            return None
+        accepted, n_previous, n_current, elapsed = self._hit(
+            keys=[self.PREFIX + key], args=[limit, window_s, self.clock()]
+        )
+        if int(accepted):
+            return None
+        return retry_after_s(
+            n_previous=int(n_previous),
+            n_current=int(n_current),
+            limit=limit,
+            window_s=window_s,
+            elapsed=float(elapsed),
+        )
+
+    def refund(self, key: str, window_s: float) -> None:
+        self._refund(keys=[self.PREFIX + key], args=[window_s, self.clock()])
+
+    def reset(self) -> None:
+        for key in self.client.scan_iter(match=self.PREFIX + "*"):
+            self.client.delete(key)
 
 
-def limit_login(
-    *, name: str, client_ip: str | None, settings: Settings, limiter: SlidingWindowLimiter = LIMITER
-) -> None:
-    """Count a sign-in attempt against its user name and its client address."""
-    per_minute = settings.login_per_minute
-    try:
-        if client_ip:
-            limiter.check(f"login:ip:{client_ip}", per_minute * LOGIN_IP_FACTOR)
-        limiter.check(f"login:name:{name.strip().lower()}", per_minute)
-    except RateLimited as e:
+def make_limiter(*, engine: Engine, redis_url: str | None) -> RateLimiter:
+    return RedisRateLimiter(redis_url) if redis_url else DatabaseRateLimiter(engine)
+
+
+def check(limiter: RateLimiter, key: str, limit: int, window_s: float, message: str) -> None:
+    """Count one event or raise RateLimited with ``message`` and when to try again."""
+    retry_after = limiter.hit(key, limit, window_s)
+    if retry_after is not None:
         raise RateLimited(
-            f"too many sign-in attempts; try again in {max(1, math.ceil(e.retry_after))} s",
-            retry_after=e.retry_after,
-        ) from None
+            f"{message}; try again in {_whole_seconds(retry_after)} s", retry_after=retry_after
+        )
 
 
-def limit_annotations(
-    user: User, settings: Settings, *, limiter: SlidingWindowLimiter = LIMITER
-) -> None:
-    """Count one annotation submission by ``user``; admins are exempt (bulk imports)."""
-    if user.role == "admin":
+# --- the limits the routes apply ----------------------------------------------------------------
+
+
+@dataclass
+class LoginAttempt:
+    """Handed to the body of :func:`login_attempt`; call :meth:`succeeded` on the right password."""
+
+    ok: bool = False
+
+    def succeeded(self) -> None:
+        self.ok = True
+
+
+@contextmanager
+def login_attempt(
+    limiter: RateLimiter, *, name: str, client_ip: str | None, per_minute: int
+) -> Iterator[LoginAttempt]:
+    """Reserve one sign-in attempt against (name, address) and against the address.
+
+    The attempt is counted before the password is checked (so concurrent guesses cannot all
+    slip through) and taken back if it succeeds: only failures use up a budget. Keyed on the
+    address as well as the name, so someone hammering a name from one address does not lock
+    out its owner signing in from another.
+    """
+    address = client_ip or "unknown"
+    keys = [
+        (f"login:addr:{address}", per_minute * LOGIN_IP_FACTOR),
+        (f"login:name-addr:{name.strip().lower()}|{address}", per_minute),
+    ]
+    counted: list[str] = []
+    try:
+        for key, limit in keys:
+            check(limiter, key, limit, 60.0, "too many sign-in attempts")
+            counted.append(key)
+    except RateLimited:
+        for key in counted:
+            limiter.refund(key, 60.0)
+        raise
+    attempt = LoginAttempt()
+    try:
+        yield attempt
+    finally:
+        if attempt.ok:
+            for key in counted:
+                limiter.refund(key, 60.0)
+
+
+def limit_annotations(limiter: RateLimiter, *, user_id: int, role: str, per_minute: int) -> None:
+    """Count one annotation submission; admins are exempt (bulk imports)."""
+    if role == "admin":
         return
-    try:
-        limiter.check(f"annotations:user:{user.id}", settings.annotations_per_minute)
-    except RateLimited as e:
-        raise RateLimited(
-            f"too many sentences submitted: at most {settings.annotations_per_minute} per "
-            f"minute; try again in {max(1, math.ceil(e.retry_after))} s",
-            retry_after=e.retry_after,
-        ) from None
+    check(
+        limiter,
+        f"annotations:user:{user_id}",
+        per_minute,
+        60.0,
+        f"too many sentences submitted: at most {per_minute} per minute",
+    )
+
+
+def limit_describe(limiter: RateLimiter, *, user_id: int, per_minute: int) -> None:
+    """Count one describe call by a user (each costs a BVH parse and a search)."""
+    check(
+        limiter,
+        f"describe:user:{user_id}",
+        per_minute,
+        60.0,
+        f"too many describe requests: at most {per_minute} per minute",
+    )
+
+
+class ConcurrencyLimit:
+    """At most ``n`` holders at once in this process; the next is refused (429), not queued."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._semaphore = threading.BoundedSemaphore(max(1, n))
+
+    @contextmanager
+    def hold(self, what: str) -> Iterator[None]:
+        if not self._semaphore.acquire(blocking=False):
+            raise RateLimited(
+                f"the server is busy with {self.n} {what} request(s); try again in 1 s",
+                retry_after=1.0,
+            )
+        try:
+            yield
+        finally:
+            self._semaphore.release()

@@ -28,8 +28,14 @@ def _motionscribe(*args: str, env: dict[str, str]) -> subprocess.CompletedProces
 
 
 def _children(pid: int) -> list[int]:
-    path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(p) for p in path.read_text().split()] if path.exists() else []
+    """Child processes of every thread of ``pid`` (serve's supervisor thread starts the worker)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            found += [int(p) for p in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return found
 
 
 def _alive(pid: int) -> bool:

@@ -83,3 +83,33 @@ def train(session: Session, job: Job, *, settings: Settings) -> None:
     started = time.perf_counter()
     execute_run(session=session, run_id=int(job.payload["run_id"]), settings=settings)
     metrics.instruments().training_seconds.observe(time.perf_counter() - started)
+
+
+# --- after a worker died holding a job ----------------------------------------------------------
+
+
+def reclaim_render(session: Session, job: Job, *, failed: bool, media_dir: Path) -> None:
+    """The render's temporaries go; the clip waits again (or shows the failure)."""
+    clip_id = int(job.payload["clip_id"])
+    media.remove_stale_temporaries(media_dir, clip_id)
+    values = (
+        {"render_status": "failed", "render_error": "the worker died while rendering"}
+        if failed
+        else {"render_status": "pending"}
+    )
+    session.execute(
+        update(Clip).where(Clip.id == clip_id, Clip.render_status == "rendering").values(**values)
+    )
+    session.commit()
+
+
+def reclaim_train(session: Session, job: Job, *, failed: bool, settings: Settings) -> None:
+    """The run's partial model files go; the run waits again (or shows the failure)."""
+    from app.training.runs import interrupted
+
+    interrupted(
+        session=session,
+        run_id=int(job.payload["run_id"]),
+        models_dir=settings.models_dir,
+        failed=failed,
+    )

@@ -20,10 +20,11 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from types import FrameType
 from typing import Any
@@ -49,6 +50,12 @@ log = logging.getLogger(__name__)
 
 JobFunction = Callable[..., None]
 JOB_FUNCTIONS: dict[str, JobFunction] = {"render": jobs.render, "train": jobs.train}
+# What to clean up for a job whose worker died holding it: ``cleanup(session, job, failed=...,
+# **arguments[kind])``.
+RECLAIM_FUNCTIONS: dict[str, JobFunction] = {
+    "render": jobs.reclaim_render,
+    "train": jobs.reclaim_train,
+}
 SHUTDOWN_GRACE_S = 5.0
 RETRY_BASE_S = 5.0  # first retry delay; doubles per attempt, at most RETRY_MAX_S
 RETRY_MAX_S = 300.0
@@ -98,6 +105,7 @@ class Worker:
         worker_id: str | None = None,
         retry_base_s: float = RETRY_BASE_S,
         shutdown_grace_s: float = SHUTDOWN_GRACE_S,
+        reclaim_from: Iterable[str] = (),
     ) -> None:
         self.session_factory = session_factory
         self.settings = settings
@@ -106,6 +114,7 @@ class Worker:
         self.worker_id = worker_id or default_worker_id()
         self.retry_base_s = retry_base_s
         self.shutdown_grace_s = shutdown_grace_s
+        self.reclaim_from = frozenset(reclaim_from)
         self.abandoned_thread: threading.Thread | None = None
         self.parent_pid: int | None = None  # stop when this process is no longer our parent
         self._stop = threading.Event()
@@ -142,6 +151,7 @@ class Worker:
             self.settings.worker_poll_s,
             ",".join(sorted(self.functions)),
         )
+        self.reclaim()
         while not self._stop.is_set():
             self._check_parent()
             if self._stop.is_set():
@@ -156,6 +166,37 @@ class Worker:
             if not worked:
                 self._stop.wait(self.settings.worker_poll_s)
         log.info("worker %s stopped", self.worker_id)
+
+    def reclaim(self) -> int:
+        """Take back the jobs of the dead workers in ``reclaim_from``; how many there were."""
+        if not self.reclaim_from:
+            return 0
+        with self.session_factory() as session:
+            reclaimed = job_service.reclaim(
+                session=session,
+                worker_ids=self.reclaim_from,
+                max_attempts=self.settings.job_max_attempts,
+            )
+            for job, status in reclaimed:
+                log.warning(
+                    "job %d %s %s of dead worker %s: %s",
+                    job.id,
+                    job.kind,
+                    _describe_payload(job.payload),
+                    ", ".join(sorted(self.reclaim_from)),
+                    "back in the queue" if status == "queued" else "failed (last attempt)",
+                )
+                cleanup = RECLAIM_FUNCTIONS.get(job.kind)
+                if cleanup is None:
+                    continue
+                try:
+                    cleanup(
+                        session, job, failed=status == "failed", **self.arguments.get(job.kind, {})
+                    )
+                except Exception:  # noqa: BLE001 - cleaning up must not stop the worker
+                    session.rollback()
+                    log.exception("could not clean up after job %d", job.id)
+        return len(reclaimed)
 
     # --- one job ----------------------------------------------------------------------------
 
@@ -296,11 +337,12 @@ def _describe_payload(payload: Mapping[str, Any]) -> str:
     return " ".join(f"{k}={v}" for k, v in sorted(payload.items())) or "-"
 
 
-def main(*, watch_parent: bool = False) -> int:
+def main(*, watch_parent: bool = False, reclaim_from: Iterable[str] = ()) -> int:
     """Run a worker with the settings from the environment until SIGTERM/SIGINT; exit 0.
 
     ``watch_parent``: also stop when the parent process exits (``python -m worker.main``, as
-    ``motionscribe serve`` starts it; ``motionscribe worker`` runs without).
+    ``motionscribe serve`` starts it; ``motionscribe worker`` runs without). ``reclaim_from``:
+    ids of dead workers whose jobs to take back first.
     """
     if not logging.getLogger().handlers:
         # Started by serve (python -m worker.main): log as serve was told to.
@@ -314,7 +356,11 @@ def main(*, watch_parent: bool = False) -> int:
         metrics.use_multiprocess_dir(settings.data_dir / "metrics")
     import_all_models()  # the ORM needs every table the jobs' rows refer to
     engine = make_engine(settings.resolved_database_url)
-    worker = Worker(session_factory=make_session_factory(engine), settings=settings)
+    worker = Worker(
+        session_factory=make_session_factory(engine),
+        settings=settings,
+        reclaim_from=reclaim_from,
+    )
     if watch_parent:
         worker.parent_pid = os.getppid()
 
@@ -338,5 +384,15 @@ def main(*, watch_parent: bool = False) -> int:
     return 0
 
 
+def _parse_args(argv: list[str]) -> list[str]:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m worker.main")
+    parser.add_argument(
+        "--reclaim", action="append", default=[], metavar="WORKER_ID", help="a dead worker's id"
+    )
+    return list(parser.parse_args(argv).reclaim)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main(watch_parent=True))
+    raise SystemExit(main(watch_parent=True, reclaim_from=_parse_args(sys.argv[1:])))

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from typing import Any
 
 from sqlalchemy import ColumnElement, CursorResult, func, literal, or_, select, update
@@ -211,3 +211,53 @@ def queue_summary(*, session: Session) -> QueueSummary:
     counts = dict.fromkeys(JOB_KINDS, 0) | {kind: int(n) for kind, n, _ in rows}
     oldest = min((first for _, _, first in rows if first is not None), default=None)
     return QueueSummary(counts, oldest)
+
+
+def reclaim(
+    *, session: Session, worker_ids: frozenset[str], max_attempts: int | None = None
+) -> list[tuple[Job, str]]:
+    """Jobs still held by workers known to be dead (their supervisor saw them exit): back to
+    the queue at once instead of when their leases run out, or failed if the dead attempt was
+    their last. Returns each job with its new status.
+    """
+    if not worker_ids:
+        return []
+    held = list(
+        session.scalars(select(Job).where(Job.status == "running", Job.locked_by.in_(worker_ids)))
+    )
+    reclaimed: list[tuple[Job, str]] = []
+    for job in held:
+        limit = job.max_attempts if max_attempts is None else max_attempts
+        now = utcnow()
+        values: dict[str, Any] = {"lease_until": None, "locked_by": None}
+        if job.attempts >= limit:
+            values.update(
+                status="failed",
+                finished_at=now,
+                last_error="the worker died on the last attempt",
+            )
+        else:
+            values.update(status="queued", run_after=now, last_error="the worker running it died")
+        # Conditional on the dead worker still holding it: nobody else took it meanwhile.
+        if _apply(session, job, job.locked_by, values):
+            reclaimed.append((job, str(values["status"])))
+    if reclaimed:
+        log.warning(
+            "reclaimed %d job(s) of dead worker(s) %s",
+            len(reclaimed),
+            ", ".join(sorted(worker_ids)),
+        )
+    return reclaimed
+
+
+def oldest_queued_age_s(*, session: Session) -> float | None:
+    """Seconds the oldest job due to run has waited in the queue; None if none is waiting."""
+    now = utcnow()
+    oldest = session.scalar(
+        select(func.min(Job.run_after)).where(Job.status == "queued", Job.run_after <= now)
+    )
+    if oldest is None:
+        return None
+    if oldest.tzinfo is None:  # SQLite hands back naive UTC
+        oldest = oldest.replace(tzinfo=UTC)
+    return max(0.0, (now - oldest).total_seconds())

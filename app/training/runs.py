@@ -625,3 +625,21 @@ def describe_upload(
             )
         ],
     )
+
+
+def interrupted(*, session: Session, run_id: int, models_dir: Path, failed: bool) -> None:
+    """A run whose worker died mid-way: remove what that attempt wrote; the run waits in the
+    queue again, or (``failed``: that was its last attempt) is marked failed."""
+    _remove_orphans(session=session, models_dir=models_dir, run_id=run_id)
+    run = session.get(TrainingRun, run_id)
+    if run is None or run.status == "succeeded":
+        return
+    if failed:
+        run.status, run.error, run.finished_at = (
+            "failed",
+            "the worker died while training",
+            utcnow(),
+        )
+    else:
+        run.status, run.stage, run.progress = "queued", "queued", 0.0
+    session.commit()

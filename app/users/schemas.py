@@ -79,3 +79,19 @@ class TokenPublic(BaseModel):
 class TokenIssued(TokenPublic):
     # The bearer token in clear; shown in this response only (the database keeps its SHA-256).
     token: str
+
+
+class SessionPublic(BaseModel):
+    """A browser session as an admin sees it (never its secret or CSRF token)."""
+
+    model_config = ConfigDict(from_attributes=True)
+
+    id: int
+    user_id: int
+    created_at: UtcDatetime
+    last_seen_at: UtcDatetime
+    expires_at: UtcDatetime
+    revoked_at: UtcDatetime | None
+    active: bool = Field(description="neither revoked nor expired")
+    address: str | None
+    user_agent: str | None

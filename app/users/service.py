@@ -14,6 +14,7 @@ from sqlalchemy.orm import Session
 
 from app.db import utcnow
 from app.errors import Conflict, InvalidInput, NotFound
+from app.users import sessions as session_service
 from app.users.models import ROLES, ApiToken, User
 
 _hasher = PasswordHasher()
@@ -72,7 +73,8 @@ def update(
     """Change a user's role, active flag or password (None leaves a field as it is).
 
     Refuses to demote or deactivate the last active admin, which would leave nobody able to
-    manage users except through the command line.
+    manage users except through the command line. A new password or a deactivation ends every
+    browser session of the user (whoever held the old password is signed out).
     """
     if role is not None and role not in ROLES:
         raise InvalidInput(f"role must be one of {', '.join(sorted(ROLES))} (got {role!r})")
@@ -91,6 +93,8 @@ def update(
         user.is_active = is_active
     if password is not None:
         user.password_hash = _hasher.hash(password)
+    if password is not None or is_active is False:
+        session_service.revoke_all(session=session, user_id=user.id, commit=False)
     session.commit()
     return user
 
@@ -138,6 +142,7 @@ def set_password(*, session: Session, user: User, password: str) -> None:
     if len(password) < 8:
         raise InvalidInput("password must have at least 8 characters")
     user.password_hash = _hasher.hash(password)
+    session_service.revoke_all(session=session, user_id=user.id, commit=False)
     session.commit()
 
 

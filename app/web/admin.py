@@ -9,21 +9,14 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from app.api.deps import SessionDep
+from app.auth import AdminPage
 from app.users.models import ROLE_RANK
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
-ROLE = "admin"
-
 
 @router.get("/admin")
-def admin_page(request: Request, session: SessionDep) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role(ROLE):
-        return forbidden(request, user, ROLE)
+def admin_page(request: Request, user: AdminPage) -> Response:
     roles = sorted(ROLE_RANK, key=ROLE_RANK.__getitem__)
     return render(request, "admin.html", user, roles=roles)

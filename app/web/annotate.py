@@ -12,10 +12,11 @@ from fastapi.responses import Response
 
 from app.annotation import guidance as guidance_service
 from app.annotation import progress as progress_service
-from app.api.deps import SessionDep, SettingsDep
+from app.auth import AnnotatorPage
 from app.clips import service as clip_service
+from app.deps import SessionDep, SettingsDep
 from app.errors import NotFound
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
@@ -46,13 +47,12 @@ COMMON_SUBJECTS = (
 
 @router.get("/annotate")
 def annotate_page(
-    request: Request, session: SessionDep, settings: SettingsDep, clip: int | None = None
+    request: Request,
+    user: AnnotatorPage,
+    session: SessionDep,
+    settings: SettingsDep,
+    clip: int | None = None,
 ) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role("annotator"):
-        return forbidden(request, user, "annotator")
     clip_error = None
     if clip is not None:
         try:

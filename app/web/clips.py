@@ -10,15 +10,15 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from app.api.deps import SessionDep
+from app.auth import ResearcherPage
 from app.clips import service as clip_service
 from app.clips.models import RENDER_STATUSES
+from app.deps import SessionDep
 from app.errors import InvalidInput
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
-ROLE = "researcher"
 PAGE_SIZE = 60
 # Display order of the render-status filter.
 STATUS_ORDER = ("pending", "rendering", "ready", "failed")
@@ -27,16 +27,12 @@ STATUS_ORDER = ("pending", "rendering", "ready", "failed")
 @router.get("/clips")
 def clips_page(
     request: Request,
+    user: ResearcherPage,
     session: SessionDep,
     q: str = "",
     render_status: str = "",
     flagged: bool = False,
 ) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role(ROLE):
-        return forbidden(request, user, ROLE)
     status = render_status if render_status in RENDER_STATUSES else ""
     error = None
     try:

@@ -1,30 +1,23 @@
-"""What every page needs: the signed-in user (or a redirect to sign in) and the CSRF token."""
+"""What every page needs: the signed-in user (or a redirect to sign in) and the CSRF token.
+
+Pages take their user from the guards in :mod:`app.auth` (``AnnotatorPage``, ``ResearcherPage``,
+``AdminPage``); :func:`install_page_errors` turns a failed guard into the sign-in redirect or the
+403 page.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 from urllib.parse import quote
 
-from fastapi import Request
+from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from sqlalchemy.orm import Session
 
-from app.api.deps import read_session_cookie
+from app.auth import PageForbidden, PageSignInRequired, page_user
 from app.users.models import User
 from app.web.templating import templates
 
-
-def page_user(request: Request, session: Session) -> User | None:
-    """The user of the session cookie (pages never use bearer tokens)."""
-    data = read_session_cookie(request)
-    if data is None:
-        return None
-    user = session.get(User, data.get("uid"))
-    if user is None or not user.is_active:
-        return None
-    request.state.csrf = data.get("csrf")
-    request.state.user_id = user.id  # for the access log
-    return user
+__all__ = ["forbidden", "install_page_errors", "page_user", "render", "sign_in_redirect"]
 
 
 def sign_in_redirect(request: Request) -> RedirectResponse:
@@ -45,3 +38,17 @@ def render(
 
 def forbidden(request: Request, user: User, role: str) -> Response:
     return render(request, "forbidden.html", user, status_code=403, role=role)
+
+
+def install_page_errors(app: FastAPI) -> None:
+    """Answer the page guards' refusals with pages, not JSON."""
+
+    async def _sign_in(request: Request, _exc: Exception) -> Response:
+        return sign_in_redirect(request)
+
+    async def _forbidden(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, PageForbidden)
+        return forbidden(request, exc.user, exc.role)
+
+    app.add_exception_handler(PageSignInRequired, _sign_in)
+    app.add_exception_handler(PageForbidden, _forbidden)

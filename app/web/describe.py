@@ -14,10 +14,11 @@ from fastapi import APIRouter, Request
 from fastapi.responses import RedirectResponse, Response
 
 from app.annotation import service as annotation_service
-from app.api.deps import SessionDep
+from app.auth import AnnotatorPage, ResearcherPage
+from app.deps import SessionDep
 from app.errors import NotFound
 from app.training.runs import MAX_K
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
@@ -42,21 +43,15 @@ def _page(request: Request, user, status_code: int = 200, notice: str | None = N
 
 
 @router.get("/describe")
-def describe_page(request: Request, session: SessionDep) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
+def describe_page(request: Request, user: AnnotatorPage) -> Response:
     return _page(request, user)
 
 
 @router.get("/describe/segments/{segment_id}")
-def open_segment(request: Request, session: SessionDep, segment_id: int) -> Response:
+def open_segment(
+    request: Request, user: ResearcherPage, session: SessionDep, segment_id: int
+) -> Response:
     """A symbol's training segment on its clip's segment page."""
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role(SEGMENT_ROLE):
-        return forbidden(request, user, SEGMENT_ROLE)
     try:
         segment = annotation_service.get_segment(session=session, segment_id=segment_id)
     except NotFound:

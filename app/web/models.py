@@ -9,19 +9,12 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from app.api.deps import SessionDep
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.auth import ResearcherPage
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
-ROLE = "researcher"
-
 
 @router.get("/models")
-def models_page(request: Request, session: SessionDep) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role(ROLE):
-        return forbidden(request, user, ROLE)
+def models_page(request: Request, user: ResearcherPage) -> Response:
     return render(request, "models.html", user)

@@ -2,22 +2,17 @@
 
 from __future__ import annotations
 
-import secrets
 from typing import Annotated
 from urllib.parse import urlparse
 
 from fastapi import APIRouter, Form, Request
 from fastapi.responses import RedirectResponse, Response
 
-from app.api.deps import (
-    SESSION_COOKIE,
-    SESSION_MAX_AGE_S,
-    SessionDep,
-    client_ip,
-    new_session_cookie,
-)
-from app.users import service as user_service
-from app.web.context import page_user, render, sign_in_redirect
+from app import auth
+from app.deps import SessionDep
+from app.ratelimit import RateLimited
+from app.users.schemas import PASSWORD_MAX_CHARS
+from app.web.context import page_user, render
 
 router = APIRouter(include_in_schema=False)
 
@@ -45,44 +40,32 @@ def login_page(request: Request, session: SessionDep, next: str | None = None) -
 def login(
     request: Request,
     session: SessionDep,
-    name: Annotated[str, Form()] = "",
-    password: Annotated[str, Form()] = "",
-    next: Annotated[str, Form()] = "/",
+    name: Annotated[str, Form(max_length=64)] = "",
+    password: Annotated[str, Form(max_length=PASSWORD_MAX_CHARS)] = "",
+    next: Annotated[str, Form(max_length=2000)] = "/",
 ) -> Response:
-    from app.ratelimit import RateLimited, limit_login
-
     try:
-        limit_login(
-            name=name,
-            client_ip=client_ip(request),
-            settings=request.app.state.settings,
-        )
-    except RateLimited as e:
-        return render(request, "login.html", None, status_code=429, error=str(e), name=name)
-    user = user_service.authenticate(session=session, name=name.strip(), password=password)
-    if user is None:
-        deactivated = user_service.is_deactivated(
-            session=session, name=name.strip(), password=password
-        )
-        return render(
+        signed_in = auth.sign_in(request, session, name=name, password=password)
+    except (auth.CrossSiteLogin, auth.AccountDeactivated, RateLimited, auth.WrongCredentials) as e:
+        status_code = e.status_code
+        error = {
+            auth.WrongCredentials: "Wrong user name or password.",
+            auth.AccountDeactivated: DEACTIVATED_MESSAGE,
+        }.get(type(e), str(e))
+        response = render(
             request,
             "login.html",
             None,
-            status_code=403 if deactivated else 401,
-            error=DEACTIVATED_MESSAGE if deactivated else "Wrong user name or password.",
+            status_code=status_code,
+            error=error,
             name=name,
             next=_safe_next(next),
         )
-    cookie, _csrf = new_session_cookie(request, user)
+        if isinstance(e, RateLimited):
+            response.headers.update(e.headers)
+        return response
     response = RedirectResponse(_safe_next(next), status_code=303)
-    response.set_cookie(
-        SESSION_COOKIE,
-        cookie,
-        max_age=SESSION_MAX_AGE_S,
-        httponly=True,
-        samesite="lax",
-        secure=request.url.scheme == "https",
-    )
+    auth.set_session_cookie(request, response, signed_in.secret)
     return response
 
 
@@ -90,12 +73,12 @@ def login(
 def logout(
     request: Request, session: SessionDep, csrf_token: Annotated[str, Form()] = ""
 ) -> Response:
+    """End the session for good (the form carries the session's CSRF token)."""
     user = page_user(request, session)
-    expected = str(getattr(request.state, "csrf", "") or "")
-    if user is not None and not (expected and secrets.compare_digest(csrf_token, expected)):
+    if user is not None and not auth.csrf_matches(request, csrf_token):
         return Response("missing or wrong CSRF token", status_code=403)
     response = RedirectResponse("/login", status_code=303)
-    response.delete_cookie(SESSION_COOKIE)
+    auth.sign_out(request, response, session)
     return response
 
 
@@ -113,8 +96,5 @@ def favicon() -> Response:
 
 
 @router.get("/")
-def home(request: Request, session: SessionDep) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
+def home(request: Request, user: auth.AnnotatorPage) -> Response:
     return render(request, "home.html", user)

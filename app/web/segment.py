@@ -11,23 +11,19 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from app.api.deps import SessionDep
+from app.auth import ResearcherPage
 from app.clips import service as clip_service
+from app.deps import SessionDep
 from app.errors import NotFound
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
-ROLE = "researcher"
-
 
 @router.get("/clips/{clip_id}/segment")
-def segment_page(request: Request, session: SessionDep, clip_id: int) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role(ROLE):
-        return forbidden(request, user, ROLE)
+def segment_page(
+    request: Request, user: ResearcherPage, session: SessionDep, clip_id: int
+) -> Response:
     try:
         clip = clip_service.get(session=session, clip_id=clip_id)
     except NotFound as e:

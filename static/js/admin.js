@@ -74,13 +74,16 @@ function userRow(user) {
   const tokens = h("button", { type: "button", "aria-label": `API tokens of ${user.name}`,
     onclick: () => { $("token-user").value = String(user.id); loadTokens(); $("token-name").focus(); } },
   "Tokens");
+  const sessions = h("button", { type: "button", "aria-label": `Browser sessions of ${user.name}`,
+    onclick: () => { $("session-user").value = String(user.id); loadSessions(); $("session-user").focus(); } },
+  "Sessions");
   return h("tr", { id: `user-${user.id}`, class: user.is_active ? "" : "inactive" },
     h("td", {}, h("strong", {}, user.name)),
     h("td", {}, role),
     h("td", {}, h("span", { class: `badge ${user.is_active ? "succeeded" : "failed"}` },
       user.is_active ? "active" : "deactivated")),
     h("td", {}, when(user.created_at)),
-    h("td", { class: "actions" }, toggle, " ", tokens, error));
+    h("td", { class: "actions" }, toggle, " ", tokens, " ", sessions, error));
 }
 
 async function loadUsers() {
@@ -93,6 +96,12 @@ async function loadUsers() {
     select.replaceChildren(...users.map((u) => h("option", { value: u.id },
       `${u.name} (${u.role}${u.is_active ? "" : ", deactivated"})`)));
     if (chosen && users.some((u) => String(u.id) === chosen)) select.value = chosen;
+    const sessionSelect = $("session-user");
+    const sessionChosen = sessionSelect.value;
+    sessionSelect.replaceChildren(...users.map((u) => h("option", { value: u.id }, u.name)));
+    if (sessionChosen && users.some((u) => String(u.id) === sessionChosen)) {
+      sessionSelect.value = sessionChosen;
+    }
   } catch (e) {
     $("users-error").textContent = `Could not load the users: ${e.message}`;
   }
@@ -217,6 +226,56 @@ async function copyToken() {
   } catch {
     field.select();
     toast("Press Ctrl+C to copy the selected token");
+  }
+}
+
+// --- sessions -----------------------------------------------------------------------------
+async function loadSessions() {
+  const userId = $("session-user").value;
+  const body = $("sessions-table").tBodies[0];
+  $("sessions-error").textContent = "";
+  if (!userId) {
+    body.replaceChildren();
+    return;
+  }
+  try {
+    const sessions = await api(`/users/${userId}/sessions`);
+    body.replaceChildren(...(sessions.length ? sessions.map((s) => {
+      const end = s.active ? h("button", { type: "button", class: "danger-outline",
+        "aria-label": `End the session signed in ${when(s.created_at)}` }, "End") : null;
+      end?.addEventListener("click", async () => {
+        end.disabled = true;
+        try {
+          await apiDelete(`/sessions/${s.id}`);
+          toast("Session ended");
+          await loadSessions();
+        } catch (e) {
+          $("sessions-error").textContent = e.message;
+          end.disabled = false;
+        }
+      });
+      const state = s.active ? "active" : s.revoked_at ? "ended" : "expired";
+      return h("tr", { id: `session-${s.id}` }, h("td", {}, when(s.created_at)),
+        h("td", {}, when(s.last_seen_at)), h("td", {}, when(s.expires_at)),
+        h("td", {}, s.address || "—"),
+        h("td", { class: "user-agent", title: s.user_agent || "" }, s.user_agent || "—"),
+        h("td", {}, h("span", { class: `badge ${s.active ? "succeeded" : "failed"}` }, state)),
+        h("td", {}, end));
+    }) : [h("tr", {}, h("td", { colspan: 7, class: "muted" }, "No sessions."))]));
+  } catch (e) {
+    $("sessions-error").textContent = e.message;
+  }
+}
+
+async function endAllSessions() {
+  const userId = $("session-user").value;
+  if (!userId) return;
+  try {
+    await apiDelete(`/users/${userId}/sessions`);
+    toast("Signed out everywhere");
+    await loadSessions();
+  } catch (e) {
+    $("sessions-error").textContent = e.message;
   }
 }
 
@@ -358,5 +417,7 @@ $("create-user").addEventListener("submit", createUser);
 $("issue-token").addEventListener("submit", issueToken);
 $("token-user").addEventListener("change", () => { $("issued-token").hidden = true; loadTokens(); });
 $("copy-token").addEventListener("click", copyToken);
-loadUsers().then(loadTokens);
+$("session-user").addEventListener("change", loadSessions);
+$("end-all-sessions").addEventListener("click", endAllSessions);
+loadUsers().then(() => { loadTokens(); loadSessions(); });
 loadStats();

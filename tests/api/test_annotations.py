@@ -118,9 +118,7 @@ def test_create_annotation_needs_sign_in(client, session_factory, settings):
 
 
 def test_create_annotation_rate_limited_except_admin(session_factory, settings, app):
-    from app import ratelimit
-
-    ratelimit.reset()
+    app.state.rate_limiter.reset()
     settings.annotations_per_minute = 2
     clip = add_clip(session_factory, settings)
     _, headers = make_user(session_factory, "annotator")
@@ -133,7 +131,6 @@ def test_create_annotation_rate_limited_except_admin(session_factory, settings, 
         assert "at most 2 per minute" in refused.json()["detail"]
         for _ in range(5):
             assert post_annotation(client, admin_headers, clip.id).status_code == 201
-    ratelimit.reset()
 
 
 def test_read_annotations_annotator_sees_only_own(client, session_factory, settings):

@@ -6,8 +6,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app import ratelimit
-from app.api.deps import SESSION_COOKIE
-from app.ratelimit import RateLimited, SlidingWindowLimiter
+from app.auth import SESSION_COOKIE
+from app.ratelimit import DatabaseRateLimiter, RateLimited
 from app.users import service as user_service
 from tests.utils import make_user
 
@@ -185,9 +185,8 @@ def test_bearer_post_needs_no_csrf(client, session_factory):
 def strict_login(app, settings):
     """Two sign-in attempts per name a minute (10 per address), counted from zero."""
     app.state.settings = settings.model_copy(update={"login_per_minute": 2})
-    ratelimit.reset()
+    app.state.rate_limiter.reset()
     yield 2
-    ratelimit.reset()
 
 
 def test_login_rate_limited_per_name_429(client, session_factory, strict_login):
@@ -198,7 +197,8 @@ def test_login_rate_limited_per_name_429(client, session_factory, strict_login):
     response = _login(client, "ann")  # right password, but over the limit
     _assert_error(response, 429, "too many sign-in attempts", "try again in")
     retry_after = int(response.headers["retry-after"])
-    assert 1 <= retry_after <= 60
+    # A sliding window estimated from two fixed ones: the wait is under two windows.
+    assert 1 <= retry_after <= 120
     assert "set-cookie" not in response.headers
     # Case and surrounding spaces do not give a name a fresh budget.
     _assert_error(_login(client, " ANN "), 429)
@@ -213,60 +213,60 @@ def test_login_rate_limited_per_address_429(client, session_factory, strict_logi
     _assert_error(_login(client, "fresh-name"), 429, "too many sign-in attempts")
 
 
-def test_sliding_window_admits_again_after_window():
-    now = [1000.0]
-    limiter = SlidingWindowLimiter(clock=lambda: now[0])
+def test_sliding_window_admits_again_after_window(app):
+    # Windows of 60 s starting at t=6000: the previous window's count weighs less as it ages.
+    now = [6000.0]
+    limiter = DatabaseRateLimiter(app.state.engine, clock=lambda: now[0])
     for _ in range(3):
-        limiter.check("k", 3, 60)
+        assert limiter.hit("k", 3, 60) is None
         now[0] += 10
-    with pytest.raises(RateLimited) as err:
-        limiter.check("k", 3, 60)
-    # The oldest event (t=1000) leaves the window at t=1060; it is now t=1030.
-    assert err.value.retry_after == pytest.approx(30)
-    assert err.value.status_code == 429 and err.value.headers == {"Retry-After": "30"}
-    limiter.check("other", 3, 60)  # keys are independent
-    now[0] = 1060.0
-    limiter.check("k", 3, 60)  # one slot freed
-    with pytest.raises(RateLimited):
-        limiter.check("k", 3, 60)
-    limiter.check("k", 0, 60)  # limit 0: no limit
+    retry_after = limiter.hit("k", 3, 60)  # t=6030: 3 in this window
+    # Next window (t=6060) the 3 weigh 3 * (1 - f); one more fits once that is <= 2: f = 1/3.
+    assert retry_after == pytest.approx(30 + 20)
+    assert limiter.hit("other", 3, 60) is None  # keys are independent
+    now[0] = 6060.0 + 20.0
+    assert limiter.hit("k", 3, 60) is None  # 3 * (2/3) + 0 = 2 < 3
+    assert limiter.hit("k", 3, 60) is not None  # 2 + 1 + 1 > 3: refused, and not counted
+    now[0] = 6180.0  # two windows later everything has aged out
+    for _ in range(3):
+        assert limiter.hit("k", 3, 60) is None
+    assert limiter.hit("k", 0, 60) is None  # limit 0: no limit
 
 
-def test_sliding_window_counts_exactly_under_threads():
-    limiter = SlidingWindowLimiter(clock=lambda: 0.0)
+def test_rate_limit_error_says_when_to_retry(app):
+    limiter = DatabaseRateLimiter(app.state.engine, clock=lambda: 6030.0)
+    ratelimit.check(limiter, "k", 1, 60, "slow down")
+    with pytest.raises(RateLimited, match="slow down; try again in") as err:
+        ratelimit.check(limiter, "k", 1, 60, "slow down")
+    # Limit 1: the event weighs on the whole next window too, so 30 s + 60 s.
+    assert err.value.status_code == 429 and err.value.headers == {"Retry-After": "90"}
+
+
+def test_rate_limit_counts_exactly_under_threads(app):
+    limiter = DatabaseRateLimiter(app.state.engine, clock=lambda: 6000.0)
     accepted = []
-    barrier = threading.Barrier(8)
+    barrier = threading.Barrier(4)
 
     def hammer():
         barrier.wait()
-        n = 0
-        for _ in range(200):
-            try:
-                limiter.check("shared", 500, 60)
-                n += 1
-            except RateLimited:
-                pass
-        accepted.append(n)
+        accepted.append(sum(limiter.hit("shared", 50, 60) is None for _ in range(40)))
 
-    threads = [threading.Thread(target=hammer) for _ in range(8)]
+    threads = [threading.Thread(target=hammer) for _ in range(4)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    assert sum(accepted) == 500
+    assert sum(accepted) == 50
 
 
-def test_limit_annotations_exempts_admins(session_factory, settings):
-    limiter = SlidingWindowLimiter(clock=lambda: 0.0)
-    strict = settings.model_copy(update={"annotations_per_minute": 2})
-    annotator, _ = make_user(session_factory, "annotator", password=None)
-    admin, _ = make_user(session_factory, "admin", password=None)
+def test_limit_annotations_exempts_admins(app):
+    limiter = DatabaseRateLimiter(app.state.engine, clock=lambda: 6000.0)
     for _ in range(2):
-        ratelimit.limit_annotations(annotator, strict, limiter=limiter)
+        ratelimit.limit_annotations(limiter, user_id=1, role="annotator", per_minute=2)
     with pytest.raises(RateLimited, match="at most 2 per minute"):
-        ratelimit.limit_annotations(annotator, strict, limiter=limiter)
+        ratelimit.limit_annotations(limiter, user_id=1, role="annotator", per_minute=2)
     for _ in range(50):
-        ratelimit.limit_annotations(admin, strict, limiter=limiter)
+        ratelimit.limit_annotations(limiter, user_id=2, role="admin", per_minute=2)
 
 
 # --- every route checks its role -------------------------------------------------------------

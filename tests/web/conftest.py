@@ -1,33 +1,21 @@
 """Browser tests: a live server on a free localhost port and Debian's headless Chromium.
 
-Screenshots of every page land in test-output/screenshots/ (or $MOTIONSCRIBE_TEST_OUTPUT) so a
-person can look at them after the run.
+The fixtures (``live_server``, ``browser``, ``page``) live in tests/conftest.py, so the browser
+attacks in tests/security share the one Chromium. Screenshots of every page land in
+test-output/screenshots/ (or $MOTIONSCRIBE_TEST_OUTPUT) so a person can look at them after the run.
 """
 
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
-import threading
-import time
 from pathlib import Path
 
 import pytest
 
-from tests.conftest import REPO_ROOT
-from tests.utils import free_port
+from tests.conftest import CHROMIUM, CHROMIUM_ARGS, REPO_ROOT
 
-CHROMIUM = os.environ.get("MOTIONSCRIBE_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--disable-quic",
-    "--no-first-run",
-]
+__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "screenshot_dir", "shoot", "sign_in"]
 
 
 def screenshot_dir() -> Path:
@@ -35,49 +23,6 @@ def screenshot_dir() -> Path:
     path = root / "screenshots"
     path.mkdir(parents=True, exist_ok=True)
     return path
-
-
-@pytest.fixture()
-def live_server(app):
-    """The test app served by uvicorn in a thread; yields its base URL."""
-    import uvicorn
-
-    port = free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="off")
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not server.started:
-        if time.monotonic() > deadline:
-            raise RuntimeError("live server did not start")
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(timeout=10)
-
-
-@pytest.fixture(scope="session")
-def browser():
-    if not shutil.which(CHROMIUM) and not Path(CHROMIUM).exists():
-        if os.environ.get("CI"):
-            pytest.fail(f"Chromium not found at {CHROMIUM}")
-        pytest.skip(f"Chromium not found at {CHROMIUM}")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as playwright:
-        instance = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield instance
-        instance.close()
-
-
-@pytest.fixture()
-def page(browser):
-    context = browser.new_context(viewport={"width": 1280, "height": 800})
-    tab = context.new_page()
-    yield tab
-    context.close()
 
 
 def sign_in(page, base_url: str, name: str, password: str = "correct horse battery") -> None:

@@ -177,3 +177,30 @@ def test_admin_edits_the_instructions_annotators_see(live_server, page, session_
     )
     page.reload()
     expect(page.locator("#guide")).not_to_have_attribute("open", "")
+
+
+def test_admin_ends_a_users_browser_session(live_server, browser, page, session_factory):
+    make_user(session_factory, "admin", name="ada")
+    make_user(session_factory, "annotator", name="otto")
+    otto_context = browser.new_context()
+    otto = otto_context.new_page()
+    try:
+        sign_in(otto, live_server, "otto")
+        otto.goto(f"{live_server}/annotate")
+        assert otto.url.endswith("/annotate")
+
+        sign_in(page, live_server, "ada")
+        page.goto(f"{live_server}/admin")
+        page.get_by_role("button", name="Browser sessions of otto").click()
+        rows = page.locator("#sessions-table tbody tr")
+        expect(rows).to_have_count(1)
+        expect(rows.first).to_contain_text("active")
+        expect(rows.first).to_contain_text("127.0.0.1")
+        shoot(page, "admin-sessions")
+        rows.first.get_by_role("button", name=re.compile("End the session")).click()
+        expect(rows.first).to_contain_text("ended")
+
+        otto.goto(f"{live_server}/annotate")
+        assert "/login" in otto.url  # signed out at the next request
+    finally:
+        otto_context.close()

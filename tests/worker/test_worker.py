@@ -202,25 +202,28 @@ def test_claim_fails_job_whose_last_attempt_died(session_factory):
 
 def test_worker_renews_lease_while_job_runs(session_factory, settings):
     (job_id,) = add_jobs(session_factory, 1)
-    stolen = []
+    lease_s = 1.0  # renewed every third of it; wide enough for a loaded machine's scheduling
+    stolen, leases = [], set()
 
     def slow(session, job, **_):
         # Longer than three leases: without the heartbeat, B would take the job over.
-        end = time.monotonic() + 1.2
+        end = time.monotonic() + 3.5 * lease_s
         while time.monotonic() < end:
             with session_factory() as other:
                 stolen.append(job_service.claim(session=other, worker_id="B", lease_s=60))
+                leases.add(other.get(Job, job_id).lease_until)
             time.sleep(0.1)
 
     worker = Worker(
         session_factory=session_factory,
-        settings=settings.model_copy(update={"job_lease_s": 0.3}),
+        settings=settings.model_copy(update={"job_lease_s": lease_s}),
         functions={"render": slow},
         arguments={},
         worker_id="A",
     )
     assert worker.run_once()
-    assert len(stolen) >= 5 and all(s is None for s in stolen)
+    assert len(stolen) >= 10 and all(s is None for s in stolen)
+    assert len(leases) >= 4, leases  # the claim's lease and at least three renewals
     job = get_job(session_factory, job_id)
     assert (job.status, job.attempts, job.locked_by) == ("succeeded", 1, "A")
 

@@ -20,8 +20,7 @@ from app.annotation.schemas import (
     SentenceCheckPublic,
     SentenceCheckRequest,
 )
-from app.api.deps import AnnotatorUser, ResearcherUser, SessionDep
-from app.ratelimit import limit_annotations
+from app.api.deps import AnnotatorUser, ResearcherUser, SessionDep, annotation_rate_limit
 
 router = APIRouter()
 
@@ -49,7 +48,7 @@ def create_annotation(
 ) -> AnnotationPublic:
     """Store a sentence for a clip at a playback time (quality-checked, rate limited)."""
     settings = request.app.state.settings
-    limit_annotations(user, settings)
+    annotation_rate_limit(request, user, settings)
     return annotation_service.create_annotation(
         session=session,
         clip_id=clip_id,

@@ -1,4 +1,4 @@
-"""Sign in and out with a password (browsers get the signed session cookie), and who am I."""
+"""Sign in and out with a password (browsers get a session cookie), and who am I."""
 
 from __future__ import annotations
 
@@ -8,11 +8,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Request, Response, status
 from pydantic import ValidationError
 
-from app import ratelimit
-from app.api import deps
-from app.api.deps import CurrentUser, SessionDep, SettingsDep
-from app.errors import AppError, InvalidInput
-from app.users import service as user_service
+from app import auth
+from app.api.deps import CurrentUser, SessionDep
+from app.errors import InvalidInput
 from app.users.models import User
 from app.users.schemas import LoginRequest, LoginResult, Me, UserPublic
 
@@ -27,10 +25,6 @@ _LOGIN_BODY = {
         "application/x-www-form-urlencoded": {"schema": LoginRequest.model_json_schema()},
     },
 }
-
-
-class WrongCredentials(AppError):
-    status_code = 401
 
 
 async def _read_body(request: Request, max_bytes: int) -> bytes:
@@ -68,33 +62,27 @@ def login(
     response: Response,
     credentials: Annotated[LoginRequest, Depends(login_request)],
     session: SessionDep,
-    settings: SettingsDep,
 ) -> LoginResult:
-    """Sign in with name and password; sets the session cookie and returns the CSRF token."""
-    ratelimit.limit_login(
-        name=credentials.name, client_ip=deps.client_ip(request), settings=settings
+    """Sign in with name and password; sets the session cookie and returns the CSRF token.
+
+    Refused (403) when the browser says another site sent it; 429 after too many failures.
+    """
+    signed_in = auth.sign_in(request, session, name=credentials.name, password=credentials.password)
+    auth.set_session_cookie(request, response, signed_in.secret)
+    return LoginResult(
+        user=UserPublic.model_validate(signed_in.user), csrf_token=signed_in.csrf_token
     )
-    user = user_service.authenticate(
-        session=session, name=credentials.name.strip(), password=credentials.password
-    )
-    if user is None:
-        if user_service.is_deactivated(
-            session=session, name=credentials.name.strip(), password=credentials.password
-        ):
-            raise deps.Forbidden("this account is deactivated: ask an admin to reactivate it")
-        raise WrongCredentials("wrong user name or password")
-    csrf = deps.set_session_cookie(request, response, user)
-    return LoginResult(user=UserPublic.model_validate(user), csrf_token=csrf)
 
 
 @router.post("/auth/logout", status_code=status.HTTP_204_NO_CONTENT)
 def logout(
     request: Request,
     response: Response,
-    _user: Annotated[User | None, Depends(deps.optional_user)],
+    session: SessionDep,
+    _user: Annotated[User | None, Depends(auth.optional_user)],
 ) -> None:
-    """Sign out: clears the session cookie (a signed-in browser must send its CSRF token)."""
-    deps.clear_session_cookie(request, response)
+    """Sign out: ends the session for good and clears its cookie (send the CSRF token)."""
+    auth.sign_out(request, response, session)
 
 
 @router.get("/auth/me")

@@ -8,7 +8,10 @@ from fastapi import APIRouter, Query, status
 
 from app.api.deps import AdminUser, SessionDep
 from app.users import service as user_service
+from app.users import sessions as session_service
+from app.users.models import UserSession
 from app.users.schemas import (
+    SessionPublic,
     TokenCreate,
     TokenIssued,
     TokenPublic,
@@ -45,7 +48,8 @@ def create_user(_admin: AdminUser, session: SessionDep, body: UserCreate) -> Use
 def update_user(
     _admin: AdminUser, session: SessionDep, user_id: int, body: UserUpdate
 ) -> UserPublic:
-    """Change a user's role, active flag or password."""
+    """Change a user's role, active flag or password (a new password or a deactivation ends
+    the user's browser sessions)."""
     user = user_service.get(session=session, user_id=user_id)
     user = user_service.update(
         session=session,
@@ -82,3 +86,33 @@ def read_tokens(_admin: AdminUser, session: SessionDep, user_id: int) -> list[To
 def revoke_token(_admin: AdminUser, session: SessionDep, token_id: int) -> None:
     """Revoke an API token; requests that send it get 401 from then on."""
     user_service.revoke_token(session=session, token_id=token_id)
+
+
+def _session_public(row: UserSession) -> SessionPublic:
+    return SessionPublic.model_validate(
+        {
+            **{k: getattr(row, k) for k in SessionPublic.model_fields if k != "active"},
+            "active": session_service.is_live(row),
+        }
+    )
+
+
+@router.get("/users/{user_id}/sessions")
+def read_sessions(_admin: AdminUser, session: SessionDep, user_id: int) -> list[SessionPublic]:
+    """List a user's browser sessions, newest first (ended ones too, until they expire)."""
+    user = user_service.get(session=session, user_id=user_id)
+    rows = session_service.list_for_user(session=session, user_id=user.id)
+    return [_session_public(row) for row in rows]
+
+
+@router.delete("/users/{user_id}/sessions", status_code=status.HTTP_204_NO_CONTENT)
+def revoke_sessions(_admin: AdminUser, session: SessionDep, user_id: int) -> None:
+    """Sign a user out everywhere: every live session of theirs ends at once."""
+    user = user_service.get(session=session, user_id=user_id)
+    session_service.revoke_all(session=session, user_id=user.id)
+
+
+@router.delete("/sessions/{session_id}", status_code=status.HTTP_204_NO_CONTENT)
+def revoke_session(_admin: AdminUser, session: SessionDep, session_id: int) -> None:
+    """End one browser session; its cookie gets 401 from the next request on."""
+    session_service.revoke(session=session, session_id=session_id)

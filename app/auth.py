@@ -1,0 +1,282 @@
+"""Who is asking, and may they: sessions, bearer tokens, CSRF and role checks, for api and web.
+
+Two ways to be signed in:
+
+- ``Authorization: Bearer <token>`` (API clients): a token row looked up by its SHA-256.
+- The ``ms_session`` cookie (browsers): a random secret naming a row of ``user_sessions``
+  (:mod:`app.users.sessions`). Logging out revokes the row; a password change or deactivation
+  revokes all of the user's rows. Cookie requests that change state carry the session's CSRF
+  token (``X-CSRF-Token``, or the ``csrf_token`` form field of the sign-out form).
+
+Signing in is refused when the browser says the request came from another site
+(:func:`check_login_origin`), so a page elsewhere cannot sign a visitor into the attacker's
+account (login CSRF).
+
+Pages use the same lookups through :func:`require_page`: a visitor who is not signed in is sent
+to the sign-in page, one without the role gets the 403 page (``app/web`` renders both).
+"""
+
+from __future__ import annotations
+
+import secrets
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Request, Response
+from sqlalchemy.orm import Session
+
+from app import ratelimit
+from app.deps import SessionDep
+from app.errors import AppError
+from app.users import service as user_service
+from app.users import sessions as session_service
+from app.users.models import User, UserSession
+
+SESSION_COOKIE = "ms_session"
+SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
+# What Sec-Fetch-Site may say of a sign-in: our own page, or the user typing/bookmarking.
+# "same-site" is refused too: another port of the same host is the same site (ports do not
+# count), and so are sibling subdomains, none of which is this application.
+LOGIN_FETCH_SITES = frozenset({"same-origin", "none"})
+
+
+class Unauthorized(AppError):
+    status_code = 401
+    headers = {"WWW-Authenticate": "Bearer"}
+
+
+class Forbidden(AppError):
+    status_code = 403
+
+
+class WrongCredentials(AppError):
+    status_code = 401
+
+
+class CrossSiteLogin(Forbidden):
+    """A sign-in submitted by another site's page."""
+
+
+class AccountDeactivated(Forbidden):
+    """The right password for an account an admin has switched off."""
+
+
+def client_ip(request: Request) -> str | None:
+    """The client's address: the one place rate limits, logs and audits take it from.
+
+    ``serve`` runs uvicorn with its proxy-headers handling: when the peer is one of
+    ``--forwarded-allow-ips``, uvicorn has already replaced the peer address with the client's
+    from ``X-Forwarded-For`` (and the scheme with ``X-Forwarded-Proto``); from anyone else those
+    headers are ignored, so a client cannot choose its own address.
+    """
+    return request.client.host if request.client else None
+
+
+# --- signing in and out -------------------------------------------------------------------------
+
+
+def _own_origin(request: Request) -> str:
+    host = request.headers.get("host", "")
+    return f"{request.url.scheme}://{host}".lower()
+
+
+def check_login_origin(request: Request) -> None:
+    """Refuse a sign-in that a browser says another site's page sent.
+
+    Browsers since 2020-2023 send ``Sec-Fetch-Site`` on every request, and scripts cannot
+    forge it; it decides when present. Otherwise ``Origin``, when sent, must be this
+    server's own. Clients that send neither (curl, scripts) are not browsers a page could
+    drive, and pass.
+    """
+    fetch_site = request.headers.get("sec-fetch-site")
+    if fetch_site is not None:
+        if fetch_site.strip().lower() not in LOGIN_FETCH_SITES:
+            raise CrossSiteLogin(
+                f"sign-in refused: it was sent from another site (Sec-Fetch-Site: {fetch_site})"
+            )
+        return
+    origin = request.headers.get("origin")
+    if origin is not None and origin.strip().lower() != _own_origin(request):
+        raise CrossSiteLogin(f"sign-in refused: it was sent from another site ({origin})")
+
+
+@dataclass(frozen=True)
+class SignedIn:
+    user: User
+    secret: str  # for the cookie only
+    csrf_token: str
+
+
+def sign_in(request: Request, session: Session, *, name: str, password: str) -> SignedIn:
+    """A new session for a right name and password sent from this site; raises otherwise.
+
+    Order matters: the origin check and the rate limit come before the (deliberately slow)
+    password hash, so neither a cross-site page nor a flood costs argon2 time.
+    """
+    check_login_origin(request)
+    settings = request.app.state.settings
+    with ratelimit.login_attempt(
+        request.app.state.rate_limiter,
+        name=name,
+        client_ip=client_ip(request),
+        per_minute=settings.login_per_minute,
+    ) as attempt:
+        user = user_service.authenticate(session=session, name=name.strip(), password=password)
+        if user is None:
+            if user_service.is_deactivated(session=session, name=name.strip(), password=password):
+                raise AccountDeactivated(
+                    "this account is deactivated: ask an admin to reactivate it"
+                )
+            raise WrongCredentials("wrong user name or password")
+        attempt.succeeded()
+    row, secret = session_service.create(
+        session=session,
+        user=user,
+        max_age_s=settings.session_max_age_s,
+        address=client_ip(request),
+        user_agent=request.headers.get("user-agent"),
+    )
+    return SignedIn(user=user, secret=secret, csrf_token=row.csrf_token)
+
+
+def set_session_cookie(request: Request, response: Response, secret: str) -> None:
+    response.set_cookie(
+        SESSION_COOKIE,
+        secret,
+        max_age=int(request.app.state.settings.session_max_age_s),
+        path="/",
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+    )
+
+
+def clear_session_cookie(request: Request, response: Response) -> None:
+    response.delete_cookie(
+        SESSION_COOKIE,
+        path="/",
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+    )
+
+
+def sign_out(request: Request, response: Response, session: Session) -> None:
+    """Revoke the request's session (if any) and clear its cookie."""
+    row = cookie_session(request, session)
+    if row is not None:
+        session_service.revoke(session=session, session_id=row.id)
+    clear_session_cookie(request, response)
+
+
+# --- who is asking ------------------------------------------------------------------------------
+
+
+def cookie_session(request: Request, session: Session) -> UserSession | None:
+    """The live session of the request's cookie, looked up once per request."""
+    if hasattr(request.state, "user_session"):
+        cached: UserSession | None = request.state.user_session
+        return cached
+    secret = request.cookies.get(SESSION_COOKIE)
+    row = session_service.lookup(session=session, secret=secret) if secret else None
+    request.state.user_session = row
+    if row is not None:
+        request.state.csrf = row.csrf_token
+        request.state.user_id = row.user_id  # for the access log
+    return row
+
+
+def csrf_matches(request: Request, sent: str | None) -> bool:
+    expected = str(getattr(request.state, "csrf", "") or "")
+    return bool(sent and expected and secrets.compare_digest(sent, expected))
+
+
+def optional_user(request: Request, session: SessionDep) -> User | None:
+    header = request.headers.get("authorization", "")
+    if header:
+        scheme, _, token = header.partition(" ")
+        if scheme.lower() != "bearer" or not token:
+            raise Unauthorized("Authorization header must be 'Bearer <token>'")
+        user = user_service.user_for_token(session=session, token=token.strip())
+        if user is None:
+            raise Unauthorized("invalid or revoked API token")
+        request.state.auth = "token"
+        request.state.user_id = user.id  # for the access log
+        return user
+    row = cookie_session(request, session)
+    if row is None:
+        return None
+    if request.method not in SAFE_METHODS and not csrf_matches(
+        request, request.headers.get("x-csrf-token")
+    ):
+        raise Forbidden("missing or wrong CSRF token")
+    request.state.auth = "cookie"
+    return row.user
+
+
+def current_user(user: Annotated[User | None, Depends(optional_user)]) -> User:
+    if user is None:
+        raise Unauthorized("sign in or send a bearer token")
+    return user
+
+
+CurrentUser = Annotated[User, Depends(current_user)]
+
+
+def require_role(role: str) -> Callable[[User], User]:
+    def check(user: CurrentUser) -> User:
+        if not user.has_role(role):
+            raise Forbidden(f"this needs the {role} role (you are {user.role})")
+        return user
+
+    return check
+
+
+AnnotatorUser = Annotated[User, Depends(require_role("annotator"))]
+ResearcherUser = Annotated[User, Depends(require_role("researcher"))]
+AdminUser = Annotated[User, Depends(require_role("admin"))]
+
+
+# --- pages --------------------------------------------------------------------------------------
+
+
+class PageSignInRequired(Exception):
+    """A page was asked for without a session: app/web answers with a redirect to /login."""
+
+
+class PageForbidden(Exception):
+    """A page needs a role the signed-in user lacks: app/web answers with the 403 page."""
+
+    def __init__(self, user: User, role: str) -> None:
+        super().__init__(f"this page needs the {role} role")
+        self.user = user
+        self.role = role
+
+
+def page_user(request: Request, session: Session) -> User | None:
+    """The user of the session cookie (pages never use bearer tokens)."""
+    row = cookie_session(request, session)
+    return row.user if row is not None else None
+
+
+def require_page(role: str) -> Callable[[Request, Session], User]:
+    """The page guard: the signed-in user with ``role``, else sign-in redirect or 403 page."""
+
+    def guard(request: Request, session: SessionDep) -> User:
+        user = page_user(request, session)
+        if user is None:
+            raise PageSignInRequired()
+        if not user.has_role(role):
+            # The 403 page is rendered after this request's session rolled back, which would
+            # expire the user's attributes; detached, they stay as loaded.
+            session.expunge(user)
+            raise PageForbidden(user, role)
+        return user
+
+    return guard
+
+
+AnnotatorPage = Annotated[User, Depends(require_page("annotator"))]
+ResearcherPage = Annotated[User, Depends(require_page("researcher"))]
+AdminPage = Annotated[User, Depends(require_page("admin"))]
