@@ -1,7 +1,7 @@
 """server-side sessions (user_sessions) and shared rate-limit counters
 
 Revision ID: 20261215_sessions
-Revises: 0002
+Revises: 20261215_ops_job_request_id
 Create Date: 2026-12-15 11:28:07.102681
 """
 
@@ -14,7 +14,7 @@ from alembic import op
 
 
 revision: str = "20261215_sessions"
-down_revision: str | None = "0002"
+down_revision: str | None = "20261215_ops_job_request_id"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
