@@ -13,6 +13,8 @@ from typing import Any
 from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from app.motion.bvh import BVHLimits
+
 DEFAULT_SECRET = "change-me-local-only"
 SECRET_MIN_CHARS = 32
 LOOPBACK_HOSTS = frozenset({"127.0.0.1", "localhost", "::1"})
@@ -96,6 +98,14 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'motionscribe.db').resolve()}"
+
+    @property
+    def bvh_limits(self) -> BVHLimits:
+        return BVHLimits(
+            max_joints=self.bvh_max_joints,
+            max_channels=self.bvh_max_channels,
+            max_values=self.bvh_max_values,
+        )
 
     @property
     def media_dir(self) -> Path:

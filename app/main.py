@@ -13,14 +13,15 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 
 from app import __version__, metrics
+from app.api.docs import install_docs
 from app.api.main import api_router
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.errors import AppError
 from app.health import Health, check_health
-from app.middleware import RequestMiddleware
+from app.middleware import BodySizeLimit, RequestMiddleware, SecurityHeaders
 from app.migrate import head_revisions, upgrade
-from app.ratelimit import make_limiter
+from app.ratelimit import ConcurrencyLimit, make_limiter
 from app.readiness import check_readiness
 from app.resources import resource_path
 
@@ -60,11 +61,17 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         title="MotionScribe",
         version=__version__,
         description="Crowd-sourced sentences for human motion, and a learner that describes it.",
+        docs_url=None,  # served from local files by install_docs (no CDN)
+        redoc_url=None,
     )
+    app.add_middleware(BodySizeLimit, max_bytes=settings.json_body_max_bytes)
+    app.add_middleware(SecurityHeaders)  # around the body limit: its 413s get the headers too
+    install_docs(app)
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = make_session_factory(engine)
     app.state.rate_limiter = make_limiter(engine=engine, redis_url=settings.redis_url or None)
+    app.state.describe_slots = ConcurrencyLimit(settings.describe_concurrency)
 
     @app.exception_handler(AppError)
     async def _app_error(_request: Request, exc: AppError) -> JSONResponse:

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from datetime import UTC
 from pathlib import Path
 
-from sqlalchemy import ColumnElement, ScalarSelect, exists, func, select
+from sqlalchemy import ColumnElement, ScalarSelect, exists, func, or_, select
 from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from app.annotation.models import Annotation, Segment, TaskSkip
@@ -18,7 +18,7 @@ from app.clips.schemas import ClipPublic, ClipReport
 from app.db import utcnow
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
-from app.motion.bvh import BVHParseError, Motion, parse_bvh
+from app.motion.bvh import NO_LIMITS, BVHLimits, BVHParseError, Motion, parse_bvh
 from app.motion.skeleton import RigMappingError, map_key_joints
 from app.users.models import User
 
@@ -37,12 +37,12 @@ def detect_rig(motion: Motion) -> str:
     return "other"
 
 
-def parse_upload(filename: str, data: bytes) -> Motion:
+def parse_upload(filename: str, data: bytes, limits: BVHLimits = NO_LIMITS) -> Motion:
     """The parsed motion, or InvalidInput carrying the reader's message (with its line)."""
     if not data:
         raise InvalidInput(f"{filename}: empty file")
     try:
-        motion = parse_bvh(data)
+        motion = parse_bvh(data, limits)
     except BVHParseError as e:
         raise InvalidInput(f"{filename}: not a valid BVH file: {e}") from None
     if motion.n_frames < 2:
@@ -69,7 +69,13 @@ def _write_atomically(path: Path, data: bytes) -> None:
 
 
 def create_from_upload(
-    *, session: Session, media_dir: Path, filename: str, data: bytes, uploaded_by: int | None
+    *,
+    session: Session,
+    media_dir: Path,
+    filename: str,
+    data: bytes,
+    uploaded_by: int | None,
+    limits: BVHLimits = NO_LIMITS,
 ) -> tuple[Clip, bool]:
     """(clip, created). A file already uploaded (same SHA-256) returns the existing clip.
 
@@ -83,7 +89,7 @@ def create_from_upload(
     existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
     if existing is not None:
         return existing, False
-    motion = parse_upload(filename, data)
+    motion = parse_upload(filename, data, limits)
     relative = f"clips/{digest}.bvh"
     path = media_dir / relative
     wrote_file = False
@@ -150,7 +156,10 @@ def _open_broken_reports() -> ScalarSelect[int]:
 
 
 def _search_filters(
-    q: str | None, render_status: str | None, flagged: bool = False
+    q: str | None,
+    render_status: str | None,
+    flagged: bool = False,
+    annotator_id: int | None = None,
 ) -> list[ColumnElement[bool]]:
     filters: list[ColumnElement[bool]] = []
     if flagged:
@@ -167,12 +176,17 @@ def _search_filters(
         raise InvalidInput(f"search for at most {MAX_SEARCH_WORDS} words (got {len(words)})")
     for word in words:
         # Each word somewhere in the clip's sentences (case-insensitive substring).
-        filters.append(
-            exists().where(
-                Annotation.clip_id == Clip.id,
-                Annotation.sentence.ilike(_like_pattern(word), escape="!"),
-            )
+        pattern = _like_pattern(word)
+        in_sentences = exists().where(
+            Annotation.clip_id == Clip.id, Annotation.sentence.ilike(pattern, escape="!")
         )
+        if annotator_id is None:
+            filters.append(in_sentences)
+        else:
+            # Only the searcher's own sentences (or the clip's name): otherwise the answer
+            # would tell whether another annotator wrote the word.
+            own = in_sentences.where(Annotation.annotator_id == annotator_id)
+            filters.append(or_(own, Clip.name.ilike(pattern, escape="!")))
     return filters
 
 
@@ -184,10 +198,12 @@ def search(
     flagged: bool = False,
     offset: int = 0,
     limit: int = 100,
+    annotator_id: int | None = None,
 ) -> tuple[list[Clip], int]:
     """(one page of clips, oldest first; the number matching). ``q``: words that must all
-    appear in the clip's sentences; ``flagged``: only clips flagged as broken."""
-    filters = _search_filters(q, render_status, flagged)
+    appear in the clip's sentences; ``flagged``: only clips flagged as broken;
+    ``annotator_id``: search only this annotator's sentences, or the clip names."""
+    filters = _search_filters(q, render_status, flagged, annotator_id)
     total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
     page = session.scalars(
         select(Clip).where(*filters).order_by(Clip.id).offset(offset).limit(limit)

@@ -52,6 +52,23 @@ _FRAMES = re.compile(r"frames\s*:\s*(\S*)\s*(.*)", re.IGNORECASE)
 _FRAME_TIME = re.compile(r"frame\s+time\s*:\s*(\S*)\s*(.*)", re.IGNORECASE)
 
 
+@dataclass(frozen=True)
+class BVHLimits:
+    """Largest file the reader accepts, checked while parsing, before the costly parts.
+
+    A joint over ``max_joints`` or a channel over ``max_channels`` stops the hierarchy at the
+    line that declares it; ``Frames`` times the channel count over ``max_values`` stops before
+    the data table is allocated. None: no limit (the default for files from the shell).
+    """
+
+    max_joints: int | None = None
+    max_channels: int | None = None
+    max_values: int | None = None
+
+
+NO_LIMITS = BVHLimits()
+
+
 class BVHParseError(ValueError):
     """Raised for any malformed BVH. str(e) names the line: 'line 137: expected 66 values, got 65'.
 
@@ -380,7 +397,7 @@ class _RawJoint:
     has_children: bool = False
 
 
-def _parse_hierarchy(reader: _HeaderReader) -> list[_RawJoint]:
+def _parse_hierarchy(reader: _HeaderReader, limits: BVHLimits = NO_LIMITS) -> list[_RawJoint]:
     """Parse from ``HIERARCHY`` up to and including the ``MOTION`` line."""
     if not reader._fill():
         raise BVHParseError("empty file, expected HIERARCHY", 1)
@@ -395,8 +412,16 @@ def _parse_hierarchy(reader: _HeaderReader) -> list[_RawJoint]:
     names: dict[str, int] = {}  # name -> line of its declaration
     stack: list[int] = []
 
+    n_channels = 0
+
     def open_joint(is_end_site: bool, keyword: str) -> None:
         line = reader.lineno
+        if limits.max_joints is not None and len(joints) >= limits.max_joints:
+            raise BVHParseError(
+                f"more than {limits.max_joints} joints (End Sites included): the limit for "
+                "one file",
+                line,
+            )
         parent = stack[-1] if stack else -1
         if parent >= 0:
             if joints[parent].is_end_site:
@@ -452,6 +477,12 @@ def _parse_hierarchy(reader: _HeaderReader) -> list[_RawJoint]:
                 raise BVHParseError("OFFSET takes exactly 3 numbers", line)
         elif keyword == "CHANNELS":
             top.channels = _parse_channels(reader, top, label, line)
+            n_channels += len(top.channels)
+            if limits.max_channels is not None and n_channels > limits.max_channels:
+                raise BVHParseError(
+                    f"more than {limits.max_channels} channels in all: the limit for one file",
+                    line,
+                )
         elif keyword == "JOINT":
             open_joint(False, "JOINT")
         elif keyword == "END":
@@ -684,14 +715,20 @@ def _parse_frames(
 # Public API
 
 
-def _parse(source: _Source) -> Motion:
+def _parse(source: _Source, limits: BVHLimits = NO_LIMITS) -> Motion:
     reader = _HeaderReader(source)
-    raw = _parse_hierarchy(reader)
+    raw = _parse_hierarchy(reader, limits)
     joints = _build_joints(raw)
     n_channels = sum(len(j.channels) for j in joints)
     if n_channels == 0:
         raise BVHParseError("the hierarchy declares no CHANNELS", reader.lineno)
     n_frames, frame_time, frames_line = _parse_motion_header(reader)
+    if limits.max_values is not None and n_frames * n_channels > limits.max_values:
+        raise BVHParseError(
+            f"Frames: {n_frames} times {n_channels} channels is {n_frames * n_channels} values, "
+            f"over the limit of {limits.max_values} for one file",
+            frames_line,
+        )
     labels = [f"{j.name}.{c}" for j in joints for c in j.channels]
     frames = _parse_frames(source, reader.lineno + 1, n_frames, frames_line, labels)
     offsets = tuple(np.cumsum([0] + [len(j.channels) for j in joints[:-1]]).tolist())
@@ -702,7 +739,7 @@ def _parse(source: _Source) -> Motion:
     return motion
 
 
-def read_bvh(source: str | os.PathLike[str] | BinaryIO) -> Motion:
+def read_bvh(source: str | os.PathLike[str] | BinaryIO, limits: BVHLimits = NO_LIMITS) -> Motion:
     """Read a BVH file, streaming its data table.
 
     Parameters
@@ -710,6 +747,8 @@ def read_bvh(source: str | os.PathLike[str] | BinaryIO) -> Motion:
     source : path or binary file object
         A path is opened and closed here; a file object is read from its current position and
         left open (text-mode files work too, re-encoded as UTF-8).
+    limits : BVHLimits
+        Refuse files larger than these, as early as the parser can tell.
 
     Returns
     -------
@@ -722,16 +761,16 @@ def read_bvh(source: str | os.PathLike[str] | BinaryIO) -> Motion:
     """
     if isinstance(source, str | os.PathLike):
         with open(source, "rb") as stream:
-            return _parse(_StreamSource(stream))
-    return _parse(_StreamSource(source))
+            return _parse(_StreamSource(stream), limits)
+    return _parse(_StreamSource(source), limits)
 
 
-def parse_bvh(text: str | bytes) -> Motion:
+def parse_bvh(text: str | bytes, limits: BVHLimits = NO_LIMITS) -> Motion:
     """Parse BVH content held in memory (str or UTF-8 bytes); see :func:`read_bvh`."""
     if isinstance(text, str):
-        return _parse(_StrSource(text))
+        return _parse(_StrSource(text), limits)
     if isinstance(text, bytes | bytearray | memoryview):
-        return _parse(_StreamSource(io.BytesIO(text)))
+        return _parse(_StreamSource(io.BytesIO(text)), limits)
     raise TypeError(f"parse_bvh expects str or bytes, got {type(text).__name__}")
 
 

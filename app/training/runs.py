@@ -38,6 +38,7 @@ from app.db import utcnow
 from app.errors import AppError, Conflict, InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.learning.describer import PRESETS, DescriberConfig
+from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.motion.features import FeatureConfig
 from app.training import service as training_service
 from app.training.dataset import Segment, clip_features, segment_features
@@ -593,6 +594,7 @@ def describe_upload(
     start_s: float | None = None,
     end_s: float | None = None,
     k: int = 5,
+    limits: BVHLimits = NO_LIMITS,
 ) -> DescribeResult:
     """Describe an uploaded BVH with the active model. Stores nothing.
 
@@ -601,6 +603,8 @@ def describe_upload(
     """
     if not 1 <= k <= MAX_K:
         raise InvalidInput(f"k must be between 1 and {MAX_K} (got {k})")
+    # The file first: a refused file costs a parse held to ``limits``, nothing more.
+    motion = clip_service.parse_upload(filename, data, limits)
     loaded = load_active_model(session=session, models_dir=models_dir)
     if loaded is None:
         raise Conflict(
@@ -608,7 +612,6 @@ def describe_upload(
             "once segments have linked sentences"
         )
     version, model = loaded
-    motion = clip_service.parse_upload(filename, data)
     description = training_service.describe_motion(model, motion, start_s=start_s, end_s=end_s, k=k)
     return DescribeResult(
         model_version=version.id,

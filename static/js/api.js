@@ -72,6 +72,8 @@ export function h(tag, attrs = {}, ...children) {
   for (const [key, value] of Object.entries(attrs || {})) {
     if (key.startsWith("on") && typeof value === "function") el.addEventListener(key.slice(2), value);
     else if (key === "class") el.className = value;
+    // Through the CSSOM: a style *attribute* would be inline style, which the CSP refuses.
+    else if (key === "style") el.style.cssText = value;
     else if (value !== undefined && value !== null && value !== false) el.setAttribute(key, value);
   }
   for (const child of children.flat()) {

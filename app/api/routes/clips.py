@@ -10,6 +10,7 @@ from fastapi.responses import FileResponse
 
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, read_file_upload
+from app.bounds import MAX_DB_INT
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic, ClipReport
@@ -63,6 +64,7 @@ def create_clip(
         filename=upload.filename,
         data=upload.data,
         uploaded_by=user.id,
+        limits=settings.bvh_limits,
     )
     if not created:
         response.status_code = status.HTTP_200_OK
@@ -71,7 +73,7 @@ def create_clip(
 
 @router.get("/clips")
 def read_clips(
-    _user: AnnotatorUser,
+    user: AnnotatorUser,
     session: SessionDep,
     response: Response,
     q: Annotated[str | None, Query(max_length=200)] = None,
@@ -79,10 +81,11 @@ def read_clips(
     flagged: Annotated[
         bool, Query(description="Only clips several annotators reported as broken")
     ] = False,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
 ) -> list[ClipPublic]:
-    """List clips, oldest first; ``q`` keeps clips whose sentences contain every word.
+    """List clips, oldest first; ``q`` keeps clips whose sentences contain every word
+    (an annotator's own sentences, or the clip's name; researchers search everyone's).
 
     The number of matching clips is in the X-Total-Count header.
     """
@@ -93,6 +96,8 @@ def read_clips(
         flagged=flagged,
         offset=offset,
         limit=limit,
+        # Annotators search only their own sentences (and clip names); others search all.
+        annotator_id=None if user.has_role("researcher") else user.id,
     )
     response.headers["X-Total-Count"] = str(total)
     return clip_service.publish(session=session, clips=clips)

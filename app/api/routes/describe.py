@@ -8,12 +8,14 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Request
 
-from app import metrics
-from app.api.deps import CurrentUser, SessionDep
+from app import metrics, ratelimit
+from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
+from app.bounds import MAX_SECONDS
 from app.errors import InvalidInput
 from app.training import runs as run_service
 from app.training.schemas import DescribedSentence, DescribedSymbol, DescriptionPublic
+from app.users.models import User
 
 router = APIRouter()
 
@@ -58,8 +60,8 @@ def _number(value: Any, name: str) -> float | None:
         number = float(value)
     except (TypeError, ValueError):
         raise InvalidInput(f"{name} must be a number of seconds (got {value!r})") from None
-    if not math.isfinite(number) or number < 0:
-        raise InvalidInput(f"{name} must be a finite time >= 0 s (got {value!r})")
+    if not math.isfinite(number) or not 0 <= number <= MAX_SECONDS:
+        raise InvalidInput(f"{name} must be a time from 0 to {MAX_SECONDS:g} s (got {value!r})")
     return number
 
 
@@ -67,12 +69,22 @@ def _count(value: Any) -> int:
     if value is None or (isinstance(value, str) and not value.strip()):
         return 5
     try:
-        return int(value)
+        return int(str(value)[:20])
     except (TypeError, ValueError):
-        raise InvalidInput(f"k must be a whole number (got {value!r})") from None
+        raise InvalidInput(f"k must be a whole number (got {str(value)[:40]!r})") from None
 
 
-async def read_describe_request(request: Request, _user: CurrentUser) -> DescribeRequest:
+def describe_allowed(request: Request, user: CurrentUser, settings: SettingsDep) -> User:
+    """The user, after counting this call against their describe rate limit (429)."""
+    ratelimit.limit_describe(
+        request.app.state.rate_limiter, user_id=user.id, per_minute=settings.describe_per_minute
+    )
+    return user
+
+
+async def read_describe_request(
+    request: Request, _user: Annotated[User, Depends(describe_allowed)]
+) -> DescribeRequest:
     """The multipart ``file`` and fields, the file held to the upload limit as it arrives."""
     upload = await read_file_upload(
         request,
@@ -93,17 +105,25 @@ def describe(
     body: Annotated[DescribeRequest, Depends(read_describe_request)],
     request: Request,
     session: SessionDep,
+    settings: SettingsDep,
 ) -> DescriptionPublic:
-    """Top-k sentences and the recognised motion symbols of a clip, or of [start_s, end_s]."""
-    with metrics.instruments().describe_seconds.time():
+    """Top-k sentences and the recognised motion symbols of a clip, or of [start_s, end_s].
+
+    Rate limited per user, and at most a few run at once (429 with Retry-After).
+    """
+    with (
+        request.app.state.describe_slots.hold("describe"),
+        metrics.instruments().describe_seconds.time(),
+    ):
         result = run_service.describe_upload(
             session=session,
-            models_dir=request.app.state.settings.models_dir,
+            models_dir=settings.models_dir,
             filename=body.filename,
             data=body.data,
             start_s=body.start_s,
             end_s=body.end_s,
             k=body.k,
+            limits=settings.bvh_limits,
         )
     return DescriptionPublic(
         model_version=result.model_version,
