@@ -15,6 +15,7 @@ from fastapi.responses import JSONResponse
 from app import __version__, metrics
 from app.api.docs import install_docs
 from app.api.main import api_router
+from app.api.openapi import install_openapi
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.errors import AppError
@@ -67,6 +68,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.add_middleware(BodySizeLimit, max_bytes=settings.json_body_max_bytes)
     app.add_middleware(SecurityHeaders)  # around the body limit: its 413s get the headers too
     install_docs(app)
+    install_openapi(app)
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = make_session_factory(engine)

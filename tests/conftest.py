@@ -215,9 +215,21 @@ def browser():
         instance.close()
 
 
+# Every page test doubles as a check of the Content-Security-Policy: Chromium reports each
+# inline script or style it blocked as a securitypolicyviolation event, collected here.
+_RECORD_CSP_VIOLATIONS = (
+    "document.addEventListener('securitypolicyviolation', e => console.error("
+    "'CSP violation: ' + e.violatedDirective + ' ' + e.blockedURI + ' ' + e.sourceFile));"
+)
+
+
 @pytest.fixture()
 def page(browser):
     context = browser.new_context(viewport={"width": 1280, "height": 800})
+    context.add_init_script(_RECORD_CSP_VIOLATIONS)
     tab = context.new_page()
+    violations: list[str] = []
+    tab.on("console", lambda m: violations.append(m.text) if "CSP violation" in m.text else None)
     yield tab
     context.close()
+    assert violations == [], f"the page broke its Content-Security-Policy: {violations}"

@@ -11,6 +11,8 @@ from datetime import UTC, datetime
 
 from pydantic import BaseModel, Field, field_validator
 
+from app.bounds import BodyInt, Seconds
+
 
 class _Timestamped(BaseModel):
     created_at: datetime
@@ -34,7 +36,7 @@ class SentenceCheckPublic(BaseModel):
 
 
 class AnnotationCreate(BaseModel):
-    time_s: float = Field(description="Playback time in seconds, within [0, clip duration]")
+    time_s: Seconds = Field(description="Playback time in seconds, within [0, clip duration]")
     subject: str = Field(description="The sentence's subject, e.g. 'a person' (free text, <= 64)")
     sentence: str
 
@@ -42,7 +44,7 @@ class AnnotationCreate(BaseModel):
 class AnnotationUpdate(BaseModel):
     """Fields left out (or null) keep their value; a new sentence is checked again."""
 
-    time_s: float | None = None
+    time_s: Seconds | None = None
     subject: str | None = None
     sentence: str | None = None
 
@@ -83,7 +85,9 @@ class AnnotationListItem(AnnotationPublic):
 
 
 class ReviewCreate(BaseModel):
-    verdict: str = Field(description="'approved' or 'rejected'")
+    verdict: str = Field(
+        description="'approved' or 'rejected'", json_schema_extra={"enum": ["approved", "rejected"]}
+    )
     reason: str | None = Field(
         default=None, description="Required when rejecting: shown to the annotator (<= 500)"
     )
@@ -93,14 +97,22 @@ class BulkReviewCreate(BaseModel):
     """Annotations chosen by ids, by annotator and/or by an agreement flag (all given must
     match), among those whose current status is ``status`` (null: any status)."""
 
-    verdict: str = Field(description="'approved' or 'rejected'")
+    verdict: str = Field(
+        description="'approved' or 'rejected'", json_schema_extra={"enum": ["approved", "rejected"]}
+    )
     reason: str | None = None
-    annotation_ids: list[int] | None = Field(default=None, description="At most 1000 ids")
+    annotation_ids: list[BodyInt] | None = Field(default=None, description="At most 1000 ids")
     annotator: str | None = Field(default=None, description="Every sentence of this user (name)")
     flag: str | None = Field(
-        default=None, description="Every sentence of the annotators with this agreement flag"
+        default=None,
+        description="Every sentence of the annotators with this agreement flag",
+        json_schema_extra={"enum": ["far timestamps", "low agreement", None]},
     )
-    status: str | None = Field(default="pending", description="Only those with this status now")
+    status: str | None = Field(
+        default="pending",
+        description="Only those with this status now",
+        json_schema_extra={"enum": ["approved", "pending", "rejected", None]},
+    )
 
 
 class FlaggedAnnotator(BaseModel):
@@ -131,20 +143,20 @@ class LinkedAnnotation(BaseModel):
 
 
 class SegmentCreate(BaseModel):
-    start_s: float
-    end_s: float
-    annotation_ids: list[int] = Field(default_factory=list)
+    start_s: Seconds
+    end_s: Seconds
+    annotation_ids: list[BodyInt] = Field(default_factory=list)
 
 
 class SegmentUpdate(BaseModel):
     """Bounds left out keep their value. ``annotation_ids`` replaces the links; ``add_`` and
     ``remove_annotation_ids`` change them (applied after a replacement)."""
 
-    start_s: float | None = None
-    end_s: float | None = None
-    annotation_ids: list[int] | None = None
-    add_annotation_ids: list[int] = Field(default_factory=list)
-    remove_annotation_ids: list[int] = Field(default_factory=list)
+    start_s: Seconds | None = None
+    end_s: Seconds | None = None
+    annotation_ids: list[BodyInt] | None = None
+    add_annotation_ids: list[BodyInt] = Field(default_factory=list)
+    remove_annotation_ids: list[BodyInt] = Field(default_factory=list)
 
 
 class SegmentPublic(_Timestamped):
@@ -184,8 +196,8 @@ class TaskPublic(BaseModel):
 
 
 class TaskSkipCreate(BaseModel):
-    clip_id: int
-    time_s: float = Field(description="The task's playback time")
+    clip_id: BodyInt
+    time_s: Seconds = Field(description="The task's playback time")
     reason: str | None = Field(
         default=None, description="Why: 'unclear', 'broken_video' or 'other' (optional)"
     )
@@ -208,12 +220,18 @@ class TaskSkipPublic(BaseModel):
 
 class PairingCreate(BaseModel):
     actions: list[str] = Field(
-        description="Applied in order: 'whole_clip', 'boundaries', 'link_inside'"
+        description="Applied in order: 'whole_clip', 'boundaries', 'link_inside'",
+        json_schema_extra={
+            "minItems": 1,
+            "items": {"type": "string", "enum": ["whole_clip", "boundaries", "link_inside"]},
+        },
     )
 
 
 class BulkPairingCreate(PairingCreate):
-    clip_ids: list[int] = Field(description="The clips (at most 500)")
+    clip_ids: list[BodyInt] = Field(
+        description="The clips (at most 500)", json_schema_extra={"minItems": 1}
+    )
 
 
 class PairingLink(BaseModel):

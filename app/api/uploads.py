@@ -50,8 +50,15 @@ def _limited_receive(receive: Receive, max_body: int, max_bytes: int) -> Receive
     return limited
 
 
-async def read_file_upload(request: Request, *, max_bytes: int, default_name: str) -> Upload:
-    """The multipart field ``file`` (and the text fields beside it), held to ``max_bytes``."""
+async def read_file_upload(
+    request: Request,
+    *,
+    max_bytes: int,
+    default_name: str,
+    fields: frozenset[str] = frozenset(),
+) -> Upload:
+    """The multipart field ``file`` (and the text ``fields`` beside it), held to ``max_bytes``;
+    any other field is refused, as the documented form says."""
     max_body = max_bytes + MULTIPART_OVERHEAD_BYTES
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type != "multipart/form-data":
@@ -69,5 +76,8 @@ async def read_file_upload(request: Request, *, max_bytes: int, default_name: st
             data += chunk
             if len(data) > max_bytes:
                 raise _too_large(max_bytes)
-        fields = {k: v for k, v in form.items() if k != "file" and isinstance(v, str)}
-        return Upload(filename=upload.filename or default_name, data=bytes(data), fields=fields)
+        unknown = sorted({k for k in form if k != "file"} - fields)
+        if unknown:
+            raise InvalidInput(f"unknown form field(s) {', '.join(map(repr, unknown))[:200]}")
+        texts = {k: v for k, v in form.items() if k != "file" and isinstance(v, str)}
+        return Upload(filename=upload.filename or default_name, data=bytes(data), fields=texts)

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.clips.schemas import UtcDatetime
+
 
 class TrainingRunCreate(BaseModel):
-    config: str = Field(default="default", description='learner preset: "default" or "paper"')
+    config: str = Field(
+        default="default",
+        description='learner preset: "default" or "paper"',
+        json_schema_extra={"enum": ["default", "paper"]},
+    )
 
 
 class TrainingRunPublic(BaseModel):
@@ -26,16 +31,16 @@ class TrainingRunPublic(BaseModel):
     timings: dict[str, Any] = Field(description="seconds per stage, and total")
     metrics: dict[str, Any]
     error: str | None
-    created_at: datetime
-    started_at: datetime | None
-    finished_at: datetime | None
+    created_at: UtcDatetime
+    started_at: UtcDatetime | None
+    finished_at: UtcDatetime | None
 
 
 class ModelVersionPublic(BaseModel):
     model_config = ConfigDict(from_attributes=True)
 
     id: int
-    created_at: datetime
+    created_at: UtcDatetime
     is_active: bool
     n_symbols: int
     metrics: dict[str, Any]

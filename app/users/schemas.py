@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import UTC, datetime
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool
 
 
 def _as_utc(value: datetime) -> datetime:
@@ -30,20 +30,33 @@ class UserPublic(BaseModel):
 
 
 class UserCreate(BaseModel):
-    name: str = Field(max_length=64)
+    # The service strips spaces, then wants letters, digits, '-', '_' or '.'.
+    name: str = Field(max_length=64, pattern=r"^\s*[A-Za-z0-9._-]+\s*$")
     # Checked by the service against ROLES, so a bad role gets the one-line error shape.
-    role: str = Field(max_length=16)
+    role: str = Field(
+        max_length=16, json_schema_extra={"enum": ["admin", "annotator", "researcher"]}
+    )
     # None: an API-only account that signs in with tokens, never with a password.
-    password: str | None = Field(default=None, max_length=PASSWORD_MAX_CHARS)
+    password: str | None = Field(
+        default=None, max_length=PASSWORD_MAX_CHARS, json_schema_extra={"minLength": 8}
+    )
 
 
 class UserUpdate(BaseModel):
-    role: str | None = Field(default=None, max_length=16)
-    is_active: bool | None = None
-    password: str | None = Field(default=None, max_length=PASSWORD_MAX_CHARS)
+    role: str | None = Field(
+        default=None,
+        max_length=16,
+        json_schema_extra={"enum": ["admin", "annotator", "researcher"]},
+    )
+    is_active: StrictBool | None = None  # true/false, not 0/1 or "yes"
+    password: str | None = Field(
+        default=None, max_length=PASSWORD_MAX_CHARS, json_schema_extra={"minLength": 8}
+    )
 
 
 class LoginRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")  # as the documented schema says
+
     name: str = Field(max_length=64)
     password: str = Field(max_length=PASSWORD_MAX_CHARS)
 
@@ -95,3 +108,7 @@ class SessionPublic(BaseModel):
     active: bool = Field(description="neither revoked nor expired")
     address: str | None
     user_agent: str | None
+
+
+class SessionsRevoked(BaseModel):
+    n_revoked: int = Field(description="Live sessions that were ended")

@@ -271,7 +271,7 @@ async function endAllSessions() {
   const userId = $("session-user").value;
   if (!userId) return;
   try {
-    await apiDelete(`/users/${userId}/sessions`);
+    await api(`/users/${userId}/sessions/revoke`, { method: "POST" });
     toast("Signed out everywhere");
     await loadSessions();
   } catch (e) {

@@ -86,8 +86,8 @@ def test_admin_lists_and_revokes_sessions(app, session_factory):
         # The newest session is `other`'s; `client` still works until everything is revoked.
         assert _replay(app, other.cookies[SESSION_COOKIE], other_csrf) == (401, 401)
         assert _replay(app, client.cookies[SESSION_COOKIE], csrf) == (200, 200)
-        everything = admin.delete(f"/api/v1/users/{user.id}/sessions", headers=admin_headers)
-        assert everything.status_code == 204
+        everything = admin.post(f"/api/v1/users/{user.id}/sessions/revoke", headers=admin_headers)
+        assert everything.status_code == 200 and everything.json() == {"n_revoked": 1}
         assert _replay(app, client.cookies[SESSION_COOKIE], csrf) == (401, 401)
         rows = admin.get(f"/api/v1/users/{user.id}/sessions", headers=admin_headers).json()
         assert [r["active"] for r in rows] == [False, False]
@@ -102,7 +102,7 @@ def test_sessions_api_is_admin_only(app, session_factory):
     with TestClient(app) as client:
         for method, path in [
             ("GET", f"/api/v1/users/{user.id}/sessions"),
-            ("DELETE", f"/api/v1/users/{user.id}/sessions"),
+            ("POST", f"/api/v1/users/{user.id}/sessions/revoke"),
             ("DELETE", "/api/v1/sessions/1"),
         ]:
             assert client.request(method, path, headers=headers).status_code == 403

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import os
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
 
 from tests.conftest import CHROMIUM, CHROMIUM_ARGS, REPO_ROOT
 
-__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "screenshot_dir", "shoot", "sign_in"]
+__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "screenshot_dir", "shoot", "sign_in", "wait_for_js"]
 
 
 def screenshot_dir() -> Path:
@@ -73,3 +74,17 @@ def media(tmp_path_factory):
         check=True,
     )
     return folder
+
+
+def wait_for_js(page, expression: str, arg=None, timeout: float = 30_000) -> None:
+    """Wait until ``expression`` (a JS expression or function of ``arg``) is truthy.
+
+    Playwright's ``wait_for_function`` compiles its predicate with eval inside the page, which
+    the pages' Content-Security-Policy forbids; ``page.evaluate`` runs through the DevTools
+    protocol instead, so this polls with it.
+    """
+    deadline = time.monotonic() + timeout / 1000
+    while not page.evaluate(expression, arg):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout / 1000:g} s waiting for {expression}")
+        page.wait_for_timeout(50)

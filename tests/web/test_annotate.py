@@ -15,7 +15,7 @@ from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.motion.synthetic import make_clip
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
 
 CLIP_S = 4.0
 FPS = 30
@@ -103,7 +103,7 @@ def test_annotator_completes_three_tasks_by_keyboard(
     time_s = float(task.split("@")[1])
     expect(page.locator("#video")).to_be_visible()
     expect(page.locator("#render-notice")).to_be_hidden()
-    page.wait_for_function("() => !document.getElementById('video').paused")
+    wait_for_js(page, "() => !document.getElementById('video').paused")
     assert video_state(page)["t"] >= max(0.0, time_s - 1.0) - 0.05
     expect(page.locator("#subject-word")).to_be_visible()
     assert page.evaluate("document.activeElement.id") == "sentence"
@@ -111,16 +111,18 @@ def test_annotator_completes_three_tasks_by_keyboard(
     # Esc leaves the box; then Space pauses, the arrows step one frame, / returns to the box.
     page.keyboard.press("Escape")
     page.keyboard.press("Space")
-    page.wait_for_function("() => document.getElementById('video').paused")
+    wait_for_js(page, "() => document.getElementById('video').paused")
     before = video_state(page)["t"]
     page.keyboard.press("ArrowRight")
-    page.wait_for_function(
-        f"() => Math.abs(document.getElementById('video').currentTime - {before + 1 / FPS}) < 1e-3"
+    wait_for_js(
+        page,
+        f"() => Math.abs(document.getElementById('video').currentTime - {before + 1 / FPS}) < 1e-3",
     )
     page.keyboard.press("Shift+ArrowLeft")
-    page.wait_for_function(
+    wait_for_js(
+        page,
         f"() => Math.abs(document.getElementById('video').currentTime - "
-        f"{max(0.0, before + 1 / FPS - 1)}) < 1e-3"
+        f"{max(0.0, before + 1 / FPS - 1)}) < 1e-3",
     )
     page.keyboard.press("/")
     assert page.evaluate("document.activeElement.id") == "sentence"
@@ -138,9 +140,9 @@ def test_annotator_completes_three_tasks_by_keyboard(
             # Ctrl+Space plays and pauses while typing; Space itself types.
             page.evaluate("document.getElementById('video').pause()")
             page.keyboard.press("Control+Space")
-            page.wait_for_function("() => !document.getElementById('video').paused")
+            wait_for_js(page, "() => !document.getElementById('video').paused")
             page.keyboard.press("Control+Space")
-            page.wait_for_function("() => document.getElementById('video').paused")
+            wait_for_js(page, "() => document.getElementById('video').paused")
         page.keyboard.type(sentence)
         expect(page.locator("#sentence")).to_have_value(sentence)
         page.keyboard.press("Enter")

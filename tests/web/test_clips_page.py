@@ -11,7 +11,7 @@ from app.clips.models import Clip
 from app.jobs.models import Job
 from app.motion.synthetic import make_clip
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
 
 TIMEOUT_MS = 15_000
 
@@ -71,24 +71,24 @@ def test_clips_page_lists_posters_badges_search_and_live_status(
         badge = card(page, ready_id).locator('[data-role="status"]')
         assert badge.inner_text() == "ready"
         poster = card(page, ready_id).locator("img.clip-poster")
-        page.wait_for_function(
-            "img => img.complete && img.naturalWidth > 0", arg=poster.element_handle()
+        wait_for_js(
+            page, "img => img.complete && img.naturalWidth > 0", arg=poster.element_handle()
         )
 
     # Search by a word of the sentences, then by render status.
     page.fill("#clip-q", "squats")
     page.keyboard.press("Enter")
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 1")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 1")
     assert card(page, ready_id).count() == 1
     assert "matching sentences with “squats”" in page.locator("#clips-total").inner_text()
     page.fill("#clip-q", "")
     page.keyboard.press("Enter")
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 2")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 2")
     page.select_option("#clip-status", "pending")
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 1")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 1")
     assert card(page, pending_id).count() == 1
     page.select_option("#clip-status", "")
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 2")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 2")
 
     # A clip rendered while the page is open: its badge turns ready by itself.
     if render_clip(session_factory, media, pending_id):
@@ -130,16 +130,17 @@ def test_clips_page_uploads_two_files_with_per_file_outcome(
     assert good_row.locator("progress").evaluate("p => p.value") == 100
     error = bad_row.locator(".upload-status").inner_text()
     assert "broken-jump.bvh: not a valid BVH file" in error and "line" in error, error
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 2")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 2")
     new_card = page.locator(".clip-card", has_text="good-walk.bvh")
     assert new_card.locator('[data-role="status"]').inner_text() == "pending"
     new_id = int(new_card.get_attribute("data-clip-id"))
     if render_clip(session_factory, settings.media_dir, new_id):  # the badge follows by itself
         new_card.locator('[data-role="status"]:text("ready")').wait_for(timeout=TIMEOUT_MS)
         new_card.locator("img.clip-poster").wait_for(timeout=TIMEOUT_MS)
-        page.wait_for_function(
+        wait_for_js(
+            page,
             "() => [...document.querySelectorAll('img.clip-poster')]"
-            ".every(img => img.complete && img.naturalWidth > 0)"
+            ".every(img => img.complete && img.naturalWidth > 0)",
         )
     shoot(page, "clips")
 
@@ -218,13 +219,13 @@ def test_clips_page_bulk_pairing_broken_flags_full_names_and_upload_rows(
     broken = card(page, ids[2])
     expect(broken.locator('[data-role="broken"]')).to_have_text("⚑ reported broken by 2 annotators")
     page.check("#clip-flagged")
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 1")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 1")
     broken.locator(".clip-reports summary").click()
     expect(broken.locator(".clip-report-list")).to_contain_text("the figure jumps about")
     broken.get_by_role("button", name="Mark as dealt with").click()
     expect(broken.locator('[data-role="broken"]')).to_have_count(0)
     page.uncheck("#clip-flagged")
-    page.wait_for_function("document.querySelectorAll('.clip-card').length === 3")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 3")
 
     # A selection of two clips: one whole-clip segment each, with the sentences linked.
     card(page, ids[0]).locator(".clip-pick").check()

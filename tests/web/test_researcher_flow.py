@@ -13,7 +13,7 @@ from app.annotation.models import Segment
 from app.motion.bvh import write_bvh
 from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, sign_in
+from tests.web.conftest import shoot, sign_in, wait_for_js
 from tests.web.test_models_page import build_training_data
 from tests.web.test_segment_page import CURVE_Y, canvas_y, frame_x, wait_saved
 
@@ -55,7 +55,7 @@ def test_researcher_uploads_segments_links_trains_and_sees_metrics(
         # 2. The segment page plays the rendered video.
         page.goto(f"{live_server}/clips/{clip_id}/segment")
         page.wait_for_selector("#timeline[data-loaded=true]")
-        page.wait_for_function("document.getElementById('video')?.readyState >= 1")
+        wait_for_js(page, "document.getElementById('video')?.readyState >= 1")
         n = int(page.locator("#timeline").get_attribute("data-frames") or motion.n_frames)
 
         # 3. A segment by keys: [ at frame 0, two 1 s hops, ] and Enter; link the first sentence.
@@ -81,9 +81,7 @@ def test_researcher_uploads_segments_links_trains_and_sees_metrics(
         page.mouse.up()
         page.click("#save-segment")
         page.wait_for_selector(".segment-item.selected")
-        page.wait_for_function(
-            "document.getElementById('save-state').textContent.includes('Saved')"
-        )
+        wait_for_js(page, "document.getElementById('save-state').textContent.includes('Saved')")
         page.click(f'.sentence-item[data-annotation-id="{second}"] .sentence-toggle')
         page.wait_for_selector(
             f'.sentence-item[data-annotation-id="{second}"] .sentence-toggle[aria-pressed="true"]'

@@ -8,7 +8,7 @@ from sqlalchemy import select
 
 from app.annotation.models import Annotation, Segment
 from tests.utils import make_user
-from tests.web.conftest import shoot_sizes, sign_in
+from tests.web.conftest import shoot_sizes, sign_in, wait_for_js
 from tests.web.test_annotate import add_clips
 
 AGREEING = "a person walks forward with long steps"
@@ -53,9 +53,10 @@ def test_researcher_reviews_by_keyboard_and_rejects_a_flagged_annotator_in_bulk(
     expect(page.locator(".rv-item")).to_have_count(16)
     expect(page.locator("body")).to_have_attribute("data-current", str(first))
     # The clip plays from a second before the sentence's time (1.0 s).
-    page.wait_for_function(
+    wait_for_js(
+        page,
         "() => { const v = document.getElementById('rv-video');"
-        " return v.readyState > 0 && v.currentTime >= 0 && v.currentTime < 2.5; }"
+        " return v.readyState > 0 && v.currentTime >= 0 && v.currentTime < 2.5; }",
     )
 
     # A approves and moves on; R asks for the reason (the "r" is not typed), Enter rejects.

@@ -11,7 +11,7 @@ from app.clips import service as clip_service
 from app.motion.bvh import write_bvh
 from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
 from tests.web.test_clips_page import render_clip
 
 TIMEOUT_MS = 15_000
@@ -52,8 +52,8 @@ def segments_in_db(session_factory, clip_id: int) -> list[tuple[int, int, list[i
 
 
 def wait_saved(page, text: str) -> None:
-    page.wait_for_function(
-        "t => document.getElementById('save-state').textContent.includes(t)", arg=text
+    wait_for_js(
+        page, "t => document.getElementById('save-state').textContent.includes(t)", arg=text
     )
 
 
@@ -74,7 +74,7 @@ def test_segment_page_marks_by_keys_and_drag_links_sentences_and_warns(
     page.goto(f"{live_server}/clips/{clip_id}/segment")
     page.wait_for_selector("#timeline[data-loaded=true]")
     if has_video:
-        page.wait_for_function("document.getElementById('video')?.readyState >= 1")
+        wait_for_js(page, "document.getElementById('video')?.readyState >= 1")
     assert page.locator(".sentence-item").count() == 3
     assert page.locator(
         f'.sentence-item[data-annotation-id="{s3}"] .sentence-text'
@@ -162,7 +162,7 @@ def test_segment_page_marks_by_keys_and_drag_links_sentences_and_warns(
     page.mouse.up()
     wait_saved(page, f"now frames 15–{new_end}")
     assert segments_in_db(session_factory, clip_id)[0] == (15, new_end, sorted([s1, s2]))
-    page.wait_for_function("!document.querySelector('#warnings [data-warning=overlap]')")
+    wait_for_js(page, "!document.querySelector('#warnings [data-warning=overlap]')")
     shoot(page, "segment")
     assert dialogs == []
 

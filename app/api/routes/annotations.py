@@ -21,6 +21,7 @@ from app.annotation.schemas import (
     SentenceCheckRequest,
 )
 from app.api.deps import AnnotatorUser, ResearcherUser, SessionDep, annotation_rate_limit
+from app.bounds import MAX_DB_INT, DbInt
 
 router = APIRouter()
 
@@ -40,7 +41,7 @@ def check_sentence(
 
 @router.post("/clips/{clip_id}/annotations", response_model=AnnotationPublic, status_code=201)
 def create_annotation(
-    clip_id: int,
+    clip_id: DbInt,
     body: AnnotationCreate,
     request: Request,
     session: SessionDep,
@@ -61,11 +62,11 @@ def create_annotation(
 
 @router.get("/clips/{clip_id}/annotations", response_model=list[AnnotationPublic])
 def read_annotations(
-    clip_id: int,
+    clip_id: DbInt,
     session: SessionDep,
     user: AnnotatorUser,
     annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
 ) -> list[AnnotationPublic]:
     """A clip's annotations: annotators get their own, researchers and admins everyone's."""
@@ -79,9 +80,9 @@ def read_annotations(
     )
 
 
-@router.get("/annotations/{annotation_id}", response_model=AnnotationPublic)
+@router.get("/annotations/{annotation_id:int}", response_model=AnnotationPublic)
 def read_annotation(
-    annotation_id: int, session: SessionDep, user: AnnotatorUser
+    annotation_id: DbInt, session: SessionDep, user: AnnotatorUser
 ) -> AnnotationPublic:
     """One annotation (annotators: only their own)."""
     return annotation_service.get_annotation(
@@ -89,9 +90,9 @@ def read_annotation(
     )
 
 
-@router.patch("/annotations/{annotation_id}", response_model=AnnotationPublic)
+@router.patch("/annotations/{annotation_id:int}", response_model=AnnotationPublic)
 def update_annotation(
-    annotation_id: int,
+    annotation_id: DbInt,
     body: AnnotationUpdate,
     request: Request,
     session: SessionDep,
@@ -109,8 +110,8 @@ def update_annotation(
     )
 
 
-@router.delete("/annotations/{annotation_id}", status_code=204)
-def delete_annotation(annotation_id: int, session: SessionDep, user: AnnotatorUser) -> Response:
+@router.delete("/annotations/{annotation_id:int}", status_code=204)
+def delete_annotation(annotation_id: DbInt, session: SessionDep, user: AnnotatorUser) -> Response:
     """Delete one's own annotation (admins: anyone's)."""
     annotation_service.delete_annotation(session=session, annotation_id=annotation_id, user=user)
     return Response(status_code=204)
@@ -121,13 +122,23 @@ def read_all_annotations(
     session: SessionDep,
     user: AnnotatorUser,
     response: Response,
-    status: Annotated[str | None, Query(description="pending, approved or rejected")] = None,
-    annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
-    clip_id: Annotated[int | None, Query(ge=1)] = None,
-    flag: Annotated[
-        str | None, Query(description="Only annotators with this agreement flag (researchers)")
+    status: Annotated[
+        str | None,
+        Query(
+            description="pending, approved or rejected",
+            json_schema_extra={"enum": ["approved", "pending", "rejected"]},
+        ),
     ] = None,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
+    clip_id: Annotated[int | None, Query(ge=1, le=MAX_DB_INT)] = None,
+    flag: Annotated[
+        str | None,
+        Query(
+            description="Only annotators with this agreement flag (researchers)",
+            json_schema_extra={"enum": ["far timestamps", "low agreement"]},
+        ),
+    ] = None,
+    offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
 ) -> list[AnnotationListItem]:
     """Annotations across clips, oldest first (annotators: their own); X-Total-Count header."""
@@ -147,7 +158,7 @@ def read_all_annotations(
 
 @router.post("/annotations/{annotation_id}/review", response_model=AnnotationPublic)
 def review_annotation(
-    annotation_id: int, body: ReviewCreate, session: SessionDep, user: ResearcherUser
+    annotation_id: DbInt, body: ReviewCreate, session: SessionDep, user: ResearcherUser
 ) -> AnnotationPublic:
     """Approve or reject a sentence (a rejection needs a reason, which its author sees)."""
     return review_service.review_annotation(

@@ -6,6 +6,7 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
+from app.bounds import DbInt
 from app.clips import boundaries as boundary_service
 from app.clips import service as clip_service
 from app.motion.boundaries import METHOD
@@ -25,7 +26,7 @@ class BoundariesPublic(BaseModel):
 
 @router.get("/clips/{clip_id}/boundaries")
 def read_clip_boundaries(
-    _user: ResearcherUser, session: SessionDep, settings: SettingsDep, clip_id: int
+    _user: ResearcherUser, session: SessionDep, settings: SettingsDep, clip_id: DbInt
 ) -> BoundariesPublic:
     """Boundaries suggested by the motion: deep velocity minima and change points."""
     clip = clip_service.get(session=session, clip_id=clip_id)

@@ -10,7 +10,7 @@ from fastapi.responses import FileResponse
 
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, read_file_upload
-from app.bounds import MAX_DB_INT
+from app.bounds import MAX_DB_INT, DbInt
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic, ClipReport
@@ -27,6 +27,7 @@ _UPLOAD_BODY = {
                 "type": "object",
                 "required": ["file"],
                 "properties": {"file": {"type": "string", "format": "binary"}},
+                "additionalProperties": False,
             }
         }
     },
@@ -77,7 +78,10 @@ def read_clips(
     session: SessionDep,
     response: Response,
     q: Annotated[str | None, Query(max_length=200)] = None,
-    render_status: str | None = None,
+    render_status: Annotated[
+        str | None,
+        Query(json_schema_extra={"enum": ["failed", "pending", "ready", "rendering"]}),
+    ] = None,
     flagged: Annotated[
         bool, Query(description="Only clips several annotators reported as broken")
     ] = False,
@@ -104,19 +108,21 @@ def read_clips(
 
 
 @router.get("/clips/{clip_id}")
-def read_clip(_user: AnnotatorUser, session: SessionDep, clip_id: int) -> ClipPublic:
+def read_clip(_user: AnnotatorUser, session: SessionDep, clip_id: DbInt) -> ClipPublic:
     """One clip."""
     return _public(session, clip_service.get(session=session, clip_id=clip_id))
 
 
 @router.get("/clips/{clip_id}/reports", response_model=list[ClipReport])
-def read_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: int) -> list[ClipReport]:
+def read_clip_reports(
+    _user: ResearcherUser, session: SessionDep, clip_id: DbInt
+) -> list[ClipReport]:
     """What annotators said when they skipped the clip (reason, comment), newest first."""
     return clip_service.list_reports(session=session, clip_id=clip_id)
 
 
 @router.post("/clips/{clip_id}/reports/clear")
-def clear_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: int) -> ClipPublic:
+def clear_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: DbInt) -> ClipPublic:
     """Mark the clip's broken-video reports as dealt with: the flag goes until new ones come."""
     return clip_service.clear_reports(session=session, clip_id=clip_id)
 
@@ -127,7 +133,7 @@ def clear_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: int)
     responses={200: {"content": {"video/mp4": {}}}, 206: {"description": "A byte range"}},
 )
 def read_clip_video(
-    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: int
+    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: DbInt
 ) -> FileResponse:
     """The clip's rendered MP4 (H.264); supports HTTP Range requests for seeking."""
     clip = clip_service.get(session=session, clip_id=clip_id)
@@ -141,7 +147,7 @@ def read_clip_video(
     responses={200: {"content": {"image/jpeg": {}, "image/png": {}}}},
 )
 def read_clip_poster(
-    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: int
+    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: DbInt
 ) -> FileResponse:
     """The clip's poster image (a still of the rendered figure)."""
     clip = clip_service.get(session=session, clip_id=clip_id)
@@ -156,7 +162,7 @@ def read_clip_poster(
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
 def read_clip_bvh(
-    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: int
+    _user: AnnotatorUser, session: SessionDep, settings: SettingsDep, clip_id: DbInt
 ) -> FileResponse:
     """The clip's BVH file as uploaded (e.g. to describe a library clip)."""
     clip = clip_service.get(session=session, clip_id=clip_id)
@@ -166,7 +172,7 @@ def read_clip_bvh(
 
 @router.delete("/clips/{clip_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_clip(
-    _admin: AdminUser, session: SessionDep, settings: SettingsDep, clip_id: int
+    _admin: AdminUser, session: SessionDep, settings: SettingsDep, clip_id: DbInt
 ) -> None:
     """Delete a clip with its annotations, segments and media files."""
     clip_service.delete(session=session, media_dir=settings.media_dir, clip_id=clip_id)

@@ -38,6 +38,7 @@ _DESCRIBE_BODY = {
                         "description": "how many sentences",
                     },
                 },
+                "additionalProperties": False,
             }
         }
     },
@@ -90,6 +91,7 @@ async def read_describe_request(
         request,
         max_bytes=request.app.state.settings.upload_max_bytes,
         default_name="upload.bvh",
+        fields=frozenset({"start_s", "end_s", "k"}),
     )
     return DescribeRequest(
         filename=upload.filename,

@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Request
 
 from app.api.deps import ResearcherUser, SessionDep
+from app.bounds import MAX_DB_INT, DbInt
 from app.training import runs as run_service
 from app.training.schemas import ModelVersionPublic
 
@@ -17,7 +18,7 @@ router = APIRouter()
 def read_models(
     _user: ResearcherUser,
     session: SessionDep,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[ModelVersionPublic]:
     """List model versions, newest first; exactly one is active once a run succeeded."""
@@ -27,7 +28,7 @@ def read_models(
 
 @router.post("/models/{version_id}/activate")
 def activate_model(
-    _user: ResearcherUser, request: Request, session: SessionDep, version_id: int
+    _user: ResearcherUser, request: Request, session: SessionDep, version_id: DbInt
 ) -> ModelVersionPublic:
     """Make this version the one describe uses (the previous one is deactivated)."""
     version = run_service.activate(

@@ -8,13 +8,14 @@ from fastapi import APIRouter
 from app.annotation import pairing as pairing_service
 from app.annotation.schemas import BulkPairingCreate, PairingCreate, PairingResult
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
+from app.bounds import DbInt
 
 router = APIRouter()
 
 
 @router.post("/clips/{clip_id}/pairing", response_model=PairingResult)
 def pair_clip(
-    clip_id: int,
+    clip_id: DbInt,
     body: PairingCreate,
     session: SessionDep,
     settings: SettingsDep,

@@ -7,13 +7,14 @@ from fastapi import APIRouter, Request, Response
 from app.annotation import service as annotation_service
 from app.annotation.schemas import SegmentCreate, SegmentPublic, SegmentUpdate
 from app.api.deps import ResearcherUser, SessionDep
+from app.bounds import DbInt
 
 router = APIRouter()
 
 
 @router.post("/clips/{clip_id}/segments", response_model=SegmentPublic, status_code=201)
 def create_segment(
-    clip_id: int,
+    clip_id: DbInt,
     body: SegmentCreate,
     request: Request,
     session: SessionDep,
@@ -30,20 +31,20 @@ def create_segment(
 
 
 @router.get("/clips/{clip_id}/segments", response_model=list[SegmentPublic])
-def read_segments(clip_id: int, session: SessionDep, user: ResearcherUser) -> list[SegmentPublic]:
+def read_segments(clip_id: DbInt, session: SessionDep, user: ResearcherUser) -> list[SegmentPublic]:
     """A clip's segments by start, with linked sentences and overlap warnings."""
     return annotation_service.list_segments(session=session, clip_id=clip_id)
 
 
 @router.get("/segments/{segment_id}", response_model=SegmentPublic)
-def read_segment(segment_id: int, session: SessionDep, user: ResearcherUser) -> SegmentPublic:
+def read_segment(segment_id: DbInt, session: SessionDep, user: ResearcherUser) -> SegmentPublic:
     """One segment with its linked sentences and warnings."""
     return annotation_service.get_segment(session=session, segment_id=segment_id)
 
 
 @router.patch("/segments/{segment_id}", response_model=SegmentPublic)
 def update_segment(
-    segment_id: int,
+    segment_id: DbInt,
     body: SegmentUpdate,
     request: Request,
     session: SessionDep,
@@ -59,7 +60,7 @@ def update_segment(
 
 
 @router.delete("/segments/{segment_id}", status_code=204)
-def delete_segment(segment_id: int, session: SessionDep, user: ResearcherUser) -> Response:
+def delete_segment(segment_id: DbInt, session: SessionDep, user: ResearcherUser) -> Response:
     """Delete a segment (its sentences stay)."""
     annotation_service.delete_segment(session=session, segment_id=segment_id)
     return Response(status_code=204)

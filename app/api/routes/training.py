@@ -7,6 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, status
 
 from app.api.deps import ResearcherUser, SessionDep
+from app.bounds import MAX_DB_INT, DbInt
 from app.training import runs as run_service
 from app.training.schemas import TrainingRunCreate, TrainingRunPublic
 
@@ -28,7 +29,7 @@ def create_training_run(
 def read_training_runs(
     _user: ResearcherUser,
     session: SessionDep,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[TrainingRunPublic]:
     """List training runs, newest first."""
@@ -37,6 +38,8 @@ def read_training_runs(
 
 
 @router.get("/training-runs/{run_id}")
-def read_training_run(_user: ResearcherUser, session: SessionDep, run_id: int) -> TrainingRunPublic:
+def read_training_run(
+    _user: ResearcherUser, session: SessionDep, run_id: DbInt
+) -> TrainingRunPublic:
     """One run: status, stage, progress (0..1), timings, metrics and error."""
     return TrainingRunPublic.model_validate(run_service.get_run(session=session, run_id=run_id))

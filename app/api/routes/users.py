@@ -7,11 +7,13 @@ from typing import Annotated
 from fastapi import APIRouter, Query, status
 
 from app.api.deps import AdminUser, SessionDep
+from app.bounds import MAX_DB_INT, DbInt
 from app.users import service as user_service
 from app.users import sessions as session_service
 from app.users.models import UserSession
 from app.users.schemas import (
     SessionPublic,
+    SessionsRevoked,
     TokenCreate,
     TokenIssued,
     TokenPublic,
@@ -27,7 +29,7 @@ router = APIRouter()
 def read_users(
     _admin: AdminUser,
     session: SessionDep,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[UserPublic]:
     """List users, oldest first."""
@@ -46,7 +48,7 @@ def create_user(_admin: AdminUser, session: SessionDep, body: UserCreate) -> Use
 
 @router.patch("/users/{user_id}")
 def update_user(
-    _admin: AdminUser, session: SessionDep, user_id: int, body: UserUpdate
+    _admin: AdminUser, session: SessionDep, user_id: DbInt, body: UserUpdate
 ) -> UserPublic:
     """Change a user's role, active flag or password (a new password or a deactivation ends
     the user's browser sessions)."""
@@ -63,7 +65,7 @@ def update_user(
 
 @router.post("/users/{user_id}/tokens", status_code=status.HTTP_201_CREATED)
 def create_token(
-    _admin: AdminUser, session: SessionDep, user_id: int, body: TokenCreate | None = None
+    _admin: AdminUser, session: SessionDep, user_id: DbInt, body: TokenCreate | None = None
 ) -> TokenIssued:
     """Issue an API token for a user; the token is in this response only."""
     user = user_service.get(session=session, user_id=user_id)
@@ -74,7 +76,7 @@ def create_token(
 
 
 @router.get("/users/{user_id}/tokens")
-def read_tokens(_admin: AdminUser, session: SessionDep, user_id: int) -> list[TokenPublic]:
+def read_tokens(_admin: AdminUser, session: SessionDep, user_id: DbInt) -> list[TokenPublic]:
     """List a user's API tokens (names and dates, never the secrets)."""
     user = user_service.get(session=session, user_id=user_id)
     return [
@@ -83,7 +85,7 @@ def read_tokens(_admin: AdminUser, session: SessionDep, user_id: int) -> list[To
 
 
 @router.delete("/tokens/{token_id}", status_code=status.HTTP_204_NO_CONTENT)
-def revoke_token(_admin: AdminUser, session: SessionDep, token_id: int) -> None:
+def revoke_token(_admin: AdminUser, session: SessionDep, token_id: DbInt) -> None:
     """Revoke an API token; requests that send it get 401 from then on."""
     user_service.revoke_token(session=session, token_id=token_id)
 
@@ -98,21 +100,21 @@ def _session_public(row: UserSession) -> SessionPublic:
 
 
 @router.get("/users/{user_id}/sessions")
-def read_sessions(_admin: AdminUser, session: SessionDep, user_id: int) -> list[SessionPublic]:
+def read_sessions(_admin: AdminUser, session: SessionDep, user_id: DbInt) -> list[SessionPublic]:
     """List a user's browser sessions, newest first (ended ones too, until they expire)."""
     user = user_service.get(session=session, user_id=user_id)
     rows = session_service.list_for_user(session=session, user_id=user.id)
     return [_session_public(row) for row in rows]
 
 
-@router.delete("/users/{user_id}/sessions", status_code=status.HTTP_204_NO_CONTENT)
-def revoke_sessions(_admin: AdminUser, session: SessionDep, user_id: int) -> None:
+@router.post("/users/{user_id}/sessions/revoke")
+def revoke_sessions(_admin: AdminUser, session: SessionDep, user_id: DbInt) -> SessionsRevoked:
     """Sign a user out everywhere: every live session of theirs ends at once."""
     user = user_service.get(session=session, user_id=user_id)
-    session_service.revoke_all(session=session, user_id=user.id)
+    return SessionsRevoked(n_revoked=session_service.revoke_all(session=session, user_id=user.id))
 
 
 @router.delete("/sessions/{session_id}", status_code=status.HTTP_204_NO_CONTENT)
-def revoke_session(_admin: AdminUser, session: SessionDep, session_id: int) -> None:
+def revoke_session(_admin: AdminUser, session: SessionDep, session_id: DbInt) -> None:
     """End one browser session; its cookie gets 401 from the next request on."""
     session_service.revoke(session=session, session_id=session_id)
