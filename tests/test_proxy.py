@@ -120,12 +120,12 @@ def test_untrusted_peer_cannot_claim_https_or_another_address(data_dir):
         )  # fmt: skip
         assert spoofed.status_code == 303
         assert "secure" not in spoofed.headers["set-cookie"].lower()
-        # Every attempt counts against the real peer (127.0.0.1) whatever it claims; the
-        # sign-in above was one of its 10.
+        # Every failed attempt counts against the real peer (127.0.0.1) whatever it claims
+        # (a sign-in that succeeds is not counted): 10 failures, then 429.
         codes = [
             _login(base, f"other-{i}", "wrong", X_Forwarded_For=f"192.0.2.{i}").status_code
-            for i in range(10)
+            for i in range(11)
         ]
-        assert codes == [401] * 9 + [429], codes
+        assert codes == [401] * 10 + [429], codes
     finally:
         _stop(server)

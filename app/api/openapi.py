@@ -131,8 +131,11 @@ def install_openapi(app: FastAPI) -> None:
                 get_openapi(
                     title=app.title,
                     version=app.version,
+                    openapi_version=app.openapi_version,
                     description=app.description,
                     routes=app.routes,
+                    tags=app.openapi_tags,
+                    servers=app.servers,
                 )
             )
         return app.openapi_schema

@@ -31,7 +31,7 @@ class UserPublic(BaseModel):
 
 class UserCreate(BaseModel):
     # The service strips spaces, then wants letters, digits, '-', '_' or '.'.
-    name: str = Field(max_length=64, pattern=r"^\s*[A-Za-z0-9._-]+\s*$")
+    name: str = Field(max_length=64, json_schema_extra={"pattern": r"^\s*[A-Za-z0-9._-]+\s*$"})
     # Checked by the service against ROLES, so a bad role gets the one-line error shape.
     role: str = Field(
         max_length=16, json_schema_extra={"enum": ["admin", "annotator", "researcher"]}

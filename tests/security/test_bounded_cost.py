@@ -13,7 +13,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.clips.models import Clip
-from app.motion.bvh import BVHLimits, BVHParseError, parse_bvh
+from app.motion.bvh import BVHParseError, parse_bvh
 from app.motion.synthetic import make_clip
 from tests.api.test_training import build_dataset, train
 from tests.utils import make_user
@@ -47,24 +47,27 @@ def test_100k_joint_upload_refused_while_parsing(client, session_factory, settin
     response = _upload(client, headers, "/api/v1/clips", flat_joints_bvh(100_000))
     assert response.status_code == 422, response.text
     detail = response.json()["detail"]
-    assert f"more than {settings.bvh_max_joints} joints" in detail
+    assert "more than 1000 joints" in detail  # the default limit
     # Stopped at the joint that passed the limit: each joint takes 9 lines.
     line = int(detail.split("line ")[1].split(":")[0])
-    assert line < 10 * settings.bvh_max_joints
+    assert line < 10 * 1000
     with session_factory() as session:
         assert session.query(Clip).count() == 0
     assert not list(settings.media_dir.rglob("*.bvh"))
 
 
 @pytest.mark.parametrize(
-    ("limits", "fragment"),
+    ("limit", "fragment"),
     [
-        (BVHLimits(max_joints=10), "more than 10 joints"),
-        (BVHLimits(max_channels=20), "more than 20 channels"),
-        (BVHLimits(max_values=100), "over the limit of 100"),
+        ({"max_joints": 10}, "more than 10 joints"),
+        ({"max_channels": 20}, "more than 20 channels"),
+        ({"max_values": 100}, "over the limit of 100"),
     ],
 )
-def test_bvh_limits_are_checked_while_parsing(limits, fragment):
+def test_bvh_limits_are_checked_while_parsing(limit, fragment):
+    from app.motion.bvh import BVHLimits
+
+    limits = BVHLimits(**limit)
     with pytest.raises(BVHParseError, match=fragment):
         parse_bvh(flat_joints_bvh(50, n_frames=5), limits)
     parse_bvh(flat_joints_bvh(2, n_frames=5), limits)  # small files pass
@@ -72,6 +75,7 @@ def test_bvh_limits_are_checked_while_parsing(limits, fragment):
 
 def test_bvh_limits_are_configurable(app, settings, session_factory):
     app.state.settings = settings.model_copy(update={"bvh_max_joints": 5})
+    assert app.state.settings.bvh_max_joints == 5
     _, headers = make_user(session_factory, "researcher", password=None)
     with TestClient(app) as client:
         response = _upload(client, headers, "/api/v1/clips", flat_joints_bvh(10))

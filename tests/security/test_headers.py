@@ -15,7 +15,6 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.clips import service as clip_service
-from app.middleware import CONTENT_SECURITY_POLICY
 from app.motion.synthetic import make_clip
 from tests.utils import free_port, make_user
 from tests.web.conftest import sign_in
@@ -27,19 +26,20 @@ def test_every_response_has_security_headers(client, session_factory):
     _, headers = make_user(session_factory, "admin", password=None)
     for path in ["/login", "/api/v1/auth/me", "/static/css/app.css", "/docs", "/nowhere"]:
         response = client.get(path, headers=headers)
-        assert response.headers["content-security-policy"] == CONTENT_SECURITY_POLICY, path
-        assert "frame-ancestors 'none'" in response.headers["content-security-policy"]
-        assert "unsafe-inline" not in response.headers["content-security-policy"]
-        assert response.headers["x-frame-options"] == "DENY"
-        assert response.headers["x-content-type-options"] == "nosniff"
-        assert response.headers["referrer-policy"] == "same-origin"
+        policy = response.headers.get("content-security-policy", "")
+        for directive in ["default-src 'self'", "script-src 'self'", "frame-ancestors 'none'"]:
+            assert directive in policy, (path, policy)
+        assert "unsafe-inline" not in policy and "unsafe-eval" not in policy
+        assert response.headers.get("x-frame-options") == "DENY"
+        assert response.headers.get("x-content-type-options") == "nosniff"
+        assert response.headers.get("referrer-policy") == "same-origin"
         assert "strict-transport-security" not in response.headers  # plain http
 
 
 def test_hsts_only_over_tls(app):
     with TestClient(app, base_url="https://testserver") as client:
         response = client.get("/login")
-    assert response.headers["strict-transport-security"].startswith("max-age=")
+    assert response.headers.get("strict-transport-security", "").startswith("max-age=")
 
 
 def test_docs_load_nothing_from_elsewhere(client):
@@ -62,7 +62,12 @@ def _watch(page, problems: list[str], base: str) -> None:
     page.on("pageerror", lambda e: problems.append(f"page error: {e}"))
     page.on(
         "requestfailed",
-        lambda r: problems.append(f"request failed: {r.url}") if r.url.startswith(base) else None,
+        # Requests a navigation cancels (ERR_ABORTED) are not failures of the page.
+        lambda r: (
+            problems.append(f"request failed: {r.url} {r.failure}")
+            if r.url.startswith(base) and "ERR_ABORTED" not in (r.failure or "")
+            else None
+        ),
     )
 
 

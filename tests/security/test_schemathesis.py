@@ -25,7 +25,9 @@ from tests.utils import make_user
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
+# The suite's run; MOTIONSCRIBE_FUZZ_EXAMPLES=50 (say) for the larger one in docs/security.md.
 MAX_EXAMPLES = {"sqlite": 4, "postgresql": 2}
+OVERRIDE = os.environ.get("MOTIONSCRIBE_FUZZ_EXAMPLES")
 SEED = 20261215
 
 
@@ -76,7 +78,7 @@ def test_schemathesis_finds_nothing(live_server, app, settings, database_url, se
         "--phases",
         "coverage,fuzzing,stateful",
         "--max-examples",
-        str(MAX_EXAMPLES[backend]),
+        OVERRIDE or str(MAX_EXAMPLES[backend]),
         "--seed",
         str(SEED),
         "--workers",
@@ -85,7 +87,10 @@ def test_schemathesis_finds_nothing(live_server, app, settings, database_url, se
         "--generation-database",
         "none",
     ]
-    done = subprocess.run(command, env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    timeout = 600 if OVERRIDE is None else 7200
+    done = subprocess.run(
+        command, env=env, cwd=ROOT, capture_output=True, text=True, timeout=timeout
+    )
     report = ROOT / "test-output" / f"schemathesis-{backend}.txt"
     report.parent.mkdir(exist_ok=True)
     report.write_text(done.stdout + done.stderr)

@@ -25,7 +25,8 @@ from tests.utils import free_port
 
 ROOT = Path(__file__).resolve().parents[2]
 LEASE_S = 60  # the default: a reclaim that waited for the lease would take a minute
-N_KILLS = 2
+# Kills per run; MOTIONSCRIBE_KILL_ROUNDS=10 (say) for the longer run in docs/security.md.
+N_KILLS = int(os.environ.get("MOTIONSCRIBE_KILL_ROUNDS", "2"))
 
 
 def _children(pid: int) -> list[int]:
