@@ -11,7 +11,7 @@ from app.annotation.models import Annotation
 from app.clips.models import Clip
 from app.users.models import User
 from tests.utils import make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in
+from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
 from tests.web.test_models_page import build_training_data
 
 # Long enough to fall outside the Tukey fences of the other sentences' lengths.
@@ -171,9 +171,10 @@ def test_admin_edits_the_instructions_annotators_see(live_server, page, session_
     # Closed once, it stays closed on the next visit.
     guide.locator("summary").click()
     # The toggle event (which remembers it) comes a moment after the click.
-    page.wait_for_function(
+    wait_for_js(
+        page,
         "() => Object.keys(localStorage).some(k => k.startsWith('ms-guide-closed:')"
-        " && localStorage.getItem(k) === '1')"
+        " && localStorage.getItem(k) === '1')",
     )
     page.reload()
     expect(page.locator("#guide")).not_to_have_attribute("open", "")
