@@ -178,7 +178,10 @@ def _listen(host: str, port: int) -> tuple[socket.socket, str]:
     names the real port (``--port 0`` picks a free one) and a taken port fails before the
     worker starts."""
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    # IPPROTO_TCP, not 0: asyncio turns Nagle off (TCP_NODELAY) only on sockets that say so, and
+    # with Nagle on, a keep-alive client waits ~40 ms (delayed ACK) for every response after
+    # its first.
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((host, port))

@@ -248,3 +248,32 @@ def test_serve_json_logs_request_ids_into_jobs_and_metrics_across_processes(tmp_
     assert jobs and all(e["request_id"] == "e2e-upload" for e in jobs), logged
     assert any(e["message"].startswith("clip 1 rendered") for e in logged)
     assert all(set(e) >= {"time", "level", "logger", "message"} for e in logged)
+
+
+def test_serve_socket_turns_nagle_off_for_each_connection():
+    """serve's own socket must let asyncio set TCP_NODELAY on every accepted connection;
+    with Nagle on, a keep-alive client waited ~40 ms for each response after its first."""
+    import asyncio
+    import socket
+
+    from app.cli import _listen
+
+    async def nodelay_of_accepted(sock: socket.socket) -> int:
+        accepted: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+
+        class Probe(asyncio.Protocol):
+            def connection_made(self, transport: asyncio.BaseTransport) -> None:
+                conn = transport.get_extra_info("socket")
+                accepted.set_result(conn.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+                transport.close()
+
+        server = await asyncio.get_running_loop().create_server(Probe, sock=sock)
+        _, writer = await asyncio.open_connection(*sock.getsockname())
+        try:
+            return await asyncio.wait_for(accepted, 10)
+        finally:
+            writer.close()
+            server.close()
+
+    sock, _ = _listen("127.0.0.1", 0)
+    assert asyncio.run(nodelay_of_accepted(sock)) != 0
