@@ -22,7 +22,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from sqlalchemy import Float, String, case, delete, select, update
+from sqlalchemy import Float, String, case, delete, select, text, update
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Mapped, mapped_column
 
@@ -137,6 +137,9 @@ class DatabaseRateLimiter:
             .returning(row.n_previous, row.n_current)
         )
         with self.engine.begin() as connection:
+            if self.engine.dialect.name == "postgresql":
+                # A count lost in a crash costs nothing; waiting for the WAL flush costs ms.
+                connection.execute(text("SET LOCAL synchronous_commit TO OFF"))
             n_previous, n_current = connection.execute(statement).one()
             estimate = n_previous * (1.0 - elapsed / window_s) + n_current
             if estimate <= limit:

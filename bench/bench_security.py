@@ -146,6 +146,9 @@ def main() -> None:
             finally:
                 drop()
         rows += parse_rows(Settings(data_dir=Path(tmp)))
+    import os
+
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("| backend | what | p50 ms | p99 ms | p50 / baseline |\n|---|---|---|---|---|")
     for backend, label, p50, p99, ratio in rows:
         print(f"| {backend} | {label} | {p50:.3f} | {p99:.3f} | {ratio:.2f} |")

@@ -22,6 +22,7 @@ import pytest
 
 from app.motion.synthetic import make_clip
 from tests.utils import free_port
+from worker.supervisor import DOWN_AFTER_DEATHS
 
 ROOT = Path(__file__).resolve().parents[2]
 LEASE_S = 60  # the default: a reclaim that waited for the lease would take a minute
@@ -127,11 +128,15 @@ def test_serve_restarts_killed_worker_and_finishes_its_job(tmp_path):
             status, body = _wait(
                 lambda: (s := _health(base))[1]["worker"] != "ok" and s, 10, "health to notice"
             )
-            assert status == 503 and body["worker"] == "restarting", body
+            # After DOWN_AFTER_DEATHS quick deaths in a row the supervisor says "down" (and
+            # keeps restarting, further apart).
+            states = {"restarting"} if kill < DOWN_AFTER_DEATHS else {"restarting", "down"}
+            assert status == 503 and body["worker"] in states, body
             assert body["status"] == "down"
 
-            _wait(lambda: clip()["render_status"] == "ready", 90, "the new worker's render")
-            assert time.monotonic() - killed_at < LEASE_S / 2, "waited for the lease instead"
+            _wait(lambda: clip()["render_status"] == "ready", 120, "the new worker's render")
+            if kill <= 2:  # later restarts wait longer (backoff), up to BACKOFF_MAX_S
+                assert time.monotonic() - killed_at < LEASE_S / 2, "waited for the lease"
             status, body = _health(base)
             assert status == 200 and body["worker"] == "ok", body
             assert body["worker_restarts"] == kill
@@ -142,7 +147,8 @@ def test_serve_restarts_killed_worker_and_finishes_its_job(tmp_path):
             assert (media / f"videos/{clip_id}.mp4").is_file()
         text = log_path.read_text()
         assert text.count("exited with signal SIGKILL") == N_KILLS, text
-        assert "of dead worker" in text
+        # Each time the new worker took the job back from the dead one (not by lease expiry).
+        assert text.count(": back in the queue") == N_KILLS, text
         server.send_signal(signal.SIGTERM)
         assert server.wait(timeout=30) == 0
         assert not _children(server.pid)
