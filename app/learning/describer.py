@@ -19,34 +19,62 @@ from typing import Any
 
 import numpy as np
 
-from app.learning.grouping import group_segments
+from app.learning.grouping import GROUPINGS, group_segments, split_by_words_and_motion
 from app.learning.hmm_bank import HMMBank
 from app.learning.latent import MotionLanguageModel
 from app.learning.ngram import NGramModel
-from app.learning.normalise import PoseNormaliser
+from app.learning.normalise import DiscriminantProjection, PoseNormaliser
+from app.learning.phrasing import (
+    DEFAULT_SUBJECT_SEEDS,
+    FUNCTION_WORDS,
+    learn_subject_phrases,
+    meaning_key,
+    split_subject,
+    stem,
+    stems,
+)
+from app.learning.recognition import (
+    RECOGNITIONS,
+    DescriptorModel,
+    fit_temperature,
+    rank_fusion,
+    softmax,
+)
 from app.learning.search import ScoredSentence, k_best_sentences, rerank_candidates
 from app.learning.text import Vocabulary, tokenize
+from app.motion.descriptors import DESCRIPTOR_NAMES, segment_descriptor, with_trajectory
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class DescriberConfig:
-    """Every hyperparameter of the learner; ``PRESETS`` holds the two named ones."""
+    """Every hyperparameter of the learner; ``PRESETS`` holds the named ones."""
 
     name: str = "default"
     # Features ahead of the HMMs.
     remove_sequence_mean: bool = False  # helped the prototype's data, hurt ours (docs/accuracy.md)
     pca_components: int | None = 24
-    # Motion symbols.
-    grouping: str = "sentences"  # "per-segment" (paper) or "sentences"
-    grouping_threshold: float = 0.6
+    # "pca": whitened principal directions; "discriminant": the directions that tell the motion
+    # symbols apart (normalise.DiscriminantProjection).
+    front_end: str = "discriminant"
+    discriminant_shrinkage: float = 0.1
+    # Append turn and travel since the segment's first frame (motion.descriptors.trajectory).
+    trajectory: bool = True
+    # Motion symbols (grouping.py): "per-segment" (paper), "sentences", "words-motion".
+    grouping: str = "words-motion"
+    grouping_threshold: float = 0.6  # "sentences" only
+    split_alpha: float = 0.01  # "words-motion": significance of a split
+    split_word_share: float = 1.0 / 3.0  # share of a segment's sentences that use the word
+    split_min_side: int = 3  # segments each side of a split keeps
+    # Subject phrases the task uses; the crowd's own are learnt from these (phrasing.py).
+    subject_seeds: tuple[str, ...] = DEFAULT_SUBJECT_SEEDS
     # HMM bank.
-    n_states: int = 20
+    n_states: int = 10
     n_iter: int = 15
-    # Variance floor in whitened units: a broad floor stops states fitted to one session's
-    # performances from being overconfident on another session's (docs/accuracy.md).
-    min_covar: float = 2.0
+    # Variance floor in the front end's units (unit variance over the training frames): a broad
+    # floor stops states fitted to a few performances from being overconfident on new ones.
+    min_covar: float = 1.0
     # Motion language module.
     n_latent: int = 30
     latent_iter: int = 200
@@ -54,15 +82,24 @@ class DescriberConfig:
     ngram_order: int = 3
     smoothing: str = "kneser_ney"
     end_token: bool = True
-    # Recognition and generation.
+    # Recognition (recognition.py): "hmm", "descriptor" or "fused" (rank fusion of both).
+    recognition: str = "fused"
+    # Clip-grouped folds that fit the probability temperature (0: no calibration, T = 1).
+    calibration_folds: int = 3
+    # Sentences: "consensus" ranks what the crowd said for the recognised symbols;
+    # "search" is eq. (26) (with the symbols' training sentences as extra candidates when
+    # use_training_sentences), the paper's and our previous default.
+    sentences: str = "consensus"
     soft_recognition: bool = True
-    n_mix_symbols: int = 3
-    posterior_scale: float = 1.0  # weights ~ exp(scale * per-frame log-likelihood gap)
+    n_mix_symbols: int = 5
+    posterior_scale: float = 1.0  # "search": weights ~ exp(scale * per-frame log-lik. gap)
     use_training_sentences: bool = True
     retrieval_weight: float = 1.0
     min_words: int = 0
     max_words: int = 20
     length_normalise: bool = True
+    # Describe says "not sure" when the top sentence is less likely right than this.
+    sure_probability: float = 0.5
 
     def replace(self, **changes: Any) -> DescriberConfig:
         return dataclasses.replace(self, **changes)
@@ -73,28 +110,113 @@ PRESETS: dict[str, DescriberConfig] = {
         name="paper",
         remove_sequence_mean=False,
         pca_components=None,
+        front_end="pca",
+        trajectory=False,
         min_covar=1e-3,
+        n_states=20,
         grouping="per-segment",
         ngram_order=2,
         smoothing="mle",
         end_token=False,
+        recognition="hmm",
+        calibration_folds=0,
+        sentences="search",
         soft_recognition=False,
         n_mix_symbols=1,
         use_training_sentences=False,
         min_words=3,
         length_normalise=False,
     ),
+    # The default before symbols came from words and motion (2026-12-14): TF-IDF sentence groups
+    # cut at 0.6, whitened PCA, HMMs alone, eq. (26) search with the training sentences.
+    "sentence-groups": DescriberConfig(
+        name="sentence-groups",
+        front_end="pca",
+        trajectory=False,
+        grouping="sentences",
+        n_states=20,
+        min_covar=2.0,
+        recognition="hmm",
+        calibration_folds=0,
+        sentences="search",
+        n_mix_symbols=3,
+    ),
     "default": DescriberConfig(),
 }
+FRONT_ENDS = frozenset({"pca", "discriminant"})
+SENTENCE_METHODS = frozenset({"consensus", "search"})
+
+
+def _check_config(config: DescriberConfig) -> None:
+    if config.front_end not in FRONT_ENDS:
+        raise ValueError(
+            f"front_end must be one of {sorted(FRONT_ENDS)} (got {config.front_end!r})"
+        )
+    if config.recognition not in RECOGNITIONS:
+        raise ValueError(
+            f"recognition must be one of {sorted(RECOGNITIONS)} (got {config.recognition!r})"
+        )
+    if config.sentences not in SENTENCE_METHODS:
+        raise ValueError(
+            f"sentences must be one of {sorted(SENTENCE_METHODS)} (got {config.sentences!r})"
+        )
+    if config.grouping not in GROUPINGS:
+        raise ValueError(f"grouping must be one of {sorted(GROUPINGS)} (got {config.grouping!r})")
 
 
 @dataclass(frozen=True)
 class Description:
-    """Result of describing one segment."""
+    """Result of describing one segment.
 
-    sentences: list[tuple[str, float]]  # (text, score), best first
-    symbols: list[tuple[int, float]]  # (symbol, log-likelihood), best first
-    weights: list[float]  # posterior weight of each listed symbol
+    ``sentences`` are (text, probability that the sentence describes the motion), best first:
+    the first is the crowd's most common description of the most probable symbol, the rest
+    follow by how likely the crowd would say them, one per meaning. ``symbols`` are
+    (symbol, HMM log-likelihood) and ``weights`` their probabilities, most probable first.
+    ``not_sure``: the top sentence is less likely right than ``config.sure_probability``.
+    """
+
+    sentences: list[tuple[str, float]]
+    symbols: list[tuple[int, float]]
+    weights: list[float]
+    not_sure: bool = False
+
+
+@dataclass(frozen=True)
+class _Phrase:
+    """What the crowd said for one symbol: a sentence after its subject, and how often."""
+
+    rest: tuple[int, ...]  # word ids after the subject
+    subject: tuple[int, ...]  # the subject most often written before it
+    weight: float  # sum over the symbol's segments of the share of their sentences saying it
+
+
+def _model_input(
+    features: np.ndarray,
+    normaliser: PoseNormaliser | DiscriminantProjection,
+    config: DescriberConfig,
+    fps: float,
+) -> np.ndarray:
+    """What the HMMs see: the features (with the trajectory) through the front end."""
+    if config.trajectory:
+        features = with_trajectory(features, fps)
+    return normaliser.transform(features)
+
+
+def _recognition_scores(
+    log_likelihoods: np.ndarray,
+    features: np.ndarray,
+    descriptor_model: DescriptorModel | None,
+    config: DescriberConfig,
+    fps: float,
+) -> np.ndarray:
+    """One score per symbol (higher = more likely) from the configured experts."""
+    per_frame = log_likelihoods / max(len(features), 1)
+    if config.recognition == "hmm" or descriptor_model is None:
+        return per_frame
+    descriptor = descriptor_model.score(segment_descriptor(features, fps))
+    if config.recognition == "descriptor":
+        return descriptor
+    return rank_fusion(per_frame, descriptor)
 
 
 class Describer:
@@ -103,13 +225,19 @@ class Describer:
     def __init__(
         self,
         config: DescriberConfig,
-        normaliser: PoseNormaliser,
+        normaliser: PoseNormaliser | DiscriminantProjection,
         bank: HMMBank,
         language: MotionLanguageModel,
         ngram: NGramModel,
         vocabulary: Vocabulary,
         symbol_sentences: list[Counter[tuple[int, ...]]],
         symbol_segments: list[list[int]],
+        *,
+        fps: float = 15.0,
+        descriptor_model: DescriptorModel | None = None,
+        temperature: float = 1.0,
+        phrases: list[list[_Phrase]] | None = None,
+        subjects: frozenset[tuple[str, ...]] = frozenset(),
     ) -> None:
         self.config = config
         self.normaliser = normaliser
@@ -119,20 +247,54 @@ class Describer:
         self.vocabulary = vocabulary
         self.symbol_sentences = symbol_sentences
         self.symbol_segments = symbol_segments
+        self.fps = fps
+        self.descriptor_model = descriptor_model
+        self.temperature = temperature
+        self.phrases = phrases or [[] for _ in symbol_sentences]
+        self.subjects = subjects
         self._log_word_given_symbol = language.log_word_given_symbol()
+        # Meaning of each phrase, and the symbols whose crowd said it (for probabilities).
+        self._meaning: dict[tuple[int, ...], tuple[str, ...]] = {}
+        self._said_in: dict[tuple[str, ...], list[int]] = {}
+        for symbol, table in enumerate(self.phrases):
+            for phrase in table:
+                key = meaning_key(self.vocabulary.decode(phrase.rest))
+                self._meaning[phrase.rest] = key
+                owners = self._said_in.setdefault(key, [])
+                if symbol not in owners:
+                    owners.append(symbol)
 
     @property
     def n_symbols(self) -> int:
         return len(self.symbol_sentences)
 
+    # -- recognition ---------------------------------------------------------------------------
     def symbol_log_likelihoods(self, features: np.ndarray) -> np.ndarray:
-        """log P(segment | symbol) for every symbol, shape (n_symbols,)."""
-        return self.bank.score(self.normaliser.transform(features))
+        """log P(segment | symbol) under every symbol's HMM, shape (n_symbols,)."""
+        return self.bank.score(_model_input(features, self.normaliser, self.config, self.fps))
+
+    def symbol_posterior(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(HMM log-likelihoods, probability of each symbol), both shape (n_symbols,)."""
+        log_likelihoods = self.symbol_log_likelihoods(features)
+        return log_likelihoods, self._posterior(log_likelihoods, features)
+
+    def _posterior(self, log_likelihoods: np.ndarray, features: np.ndarray) -> np.ndarray:
+        scores = _recognition_scores(
+            log_likelihoods, features, self.descriptor_model, self.config, self.fps
+        )
+        if not self.config.soft_recognition:
+            hard = np.zeros(len(scores))
+            hard[int(np.argmax(scores))] = 1.0
+            return hard
+        temperature = self.temperature
+        if self.config.sentences == "search":
+            temperature = self.config.posterior_scale
+        return softmax(scores, temperature)
 
     def symbol_weights(
         self, log_likelihoods: np.ndarray, n_frames: int
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The symbols used for generation and their weights (summing to 1), best first."""
+        """The eq. (26) search's symbols and weights from HMM log-likelihoods alone (paper)."""
         order = np.argsort(-log_likelihoods, kind="stable")
         if not self.config.soft_recognition:
             return order[:1], np.ones(1)
@@ -142,23 +304,132 @@ class Describer:
         weights = np.exp(self.config.posterior_scale * gap)
         return top, weights / weights.sum()
 
-    def describe(self, features: np.ndarray, k: int = 5) -> Description:
-        """Top-k sentences for one segment's features, shape (n_frames, n_features)."""
+    # -- description ---------------------------------------------------------------------------
+    def describe(
+        self, features: np.ndarray, k: int = 5, *, subject: str | None = None
+    ) -> Description:
+        """Top-k sentences for one segment's features, shape (n_frames, n_features).
+
+        ``subject`` (e.g. "she") replaces each sentence's subject; without it a sentence keeps
+        the subject the crowd wrote most often with it.
+        """
         if k < 1:
             raise ValueError(f"k must be at least 1 (got {k})")
+        features = np.asarray(features, dtype=float)
         log_likelihoods = self.symbol_log_likelihoods(features)
-        symbols, weights = self.symbol_weights(log_likelihoods, len(features))
-        ranked = self.rank_sentences(symbols, weights, k)
-        listed = np.argsort(-log_likelihoods, kind="stable")[: max(k, len(symbols))]
-        weight_of = dict(zip(symbols.tolist(), weights.tolist(), strict=True))
+        if self.config.sentences == "search":
+            symbols, weights = self.symbol_weights(log_likelihoods, len(features))
+            ranked = self.rank_sentences(symbols, weights, k)
+            texts = [self._with_subject(self.vocabulary.decode(s.ids), subject) for s in ranked]
+            posterior = np.zeros(self.n_symbols)
+            posterior[symbols] = weights
+            listed = np.argsort(-log_likelihoods, kind="stable")[: max(k, len(symbols))]
+            return self._description(texts, posterior, log_likelihoods, listed)
+        posterior = self._posterior(log_likelihoods, features)
+        texts = self._consensus(posterior, k, subject)
+        listed = np.argsort(-posterior, kind="stable")[: max(k, self.config.n_mix_symbols)]
+        return self._description(texts, posterior, log_likelihoods, listed)
+
+    def _description(
+        self,
+        texts: list[str],
+        posterior: np.ndarray,
+        log_likelihoods: np.ndarray,
+        listed: np.ndarray,
+    ) -> Description:
+        sentences = [(text, self.probability(text, posterior)) for text in texts]
+        top = sentences[0][1] if sentences else 0.0
         return Description(
-            sentences=[(" ".join(self.vocabulary.decode(s.ids)), s.score) for s in ranked],
+            sentences=sentences,
             symbols=[(int(i), float(log_likelihoods[i])) for i in listed],
-            weights=[weight_of.get(int(i), 0.0) for i in listed],
+            weights=[float(posterior[i]) for i in listed],
+            not_sure=bool(top < self.config.sure_probability),
         )
 
+    def probability(self, text: str, posterior: np.ndarray) -> float:
+        """P(the sentence describes the motion): the posterior of the symbols whose crowd said
+        something with its meaning (0 for a sentence no training segment supports)."""
+        _, rest = split_subject(tokenize(text), self.subjects)
+        owners = self._said_in.get(meaning_key(rest), [])
+        return float(min(1.0, sum(posterior[o] for o in owners)))
+
+    def _with_subject(self, rest_words: Sequence[str], subject: str | None) -> str:
+        if subject is None:
+            return " ".join(rest_words)
+        _, rest = split_subject(rest_words, self.subjects)
+        return " ".join([*tokenize(subject), *rest])
+
+    def _consensus(self, posterior: np.ndarray, k: int, subject: str | None) -> list[str]:
+        """The crowd's descriptions of the probable symbols, one per meaning.
+
+        A phrase scores sum_l P(l | motion) * (its weight in l / l's total weight): the chance
+        that a crowd member describing this motion would say it. The first sentence is the most
+        common phrase of the most probable symbol, so the top answer always describes the
+        recognised motion.
+        """
+        order = np.argsort(-posterior, kind="stable")[: self.config.n_mix_symbols]
+        score: dict[tuple[int, ...], float] = {}
+        subject_of: dict[tuple[int, ...], tuple[int, ...]] = {}
+        first: tuple[int, ...] | None = None
+        for symbol in order.tolist():
+            table = self.phrases[symbol]
+            total = sum(p.weight for p in table)
+            if not table or total <= 0:
+                continue
+            for phrase in table:
+                score[phrase.rest] = score.get(phrase.rest, 0.0) + (
+                    posterior[symbol] * phrase.weight / total
+                )
+                subject_of.setdefault(phrase.rest, phrase.subject)
+            if first is None:
+                first = max(table, key=lambda p: (p.weight, -len(p.rest))).rest
+        ranked = sorted(score, key=lambda rest: (-score[rest], len(rest), rest))
+        if first is not None:
+            ranked.remove(first)
+            ranked.insert(0, first)
+        chosen: list[str] = []
+        seen: set[tuple[str, ...]] = set()
+        for rest in ranked:
+            key = self._meaning[rest]
+            if key in seen:
+                continue
+            seen.add(key)
+            subject_words = (
+                tokenize(subject) if subject else self.vocabulary.decode(subject_of[rest])
+            )
+            chosen.append(" ".join([*subject_words, *self.vocabulary.decode(rest)]))
+            if len(chosen) == k:
+                break
+        if len(chosen) < k:
+            chosen += self._generated(posterior, k - len(chosen), seen, subject)
+        return chosen
+
+    def _generated(
+        self, posterior: np.ndarray, n: int, seen: set[tuple[str, ...]], subject: str | None
+    ) -> list[str]:
+        """New sentences from the eq. (26) search, when the crowd's give fewer than k meanings.
+
+        A sentence repeating a word stem (a splice of two sentences: "kicks forward with the
+        right kicks ...") or repeating a meaning already listed is dropped.
+        """
+        order = np.argsort(-posterior, kind="stable")[: self.config.n_mix_symbols]
+        weights = posterior[order] / max(posterior[order].sum(), 1e-300)
+        extra = []
+        for sentence in self.rank_sentences(order, weights, 4 * n, with_training=False):
+            words = self.vocabulary.decode(sentence.ids)
+            _, rest = split_subject(words, self.subjects)
+            key = meaning_key(rest)
+            stemmed = [stem(w) for w in words if w not in FUNCTION_WORDS]
+            if not rest or key in seen or len(set(stemmed)) < len(stemmed):
+                continue
+            seen.add(key)
+            extra.append(self._with_subject(words, subject) if subject else " ".join(words))
+            if len(extra) == n:
+                break
+        return extra
+
     def rank_sentences(
-        self, symbols: np.ndarray, weights: np.ndarray, k: int
+        self, symbols: np.ndarray, weights: np.ndarray, k: int, *, with_training: bool = True
     ) -> list[ScoredSentence]:
         """Eq. (26) search for the weighted symbols, merged with their training sentences."""
         config = self.config
@@ -175,7 +446,7 @@ class Describer:
             min_words=config.min_words,
             **scoring,
         )
-        if not config.use_training_sentences:
+        if not (config.use_training_sentences and with_training):
             return generated[:k]
         # How often the crowd said each sentence for these symbols, mixed by weight.
         frequency: Counter[tuple[int, ...]] = Counter()
@@ -198,12 +469,15 @@ class Describer:
     # -- serialisation: plain arrays only, see app/training/model_file.py ---------------------
     def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         arrays: dict[str, np.ndarray] = {}
-        for prefix, part in (
+        parts: list[tuple[str, dict[str, np.ndarray]]] = [
             ("normaliser", self.normaliser.to_arrays()),
             ("bank", self.bank.to_arrays()),
             ("language", self.language.to_arrays()),
             ("ngram", self.ngram.to_arrays()),
-        ):
+        ]
+        if self.descriptor_model is not None:
+            parts.append(("descriptor", self.descriptor_model.to_arrays()))
+        for prefix, part in parts:
             arrays.update({f"{prefix}.{name}": value for name, value in part.items()})
         flat_ids, lengths, owners, counts = [], [], [], []
         for symbol, table in enumerate(self.symbol_sentences):
@@ -216,52 +490,258 @@ class Describer:
         arrays["sentences.lengths"] = np.array(lengths, dtype=np.int64)
         arrays["sentences.symbol"] = np.array(owners, dtype=np.int64)
         arrays["sentences.count"] = np.array(counts, dtype=np.int64)
+        rest_ids, rest_lengths, subject_ids, subject_lengths, phrase_owner, phrase_weight = (
+            [],
+            [],
+            [],
+            [],
+            [],
+            [],
+        )
+        for symbol, phrases in enumerate(self.phrases):
+            for phrase in phrases:
+                rest_ids.extend(phrase.rest)
+                rest_lengths.append(len(phrase.rest))
+                subject_ids.extend(phrase.subject)
+                subject_lengths.append(len(phrase.subject))
+                phrase_owner.append(symbol)
+                phrase_weight.append(phrase.weight)
+        arrays["phrases.rest_ids"] = np.array(rest_ids, dtype=np.int64)
+        arrays["phrases.rest_lengths"] = np.array(rest_lengths, dtype=np.int64)
+        arrays["phrases.subject_ids"] = np.array(subject_ids, dtype=np.int64)
+        arrays["phrases.subject_lengths"] = np.array(subject_lengths, dtype=np.int64)
+        arrays["phrases.symbol"] = np.array(phrase_owner, dtype=np.int64)
+        arrays["phrases.weight"] = np.array(phrase_weight, dtype=np.float64)
         seg_owner = [s for s, members in enumerate(self.symbol_segments) for _ in members]
         arrays["segments.symbol"] = np.array(seg_owner, dtype=np.int64)
         arrays["segments.index"] = np.array(
             [m for members in self.symbol_segments for m in members], dtype=np.int64
         )
+        config = dataclasses.asdict(self.config)
+        config["subject_seeds"] = list(self.config.subject_seeds)
         meta = {
-            "config": dataclasses.asdict(self.config),
+            "config": config,
             "vocabulary": list(self.vocabulary.words),
             "n_symbols": self.n_symbols,
+            "fps": self.fps,
+            "temperature": self.temperature,
+            "subjects": sorted(" ".join(s) for s in self.subjects),
         }
         return arrays, meta
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Describer:
-        config = DescriberConfig(**meta["config"])
+        raw_config = dict(meta["config"])
+        raw_config["subject_seeds"] = tuple(raw_config.get("subject_seeds", DEFAULT_SUBJECT_SEEDS))
+        config = DescriberConfig(**raw_config)
 
         def part(prefix: str) -> dict[str, np.ndarray]:
             return {
                 k[len(prefix) + 1 :]: v for k, v in arrays.items() if k.startswith(prefix + ".")
             }
 
-        normaliser = PoseNormaliser.from_arrays(
-            part("normaliser"),
-            remove_sequence_mean=config.remove_sequence_mean,
-            n_components=config.pca_components,
-        )
+        normaliser: PoseNormaliser | DiscriminantProjection
+        if config.front_end == "discriminant":
+            normaliser = DiscriminantProjection.from_arrays(part("normaliser"))
+        else:
+            normaliser = PoseNormaliser.from_arrays(
+                part("normaliser"),
+                remove_sequence_mean=config.remove_sequence_mean,
+                n_components=config.pca_components,
+            )
         bank = HMMBank.from_arrays(part("bank"))
         language = MotionLanguageModel.from_arrays(part("language"))
         ngram = NGramModel.from_arrays(part("ngram"))
+        descriptor_arrays = part("descriptor")
+        descriptor_model = (
+            DescriptorModel.from_arrays(descriptor_arrays) if descriptor_arrays else None
+        )
         vocabulary = Vocabulary(tuple(meta["vocabulary"]))
         n_symbols = int(meta["n_symbols"])
+
+        def runs(ids: np.ndarray, lengths: np.ndarray) -> list[tuple[int, ...]]:
+            starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
+            return [
+                tuple(int(i) for i in ids[a : a + n]) for a, n in zip(starts, lengths, strict=True)
+            ]
+
         symbol_sentences: list[Counter[tuple[int, ...]]] = [Counter() for _ in range(n_symbols)]
-        ids, lengths = arrays["sentences.ids"], arrays["sentences.lengths"]
-        starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
-        for start, length, symbol, count in zip(
-            starts, lengths, arrays["sentences.symbol"], arrays["sentences.count"], strict=True
+        for ids, symbol, count in zip(
+            runs(arrays["sentences.ids"], arrays["sentences.lengths"]),
+            arrays["sentences.symbol"],
+            arrays["sentences.count"],
+            strict=True,
         ):
-            symbol_sentences[int(symbol)][tuple(int(i) for i in ids[start : start + length])] = int(
-                count
-            )
+            symbol_sentences[int(symbol)][ids] = int(count)
+        phrases: list[list[_Phrase]] = [[] for _ in range(n_symbols)]
+        for rest, subject, symbol, weight in zip(
+            runs(arrays["phrases.rest_ids"], arrays["phrases.rest_lengths"]),
+            runs(arrays["phrases.subject_ids"], arrays["phrases.subject_lengths"]),
+            arrays["phrases.symbol"],
+            arrays["phrases.weight"],
+            strict=True,
+        ):
+            phrases[int(symbol)].append(_Phrase(rest, subject, float(weight)))
         symbol_segments: list[list[int]] = [[] for _ in range(n_symbols)]
         for symbol, index in zip(arrays["segments.symbol"], arrays["segments.index"], strict=True):
             symbol_segments[int(symbol)].append(int(index))
         return cls(
-            config, normaliser, bank, language, ngram, vocabulary, symbol_sentences, symbol_segments
+            config,
+            normaliser,
+            bank,
+            language,
+            ngram,
+            vocabulary,
+            symbol_sentences,
+            symbol_segments,
+            fps=float(meta["fps"]),
+            descriptor_model=descriptor_model,
+            temperature=float(meta["temperature"]),
+            phrases=phrases,
+            subjects=frozenset(tuple(s.split()) for s in meta["subjects"]),
         )
+
+
+# ---------------------------------------------------------------------------------- fitting
+def _symbols(
+    tokens: list[list[list[str]]],
+    rests: list[list[tuple[str, ...]]],
+    descriptors: np.ndarray,
+    config: DescriberConfig,
+) -> np.ndarray:
+    if config.grouping == "words-motion":
+        words = [[stems(rest) for rest in segment] for segment in rests]
+        symbols, splits = split_by_words_and_motion(
+            words,
+            descriptors,
+            alpha=config.split_alpha,
+            word_share=config.split_word_share,
+            min_side=config.split_min_side,
+            function_words=frozenset(stem(w) for w in FUNCTION_WORDS),
+        )
+        for split in splits:
+            log.info(
+                "split %d segments by %r (%d say it) and %s (p = %.2g)",
+                split.n_segments,
+                split.word,
+                split.n_with,
+                DESCRIPTOR_NAMES[split.descriptor],
+                split.p_value,
+            )
+        return symbols
+    return group_segments(
+        tokens, method=config.grouping, distance_threshold=config.grouping_threshold
+    )
+
+
+def _fit_recognisers(
+    sequences: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    config: DescriberConfig,
+    fps: float,
+    *,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+    progress: bool,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None,
+    on_symbol: Callable[[int, int], None] | None,
+) -> tuple[PoseNormaliser | DiscriminantProjection, HMMBank, DescriptorModel]:
+    """The front end, the HMM bank and the descriptor model for fixed symbols."""
+    inputs = [with_trajectory(s, fps) for s in sequences] if config.trajectory else list(sequences)
+    normaliser: PoseNormaliser | DiscriminantProjection
+    if config.front_end == "discriminant":
+        n_symbols = int(symbols.max()) + 1
+        # At least 8 directions even for few symbols (LDA gives n_symbols - 1 informative ones).
+        n_out = int(np.clip(n_symbols - 1, 8, config.pca_components or 24))
+        normaliser = DiscriminantProjection(n_out, config.discriminant_shrinkage)
+        normaliser.fit(inputs, symbols)
+    else:
+        normaliser = PoseNormaliser(config.remove_sequence_mean, config.pca_components)
+        normaliser.fit(inputs)
+    projected = [normaliser.transform(f) for f in inputs]
+    bank = HMMBank(
+        config.n_states,
+        n_iter=config.n_iter,
+        min_covar=config.min_covar,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        random_state=random_state,
+        progress=progress,
+    ).fit(
+        np.concatenate(projected),
+        np.array([len(s) for s in projected]),
+        symbols,
+        reuse=bank_reuse,
+        on_symbol=on_symbol,
+    )
+    return normaliser, bank, DescriptorModel().fit(descriptors, symbols)
+
+
+def _calibrated_temperature(
+    segment_features: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    groups: Sequence[str],
+    config: DescriberConfig,
+    fps: float,
+    *,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+) -> float:
+    """T for softmax(T * recognition scores), fitted on clip-grouped held-out folds.
+
+    Each fold refits the recognisers on the other clips (same symbols) and scores its own
+    segments; T maximises the held-out log-likelihood of their symbols. 1.0 when there are too
+    few clips to hold any out.
+    """
+    unique = sorted(set(groups))
+    n_folds = min(config.calibration_folds, len(unique))
+    if n_folds < 2:
+        return 1.0
+    order = np.random.default_rng(random_state).permutation(len(unique))
+    fold_of = {unique[j]: rank % n_folds for rank, j in enumerate(order)}
+    folds = np.array([fold_of[g] for g in groups])
+    held_scores: list[np.ndarray] = []
+    truth: list[int] = []
+    for fold in range(n_folds):
+        train = np.flatnonzero(folds != fold)
+        test = np.flatnonzero(folds == fold)
+        present = np.unique(symbols[train])
+        if len(present) < 2:
+            continue
+        renumber = {int(s): i for i, s in enumerate(present)}
+        train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
+        normaliser, bank, descriptor_model = _fit_recognisers(
+            [segment_features[i] for i in train],
+            descriptors[train],
+            train_symbols,
+            config,
+            fps,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            progress=False,
+            bank_reuse=None,
+            on_symbol=None,
+        )
+        for i in test:
+            if int(symbols[i]) not in renumber:
+                continue  # its symbol has no training segment in this fold
+            features = segment_features[i]
+            log_likelihoods = bank.score(_model_input(features, normaliser, config, fps))
+            held_scores.append(
+                _recognition_scores(log_likelihoods, features, descriptor_model, config, fps)
+            )
+            truth.append(renumber[int(symbols[i])])
+    if not truth:
+        return 1.0
+    upper = 10.0 if config.recognition == "fused" else 100.0
+    temperature = fit_temperature(held_scores, truth, bounds=(1e-3, upper))
+    log.info("probability temperature %.3g from %d held-out segments", temperature, len(truth))
+    return temperature
 
 
 def fit_describer(
@@ -269,6 +749,8 @@ def fit_describer(
     segment_sentences: Sequence[Sequence[str]],
     config: DescriberConfig,
     *,
+    fps: float = 15.0,
+    groups: Sequence[str] | None = None,
     random_state: int = 0,
     n_jobs: int = 1,
     scheduler_address: str | None = None,
@@ -280,27 +762,37 @@ def fit_describer(
 
     Parameters
     ----------
-    segment_features : per segment, features of shape (n_frames_i, n_features)
+    segment_features : per segment, features of shape (n_frames_i, n_features) at ``fps``
     segment_sentences : per segment, its sentences as typed
+    fps : the features' frame rate
+    groups : per segment, its clip (held-out calibration folds keep a clip's segments together);
+        None treats every segment as its own clip
     bank_reuse : earlier HMM fits by fit key, passed to `HMMBank.fit` as ``reuse``
     on_progress : called with (stage, fraction done): ``"fit HMMs"`` after each symbol,
         ``"language"`` at the start (0) and end (1) of the language modules
     """
+    _check_config(config)
     if len(segment_features) != len(segment_sentences):
         raise ValueError(
             f"{len(segment_features)} segments but {len(segment_sentences)} sentence lists"
         )
     if not segment_features:
         raise ValueError("no segments to train on")
+    if groups is not None and len(groups) != len(segment_features):
+        raise ValueError(f"{len(segment_features)} segments but {len(groups)} groups")
     tokens = [[tokenize(s) for s in sentences] for sentences in segment_sentences]
     tokens = [[t for t in sentences if t] for sentences in tokens]
     if any(not sentences for sentences in tokens):
         empty = [i for i, sentences in enumerate(tokens) if not sentences]
         raise ValueError(f"segments {empty[:10]} have no sentence with a word in it")
 
-    symbols = group_segments(
-        tokens, method=config.grouping, distance_threshold=config.grouping_threshold
+    subjects = learn_subject_phrases(
+        (t for sentences in tokens for t in sentences), config.subject_seeds
     )
+    split = [[split_subject(t, subjects) for t in sentences] for sentences in tokens]
+    rests = [[rest for _, rest in segment] for segment in split]
+    descriptors = np.array([segment_descriptor(f, fps) for f in segment_features])
+    symbols = _symbols(tokens, rests, descriptors, config)
     n_symbols = int(symbols.max()) + 1
     log.info("%d segments grouped into %d motion symbols", len(tokens), n_symbols)
 
@@ -308,24 +800,32 @@ def fit_describer(
         if on_progress is not None:
             on_progress("fit HMMs", n_done / n_symbols)
 
-    normaliser = PoseNormaliser(config.remove_sequence_mean, config.pca_components)
-    normaliser.fit(segment_features)
-    sequences = [normaliser.transform(f) for f in segment_features]
-    bank = HMMBank(
-        config.n_states,
-        n_iter=config.n_iter,
-        min_covar=config.min_covar,
+    normaliser, bank, descriptor_model = _fit_recognisers(
+        segment_features,
+        descriptors,
+        symbols,
+        config,
+        fps,
+        random_state=random_state,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
-        random_state=random_state,
         progress=progress,
-    ).fit(
-        np.concatenate(sequences),
-        np.array([len(s) for s in sequences]),
-        symbols,
-        reuse=bank_reuse,
+        bank_reuse=bank_reuse,
         on_symbol=symbol_done,
     )
+    temperature = 1.0
+    if config.sentences == "consensus" and config.calibration_folds:
+        temperature = _calibrated_temperature(
+            segment_features,
+            descriptors,
+            symbols,
+            list(groups) if groups is not None else [str(i) for i in range(len(tokens))],
+            config,
+            fps,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+        )
     if on_progress is not None:
         on_progress("language", 0.0)
 
@@ -341,6 +841,7 @@ def fit_describer(
         for ids in sentences:
             symbol_sentences[symbol][ids] += 1
             np.add.at(counts[symbol], list(ids), 1.0)
+    phrases = _phrase_tables(split, symbols, vocabulary, n_symbols)
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
     ).fit(counts)
@@ -350,5 +851,43 @@ def fit_describer(
     if on_progress is not None:
         on_progress("language", 1.0)
     return Describer(
-        config, normaliser, bank, language, ngram, vocabulary, symbol_sentences, symbol_segments
+        config,
+        normaliser,
+        bank,
+        language,
+        ngram,
+        vocabulary,
+        symbol_sentences,
+        symbol_segments,
+        fps=fps,
+        descriptor_model=descriptor_model,
+        temperature=temperature,
+        phrases=phrases,
+        subjects=subjects,
     )
+
+
+def _phrase_tables(
+    split: list[list[tuple[tuple[str, ...], tuple[str, ...]]]],
+    symbols: np.ndarray,
+    vocabulary: Vocabulary,
+    n_symbols: int,
+) -> list[list[_Phrase]]:
+    """Per symbol, what its segments' crowds said after the subject, each segment weighing 1."""
+    weights: list[dict[tuple[int, ...], float]] = [{} for _ in range(n_symbols)]
+    subjects: dict[tuple[int, ...], Counter[tuple[int, ...]]] = {}
+    for symbol, segment in zip(symbols.tolist(), split, strict=True):
+        for subject, rest in segment:
+            rest_ids = tuple(int(i) for i in vocabulary.encode(rest))
+            table = weights[symbol]
+            table[rest_ids] = table.get(rest_ids, 0.0) + 1.0 / len(segment)
+            subjects.setdefault(rest_ids, Counter())[
+                tuple(int(i) for i in vocabulary.encode(subject))
+            ] += 1
+    return [
+        [
+            _Phrase(rest, subjects[rest].most_common(1)[0][0], weight)
+            for rest, weight in sorted(table.items())
+        ]
+        for table in weights
+    ]

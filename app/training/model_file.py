@@ -22,7 +22,9 @@ import numpy as np
 from app.errors import ModelFileError
 
 FORMAT_NAME = "motionscribe-model"
-FORMAT_VERSION = 1
+# 2: symbols from words and motion, a discriminant front end, the descriptor model and the
+# crowd's phrases per symbol (a version-1 file lacks them: retrain).
+FORMAT_VERSION = 2
 MANIFEST = "manifest.json"
 
 
@@ -93,6 +95,12 @@ def load_model(path: str | os.PathLike[str]) -> tuple[dict[str, np.ndarray], dic
             raise ModelFileError(
                 f"{path}: model format version {version!r} is not supported "
                 f"(this MotionScribe reads version {FORMAT_VERSION}); upgrade MotionScribe"
+            )
+        if version < FORMAT_VERSION:
+            raise ModelFileError(
+                f"{path}: model format version {version} was written by an older MotionScribe "
+                f"whose learner this one no longer runs (it reads version {FORMAT_VERSION}); "
+                "train the model again"
             )
         arrays = {}
         for name, info in manifest.get("arrays", {}).items():

@@ -74,6 +74,8 @@ def train_model(
             features,
             [s.sentences for s in segments],
             config,
+            fps=feature_config.fps,
+            groups=[s.clip for s in segments],
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,

@@ -35,16 +35,31 @@ def test_fit_describer_pools_agreeing_segments(training_set):
     assert paper.n_symbols == len(features)
 
 
-def test_describe_returns_k_distinct_ranked_sentences(describer):
+def test_describe_returns_k_distinct_sentences_with_probabilities(describer):
     rng = np.random.default_rng(99)
     query = extract_features(make_motion("wave", rng=rng, duration_s=3.0))
     description = describer.describe(query, k=4)
     texts = [t for t, _ in description.sentences]
     assert len(texts) == len(set(texts)) == 4
-    scores = [s for _, s in description.sentences]
-    assert scores == sorted(scores, reverse=True)
-    lls = [ll for _, ll in description.symbols]
-    assert lls == sorted(lls, reverse=True)
+    assert all(0.0 <= p <= 1.0 for _, p in description.sentences)
+    weights = description.weights
+    assert weights == sorted(weights, reverse=True)
+    assert sum(weights) == pytest.approx(1.0, abs=1e-6) or describer.config.name == "paper"
+
+
+def test_describe_default_gives_one_sentence_per_meaning_and_the_asked_subject(training_set):
+    features, sentences, _ = training_set
+    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    query = extract_features(make_motion("walk", rng=np.random.default_rng(5), duration_s=3.0))
+    plain = fitted.describe(query, k=3)
+    rests = [" ".join(t.split()[2:]) if t.startswith("a person") else t for t, _ in plain.sentences]
+    assert len(set(rests)) == len(rests)  # "a person walks" and "he walks" are one candidate
+    asked = fitted.describe(query, k=3, subject="She")
+    assert all(text.startswith("she ") for text, _ in asked.sentences)
+    assert [p for _, p in asked.sentences] == [p for _, p in plain.sentences]
+    # The first sentence describes the most probable symbol, with that symbol's probability.
+    assert plain.sentences[0][1] == pytest.approx(plain.weights[0])
+    assert plain.not_sure == (plain.sentences[0][1] < fitted.config.sure_probability)
 
 
 def test_describe_default_names_the_new_motion(training_set):

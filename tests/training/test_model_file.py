@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from app.errors import ModelFileError
-from app.training.model_file import load_model, save_model
+from app.training.model_file import FORMAT_VERSION, load_model, save_model
 
 
 def sample_arrays():
@@ -83,7 +83,7 @@ def test_load_model_refuses_pickled_array(tmp_path):
     with zipfile.ZipFile(path, "w") as z:
         manifest = {
             "format": "motionscribe-model",
-            "version": 1,
+            "version": FORMAT_VERSION,
             "meta": {},
             "arrays": {"x": {"sha256": "0"}},
         }

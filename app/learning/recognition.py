@@ -1,0 +1,145 @@
+"""Which motion symbol a segment shows: two experts, their fusion, and honest probabilities.
+
+The HMM bank (``hmm_bank``) scores how each symbol's dynamics explain the frames. It is precise
+within the performers it was trained on and confidently wrong on a new performer whose pace or
+posture differs. The descriptor model (:class:`DescriptorModel`) scores the segment's named
+summary (turn, travel, which limb moves: ``app.motion.descriptors``) with one Gaussian per symbol
+and a variance shared by all symbols; it sees less detail and is more robust across performers.
+
+:func:`rank_fusion` combines them by their rankings (Borda count: a symbol's ranks under both
+experts, summed), so neither expert's scale (the HMM's overconfidence) can overrule the other;
+ties go to the descriptor model's score. :func:`fit_temperature` then turns fused scores into
+probabilities, ``softmax(T * fused)``, with ``T`` fitted to segments held out during training
+(``Describer`` does this by cross-validation over clips), so that a shown 0.8 comes true about
+80 % of the time on data like the training data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import minimize_scalar
+from scipy.special import logsumexp
+
+RECOGNITIONS = frozenset({"hmm", "descriptor", "fused"})
+# Added to the shared variance (standardised units) so that a descriptor constant within every
+# symbol does not make any deviation infinitely unlikely.
+_VARIANCE_FLOOR = 0.1
+
+
+class DescriptorModel:
+    """One centre per symbol over standardised descriptors, spread shared by all symbols.
+
+    Each descriptor's deviation from a centre is scored with a Student-t of ``nu`` degrees of
+    freedom (a Gaussian as ``nu`` grows) and a diagonal scale shared by all symbols: a
+    nearest-centroid classifier in a metric learnt from the spread within symbols, well posed
+    for symbols of one or two segments and robust to one descriptor gone wrong.
+    """
+
+    def __init__(self, nu: float = 1.0) -> None:
+        self.nu = nu
+
+    def fit(self, descriptors: NDArray[np.float64], symbols: NDArray[np.int64]) -> DescriptorModel:
+        """Learn ``mean_``, ``scale_`` (n_descriptors,), ``centres_`` (n_symbols, n_descriptors)
+        and ``variance_`` (n_descriptors,).
+        """
+        descriptors = np.asarray(descriptors, dtype=float)
+        symbols = np.asarray(symbols)
+        if descriptors.ndim != 2 or len(descriptors) != len(symbols):
+            raise ValueError(
+                f"need descriptors (n, d) and n symbols (got {descriptors.shape}, {symbols.shape})"
+            )
+        n_symbols = int(symbols.max()) + 1
+        self.mean_ = descriptors.mean(axis=0)
+        scale = descriptors.std(axis=0)
+        self.scale_ = np.where(scale > 1e-9, scale, 1.0)
+        z = (descriptors - self.mean_) / self.scale_
+        self.centres_ = np.zeros((n_symbols, z.shape[1]))
+        residuals = np.zeros_like(z)
+        for symbol in range(n_symbols):
+            members = symbols == symbol
+            if not members.any():
+                raise ValueError(f"symbol {symbol} has no segment")
+            self.centres_[symbol] = z[members].mean(axis=0)
+            residuals[members] = z[members] - self.centres_[symbol]
+        self.variance_ = residuals.var(axis=0) + _VARIANCE_FLOOR
+        return self
+
+    def score(self, descriptor: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Log-density (up to a constant) of one descriptor under each symbol, (n_symbols,)."""
+        z = (np.asarray(descriptor, dtype=float) - self.mean_) / self.scale_
+        squared = ((z - self.centres_) ** 2) / self.variance_
+        # Student-t per descriptor (nu degrees of freedom): one descriptor far off (an arm frozen
+        # by a bad capture) costs log(1 + d^2 / nu), not d^2 / 2, so it cannot outvote the rest.
+        scores: NDArray[np.float64] = (
+            -0.5 * (self.nu + 1.0) * np.log1p(squared / self.nu).sum(axis=1)
+        )
+        return scores
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {
+            "nu": np.array(self.nu),
+            "mean": self.mean_,
+            "scale": self.scale_,
+            "centres": self.centres_,
+            "variance": self.variance_,
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> DescriptorModel:
+        model = cls(float(arrays["nu"]))
+        model.mean_, model.scale_ = arrays["mean"], arrays["scale"]
+        model.centres_, model.variance_ = arrays["centres"], arrays["variance"]
+        return model
+
+
+def _ranks(scores: NDArray[np.float64]) -> NDArray[np.float64]:
+    """0 for the lowest score .. n-1 for the highest (ties by position)."""
+    ranks: NDArray[np.float64] = np.argsort(np.argsort(scores, kind="stable")).astype(float)
+    return ranks
+
+
+def rank_fusion(
+    hmm_scores: NDArray[np.float64], descriptor_scores: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Borda count of the two experts' rankings; the descriptor model's z-score breaks ties.
+
+    Both arguments have shape (n_symbols,); so does the result (higher is better).
+    """
+    spread = descriptor_scores.std()
+    tie_break = (descriptor_scores - descriptor_scores.mean()) / (spread if spread > 0 else 1.0)
+    fused: NDArray[np.float64] = _ranks(hmm_scores) + _ranks(descriptor_scores) + 1e-3 * tie_break
+    return fused
+
+
+def softmax(scores: NDArray[np.float64], temperature: float) -> NDArray[np.float64]:
+    scaled = temperature * (scores - scores.max())
+    result: NDArray[np.float64] = np.exp(scaled - logsumexp(scaled))
+    return result
+
+
+def fit_temperature(
+    scores: Sequence[NDArray[np.float64]], truth: Sequence[int], *, bounds: tuple[float, float]
+) -> float:
+    """The ``T`` maximising the held-out log-likelihood of the true symbols under softmax(T s).
+
+    Parameters
+    ----------
+    scores : per held-out segment, its score vector (lengths may differ between folds)
+    truth : per held-out segment, the index of its true symbol in its score vector
+    bounds : search interval for T (a temperature of 0 means "always unsure")
+    """
+    if not scores or len(scores) != len(truth):
+        raise ValueError(f"need matching, non-empty scores and truth ({len(scores)}, {len(truth)})")
+
+    def negative_log_likelihood(temperature: float) -> float:
+        total = 0.0
+        for s, y in zip(scores, truth, strict=True):
+            scaled = temperature * (s - s.max())
+            total -= float(scaled[y] - logsumexp(scaled))
+        return total / len(scores)
+
+    result = minimize_scalar(negative_log_likelihood, bounds=bounds, method="bounded")
+    return float(result.x)
