@@ -113,14 +113,20 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         return 0
     header = ["config", "test segs", "symbols"]
     header += [f"acc@{i}" for i in range(1, args.k + 1)]
-    header += ["BLEU-4", "ROUGE-L", "symbol acc", "ceiling"]
+    header += ["BLEU-4", "ROUGE-L", "symbol acc", "label acc", f"distinct@{args.k}", "ECE"]
+    header += ["ceiling"]
     print(" | ".join(header))
+
+    def cell(value: float | None) -> str:
+        return "-" if value is None else f"{value:.3f}"
+
     for r in results:
-        row = [r.config, str(r.report.n_segments), str(r.n_symbols)]
-        row += [f"{a:.3f}" for a in r.report.accuracy_at_k]
-        symbol_accuracy = r.report.symbol_accuracy
-        row += [f"{r.report.bleu4:.3f}", f"{r.report.rouge_l:.3f}"]
-        row += ["-" if symbol_accuracy is None else f"{symbol_accuracy:.3f}", f"{r.ceiling:.3f}"]
+        report = r.report
+        row = [r.config, str(report.n_segments), str(r.n_symbols) if r.n_symbols else "-"]
+        row += [f"{a:.3f}" for a in report.accuracy_at_k]
+        row += [f"{report.bleu4:.3f}", f"{report.rouge_l:.3f}", cell(report.symbol_accuracy)]
+        row += [cell(report.label_accuracy), cell(report.distinct_at_k)]
+        row += [cell(report.calibration_error), f"{r.ceiling:.3f}"]
         print(" | ".join(row))
     return 0
 

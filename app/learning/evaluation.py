@@ -1,7 +1,16 @@
-"""Scores for generated sentences: the paper's top-k exact-match accuracy, BLEU-4 and ROUGE-L.
+"""Scores for generated sentences: the paper's top-k exact-match accuracy, BLEU-4 and ROUGE-L,
+and three that measure meaning rather than wording.
 
 Sentences arrive already tokenised (lists of words); exact match compares the token sequences, so
 the caller decides the normalisation (``text.tokenize`` lower-cases and drops punctuation).
+
+- *label accuracy*: the top sentence describes the right motion. :class:`LabelIndex` finds the
+  training sentences nearest to it (the same meaning, else the most content words in common)
+  and takes the majority label of the segments they were written for; correct when it is the
+  test segment's label.
+- *distinct@k*: the share of different meanings (``phrasing.meaning_key``) among the top k.
+- *expected calibration error*: the gap between the probability shown for the top sentence and
+  how often such sentences are right (label accuracy), over 10 equal-width bins.
 """
 
 from __future__ import annotations
@@ -97,6 +106,67 @@ def rouge_l(hypothesis: Tokens, references: Sequence[Tokens], beta: float = 1.2)
     return best
 
 
+class LabelIndex:
+    """Training sentences by meaning, with the labels of the segments they describe.
+
+    Parameters
+    ----------
+    meanings : per training sentence, its meaning key (``phrasing.meaning_key`` of the words
+        after the subject)
+    labels : per training sentence, the label of its segment
+    """
+
+    def __init__(self, meanings: Sequence[Sequence[str]], labels: Sequence[str]) -> None:
+        if len(meanings) != len(labels) or not labels:
+            raise ValueError(f"need matching, non-empty meanings and labels ({len(labels)})")
+        self._by_meaning: dict[tuple[str, ...], Counter[str]] = {}
+        for meaning, label in zip(meanings, labels, strict=True):
+            self._by_meaning.setdefault(tuple(meaning), Counter())[label] += 1
+        self._keys = list(self._by_meaning)
+        self._sets = [set(k) for k in self._keys]
+
+    def label_of(self, meaning: Sequence[str]) -> str:
+        """The majority label of the nearest training sentences to ``meaning``."""
+        key = tuple(meaning)
+        votes = self._by_meaning.get(key)
+        if votes is None:
+            words = set(key)
+            overlap = [
+                2.0 * len(words & other) / max(len(words) + len(other), 1) for other in self._sets
+            ]
+            best = max(overlap)
+            votes = Counter()
+            for k, value in zip(self._keys, overlap, strict=True):
+                if value >= best - 1e-12:
+                    votes.update(self._by_meaning[k])
+        return max(sorted(votes), key=lambda label: votes[label])
+
+
+def distinct_at_k(top_k_meanings: Sequence[Sequence[Sequence[str]]], k: int) -> float:
+    """Mean share of different meanings among each segment's top k (1.0 = all different)."""
+    shares = [len({tuple(m) for m in top[:k]}) / k for top in top_k_meanings if top]
+    return float(np.mean(shares)) if shares else 0.0
+
+
+def expected_calibration_error(
+    probabilities: Sequence[float], correct: Sequence[bool], n_bins: int = 10
+) -> float:
+    """sum_b (n_b / n) |accuracy_b - mean probability_b| over equal-width probability bins."""
+    if len(probabilities) != len(correct):
+        raise ValueError(f"{len(probabilities)} probabilities but {len(correct)} outcomes")
+    if not probabilities:
+        return 0.0
+    p = np.clip(np.asarray(probabilities, dtype=float), 0.0, 1.0)
+    hit = np.asarray(correct, dtype=float)
+    bins = np.minimum((p * n_bins).astype(int), n_bins - 1)
+    error = 0.0
+    for b in range(n_bins):
+        inside = bins == b
+        if inside.any():
+            error += inside.mean() * abs(hit[inside].mean() - p[inside].mean())
+    return float(error)
+
+
 @dataclass(frozen=True)
 class EvaluationReport:
     """What ``motionscribe evaluate`` prints and the training run stores."""
@@ -106,6 +176,9 @@ class EvaluationReport:
     bleu4: float
     rouge_l: float
     symbol_accuracy: float | None
+    label_accuracy: float | None = None
+    distinct_at_k: float | None = None
+    calibration_error: float | None = None
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -114,6 +187,9 @@ class EvaluationReport:
             "bleu4": self.bleu4,
             "rouge_l": self.rouge_l,
             "symbol_accuracy": self.symbol_accuracy,
+            "label_accuracy": self.label_accuracy,
+            "distinct_at_k": self.distinct_at_k,
+            "calibration_error": self.calibration_error,
         }
 
 
@@ -122,8 +198,17 @@ def evaluate_sentences(
     references: Sequence[Sequence[Tokens]],
     k: int,
     symbol_correct: Sequence[bool] | None = None,
+    *,
+    label_correct: Sequence[bool] | None = None,
+    top_k_meanings: Sequence[Sequence[Sequence[str]]] | None = None,
+    top_probabilities: Sequence[float] | None = None,
 ) -> EvaluationReport:
-    """Score the top-k sentences of each test segment against its reference sentences."""
+    """Score the top-k sentences of each test segment against its reference sentences.
+
+    ``label_correct`` (per segment: its top sentence describes the right motion),
+    ``top_k_meanings`` and ``top_probabilities`` (the probability shown for the top sentence)
+    add label accuracy, distinct@k and the expected calibration error.
+    """
     if len(top_k) != len(references):
         raise ValueError(f"{len(top_k)} results but {len(references)} reference lists")
     ranks = [first_correct_rank(h[:k], refs) for h, refs in zip(top_k, references, strict=True)]
@@ -135,4 +220,11 @@ def evaluate_sentences(
         bleu4=corpus_bleu(top1, references),
         rouge_l=float(np.mean(rouge)) if rouge else 0.0,
         symbol_accuracy=float(np.mean(symbol_correct)) if symbol_correct else None,
+        label_accuracy=float(np.mean(label_correct)) if label_correct else None,
+        distinct_at_k=distinct_at_k(top_k_meanings, k) if top_k_meanings else None,
+        calibration_error=(
+            expected_calibration_error(top_probabilities, label_correct)
+            if top_probabilities is not None and label_correct
+            else None
+        ),
     )

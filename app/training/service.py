@@ -21,7 +21,9 @@ import numpy as np
 from app import __version__
 from app.errors import InvalidInput, ModelFileError
 from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
-from app.learning.evaluation import EvaluationReport, evaluate_sentences
+from app.learning.evaluation import EvaluationReport, LabelIndex, evaluate_sentences
+from app.learning.phrasing import learn_subject_phrases, meaning_key, split_subject
+from app.learning.retrieval import NearestNeighbourDescriber
 from app.learning.text import normalise_sentence, tokenize
 from app.motion.bvh import Motion
 from app.motion.features import FeatureConfig, extract_features
@@ -288,8 +290,13 @@ def evaluate(
     n_jobs: int = 1,
     scheduler_address: str | None = None,
     progress: bool = False,
+    with_retrieval: bool = True,
 ) -> list[EvaluationResult]:
-    """The paper's protocol: train on one part, describe the held-out segments, score top-k."""
+    """The paper's protocol: train on one part, describe the held-out segments, score top-k.
+
+    The ``retrieval`` peer (nearest neighbours, `app.learning.retrieval`) is scored on the
+    same split unless ``with_retrieval`` is False.
+    """
     segments = read_pairs(pairs_path, split_column=split_column)
     features = load_segment_features(segments, clips_dir, feature_config, progress=progress)
     train_idx, test_idx = split_segments(
@@ -307,6 +314,7 @@ def evaluate(
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
         progress=progress,
+        with_retrieval=with_retrieval,
     )
 
 
@@ -324,10 +332,12 @@ def evaluate_split(
     scheduler_address: str | None = None,
     progress: bool = False,
     on_progress: Callable[[str, float], None] | None = None,
+    with_retrieval: bool = False,
 ) -> list[EvaluationResult]:
     """Train each config on ``train_idx``, describe the ``test_idx`` segments, score top-k.
 
     ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`.
+    ``with_retrieval`` adds a ``retrieval`` row: the nearest-neighbour peer on the same split.
     """
     train_segments = [segments[i] for i in train_idx]
     seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
@@ -337,6 +347,59 @@ def evaluate_split(
             [any(normalise_sentence(s) in seen for s in segments[i].sentences) for i in test_idx]
         )
     )
+    subjects = learn_subject_phrases(tokenize(s) for seg in train_segments for s in seg.sentences)
+
+    def meaning(text: str) -> tuple[str, ...]:
+        return meaning_key(split_subject(tokenize(text), subjects)[1])
+
+    labelled = all(segments[i].label for i in [*train_idx, *test_idx])
+    label_index = (
+        LabelIndex(
+            [meaning(t) for seg in train_segments for t in seg.sentences],
+            [str(seg.label) for seg in train_segments for _ in seg.sentences],
+        )
+        if labelled
+        else None
+    )
+
+    def score(
+        name: str,
+        tops: list[list[str]],
+        correct: list[bool],
+        probabilities: list[float] | None,
+        n_symbols: int,
+        train_seconds: float,
+        timings: list[float],
+    ) -> EvaluationResult:
+        label_correct = None
+        if label_index is not None:
+            label_correct = [
+                bool(top) and label_index.label_of(meaning(top[0])) == segments[i].label
+                for top, i in zip(tops, test_idx, strict=True)
+            ]
+        examples = [
+            {"clip": segments[i].clip, "references": segments[i].sentences, "top": top}
+            for top, i in list(zip(tops, test_idx, strict=True))[:5]
+        ]
+        return EvaluationResult(
+            config=name,
+            report=evaluate_sentences(
+                [[normalise_sentence(t).split() for t in top] for top in tops],
+                references,
+                k,
+                correct,
+                label_correct=label_correct,
+                top_k_meanings=[[meaning(t) for t in top] for top in tops],
+                top_probabilities=probabilities,
+            ),
+            n_train_segments=len(train_idx),
+            n_symbols=n_symbols,
+            ceiling=ceiling,
+            train_seconds=train_seconds,
+            describe_ms_p50=float(np.median(timings) * 1e3) if timings else 0.0,
+            examples=examples,
+        )
+
     results = []
     for config in configs:
         model = train_model(
@@ -350,32 +413,50 @@ def evaluate_split(
             progress=progress,
             on_progress=on_progress,
         )
-        top_k, correct, timings, examples = [], [], [], []
+        tops, correct, timings, probabilities = [], [], [], []
         for i in test_idx:
             started = time.perf_counter()
             description = model.describer.describe(features[i], k)
             timings.append(time.perf_counter() - started)
-            top_k.append([text.split() for text, _ in description.sentences])
+            tops.append([text for text, _ in description.sentences])
+            probabilities.append(description.sentences[0][1] if description.sentences else 0.0)
             symbol = description.symbols[0][0]
             correct.append(symbol_is_correct(model, symbol, train_segments, segments[i]))
-            if len(examples) < 5:
-                examples.append(
-                    {
-                        "clip": segments[i].clip,
-                        "references": segments[i].sentences,
-                        "top": [text for text, _ in description.sentences],
-                    }
-                )
         results.append(
-            EvaluationResult(
-                config=config.name,
-                report=evaluate_sentences(top_k, references, k, correct),
-                n_train_segments=len(train_idx),
-                n_symbols=model.describer.n_symbols,
-                ceiling=ceiling,
-                train_seconds=float(model.meta["trained_seconds"]),
-                describe_ms_p50=float(np.median(timings) * 1e3),
-                examples=examples,
+            score(
+                config.name,
+                tops,
+                correct,
+                probabilities,
+                model.describer.n_symbols,
+                float(model.meta["trained_seconds"]),
+                timings,
             )
         )
+    if with_retrieval:
+        started = time.perf_counter()
+        peer = NearestNeighbourDescriber(fps=feature_config.fps).fit(
+            [features[i] for i in train_idx], [s.sentences for s in train_segments]
+        )
+        train_seconds = time.perf_counter() - started
+        tops, correct, timings = [], [], []
+        for i in test_idx:
+            started = time.perf_counter()
+            retrieved = peer.describe(features[i], k)
+            timings.append(time.perf_counter() - started)
+            tops.append(retrieved.sentences)
+            correct.append(_neighbours_correct(retrieved.neighbours, train_segments, segments[i]))
+        results.append(score("retrieval", tops, correct, None, 0, train_seconds, timings))
     return results
+
+
+def _neighbours_correct(
+    neighbours: Sequence[int], train_segments: Sequence[Segment], test: Segment
+) -> bool:
+    """The retrieval peer's 'symbol': its neighbours' majority label (as `symbol_is_correct`)."""
+    if test.label is not None:
+        labels = Counter(train_segments[n].label for n in neighbours)
+        return labels.most_common(1)[0][0] == test.label
+    references = {normalise_sentence(s) for s in test.sentences}
+    said = {normalise_sentence(s) for n in neighbours for s in train_segments[n].sentences}
+    return bool(references & said)

@@ -70,3 +70,26 @@ def test_evaluate_sentences_reports_all_metrics():
     assert report.accuracy_at_k == (0.0, 0.5)
     assert report.symbol_accuracy == 0.5
     assert 0.0 <= report.bleu4 <= 1.0 and 0.0 < report.rouge_l < 1.0
+
+
+def test_label_index_takes_the_majority_label_of_the_nearest_sentences():
+    from app.learning.evaluation import LabelIndex
+
+    index = LabelIndex(
+        [("walk", "forward"), ("walk", "forward"), ("walk", "forward"), ("run",), ("wave",)],
+        ["walk", "walk", "walk-left", "run", "bye"],
+    )
+    assert index.label_of(("walk", "forward")) == "walk"  # same meaning: 2 walk vs 1
+    assert index.label_of(("run", "fast")) == "run"  # no same meaning: most words in common
+    assert index.label_of(("dance",)) in {"walk", "run", "bye", "walk-left"}
+
+
+def test_distinct_at_k_and_calibration_error_by_hand():
+    from app.learning.evaluation import distinct_at_k, expected_calibration_error
+
+    tops = [[("walk",), ("walk",), ("run",)], [("a",), ("b",), ("c",)]]
+    assert distinct_at_k(tops, 3) == pytest.approx((2 / 3 + 1) / 2)
+    # Bin 0.9: 2 of 2 right; bin 0.3: 0 of 2 right: |1 - .9| * .5 + |0 - .3| * .5 = 0.2
+    assert expected_calibration_error([0.9, 0.9, 0.3, 0.3], [True, True, False, False]) == (
+        pytest.approx(0.2)
+    )

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from app.learning.grouping import group_segments, tfidf_vectors
+from app.learning.grouping import group_segments, split_by_words_and_motion, tfidf_vectors
+from app.learning.phrasing import stems
 from app.learning.text import tokenize
 
 
@@ -39,3 +40,59 @@ def test_tfidf_vectors_ignore_words_every_segment_uses():
     assert vectors.shape == (2, 4)
     np.testing.assert_allclose(np.linalg.norm(vectors, axis=1), 1.0)
     assert float(vectors[0] @ vectors[1]) == pytest.approx(0.0)
+
+
+# --- words and motion ---------------------------------------------------------------------------
+
+
+def words_of(*segments):
+    return [[stems(tokenize(s)) for s in sentences] for sentences in segments]
+
+
+def descriptors(rng, n, turn, n_dims=6):
+    """n descriptor rows: column 0 is the turn, the rest noise shared by every motion."""
+    rows = rng.normal(0.0, 1.0, size=(n, n_dims))
+    rows[:, 0] = rng.normal(turn, 0.1, size=n)
+    return rows
+
+
+def test_words_motion_parts_left_and_right_when_the_motion_differs(rng):
+    left = [["walks to the left", "turns to the left and walks"]] * 12
+    right = [["walks to the right", "turns to the right and walks"]] * 12
+    segment_words = words_of(*left, *right)
+    motion = np.vstack([descriptors(rng, 12, 1.5), descriptors(rng, 12, -1.5)])
+    symbols, _ = split_by_words_and_motion(segment_words, motion)
+    assert len(set(symbols[:12])) == 1 and len(set(symbols[12:])) == 1
+    assert symbols[0] != symbols[12]
+
+
+def test_words_motion_keeps_one_symbol_when_words_disagree_but_motion_does_not(rng):
+    # A crowd writing "left hand" or "right hand" at random for the same waves.
+    sides = rng.permutation(["left"] * 12 + ["right"] * 12)
+    segment_words = words_of(*[[f"waves with the {s} hand", "waves goodbye"] for s in sides])
+    symbols, splits = split_by_words_and_motion(segment_words, descriptors(rng, 24, 0.0))
+    assert len(set(symbols)) == 1 and splits == []
+
+
+def test_words_motion_parts_left_and_right_by_words_within_one_group(rng):
+    # Same sentences but for one word: they agglomerate, then the word split parts them.
+    segment_words = words_of(
+        *[["a slow walk towards the left side"]] * 10,
+        *[["a slow walk towards the right side"]] * 10,
+    )
+    motion = np.vstack([descriptors(rng, 10, 1.0), descriptors(rng, 10, -1.0)])
+    symbols, splits = split_by_words_and_motion(segment_words, motion, merge_alpha=1e-300)
+    assert len(set(symbols)) == 2 and splits and splits[0].word in {"left", "right"}
+
+
+def test_words_motion_keeps_different_words_apart_however_few(rng):
+    segment_words = words_of(["bows politely"], ["bows"], ["waves goodbye"], ["waves a hand"])
+    symbols, _ = split_by_words_and_motion(segment_words, descriptors(rng, 4, 0.0))
+    assert symbols[0] == symbols[1] != symbols[2] == symbols[3]
+
+
+def test_words_motion_merges_varied_phrasings_of_one_motion(rng):
+    phrasings = ["walks forward", "walks slowly", "walks ahead calmly", "walks on", "walks"]
+    segment_words = words_of(*[[p, "walks forward"] for p in phrasings * 3])
+    symbols, _ = split_by_words_and_motion(segment_words, descriptors(rng, 15, 0.0))
+    assert len(set(symbols)) == 1
