@@ -98,10 +98,16 @@ def test_evaluate_reports_both_configs(bandai_subset, capsys):
     )
     assert code == 0, capsys.readouterr().err
     results = {r["config"]: r for r in json.loads(capsys.readouterr().out)}
-    assert set(results) == {"paper", "default"}
+    assert set(results) == {"paper", "default", "retrieval"}
     assert results["default"]["n_segments"] == len(ACTIONS)
     assert results["default"]["accuracy_at_k"][1] >= results["paper"]["accuracy_at_k"][1]
     assert results["default"]["symbol_accuracy"] >= 0.75
+    # The meaning columns, and the peer measured on the same split.
+    assert results["default"]["label_accuracy"] >= 0.75
+    assert results["default"]["distinct_at_k"] == 1.0
+    assert 0.0 <= results["default"]["calibration_error"] <= 1.0
+    assert results["retrieval"]["n_segments"] == len(ACTIONS)
+    assert results["retrieval"]["calibration_error"] is None
 
 
 def test_describe_refuses_foreign_model_file(tmp_path, capsys):
