@@ -63,32 +63,71 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sentences_json(description) -> list[dict[str, object]]:  # type: ignore[no-untyped-def]
+    return [{"text": t, "probability": round(p, 4)} for t, p in description.sentences]
+
+
 def cmd_describe(args: argparse.Namespace) -> int:
     from app.training import service
 
     model = service.load_trained_model(args.model)
-    description = service.describe_clip(
-        model, args.clip, start_s=args.start, end_s=args.end, k=args.k
-    )
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "sentences": [{"text": t, "score": s} for t, s in description.sentences],
-                    "symbols": [
-                        {"id": i, "log_likelihood": ll, "weight": w}
-                        for (i, ll), w in zip(description.symbols, description.weights, strict=True)
-                    ],
-                },
-                indent=2,
-            )
-        )
-        return 0
-    for rank, (text, score) in enumerate(description.sentences, start=1):
-        print(f"{rank}. {text}   (score {score:.3f})")
-    best = ", ".join(f"#{i} ({ll:.1f})" for i, ll in description.symbols[:3])
-    print(f"motion symbols: {best}")
-    return 0
+    failed = 0
+    for clip in args.clips:
+        try:
+            features = service.clip_features(clip, model.features)
+            if args.timeline:
+                entries = service.timeline_features(
+                    model, features, start_s=args.start, end_s=args.end, k=args.k,
+                    subject=args.subject,
+                )  # fmt: skip
+            else:
+                description = service.describe_features(
+                    model, features, start_s=args.start, end_s=args.end, k=args.k,
+                    subject=args.subject,
+                )  # fmt: skip
+        except AppError as e:
+            if len(args.clips) == 1:
+                raise
+            failed += 1  # one bad clip among many: say so, describe the rest
+            if args.json:
+                print(json.dumps({"clip": str(clip), "error": str(e)}), flush=True)
+            else:
+                print(f"{clip}: error: {e}", file=sys.stderr)
+            continue
+        if args.json:
+            out: dict[str, object] = {"clip": str(clip)}
+            if args.timeline:
+                out["timeline"] = [
+                    {
+                        "start_s": round(e.start_s, 3),
+                        "end_s": round(e.end_s, 3),
+                        "sentences": _sentences_json(e.description),
+                        "not_sure": e.description.not_sure,
+                    }
+                    for e in entries
+                ]
+            else:
+                out["sentences"] = _sentences_json(description)
+                out["not_sure"] = description.not_sure
+                out["symbols"] = [
+                    {"id": i, "log_likelihood": round(ll, 3), "probability": round(w, 4)}
+                    for (i, ll), w in zip(description.symbols, description.weights, strict=True)
+                ]
+            print(json.dumps(out), flush=True)
+            continue
+        if len(args.clips) > 1:
+            print(f"== {clip}")
+        if args.timeline:
+            for e in entries:
+                text, probability = e.description.sentences[0]
+                unsure = "  (not sure)" if e.description.not_sure else ""
+                print(f"{e.start_s:7.2f} - {e.end_s:7.2f} s  {text}   ({probability:.0%}){unsure}")
+            continue
+        for rank, (text, probability) in enumerate(description.sentences, start=1):
+            print(f"{rank}. {text}   ({probability:.0%})")
+        if description.not_sure:
+            print("not sure: the model cannot tell these motions apart well")
+    return 1 if failed else 0
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
@@ -445,13 +484,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default="default", help="paper | default (default: default)")
     p.set_defaults(func=cmd_train)
 
-    p = command("describe", "describe a BVH clip with a trained model")
+    p = command("describe", "describe BVH clips with a trained model")
     p.add_argument("model", type=Path, help="a model file (.msm) from train or the web service")
-    p.add_argument("clip", type=Path, help="the BVH file to describe")
+    p.add_argument("clips", type=Path, nargs="+", metavar="clip", help="the BVH files to describe")
     p.add_argument("--start", type=float, help="segment start (s)")
     p.add_argument("--end", type=float, help="segment end (s)")
     p.add_argument("-k", type=int, default=5, help="number of sentences (default 5)")
-    p.add_argument("--json", action="store_true", help="print JSON instead of a ranked list")
+    p.add_argument("--subject", help="the sentences' subject, e.g. 'she' (default: the crowd's)")
+    p.add_argument(
+        "--timeline",
+        action="store_true",
+        help="split each clip into motion primitives and describe each",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object per clip and line")
     p.set_defaults(func=cmd_describe)
 
     p = command("evaluate", "train on part of the data, score sentences on the rest")

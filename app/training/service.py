@@ -25,6 +25,7 @@ from app.learning.evaluation import EvaluationReport, LabelIndex, evaluate_sente
 from app.learning.phrasing import learn_subject_phrases, meaning_key, split_subject
 from app.learning.retrieval import NearestNeighbourDescriber
 from app.learning.text import normalise_sentence, tokenize
+from app.learning.timeline import TimelineEntry, describe_timeline
 from app.motion.bvh import Motion
 from app.motion.features import FeatureConfig, extract_features
 from app.motion.skeleton import RigMappingError
@@ -166,11 +167,20 @@ def describe_clip(
     start_s: float | None = None,
     end_s: float | None = None,
     k: int = 5,
+    subject: str | None = None,
 ) -> Description:
     """Describe one BVH clip (or the segment [start_s, end_s] of it)."""
-    _check_describe_request(start_s, end_s, k)
+    _check_describe_request(start_s, end_s, k, subject)
     features = clip_features(Path(clip_path), model.features)
-    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k)
+    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k, subject=subject)
+
+
+def motion_features(model: TrainedModel, motion: Motion) -> np.ndarray:
+    """A parsed motion's features as ``model`` expects them; a rig it cannot map is refused."""
+    try:
+        return extract_features(motion, model.features)
+    except RigMappingError as e:
+        raise InvalidInput(str(e)) from None
 
 
 def describe_motion(
@@ -180,21 +190,38 @@ def describe_motion(
     start_s: float | None = None,
     end_s: float | None = None,
     k: int = 5,
+    subject: str | None = None,
 ) -> Description:
     """Describe a parsed motion (e.g. an upload held in memory) or its [start_s, end_s]."""
-    _check_describe_request(start_s, end_s, k)
-    try:
-        features = extract_features(motion, model.features)
-    except RigMappingError as e:
-        raise InvalidInput(str(e)) from None
-    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k)
+    _check_describe_request(start_s, end_s, k, subject)
+    features = motion_features(model, motion)
+    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k, subject=subject)
 
 
-def _check_describe_request(start_s: float | None, end_s: float | None, k: int) -> None:
+def _check_describe_request(
+    start_s: float | None, end_s: float | None, k: int, subject: str | None = None
+) -> None:
     if k < 1 or k > 100:
         raise InvalidInput(f"k must be between 1 and 100 (got {k})")
     if start_s is not None and end_s is not None and end_s <= start_s:
         raise InvalidInput(f"end {end_s} s is not after start {start_s} s")
+    if subject is not None and not (tokenize(subject) and len(subject) <= 64):
+        raise InvalidInput(
+            f"subject must be a few words such as 'she' or 'a person' (got {subject!r})"
+        )
+
+
+def _piece(
+    model: TrainedModel, features: np.ndarray, start_s: float | None, end_s: float | None
+) -> np.ndarray:
+    piece = segment_features(features, model.features.fps, start_s, end_s)
+    if piece is None or len(piece) < 2:
+        duration = len(features) / model.features.fps
+        raise InvalidInput(
+            f"segment [{start_s}, {end_s}] s of a {duration:.2f} s clip holds too few frames to "
+            "describe: too short or outside the clip"
+        )
+    return piece
 
 
 def describe_features(
@@ -204,17 +231,30 @@ def describe_features(
     start_s: float | None = None,
     end_s: float | None = None,
     k: int = 5,
+    subject: str | None = None,
 ) -> Description:
     """Describe a clip's features, shape (n_frames, n_dims) at ``model.features.fps``."""
-    _check_describe_request(start_s, end_s, k)
-    piece = segment_features(features, model.features.fps, start_s, end_s)
-    if piece is None or len(piece) < 2:
-        duration = len(features) / model.features.fps
-        raise InvalidInput(
-            f"segment [{start_s}, {end_s}] s of a {duration:.2f} s clip holds too few frames to "
-            "describe: too short or outside the clip"
-        )
-    return model.describer.describe(piece, k)
+    _check_describe_request(start_s, end_s, k, subject)
+    return model.describer.describe(_piece(model, features, start_s, end_s), k, subject=subject)
+
+
+def timeline_features(
+    model: TrainedModel,
+    features: np.ndarray,
+    *,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    k: int = 3,
+    subject: str | None = None,
+) -> list[TimelineEntry]:
+    """The clip (or [start_s, end_s]) as motion primitives, each described (times in the clip)."""
+    _check_describe_request(start_s, end_s, k, subject)
+    piece = _piece(model, features, start_s, end_s)
+    offset = start_s or 0.0
+    return [
+        dataclasses.replace(entry, start_s=entry.start_s + offset, end_s=entry.end_s + offset)
+        for entry in describe_timeline(model.describer, piece, k=k, subject=subject)
+    ]
 
 
 @dataclass
