@@ -15,7 +15,7 @@ import logging
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,9 +40,11 @@ from app.learning.recognition import (
     rank_fusion,
     softmax,
 )
-from app.learning.search import ScoredSentence, k_best_sentences, rerank_candidates
 from app.learning.text import Vocabulary, tokenize
 from app.motion.descriptors import DESCRIPTOR_NAMES, segment_descriptor, with_trajectory
+
+if TYPE_CHECKING:
+    from app.learning.search import ScoredSentence
 
 log = logging.getLogger(__name__)
 
@@ -432,6 +434,9 @@ class Describer:
         self, symbols: np.ndarray, weights: np.ndarray, k: int, *, with_training: bool = True
     ) -> list[ScoredSentence]:
         """Eq. (26) search for the weighted symbols, merged with their training sentences."""
+        # numba compiles the search's kernels: only configurations that generate pay for it.
+        from app.learning.search import k_best_sentences, rerank_candidates
+
         config = self.config
         # log P(w | mixture) = log sum_l weight_l P(w | l)
         log_p_word = np.log(

@@ -35,8 +35,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.cluster.hierarchy import fcluster, linkage
-from scipy.special import stdtr
 
 GROUPINGS = frozenset({"per-segment", "sentences", "words-motion"})
 
@@ -119,6 +117,8 @@ def t_test_p_values(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarra
     p : array, shape (n_columns,); 1 where a column is constant
     effect : array, shape (n_columns,), |mean difference| / pooled standard deviation
     """
+    from scipy.special import stdtr
+
     n_a, n_b = len(a), len(b)
     df = n_a + n_b - 2
     pooled = (
@@ -351,6 +351,8 @@ def group_segments(
     n = len(segment_tokens)
     if method == "per-segment" or n < 2:
         return np.arange(n)
+    from scipy.cluster.hierarchy import fcluster, linkage
+
     vectors = tfidf_vectors(segment_tokens)
     empty = ~vectors.any(axis=1)
     # A segment whose words all occur everywhere has a zero vector; keep it on its own.

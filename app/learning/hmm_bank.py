@@ -15,27 +15,31 @@ import json
 import logging
 import os
 import threading
-import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack
 from dataclasses import dataclass
-from typing import Any
+from importlib.metadata import version
+from typing import TYPE_CHECKING, Any
 
-import hmmlearn  # type: ignore[import-untyped]
-import joblib  # type: ignore[import-untyped]
 import numpy as np
-from hmmlearn.base import ConvergenceMonitor  # type: ignore[import-untyped]
-from hmmlearn.hmm import GaussianHMM  # type: ignore[import-untyped]
 from numpy.typing import ArrayLike, NDArray
-from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
-from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
+if TYPE_CHECKING:
+    from hmmlearn.hmm import GaussianHMM  # type: ignore[import-untyped]
+    from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
+
+# hmmlearn (with scikit-learn), joblib, tqdm and numba load only when fitting or scoring needs
+# them: describing one clip from the command line must not pay ~2 s of imports it never uses.
 
 log = logging.getLogger(__name__)
 
 COVARIANCE_TYPES = frozenset({"diag"})
 TOPOLOGIES = frozenset({"left-to-right", "ergodic"})
-IMPLEMENTATIONS = frozenset({"compiled", "numpy", "hmmlearn"})
+IMPLEMENTATIONS = frozenset({"auto", "compiled", "numpy", "hmmlearn"})
+# "auto" runs the numba kernel from this many (symbol, state) pairs on: below it numpy is about
+# as fast, and importing numba and loading its cached kernels costs a second or more.
+_COMPILED_FROM_STATES = 2048
 
 # A state whose summed posterior falls below this keeps its previous parameters in the M-step
 # (hmmlearn would divide by ~0); it carries no weight in the EM objective, so EM stays monotone.
@@ -47,7 +51,8 @@ _CHUNK_CELLS = 1 << 23
 _MIN_BLOCK_SYMBOLS = 64
 _BUFFERS = threading.local()
 _LOG_2PI = float(np.log(2.0 * np.pi))
-# Part of every fit key: bump it when `_fit_symbol` or `_initial_parameters` changes results.
+# Part of every fit key: bump it when `_hmm_fit.fit_symbol` or `_initial_parameters` changes
+# results.
 _FIT_ALGORITHM_VERSION = 1
 
 
@@ -191,13 +196,17 @@ class HMMBank:
         if on_symbol is not None:
             on_symbol(n_done, n_symbols)
 
+        import joblib  # type: ignore[import-untyped]
+
+        from app.learning._hmm_fit import fit_symbol
+
         def tasks() -> Iterator[Any]:
             for k in range(n_symbols):
                 if reused[k]:
                     continue
                 rows = members[k]
                 X_k = np.concatenate([X[starts[i] : ends[i]] for i in rows])
-                yield joblib.delayed(_fit_symbol)(
+                yield joblib.delayed(fit_symbol)(
                     k,
                     X_k,
                     lengths[rows],
@@ -254,6 +263,9 @@ class HMMBank:
 
     def _run(self, jobs: Iterator[Any], n_symbols: int) -> Iterator[tuple[int, _SymbolFit]]:
         """Run the per-symbol fits with joblib, locally or on a Dask cluster, in any order."""
+        import joblib
+        from tqdm.auto import tqdm  # type: ignore[import-untyped]
+
         with ExitStack() as stack:
             n_jobs = self.n_jobs
             if self.scheduler_address is not None:
@@ -284,7 +296,7 @@ class HMMBank:
         n = self._used_states(lengths)
         header = {
             "algorithm": _FIT_ALGORITHM_VERSION,
-            "hmmlearn": hmmlearn.__version__,
+            "hmmlearn": version("hmmlearn"),
             "numpy": np.__version__,
             "n_states": int(self.n_states),
             "covariance_type": self.covariance_type,
@@ -426,6 +438,8 @@ class HMMBank:
 
     def to_hmmlearn(self, symbol: int) -> GaussianHMM:
         """Symbol ``symbol``'s HMM as a hmmlearn model (without padding states)."""
+        from hmmlearn.hmm import GaussianHMM
+
         self._check_fitted()
         if not 0 <= symbol < self.n_symbols_:
             raise ValueError(f"symbol must be in 0..{self.n_symbols_ - 1} (got {symbol})")
@@ -448,16 +462,17 @@ class HMMBank:
 
     # ------------------------------------------------------------------ scoring
 
-    def score(self, X: ArrayLike, *, implementation: str = "compiled") -> NDArray[np.float64]:
+    def score(self, X: ArrayLike, *, implementation: str = "auto") -> NDArray[np.float64]:
         """Log-likelihood of one clip under every symbol's HMM.
 
         Parameters
         ----------
         X : array, shape (n_frames, n_features)
-        implementation : {"compiled", "numpy", "hmmlearn"}
+        implementation : {"auto", "compiled", "numpy", "hmmlearn"}
             "hmmlearn" loops over hmmlearn models (the reference); the others compute the
             emissions of all symbols as one matrix product and run the forward pass over all
-            symbols at once, in numpy or in a numba kernel.
+            symbols at once, in numpy or in a numba kernel; "auto" takes the kernel for banks
+            of 2048 (symbol, state) pairs or more and numpy below.
 
         Returns
         -------
@@ -469,7 +484,7 @@ class HMMBank:
         return log_prob
 
     def score_many(
-        self, X: ArrayLike, lengths: ArrayLike, *, implementation: str = "compiled"
+        self, X: ArrayLike, lengths: ArrayLike, *, implementation: str = "auto"
     ) -> NDArray[np.float64]:
         """Log-likelihood of each of several clips under every symbol.
 
@@ -478,7 +493,7 @@ class HMMBank:
         X : array, shape (n_frames_total, n_features)
             Concatenated clips.
         lengths : array of int, shape (n_sequences,)
-        implementation : {"compiled", "numpy", "hmmlearn"}
+        implementation : {"auto", "compiled", "numpy", "hmmlearn"}
 
         Returns
         -------
@@ -495,6 +510,9 @@ class HMMBank:
             )
         if not hasattr(self, "_blocks"):
             self._prepare()
+        if implementation == "auto":
+            large = self.n_symbols_ * self.n_states >= _COMPILED_FROM_STATES
+            implementation = "compiled" if large else "numpy"
         ends = np.cumsum(lengths)
         return _SCORERS[implementation](self, X, ends - lengths, ends)
 
@@ -607,49 +625,6 @@ class _SymbolFit:
         return cls(history=np.empty(0), seconds=0.0, **arrays)
 
 
-class _QuietMonitor(ConvergenceMonitor):  # type: ignore[misc]
-    """hmmlearn's convergence monitor, reporting at debug level instead of stderr/warning."""
-
-    def report(self, log_prob: float) -> None:
-        if self.history and log_prob - self.history[-1] < -np.sqrt(np.finfo(float).eps):
-            log.debug(
-                "EM log-likelihood decreased from %r to %r at iteration %d",
-                self.history[-1],
-                log_prob,
-                self.iter + 1,
-            )
-        log.debug("EM iteration %d: log-likelihood %r", self.iter + 1, log_prob)
-        self.history.append(log_prob)
-        self.iter += 1
-
-
-class _GuardedGaussianHMM(GaussianHMM):  # type: ignore[misc]
-    """GaussianHMM with our initialisation and a guarded diagonal M-step.
-
-    The M-step floors every variance at ``min_covar`` (hmmlearn's diagonal M-step does not):
-    the expected complete log-likelihood is unimodal in each variance, so the clipped value is
-    the constrained maximiser and EM stays monotone. States without posterior mass and
-    transition rows without counts keep their previous values instead of becoming NaN or zero.
-    """
-
-    def _init(self, X: np.ndarray, lengths: np.ndarray | None = None) -> None:
-        # startprob_, transmat_, means_ and covars_ are set by the caller.
-        self._check_and_set_n_features(X)
-
-    def _do_mstep(self, stats: dict[str, np.ndarray]) -> None:
-        old_means, old_covars = self.means_.copy(), self._covars_.copy()
-        old_transmat = self.transmat_.copy()
-        # 0/0 for states or rows without posterior mass; those are restored below.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            super()._do_mstep(stats)
-        empty = stats["post"] < _EMPTY_STATE_MASS
-        self.means_[empty] = old_means[empty]
-        self._covars_[empty] = old_covars[empty]
-        no_counts = ~(self.transmat_.sum(axis=1) > 0)
-        self.transmat_[no_counts] = old_transmat[no_counts]
-        np.maximum(self._covars_, self.min_covar, out=self._covars_)
-
-
 def _initial_parameters(
     X: np.ndarray, lengths: np.ndarray, n: int, topology: str, min_covar: float, seed: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -713,54 +688,6 @@ def _has_empty_chunk(lengths: np.ndarray, n: int) -> bool:
     for length in lengths:
         counts += np.diff(_chunk_edges(int(length), n))
     return bool(np.any(counts == 0))
-
-
-def _fit_symbol(
-    symbol: int,
-    X: np.ndarray,
-    lengths: np.ndarray,
-    *,
-    n_states: int,
-    topology: str,
-    n_iter: int,
-    tol: float,
-    min_covar: float,
-    seed: int,
-) -> tuple[int, _SymbolFit]:
-    """Baum-Welch for one symbol on its sequences (runs in a joblib or Dask worker)."""
-    began = time.perf_counter()
-    n = min(n_states, max(2, int(lengths.min())))
-    startprob, transmat, means, covars = _initial_parameters(
-        X, lengths, n, topology, min_covar, seed
-    )
-    model = _GuardedGaussianHMM(
-        n_components=n,
-        covariance_type="diag",
-        min_covar=min_covar,
-        covars_prior=0.0,  # plain maximum likelihood; min_covar guards the variances
-        n_iter=n_iter,
-        tol=tol,
-        params="stmc",
-        init_params="",
-        random_state=seed,
-        implementation="log",  # "scaling" exponentiates raw densities, which underflow here
-    )
-    model.monitor_ = _QuietMonitor(tol, n_iter, False)
-    model.startprob_, model.transmat_ = startprob, transmat
-    model.means_, model.covars_ = means, covars
-    model.fit(X, lengths)
-    fit = _SymbolFit(
-        startprob=np.asarray(model.startprob_, dtype=np.float64),
-        transmat=np.asarray(model.transmat_, dtype=np.float64),
-        means=np.asarray(model.means_, dtype=np.float64),
-        covars=np.array(model._covars_, dtype=np.float64),
-        history=np.array(model.monitor_.history, dtype=np.float64),
-        seconds=time.perf_counter() - began,
-    )
-    log.debug(
-        "symbol %d: %d states, %d EM iterations, %.2f s", symbol, n, fit.history.size, fit.seconds
-    )
-    return symbol, fit
 
 
 def _symbol_seeds(random_state: int | np.random.Generator | None, n_symbols: int) -> list[int]:
@@ -948,6 +875,8 @@ class _SingleThreadedBlas:
         with self._lock:
             if self._users == 0:
                 if self._controller is None:
+                    from threadpoolctl import ThreadpoolController
+
                     self._controller = ThreadpoolController()
                 self._limit = self._controller.limit(limits=1, user_api="blas")
             self._users += 1

@@ -24,10 +24,13 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 log = logging.getLogger(__name__)
 
@@ -161,6 +164,8 @@ class MotionLanguageModel:
             Uniform(0.5, 1.5), drawn from ``random_state``.
         """
         self._check_hyperparameters()
+        import scipy.sparse as sp  # only fitting and scoring counts need it
+
         coo = sp.coo_array(counts, dtype=np.float64)
         if coo.ndim != 2:
             raise ValueError(f"counts must be 2-D (n_symbols, n_words), got shape {coo.shape}")
@@ -305,6 +310,8 @@ class MotionLanguageModel:
     def log_likelihood(self, counts: ArrayLike | sp.spmatrix | sp.sparray) -> float:
         """L = sum_{l, w} n(l, w) log P(w | l) of (e.g. held-out) counts under the model."""
         self._check_fitted()
+        import scipy.sparse as sp  # only fitting and scoring counts need it
+
         coo = sp.coo_array(counts, dtype=np.float64)
         if coo.shape != (self.n_symbols_, self.n_words_):
             raise ValueError(

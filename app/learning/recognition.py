@@ -20,8 +20,6 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import minimize_scalar
-from scipy.special import logsumexp
 
 RECOGNITIONS = frozenset({"hmm", "descriptor", "fused"})
 # Added to the shared variance (standardised units) so that a descriptor constant within every
@@ -114,9 +112,14 @@ def rank_fusion(
     return fused
 
 
+def _logsumexp(values: NDArray[np.float64]) -> float:
+    top = float(values.max())
+    return top + float(np.log(np.exp(values - top).sum()))
+
+
 def softmax(scores: NDArray[np.float64], temperature: float) -> NDArray[np.float64]:
     scaled = temperature * (scores - scores.max())
-    result: NDArray[np.float64] = np.exp(scaled - logsumexp(scaled))
+    result: NDArray[np.float64] = np.exp(scaled - _logsumexp(scaled))
     return result
 
 
@@ -131,6 +134,8 @@ def fit_temperature(
     truth : per held-out segment, the index of its true symbol in its score vector
     bounds : search interval for T (a temperature of 0 means "always unsure")
     """
+    from scipy.optimize import minimize_scalar
+
     if not scores or len(scores) != len(truth):
         raise ValueError(f"need matching, non-empty scores and truth ({len(scores)}, {len(truth)})")
 
@@ -138,7 +143,7 @@ def fit_temperature(
         total = 0.0
         for s, y in zip(scores, truth, strict=True):
             scaled = temperature * (s - s.max())
-            total -= float(scaled[y] - logsumexp(scaled))
+            total -= float(scaled[y]) - _logsumexp(scaled)
         return total / len(scores)
 
     result = minimize_scalar(negative_log_likelihood, bounds=bounds, method="bounded")

@@ -42,7 +42,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import gaussian_filter1d
 
 from app.motion.skeleton import (
     KEY_JOINTS,
@@ -251,8 +250,26 @@ def _smooth(values: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
     head = 2.0 * values[:1] - values[radius:0:-1]
     tail = 2.0 * values[-1:] - values[-2 : -radius - 2 : -1]
     padded = np.concatenate([head, values, tail], axis=0)
-    smooth = np.asarray(gaussian_filter1d(padded, sigma=sigma, axis=0, mode="nearest"))
+    smooth = gaussian_filter_nearest(padded, sigma)
     return smooth[radius : radius + n]
+
+
+def gaussian_filter_nearest(values: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
+    """Gaussian low-pass along axis 0 as ``scipy.ndimage.gaussian_filter1d(values, sigma,
+    axis=0, mode="nearest")`` computes it (taps to 4 sigma), in numpy alone: importing
+    scipy.ndimage costs a quarter of a second that describing one clip should not pay.
+    """
+    radius = int(4.0 * sigma + 0.5)
+    taps = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    taps /= taps.sum()
+    n = values.shape[0]
+    padded = np.concatenate(
+        [np.repeat(values[:1], radius, axis=0), values, np.repeat(values[-1:], radius, axis=0)]
+    )
+    out = np.zeros_like(values, dtype=np.float64)
+    for offset, weight in enumerate(taps):
+        out += weight * padded[offset : offset + n]
+    return out
 
 
 def _resample(

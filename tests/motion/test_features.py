@@ -412,3 +412,17 @@ def test_slice_segment_selects_times_in_half_open_interval():
 def test_slice_segment_rejects_bad_bounds(start, end, match):
     with pytest.raises(ValueError, match=match):
         slice_segment(np.zeros((30, 2)), 15.0, start, end)
+
+
+@pytest.mark.parametrize("sigma", [0.4, 1.0, 3.7, 9.0])
+def test_gaussian_filter_nearest_agrees_with_scipy(sigma):
+    from scipy.ndimage import gaussian_filter1d
+
+    from app.motion.features import gaussian_filter_nearest
+
+    values = np.random.default_rng(3).normal(size=(120, 4, 3))
+    np.testing.assert_allclose(
+        gaussian_filter_nearest(values, sigma),
+        gaussian_filter1d(values, sigma, axis=0, mode="nearest"),
+        atol=1e-12,
+    )

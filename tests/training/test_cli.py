@@ -4,6 +4,7 @@ import csv
 import json
 import shutil
 
+import numpy as np
 import pytest
 
 from app.cli import main
@@ -156,3 +157,55 @@ def test_train_reports_missing_clip(tmp_path, capsys):
     )
     assert code == 1
     assert "clip not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_describe_loads_no_training_stack(bandai_subset, tmp_path):
+    """One describe must not import what only training needs (2-3 s of imports)."""
+    import subprocess
+    import sys
+
+    model = tmp_path / "model.msm"
+    assert main(["train", "--clips", str(bandai_subset["clips"]), "--annotations",
+                 str(bandai_subset["train"]), "--out", str(model), "-q"]) == 0  # fmt: skip
+    clip = bandai_subset["clips"] / f"dataset-1_walk_{TEST_STYLE}_001.bvh"
+    probe = (
+        "import sys, json; from app.cli import main; "
+        f"code = main(['describe', {str(model)!r}, {str(clip)!r}, '--json']); "
+        "heavy = sorted(m for m in ('hmmlearn', 'sklearn', 'numba', 'joblib', 'scipy.stats', "
+        "'scipy.optimize', 'scipy.ndimage', 'dask') if m in sys.modules); "
+        "print(json.dumps(heavy)); sys.exit(code)"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    described, heavy = done.stdout.strip().splitlines()
+    assert json.loads(described)["sentences"]
+    assert json.loads(heavy) == []
+
+
+def test_describe_many_clips_one_json_line_each(tmp_path, capsys):
+    from app.motion.synthetic import make_clip
+    from app.training import demo_data
+
+    pairs = demo_data.write_demo_dataset(tmp_path / "demo", n_clips_per_action=3, seed=1)
+    model = tmp_path / "demo.msm"
+    assert main(["train", "--clips", str(tmp_path / "demo" / "clips"), "--annotations",
+                 str(pairs), "--out", str(model), "-q"]) == 0  # fmt: skip
+    rng = np.random.default_rng(4)
+    walk, wave = tmp_path / "walk.bvh", tmp_path / "wave.bvh"
+    walk.write_text(make_clip("walk", rng=rng, duration_s=3.0))
+    wave.write_text(make_clip("wave", rng=rng, duration_s=3.0))
+    broken = tmp_path / "broken.bvh"
+    broken.write_text("HIERARCHY\nROOT x\n")
+    capsys.readouterr()
+    code = main(["describe", str(model), str(walk), str(broken), str(wave), "--json",
+                 "--subject", "she", "-k", "2"])  # fmt: skip
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert code == 1  # one clip failed
+    assert [line["clip"] for line in lines] == [str(walk), str(broken), str(wave)]
+    assert "error" in lines[1] and "line" in lines[1]["error"]
+    for line in (lines[0], lines[2]):
+        assert len(line["sentences"]) == 2
+        assert all(s["text"].startswith("she ") for s in line["sentences"])
+        assert all(0 <= s["probability"] <= 1 for s in line["sentences"])
+        assert isinstance(line["not_sure"], bool)
