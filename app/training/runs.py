@@ -38,6 +38,8 @@ from app.db import utcnow
 from app.errors import AppError, Conflict, InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.learning.describer import PRESETS, DescriberConfig
+from app.learning.evaluation import accuracy_at_k, first_correct_rank
+from app.learning.text import normalise_sentence, tokenize
 from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.motion.features import FeatureConfig
 from app.training import service as training_service
@@ -56,6 +58,9 @@ STAGE_SPANS: dict[str, tuple[float, float]] = {
     "language": (0.85, 0.95),
     "save": (0.95, 1.0),
 }
+# Held-out segments a new model needs before it may replace the active one: with fewer, one
+# segment moves accuracy by more than 5 points and "not worse" means nothing.
+MIN_JUDGE_SEGMENTS = 20
 # Below this there is no meaningful held-out part: train on all, report metrics as unavailable.
 MIN_EVAL_SEGMENTS = 6
 MIN_EVAL_CLIPS = 3
@@ -303,10 +308,10 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
         )
         run.n_segments, run.n_pairs = len(data.segments), data.n_pairs
 
-        progress.enter("evaluate")
-        metrics = _evaluate(data, config, settings, progress.evaluating)
-
         previous = _active_model_or_none(session=session, models_dir=models_dir)
+        progress.enter("evaluate")
+        metrics = _evaluate(data, config, settings, progress.evaluating, previous)
+
         reuse = training_service.bank_reuse_from(previous[1]) if previous else {}
         model = training_service.train_model(
             data.segments,
@@ -339,9 +344,12 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
         timings = {**progress.timings, "total": round(time.perf_counter() - started, 3)}
 
         _serialise_training(session)
-        session.execute(
-            update(ModelVersion).where(ModelVersion.is_active.is_(True)).values(is_active=False)
-        )
+        activate_new, reason = _judge(data, metrics, previous)
+        metrics["activated"], metrics["activation_reason"] = activate_new, reason
+        if activate_new:
+            session.execute(
+                update(ModelVersion).where(ModelVersion.is_active.is_(True)).values(is_active=False)
+            )
         version = ModelVersion(
             run_id=run.id,
             path=relative,
@@ -352,7 +360,7 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
                 for symbol, members in enumerate(describer.symbol_segments)
             },
             metrics=metrics,
-            is_active=True,
+            is_active=activate_new,
         )
         session.add(version)
         run.status, run.stage, run.progress = "succeeded", "done", 1.0
@@ -365,13 +373,111 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
         _mark_failed(session=session, run_id=run_id, error=e, timings=progress.timings)
         raise
     log.info(
-        "training run %d: version %d active, %d symbols (%d reused) in %.1f s",
+        "training run %d: version %d %s (%s), %d symbols (%d reused) in %.1f s",
         run.id,
         version.id,
+        "active" if activate_new else "kept inactive",
+        reason,
         version.n_symbols,
         metrics["n_symbols_reused"],
         timings["total"],
     )
+
+
+def _judge(
+    data: RunDataset,
+    metrics: dict[str, Any],
+    previous: tuple[ModelVersion, TrainedModel] | None,
+) -> tuple[bool, str]:
+    """Whether the new model may become active, and why (no silent downgrades).
+
+    The first model is activated (there is nothing to downgrade). Afterwards a new model
+    needs ``MIN_JUDGE_SEGMENTS`` held-out segments that the active model was not trained on
+    either (`_held_out_split` prefers such clips), and on those segments a mean accuracy@1..k
+    at least the active model's.
+    """
+    if previous is None:
+        return True, "no active model could be compared (none yet, or its file is unreadable)"
+    version, active = previous
+    test_ids = metrics.get("test_segment_ids") or []
+    if len(test_ids) < MIN_JUDGE_SEGMENTS:
+        return False, (
+            f"kept inactive: {len(test_ids)} held-out segments, {MIN_JUDGE_SEGMENTS} are needed "
+            f"to judge it against the active version {version.id}; activate it by hand if you "
+            "trust it"
+        )
+    seen = set(active.meta.get("segment_ids") or [])
+    ranks = dict(zip(test_ids, metrics.get("test_first_correct_ranks") or [], strict=False))
+    unseen = [i for i in test_ids if i not in seen]
+    if len(unseen) < MIN_JUDGE_SEGMENTS:
+        return False, (
+            f"kept inactive: {len(unseen)} held-out segments are new to the active version "
+            f"{version.id}, {MIN_JUDGE_SEGMENTS} are needed to judge the two fairly (segments a "
+            "model was trained on flatter it); activate it by hand if you trust it"
+        )
+    position = {segment_id: i for i, segment_id in enumerate(data.segment_ids)}
+    rows = [position[i] for i in unseen if i in position]
+    try:
+        old = _mean_accuracy(
+            active, [data.features[i] for i in rows], [data.segments[i] for i in rows]
+        )
+    except ValueError as e:  # the active model cannot read today's features
+        return True, f"the active version {version.id} cannot describe these segments ({e})"
+    new = _mean_accuracy_of_ranks([ranks.get(data.segment_ids[i]) for i in rows])
+    metrics["compared_with"] = {
+        "version": version.id,
+        "n_segments": len(rows),
+        "mean_accuracy_active": round(old, 4),
+    }
+    if new + 1e-9 < old:
+        return False, (
+            f"kept inactive: mean accuracy@1..{EVAL_K} {new:.3f} on {len(rows)} held-out segments "
+            f"is below the active version {version.id}'s {old:.3f} on the same segments"
+        )
+    return True, (
+        f"mean accuracy@1..{EVAL_K} {new:.3f} on {len(rows)} held-out segments, active version "
+        f"{version.id} had {old:.3f}"
+    )
+
+
+def _mean_accuracy_of_ranks(ranks: list[int | None]) -> float:
+    """Mean over k = 1..EVAL_K of the share of segments with a reference in the top k."""
+    if not ranks:
+        return 0.0
+    return float(np.mean(accuracy_at_k(ranks, EVAL_K)))
+
+
+def _mean_accuracy(
+    model: TrainedModel, features: list[np.ndarray], segments: list[Segment]
+) -> float:
+    """Mean accuracy@1..EVAL_K of a trained model on these segments."""
+    ranks = []
+    for f, segment in zip(features, segments, strict=True):
+        top = [
+            normalise_sentence(t).split() for t, _ in model.describer.describe(f, EVAL_K).sentences
+        ]
+        ranks.append(first_correct_rank(top, [tokenize(r) for r in segment.sentences]))
+    return _mean_accuracy_of_ranks(ranks)
+
+
+def _held_out_split(
+    data: RunDataset, previous: tuple[ModelVersion, TrainedModel] | None
+) -> tuple[list[int], list[int], str]:
+    """(train, test, how): the clips the active model never saw when they are enough to judge
+    the new model against it on fair terms, else a random fifth of the clips."""
+    if previous is not None:
+        seen = set(previous[1].meta.get("segment_ids") or [])
+        seen_clips = {
+            s.clip for s, i in zip(data.segments, data.segment_ids, strict=True) if i in seen
+        }
+        fresh = [k for k, s in enumerate(data.segments) if s.clip not in seen_clips]
+        rest = [k for k in range(len(data.segments)) if k not in set(fresh)]
+        if len(fresh) >= MIN_JUDGE_SEGMENTS and len(rest) >= MIN_EVAL_SEGMENTS:
+            return rest, fresh, "clips the active model has not seen"
+    train_idx, test_idx = training_service.split_segments(
+        data.segments, test_fraction=TEST_FRACTION, use_split_column=False, seed=SEED
+    )
+    return train_idx, test_idx, "held-out clips"
 
 
 def _evaluate(
@@ -379,8 +485,9 @@ def _evaluate(
     config: DescriberConfig,
     settings: Settings,
     on_progress: Callable[[str, float], None],
+    previous: tuple[ModelVersion, TrainedModel] | None = None,
 ) -> dict[str, Any]:
-    """Metrics of a model trained without a held-out fifth of the clips (as `evaluate` does)."""
+    """Metrics of a model trained without some clips, on those clips (as `evaluate` does)."""
     n_clips = len({s.clip for s in data.segments})
     if len(data.segments) < MIN_EVAL_SEGMENTS or n_clips < MIN_EVAL_CLIPS:
         return {
@@ -391,9 +498,7 @@ def _evaluate(
                 "trained on all of them without a test"
             ),
         }
-    train_idx, test_idx = training_service.split_segments(
-        data.segments, test_fraction=TEST_FRACTION, use_split_column=False, seed=SEED
-    )
+    train_idx, test_idx, how = _held_out_split(data, previous)
     [result] = training_service.evaluate_split(
         data.segments,
         data.features,
@@ -411,11 +516,12 @@ def _evaluate(
     scores["eval_n_symbols"] = scores.pop("n_symbols")  # of the model trained without the test
     scores.pop("n_segments")  # = n_test_segments
     return {
-        "evaluation": "held-out clips",
+        "evaluation": how,
         "k": EVAL_K,
         "n_test_segments": len(test_idx),
         **scores,
         "test_segment_ids": [data.segment_ids[i] for i in test_idx],
+        "test_first_correct_ranks": result.ranks,
     }
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, computed_field
 
 from app.clips.schemas import UtcDatetime
 
@@ -34,6 +34,16 @@ class TrainingRunPublic(BaseModel):
     created_at: UtcDatetime
     started_at: UtcDatetime | None
     finished_at: UtcDatetime | None
+
+    @computed_field(description="whether the run's model became the active one (null until done)")
+    def activated(self) -> bool | None:
+        value = self.metrics.get("activated")
+        return bool(value) if value is not None else None
+
+    @computed_field(description="why the model was activated or kept inactive")
+    def activation_reason(self) -> str | None:
+        reason = self.metrics.get("activation_reason")
+        return str(reason) if reason is not None else None
 
 
 class ModelVersionPublic(BaseModel):

@@ -21,7 +21,12 @@ import numpy as np
 from app import __version__
 from app.errors import InvalidInput, ModelFileError
 from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
-from app.learning.evaluation import EvaluationReport, LabelIndex, evaluate_sentences
+from app.learning.evaluation import (
+    EvaluationReport,
+    LabelIndex,
+    evaluate_sentences,
+    first_correct_rank,
+)
 from app.learning.phrasing import learn_subject_phrases, meaning_key, split_subject
 from app.learning.retrieval import NearestNeighbourDescriber
 from app.learning.text import normalise_sentence, tokenize
@@ -267,6 +272,8 @@ class EvaluationResult:
     train_seconds: float
     describe_ms_p50: float
     examples: list[dict[str, Any]]
+    # Per test segment (in test order): rank of its first correct sentence, None if none.
+    ranks: list[int | None] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -438,6 +445,10 @@ def evaluate_split(
             train_seconds=train_seconds,
             describe_ms_p50=float(np.median(timings) * 1e3) if timings else 0.0,
             examples=examples,
+            ranks=[
+                first_correct_rank([normalise_sentence(t).split() for t in top[:k]], refs)
+                for top, refs in zip(tops, references, strict=True)
+            ],
         )
 
     results = []

@@ -19,8 +19,8 @@ from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
 
 ACTIONS = ("walk", "wave", "squat", "jump")
-# Small HMMs and short EM: the whole file trains a dozen models in seconds.
-SMALL = {"n_states": 4, "n_iter": 3, "pca_components": 8, "latent_iter": 20}
+# Small HMMs, short EM, no calibration folds: the whole file trains a dozen models in seconds.
+SMALL = {"n_states": 4, "n_iter": 3, "pca_components": 8, "latent_iter": 20, "calibration_folds": 0}
 BANK_ARRAYS = ("startprob", "transmat", "means", "covars", "n_states")
 
 
@@ -236,13 +236,15 @@ def test_execute_run_failing_to_save_keeps_previous_model(session_factory, setti
         [active] = session.scalars(select(ModelVersion).where(ModelVersion.is_active))
         assert active.run_id == first
     assert len(model_files(settings)) == 1
-    # The job is retried: the same run succeeds now and replaces the active version.
+    # The job is retried: the same run succeeds now. Too few held-out segments to judge it
+    # against the active version, so that one keeps serving and the new one waits.
     with session_factory() as session:
         run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
         run = session.get(TrainingRun, run_id)
         assert run.status == "succeeded" and run.error is None
+        assert run.metrics["activated"] is False
         [active] = session.scalars(select(ModelVersion).where(ModelVersion.is_active))
-        assert active.run_id == run_id
+        assert active.run_id == first
     assert len(model_files(settings)) == 2
 
 
@@ -391,3 +393,53 @@ def test_gather_dataset_skips_segments_too_short_to_learn(session_factory, setti
         data = run_service.gather_dataset(session=session, media_dir=settings.media_dir)
         assert data.segment_ids == [segment.id] and data.skipped == [short.id]
         assert data.n_pairs == 4
+
+
+# --- no silent downgrades ------------------------------------------------------------------------
+def active_version(session_factory):
+    with session_factory() as session:
+        return session.scalar(select(ModelVersion).where(ModelVersion.is_active.is_(True)))
+
+
+def test_run_with_too_few_held_out_segments_keeps_the_active_model(
+    client, session_factory, settings, rng
+):
+    build_dataset(session_factory, settings, rng, clips_per_action=3)
+    first = train(session_factory, settings)
+    assert active_version(session_factory).run_id == first  # nothing to downgrade: activated
+    second = train(session_factory, settings)
+    assert active_version(session_factory).run_id == first
+    _, headers = make_user(session_factory, "researcher")
+    body = client.get(f"/api/v1/training-runs/{second}", headers=headers).json()
+    assert body["status"] == "succeeded" and body["activated"] is False
+    assert f"{run_service.MIN_JUDGE_SEGMENTS} are needed" in body["activation_reason"]
+    with session_factory() as session:
+        kept = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
+        assert kept is not None and not kept.is_active  # kept, and can be activated by hand
+    response = client.post(f"/api/v1/models/{kept.id}/activate", headers=headers)
+    assert response.status_code == 200, response.text
+    assert active_version(session_factory).run_id == second
+
+
+def test_worse_run_is_kept_inactive_and_a_better_one_replaces_it(
+    client, session_factory, settings, rng, monkeypatch
+):
+    # Judge on the few held-out segments this small data set has (the rule, not its size).
+    monkeypatch.setattr(run_service, "MIN_JUDGE_SEGMENTS", 4)
+    build_dataset(session_factory, settings, rng, clips_per_action=4)
+    good = train(session_factory, settings)
+    # New clips: the runs below are judged on them, which no model has seen.
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    worse = train(session_factory, settings, config="paper")  # one symbol per segment
+    assert active_version(session_factory).run_id == good
+    with session_factory() as session:
+        run = session.get(TrainingRun, worse)
+        assert run.status == "succeeded" and run.metrics["activated"] is False
+        assert "is below the active version" in run.metrics["activation_reason"]
+        assert run.metrics["evaluation"] == "clips the active model has not seen"
+        assert run.metrics["compared_with"]["n_segments"] == 4
+    better = train(session_factory, settings)
+    with session_factory() as session:
+        run = session.get(TrainingRun, better)
+        assert run.metrics["activated"] is True, run.metrics["activation_reason"]
+    assert active_version(session_factory).run_id == better
