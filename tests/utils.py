@@ -56,3 +56,13 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def written_with_subject(text: str, subject: str) -> bool:
+    """A described sentence carries the asked subject, not one of the task's default ones.
+
+    A crowd sentence whose opening the model never learnt as a subject ("the man ...") is
+    left as written, so it passes too as long as it does not start with a default subject.
+    """
+    defaults = ("a person ", "he ", "she ", "someone ")
+    return text.startswith(f"{subject} ") or not text.startswith(defaults)

@@ -355,10 +355,11 @@ class Describer:
         owners = self._said_in.get(meaning_key(rest), [])
         return float(min(1.0, sum(posterior[o] for o in owners)))
 
-    def _with_subject(self, rest_words: Sequence[str], subject: str | None) -> str:
-        if subject is None:
-            return " ".join(rest_words)
-        _, rest = split_subject(rest_words, self.subjects)
+    def _with_subject(self, words: Sequence[str], subject: str | None) -> str:
+        """The sentence with its subject replaced by ``subject`` (when it has one)."""
+        found, rest = split_subject(words, self.subjects)
+        if subject is None or not found:
+            return " ".join(words)
         return " ".join([*tokenize(subject), *rest])
 
     def _consensus(self, posterior: np.ndarray, k: int, subject: str | None) -> list[str]:
@@ -396,9 +397,9 @@ class Describer:
             if key in seen:
                 continue
             seen.add(key)
-            subject_words = (
-                tokenize(subject) if subject else self.vocabulary.decode(subject_of[rest])
-            )
+            usual = self.vocabulary.decode(subject_of[rest])
+            # The asked subject replaces the crowd's; a phrase written without one stays as is.
+            subject_words = tokenize(subject) if subject and usual else usual
             chosen.append(" ".join([*subject_words, *self.vocabulary.decode(rest)]))
             if len(chosen) == k:
                 break

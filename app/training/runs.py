@@ -685,10 +685,20 @@ class DescribedSymbol:
 
 
 @dataclass(frozen=True)
+class DescribedPiece:
+    start_s: float
+    end_s: float
+    sentences: list[tuple[str, float]]  # (text, probability), best first
+    not_sure: bool
+
+
+@dataclass(frozen=True)
 class DescribeResult:
     model_version: int
-    sentences: list[tuple[str, float]]  # (text, score), best first
-    symbols: list[DescribedSymbol]  # best first
+    sentences: list[tuple[str, float]]  # (text, probability it describes the motion), best first
+    symbols: list[DescribedSymbol]  # most probable first
+    not_sure: bool
+    timeline: list[DescribedPiece] | None = None
 
 
 def describe_upload(
@@ -701,11 +711,14 @@ def describe_upload(
     end_s: float | None = None,
     k: int = 5,
     limits: BVHLimits = NO_LIMITS,
+    subject: str | None = None,
+    timeline: bool = False,
 ) -> DescribeResult:
     """Describe an uploaded BVH with the active model. Stores nothing.
 
-    Conflict when no model is trained yet; InvalidInput with the reader's message for a bad
-    file, or for a segment outside the clip.
+    With ``timeline`` the clip (or [start_s, end_s]) is also split into motion primitives, each
+    described. Conflict when no model is trained yet; InvalidInput with the reader's message
+    for a bad file, a segment outside the clip or an unusable subject.
     """
     if not 1 <= k <= MAX_K:
         raise InvalidInput(f"k must be between 1 and {MAX_K} (got {k})")
@@ -718,10 +731,26 @@ def describe_upload(
             "once segments have linked sentences"
         )
     version, model = loaded
-    description = training_service.describe_motion(model, motion, start_s=start_s, end_s=end_s, k=k)
+    features = training_service.motion_features(model, motion)
+    description = training_service.describe_features(
+        model, features, start_s=start_s, end_s=end_s, k=k, subject=subject
+    )
+    pieces = None
+    if timeline:
+        pieces = [
+            DescribedPiece(
+                start_s=round(e.start_s, 3),
+                end_s=round(e.end_s, 3),
+                sentences=[(t, float(p)) for t, p in e.description.sentences],
+                not_sure=e.description.not_sure,
+            )
+            for e in training_service.timeline_features(
+                model, features, start_s=start_s, end_s=end_s, k=min(k, 3), subject=subject
+            )
+        ]
     return DescribeResult(
         model_version=version.id,
-        sentences=[(text, float(score)) for text, score in description.sentences],
+        sentences=[(text, float(p)) for text, p in description.sentences],
         symbols=[
             DescribedSymbol(
                 id=symbol,
@@ -733,6 +762,8 @@ def describe_upload(
                 description.symbols, description.weights, strict=True
             )
         ],
+        not_sure=description.not_sure,
+        timeline=pieces,
     )
 
 

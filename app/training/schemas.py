@@ -59,7 +59,9 @@ class ModelVersionPublic(BaseModel):
 
 class DescribedSentence(BaseModel):
     text: str
-    score: float
+    probability: float = Field(
+        description="how likely the sentence describes the motion (calibrated on held-out data)"
+    )
 
 
 class DescribedSymbol(BaseModel):
@@ -68,10 +70,24 @@ class DescribedSymbol(BaseModel):
     id: int
     segment_ids: list[int] = Field(description="the training segments behind this symbol")
     log_likelihood: float
-    weight: float = Field(description="share in the sentence search (0 if only listed)")
+    weight: float = Field(description="probability of this symbol for the clip")
+
+
+class TimelinePiece(BaseModel):
+    start_s: float
+    end_s: float
+    sentences: list[DescribedSentence]
+    not_sure: bool
 
 
 class DescriptionPublic(BaseModel):
     model_version: int
     sentences: list[DescribedSentence]
     symbols: list[DescribedSymbol]
+    not_sure: bool = Field(
+        description="the model cannot tell the likely motions apart: the top sentence is "
+        "less likely right than the model's sure_probability"
+    )
+    timeline: list[TimelinePiece] | None = Field(
+        default=None, description="with timeline=true: the clip's motion primitives, described"
+    )

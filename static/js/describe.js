@@ -1,6 +1,8 @@
 // Describe page: send a BVH (an uploaded file, or a library clip's stored BVH) to
-// POST /api/v1/describe and show the top-k sentences with their probabilities and the motion
-// symbols behind them. Every piece of user text is added as a text node (h()).
+// POST /api/v1/describe and show the top-k sentences with the probability that each describes
+// the motion (the model's calibrated estimate), "not sure" when it cannot tell motions apart,
+// the motion symbols behind them and, on request, a timeline of the motions in the clip.
+// Every piece of user text is added as a text node (h()).
 import { api, ApiError, h } from "./api.js";
 
 const $ = (id) => document.getElementById(id);
@@ -8,14 +10,7 @@ const form = $("describe-form");
 const libraryOn = form.dataset.library === "on";
 let clips = new Map(); // id -> clip JSON
 
-// Probabilities over the k returned sentences: softmax of their (log-space) scores.
-export function softmax(scores) {
-  if (!scores.length) return [];
-  const top = Math.max(...scores);
-  const exps = scores.map((s) => Math.exp(s - top));
-  const sum = exps.reduce((a, b) => a + b, 0);
-  return exps.map((e) => e / sum);
-}
+const percent = (p) => `${Math.round(100 * Math.min(Math.max(Number(p) || 0, 0), 1))}%`;
 
 const source = () => (libraryOn ? form.querySelector('input[name="source"]:checked').value
   : "upload");
@@ -116,6 +111,7 @@ function readRange() {
 function hideResult() {
   $("result").hidden = true;
   $("result-hint").hidden = false;
+  $("timeline").hidden = true;
 }
 
 async function describe(event) {
@@ -148,6 +144,9 @@ async function describe(event) {
   if (range.start !== null) data.append("start_s", String(range.start));
   if (range.end !== null) data.append("end_s", String(range.end));
   data.append("k", String(k));
+  const subject = $("describe-subject").value.trim();
+  if (subject) data.append("subject", subject);
+  if ($("describe-timeline").checked) data.append("timeline", "true");
 
   const button = $("describe-submit");
   button.disabled = true;
@@ -207,33 +206,84 @@ function segmentLink(id) {
     text);
 }
 
+function sentenceItems(sentences) {
+  if (!sentences.length) return [h("li", { class: "muted" }, "The model found no sentence.")];
+  return sentences.map((s, i) => h("li", { class: "sentence" },
+    h("span", { class: "rank", "aria-hidden": "true" }, `${i + 1}.`),
+    h("span", { class: "sentence-text" }, s.text),
+    h("span", { class: "prob", title: "how likely this sentence describes the motion" },
+      h("span", { class: "prob-bar", style: `width:${percent(s.probability)}` })),
+    h("span", { class: "prob-value" }, percent(s.probability))));
+}
+
+function showTimeline(pieces, clip) {
+  const box = $("timeline");
+  const strip = $("timeline-strip");
+  const detail = $("timeline-detail");
+  if (!pieces || !pieces.length) {
+    box.hidden = true;
+    return;
+  }
+  const start = pieces[0].start_s;
+  const total = Math.max(pieces[pieces.length - 1].end_s - start, 1e-6);
+  const player = $("describe-player");
+  const choose = (piece, button) => {
+    for (const b of strip.querySelectorAll("button")) b.setAttribute("aria-pressed", "false");
+    button.setAttribute("aria-pressed", "true");
+    const top = piece.sentences[0];
+    detail.replaceChildren(...[
+      h("strong", {}, `${piece.start_s.toFixed(2)}–${piece.end_s.toFixed(2)} s: `),
+      top ? `${top.text} (${percent(top.probability)})` : "no sentence",
+      piece.not_sure ? h("span", { class: "badge not-sure-badge" }, "not sure") : null,
+      piece.sentences.length > 1 ? h("span", { class: "muted" },
+        ` · also: ${piece.sentences.slice(1).map((s) => s.text).join("; ")}`) : null,
+    ].filter((part) => part !== null));
+    if (clip && !$("describe-video").hidden) {
+      player.currentTime = piece.start_s;
+      player.play().catch(() => {});
+    }
+  };
+  strip.replaceChildren(...pieces.map((piece, i) => {
+    const top = piece.sentences[0];
+    const label = top ? top.text : "?";
+    const button = h("button", {
+      type: "button",
+      class: `timeline-piece${piece.not_sure ? " unsure" : ""}`,
+      role: "listitem",
+      "aria-pressed": "false",
+      "data-start": String(piece.start_s),
+      style: `flex-grow:${((piece.end_s - piece.start_s) / total).toFixed(4)}`,
+      title: `${piece.start_s.toFixed(2)}–${piece.end_s.toFixed(2)} s: ${label}`,
+      onclick: () => choose(piece, button),
+    }, h("span", { class: "timeline-index" }, `${i + 1}`), h("span", { class: "timeline-text" }, label));
+    return button;
+  }));
+  detail.textContent = `${pieces.length} motion${pieces.length === 1 ? "" : "s"}: choose one.`;
+  box.hidden = false;
+}
+
 function showResult(result, clip, range) {
   const sentences = result.sentences || [];
-  const probs = softmax(sentences.map((s) => Number(s.score)));
   $("result-hint").hidden = true;
   $("result").hidden = false;
   const where = clip ? clip.name : ($("describe-file").files[0]?.name || "upload");
   const span = range.start !== null || range.end !== null
     ? `, ${range.start ?? 0}–${range.end ?? "end"} s` : "";
   $("result-meta").textContent = `${where}${span} · model version ${result.model_version ?? "?"}`
-    + ` · probabilities are the softmax of the ${sentences.length} scores`;
-  $("sentences").replaceChildren(...(sentences.length ? sentences.map((s, i) => {
-    const p = probs[i];
-    return h("li", { class: "sentence" },
-      h("span", { class: "rank", "aria-hidden": "true" }, `${i + 1}.`),
-      h("span", { class: "sentence-text" }, s.text),
-      h("span", { class: "prob", title: `score ${Number(s.score).toFixed(3)}` },
-        h("span", { class: "prob-bar", style: `width:${(p * 100).toFixed(1)}%` })),
-      h("span", { class: "prob-value" }, `${(p * 100).toFixed(1)} %`));
-  }) : [h("li", { class: "muted" }, "The model found no sentence.")]));
+    + " · % = how likely each sentence describes the motion";
+  const unsure = $("not-sure");
+  unsure.hidden = !result.not_sure;
+  unsure.textContent = result.not_sure
+    ? "Not sure: the model cannot tell the likely motions apart here; read the alternatives."
+    : "";
+  $("sentences").replaceChildren(...sentenceItems(sentences));
   const symbols = result.symbols || [];
   $("symbols").replaceChildren(...(symbols.length ? symbols.map((sym, i) => {
     const ids = sym.segment_ids || [];
     return h("li", { class: "symbol" },
       h("span", { class: "symbol-name" }, `symbol ${sym.id ?? i}`),
       h("span", { class: "muted" }, ` log-likelihood ${Number(sym.log_likelihood).toFixed(1)}`),
-      sym.weight ? h("span", { class: "muted" }, ` · weight ${(100 * sym.weight).toFixed(0)} %`)
-        : null,
+      h("span", { class: "muted" }, ` · probability ${percent(sym.weight)}`),
       ids.length ? h("span", { class: "segment-refs" }, " · learnt from ",
         ids.slice(0, 8).flatMap((id, j) => (j ? [", ", segmentLink(id)] : [segmentLink(id)])),
         ids.length > 8 ? ` and ${ids.length - 8} more` : "") : null);
@@ -242,6 +292,7 @@ function showResult(result, clip, range) {
     showVideo(clip);
     seekToRange();
   }
+  showTimeline(result.timeline, clip);
 }
 
 form.addEventListener("submit", describe);

@@ -5,16 +5,18 @@ from __future__ import annotations
 from collections import Counter
 
 import numpy as np
+import pytest
 from sqlalchemy import func, select
 
 from app.annotation.models import Annotation, Segment
 from app.clips.models import Clip
 from app.jobs.models import Job
+from app.motion.bvh import parse_bvh, write_bvh
 from app.motion.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.api.test_training import build_dataset, train
-from tests.utils import make_user
+from tests.utils import make_user, written_with_subject
 
 
 def upload(client, headers, data, **fields):
@@ -47,8 +49,10 @@ def test_describe_new_clip_returns_sentences_and_symbols(client, session_factory
         active = session.scalar(select(ModelVersion).where(ModelVersion.is_active))
     assert body["model_version"] == active.id
     assert 1 <= len(body["sentences"]) <= 3
-    scores = [s["score"] for s in body["sentences"]]
-    assert scores == sorted(scores, reverse=True)
+    assert all(0.0 <= s["probability"] <= 1.0 for s in body["sentences"])
+    assert isinstance(body["not_sure"], bool) and body["timeline"] is None
+    weights = [s["weight"] for s in body["symbols"]]
+    assert weights == sorted(weights, reverse=True)
     assert len(body["symbols"]) >= 3
     top = body["symbols"][0]
     assert set(top) == {"id", "segment_ids", "log_likelihood", "weight"}
@@ -73,6 +77,40 @@ def test_describe_segment_of_a_clip(client, session_factory, settings, rng):
     assert outside.status_code == 422 and "too few frames" in outside.json()["detail"]
     reversed_ = upload(client, headers, data, start_s=2, end_s=1)
     assert reversed_.status_code == 422 and "not after start" in reversed_.json()["detail"]
+
+
+def test_describe_with_a_subject_and_a_timeline(client, session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    rng = np.random.default_rng(5)
+    # Two motions back to back: a walk, then a squat.
+    walk = make_clip("walk", rng=rng, duration_s=3.0)
+    squat = make_clip("squat", rng=rng, duration_s=3.0)
+    first, second = parse_bvh(walk), parse_bvh(squat)
+    joined = write_bvh(
+        type(first)(
+            joints=first.joints,
+            frame_time=first.frame_time,
+            frames=np.concatenate([first.frames, second.frames]),
+            channel_offsets=first.channel_offsets,
+        )
+    )
+    response = upload(client, headers, joined.encode(), k=2, subject="She", timeline="true")
+    assert response.status_code == 200, response.text
+    body = response.json()
+    assert all(written_with_subject(s["text"], "she") for s in body["sentences"])
+    pieces = body["timeline"]
+    assert pieces and pieces[0]["start_s"] == 0.0
+    assert pieces[-1]["end_s"] == pytest.approx(6.0, abs=0.2)
+    assert all(a["end_s"] == b["start_s"] for a, b in zip(pieces, pieces[1:], strict=False))
+    for piece in pieces:
+        assert 1 <= len(piece["sentences"]) <= 2 and isinstance(piece["not_sure"], bool)
+        assert all(written_with_subject(s["text"], "she") for s in piece["sentences"])
+    bad = upload(client, headers, walk.encode(), timeline="perhaps")
+    assert bad.status_code == 422 and "timeline must be true or false" in bad.json()["detail"]
+    symbols = upload(client, headers, walk.encode(), subject="!!!")
+    assert symbols.status_code == 422 and "subject must be a few words" in symbols.json()["detail"]
 
 
 def test_describe_before_any_model_is_409(client, session_factory, rng):

@@ -4,6 +4,7 @@ import pytest
 from app.learning.describer import PRESETS, Describer, fit_describer
 from app.motion.features import extract_features
 from app.motion.synthetic import DEMO_SENTENCES, make_motion
+from tests.utils import written_with_subject
 
 ACTIONS = ("walk", "wave", "squat")
 
@@ -55,7 +56,8 @@ def test_describe_default_gives_one_sentence_per_meaning_and_the_asked_subject(t
     rests = [" ".join(t.split()[2:]) if t.startswith("a person") else t for t, _ in plain.sentences]
     assert len(set(rests)) == len(rests)  # "a person walks" and "he walks" are one candidate
     asked = fitted.describe(query, k=3, subject="She")
-    assert all(text.startswith("she ") for text, _ in asked.sentences)
+    assert all(written_with_subject(text, "she") for text, _ in asked.sentences)
+    assert asked.sentences[0][0].startswith("she ")
     assert [p for _, p in asked.sentences] == [p for _, p in plain.sentences]
     # The first sentence describes the most probable symbol, with that symbol's probability.
     assert plain.sentences[0][1] == pytest.approx(plain.weights[0])

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from tests.utils import written_with_subject
 
 ACTIONS = ("walk", "bow", "byebye", "run")
 TRAIN_STYLES = ("normal", "happy", "sad", "proud", "tired")
@@ -206,6 +207,6 @@ def test_describe_many_clips_one_json_line_each(tmp_path, capsys):
     assert "error" in lines[1] and "line" in lines[1]["error"]
     for line in (lines[0], lines[2]):
         assert len(line["sentences"]) == 2
-        assert all(s["text"].startswith("she ") for s in line["sentences"])
+        assert all(written_with_subject(s["text"], "she") for s in line["sentences"])
         assert all(0 <= s["probability"] <= 1 for s in line["sentences"])
         assert isinstance(line["not_sure"], bool)

@@ -9,8 +9,9 @@ from playwright.sync_api import expect
 
 from app.annotation.models import Segment
 from app.clips.models import Clip
+from app.motion.bvh import parse_bvh, write_bvh
 from app.motion.synthetic import make_clip
-from tests.utils import make_user
+from tests.utils import make_user, written_with_subject
 from tests.web.conftest import shoot, sign_in
 from tests.web.test_models_page import build_training_data, train_now
 
@@ -45,11 +46,14 @@ def test_describe_upload_shows_sentences_and_symbols(live_server, page, app, ses
     assert 1 <= n <= 4
     texts = sentences.locator(".sentence-text").all_inner_texts()
     assert all(t.strip() for t in texts)
-    shares = [float(s.rstrip(" %")) for s in sentences.locator(".prob-value").all_inner_texts()]
-    assert abs(sum(shares) - 100) < 0.1 * n  # softmax over the k returned scores
-    assert shares == sorted(shares, reverse=True)  # best first
+    # Each sentence's own probability of describing the motion, as the API gives it.
+    shares = [int(s.rstrip("%")) for s in sentences.locator(".prob-value").all_inner_texts()]
+    assert all(0 <= p <= 100 for p in shares)
     widths = sentences.locator(".prob-bar").evaluate_all("els => els.map(e => e.style.width)")
-    assert widths[0] == f"{shares[0]:.1f}%"
+    assert widths == [f"{p}%" for p in shares]
+    # "Not sure" shows exactly when the top sentence is less likely right than not.
+    if shares[0] != 50:
+        assert page.locator("#not-sure").is_hidden() == (shares[0] > 50)
 
     # The file name is user text: shown as typed, never parsed as markup.
     expect(page.locator("#result-meta")).to_contain_text(MARKUP_FILENAME)
@@ -65,6 +69,41 @@ def test_describe_upload_shows_sentences_and_symbols(live_server, page, app, ses
     shoot(page, "describe")
     link.click()
     page.wait_for_url(re.compile(rf"/clips/{clip_id}/segment#segment-{segment_id}$"))
+
+
+def test_describe_timeline_strip_and_subject(live_server, page, app, session_factory):
+    user, _ = make_user(session_factory, "researcher", name="tina")
+    build_training_data(session_factory, app.state.settings.media_dir, user.id, clips_per_action=2)
+    train_now(session_factory, app.state.settings, user.id)
+    rng = np.random.default_rng(11)
+    first, second = parse_bvh(make_clip("walk", rng=rng)), parse_bvh(make_clip("squat", rng=rng))
+    joined = write_bvh(
+        type(first)(
+            joints=first.joints,
+            frame_time=first.frame_time,
+            frames=np.concatenate([first.frames, second.frames]),
+            channel_offsets=first.channel_offsets,
+        )
+    ).encode()
+    sign_in(page, live_server, "tina")
+    page.goto(f"{live_server}/describe")
+    page.set_input_files(
+        "#describe-file", files=[{"name": "two.bvh", "mimeType": "text/plain", "buffer": joined}]
+    )
+    page.fill("#describe-subject", "She")
+    page.check("#describe-timeline")
+    page.click("#describe-submit")
+    expect(page.locator("#sentences li.sentence").first).to_be_visible(timeout=15_000)
+    for text in page.locator("#sentences .sentence-text").all_inner_texts():
+        assert written_with_subject(text, "she")
+    pieces = page.locator("#timeline-strip .timeline-piece")
+    expect(page.locator("#timeline")).to_be_visible()
+    assert pieces.count() >= 1
+    pieces.first.click()
+    expect(pieces.first).to_have_attribute("aria-pressed", "true")
+    expect(page.locator("#timeline-detail")).to_contain_text("0.00")
+    expect(page.locator("#timeline-detail")).to_contain_text("she ")
+    shoot(page, "describe-timeline")
 
 
 def test_describe_without_model_says_so(live_server, page, session_factory):

@@ -14,7 +14,12 @@ from app.api.uploads import read_file_upload
 from app.bounds import MAX_SECONDS
 from app.errors import InvalidInput
 from app.training import runs as run_service
-from app.training.schemas import DescribedSentence, DescribedSymbol, DescriptionPublic
+from app.training.schemas import (
+    DescribedSentence,
+    DescribedSymbol,
+    DescriptionPublic,
+    TimelinePiece,
+)
 from app.users.models import User
 
 router = APIRouter()
@@ -37,6 +42,16 @@ _DESCRIBE_BODY = {
                         "default": 5,
                         "description": "how many sentences",
                     },
+                    "subject": {
+                        "type": "string",
+                        "maxLength": 64,
+                        "description": "the sentences' subject, e.g. 'she' (default: the crowd's)",
+                    },
+                    "timeline": {
+                        "type": "boolean",
+                        "default": False,
+                        "description": "also split the clip into motion primitives, each described",
+                    },
                 },
                 "additionalProperties": False,
             }
@@ -52,6 +67,8 @@ class DescribeRequest:
     start_s: float | None
     end_s: float | None
     k: int
+    subject: str | None
+    timeline: bool
 
 
 def _number(value: Any, name: str) -> float | None:
@@ -64,6 +81,23 @@ def _number(value: Any, name: str) -> float | None:
     if not math.isfinite(number) or not 0 <= number <= MAX_SECONDS:
         raise InvalidInput(f"{name} must be a time from 0 to {MAX_SECONDS:g} s (got {value!r})")
     return number
+
+
+def _subject(value: Any) -> str | None:
+    if value is None or (isinstance(value, str) and not value.strip()):
+        return None
+    return str(value).strip()
+
+
+def _flag(value: Any, name: str) -> bool:
+    if value is None or (isinstance(value, str) and not value.strip()):
+        return False
+    text = str(value).strip().lower()
+    if text in {"true", "1", "on", "yes"}:
+        return True
+    if text in {"false", "0", "off", "no"}:
+        return False
+    raise InvalidInput(f"{name} must be true or false (got {value!r})")
 
 
 def _count(value: Any) -> int:
@@ -99,6 +133,8 @@ async def read_describe_request(
         start_s=_number(upload.fields.get("start_s"), "start_s"),
         end_s=_number(upload.fields.get("end_s"), "end_s"),
         k=_count(upload.fields.get("k")),
+        subject=_subject(upload.fields.get("subject")),
+        timeline=_flag(upload.fields.get("timeline"), "timeline"),
     )
 
 
@@ -109,7 +145,8 @@ def describe(
     session: SessionDep,
     settings: SettingsDep,
 ) -> DescriptionPublic:
-    """Top-k sentences and the recognised motion symbols of a clip, or of [start_s, end_s].
+    """Top-k sentences and the recognised motion symbols of a clip, or of [start_s, end_s];
+    with ``timeline=true`` also its motion primitives, each described.
 
     Rate limited per user, and at most a few run at once (429 with Retry-After).
     """
@@ -126,9 +163,27 @@ def describe(
             end_s=body.end_s,
             k=body.k,
             limits=settings.bvh_limits,
+            subject=body.subject,
+            timeline=body.timeline,
         )
+
+    def sentences(pairs: list[tuple[str, float]]) -> list[DescribedSentence]:
+        return [DescribedSentence(text=t, probability=round(p, 4)) for t, p in pairs]
+
     return DescriptionPublic(
         model_version=result.model_version,
-        sentences=[DescribedSentence(text=t, score=s) for t, s in result.sentences],
+        sentences=sentences(result.sentences),
         symbols=[DescribedSymbol.model_validate(s) for s in result.symbols],
+        not_sure=result.not_sure,
+        timeline=None
+        if result.timeline is None
+        else [
+            TimelinePiece(
+                start_s=p.start_s,
+                end_s=p.end_s,
+                sentences=sentences(p.sentences),
+                not_sure=p.not_sure,
+            )
+            for p in result.timeline
+        ],
     )
