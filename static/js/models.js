@@ -187,6 +187,8 @@ function runItem(run, isLatest) {
   details.append(
     h("summary", {},
       h("strong", {}, `Run #${run.id}`), " ", badge(run.status),
+      run.activated === false ? [" ", h("span", { class: "badge kept-inactive" }, "kept inactive")]
+        : null,
       h("span", { class: "muted" }, ` ${run.trigger || "manual"} · created ${when(run.created_at)}`),
       duration(run) !== null ? h("span", { class: "muted" }, ` · took ${seconds(duration(run))}`)
         : null),
@@ -203,6 +205,11 @@ function runItem(run, isLatest) {
           : null),
       run.error ? h("p", { class: "run-error", role: "note" }, h("strong", {}, "Error: "),
         run.error) : null,
+      run.activation_reason ? h("p", {
+        class: run.activated ? "run-activation muted" : "run-activation run-kept",
+        role: "note",
+      }, h("strong", {}, run.activated ? "Activated: " : "Not activated: "),
+      run.activation_reason) : null,
       timingsBlock(run),
       metricsBlock(run)));
   return details;

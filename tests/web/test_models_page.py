@@ -143,7 +143,9 @@ def test_start_run_shows_progress_then_metrics_chart(live_server, page, app, ses
     shoot(page, "models")
 
 
-def test_activate_older_version_marks_it_active(live_server, page, app, session_factory):
+def test_kept_inactive_version_says_why_and_activates_by_hand(
+    live_server, page, app, session_factory
+):
     user, _ = make_user(session_factory, "researcher", name="rolf")
     settings = app.state.settings
     build_training_data(session_factory, settings.media_dir, user.id, clips_per_action=1)
@@ -152,24 +154,30 @@ def test_activate_older_version_marks_it_active(live_server, page, app, session_
     with session_factory() as session:
         versions = {v.run_id: v for v in run_service.list_versions(session=session)}
         old, new = versions[first], versions[second]
-        assert new.is_active and not old.is_active
+        # Too few held-out segments to judge the second against the first: no silent swap.
+        assert old.is_active and not new.is_active
         session.add(TrainingRun(status="failed", stage="features", error="<b>bad</b> file"))
         session.commit()
         old_id, new_id = old.id, new.id
     sign_in(page, live_server, "rolf")
     page.goto(f"{live_server}/models")
-    expect(page.locator(f"#model-{new_id} .badge.active")).to_be_visible()
+    expect(page.locator(f"#model-{old_id} .badge.active")).to_be_visible()
+    run = page.locator(f"#run-{second}")
+    expect(run.locator(".badge.kept-inactive")).to_be_visible()
+    run.locator("summary").click()
+    expect(run.locator(".run-kept")).to_contain_text("Not activated: kept inactive")
+    expect(run.locator(".run-kept")).to_contain_text(f"{run_service.MIN_JUDGE_SEGMENTS} are needed")
     # Too few clips to hold any out: the page says so instead of drawing an empty chart.
-    page.locator(f"#run-{second} summary").click()
-    expect(page.locator(f"#run-{second} .run-metrics-none")).to_contain_text("No test metrics")
+    expect(run.locator(".run-metrics-none")).to_contain_text("No test metrics")
     failed = page.locator("details.run[data-status=failed]")
     expect(failed).to_have_attribute("open", "")  # the newest run is open
     expect(failed.locator(".run-error")).to_have_text("Error: <b>bad</b> file")
     assert failed.locator(".run-error b").count() == 0
+    shoot(page, "models-kept-inactive")
 
-    page.locator(f"#model-{old_id} button.activate").focus()
+    page.locator(f"#model-{new_id} button.activate").focus()
     page.keyboard.press("Enter")
-    expect(page.locator(f"#model-{old_id} .badge.active")).to_be_visible()
-    expect(page.locator(f"#model-{new_id} button.activate")).to_be_visible()
+    expect(page.locator(f"#model-{new_id} .badge.active")).to_be_visible()
+    expect(page.locator(f"#model-{old_id} button.activate")).to_be_visible()
     with session_factory() as session:
-        assert [v.id for v in run_service.list_versions(session=session) if v.is_active] == [old_id]
+        assert [v.id for v in run_service.list_versions(session=session) if v.is_active] == [new_id]
