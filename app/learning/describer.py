@@ -365,46 +365,48 @@ class Describer:
     def _consensus(self, posterior: np.ndarray, k: int, subject: str | None) -> list[str]:
         """The crowd's descriptions of the probable symbols, one per meaning.
 
-        A phrase scores sum_l P(l | motion) * (its weight in l / l's total weight): the chance
-        that a crowd member describing this motion would say it. The first sentence is the most
-        common phrase of the most probable symbol, so the top answer always describes the
-        recognised motion.
+        A meaning scores sum_l P(l | motion) * (its weight in l / l's total weight), summed over
+        the phrases that say it ("runs", "is running"): the chance that a crowd member
+        describing this motion would say it. Each meaning is written the way the crowd wrote it
+        most often (its heaviest phrase). The first sentence is the most common meaning of the
+        most probable symbol, so the top answer always describes the recognised motion.
         """
         order = np.argsort(-posterior, kind="stable")[: self.config.n_mix_symbols]
-        score: dict[tuple[int, ...], float] = {}
-        subject_of: dict[tuple[int, ...], tuple[int, ...]] = {}
-        first: tuple[int, ...] | None = None
+        score: dict[tuple[str, ...], float] = {}
+        wording: dict[tuple[str, ...], tuple[float, _Phrase]] = {}  # meaning -> heaviest phrase
+        first: tuple[str, ...] | None = None
         for symbol in order.tolist():
             table = self.phrases[symbol]
             total = sum(p.weight for p in table)
             if not table or total <= 0:
                 continue
+            own: dict[tuple[str, ...], float] = {}
             for phrase in table:
-                score[phrase.rest] = score.get(phrase.rest, 0.0) + (
-                    posterior[symbol] * phrase.weight / total
-                )
-                subject_of.setdefault(phrase.rest, phrase.subject)
+                key = self._meaning[phrase.rest]
+                share = phrase.weight / total
+                own[key] = own.get(key, 0.0) + share
+                score[key] = score.get(key, 0.0) + posterior[symbol] * share
+                heaviest = wording.get(key)
+                if heaviest is None or (phrase.weight, -len(phrase.rest)) > (
+                    heaviest[0],
+                    -len(heaviest[1].rest),
+                ):
+                    wording[key] = (phrase.weight, phrase)
             if first is None:
-                first = max(table, key=lambda p: (p.weight, -len(p.rest))).rest
-        ranked = sorted(score, key=lambda rest: (-score[rest], len(rest), rest))
+                first = max(own, key=lambda key: (own[key], -len(key)))
+        ranked = sorted(score, key=lambda key: (-score[key], len(key), key))
         if first is not None:
             ranked.remove(first)
             ranked.insert(0, first)
         chosen: list[str] = []
-        seen: set[tuple[str, ...]] = set()
-        for rest in ranked:
-            key = self._meaning[rest]
-            if key in seen:
-                continue
-            seen.add(key)
-            usual = self.vocabulary.decode(subject_of[rest])
+        for key in ranked[:k]:
+            phrase = wording[key][1]
+            usual = self.vocabulary.decode(phrase.subject)
             # The asked subject replaces the crowd's; a phrase written without one stays as is.
             subject_words = tokenize(subject) if subject and usual else usual
-            chosen.append(" ".join([*subject_words, *self.vocabulary.decode(rest)]))
-            if len(chosen) == k:
-                break
+            chosen.append(" ".join([*subject_words, *self.vocabulary.decode(phrase.rest)]))
         if len(chosen) < k:
-            chosen += self._generated(posterior, k - len(chosen), seen, subject)
+            chosen += self._generated(posterior, k - len(chosen), set(ranked), subject)
         return chosen
 
     def _generated(
