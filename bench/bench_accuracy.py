@@ -54,7 +54,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, HMMs alone", recognition="hmm"),
     DEFAULT.replace(name="default, descriptors alone", recognition="descriptor"),
     DEFAULT.replace(name="default, eq. 26 search ranking", sentences="search", n_mix_symbols=3),
-    DEFAULT.replace(name="default, uncalibrated (T = 1)", calibration_folds=0),
+    DEFAULT.replace(name="default, T fitted on 3 held-out folds", calibration_folds=3),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]

@@ -86,8 +86,11 @@ class DescriberConfig:
     end_token: bool = True
     # Recognition (recognition.py): "hmm", "descriptor" or "fused" (rank fusion of both).
     recognition: str = "fused"
-    # Clip-grouped folds that fit the probability temperature (0: no calibration, T = 1).
-    calibration_folds: int = 3
+    # Clip-grouped folds that fit the probability temperature T of softmax(T * fused ranks);
+    # 0 keeps T = 1. Folds of the training clips share their recording sessions, so the fitted T
+    # trusted the HMMs too much on new sessions: T = 1 was better calibrated on every dev set
+    # (docs/accuracy.md), and training is 4x cheaper without the folds.
+    calibration_folds: int = 0
     # Sentences: "consensus" ranks what the crowd said for the recognised symbols;
     # "search" is eq. (26) (with the symbols' training sentences as extra candidates when
     # use_training_sentences), the paper's and our previous default.

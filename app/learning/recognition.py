@@ -8,10 +8,11 @@ and a variance shared by all symbols; it sees less detail and is more robust acr
 
 :func:`rank_fusion` combines them by their rankings (Borda count: a symbol's ranks under both
 experts, summed), so neither expert's scale (the HMM's overconfidence) can overrule the other;
-ties go to the descriptor model's score. :func:`fit_temperature` then turns fused scores into
-probabilities, ``softmax(T * fused)``, with ``T`` fitted to segments held out during training
-(``Describer`` does this by cross-validation over clips), so that a shown 0.8 comes true about
-80 % of the time on data like the training data.
+ties go to the descriptor model's score. Probabilities are ``softmax(T * fused)``: a symbol
+ranked one place better by one expert is e^T times as likely. ``T = 1`` by default;
+:func:`fit_temperature` can fit ``T`` on segments held out during training (``Describer`` with
+``calibration_folds``), but folds of the training clips share their sessions, and on new
+sessions the fitted ``T`` was overconfident where ``T = 1`` was not (docs/accuracy.md).
 """
 
 from __future__ import annotations

@@ -19,8 +19,8 @@ from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
 
 ACTIONS = ("walk", "wave", "squat", "jump")
-# Small HMMs, short EM, no calibration folds: the whole file trains a dozen models in seconds.
-SMALL = {"n_states": 4, "n_iter": 3, "pca_components": 8, "latent_iter": 20, "calibration_folds": 0}
+# Small HMMs and short EM: the whole file trains a dozen models in seconds.
+SMALL = {"n_states": 4, "n_iter": 3, "pca_components": 8, "latent_iter": 20}
 BANK_ARRAYS = ("startprob", "transmat", "means", "covars", "n_states")
 
 

@@ -93,3 +93,15 @@ def test_fit_describer_rejects_mismatched_inputs(training_set):
         fit_describer(features, sentences[:-1], PRESETS["default"])
     with pytest.raises(ValueError, match="no sentence with a word"):
         fit_describer(features[:2], [["..."], ["a person walks"]], PRESETS["default"])
+
+
+def test_fit_describer_can_fit_the_temperature_on_held_out_clips(training_set):
+    features, sentences, _ = training_set
+    config = PRESETS["default"].replace(n_states=5, n_iter=5, calibration_folds=3)
+    groups = [f"clip-{i}" for i in range(len(features))]
+    fitted = fit_describer(features, sentences, config, groups=groups)
+    plain = fit_describer(features, sentences, config.replace(calibration_folds=0))
+    assert plain.temperature == 1.0
+    assert 1e-3 <= fitted.temperature <= 10.0 and fitted.temperature != 1.0
+    query = features[0]
+    assert fitted.describe(query).weights != plain.describe(query).weights
