@@ -125,7 +125,7 @@ async def read_describe_request(
         request,
         max_bytes=request.app.state.settings.upload_max_bytes,
         default_name="upload.bvh",
-        fields=frozenset({"start_s", "end_s", "k"}),
+        fields=frozenset({"start_s", "end_s", "k", "subject", "timeline"}),
     )
     return DescribeRequest(
         filename=upload.filename,
