@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from app.learning.describer import PRESETS, Describer, fit_describer
+from app.learning.phrasing import FUNCTION_WORDS, meaning_key, split_subject, stem
 from app.motion.features import extract_features
 from app.motion.synthetic import DEMO_SENTENCES, make_motion
 from tests.utils import written_with_subject
@@ -105,3 +106,18 @@ def test_fit_describer_can_fit_the_temperature_on_held_out_clips(training_set):
     assert 1e-3 <= fitted.temperature <= 10.0 and fitted.temperature != 1.0
     query = features[0]
     assert fitted.describe(query).weights != plain.describe(query).weights
+
+
+def test_generated_sentences_fill_k_without_splices_or_repeated_meanings(training_set):
+    features, sentences, _ = training_set
+    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    query = extract_features(make_motion("squat", rng=np.random.default_rng(8), duration_s=3.0))
+    # More sentences than the crowd wrote meanings for: the search fills the rest.
+    many = fitted.describe(query, k=12).sentences
+    keys = []
+    for text, _ in many:
+        _, rest = split_subject(text.split(), fitted.subjects)
+        keys.append(meaning_key(rest))
+        content = [stem(w) for w in text.split() if w not in FUNCTION_WORDS]
+        assert len(set(content)) == len(content), f"a splice: {text!r}"
+    assert len(set(keys)) == len(keys)

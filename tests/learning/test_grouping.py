@@ -96,3 +96,35 @@ def test_words_motion_merges_varied_phrasings_of_one_motion(rng):
     segment_words = words_of(*[[p, "walks forward"] for p in phrasings * 3])
     symbols, _ = split_by_words_and_motion(segment_words, descriptors(rng, 15, 0.0))
     assert len(set(symbols)) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_words_motion_parts_the_real_crowds_directions(shared_data):
+    """Real clips, a real crowd: walking left, right, back and forward get symbols of their own
+    (the crowd's sentences differ in one word there, and so does the motion)."""
+    from collections import Counter
+
+    from app.learning.phrasing import learn_subject_phrases, split_subject
+    from app.motion.descriptors import segment_descriptor
+    from app.motion.features import FeatureConfig
+    from app.training.dataset import load_segment_features, read_pairs
+
+    segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+    train = [s for s in segments if s.split == "train"]
+    features = load_segment_features(train, shared_data / "bandai-1", FeatureConfig())
+    tokens = [[tokenize(t) for t in s.sentences] for s in train]
+    subjects = learn_subject_phrases(t for sentences in tokens for t in sentences)
+    words = [[stems(split_subject(t, subjects)[1]) for t in sentences] for sentences in tokens]
+    descriptors = np.array([segment_descriptor(f, FeatureConfig().fps) for f in features])
+    symbols, _ = split_by_words_and_motion(words, descriptors)
+    for label in ("walk", "walk-left", "walk-right", "walk-back"):
+        mine = [sym for sym, s in zip(symbols, train, strict=True) if s.label == label]
+        symbol, count = Counter(mine).most_common(1)[0]
+        members = [s.label for sym, s in zip(symbols, train, strict=True) if sym == symbol]
+        assert count == len(mine), (label, Counter(mine))  # all of the label in one symbol
+        # ... and none of another direction (a single segment of some action seen once may
+        # join: one segment is no evidence that its motion differs).
+        others = Counter(m for m in members if m != label)
+        assert all(n == 1 for n in others.values()), (label, Counter(members))
+        assert not others.keys() & {"walk", "walk-left", "walk-right", "walk-back"}, others
