@@ -13,9 +13,13 @@ import socket
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from app import __version__
 from app.errors import AppError, InvalidInput
+
+if TYPE_CHECKING:
+    from app.learning.describer import Description
 
 log = logging.getLogger(__name__)
 
@@ -63,18 +67,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sentences_json(description) -> list[dict[str, object]]:  # type: ignore[no-untyped-def]
+def _sentences_json(description: Description) -> list[dict[str, object]]:
     return [{"text": t, "probability": round(p, 4)} for t, p in description.sentences]
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
     from app.training import service
+    from app.training.dataset import clip_features
 
     model = service.load_trained_model(args.model)
     failed = 0
     for clip in args.clips:
         try:
-            features = service.clip_features(clip, model.features)
+            features = clip_features(clip, model.features)
             if args.timeline:
                 entries = service.timeline_features(
                     model, features, start_s=args.start, end_s=args.end, k=args.k,
@@ -99,12 +104,12 @@ def cmd_describe(args: argparse.Namespace) -> int:
             if args.timeline:
                 out["timeline"] = [
                     {
-                        "start_s": round(e.start_s, 3),
-                        "end_s": round(e.end_s, 3),
-                        "sentences": _sentences_json(e.description),
-                        "not_sure": e.description.not_sure,
+                        "start_s": round(entry.start_s, 3),
+                        "end_s": round(entry.end_s, 3),
+                        "sentences": _sentences_json(entry.description),
+                        "not_sure": entry.description.not_sure,
                     }
-                    for e in entries
+                    for entry in entries
                 ]
             else:
                 out["sentences"] = _sentences_json(description)
@@ -118,10 +123,11 @@ def cmd_describe(args: argparse.Namespace) -> int:
         if len(args.clips) > 1:
             print(f"== {clip}")
         if args.timeline:
-            for e in entries:
-                text, probability = e.description.sentences[0]
-                unsure = "  (not sure)" if e.description.not_sure else ""
-                print(f"{e.start_s:7.2f} - {e.end_s:7.2f} s  {text}   ({probability:.0%}){unsure}")
+            for entry in entries:
+                text, probability = entry.description.sentences[0]
+                unsure = "  (not sure)" if entry.description.not_sure else ""
+                span = f"{entry.start_s:7.2f} - {entry.end_s:7.2f} s"
+                print(f"{span}  {text}   ({probability:.0%}){unsure}")
             continue
         for rank, (text, probability) in enumerate(description.sentences, start=1):
             print(f"{rank}. {text}   ({probability:.0%})")

@@ -105,10 +105,12 @@ class DatabaseRateLimiter:
 
     def _insert(self) -> Any:
         if self.engine.dialect.name == "postgresql":
-            from sqlalchemy.dialects.postgresql import insert
-        else:
-            from sqlalchemy.dialects.sqlite import insert
-        return insert(RateLimitCounter)
+            from sqlalchemy.dialects import postgresql
+
+            return postgresql.insert(RateLimitCounter)
+        from sqlalchemy.dialects import sqlite
+
+        return sqlite.insert(RateLimitCounter)
 
     def hit(self, key: str, limit: int, window_s: float) -> float | None:
         if limit <= 0:

@@ -1,7 +1,5 @@
 """All JSON routers, assembled in one place."""
 
-from __future__ import annotations
-
 from fastapi import APIRouter
 
 from app.api.routes import (

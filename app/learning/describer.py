@@ -448,14 +448,13 @@ class Describer:
         log_p_word = np.log(
             np.maximum(weights @ np.exp(self._log_word_given_symbol[symbols]), 1e-300)
         )
-        scoring = {"length_normalise": config.length_normalise}
         generated = k_best_sentences(
             log_p_word,
             self.ngram,
             k,
             max_words=config.max_words,
             min_words=config.min_words,
-            **scoring,
+            length_normalise=config.length_normalise,
         )
         if not (config.use_training_sentences and with_training):
             return generated[:k]
@@ -467,7 +466,9 @@ class Describer:
             for ids, count in table.items():
                 frequency[ids] += weight * count / total
         candidates = list(frequency)
-        rescored = rerank_candidates(candidates, log_p_word, self.ngram, **scoring)
+        rescored = rerank_candidates(
+            candidates, log_p_word, self.ngram, length_normalise=config.length_normalise
+        )
         floor = np.log(1e-3)
         merged: dict[tuple[int, ...], ScoredSentence] = {}
         for s in list(rescored) + list(generated):
@@ -490,7 +491,10 @@ class Describer:
             parts.append(("descriptor", self.descriptor_model.to_arrays()))
         for prefix, part in parts:
             arrays.update({f"{prefix}.{name}": value for name, value in part.items()})
-        flat_ids, lengths, owners, counts = [], [], [], []
+        flat_ids: list[int] = []
+        lengths: list[int] = []
+        owners: list[int] = []
+        counts: list[int] = []
         for symbol, table in enumerate(self.symbol_sentences):
             for ids, count in table.items():
                 flat_ids.extend(ids)
@@ -501,14 +505,12 @@ class Describer:
         arrays["sentences.lengths"] = np.array(lengths, dtype=np.int64)
         arrays["sentences.symbol"] = np.array(owners, dtype=np.int64)
         arrays["sentences.count"] = np.array(counts, dtype=np.int64)
-        rest_ids, rest_lengths, subject_ids, subject_lengths, phrase_owner, phrase_weight = (
-            [],
-            [],
-            [],
-            [],
-            [],
-            [],
-        )
+        rest_ids: list[int] = []
+        subject_ids: list[int] = []
+        rest_lengths: list[int] = []
+        subject_lengths: list[int] = []
+        phrase_owner: list[int] = []
+        phrase_weight: list[float] = []
         for symbol, phrases in enumerate(self.phrases):
             for phrase in phrases:
                 rest_ids.extend(phrase.rest)
@@ -726,7 +728,7 @@ def _calibrated_temperature(
         renumber = {int(s): i for i, s in enumerate(present)}
         train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
         normaliser, bank, descriptor_model = _fit_recognisers(
-            [segment_features[i] for i in train],
+            [segment_features[int(i)] for i in train],
             descriptors[train],
             train_symbols,
             config,
@@ -738,7 +740,7 @@ def _calibrated_temperature(
             bank_reuse=None,
             on_symbol=None,
         )
-        for i in test:
+        for i in test.tolist():
             if int(symbols[i]) not in renumber:
                 continue  # its symbol has no training segment in this fold
             features = segment_features[i]

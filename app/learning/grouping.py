@@ -62,7 +62,8 @@ def tfidf_vectors(segment_tokens: Sequence[Sequence[Sequence[str]]]) -> np.ndarr
     idf = np.log(len(segment_tokens) / np.maximum(document_frequency, 1))
     vectors = tf * idf
     norms = np.linalg.norm(vectors, axis=1, keepdims=True)
-    return vectors / np.where(norms > 0, norms, 1.0)
+    unit: np.ndarray = vectors / np.where(norms > 0, norms, 1.0)
+    return unit
 
 
 def _first_appearance_order(raw: np.ndarray) -> np.ndarray:
@@ -233,13 +234,14 @@ def _word_splits(
         counts = says[current].sum(axis=0)
         candidates: list[int] = []
         partitions: set[bytes] = set()
-        for w in np.flatnonzero((counts >= min_side) & (counts <= len(current) - min_side)):
+        for column in np.flatnonzero((counts >= min_side) & (counts <= len(current) - min_side)):
             # Words that split the group the same way ("walk", "walking") are one candidate.
+            w = int(column)
             mask = says[current, w]
             key = (mask if mask[0] else ~mask).tobytes()
             if key not in partitions:
                 partitions.add(key)
-                candidates.append(int(w))
+                candidates.append(w)
         best: tuple[float, int, int] | None = None
         for w in candidates:
             differs, p, d = motion_differs(
@@ -255,9 +257,9 @@ def _word_splits(
         if best is None:
             done.append(current)
             continue
-        p, w, d = best
-        inside, outside = current[says[current, w]], current[~says[current, w]]
-        splits.append(Split(len(current), words[w], d, p, len(inside), len(outside)))
+        p, chosen, d = best
+        inside, outside = current[says[current, chosen]], current[~says[current, chosen]]
+        splits.append(Split(len(current), words[chosen], d, p, len(inside), len(outside)))
         pending += [outside, inside]
     return done
 

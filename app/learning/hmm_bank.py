@@ -264,7 +264,7 @@ class HMMBank:
     def _run(self, jobs: Iterator[Any], n_symbols: int) -> Iterator[tuple[int, _SymbolFit]]:
         """Run the per-symbol fits with joblib, locally or on a Dask cluster, in any order."""
         import joblib
-        from tqdm.auto import tqdm  # type: ignore[import-untyped]
+        from tqdm.auto import tqdm
 
         with ExitStack() as stack:
             n_jobs = self.n_jobs

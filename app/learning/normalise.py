@@ -54,7 +54,8 @@ class PoseNormaliser:
     def transform(self, sequence: np.ndarray) -> np.ndarray:
         """Normalise one sequence, shape (n_frames, n_features) -> (n_frames, n_out)."""
         (centred,) = self._centre([sequence])
-        return (centred - self.mean_) @ self.projection_
+        projected: np.ndarray = (centred - self.mean_) @ self.projection_
+        return projected
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {"mean": self.mean_, "projection": self.projection_}
@@ -133,7 +134,8 @@ class DiscriminantProjection:
 
     def transform(self, sequence: np.ndarray) -> np.ndarray:
         """Project one sequence, shape (n_frames, n_features) -> (n_frames, n_out)."""
-        return (np.asarray(sequence, dtype=float) - self.mean_) @ self.projection_
+        projected: np.ndarray = (np.asarray(sequence, dtype=float) - self.mean_) @ self.projection_
+        return projected
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {"mean": self.mean_, "projection": self.projection_}

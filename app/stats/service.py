@@ -393,6 +393,8 @@ def dataset_stats(*, session: Session) -> DatasetStats:
     grouped: dict[int, list[SentenceRecord]] = defaultdict(list)
     bounds: dict[int, tuple[int, float, float]] = {}
     for row in list_pairs(session=session):
+        if row.segment_id is None:  # only linked pairs are listed here
+            continue
         grouped[row.segment_id].append(
             SentenceRecord(row.annotation_id, row.clip_id, row.annotator, row.sentence, row.time_s)
         )

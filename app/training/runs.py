@@ -194,6 +194,8 @@ def gather_dataset(
     rows = pairs_service.list_pairs(session=session)
     by_segment: dict[int, Segment] = {}
     for row in rows:  # ordered by segment id, then annotation id
+        if row.segment_id is None:  # only linked pairs are listed here
+            continue
         segment = by_segment.get(row.segment_id)
         if segment is None:
             segment = by_segment[row.segment_id] = Segment(row.clip_path, row.start_s, row.end_s)

@@ -18,6 +18,7 @@ from app.auth import AnnotatorPage, ResearcherPage
 from app.deps import SessionDep
 from app.errors import NotFound
 from app.training.runs import MAX_K
+from app.users.models import User
 from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
@@ -28,7 +29,9 @@ DEFAULT_K = 5
 SEGMENT_ROLE = "researcher"  # the segment page's role
 
 
-def _page(request: Request, user, status_code: int = 200, notice: str | None = None) -> Response:
+def _page(
+    request: Request, user: User, status_code: int = 200, notice: str | None = None
+) -> Response:
     return render(
         request,
         "describe.html",

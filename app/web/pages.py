@@ -64,9 +64,9 @@ def login(
         if isinstance(e, RateLimited):
             response.headers.update(e.headers)
         return response
-    response = RedirectResponse(_safe_next(next), status_code=303)
-    auth.set_session_cookie(request, response, signed_in.secret)
-    return response
+    redirect = RedirectResponse(_safe_next(next), status_code=303)
+    auth.set_session_cookie(request, redirect, signed_in.secret)
+    return redirect
 
 
 @router.post("/logout")

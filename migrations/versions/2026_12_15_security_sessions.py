@@ -12,7 +12,6 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-
 revision: str = "20261215_sessions"
 down_revision: str | None = "20261215_ops_job_request_id"
 branch_labels: str | Sequence[str] | None = None
