@@ -62,13 +62,3 @@ def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
         raise
     finally:
         session.close()
-
-
-def import_all_models() -> None:
-    """Import every models module so Base.metadata knows all tables (Alembic, create_all)."""
-    import app.annotation.models  # noqa: F401
-    import app.clips.models  # noqa: F401
-    import app.jobs.models  # noqa: F401
-    import app.ratelimit  # noqa: F401
-    import app.training.models  # noqa: F401
-    import app.users.models  # noqa: F401

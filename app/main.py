@@ -19,6 +19,7 @@ from app.api.openapi import install_openapi
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.errors import AppError
+from app.gauges import DatabaseGauges
 from app.health import Health, check_health
 from app.middleware import BodySizeLimit, RequestMiddleware, SecurityHeaders
 from app.migrate import head_revisions, upgrade
@@ -144,7 +145,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
                 content={"detail": "send Authorization: Bearer <MOTIONSCRIBE_METRICS_TOKEN>"},
                 headers={"WWW-Authenticate": "Bearer"},
             )
-        return Response(metrics.render(app.state.session_factory), media_type=metrics.CONTENT_TYPE)
+        gauges = DatabaseGauges(app.state.session_factory)
+        return Response(metrics.render(gauges), media_type=metrics.CONTENT_TYPE)
 
     app.include_router(api_router, prefix="/api/v1")
     from app.web.context import install_page_errors

@@ -18,8 +18,6 @@ import glob
 import logging
 import os
 import socket
-from collections.abc import Iterator
-from datetime import UTC
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,13 +30,11 @@ from prometheus_client import (
     generate_latest,
     values,
 )
-from prometheus_client.core import GaugeMetricFamily, Metric
 from prometheus_client.multiprocess import MultiProcessCollector
 from prometheus_client.registry import Collector
-from sqlalchemy import select
 
 if TYPE_CHECKING:
-    from sqlalchemy.orm import Session, sessionmaker
+    pass
 
 log = logging.getLogger(__name__)
 
@@ -157,49 +153,9 @@ def observe_request(*, method: str, route: str, status: int, seconds: float) -> 
     instruments().request_seconds.labels(**labels).observe(seconds)
 
 
-class DatabaseCollector(Collector):
-    """Gauges read from the database at scrape time: the job queue and the active model."""
-
-    def __init__(self, session_factory: sessionmaker[Session]) -> None:
-        self.session_factory = session_factory
-
-    def collect(self) -> Iterator[Metric]:
-        from app.db import utcnow
-        from app.jobs import service as job_service
-        from app.training.models import ModelVersion
-
-        depth = GaugeMetricFamily(
-            f"{PREFIX}_jobs_queued", "Jobs waiting for a worker, by kind", labels=["kind"]
-        )
-        oldest = GaugeMetricFamily(
-            f"{PREFIX}_job_queue_oldest_age_seconds",
-            "Age of the oldest job waiting for a worker (0 when none waits)",
-        )
-        active = GaugeMetricFamily(
-            f"{PREFIX}_active_model_version", "Id of the active model version (0: none yet)"
-        )
-        with self.session_factory() as session:
-            queue = job_service.queue_summary(session=session)
-            active_id = session.scalar(
-                select(ModelVersion.id).where(ModelVersion.is_active.is_(True))
-            )
-        for kind, n in sorted(queue.queued_by_kind.items()):
-            depth.add_metric([kind], n)
-        age = 0.0
-        if queue.oldest_created_at is not None:
-            first = queue.oldest_created_at
-            if first.tzinfo is None:  # SQLite hands back naive UTC
-                first = first.replace(tzinfo=UTC)
-            age = max(0.0, (utcnow() - first).total_seconds())
-        oldest.add_metric([], age)
-        active.add_metric([], float(active_id or 0))
-        yield depth
-        yield oldest
-        yield active
-
-
-def render(session_factory: sessionmaker[Session]) -> bytes:
-    """The Prometheus text exposition of every process's metrics and the database gauges."""
+def render(gauges: Collector | None = None) -> bytes:
+    """The Prometheus text exposition of every process's metrics, then ``gauges`` (read at
+    scrape time, e.g. ``app.gauges.DatabaseGauges``: this module imports no domain)."""
     registry = CollectorRegistry()
     directory = multiprocess_dir()
     if directory is not None:
@@ -207,6 +163,8 @@ def render(session_factory: sessionmaker[Session]) -> bytes:
         text = generate_latest(registry)
     else:
         text = generate_latest(REGISTRY)
-    gauges = CollectorRegistry()
-    gauges.register(DatabaseCollector(session_factory))
-    return text + generate_latest(gauges)
+    if gauges is None:
+        return text
+    extra = CollectorRegistry()
+    extra.register(gauges)
+    return text + generate_latest(extra)

@@ -5,10 +5,10 @@ from __future__ import annotations
 from alembic import context
 
 from app.config import get_settings
-from app.db import Base, import_all_models, make_engine
+from app.db import make_engine
+from app.models import metadata
 
-import_all_models()
-target_metadata = Base.metadata
+target_metadata = metadata
 config = context.config
 
 

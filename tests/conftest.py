@@ -108,10 +108,9 @@ def database_url(request, tmp_path_factory):
 def _empty_all_tables(engine) -> None:
     from sqlalchemy import text
 
-    from app.db import Base, import_all_models
+    from app.models import metadata
 
-    import_all_models()
-    tables = [t.name for t in reversed(Base.metadata.sorted_tables)]
+    tables = [t.name for t in reversed(metadata.sorted_tables)]
     with engine.begin() as connection:
         if engine.dialect.name == "postgresql":
             connection.execute(text(f"TRUNCATE {', '.join(tables)} RESTART IDENTITY CASCADE"))

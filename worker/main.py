@@ -34,7 +34,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app import metrics
 from app.config import Settings, get_settings
-from app.db import import_all_models, make_engine, make_session_factory
+from app.db import make_engine, make_session_factory
 from app.jobs import service as job_service
 from app.jobs.models import Job
 from app.logs import (
@@ -354,7 +354,8 @@ def main(*, watch_parent: bool = False, reclaim_from: Iterable[str] = ()) -> int
     settings = get_settings()
     if metrics.multiprocess_dir() is None:
         metrics.use_multiprocess_dir(settings.data_dir / "metrics")
-    import_all_models()  # the ORM needs every table the jobs' rows refer to
+    import app.models  # noqa: F401  (the ORM needs every table the jobs' rows refer to)
+
     engine = make_engine(settings.resolved_database_url)
     worker = Worker(
         session_factory=make_session_factory(engine),

@@ -9,7 +9,7 @@ import numpy as np
 from hmmlearn.base import ConvergenceMonitor  # type: ignore[import-untyped]
 from hmmlearn.hmm import GaussianHMM  # type: ignore[import-untyped]
 
-from app.learning.hmm_bank import _EMPTY_STATE_MASS, _initial_parameters, _SymbolFit
+from app.learning._hmm_start import _EMPTY_STATE_MASS, _initial_parameters, _SymbolFit
 
 log = logging.getLogger("app.learning.hmm_bank")
 

@@ -12,7 +12,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from app.annotation.review import AGREEMENT_FLAGS
-from app.api.deps import SessionDep
+from app.deps import SessionDep
 from app.web.context import forbidden, page_user, render, sign_in_redirect
 
 router = APIRouter(include_in_schema=False)

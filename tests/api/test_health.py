@@ -18,12 +18,11 @@ def test_migrations_match_models(database_url):
     from alembic.autogenerate import compare_metadata
     from alembic.migration import MigrationContext
 
-    from app.db import Base, import_all_models
+    from app.models import metadata
 
-    import_all_models()
     engine = create_engine(database_url)
     with engine.connect() as connection:
-        diff = compare_metadata(MigrationContext.configure(connection), Base.metadata)
+        diff = compare_metadata(MigrationContext.configure(connection), metadata)
     engine.dispose()
     assert diff == [], f"models and migrations disagree: {diff}"
 

@@ -14,11 +14,10 @@ import schemathesis
 from sqlalchemy import create_engine, update
 from sqlalchemy.orm import sessionmaker
 
-from app.db import import_all_models
+import app.models  # noqa: F401  (every table)
 from app.users import service as user_service
 from app.users.models import User
 
-import_all_models()
 _engine = create_engine(os.environ["MOTIONSCRIBE_FUZZ_DATABASE_URL"])
 _sessions = sessionmaker(_engine, expire_on_commit=False)
 _token: list[str] = []
