@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import JSON, Column, ForeignKey, Index, String, Table
+from sqlalchemy import JSON, Column, ForeignKey, Index, String, Table, text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.db import Base, utcnow
@@ -19,12 +19,21 @@ segment_annotations = Table(
 
 class Annotation(Base):
     __tablename__ = "annotations"
+    __table_args__ = (
+        # An annotator's own clips (counts, latest time) without touching other rows.
+        Index("ix_annotations_annotator_clip", "annotator_id", "clip_id"),
+        # The few rejected sentences, for counts that leave them out (the stats page).
+        Index(
+            "ix_annotations_rejected",
+            "id",
+            postgresql_where=text("status = 'rejected'"),
+            sqlite_where=text("status = 'rejected'"),
+        ),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     clip_id: Mapped[int] = mapped_column(ForeignKey("clips.id", ondelete="CASCADE"), index=True)
-    annotator_id: Mapped[int] = mapped_column(
-        ForeignKey("users.id", ondelete="CASCADE"), index=True
-    )
+    annotator_id: Mapped[int] = mapped_column(ForeignKey("users.id", ondelete="CASCADE"))
     time_s: Mapped[float]
     subject: Mapped[str] = mapped_column(String(64))
     sentence: Mapped[str] = mapped_column(String(1000))

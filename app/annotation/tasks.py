@@ -26,9 +26,16 @@ rest or describes quite differently from the crowd.
 Candidates: clips the annotator has written at most ``max_own_per_clip - 1`` sentences for and
 none in the last ``recent_s`` seconds (if that leaves nothing, every clip); of those, the clips
 the annotator has not skipped (if every one is skipped, the one skipped longest ago); among them
-the clips whose render is ready, if any. Cost is bounded: perplexity is computed for at most
-``n_scored`` candidates (half the neediest, half a sample of the rest that rotates with the
-annotator's work), per-sentence scores are cached per model version, and the describer runs for
+the clips whose render is ready, if any. Equal scores go by :func:`tie_break`, a rotation
+per annotator over the clips' random ``task_key``, so annotators spread over equally needy clips.
+
+Cost does not grow with the number of clips: ``need`` is a column kept by triggers
+(app/clips/counters.py), and the neediest clip is a walk of ``ix_clips_task_order``, a page at
+a time, each page checked against the annotator's own rows (``ix_annotations_annotator_clip``)
+and skips. With a model,
+perplexity is computed for at most ``n_scored`` candidates (half the neediest, half a random
+window of ``task_key`` that rotates with the annotator's work), cached per model version and
+clip revision (``annotations_rev``), and the describer runs for
 at most ``n_described`` top candidates, of which at most ``max_describe_calls`` uncached segments
 per request (a segment not yet described counts as agreeing, and is described on a later
 request).
@@ -46,19 +53,19 @@ import logging
 import math
 import threading
 from collections import OrderedDict, defaultdict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timedelta
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import func, literal, select, tuple_
 from sqlalchemy.orm import Session
 
 from app.annotation.models import SKIP_REASONS, Annotation, Segment, TaskSkip, segment_annotations
 from app.annotation.schemas import TaskClip, TaskPublic, TaskSkipCreate, TaskSkipPublic
-from app.clips.models import Clip
+from app.clips.models import RENDER_STATUSES, TASK_KEY_BITS, Clip
 from app.db import utcnow
 from app.errors import AppError, InvalidInput, NotFound
 from app.learning.text import tokenize
@@ -211,9 +218,29 @@ def pick_subject(subject_words: Sequence[str], n_done: int) -> str:
     return words[n_done % len(words)]
 
 
-def tie_break(user_id: int, clip_id: int) -> int:
-    """A stable per-(user, clip) order for equal scores, so annotators spread over clips."""
-    return int.from_bytes(hashlib.blake2b(f"{user_id}:{clip_id}".encode(), digest_size=8).digest())
+TASK_KEY_RING = 1 << TASK_KEY_BITS
+
+
+def user_offset(user_id: int) -> int:
+    """Where on the ring of task keys an annotator starts: a hash of the user id."""
+    digest = hashlib.blake2b(f"user:{user_id}".encode(), digest_size=8).digest()
+    return int.from_bytes(digest) % TASK_KEY_RING
+
+
+def tie_break(user_id: int, task_key: int) -> int:
+    """A stable per-(user, clip) order for equal scores, so annotators spread over clips.
+
+    Clips carry a random ``task_key``; each annotator reads them round the ring from their own
+    :func:`user_offset`. Unlike a hash of (user, clip), this order is an index range in SQL.
+    """
+    return (task_key - user_offset(user_id)) % TASK_KEY_RING
+
+
+def task_order_key(user_id: int, clip: Any) -> tuple[float, int, int]:
+    """The order clips are offered in without a model: neediest first, then ``tie_break``
+    (then the id, for two clips that drew the same task key). ``clip`` has ``need``,
+    ``task_key`` and ``clip_id``."""
+    return (-clip.need, tie_break(user_id, clip.task_key), clip.clip_id)
 
 
 # --- caches of model-dependent values, one model version at a time -----------------------------
@@ -254,36 +281,204 @@ class _VersionCache:
 _model_lock = threading.Lock()
 _sentence_scores = _VersionCache(maxsize=100_000)  # (annotation id, sentence) -> (log P, n)
 _model_sentences = _VersionCache(maxsize=20_000)  # (clip sha256, frames | None) -> text | ""
+_clip_perplexity = _VersionCache(maxsize=200_000)  # (clip id, annotations_rev) -> (L_c,)
 
 
 def clear_caches() -> None:
     _sentence_scores.clear()
     _model_sentences.clear()
+    _clip_perplexity.clear()
 
 
 # --- database side -----------------------------------------------------------------------------
+# Render statuses other than "ready", for the candidates when no ready clip is left.
+NOT_READY = tuple(sorted(RENDER_STATUSES - {"ready"}))
+# Clips read per index step; the annotator's exclusions are checked a page at a time.
+_PAGE = 32
+
+
 @dataclass
 class _Candidate:
-    clip: Clip
-    n_annotations: int
+    clip_id: int
+    n_annotations: int  # not rejected
     need: float
+    task_key: int
+    annotations_rev: int = 0
     perplexity: float | None = None
     perplexing: float = 0.0
     disagree: float = 0.0
     score: float = 0.0
 
 
+_CANDIDATE_COLUMNS = (
+    Clip.id,
+    Clip.n_usable_annotations,
+    Clip.need,
+    Clip.task_key,
+    Clip.annotations_rev,
+)
+
+
+@dataclass
+class _Annotator:
+    """One annotator's view of the clips: which of them wait (checked a page at a time, on the
+    annotator's own rows through ``ix_annotations_annotator_clip``)."""
+
+    session: Session
+    user_id: int
+    policy: TaskPolicy
+    cutoff: datetime  # sentences since then are recent
+    last_skip: dict[int, datetime]  # clip id -> latest skip
+    use_exclusions: bool = True
+
+    def waiting(self, clip_ids: Sequence[int]) -> set[int]:
+        """Those of ``clip_ids`` the annotator wrote for ``max_own_per_clip`` times or since
+        ``cutoff``."""
+        if not self.use_exclusions or not clip_ids:
+            return set()
+        over = (func.count() >= self.policy.max_own_per_clip) | (
+            func.max(Annotation.created_at) >= self.cutoff
+        )
+        return set(
+            self.session.scalars(
+                select(Annotation.clip_id)
+                .where(Annotation.annotator_id == self.user_id, Annotation.clip_id.in_(clip_ids))
+                .group_by(Annotation.clip_id)
+                .having(over)
+            )
+        )
+
+    def keep(self, rows: list[_Candidate]) -> list[_Candidate]:
+        """The rows that may be offered: neither waiting nor skipped."""
+        out = [c for c in rows if c.clip_id not in self.last_skip]
+        waiting = self.waiting([c.clip_id for c in out])
+        return [c for c in out if c.clip_id not in waiting]
+
+
+def _annotator(session: Session, user: User, policy: TaskPolicy, now: datetime) -> _Annotator:
+    last_skip = {
+        int(clip_id): when
+        for clip_id, when in session.execute(
+            select(TaskSkip.clip_id, func.max(TaskSkip.created_at))
+            .where(TaskSkip.annotator_id == user.id)
+            .group_by(TaskSkip.clip_id)
+        )
+    }
+    return _Annotator(session, user.id, policy, now - timedelta(seconds=policy.recent_s), last_skip)
+
+
+def _rows(session: Session, query: Any) -> list[_Candidate]:
+    return [
+        _Candidate(int(i), int(n), float(need), int(key), int(rev))
+        for i, n, need, key, rev in session.execute(query)
+    ]
+
+
+def _pages(session: Session, where: list[Any], order: list[Any], after: Any) -> Iterator[list]:
+    """Pages of ``_PAGE`` rows in ``order`` (keyset: ``after(last row)`` is the next filter)."""
+    cursor: list[Any] = []
+    while True:
+        rows = _rows(
+            session,
+            select(*_CANDIDATE_COLUMNS).where(*where, *cursor).order_by(*order).limit(_PAGE),
+        )
+        if rows:
+            yield rows
+        if len(rows) < _PAGE:
+            return
+        cursor = [after(rows[-1])]
+
+
+def _ring_pages(session: Session, where: list[Any], start: int) -> Iterator[list[_Candidate]]:
+    """Pages of clips by task_key from ``start`` round the ring (wrapping to 0)."""
+    order = [Clip.task_key, Clip.id]
+
+    def after(c: _Candidate) -> Any:
+        return tuple_(Clip.task_key, Clip.id) > tuple_(literal(c.task_key), literal(c.clip_id))
+
+    yield from _pages(session, [*where, Clip.task_key >= start], order, after)
+    yield from _pages(session, [*where, Clip.task_key < start], order, after)
+
+
+def _task_order(session: Session, status: str, user_id: int) -> Iterator[list[_Candidate]]:
+    """Pages of the clips of ``status`` in task order (:func:`task_order_key`), walking
+    ``ix_clips_task_order``: highest need first, equal needs round the annotator's ring.
+
+    A page read by descending need holds whole need levels except perhaps its last one; that
+    level is then read round the ring on its own, and the walk goes on below it.
+    """
+    where = [Clip.render_status == status]
+    offset = user_offset(user_id)
+    order = [Clip.need.desc(), Clip.task_key.desc(), Clip.id.desc()]
+    below: float | None = None
+    while True:
+        lower = [] if below is None else [Clip.need < below]
+        rows = _rows(
+            session, select(*_CANDIDATE_COLUMNS).where(*where, *lower).order_by(*order).limit(_PAGE)
+        )
+        if len(rows) < _PAGE:
+            if rows:
+                yield sorted(rows, key=lambda c: task_order_key(user_id, c))
+            return
+        below = rows[-1].need
+        whole_levels = [c for c in rows if c.need != below]
+        if whole_levels:
+            yield sorted(whole_levels, key=lambda c: task_order_key(user_id, c))
+        yield from _ring_pages(session, [*where, Clip.need == below], offset)
+
+
+def _neediest(annotator: _Annotator, statuses: Sequence[str], n: int) -> list[_Candidate]:
+    """The first ``n`` clips of ``statuses`` in task order that the annotator may be offered."""
+    found: list[_Candidate] = []
+    for status in statuses:
+        taken: list[_Candidate] = []
+        for page in _task_order(annotator.session, status, annotator.user_id):
+            taken += annotator.keep(page)
+            if len(taken) >= n:
+                break
+        found += taken[:n]
+    found.sort(key=lambda c: task_order_key(annotator.user_id, c))
+    return found[:n]
+
+
+def _window(
+    annotator: _Annotator, statuses: Sequence[str], start: int, n: int, skip_ids: set[int]
+) -> list[_Candidate]:
+    """``n`` clips of ``statuses`` from ``start`` on the task_key ring that the annotator may be
+    offered, other than ``skip_ids``: task keys are uniform random, so this is a random sample."""
+    found: list[_Candidate] = []
+    for status in statuses:
+        taken: list[_Candidate] = []
+        where = [Clip.render_status == status]
+        for page in _ring_pages(annotator.session, where, start):
+            taken += [c for c in annotator.keep(page) if c.clip_id not in skip_ids]
+            if len(taken) >= n:
+                break
+        found += taken[:n]
+    found.sort(key=lambda c: (c.task_key - start) % TASK_KEY_RING)
+    return found[:n]
+
+
 def _clip_perplexities(
     session: Session, candidates: list[_Candidate], version: Any, model: TrainedModel
 ) -> None:
+    """Each candidate's log-perplexity, cached per (model version, clip, sentences revision)."""
     ngram, vocabulary = model.describer.ngram, model.describer.vocabulary
-    ids = [c.clip.id for c in candidates if c.n_annotations]
-    if not ids:
+    missing = []
+    for c in candidates:
+        if not c.n_annotations:  # nothing but rejected sentences counts as none
+            continue
+        cached = _clip_perplexity.get(version, (c.clip_id, c.annotations_rev))
+        if cached is None:
+            missing.append(c)
+        else:
+            c.perplexity = cached[0]
+    if not missing:
         return
     per_clip: dict[int, list[tuple[float, int]]] = defaultdict(list)
     rows = session.execute(
         select(Annotation.clip_id, Annotation.id, Annotation.sentence).where(
-            Annotation.clip_id.in_(ids)
+            Annotation.clip_id.in_([c.clip_id for c in missing])
         )
     )
     for clip_id, annotation_id, sentence in rows:
@@ -294,10 +489,11 @@ def _clip_perplexities(
                 scored = sentence_log_prob(ngram, vocabulary, sentence)
             _sentence_scores.put(version, key, scored)
         per_clip[clip_id].append(scored)
-    for c in candidates:
-        pairs = per_clip.get(c.clip.id, [])
+    for c in missing:
+        pairs = per_clip.get(c.clip_id, [])
         n_tokens = sum(n for _, n in pairs)
         c.perplexity = -sum(lp for lp, _ in pairs) / n_tokens if n_tokens else None
+        _clip_perplexity.put(version, (c.clip_id, c.annotations_rev), (c.perplexity,))
 
 
 def _model_sentence(
@@ -331,9 +527,10 @@ def _clip_disagreements(
     media_dir: Path,
     policy: TaskPolicy,
 ) -> None:
-    ids = [c.clip.id for c in candidates]
+    ids = [c.clip_id for c in candidates]
     if not ids:
         return
+    clips = {clip.id: clip for clip in session.scalars(select(Clip).where(Clip.id.in_(ids)))}
     # Sentences linked to each segment, and every sentence of the clip (for clips w/o segments).
     linked: dict[int, dict[tuple[int, int], list[str]]] = defaultdict(lambda: defaultdict(list))
     for clip_id, start, end, sentence in session.execute(
@@ -352,21 +549,22 @@ def _clip_disagreements(
     calls = 0
     features_of: dict[int, np.ndarray] = {}
     for c in candidates:
-        spans: list[tuple[tuple[int, int] | None, list[str]]] = list(linked[c.clip.id].items())
+        clip = clips[c.clip_id]
+        spans: list[tuple[tuple[int, int] | None, list[str]]] = list(linked[clip.id].items())
         if not spans:
-            spans = [(None, sentences_of[c.clip.id])]
+            spans = [(None, sentences_of[clip.id])]
         worst = 0.0
         for span, crowd in spans:
-            key = (c.clip.sha256, span)
+            key = (clip.sha256, span)
             text = _model_sentences.get(version, key)
             if text is None:
                 if calls >= policy.max_describe_calls:
                     continue
                 calls += 1
                 try:
-                    text = _model_sentence(model, version, c.clip, span, media_dir, features_of)
+                    text = _model_sentence(model, version, clip, span, media_dir, features_of)
                 except AppError as e:  # a clip file gone or unreadable: no opinion
-                    log.warning("cannot describe clip %d for the task score: %s", c.clip.id, e)
+                    log.warning("cannot describe clip %d for the task score: %s", clip.id, e)
                     text = ""
                 _model_sentences.put(version, key, text)
             if text:
@@ -395,13 +593,46 @@ def _lacking_segment(
     return None
 
 
-def _sample(candidates: list[_Candidate], n: int, seed: int) -> list[_Candidate]:
-    if len(candidates) <= n:
-        return candidates
-    half = n // 2
-    rest = candidates[half:]
-    picks = np.random.default_rng(seed).choice(len(rest), size=n - half, replace=False)
-    return candidates[:half] + [rest[i] for i in sorted(picks.tolist())]
+def _first_choice(
+    annotator: _Annotator, notes: list[str]
+) -> tuple[tuple[str, ...] | None, _Candidate]:
+    """The best clip without a model, and the statuses it was drawn from (None: the one
+    skipped clip left).
+
+    The fairness rules, in order: clips the annotator has written for ``max_own_per_clip``
+    times or within ``recent_s`` wait (unless that is every clip); skipped clips wait until
+    nothing else is left (then the one skipped longest ago); rendered clips first.
+    """
+    session = annotator.session
+    for use_exclusions in (True, False):
+        annotator.use_exclusions = use_exclusions
+        for statuses in (("ready",), NOT_READY):
+            best = _neediest(annotator, statuses, 1)
+            if best:
+                if statuses == NOT_READY:
+                    notes.append("no rendered clip among the candidates")
+                return statuses, best[0]
+        # Every clip left is skipped: come back to the one passed on longest ago.
+        waiting = annotator.waiting(list(annotator.last_skip))
+        skipped = [i for i in annotator.last_skip if i not in waiting]
+        if skipped:
+            notes.append(
+                "you have skipped every other clip, so this is the one skipped longest ago"
+            )
+            best_id = min(skipped, key=lambda i: (_aware(annotator.last_skip[i]), i))
+            candidate = _rows(session, select(*_CANDIDATE_COLUMNS).where(Clip.id == best_id))[0]
+            if session.scalar(select(Clip.render_status).where(Clip.id == best_id)) != "ready":
+                notes.append("no rendered clip among the candidates")
+            return None, candidate
+        if not use_exclusions or session.scalar(select(Clip.id).limit(1)) is None:
+            break
+        notes.append("you have annotated every clip a lot or recently, so all clips count")
+    raise NotFound("there are no clips to annotate yet: upload a clip first")
+
+
+def _aware(value: datetime) -> datetime:
+    # SQLite hands back naive datetimes (stored as UTC); PostgreSQL aware ones.
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value
 
 
 def choose_task(
@@ -416,86 +647,42 @@ def choose_task(
 ) -> TaskPublic:
     """The next task for ``user``; ``model`` is (version key, model) of the active model or None.
 
-    Raises NotFound when there is no clip at all.
+    Every query is an index walk (``ix_clips_task_order``, ``ix_clips_task_key``, the
+    annotator's own rows): the cost does not grow with the number of clips. Raises NotFound
+    when there is no clip at all.
     """
     policy = policy or TaskPolicy()
     now = now or utcnow()
-    n_all = func.count(Annotation.id)
-    # A rejected sentence covers nothing: its clip needs another one as much as before.
-    stats = session.execute(
-        select(Clip, n_all)
-        .outerjoin(Annotation, (Annotation.clip_id == Clip.id) & (Annotation.status != "rejected"))
-        .group_by(Clip.id)
-        .order_by(Clip.id)
-    )
-    clips = [_Candidate(clip, int(n), need_score(int(n), clip.duration_s)) for clip, n in stats]
-    if not clips:
-        raise NotFound("there are no clips to annotate yet: upload a clip first")
-    own = dict(
-        session.execute(
-            select(Annotation.clip_id, func.count())
-            .where(Annotation.annotator_id == user.id)
-            .group_by(Annotation.clip_id)
-        ).all()
-    )
-    recent = set(
-        session.scalars(
-            select(Annotation.clip_id)
-            .where(
-                Annotation.annotator_id == user.id,
-                Annotation.created_at >= now - timedelta(seconds=policy.recent_s),
-            )
-            .distinct()
-        )
-    )
-    n_done = sum(own.values())
-    eligible = [
-        c
-        for c in clips
-        if own.get(c.clip.id, 0) < policy.max_own_per_clip and c.clip.id not in recent
-    ]
-    notes = []
-    if not eligible:
-        eligible = clips
-        notes.append("you have annotated every clip a lot or recently, so all clips count")
-    last_skip = dict(
-        session.execute(
-            select(TaskSkip.clip_id, func.max(TaskSkip.created_at))
-            .where(TaskSkip.annotator_id == user.id)
-            .group_by(TaskSkip.clip_id)
-        ).all()
-    )
-    not_skipped = [c for c in eligible if c.clip.id not in last_skip]
-    if not_skipped:
-        eligible = not_skipped
-    else:
-        # Everything left was skipped: come back to the clip passed on longest ago.
-        eligible = [min(eligible, key=lambda c: (last_skip[c.clip.id], c.clip.id))]
-        notes.append("you have skipped every other clip, so this is the one skipped longest ago")
-    ready = [c for c in eligible if c.clip.render_status == "ready"]
-    if not ready:
-        notes.append("no rendered clip among the candidates")
-    pool = ready or eligible
-    pool.sort(key=lambda c: (-c.need, tie_break(user.id, c.clip.id)))
+    annotator = _annotator(session, user, policy, now)
+    n_done = session.scalar(select(func.count()).where(Annotation.annotator_id == user.id)) or 0
+    notes: list[str] = []
+    statuses, best = _first_choice(annotator, notes)
 
     if model is None:
-        for c in pool:
-            c.score = task_score(c.need)
+        best.score = task_score(best.need)
     else:
         version, trained = model
-        pool = _sample(pool, policy.n_scored, seed=user.id * 1_000_003 + n_done)
+        pool = [best]
+        if statuses is not None:
+            pool = _neediest(annotator, statuses, policy.n_scored // 2)
+            seed = user.id * 1_000_003 + n_done
+            start = int(np.random.default_rng(seed).integers(TASK_KEY_RING))
+            pool += _window(
+                annotator, statuses, start, policy.n_scored - len(pool), {c.clip_id for c in pool}
+            )
         _clip_perplexities(session, pool, version, trained)
         reference = reference_perplexity([c.perplexity for c in pool])
         for c in pool:
             c.perplexing = perplexing_score(c.perplexity, reference)
             c.score = task_score(c.need, c.perplexing, has_model=True)
-        pool.sort(key=lambda c: (-c.score, tie_break(user.id, c.clip.id)))
+        pool.sort(key=lambda c: (-c.score, tie_break(user.id, c.task_key)))
         top = [c for c in pool[: policy.n_described] if c.n_annotations]
         _clip_disagreements(session, top, version, trained, media_dir, policy)
         for c in top:
             c.score = task_score(c.need, c.perplexing, c.disagree, has_model=True)
-    best = min(pool, key=lambda c: (-c.score, tie_break(user.id, c.clip.id)))
-    clip = best.clip
+        best = min(pool, key=lambda c: (-c.score, tie_break(user.id, c.task_key)))
+    clip = session.get(Clip, best.clip_id)
+    assert clip is not None  # read in this transaction a moment ago
 
     times = list(session.scalars(select(Annotation.time_s).where(Annotation.clip_id == clip.id)))
     segment = _lacking_segment(session, clip, times)

@@ -2,18 +2,38 @@
 
 from __future__ import annotations
 
+import random
 from datetime import datetime
 
-from sqlalchemy import ForeignKey, String
+from sqlalchemy import ForeignKey, Index, String
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
 
 RENDER_STATUSES = frozenset({"pending", "rendering", "ready", "failed"})
+TASK_KEY_BITS = 31  # task_key is uniform in [0, 2**31): fits PostgreSQL's integer
+
+
+def new_task_key() -> int:
+    return random.getrandbits(TASK_KEY_BITS)
 
 
 class Clip(Base):
+    """A clip, with the counts the task choice orders by.
+
+    ``n_annotations``, ``n_usable_annotations`` (not rejected), ``need`` and
+    ``annotations_rev`` are kept by database triggers on ``annotations`` (app/clips/counters.py),
+    so every write path (the API, bulk imports, cascades from deleting a user) keeps them right
+    and choosing a task is an index walk instead of a count over every clip.
+    """
+
     __tablename__ = "clips"
+    __table_args__ = (
+        # The task order: neediest first (read backwards), then a rotation over task_key.
+        Index("ix_clips_task_order", "render_status", "need", "task_key", "id"),
+        # Random windows of clips (the model-scored sample) by status.
+        Index("ix_clips_task_key", "render_status", "task_key", "id"),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     name: Mapped[str] = mapped_column(String(255))
@@ -35,3 +55,10 @@ class Clip(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     # Broken-video reports (skips with reason broken_video) before this time are dealt with.
     reports_cleared_at: Mapped[datetime | None] = mapped_column(default=None)
+    n_annotations: Mapped[int] = mapped_column(default=0, server_default="0")
+    n_usable_annotations: Mapped[int] = mapped_column(default=0, server_default="0")
+    # 1 / (1 + usable sentences per second, durations under 1 s as 1 s): tasks.need_score.
+    need: Mapped[float] = mapped_column(default=1.0, server_default="1")
+    # Bumped by every insert, edit, review or delete of the clip's sentences (cache keys).
+    annotations_rev: Mapped[int] = mapped_column(default=0, server_default="0")
+    task_key: Mapped[int] = mapped_column(default=new_task_key, server_default="0")

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import math
-from datetime import timedelta
+from datetime import UTC, timedelta
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from app.annotation import tasks
-from app.annotation.models import Annotation, Segment
+from app.annotation.models import Annotation, Segment, TaskSkip
 from app.db import utcnow
 from app.learning.ngram import NGramModel
 from app.learning.text import Vocabulary, tokenize
@@ -378,3 +379,109 @@ def test_read_next_task_uses_active_model_version(client, session_factory, setti
     MODEL_CACHE.clear()
     fallback = client.get("/api/v1/tasks/next", headers=headers)
     assert fallback.status_code == 200 and "perplexing" not in fallback.json()["reason"]
+
+
+# --- the indexed walk against the rules applied to every row -----------------------------------
+def reference_choice(session, user, policy, now):
+    """The fairness rules over every clip row, as the choice was computed before the index walk."""
+    from collections import Counter
+
+    from app.clips.models import Clip
+
+    def aware(t):
+        return t.replace(tzinfo=UTC) if t.tzinfo is None else t
+
+    clips = session.execute(select(Clip.id, Clip.render_status, Clip.duration_s, Clip.task_key))
+    clips = clips.all()
+    rows = session.execute(
+        select(
+            Annotation.clip_id, Annotation.annotator_id, Annotation.created_at, Annotation.status
+        )
+    ).all()
+    usable = Counter(r.clip_id for r in rows if r.status != "rejected")
+    need = {c.id: tasks.need_score(usable[c.id], c.duration_s) for c in clips}
+    own = Counter(r.clip_id for r in rows if r.annotator_id == user.id)
+    cutoff = now - timedelta(seconds=policy.recent_s)
+    recent = {
+        r.clip_id for r in rows if r.annotator_id == user.id and aware(r.created_at) >= cutoff
+    }
+    eligible = [c for c in clips if own[c.id] < policy.max_own_per_clip and c.id not in recent]
+    eligible = eligible or clips
+    last_skip = {}
+    for clip_id, when in session.execute(
+        select(TaskSkip.clip_id, TaskSkip.created_at).where(TaskSkip.annotator_id == user.id)
+    ):
+        last_skip[clip_id] = max(last_skip.get(clip_id, aware(when)), aware(when))
+    pool = [c for c in eligible if c.id not in last_skip]
+    if not pool:
+        pool = [min(eligible, key=lambda c: (last_skip[c.id], c.id))]
+    pool = [c for c in pool if c.render_status == "ready"] or pool
+    return min(pool, key=lambda c: (-need[c.id], tasks.tie_break(user.id, c.task_key), c.id)).id
+
+
+def test_next_task_walk_agrees_with_rules_over_every_row(session_factory, settings, rng):
+    import hashlib
+
+    from app.clips.models import Clip
+
+    policy = tasks.TaskPolicy(max_own_per_clip=2, recent_s=600)
+    users = [make_user(session_factory, "annotator")[0] for _ in range(4)]
+    now = utcnow()
+    with session_factory() as session:
+        for i in range(90):  # few durations (<= 1 s all count as 1 s): many equal needs
+            duration = float(rng.choice([0.5, 1.0, 2.0, 4.0]))
+            digest = hashlib.sha256(f"walk-{i}".encode()).hexdigest()
+            session.add(
+                Clip(
+                    name=f"c{i}",
+                    sha256=digest,
+                    rig="other",
+                    n_joints=1,
+                    fps=10.0,
+                    n_frames=int(duration * 10),
+                    duration_s=duration,
+                    bvh_path=f"{digest}.bvh",
+                    render_status=str(rng.choice(["ready"] * 6 + ["pending", "failed"])),
+                    task_key=int(rng.integers(0, 40)),  # small range: equal keys happen too
+                )  # fmt: skip
+            )
+        session.commit()
+        clip_ids = list(session.scalars(select(Clip.id)))
+    for round_ in range(5):
+        with session_factory() as session:
+            for _ in range(60):
+                who = users[int(rng.integers(len(users)))]
+                session.add(
+                    Annotation(
+                        clip_id=int(rng.choice(clip_ids)),
+                        annotator_id=who.id,
+                        time_s=0.1,
+                        subject="he",
+                        sentence="he walks",
+                        status=str(rng.choice(["pending", "approved", "rejected"])),
+                        created_at=now - timedelta(seconds=float(rng.choice([30, 7200]))),
+                    )  # fmt: skip
+                )
+            for _ in range(8):
+                who = users[int(rng.integers(len(users)))]
+                session.add(
+                    TaskSkip(
+                        annotator_id=who.id,
+                        clip_id=int(rng.choice(clip_ids)),
+                        time_s=0.0,
+                        created_at=now - timedelta(seconds=float(rng.integers(1, 10_000))),
+                    )  # fmt: skip
+                )
+            session.commit()
+            for user in users:
+                expected = reference_choice(session, user, policy, now)
+                chosen = tasks.choose_task(
+                    session=session, user=user, subject_words=SUBJECTS,
+                    media_dir=settings.media_dir, policy=policy, now=now,
+                )  # fmt: skip
+                assert chosen.clip_id == expected, (round_, user.id, chosen.reason)
+                if rng.random() < 0.5:  # pass on it, as an annotator would
+                    session.add(
+                        TaskSkip(annotator_id=user.id, clip_id=expected, time_s=0.0, created_at=now)
+                    )
+            session.commit()
