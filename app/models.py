@@ -10,6 +10,7 @@ import app.annotation.models  # noqa: F401
 import app.clips.models  # noqa: F401
 import app.jobs.models  # noqa: F401
 import app.ratelimit  # noqa: F401  (its counter table)
+import app.stats.models  # noqa: F401
 import app.training.models  # noqa: F401
 import app.users.models  # noqa: F401
 from app.db import Base

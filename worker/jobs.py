@@ -76,6 +76,13 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
     )
 
 
+def stats(session: Session, job: Job) -> None:
+    """Compute the dataset statistics and store them as the latest snapshot (large datasets)."""
+    from app.stats import service as stats_service
+
+    stats_service.compute_snapshot(session=session)
+
+
 def train(session: Session, job: Job, *, settings: Settings) -> None:
     """Run the training run ``job.payload["run_id"]`` (the training service does the work)."""
     from app.training.runs import execute_run  # imports the learner only when training

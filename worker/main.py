@@ -49,7 +49,11 @@ from worker import jobs
 log = logging.getLogger(__name__)
 
 JobFunction = Callable[..., None]
-JOB_FUNCTIONS: dict[str, JobFunction] = {"render": jobs.render, "train": jobs.train}
+JOB_FUNCTIONS: dict[str, JobFunction] = {
+    "render": jobs.render,
+    "train": jobs.train,
+    "stats": jobs.stats,
+}
 # What to clean up for a job whose worker died holding it: ``cleanup(session, job, failed=...,
 # **arguments[kind])``.
 RECLAIM_FUNCTIONS: dict[str, JobFunction] = {

@@ -130,6 +130,9 @@ def annotator_flags(*, session: Session) -> dict[str, list[str]]:
     """
     from app.stats import service as stats_service  # the statistics need the text metrics
 
+    large = stats_service.snapshot_flags(session=session)  # None: small enough to compute
+    if large is not None:
+        return large
     key = _data_fingerprint(session)
     with _flags_lock:
         cached = _flags_cache.get(key)

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from datetime import UTC
 from pathlib import Path
 
-from sqlalchemy import ColumnElement, ScalarSelect, exists, func, or_, select
+from sqlalchemy import ColumnElement, ScalarSelect, Select, exists, func, or_, select
 from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from app.annotation.models import Annotation, Segment, TaskSkip
@@ -155,6 +155,17 @@ def _open_broken_reports() -> ScalarSelect[int]:
     )
 
 
+def _ever_flagged_clip_ids() -> Select[tuple[int]]:
+    """Clips that enough annotators ever skipped as broken videos: a superset of the flagged
+    ones (some may have been cleared since), grouped from the few broken-video skips alone."""
+    return (
+        select(TaskSkip.clip_id)
+        .where(TaskSkip.reason == "broken_video")
+        .group_by(TaskSkip.clip_id)
+        .having(func.count(func.distinct(TaskSkip.annotator_id)) >= BROKEN_REPORTS_TO_FLAG)
+    )
+
+
 def _search_filters(
     q: str | None,
     render_status: str | None,
@@ -163,6 +174,9 @@ def _search_filters(
 ) -> list[ColumnElement[bool]]:
     filters: list[ColumnElement[bool]] = []
     if flagged:
+        # The superset first, so the per-clip count (which knows when reports were cleared)
+        # runs for those few clips, not for every clip.
+        filters.append(Clip.id.in_(_ever_flagged_clip_ids()))
         filters.append(_open_broken_reports() >= BROKEN_REPORTS_TO_FLAG)
     if render_status is not None:
         if render_status not in RENDER_STATUSES:
@@ -220,16 +234,18 @@ def _count_by_clip(
     return {int(clip_id): int(n) for clip_id, n in rows}
 
 
-def count_children(*, session: Session, clip_ids: Sequence[int]) -> dict[int, tuple[int, int]]:
-    """{clip id: (n_annotations, n_segments)} for the given clips (missing ids count 0)."""
-    counts = dict.fromkeys(clip_ids, (0, 0))
-    if not clip_ids:
-        return counts
-    n_annotations = _count_by_clip(session, Annotation.clip_id, clip_ids)
-    n_segments = _count_by_clip(session, Segment.clip_id, clip_ids)
-    for clip_id in clip_ids:
-        counts[clip_id] = (int(n_annotations.get(clip_id, 0)), int(n_segments.get(clip_id, 0)))
-    return counts
+def count_children(*, session: Session, clips: Sequence[Clip]) -> dict[int, tuple[int, int]]:
+    """{clip id: (n_annotations, n_segments)}: the first kept on the clip row by triggers
+    (app/clips/counters.py), the second counted on ``ix_segments_clip_id``."""
+    if not clips:
+        return {}
+    ids = [c.id for c in clips]
+    # Read again rather than from the objects: a trigger changes the row behind the session.
+    n_annotations = dict(
+        session.execute(select(Clip.id, Clip.n_annotations).where(Clip.id.in_(ids))).all()
+    )
+    n_segments = _count_by_clip(session, Segment.clip_id, ids)
+    return {i: (int(n_annotations.get(i, 0)), int(n_segments.get(i, 0))) for i in ids}
 
 
 def broken_report_counts(*, session: Session, clip_ids: Sequence[int]) -> dict[int, int]:
@@ -245,7 +261,7 @@ def broken_report_counts(*, session: Session, clip_ids: Sequence[int]) -> dict[i
 def publish(*, session: Session, clips: Sequence[Clip]) -> list[ClipPublic]:
     """The clips as the API shows them, with their counts and broken-video reports."""
     ids = [c.id for c in clips]
-    counts = count_children(session=session, clip_ids=ids)
+    counts = count_children(session=session, clips=clips)
     reports = broken_report_counts(session=session, clip_ids=ids)
     return [
         ClipPublic.from_clip(

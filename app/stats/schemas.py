@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from datetime import datetime
+
 from pydantic import BaseModel, ConfigDict, Field
 
 
@@ -87,3 +89,9 @@ class StatsPublic(_FromAttributes):
     length_outliers: list[LengthOutlierPublic] = Field(description="At most 100, worst first")
     n_length_outliers: int
     flagged_annotators: list[str]
+    as_of: datetime | None = Field(
+        default=None,
+        description="When everything but the counts was computed (large datasets: the "
+        "worker's latest snapshot); null = just now",
+    )
+    refreshing: bool = Field(default=False, description="The worker is computing newer statistics")

@@ -358,7 +358,15 @@ function statsView(stats) {
         h("td", { class: "sentence-cell" }, o.sentence), h("td", {}, o.n_words),
         h("td", {}, o.kind), h("td", {}, o.annotator))))))
       : h("p", { class: "muted" }, "None."));
-  return [tiles, charts, h("div", { class: "stat-columns" }, agreement, outliers)];
+  // A large dataset: the counts are live, the rest is the worker's latest computation.
+  let asOf = null;
+  if (stats.as_of || stats.refreshing) {
+    const rest = stats.as_of ? `the rest as of ${when(stats.as_of)}` : "the rest is being computed";
+    const again = stats.as_of && stats.refreshing ? " (being recomputed)" : "";
+    asOf = h("p", { class: "muted small", id: "stats-as-of" }, `Counts are live; ${rest}${again}.`);
+  }
+  const columns = h("div", { class: "stat-columns" }, agreement, outliers);
+  return [asOf, tiles, charts, columns].filter(Boolean);
 }
 
 async function loadStats() {

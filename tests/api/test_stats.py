@@ -223,9 +223,10 @@ def test_read_stats_empty_database(client, session_factory):
     assert body["words_per_sentence"]["mean"] is None and body["annotators"] == []
 
 
-def test_read_stats_from_the_database(client, session_factory, settings):
+def add_agreement_data(session_factory, settings):
+    """Four clips: three with the same sentence by three annotators and an odd one by a fourth,
+    one with an empty segment."""
     rng = np.random.default_rng(3)
-    _, admin = make_user(session_factory, "admin")
     good = [make_user(session_factory, "annotator", name=f"good-{k}")[0] for k in range(3)]
     odd, _ = make_user(session_factory, "annotator", name="odd")
     clip_ids = []
@@ -265,6 +266,10 @@ def test_read_stats_from_the_database(client, session_factory, settings):
         session.add(Segment(clip_id=clip_ids[3][0], start_frame=0, end_frame=10))
         session.commit()
 
+
+def test_read_stats_from_the_database(client, session_factory, settings):
+    _, admin = make_user(session_factory, "admin")
+    add_agreement_data(session_factory, settings)
     response = client.get(URL, headers=admin)
     assert response.status_code == 200
     body = response.json()
@@ -286,3 +291,38 @@ def test_read_stats_from_the_database(client, session_factory, settings):
     assert math.isfinite(by_name["odd"]["agreement_z"])
     assert body["agreement"]["n_pairs"] == 3 * 6
     assert [b["count"] for b in body["sentences_per_clip_histogram"]] == [1, 0, 0, 0, 3]
+
+
+def test_read_stats_of_a_large_dataset_from_the_worker_snapshot(
+    client, session_factory, settings, monkeypatch
+):
+    from app.jobs.models import Job
+    from worker import jobs
+    from worker.main import Worker
+
+    _, admin = make_user(session_factory, "admin")
+    add_agreement_data(session_factory, settings)
+    live = client.get(URL, headers=admin).json()
+    assert live["as_of"] is None and live["refreshing"] is False
+    monkeypatch.setattr(stats, "LIVE_LIMIT", 5)  # 12 sentences count as a large dataset
+
+    first = client.get(URL, headers=admin).json()
+    assert first["counts"] == live["counts"]  # by index, the same numbers
+    assert first["refreshing"] is True and first["as_of"] is None
+    assert first["vocabulary_size"] == 0  # nothing computed yet
+    client.get(URL, headers=admin)
+    with session_factory() as session:
+        queued = session.query(Job).filter_by(kind="stats").all()
+        assert [j.status for j in queued] == ["queued"]  # asked twice, queued once
+    worker = Worker(
+        session_factory=session_factory, settings=settings, functions={"stats": jobs.stats}
+    )
+    assert worker.run_once() and not worker.run_once()
+    review = client.get("/api/v1/review/summary", headers=admin).json()
+    assert [f["annotator"] for f in review["flagged"]] == ["odd"]
+
+    snap = client.get(URL, headers=admin).json()
+    assert snap["refreshing"] is False and snap["as_of"] is not None
+    assert {k: v for k, v in snap.items() if k not in ("as_of", "refreshing")} == {
+        k: v for k, v in live.items() if k not in ("as_of", "refreshing")
+    }

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
+from fastapi.responses import JSONResponse
 
 from app.api.deps import AdminUser, SessionDep
 from app.stats import service as stats_service
@@ -12,7 +13,8 @@ router = APIRouter()
 
 
 @router.get("/stats", response_model=StatsPublic)
-def read_stats(session: SessionDep, _admin: AdminUser) -> StatsPublic:
-    """Counts, vocabulary, sentence lengths, agreement between annotators, and outliers."""
-    stats = stats_service.dataset_stats(session=session)
-    return StatsPublic.model_validate(stats)
+def read_stats(session: SessionDep, _admin: AdminUser) -> JSONResponse:
+    """Counts, vocabulary, sentence lengths, agreement between annotators, and outliers
+    (large datasets: counts now, the rest as of the worker's latest snapshot)."""
+    # Already JSON-ready and checked when made (see stats_service.read_stats).
+    return JSONResponse(stats_service.read_stats(session=session))
