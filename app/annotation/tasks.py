@@ -374,7 +374,9 @@ def _rows(session: Session, query: Any) -> list[_Candidate]:
     ]
 
 
-def _pages(session: Session, where: list[Any], order: list[Any], after: Any) -> Iterator[list]:
+def _pages(
+    session: Session, where: list[Any], order: list[Any], after: Any
+) -> Iterator[list[_Candidate]]:
     """Pages of ``_PAGE`` rows in ``order`` (keyset: ``after(last row)`` is the next filter)."""
     cursor: list[Any] = []
     while True:
@@ -409,7 +411,7 @@ def _task_order(session: Session, status: str, user_id: int) -> Iterator[list[_C
     """
     where = [Clip.render_status == status]
     offset = user_offset(user_id)
-    order = [Clip.need.desc(), Clip.task_key.desc(), Clip.id.desc()]
+    order: list[Any] = [Clip.need.desc(), Clip.task_key.desc(), Clip.id.desc()]
     below: float | None = None
     while True:
         lower = [] if below is None else [Clip.need < below]

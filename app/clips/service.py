@@ -155,7 +155,7 @@ def _open_broken_reports() -> ScalarSelect[int]:
     )
 
 
-def _ever_flagged_clip_ids() -> Select[tuple[int]]:
+def _ever_flagged_clip_ids() -> Select[int]:
     """Clips that enough annotators ever skipped as broken videos: a superset of the flagged
     ones (some may have been cleared since), grouped from the few broken-video skips alone."""
     return (

@@ -47,9 +47,10 @@ def test_clip_counts_follow_inserts_reviews_edits_and_deletes(session_factory, s
     with session_factory() as session:  # an edit changes no count but the revision
         session.execute(update(Annotation).where(Annotation.id == ids[2]).values(sentence="x y"))
         session.commit()
-    assert counts(session_factory, clip.id)[:3] == (3, 2, need) and counts(
-        session_factory, clip.id
-    )[3] > new_rev
+    assert (
+        counts(session_factory, clip.id)[:3] == (3, 2, need)
+        and counts(session_factory, clip.id)[3] > new_rev
+    )
 
     with session_factory() as session:  # deleting a user cascades to their sentences
         session.execute(delete(User).where(User.id == b.id))
