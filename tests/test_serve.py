@@ -276,4 +276,9 @@ def test_serve_socket_turns_nagle_off_for_each_connection():
             server.close()
 
     sock, _ = _listen("127.0.0.1", 0)
-    assert asyncio.run(nodelay_of_accepted(sock)) != 0
+    # In a thread of its own: the page tests' Playwright keeps an event loop running in the
+    # main thread for the whole session, and asyncio.run() refuses to start inside it.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(1) as pool:
+        assert pool.submit(asyncio.run, nodelay_of_accepted(sock)).result(timeout=30) != 0
