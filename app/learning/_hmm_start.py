@@ -79,11 +79,16 @@ def _initial_parameters(
     # Self-loop matching the mean chunk duration d (expected stay 1 / (1 - a) = d).
     duration = float(np.mean(lengths)) / n
     stay = float(np.clip(1.0 - 1.0 / max(duration, 1.0), 0.1, 0.95))
-    if topology == "left-to-right":
+    if topology in ("left-to-right", "left-to-right-skip"):
         startprob = np.zeros(n)
         startprob[0] = 1.0
         transmat = np.diag(np.full(n, stay))
         transmat[np.arange(n - 1), np.arange(1, n)] = 1.0 - stay
+        if topology == "left-to-right-skip" and n > 2:
+            # A third of the way on may skip a state (a fast or partly missed performance).
+            skip = np.arange(n - 2)
+            transmat[skip, skip + 1] = 2.0 * (1.0 - stay) / 3.0
+            transmat[skip, skip + 2] = (1.0 - stay) / 3.0
         transmat[n - 1, n - 1] = 1.0
     else:
         startprob = np.full(n, 1.0 / n)

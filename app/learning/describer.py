@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.learning.grouping import GROUPINGS, group_segments, split_by_words_and_motion
-from app.learning.hmm_bank import HMMBank
+from app.learning.hmm_bank import TOPOLOGIES, HMMBank
 from app.learning.latent import MotionLanguageModel
 from app.learning.ngram import NGramModel
 from app.learning.normalise import DiscriminantProjection, PoseNormaliser
@@ -71,7 +71,8 @@ class DescriberConfig:
     split_min_side: int = 3  # segments each side of a split keeps
     # Subject phrases the task uses; the crowd's own are learnt from these (phrasing.py).
     subject_seeds: tuple[str, ...] = DEFAULT_SUBJECT_SEEDS
-    # HMM bank.
+    # HMM bank: "left-to-right" (the paper's), "left-to-right-skip" or "ergodic".
+    topology: str = "left-to-right"
     n_states: int = 10
     n_iter: int = 15
     # Variance floor in the front end's units (unit variance over the training frames): a broad
@@ -165,6 +166,8 @@ def _check_config(config: DescriberConfig) -> None:
         raise ValueError(
             f"sentences must be one of {sorted(SENTENCE_METHODS)} (got {config.sentences!r})"
         )
+    if config.topology not in TOPOLOGIES:
+        raise ValueError(f"topology must be one of {sorted(TOPOLOGIES)} (got {config.topology!r})")
     if config.grouping not in GROUPINGS:
         raise ValueError(f"grouping must be one of {sorted(GROUPINGS)} (got {config.grouping!r})")
 
@@ -678,6 +681,7 @@ def _fit_recognisers(
         config.n_states,
         n_iter=config.n_iter,
         min_covar=config.min_covar,
+        topology=config.topology,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
         random_state=random_state,

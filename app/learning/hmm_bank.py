@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 COVARIANCE_TYPES = frozenset({"diag"})
-TOPOLOGIES = frozenset({"left-to-right", "ergodic"})
+TOPOLOGIES = frozenset({"left-to-right", "left-to-right-skip", "ergodic"})
 IMPLEMENTATIONS = frozenset({"auto", "compiled", "numpy", "hmmlearn"})
 # "auto" runs the numba kernel from this many (symbol, state) pairs on: below it numpy is about
 # as fast, and importing numba and loading its cached kernels costs a second or more.
@@ -70,7 +70,9 @@ class HMMBank:
         Stop when the log-likelihood gains less than this (hmmlearn's convergence test).
     min_covar : float
         Floor on every variance, applied at initialisation and after every M-step.
-    topology : {"left-to-right", "ergodic"}
+    topology : {"left-to-right", "left-to-right-skip", "ergodic"}
+        Left-to-right: start in state 0, stay or move one state on, the last state absorbing;
+        with skips also jump two states on; ergodic: any state to any state.
     n_jobs : int
         joblib workers for fitting (ignored when ``scheduler_address`` is given).
     scheduler_address : str or None

@@ -343,3 +343,39 @@ def test_from_arrays_bad_shape_raises(rng) -> None:
     arrays["covars"] = arrays["covars"][:, :, :1]
     with pytest.raises(ValueError, match=r"covars must have shape \(2, 3, 2\) \(got \(2, 3, 1\)\)"):
         HMMBank.from_arrays(arrays)
+
+
+@pytest.mark.parametrize("topology", ["left-to-right", "left-to-right-skip", "ergodic"])
+def test_topologies_shape_the_transitions_and_score_like_hmmlearn(rng, topology) -> None:
+    lengths = np.array([40, 35, 45, 38])
+    X = rng.normal(size=(int(lengths.sum()), 3)) + np.linspace(0, 3, int(lengths.sum()))[:, None]
+    bank = HMMBank(5, n_iter=4, topology=topology, random_state=0).fit(
+        X, lengths, np.array([0, 0, 1, 1])
+    )
+    T = bank.transmat_[0]
+    jump = np.subtract.outer(np.arange(5), np.arange(5))  # i - j
+    if topology == "ergodic":
+        assert np.any(T[jump > 0] > 0.0)  # a way back
+    else:
+        assert bank.startprob_[0].tolist() == [1.0, 0.0, 0.0, 0.0, 0.0]
+        assert np.all(T[jump > 0] == 0.0)  # never back
+        furthest = 2 if topology == "left-to-right-skip" else 1
+        assert np.all(T[jump < -furthest] == 0.0)
+        if topology == "left-to-right-skip":
+            assert T[0, 2] > 0.0
+    np.testing.assert_allclose(
+        bank.score(X[:40], implementation="numpy"),
+        bank.score(X[:40], implementation="hmmlearn"),
+        rtol=1e-9,
+    )
+
+
+def test_describer_config_refuses_an_unknown_topology() -> None:
+    from app.learning.describer import PRESETS, fit_describer
+
+    with pytest.raises(ValueError, match="topology must be one of"):
+        fit_describer(
+            [np.zeros((5, 73))],
+            [["a person walks"]],
+            PRESETS["default"].replace(topology="circular"),
+        )
