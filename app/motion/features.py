@@ -136,6 +136,20 @@ class FeatureConfig:
         return 0.5 / self.fps if self.smoothing_s is None else self.smoothing_s
 
 
+# Bump when a feature's meaning changes (its computation, units or frame) without its name: the
+# model files made with the old meaning are refused then (see `feature_layout`).
+FEATURE_SEMANTICS_VERSION = 1
+
+
+def feature_layout(config: FeatureConfig = FeatureConfig()) -> str:
+    """A fingerprint of what each feature column means: its names in order and the semantics
+    version. A model file records it; one made with another layout is refused, not misread."""
+    import hashlib
+
+    names = ",".join(feature_names(config))
+    return hashlib.sha256(f"{FEATURE_SEMANTICS_VERSION}:{names}".encode()).hexdigest()[:16]
+
+
 def feature_names(config: FeatureConfig = FeatureConfig()) -> tuple[str, ...]:
     """Names of the feature dims, in column order (see the module docstring for meanings)."""
     names = [f"rel_pos.{j}.{c}" for j in _REL_JOINTS for c in _COMPONENTS]

@@ -32,7 +32,7 @@ from app.learning.retrieval import NearestNeighbourDescriber
 from app.learning.text import normalise_sentence, tokenize
 from app.learning.timeline import TimelineEntry, describe_timeline
 from app.motion.bvh import Motion
-from app.motion.features import FeatureConfig, extract_features
+from app.motion.features import FeatureConfig, extract_features, feature_layout
 from app.motion.skeleton import RigMappingError
 from app.training.dataset import (
     Segment,
@@ -152,14 +152,24 @@ def save_trained_model(path: str | os.PathLike[str], model: TrainedModel) -> Pat
     features = dataclasses.asdict(model.features)
     if features.get("joint_map") is not None:
         features["joint_map"] = dict(features["joint_map"])
-    return save_model(path, arrays, {**meta, **model.meta, "features": features})
+    layout = {"feature_layout": feature_layout(model.features)}
+    return save_model(path, arrays, {**meta, **model.meta, "features": features, **layout})
 
 
 def load_trained_model(path: str | os.PathLike[str]) -> TrainedModel:
     arrays, meta = load_model(path)
     try:
-        describer = Describer.from_arrays(arrays, meta)
         features = FeatureConfig(**meta["features"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ModelFileError(f"{path}: model file is incomplete or inconsistent ({e!r})") from None
+    if meta.get("feature_layout") != feature_layout(features):
+        raise ModelFileError(
+            f"{path}: the model was trained on motion features laid out differently from this "
+            f"MotionScribe's (layout {meta.get('feature_layout')!r}, now "
+            f"{feature_layout(features)!r}); train the model again"
+        )
+    try:
+        describer = Describer.from_arrays(arrays, meta)
     except (KeyError, TypeError, ValueError) as e:
         raise ModelFileError(f"{path}: model file is incomplete or inconsistent ({e!r})") from None
     return TrainedModel(describer, features, meta)

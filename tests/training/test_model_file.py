@@ -101,3 +101,30 @@ def test_save_model_rejects_object_arrays(tmp_path):
     with pytest.raises(ValueError, match="dtype object"):
         save_model(tmp_path / "m.msm", {"x": np.array([None])}, {})
     assert not list(tmp_path.iterdir())
+
+
+def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypatch):
+    """An old model must be refused with a message, not fail later on a feature count."""
+    from app.learning.describer import PRESETS
+    from app.motion import features as features_module
+    from app.motion.features import FeatureConfig, extract_features
+    from app.motion.synthetic import DEMO_SENTENCES, make_motion
+    from app.training import service
+    from app.training.dataset import Segment
+
+    rng = np.random.default_rng(2)
+    segments, feats = [], []
+    for action in ("walk", "wave", "squat"):
+        for i in range(3):
+            feats.append(extract_features(make_motion(action, rng=rng, duration_s=2.0)))
+            segments.append(
+                Segment(f"{action}{i}.bvh", None, None, list(DEMO_SENTENCES[action][:2]))
+            )
+    config = PRESETS["default"].replace(n_states=3, n_iter=2)
+    model = service.train_model(segments, feats, config, FeatureConfig())
+    path = service.save_trained_model(tmp_path / "m.msm", model)
+    assert service.load_trained_model(path).describer.n_symbols == model.describer.n_symbols
+    # The same file read by a MotionScribe whose features mean something else.
+    monkeypatch.setattr(features_module, "FEATURE_SEMANTICS_VERSION", 99)
+    with pytest.raises(ModelFileError, match="laid out differently.*train the model again"):
+        service.load_trained_model(path)
