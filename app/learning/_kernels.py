@@ -1,4 +1,5 @@
-"""Compiled forward pass for scoring clips against a whole bank of HMMs at once.
+"""Compiled kernels: the forward pass that scores clips against a whole bank of HMMs at once,
+and the k-best search's bound recursion.
 
 Flat functions over plain arrays (as HL's ``_hmmc``): the caller validates, the kernels only
 index. A block of symbols is laid out state-major: state ``j`` of symbol ``s`` is column
@@ -271,3 +272,28 @@ def logsumexp_states(log_alpha: NDArray[np.float64]) -> NDArray[np.float64]:
         reached = top[s] > -np.inf
         out[s] = top[s] + _log_pos(total[s]) if reached else -np.inf
     return out
+
+
+@njit(cache=True, nogil=True)
+def bound_step(  # pragma: no cover (compiled)
+    state_start: NDArray[np.int64],
+    entry_next: NDArray[np.int64],
+    entry_base: NDArray[np.float64],
+    state_log_backoff: NDArray[np.float64],
+    state_parent: NDArray[np.int64],
+    after: NDArray[np.float64],
+    floor_term: float,
+    out: NDArray[np.float64],
+) -> None:
+    """The k-best search's bound recursion over the back-off graph (search._bound_step)."""
+    # out[s] = max(floor, max_e base[e] + after[next[e]], backoff[s] + out[parent[s]]); a
+    # parent's index is below its children's, so it is final when they read it.
+    # max() compiles to a select, not a hard-to-predict branch (1.5x faster here).
+    for s in range(len(out)):
+        best = floor_term
+        for e in range(state_start[s], state_start[s + 1]):
+            best = max(best, entry_base[e] + after[entry_next[e]])
+        parent = state_parent[s]
+        if parent >= 0:
+            best = max(best, state_log_backoff[s] + out[parent])
+        out[s] = best

@@ -57,9 +57,9 @@ import heapq
 import logging
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from app.learning.ngram import BackoffGraph, NGramModel
@@ -118,6 +118,46 @@ class SearchResult:
 
 
 @dataclass(frozen=True)
+class SearchOptions:
+    """How the search scores and bounds sentences (one place for what every entry point takes).
+
+    Attributes
+    ----------
+    max_words, min_words : int
+        Sentence length limits (a sentence has at least one word). ``min_words=3`` is the
+        paper's filter against fragments.
+    length_normalise, length_alpha, word_bonus : bool, float, float
+        Length treatment: divide the raw score by n ** length_alpha, and/or add word_bonus per
+        word.
+    word_weight : float
+        Weight of sum_i log P(w_i | motion) against the language model.
+    heuristic : str
+        One of ``HEURISTICS``: "backoff" (default) or "none" (plain Dijkstra, restricted).
+    max_expansions : int
+        Budget of prefix expansions before falling back to greedy completion.
+    exclude : tuple of int
+        Word ids never to emit (in addition to UNK, BOS, EOS).
+    """
+
+    max_words: int = 20
+    min_words: int = 0
+    length_normalise: bool = False
+    length_alpha: float = 1.0
+    word_bonus: float = 0.0
+    word_weight: float = 1.0
+    heuristic: str = "backoff"
+    max_expansions: int = 20_000
+    exclude: tuple[int, ...] = ()
+
+
+def _options(options: SearchOptions | None, changes: dict[str, Any]) -> SearchOptions:
+    """``options`` (default ones if None) with the keyword ``changes`` applied."""
+    if "exclude" in changes:
+        changes = {**changes, "exclude": tuple(int(i) for i in changes["exclude"])}
+    return replace(options or SearchOptions(), **changes)
+
+
+@dataclass(frozen=True)
 class _Objective:
     word_weight: float
     length_normalise: bool
@@ -165,30 +205,6 @@ def _weighted(lpw: NDArray[np.float64], word_weight: float) -> NDArray[np.float6
     return np.where(np.isneginf(lpw), -np.inf, word_weight * np.where(np.isneginf(lpw), 0, lpw))
 
 
-@njit(cache=True, nogil=True)
-def _bound_step_kernel(  # pragma: no cover (compiled)
-    state_start: NDArray[np.int64],
-    entry_next: NDArray[np.int64],
-    entry_base: NDArray[np.float64],
-    state_log_backoff: NDArray[np.float64],
-    state_parent: NDArray[np.int64],
-    after: NDArray[np.float64],
-    floor_term: float,
-    out: NDArray[np.float64],
-) -> None:
-    # out[s] = max(floor, max_e base[e] + after[next[e]], backoff[s] + out[parent[s]]); a
-    # parent's index is below its children's, so it is final when they read it.
-    # max() compiles to a select, not a hard-to-predict branch (1.5x faster here).
-    for s in range(len(out)):
-        best = floor_term
-        for e in range(state_start[s], state_start[s + 1]):
-            best = max(best, entry_base[e] + after[entry_next[e]])
-        parent = state_parent[s]
-        if parent >= 0:
-            best = max(best, state_log_backoff[s] + out[parent])
-        out[s] = best
-
-
 def _floor_term(
     graph: BackoffGraph, gain: NDArray[np.float64], after: NDArray[np.float64]
 ) -> float:
@@ -208,8 +224,10 @@ def _bound_step_compiled(
     after: NDArray[np.float64],
     base: NDArray[np.float64] | None = None,
 ) -> NDArray[np.float64]:
+    from app.learning import _kernels  # numba compiles (or loads its cache) on first use
+
     out = np.empty(graph.n_states)
-    _bound_step_kernel(
+    _kernels.bound_step(
         graph.state_start,
         graph.entry_next,
         _entry_base(graph, gain) if base is None else base,
@@ -567,16 +585,8 @@ def search_k_best(
     log_p_word: ArrayLike,
     lm: NGramModel,
     k: int = 5,
-    *,
-    max_words: int = 20,
-    min_words: int = 0,
-    length_normalise: bool = False,
-    length_alpha: float = 1.0,
-    word_bonus: float = 0.0,
-    word_weight: float = 1.0,
-    heuristic: str = "backoff",
-    max_expansions: int = 20_000,
-    exclude: Iterable[int] = (),
+    options: SearchOptions | None = None,
+    **changes: Any,
 ) -> SearchResult:
     """The k best sentences for a motion under eq. (26) (module docstring), with search stats.
 
@@ -590,27 +600,21 @@ def search_k_best(
         a sentence (the paper), with it a sentence ends only by choosing EOS.
     k : int
         Number of distinct sentences wanted (fewer come back if fewer exist).
-    max_words, min_words : int
-        Sentence length limits (a sentence has at least one word). ``min_words=3`` is the
-        paper's filter against fragments.
-    length_normalise, length_alpha, word_bonus : bool, float, float
-        Length treatment: divide the raw score by n ** length_alpha, and/or add word_bonus per
-        word.
-    word_weight : float
-        Weight of sum_i log P(w_i | motion) against the language model.
-    heuristic : str
-        One of ``HEURISTICS``: "backoff" (default) or "none" (plain Dijkstra, restricted).
-    max_expansions : int
-        Budget of prefix expansions before falling back to greedy completion.
-    exclude : iterable of int
-        Word ids never to emit (in addition to UNK, BOS, EOS).
+    options : SearchOptions, optional
+        Scoring, length limits and budget; keyword ``changes`` (any SearchOptions field)
+        override it.
 
     Returns
     -------
     SearchResult
     """
+    opts = _options(options, changes)
+    max_words, min_words, heuristic = opts.max_words, opts.min_words, opts.heuristic
+    max_expansions, exclude = opts.max_expansions, opts.exclude
     lpw = _check_log_p_word(log_p_word, lm)
-    objective = _check_objective(word_weight, length_normalise, length_alpha, word_bonus)
+    objective = _check_objective(
+        opts.word_weight, opts.length_normalise, opts.length_alpha, opts.word_bonus
+    )
     if int(k) != k or k < 1:
         raise ValueError(f"k must be a positive integer, got {k!r}")
     if int(max_words) != max_words or max_words < 1:
@@ -727,45 +731,19 @@ def k_best_sentences(
     log_p_word: ArrayLike,
     lm: NGramModel,
     k: int = 5,
-    *,
-    max_words: int = 20,
-    min_words: int = 0,
-    length_normalise: bool = False,
-    length_alpha: float = 1.0,
-    word_bonus: float = 0.0,
-    word_weight: float = 1.0,
-    heuristic: str = "backoff",
-    max_expansions: int = 20_000,
-    exclude: Iterable[int] = (),
+    options: SearchOptions | None = None,
+    **changes: Any,
 ) -> list[ScoredSentence]:
     """The k best distinct sentences, best first (see :func:`search_k_best`)."""
-    return list(
-        search_k_best(
-            log_p_word,
-            lm,
-            k,
-            max_words=max_words,
-            min_words=min_words,
-            length_normalise=length_normalise,
-            length_alpha=length_alpha,
-            word_bonus=word_bonus,
-            word_weight=word_weight,
-            heuristic=heuristic,
-            max_expansions=max_expansions,
-            exclude=exclude,
-        ).sentences
-    )
+    return list(search_k_best(log_p_word, lm, k, options, **changes).sentences)
 
 
 def rerank_candidates(
     candidates: Sequence[Sequence[int]],
     log_p_word: ArrayLike,
     lm: NGramModel,
-    *,
-    length_normalise: bool = False,
-    length_alpha: float = 1.0,
-    word_bonus: float = 0.0,
-    word_weight: float = 1.0,
+    options: SearchOptions | None = None,
+    **changes: Any,
 ) -> list[ScoredSentence]:
     """Score given sentences (e.g. the training sentences of the recognised symbol) like the search.
 
@@ -773,8 +751,8 @@ def rerank_candidates(
     ----------
     candidates : sequence of int sequences
         Word ids without BOS/EOS; duplicates are scored once.
-    log_p_word, lm, length_normalise, length_alpha, word_bonus, word_weight
-        As in :func:`search_k_best`.
+    log_p_word, lm, options, changes
+        As in :func:`search_k_best` (only the scoring fields matter here).
 
     Returns
     -------
@@ -782,8 +760,11 @@ def rerank_candidates(
         Best first; candidates with a score of -inf (a word impossible under ``log_p_word``)
         are dropped.
     """
+    opts = _options(options, changes)
     lpw = _check_log_p_word(log_p_word, lm)
-    objective = _check_objective(word_weight, length_normalise, length_alpha, word_bonus)
+    objective = _check_objective(
+        opts.word_weight, opts.length_normalise, opts.length_alpha, opts.word_bonus
+    )
     weighted = _weighted(lpw, objective.word_weight)
     scored: list[ScoredSentence] = []
     seen: set[tuple[int, ...]] = set()
