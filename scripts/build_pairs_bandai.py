@@ -15,12 +15,13 @@ prototype found honest. The
 from __future__ import annotations
 
 import argparse
-import csv
 import re
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from app.training.dataset import write_pairs
 
 ACTION_PHRASES: dict[str, tuple[str, ...]] = {
     "walk": ("walks forward", "is walking forward", "walks straight ahead"),
@@ -141,10 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         print(f"no dataset-N_*.bvh files in {args.data_dir}", file=sys.stderr)
         return 1
-    with args.out.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_pairs(args.out, rows)
     print(f"wrote {len(rows)} rows for {len(rows) // args.annotators} clips to {args.out}")
     return 0
 

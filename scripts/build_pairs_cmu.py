@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from app.training.dataset import write_pairs
+
 # (pattern on the lower-cased description, phrasings); first match wins.
 RULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     (r"^slow walk", ("walks slowly", "is walking slowly", "walks forward slowly")),
@@ -120,10 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                     "description": description,
                 }
             )
-    with args.out.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_pairs(args.out, rows)
     print(f"wrote {len(rows)} rows for {len(clips)} clips to {args.out}")
     return 0
 

@@ -52,39 +52,19 @@ from app.annotation.pairs import (
 )
 from app.errors import InvalidInput, NotFound
 from app.export._tagger import humanml3d_tokens
-from app.training.dataset import neutralise_cell
+from app.training.dataset import neutralise_cell, pairs_csv
 
 log = logging.getLogger(__name__)
 
-# Cells typed by people; everything else in EXPORT_COLUMNS is written by the service.
-TEXT_COLUMNS = frozenset({"sentence", "annotator", "subject", "clip_name"})
 CSV_CHUNK_ROWS = 500
 FILE_CHUNK_BYTES = 64 * 1024
 SPOOL_MAX_BYTES = 16 * 1024 * 1024  # archives larger than this go to a temporary file
 
 
-def safe_record(row: PairRow) -> dict[str, str]:
-    """One export row, free-text cells neutralised against spreadsheet formulas."""
-    record = as_pairs_record(row)
-    for column in TEXT_COLUMNS:
-        record[column] = neutralise_cell(record[column])
-    return record
-
-
 def csv_chunks(rows: Iterable[PairRow]) -> Iterator[str]:
     """The CSV text (header first) in chunks of ``CSV_CHUNK_ROWS`` rows."""
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(EXPORT_COLUMNS), lineterminator="\r\n")
-    writer.writeheader()
-    n = 0
-    for row in rows:
-        writer.writerow(safe_record(row))
-        n += 1
-        if n % CSV_CHUNK_ROWS == 0:
-            yield buffer.getvalue()
-            buffer.seek(0)
-            buffer.truncate()
-    yield buffer.getvalue()
+    records = (as_pairs_record(row) for row in rows)
+    return pairs_csv(records, EXPORT_COLUMNS, chunk_rows=CSV_CHUNK_ROWS)
 
 
 def dataset_csv(

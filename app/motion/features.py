@@ -222,7 +222,7 @@ def extract_features(motion: Motion, config: FeatureConfig = FeatureConfig()) ->
     kp = kp @ _rotation_to_y_up(up).T
 
     sigma = config.effective_smoothing_s / motion.frame_time
-    kp = _smooth(kp, sigma)
+    kp = smooth_keeping_trends(kp, sigma)
     n_out = n_output_frames(motion.n_frames, motion.frame_time, config.fps)
     kp = _resample(kp, motion.frame_time, config.fps, n_out) / scale
     return _pose_features(kp, config)
@@ -250,7 +250,7 @@ def _rotation_to_y_up(up: NDArray[np.float64]) -> NDArray[np.float64]:
     return rotation
 
 
-def _smooth(values: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
+def smooth_keeping_trends(values: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
     """Gaussian low-pass along axis 0 (sigma in samples) that keeps trends at the clip ends.
 
     The clip is extended by point reflection about each end sample (``2 x[0] - x[k]``, as

@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw
 
 from app.motion.bvh import Motion
+from app.motion.features import smooth_keeping_trends
 from app.motion.skeleton import (
     KEY_JOINTS,
     bone_path,
@@ -403,27 +404,6 @@ def _resample(
     return resampled
 
 
-def _smooth(values: NDArray[np.float64], sigma: float) -> NDArray[np.float64]:
-    """Gaussian low-pass along axis 0 (sigma in samples), odd reflection at both ends.
-
-    Reflecting about the end samples (``2 x[0] - x[k]``) keeps a steady walk's speed up to the
-    last frame, so the camera does not stop short of a walker.
-    """
-    n = values.shape[0]
-    if sigma < 0.5 or n < 3:
-        return values
-    radius = min(int(3.0 * sigma) + 1, n - 1)
-    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
-    kernel /= kernel.sum()
-    head = 2.0 * values[:1] - values[radius:0:-1]
-    tail = 2.0 * values[-1:] - values[-2 : -radius - 2 : -1]
-    padded = np.concatenate([head, values, tail], axis=0)
-    out = np.empty_like(values)
-    for c in range(values.shape[1]):
-        out[:, c] = np.convolve(padded[:, c], kernel, mode="valid")
-    return out
-
-
 def _forward(points: NDArray[np.float64]) -> NDArray[np.float64]:
     """Unit facing directions on the floor, shape (n, 3) (left x up; zero where undefined)."""
     across = (points[:, _K["l_hip"]] - points[:, _K["r_hip"]]) + (
@@ -481,7 +461,7 @@ class _Camera:
         # Floor: the lowest joint of the clip (robust to a glitch frame), less a foot radius.
         lowest = points[:, :, 1].min(axis=1)
         floor = float(np.percentile(lowest, 2)) - 0.02 * scale
-        pelvis = _smooth(points[:, _K["pelvis"]], cfg.follow_s * fps)
+        pelvis = smooth_keeping_trends(points[:, _K["pelvis"]], cfg.follow_s * fps)
         target = np.stack([pelvis[:, 0], np.full(n, floor + 0.56 * scale), pelvis[:, 2]], axis=1)
         positions = target + cfg.distance * scale * back
         focal = 0.5 * cfg.height / math.tan(math.radians(cfg.fov_deg) / 2)

@@ -29,9 +29,10 @@ quote.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -63,6 +64,54 @@ def restore_cell(value: str) -> str:
     if value.startswith("'") and value[1:].lstrip("'").startswith(FORMULA_PREFIXES):
         return value[1:]
     return value
+
+
+# Cells typed by people: a spreadsheet could run them as formulas (see neutralise_cell).
+TEXT_COLUMNS = frozenset({"sentence", "annotator", "subject", "clip_name"})
+
+
+def pairs_csv(
+    records: Iterable[Mapping[str, object]],
+    columns: Sequence[str],
+    *,
+    chunk_rows: int = 500,
+    lineterminator: str = "\r\n",
+) -> Iterator[str]:
+    """The pairs CSV text, header first, in chunks of ``chunk_rows`` rows (for streaming).
+
+    Cells of ``TEXT_COLUMNS`` are neutralised against spreadsheet formulas; ``read_pairs``
+    restores them. Keys outside ``columns`` are an error (a typo would drop a column).
+    """
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator=lineterminator)
+    writer.writeheader()
+    for n, record in enumerate(records, start=1):
+        writer.writerow(
+            {
+                key: neutralise_cell(str(value)) if key in TEXT_COLUMNS else value
+                for key, value in record.items()
+            }
+        )
+        if n % chunk_rows == 0:
+            yield buffer.getvalue()
+            buffer.seek(0)
+            buffer.truncate()
+    yield buffer.getvalue()
+
+
+def write_pairs(
+    path: str | os.PathLike[str],
+    records: Sequence[Mapping[str, object]],
+    columns: Sequence[str] | None = None,
+) -> Path:
+    """Write ``records`` as a pairs CSV (columns: the first record's keys unless given)."""
+    path = Path(path)
+    if columns is None:
+        columns = list(records[0]) if records else list(REQUIRED_COLUMNS)
+    with path.open("w", newline="", encoding="utf-8") as f:
+        for chunk in pairs_csv(records, columns, lineterminator="\n"):
+            f.write(chunk)
+    return path
 
 
 @dataclass

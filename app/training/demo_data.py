@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 
 import numpy as np
 
 from app.motion.synthetic import DEMO_SENTENCES, make_clip
+from app.training.dataset import write_pairs
 
 SUBJECTS = ("a person", "he", "someone")
 
@@ -38,10 +38,7 @@ def write_demo_dataset(out: Path, *, n_clips_per_action: int = 6, seed: int = 0)
                     }
                 )
     pairs = out / "pairs.csv"
-    with pairs.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_pairs(pairs, rows)
     return pairs
 
 
