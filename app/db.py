@@ -4,11 +4,15 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, TypeVar
 
 from sqlalchemy import JSON, DateTime, MetaData, create_engine, event
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
+
+from app.errors import NotFound
+
+_Row = TypeVar("_Row")
 
 # Stable constraint names, so Alembic migrations can refer to them on every backend.
 NAMING = {
@@ -62,3 +66,11 @@ def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
         raise
     finally:
         session.close()
+
+
+def get_or_404(session: Session, model: type[_Row], ident: int, what: str) -> _Row:
+    """The row of ``model`` with primary key ``ident``, or NotFound("{what} {ident} not found")."""
+    row = session.get(model, ident)
+    if row is None:
+        raise NotFound(f"{what} {ident} not found")
+    return row

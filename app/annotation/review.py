@@ -34,7 +34,7 @@ from app.annotation.schemas import (
 )
 from app.annotation.service import MAX_LIST_LIMIT, NotYours, get_annotation
 from app.clips.models import Clip
-from app.db import utcnow
+from app.db import get_or_404, utcnow
 from app.errors import InvalidInput, NotFound
 from app.users.models import User
 
@@ -65,8 +65,7 @@ def review_annotation(
 ) -> AnnotationPublic:
     """Approve or reject one annotation (rejecting needs a reason)."""
     text = _check_verdict(verdict, reason)
-    if session.get(Annotation, annotation_id) is None:
-        raise NotFound(f"annotation {annotation_id} not found")
+    get_or_404(session, Annotation, annotation_id, "annotation")
     _apply_verdict(session, [annotation_id], reviewer=reviewer, verdict=verdict, reason=text)
     session.commit()
     session.expire_all()

@@ -39,7 +39,8 @@ from app.annotation.schemas import (
 )
 from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.errors import AppError, InvalidInput, NotFound
+from app.db import get_or_404
+from app.errors import AppError, InvalidInput
 from app.users.models import User
 
 log = logging.getLogger(__name__)
@@ -97,10 +98,7 @@ def _user_names(session: Session, user_ids: Iterable[int]) -> dict[int, str]:
 
 
 def _get_annotation(session: Session, annotation_id: int) -> Annotation:
-    annotation = session.get(Annotation, annotation_id)
-    if annotation is None:
-        raise NotFound(f"annotation {annotation_id} not found")
-    return annotation
+    return get_or_404(session, Annotation, annotation_id, "annotation")
 
 
 def _require_change_right(annotation: Annotation, user: User) -> None:
@@ -352,10 +350,7 @@ def links_changed(session: Session, auto_train_threshold: int) -> None:
 
 
 def _get_segment(session: Session, segment_id: int) -> Segment:
-    segment = session.get(Segment, segment_id)
-    if segment is None:
-        raise NotFound(f"segment {segment_id} not found")
-    return segment
+    return get_or_404(session, Segment, segment_id, "segment")
 
 
 def create_segment(

@@ -15,7 +15,7 @@ from sqlalchemy.orm import InstrumentedAttribute, Session
 from app.annotation.models import Annotation, Segment, TaskSkip
 from app.clips.models import RENDER_STATUSES, Clip
 from app.clips.schemas import ClipPublic, ClipReport
-from app.db import utcnow
+from app.db import get_or_404, utcnow
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.motion.bvh import NO_LIMITS, BVHLimits, BVHParseError, Motion, parse_bvh
@@ -126,10 +126,7 @@ def create_from_upload(
 
 
 def get(*, session: Session, clip_id: int) -> Clip:
-    clip = session.get(Clip, clip_id)
-    if clip is None:
-        raise NotFound(f"clip {clip_id} not found")
-    return clip
+    return get_or_404(session, Clip, clip_id, "clip")
 
 
 def list_all(*, session: Session, offset: int = 0, limit: int = 100) -> list[Clip]:

@@ -34,7 +34,7 @@ from app.annotation import pairs as pairs_service
 from app.annotation.models import Annotation, segment_annotations
 from app.clips import service as clip_service
 from app.config import Settings
-from app.db import utcnow
+from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.learning.describer import PRESETS, DescriberConfig
@@ -152,10 +152,7 @@ def maybe_schedule_auto_run(*, session: Session, threshold: int) -> TrainingRun 
 
 
 def get_run(*, session: Session, run_id: int) -> TrainingRun:
-    run = session.get(TrainingRun, run_id)
-    if run is None:
-        raise NotFound(f"training run {run_id} not found")
-    return run
+    return get_or_404(session, TrainingRun, run_id, "training run")
 
 
 def list_runs(*, session: Session, offset: int = 0, limit: int = 100) -> list[TrainingRun]:

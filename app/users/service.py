@@ -12,8 +12,8 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.db import utcnow
-from app.errors import Conflict, InvalidInput, NotFound
+from app.db import get_or_404, utcnow
+from app.errors import Conflict, InvalidInput
 from app.users import sessions as session_service
 from app.users.models import ROLES, ApiToken, User
 
@@ -100,10 +100,7 @@ def update(
 
 
 def get(*, session: Session, user_id: int) -> User:
-    user = session.get(User, user_id)
-    if user is None:
-        raise NotFound(f"user {user_id} not found")
-    return user
+    return get_or_404(session, User, user_id, "user")
 
 
 def get_by_name(*, session: Session, name: str) -> User | None:
@@ -185,8 +182,6 @@ def user_for_token(*, session: Session, token: str) -> User | None:
 
 
 def revoke_token(*, session: Session, token_id: int) -> None:
-    row = session.get(ApiToken, token_id)
-    if row is None:
-        raise NotFound(f"token {token_id} not found")
+    row = get_or_404(session, ApiToken, token_id, "token")
     row.revoked = True
     session.commit()

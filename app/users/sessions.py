@@ -14,8 +14,7 @@ from datetime import UTC, datetime, timedelta
 from sqlalchemy import delete, select, update
 from sqlalchemy.orm import Session, joinedload
 
-from app.db import utcnow
-from app.errors import NotFound
+from app.db import get_or_404, utcnow
 from app.users.models import User, UserSession
 
 # last_seen_at is written at most this often: a write on every request would serialise SQLite.
@@ -85,9 +84,7 @@ def is_live(row: UserSession) -> bool:
 
 def revoke(*, session: Session, session_id: int) -> UserSession:
     """End one session (idempotent); NotFound if there is no such session."""
-    row = session.get(UserSession, session_id)
-    if row is None:
-        raise NotFound(f"session {session_id} not found")
+    row = get_or_404(session, UserSession, session_id, "session")
     if row.revoked_at is None:
         row.revoked_at = utcnow()
         session.commit()
