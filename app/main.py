@@ -73,7 +73,11 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.settings = settings
     app.state.engine = engine
     app.state.session_factory = make_session_factory(engine)
-    app.state.rate_limiter = make_limiter(engine=engine, redis_url=settings.redis_url or None)
+    # The limiter's own pool: a request holds its session's connection while it is counted, so
+    # on one shared pool a crowd of submissions would leave none free for the count.
+    app.state.rate_limiter = make_limiter(
+        engine=make_engine(url), redis_url=settings.redis_url or None
+    )
     app.state.describe_slots = ConcurrencyLimit(settings.describe_concurrency)
 
     @app.exception_handler(AppError)

@@ -77,3 +77,26 @@ def test_redis_store_serves_the_app(app, settings, redis_limiter, session_factor
         refused = client.post("/api/v1/auth/login", json={"name": "ann", "password": "x" * 8})
         assert refused.status_code == 429, refused.text
     redis_app.state.engine.dispose()
+
+
+def test_limiter_answers_while_every_session_connection_is_in_use(app):
+    """Each request holds its session's connection when the limiter counts it: on the sessions'
+    own pool, a crowd of concurrent submissions left none free and every one waited 30 s."""
+    import threading
+
+    pool = app.state.engine.pool
+    held = [app.state.engine.connect() for _ in range(pool.size() + pool._max_overflow)]
+    answered = threading.Event()
+
+    def hit() -> None:
+        app.state.rate_limiter.hit("annotations:user:1", 10, 60)
+        answered.set()
+
+    thread = threading.Thread(target=hit, daemon=True)
+    try:
+        thread.start()
+        assert answered.wait(10), "the limiter waited for a connection the requests hold"
+    finally:
+        for connection in held:
+            connection.close()
+        thread.join(40)
