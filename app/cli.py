@@ -177,7 +177,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from app.training import demo_data, service
+    from app.demo import dataset as demo_data
+    from app.training import service
 
     out = Path(args.dir)
     pairs = demo_data.write_demo_dataset(

@@ -38,7 +38,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 
 HOST = "127.0.0.1"
 SUBJECTS = ("a person", "he", "she", "someone")

@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
+from app.demo.synthetic import make_motion
 from app.learning.describer import PRESETS, fit_describer
 from app.motion.features import FeatureConfig, extract_features
-from app.motion.synthetic import make_motion
 
 VERBS = ("walks", "runs", "waves", "bows", "kicks", "jumps", "turns", "squats", "punches", "steps")
 MANNERS = ("forward", "backward", "slowly", "quickly", "to the left", "to the right", "twice")

@@ -29,11 +29,11 @@ from bench_describe import training_data  # the same generated data (bench/ is o
 
 from app.config import Settings
 from app.db import make_engine, make_session_factory
+from app.demo.synthetic import make_clip
 from app.learning.describer import PRESETS, fit_describer
 from app.migrate import upgrade
 from app.motion.bvh import parse_bvh
 from app.motion.features import FeatureConfig, extract_features
-from app.motion.synthetic import make_clip
 from app.training import runs as run_service
 from app.training import service as training_service
 from app.training.models import ModelVersion

@@ -31,9 +31,9 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from app.clips.media import EncodeOptions, write_clip_media  # noqa: E402
+from app.demo.synthetic import make_motion  # noqa: E402
 from app.motion.bvh import Motion, read_bvh  # noqa: E402
 from app.motion.render import MotionRenderer, RenderConfig  # noqa: E402
-from app.motion.synthetic import make_motion  # noqa: E402
 
 DATA = Path(os.environ.get("MOTIONSCRIBE_SHARED_DATA", REPO.parent / "shared" / "data"))
 

@@ -26,9 +26,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from app.config import Settings  # noqa: E402
 from app.db import make_engine, make_session_factory  # noqa: E402
+from app.demo.synthetic import make_clip  # noqa: E402
 from app.migrate import upgrade  # noqa: E402
 from app.motion.bvh import BVHParseError, parse_bvh  # noqa: E402
-from app.motion.synthetic import make_clip  # noqa: E402
 from app.ratelimit import DatabaseRateLimiter  # noqa: E402
 from app.users import service as user_service  # noqa: E402
 from app.users import sessions as session_service  # noqa: E402

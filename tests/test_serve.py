@@ -173,7 +173,7 @@ def test_serve_json_logs_request_ids_into_jobs_and_metrics_across_processes(tmp_
 
         import numpy as np
 
-        from app.motion.synthetic import make_clip
+        from app.demo.synthetic import make_clip
 
         bvh = make_clip("wave", rng=np.random.default_rng(3)).encode()
         upload = httpx.post(

@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from app.annotation.models import Annotation
 from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from tests.utils import make_user
 
 SENTENCE = "A person walks forward slowly."

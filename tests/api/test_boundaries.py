@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from app.clips.models import Clip
+from app.demo.synthetic import make_clip
 from app.motion.bvh import write_bvh
-from app.motion.synthetic import make_clip
 from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import make_user
 

@@ -5,9 +5,9 @@ from sqlalchemy import func, select
 
 from app.clips import service as clip_service
 from app.clips.models import Clip
+from app.demo.synthetic import make_clip
 from app.errors import InvalidInput
 from app.jobs.models import Job
-from app.motion.synthetic import make_clip
 
 
 def test_create_clip_from_upload_stores_file_row_and_render_job(session_factory, settings, rng):

@@ -14,8 +14,8 @@ from sqlalchemy import event, func, select
 from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
 from app.clips.models import Clip
+from app.demo.synthetic import make_clip
 from app.jobs.models import Job
-from app.motion.synthetic import make_clip
 from tests.utils import make_user
 
 CLIPS = "/api/v1/clips"
@@ -420,7 +420,7 @@ def test_delete_clip_removes_row_children_and_files(client, session_factory, set
 
 
 def test_read_clip_bvh_returns_uploaded_bytes(client, session_factory):
-    from app.motion.synthetic import make_clip
+    from app.demo.synthetic import make_clip
 
     _, researcher = make_user(session_factory, "researcher")
     _, annotator = make_user(session_factory, "annotator")

@@ -10,9 +10,9 @@ from sqlalchemy import func, select
 
 from app.annotation.models import Annotation, Segment
 from app.clips.models import Clip
+from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.jobs.models import Job
 from app.motion.bvh import parse_bvh, write_bvh
-from app.motion.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.api.test_training import build_dataset, train

@@ -11,9 +11,9 @@ from app import cli
 from app.annotation.models import Annotation, Segment
 from app.annotation.pairs import EXPORT_COLUMNS
 from app.clips import service as clip_service
+from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.export import service as export_service
 from app.export._tagger import humanml3d_tokens
-from app.motion.synthetic import DEMO_SENTENCES, make_clip
 from app.training.dataset import neutralise_cell, read_pairs, restore_cell
 from tests.utils import make_user
 

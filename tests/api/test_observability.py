@@ -9,9 +9,9 @@ import logging
 import pytest
 
 from app import metrics
+from app.demo.synthetic import make_clip
 from app.jobs.models import Job
 from app.logs import JsonFormatter, TextFormatter
-from app.motion.synthetic import make_clip
 from tests.utils import make_user
 
 ACCESS = "motionscribe.access"

@@ -5,7 +5,7 @@ import pytest
 from app.annotation import progress as progress_service
 from app.annotation.models import Annotation
 from app.clips import service as clip_service
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from app.users.models import User
 from tests.utils import make_user
 

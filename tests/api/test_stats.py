@@ -5,7 +5,7 @@ import pytest
 
 from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from app.stats import service as stats
 from app.stats.service import Bin, SegmentRecord, SentenceRecord
 from tests.utils import make_user

@@ -12,9 +12,9 @@ from sqlalchemy import select
 from app.annotation import tasks
 from app.annotation.models import Annotation, Segment, TaskSkip
 from app.db import utcnow
+from app.demo.synthetic import make_clip
 from app.learning.ngram import NGramModel
 from app.learning.text import Vocabulary, tokenize
-from app.motion.synthetic import make_clip
 from app.training import service as training_service
 from app.training.dataset import Segment as PairsSegment
 from app.training.dataset import clip_features

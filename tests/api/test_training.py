@@ -9,10 +9,10 @@ from sqlalchemy import func, select
 from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
 from app.clips.models import Clip
+from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.errors import Conflict, InvalidInput
 from app.jobs.models import Job
 from app.learning.hmm_bank import HMMBank
-from app.motion.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
 from app.training import service as training_service
 from app.training.models import ModelVersion, TrainingRun

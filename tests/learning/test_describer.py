@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
+from app.demo.synthetic import DEMO_SENTENCES, make_motion
 from app.learning.describer import PRESETS, Describer, fit_describer
 from app.learning.phrasing import FUNCTION_WORDS, meaning_key, split_subject, stem
 from app.motion.features import extract_features
-from app.motion.synthetic import DEMO_SENTENCES, make_motion
 from tests.utils import written_with_subject
 
 ACTIONS = ("walk", "wave", "squat")

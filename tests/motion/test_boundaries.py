@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
+from app.demo.synthetic import make_motion
 from app.motion.boundaries import body_speed, change_score, suggest_boundaries
 from app.motion.bvh import Motion
 from app.motion.features import FeatureConfig, extract_features
-from app.motion.synthetic import make_motion
 
 FEATURE_FPS = 15.0
 

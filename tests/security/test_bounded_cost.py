@@ -13,8 +13,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.clips.models import Clip
+from app.demo.synthetic import make_clip
 from app.motion.bvh import BVHParseError, parse_bvh
-from app.motion.synthetic import make_clip
 from tests.api.test_training import build_dataset, train
 from tests.utils import make_user
 

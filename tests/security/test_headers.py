@@ -15,7 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from app.clips import service as clip_service
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from tests.utils import free_port, make_user
 from tests.web.conftest import sign_in
 

@@ -20,7 +20,7 @@ import httpx
 import numpy as np
 import pytest
 
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from tests.utils import make_user
 
 HERE = Path(__file__).resolve().parent

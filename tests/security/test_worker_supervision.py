@@ -20,7 +20,7 @@ import httpx
 import numpy as np
 import pytest
 
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from tests.utils import free_port
 from worker.supervisor import DOWN_AFTER_DEATHS
 

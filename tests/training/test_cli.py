@@ -185,8 +185,8 @@ def test_describe_loads_no_training_stack(bandai_subset, tmp_path):
 
 
 def test_describe_many_clips_one_json_line_each(tmp_path, capsys):
-    from app.motion.synthetic import make_clip
-    from app.training import demo_data
+    from app.demo import dataset as demo_data
+    from app.demo.synthetic import make_clip
 
     pairs = demo_data.write_demo_dataset(tmp_path / "demo", n_clips_per_action=3, seed=1)
     model = tmp_path / "demo.msm"

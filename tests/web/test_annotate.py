@@ -13,7 +13,7 @@ from sqlalchemy import select
 from app.annotation.models import Annotation
 from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.motion.synthetic import make_clip
+from app.demo.synthetic import make_clip
 from tests.utils import add_annotation, make_user
 from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
 

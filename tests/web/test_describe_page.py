@@ -9,8 +9,8 @@ from playwright.sync_api import expect
 
 from app.annotation.models import Segment
 from app.clips.models import Clip
+from app.demo.synthetic import make_clip
 from app.motion.bvh import parse_bvh, write_bvh
-from app.motion.synthetic import make_clip
 from tests.utils import make_user, written_with_subject
 from tests.web.conftest import shoot, sign_in
 from tests.web.test_models_page import build_training_data, train_now

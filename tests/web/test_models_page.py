@@ -14,7 +14,7 @@ from sqlalchemy import select
 
 from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
-from app.motion.synthetic import DEMO_SENTENCES, make_clip
+from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
 from app.training.models import TrainingRun
 from tests.utils import make_user

@@ -11,10 +11,10 @@ import pytest
 from PIL import Image
 
 from app.clips import media
+from app.demo.synthetic import make_motion
 from app.motion.bvh import Joint, Motion, parse_bvh, read_bvh, write_bvh
 from app.motion.render import MotionRenderer, RenderConfig
 from app.motion.skeleton import forward_kinematics, map_key_joints
-from app.motion.synthetic import make_motion
 
 
 def probe(path: Path) -> dict[str, object]:

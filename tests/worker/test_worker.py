@@ -19,9 +19,9 @@ from sqlalchemy import select
 
 from app.clips import service as clip_service
 from app.clips.models import Clip
+from app.demo.synthetic import make_clip
 from app.jobs import service as job_service
 from app.jobs.models import Job
-from app.motion.synthetic import make_clip
 from tests.conftest import REPO_ROOT
 from tests.worker.test_render import probe
 from worker import jobs

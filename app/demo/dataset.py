@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.motion.synthetic import DEMO_SENTENCES, make_clip
+from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.training.dataset import write_pairs
 
 SUBJECTS = ("a person", "he", "someone")

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.motion.bvh import parse_bvh, read_bvh, write_bvh
-from app.motion.synthetic import (
+from app.demo.synthetic import (
     ACTIONS,
     DEMO_SENTENCES,
     JOINT_NAMES,
@@ -18,6 +17,7 @@ from app.motion.synthetic import (
     make_motion,
     matrix_to_euler_zxy,
 )
+from app.motion.bvh import parse_bvh, read_bvh, write_bvh
 
 BANDAI_NAMES = {
     "Hips",
