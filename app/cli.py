@@ -44,10 +44,10 @@ def _feature_config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from app.training import service
+    from app.training import pipeline
 
-    config = service.config_by_name(args.config)
-    model = service.train(
+    config = pipeline.config_by_name(args.config)
+    model = pipeline.train(
         clips_dir=args.clips,
         pairs_path=args.annotations,
         out=args.out,
@@ -72,21 +72,21 @@ def _sentences_json(description: Description) -> list[dict[str, object]]:
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
-    from app.training import service
+    from app.training import pipeline
     from app.training.dataset import clip_features
 
-    model = service.load_trained_model(args.model)
+    model = pipeline.load_trained_model(args.model)
     failed = 0
     for clip in args.clips:
         try:
             features = clip_features(clip, model.features)
             if args.timeline:
-                entries = service.timeline_features(
+                entries = pipeline.timeline_features(
                     model, features, start_s=args.start, end_s=args.end, k=args.k,
                     subject=args.subject,
                 )  # fmt: skip
             else:
-                description = service.describe_features(
+                description = pipeline.describe_features(
                     model, features, start_s=args.start, end_s=args.end, k=args.k,
                     subject=args.subject,
                 )  # fmt: skip
@@ -137,10 +137,10 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from app.training import service
+    from app.training import pipeline
 
-    configs = [service.config_by_name(name.strip()) for name in args.config.split(",")]
-    results = service.evaluate(
+    configs = [pipeline.config_by_name(name.strip()) for name in args.config.split(",")]
+    results = pipeline.evaluate(
         clips_dir=args.clips,
         pairs_path=args.annotations,
         configs=configs,
@@ -178,7 +178,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from app.demo import dataset as demo_data
-    from app.training import service
+    from app.training import pipeline
 
     out = Path(args.dir)
     pairs = demo_data.write_demo_dataset(
@@ -186,16 +186,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     )
     print(f"generated demo clips and sentences in {out} ({pairs})")
     model_path = out / "demo.msm"
-    service.train(
+    pipeline.train(
         clips_dir=out / "clips",
         pairs_path=pairs,
         out=model_path,
-        config=service.config_by_name("default"),
+        config=pipeline.config_by_name("default"),
         progress=not _quiet(args),
     )
-    model = service.load_trained_model(model_path)
+    model = pipeline.load_trained_model(model_path)
     for action, clip in demo_data.write_demo_queries(out, seed=args.seed + 1).items():
-        description = service.describe_clip(model, clip, k=3)
+        description = pipeline.describe_clip(model, clip, k=3)
         said = "; ".join(text for text, _ in description.sentences)
         print(f"new {action} clip {clip.name}: {said}")
     print(f"\nmodel: {model_path}\ntry: motionscribe describe {model_path} {clip}")

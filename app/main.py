@@ -32,7 +32,7 @@ STATIC_DIR = resource_path("static")
 
 
 def _warm(app: FastAPI) -> None:
-    from app.training.runs import load_active_model
+    from app.training.versions import load_active_model
 
     try:
         with app.state.session_factory() as session:

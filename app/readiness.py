@@ -86,7 +86,7 @@ def _worker() -> Check | None:
 
 def _model(session_factory: sessionmaker[Session], models_dir: Path) -> Check:
     from app.errors import AppError
-    from app.training.runs import load_active_model
+    from app.training.versions import load_active_model
 
     try:
         with session_factory() as session:

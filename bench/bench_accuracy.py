@@ -35,8 +35,8 @@ import build_pairs_cmu  # noqa: E402
 
 from app.learning.describer import PRESETS  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
-from app.training import service  # noqa: E402
-from app.training.dataset import Segment, load_segment_features, read_pairs  # noqa: E402
+from app.training import pipeline  # noqa: E402
+from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402
 
 STYLE_FOLDS = (
     ("angry", "old", "childish", "feminine"),
@@ -60,7 +60,7 @@ ABLATIONS = (
 Folds = Iterator[tuple[list[int], list[int]]]
 
 
-def folds_by_style(segments: list[Segment]) -> Folds:
+def folds_by_style(segments: list[PairsSegment]) -> Folds:
     styles = []
     for s in segments:
         match = re.match(r"dataset-1_[a-z-]+_([a-z-]+)_", s.clip)
@@ -70,12 +70,12 @@ def folds_by_style(segments: list[Segment]) -> Folds:
         yield [i for i in range(len(segments)) if i not in set(test)], test
 
 
-def fold_by_split_column(segments: list[Segment]) -> Folds:
+def fold_by_split_column(segments: list[PairsSegment]) -> Folds:
     test = [i for i, s in enumerate(segments) if s.split == "test"]
     yield [i for i in range(len(segments)) if i not in set(test)], test
 
 
-def pooled(results: list[service.EvaluationResult]) -> dict[str, float | None]:
+def pooled(results: list[pipeline.EvaluationResult]) -> dict[str, float | None]:
     """Fold results as one: means weighted by each fold's test segments."""
     weights = np.array([r.report.n_segments for r in results], dtype=float)
 
@@ -119,12 +119,12 @@ def print_row(name: str, config: str, row: dict[str, float | None], seconds: flo
 
 def evaluate(name, segments, features, folds, configs) -> None:  # type: ignore[no-untyped-def]
     """One row per config plus the retrieval peer, each over all folds."""
-    per_config: dict[str, list[service.EvaluationResult]] = {}
+    per_config: dict[str, list[pipeline.EvaluationResult]] = {}
     seconds: dict[str, float] = {}
     for train, test in folds:
         for config in (*configs, None):  # None: the retrieval peer
             started = time.perf_counter()
-            results = service.evaluate_split(
+            results = pipeline.evaluate_split(
                 segments,
                 features,
                 train,

@@ -34,8 +34,8 @@ from app.learning.describer import PRESETS, fit_describer
 from app.migrate import upgrade
 from app.motion.bvh import parse_bvh
 from app.motion.features import FeatureConfig, extract_features
-from app.training import runs as run_service
-from app.training import service as training_service
+from app.training import pipeline, serving
+from app.training import versions as version_service
 from app.training.models import ModelVersion
 from app.users import service as user_service
 
@@ -62,9 +62,9 @@ def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, s
     started = time.perf_counter()
     describer = fit_describer(features, sentences, config, n_jobs=2)
     print(f"trained {describer.n_symbols} symbols in {time.perf_counter() - started:.1f} s")
-    path = training_service.save_trained_model(
+    path = pipeline.save_trained_model(
         settings.models_dir / "bench.msm",
-        training_service.TrainedModel(describer, FeatureConfig(), {}),
+        pipeline.TrainedModel(describer, FeatureConfig(), {}),
     )
     engine = make_engine(settings.resolved_database_url)
     with make_session_factory(engine)() as session:
@@ -73,7 +73,7 @@ def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, s
         session.add(
             ModelVersion(
                 path=path.name,
-                sha256=run_service._file_sha256(path),
+                sha256=version_service.file_sha256(path),
                 n_symbols=describer.n_symbols,
                 symbol_segments={str(k): [k + 1] for k in range(describer.n_symbols)},
                 is_active=True,
@@ -89,14 +89,16 @@ def in_process(settings: Settings, data: bytes, repeats: int) -> dict[str, list[
     factory = make_session_factory(engine)
     timings: dict[str, list[float]] = {"service": [], "core": []}
     with factory() as session:
-        _, model = run_service.load_active_model(session=session, models_dir=settings.models_dir)  # type: ignore[misc]
+        _, model = version_service.load_active_model(
+            session=session, models_dir=settings.models_dir
+        )  # type: ignore[misc]
     motion = parse_bvh(data)
     for _ in range(3):  # warm-up: numba kernels, caches
-        training_service.describe_motion(model, motion, k=5)
+        pipeline.describe_motion(model, motion, k=5)
     for _ in range(repeats):
         t0 = time.perf_counter()
         with factory() as session:
-            run_service.describe_upload(
+            serving.describe_upload(
                 session=session,
                 models_dir=settings.models_dir,
                 filename="walk.bvh",
@@ -104,7 +106,7 @@ def in_process(settings: Settings, data: bytes, repeats: int) -> dict[str, list[
                 k=5,
             )
         t1 = time.perf_counter()
-        training_service.describe_motion(model, motion, k=5)
+        pipeline.describe_motion(model, motion, k=5)
         t2 = time.perf_counter()
         timings["service"].append(t1 - t0)
         timings["core"].append(t2 - t1)

@@ -74,7 +74,7 @@ from app.users.models import User
 if TYPE_CHECKING:
     from app.learning.ngram import NGramModel
     from app.learning.text import Vocabulary
-    from app.training.service import TrainedModel
+    from app.training.pipeline import TrainedModel
 
 log = logging.getLogger(__name__)
 
@@ -760,7 +760,7 @@ def skip_task(*, session: Session, user: User, skip_in: TaskSkipCreate) -> TaskS
 
 def active_model(*, session: Session, models_dir: Path) -> tuple[Any, TrainedModel] | None:
     """(version id, model) of the active model version, or None before the first one."""
-    from app.training.runs import load_active_model  # the learner loads only when asked
+    from app.training.versions import load_active_model  # the learner loads only when asked
 
     try:
         loaded = load_active_model(session=session, models_dir=models_dir)

@@ -115,7 +115,7 @@ def write_pairs(
 
 
 @dataclass
-class Segment:
+class PairsSegment:
     """One motion segment with every sentence written for it."""
 
     clip: str
@@ -144,7 +144,9 @@ def _parse_time(value: str, column: str, line: int) -> float | None:
     return t
 
 
-def read_pairs(path: str | os.PathLike[str], *, split_column: str | None = None) -> list[Segment]:
+def read_pairs(
+    path: str | os.PathLike[str], *, split_column: str | None = None
+) -> list[PairsSegment]:
     """Read ``pairs.csv`` into segments, in order of first appearance.
 
     Raises InvalidInput naming the line for a missing column, a bad time, an empty sentence,
@@ -155,7 +157,7 @@ def read_pairs(path: str | os.PathLike[str], *, split_column: str | None = None)
         handle = path.open(newline="", encoding="utf-8-sig")
     except OSError as e:
         raise InvalidInput(f"cannot read {path}: {e.strerror}") from None
-    segments: dict[tuple[str, float | None, float | None], Segment] = {}
+    segments: dict[tuple[str, float | None, float | None], PairsSegment] = {}
     with handle:
         try:
             reader = csv.DictReader(handle)
@@ -188,7 +190,7 @@ def read_pairs(path: str | os.PathLike[str], *, split_column: str | None = None)
                             f"line {line}: {split_column} must be train or test (got {split!r})"
                         )
                 segment = segments.setdefault(
-                    (clip, start, end), Segment(clip, start, end, split=split, line=line)
+                    (clip, start, end), PairsSegment(clip, start, end, split=split, line=line)
                 )
                 if split is not None and segment.split != split:
                     raise InvalidInput(
@@ -209,7 +211,7 @@ def read_pairs(path: str | os.PathLike[str], *, split_column: str | None = None)
 
 
 def load_segment_features(
-    segments: Sequence[Segment],
+    segments: Sequence[PairsSegment],
     clips_dir: str | os.PathLike[str],
     config: FeatureConfig,
     *,

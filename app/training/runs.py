@@ -1,4 +1,6 @@
-"""Training runs and model versions: queue a run, execute it in the worker, serve the active model.
+"""Training runs: queue a run, execute it in the worker, and judge whether its model may serve.
+
+Model versions and the active model live in `versions`, describing with it in `serving`.
 
 A run goes ``queued`` -> ``running`` -> ``succeeded`` | ``failed``. The worker's train job calls
 `execute_run`, which trains on every segment with linked sentences, evaluates on clips held out,
@@ -15,37 +17,33 @@ segment refits every symbol.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import secrets
-import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select, text, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.annotation import pairs as pairs_service
 from app.annotation.models import Annotation, segment_annotations
-from app.clips import service as clip_service
 from app.config import Settings
 from app.db import get_or_404, utcnow
-from app.errors import AppError, Conflict, InvalidInput, NotFound
+from app.errors import AppError, Conflict, InvalidInput
 from app.jobs import service as job_service
 from app.learning.describer import PRESETS, DescriberConfig
 from app.learning.evaluation import accuracy_at_k, first_correct_rank
 from app.learning.text import normalise_sentence, tokenize
-from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.motion.features import FeatureConfig
-from app.training import service as training_service
-from app.training.dataset import Segment, clip_features, segment_features
+from app.training import pipeline
+from app.training.dataset import PairsSegment, clip_features, segment_features
 from app.training.models import ModelVersion, TrainingRun
-from app.training.service import TrainedModel
+from app.training.pipeline import TrainedModel
+from app.training.versions import active_model_or_none, file_sha256, serialise_training
 
 log = logging.getLogger(__name__)
 
@@ -68,7 +66,6 @@ TEST_FRACTION = 0.2
 EVAL_K = 5
 SEED = 0
 PROGRESS_COMMIT_S = 0.5  # at most two progress commits a second while HMMs are fitted
-MAX_K = 20
 
 
 # ------------------------------------------------------------------ runs
@@ -129,7 +126,7 @@ def maybe_schedule_auto_run(*, session: Session, threshold: int) -> TrainingRun 
     """
     if threshold < 1:
         return None
-    _serialise_training(session)  # two annotators linking at once queue one run, not two
+    serialise_training(session)  # two annotators linking at once queue one run, not two
     active = session.scalar(
         select(func.count())
         .select_from(TrainingRun)
@@ -168,7 +165,7 @@ def list_runs(*, session: Session, offset: int = 0, limit: int = 100) -> list[Tr
 class RunDataset:
     """The segments a run learns from, in segment id order, with their features."""
 
-    segments: list[Segment]  # clip = the BVH path relative to the media directory
+    segments: list[PairsSegment]  # clip = the BVH path relative to the media directory
     features: list[np.ndarray]  # per segment, shape (n_frames_i, n_dims)
     segment_ids: list[int]
     n_pairs: int
@@ -179,7 +176,7 @@ def gather_dataset(
     *,
     session: Session,
     media_dir: Path,
-    feature_config: FeatureConfig = training_service.DEFAULT_FEATURES,
+    feature_config: FeatureConfig = pipeline.DEFAULT_FEATURES,
 ) -> RunDataset:
     """Every segment with linked sentences, and its features (each clip file parsed once).
 
@@ -189,13 +186,15 @@ def gather_dataset(
     that is missing or unreadable fails the run (InvalidInput).
     """
     rows = pairs_service.list_pairs(session=session)
-    by_segment: dict[int, Segment] = {}
+    by_segment: dict[int, PairsSegment] = {}
     for row in rows:  # ordered by segment id, then annotation id
         if row.segment_id is None:  # only linked pairs are listed here
             continue
         segment = by_segment.get(row.segment_id)
         if segment is None:
-            segment = by_segment[row.segment_id] = Segment(row.clip_path, row.start_s, row.end_s)
+            segment = by_segment[row.segment_id] = PairsSegment(
+                row.clip_path, row.start_s, row.end_s
+            )
         segment.sentences.append(" ".join(row.sentence.split()))
     cache: dict[str, np.ndarray] = {}
     data = RunDataset([], [], [], len(rows))
@@ -272,7 +271,7 @@ class _Progress:
 def run_config(name: str, overrides: dict[str, Any]) -> DescriberConfig:
     """The preset ``name`` with ``overrides`` (Settings.train_overrides) applied."""
     try:
-        return training_service.config_by_name(name, **overrides)
+        return pipeline.config_by_name(name, **overrides)
     except TypeError as e:
         raise InvalidInput(f"train_overrides: {e}") from None
 
@@ -300,19 +299,19 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
     written: Path | None = None
     try:
         config = run_config(run.config, settings.train_overrides)
-        feature_config = training_service.DEFAULT_FEATURES
+        feature_config = pipeline.DEFAULT_FEATURES
         progress.enter("features")
         data = gather_dataset(
             session=session, media_dir=settings.media_dir, feature_config=feature_config
         )
         run.n_segments, run.n_pairs = len(data.segments), data.n_pairs
 
-        previous = _active_model_or_none(session=session, models_dir=models_dir)
+        previous = active_model_or_none(session=session, models_dir=models_dir)
         progress.enter("evaluate")
         metrics = _evaluate(data, config, settings, progress.evaluating, previous)
 
-        reuse = training_service.bank_reuse_from(previous[1]) if previous else {}
-        model = training_service.train_model(
+        reuse = pipeline.bank_reuse_from(previous[1]) if previous else {}
+        model = pipeline.train_model(
             data.segments,
             data.features,
             config,
@@ -338,11 +337,11 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
         model.meta["run_id"] = run.id
         model.meta["segment_ids"] = data.segment_ids
         relative = f"run-{run.id}-{secrets.token_hex(4)}.msm"
-        written = training_service.save_trained_model(models_dir / relative, model)
+        written = pipeline.save_trained_model(models_dir / relative, model)
         progress.close()
         timings = {**progress.timings, "total": round(time.perf_counter() - started, 3)}
 
-        _serialise_training(session)
+        serialise_training(session)
         activate_new, reason = _judge(data, metrics, previous)
         metrics["activated"], metrics["activation_reason"] = activate_new, reason
         if activate_new:
@@ -352,7 +351,7 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
         version = ModelVersion(
             run_id=run.id,
             path=relative,
-            sha256=_file_sha256(written),
+            sha256=file_sha256(written),
             n_symbols=describer.n_symbols,
             symbol_segments={
                 str(symbol): [data.segment_ids[i] for i in members]
@@ -447,7 +446,7 @@ def _mean_accuracy_of_ranks(ranks: list[int | None]) -> float:
 
 
 def _mean_accuracy(
-    model: TrainedModel, features: list[np.ndarray], segments: list[Segment]
+    model: TrainedModel, features: list[np.ndarray], segments: list[PairsSegment]
 ) -> float:
     """Mean accuracy@1..EVAL_K of a trained model on these segments."""
     ranks = []
@@ -473,7 +472,7 @@ def _held_out_split(
         rest = [k for k in range(len(data.segments)) if k not in set(fresh)]
         if len(fresh) >= MIN_JUDGE_SEGMENTS and len(rest) >= MIN_EVAL_SEGMENTS:
             return rest, fresh, "clips the active model has not seen"
-    train_idx, test_idx = training_service.split_segments(
+    train_idx, test_idx = pipeline.split_segments(
         data.segments, test_fraction=TEST_FRACTION, use_split_column=False, seed=SEED
     )
     return train_idx, test_idx, "held-out clips"
@@ -498,13 +497,13 @@ def _evaluate(
             ),
         }
     train_idx, test_idx, how = _held_out_split(data, previous)
-    [result] = training_service.evaluate_split(
+    [result] = pipeline.evaluate_split(
         data.segments,
         data.features,
         train_idx,
         test_idx,
         [config],
-        training_service.DEFAULT_FEATURES,
+        pipeline.DEFAULT_FEATURES,
         k=EVAL_K,
         seed=SEED,
         n_jobs=settings.train_jobs,
@@ -559,211 +558,6 @@ def _remove_orphans(*, session: Session, models_dir: Path, run_id: int) -> None:
         if path.name not in kept:
             log.warning("removing %s left by an interrupted attempt of run %d", path, run_id)
             path.unlink(missing_ok=True)
-
-
-def _serialise_training(session: Session) -> None:
-    """Hold the training lock until this transaction ends.
-
-    PostgreSQL: a transaction-scoped advisory lock. SQLite: take the single writer lock now with
-    a write that changes nothing (pysqlite opens the transaction at the first write, so the
-    reads that follow see everything committed before).
-    """
-    if session.get_bind().dialect.name == "postgresql":
-        session.execute(text("SELECT pg_advisory_xact_lock(7301)"))
-    else:
-        session.execute(text("UPDATE training_runs SET id = id WHERE id < 0"))
-
-
-def _file_sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-# ------------------------------------------------------------------ model versions
-
-
-def list_versions(*, session: Session, offset: int = 0, limit: int = 100) -> list[ModelVersion]:
-    """Newest first."""
-    query = select(ModelVersion).order_by(ModelVersion.id.desc()).offset(offset).limit(limit)
-    return list(session.scalars(query))
-
-
-def activate(*, session: Session, version_id: int, models_dir: Path | None = None) -> ModelVersion:
-    """Make ``version_id`` the one active version (the old one is deactivated in the same commit).
-
-    With ``models_dir``, refuses (Conflict) a version whose model file is gone.
-    """
-    _serialise_training(session)
-    version = session.get(ModelVersion, version_id)
-    if version is None:
-        session.rollback()
-        raise NotFound(f"model version {version_id} not found")
-    if models_dir is not None and not (models_dir / version.path).is_file():
-        session.rollback()
-        raise Conflict(f"model version {version_id} cannot be activated: its file is missing")
-    if not version.is_active:
-        session.execute(
-            update(ModelVersion).where(ModelVersion.is_active.is_(True)).values(is_active=False)
-        )
-        version.is_active = True
-    session.commit()
-    session.refresh(version)
-    return version
-
-
-class _ModelCache:
-    """Loaded models by (file, version id, checksum): describe loads a version once per process."""
-
-    def __init__(self, size: int = 2) -> None:
-        self._size = size
-        self._models: OrderedDict[tuple[str, int, str], TrainedModel] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, path: Path, version: ModelVersion) -> TrainedModel:
-        key = (str(path.resolve()), version.id, version.sha256)
-        with self._lock:  # one load at a time; others wait for it rather than load it again
-            model = self._models.get(key)
-            if model is None:
-                model = self._load(path, version)
-                self._models[key] = model
-                while len(self._models) > self._size:
-                    self._models.popitem(last=False)
-            self._models.move_to_end(key)
-            return model
-
-    @staticmethod
-    def _load(path: Path, version: ModelVersion) -> TrainedModel:
-        if not path.is_file() or _file_sha256(path) != version.sha256:
-            raise Conflict(
-                f"the active model version {version.id} cannot be used: its file {path.name} is "
-                "missing or changed; activate another version or train again"
-            )
-        return training_service.load_trained_model(path)
-
-    def clear(self) -> None:
-        with self._lock:
-            self._models.clear()
-
-
-MODEL_CACHE = _ModelCache()
-
-
-def load_active_model(
-    *, session: Session, models_dir: Path
-) -> tuple[ModelVersion, TrainedModel] | None:
-    """The active version and its loaded model (cached in this process), or None."""
-    version = session.scalar(select(ModelVersion).where(ModelVersion.is_active.is_(True)))
-    if version is None:
-        return None
-    return version, MODEL_CACHE.get(models_dir / version.path, version)
-
-
-def _active_model_or_none(
-    *, session: Session, models_dir: Path
-) -> tuple[ModelVersion, TrainedModel] | None:
-    """The active model to reuse HMMs from; a broken one only costs the reuse."""
-    try:
-        return load_active_model(session=session, models_dir=models_dir)
-    except AppError as e:
-        log.warning("not reusing the active model's HMMs: %s", e)
-        return None
-
-
-# ------------------------------------------------------------------ describe
-
-
-@dataclass(frozen=True)
-class DescribedSymbol:
-    id: int
-    segment_ids: list[int]
-    log_likelihood: float
-    weight: float
-
-
-@dataclass(frozen=True)
-class DescribedPiece:
-    start_s: float
-    end_s: float
-    sentences: list[tuple[str, float]]  # (text, probability), best first
-    not_sure: bool
-
-
-@dataclass(frozen=True)
-class DescribeResult:
-    model_version: int
-    sentences: list[tuple[str, float]]  # (text, probability it describes the motion), best first
-    symbols: list[DescribedSymbol]  # most probable first
-    not_sure: bool
-    timeline: list[DescribedPiece] | None = None
-
-
-def describe_upload(
-    *,
-    session: Session,
-    models_dir: Path,
-    filename: str,
-    data: bytes,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    k: int = 5,
-    limits: BVHLimits = NO_LIMITS,
-    subject: str | None = None,
-    timeline: bool = False,
-) -> DescribeResult:
-    """Describe an uploaded BVH with the active model. Stores nothing.
-
-    With ``timeline`` the clip (or [start_s, end_s]) is also split into motion primitives, each
-    described. Conflict when no model is trained yet; InvalidInput with the reader's message
-    for a bad file, a segment outside the clip or an unusable subject.
-    """
-    if not 1 <= k <= MAX_K:
-        raise InvalidInput(f"k must be between 1 and {MAX_K} (got {k})")
-    # The file first: a refused file costs a parse held to ``limits``, nothing more.
-    motion = clip_service.parse_upload(filename, data, limits)
-    loaded = load_active_model(session=session, models_dir=models_dir)
-    if loaded is None:
-        raise Conflict(
-            "no model is trained yet: a researcher starts one with POST /api/v1/training-runs "
-            "once segments have linked sentences"
-        )
-    version, model = loaded
-    features = training_service.motion_features(model, motion)
-    description = training_service.describe_features(
-        model, features, start_s=start_s, end_s=end_s, k=k, subject=subject
-    )
-    pieces = None
-    if timeline:
-        pieces = [
-            DescribedPiece(
-                start_s=round(e.start_s, 3),
-                end_s=round(e.end_s, 3),
-                sentences=[(t, float(p)) for t, p in e.description.sentences],
-                not_sure=e.description.not_sure,
-            )
-            for e in training_service.timeline_features(
-                model, features, start_s=start_s, end_s=end_s, k=min(k, 3), subject=subject
-            )
-        ]
-    return DescribeResult(
-        model_version=version.id,
-        sentences=[(text, float(p)) for text, p in description.sentences],
-        symbols=[
-            DescribedSymbol(
-                id=symbol,
-                segment_ids=list(version.symbol_segments.get(str(symbol), [])),
-                log_likelihood=float(log_likelihood),
-                weight=float(weight),
-            )
-            for (symbol, log_likelihood), weight in zip(
-                description.symbols, description.weights, strict=True
-            )
-        ],
-        not_sure=description.not_sure,
-        timeline=pieces,
-    )
 
 
 def interrupted(*, session: Session, run_id: int, models_dir: Path, failed: bool) -> None:

@@ -17,7 +17,7 @@ from app.annotation import service as annotation_service
 from app.auth import AnnotatorPage, ResearcherPage
 from app.deps import SessionDep
 from app.errors import NotFound
-from app.training.runs import MAX_K
+from app.training.serving import MAX_K
 from app.users.models import User
 from app.web.context import render
 

@@ -13,7 +13,7 @@ from app.clips.models import Clip
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.jobs.models import Job
 from app.motion.bvh import parse_bvh, write_bvh
-from app.training import runs as run_service
+from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.api.test_training import build_dataset, train
 from tests.utils import make_user, written_with_subject
@@ -168,14 +168,14 @@ def test_describe_loads_the_active_model_once(client, session_factory, settings,
     _, headers = make_user(session_factory, "annotator")
     data = make_clip("walk", rng=rng).encode()
     with session_factory() as session:
-        version, model = run_service.load_active_model(
+        version, model = version_service.load_active_model(
             session=session, models_dir=settings.models_dir
         )
-        again = run_service.load_active_model(session=session, models_dir=settings.models_dir)
+        again = version_service.load_active_model(session=session, models_dir=settings.models_dir)
         assert again[1] is model
     assert upload(client, headers, data).json()["model_version"] == version.id
     with session_factory() as session:
         assert (
-            run_service.load_active_model(session=session, models_dir=settings.models_dir)[1]
+            version_service.load_active_model(session=session, models_dir=settings.models_dir)[1]
             is model
         )

@@ -15,9 +15,8 @@ from app.db import utcnow
 from app.demo.synthetic import make_clip
 from app.learning.ngram import NGramModel
 from app.learning.text import Vocabulary, tokenize
-from app.training import service as training_service
-from app.training.dataset import Segment as PairsSegment
-from app.training.dataset import clip_features
+from app.training import pipeline
+from app.training.dataset import PairsSegment, clip_features
 from tests.api.test_annotations import add_clip
 from tests.utils import make_user
 
@@ -301,13 +300,11 @@ def tiny_model(tmp_path_factory):
             path = folder / f"{action}{take}.bvh"
             path.write_text(make_clip(action, rng=rng))
             segments.append(PairsSegment(path.name, None, None, list(sentences)))
-            features.append(clip_features(path, training_service.DEFAULT_FEATURES))
-    config = training_service.config_by_name(
+            features.append(clip_features(path, pipeline.DEFAULT_FEATURES))
+    config = pipeline.config_by_name(
         "default", n_states=4, n_iter=3, pca_components=8, latent_iter=20
     )
-    model = training_service.train_model(
-        segments, features, config, training_service.DEFAULT_FEATURES
-    )
+    model = pipeline.train_model(segments, features, config, pipeline.DEFAULT_FEATURES)
     tasks.clear_caches()
     yield (f"tiny-{id(model)}", model)
     tasks.clear_caches()
@@ -352,7 +349,7 @@ def test_read_next_task_uses_active_model_version(client, session_factory, setti
 
     from app.training.models import ModelVersion
 
-    path = training_service.save_trained_model(settings.models_dir / "tiny.msm", tiny_model[1])
+    path = pipeline.save_trained_model(settings.models_dir / "tiny.msm", tiny_model[1])
     with session_factory() as session:
         session.add(
             ModelVersion(
@@ -374,7 +371,7 @@ def test_read_next_task_uses_active_model_version(client, session_factory, setti
     assert "disagreement 1.00" in task["reason"]
     # A changed model file: chosen as if no model were trained, not an error.
     path.write_bytes(b"corrupt")
-    from app.training.runs import MODEL_CACHE
+    from app.training.versions import MODEL_CACHE
 
     MODEL_CACHE.clear()
     fallback = client.get("/api/v1/tasks/next", headers=headers)

@@ -13,8 +13,9 @@ from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.errors import Conflict, InvalidInput
 from app.jobs.models import Job
 from app.learning.hmm_bank import HMMBank
+from app.training import pipeline
 from app.training import runs as run_service
-from app.training import service as training_service
+from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
 
@@ -160,10 +161,10 @@ def test_execute_run_trains_evaluates_and_activates_version(client, session_fact
         assert version.is_active and version.run_id == run_id
         path = settings.models_dir / version.path
         assert model_files(settings) == [version.path]
-        assert run_service._file_sha256(path) == version.sha256
+        assert version_service.file_sha256(path) == version.sha256
         members = [i for ids in version.symbol_segments.values() for i in ids]
         assert sorted(members) == sorted(actions_of)
-        model = training_service.load_trained_model(path)
+        model = pipeline.load_trained_model(path)
         assert model.describer.n_symbols == version.n_symbols == len(version.symbol_segments)
         assert model.meta["segment_ids"] == sorted(actions_of)
 
@@ -295,12 +296,12 @@ def test_incremental_run_reuses_unchanged_symbols_equal_to_full_refit(
         version = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
         data = run_service.gather_dataset(session=session, media_dir=settings.media_dir)
     assert 0 < run.metrics["n_symbols_reused"] <= version.n_symbols
-    incremental = training_service.load_trained_model(settings.models_dir / version.path)
-    full = training_service.train_model(
+    incremental = pipeline.load_trained_model(settings.models_dir / version.path)
+    full = pipeline.train_model(
         data.segments,
         data.features,
         run_service.run_config("default", SMALL),
-        training_service.DEFAULT_FEATURES,
+        pipeline.DEFAULT_FEATURES,
         random_state=run_service.SEED,
     )
     assert full.meta["n_symbols_reused"] == 0

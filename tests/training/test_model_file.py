@@ -109,8 +109,8 @@ def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypa
     from app.learning.describer import PRESETS
     from app.motion import features as features_module
     from app.motion.features import FeatureConfig, extract_features
-    from app.training import service
-    from app.training.dataset import Segment
+    from app.training import pipeline
+    from app.training.dataset import PairsSegment
 
     rng = np.random.default_rng(2)
     segments, feats = [], []
@@ -118,13 +118,13 @@ def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypa
         for i in range(3):
             feats.append(extract_features(make_motion(action, rng=rng, duration_s=2.0)))
             segments.append(
-                Segment(f"{action}{i}.bvh", None, None, list(DEMO_SENTENCES[action][:2]))
+                PairsSegment(f"{action}{i}.bvh", None, None, list(DEMO_SENTENCES[action][:2]))
             )
     config = PRESETS["default"].replace(n_states=3, n_iter=2)
-    model = service.train_model(segments, feats, config, FeatureConfig())
-    path = service.save_trained_model(tmp_path / "m.msm", model)
-    assert service.load_trained_model(path).describer.n_symbols == model.describer.n_symbols
+    model = pipeline.train_model(segments, feats, config, FeatureConfig())
+    path = pipeline.save_trained_model(tmp_path / "m.msm", model)
+    assert pipeline.load_trained_model(path).describer.n_symbols == model.describer.n_symbols
     # The same file read by a MotionScribe whose features mean something else.
     monkeypatch.setattr(features_module, "FEATURE_SEMANTICS_VERSION", 99)
     with pytest.raises(ModelFileError, match="laid out differently.*train the model again"):
-        service.load_trained_model(path)
+        pipeline.load_trained_model(path)

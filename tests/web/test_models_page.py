@@ -16,6 +16,7 @@ from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
+from app.training import versions as version_service
 from app.training.models import TrainingRun
 from tests.utils import make_user
 from tests.web.conftest import shoot, sign_in
@@ -152,7 +153,7 @@ def test_kept_inactive_version_says_why_and_activates_by_hand(
     first = train_now(session_factory, settings, user.id)
     second = train_now(session_factory, settings, user.id)
     with session_factory() as session:
-        versions = {v.run_id: v for v in run_service.list_versions(session=session)}
+        versions = {v.run_id: v for v in version_service.list_versions(session=session)}
         old, new = versions[first], versions[second]
         # Too few held-out segments to judge the second against the first: no silent swap.
         assert old.is_active and not new.is_active
@@ -180,4 +181,6 @@ def test_kept_inactive_version_says_why_and_activates_by_hand(
     expect(page.locator(f"#model-{new_id} .badge.active")).to_be_visible()
     expect(page.locator(f"#model-{old_id} button.activate")).to_be_visible()
     with session_factory() as session:
-        assert [v.id for v in run_service.list_versions(session=session) if v.is_active] == [new_id]
+        assert [v.id for v in version_service.list_versions(session=session) if v.is_active] == [
+            new_id
+        ]

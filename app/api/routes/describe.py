@@ -13,7 +13,7 @@ from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
 from app.bounds import MAX_SECONDS
 from app.errors import InvalidInput
-from app.training import runs as run_service
+from app.training import serving
 from app.training.schemas import (
     DescribedSentence,
     DescribedSymbol,
@@ -38,7 +38,7 @@ _DESCRIBE_BODY = {
                     "k": {
                         "type": "integer",
                         "minimum": 1,
-                        "maximum": run_service.MAX_K,
+                        "maximum": serving.MAX_K,
                         "default": 5,
                         "description": "how many sentences",
                     },
@@ -154,7 +154,7 @@ def describe(
         request.app.state.describe_slots.hold("describe"),
         metrics.instruments().describe_seconds.time(),
     ):
-        result = run_service.describe_upload(
+        result = serving.describe_upload(
             session=session,
             models_dir=settings.models_dir,
             filename=body.filename,

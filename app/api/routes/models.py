@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Request
 
 from app.api.deps import ResearcherUser, SessionDep
 from app.bounds import MAX_DB_INT, DbInt
-from app.training import runs as run_service
+from app.training import versions as version_service
 from app.training.schemas import ModelVersionPublic
 
 router = APIRouter()
@@ -22,7 +22,7 @@ def read_models(
     limit: Annotated[int, Query(ge=1, le=1000)] = 100,
 ) -> list[ModelVersionPublic]:
     """List model versions, newest first; exactly one is active once a run succeeded."""
-    versions = run_service.list_versions(session=session, offset=offset, limit=limit)
+    versions = version_service.list_versions(session=session, offset=offset, limit=limit)
     return [ModelVersionPublic.model_validate(v) for v in versions]
 
 
@@ -31,7 +31,7 @@ def activate_model(
     _user: ResearcherUser, request: Request, session: SessionDep, version_id: DbInt
 ) -> ModelVersionPublic:
     """Make this version the one describe uses (the previous one is deactivated)."""
-    version = run_service.activate(
+    version = version_service.activate(
         session=session, version_id=version_id, models_dir=request.app.state.settings.models_dir
     )
     return ModelVersionPublic.model_validate(version)

@@ -35,7 +35,7 @@ from app.motion.bvh import Motion
 from app.motion.features import FeatureConfig, extract_features, feature_layout
 from app.motion.skeleton import RigMappingError
 from app.training.dataset import (
-    Segment,
+    PairsSegment,
     clip_features,
     load_segment_features,
     read_pairs,
@@ -63,7 +63,7 @@ def config_by_name(name: str, **overrides: Any) -> DescriberConfig:
 
 
 def train_model(
-    segments: Sequence[Segment],
+    segments: Sequence[PairsSegment],
     features: Sequence[np.ndarray],
     config: DescriberConfig,
     feature_config: FeatureConfig,
@@ -298,7 +298,11 @@ class EvaluationResult:
 
 
 def split_segments(
-    segments: Sequence[Segment], *, test_fraction: float | None, use_split_column: bool, seed: int
+    segments: Sequence[PairsSegment],
+    *,
+    test_fraction: float | None,
+    use_split_column: bool,
+    seed: int,
 ) -> tuple[list[int], list[int]]:
     """Train and test indices. Random splits keep every clip's segments on one side."""
     if use_split_column:
@@ -318,7 +322,7 @@ def split_segments(
 
 
 def symbol_is_correct(
-    model: TrainedModel, symbol: int, train_segments: Sequence[Segment], test: Segment
+    model: TrainedModel, symbol: int, train_segments: Sequence[PairsSegment], test: PairsSegment
 ) -> bool:
     """Whether the recognised symbol stands for the test segment's motion.
 
@@ -376,7 +380,7 @@ def evaluate(
 
 
 def evaluate_split(
-    segments: Sequence[Segment],
+    segments: Sequence[PairsSegment],
     features: Sequence[np.ndarray],
     train_idx: Sequence[int],
     test_idx: Sequence[int],
@@ -512,7 +516,7 @@ def evaluate_split(
 
 
 def _neighbours_correct(
-    neighbours: Sequence[int], train_segments: Sequence[Segment], test: Segment
+    neighbours: Sequence[int], train_segments: Sequence[PairsSegment], test: PairsSegment
 ) -> bool:
     """The retrieval peer's 'symbol': its neighbours' majority label (as `symbol_is_correct`)."""
     if test.label is not None:
