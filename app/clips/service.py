@@ -5,27 +5,19 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
-from collections.abc import Sequence
-from datetime import UTC
 from pathlib import Path
 
-from sqlalchemy import ColumnElement, ScalarSelect, Select, exists, func, or_, select
-from sqlalchemy.orm import InstrumentedAttribute, Session
+from sqlalchemy import select
+from sqlalchemy.orm import Session
 
-from app.annotation.models import Annotation, Segment, TaskSkip
-from app.clips.models import RENDER_STATUSES, Clip
-from app.clips.schemas import ClipPublic, ClipReport
-from app.db import get_or_404, utcnow
+from app.clips.models import Clip
+from app.db import get_or_404
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
 from app.motion.bvh import NO_LIMITS, BVHLimits, BVHParseError, Motion, parse_bvh
 from app.motion.skeleton import RigMappingError, map_key_joints
-from app.users.models import User
 
 MEDIA_KINDS = frozenset({"video", "poster", "bvh"})
-MAX_SEARCH_WORDS = 10
-# Distinct annotators reporting a broken video before the clip is flagged for researchers.
-BROKEN_REPORTS_TO_FLAG = 2
 
 
 def detect_rig(motion: Motion) -> str:
@@ -131,182 +123,6 @@ def get(*, session: Session, clip_id: int) -> Clip:
 
 def list_all(*, session: Session, offset: int = 0, limit: int = 100) -> list[Clip]:
     return list(session.scalars(select(Clip).order_by(Clip.id).offset(offset).limit(limit)))
-
-
-def _like_pattern(word: str) -> str:
-    escaped = word.replace("!", "!!").replace("%", "!%").replace("_", "!_")
-    return f"%{escaped}%"
-
-
-def _open_broken_reports() -> ScalarSelect[int]:
-    """Per clip (correlated): distinct annotators who skipped it as a broken video since the
-    clip's reports were last cleared."""
-    return (
-        select(func.count(func.distinct(TaskSkip.annotator_id)))
-        .where(
-            TaskSkip.clip_id == Clip.id,
-            TaskSkip.reason == "broken_video",
-            (Clip.reports_cleared_at.is_(None)) | (TaskSkip.created_at > Clip.reports_cleared_at),
-        )
-        .scalar_subquery()
-    )
-
-
-def _ever_flagged_clip_ids() -> Select[int]:
-    """Clips that enough annotators ever skipped as broken videos: a superset of the flagged
-    ones (some may have been cleared since), grouped from the few broken-video skips alone."""
-    return (
-        select(TaskSkip.clip_id)
-        .where(TaskSkip.reason == "broken_video")
-        .group_by(TaskSkip.clip_id)
-        .having(func.count(func.distinct(TaskSkip.annotator_id)) >= BROKEN_REPORTS_TO_FLAG)
-    )
-
-
-def _search_filters(
-    q: str | None,
-    render_status: str | None,
-    flagged: bool = False,
-    annotator_id: int | None = None,
-) -> list[ColumnElement[bool]]:
-    filters: list[ColumnElement[bool]] = []
-    if flagged:
-        # The superset first, so the per-clip count (which knows when reports were cleared)
-        # runs for those few clips, not for every clip.
-        filters.append(Clip.id.in_(_ever_flagged_clip_ids()))
-        filters.append(_open_broken_reports() >= BROKEN_REPORTS_TO_FLAG)
-    if render_status is not None:
-        if render_status not in RENDER_STATUSES:
-            raise InvalidInput(
-                f"render_status must be one of {', '.join(sorted(RENDER_STATUSES))} "
-                f"(got {render_status!r})"
-            )
-        filters.append(Clip.render_status == render_status)
-    words = (q or "").split()
-    if len(words) > MAX_SEARCH_WORDS:
-        raise InvalidInput(f"search for at most {MAX_SEARCH_WORDS} words (got {len(words)})")
-    for word in words:
-        # Each word somewhere in the clip's sentences (case-insensitive substring).
-        pattern = _like_pattern(word)
-        in_sentences = exists().where(
-            Annotation.clip_id == Clip.id, Annotation.sentence.ilike(pattern, escape="!")
-        )
-        if annotator_id is None:
-            filters.append(in_sentences)
-        else:
-            # Only the searcher's own sentences (or the clip's name): otherwise the answer
-            # would tell whether another annotator wrote the word.
-            own = in_sentences.where(Annotation.annotator_id == annotator_id)
-            filters.append(or_(own, Clip.name.ilike(pattern, escape="!")))
-    return filters
-
-
-def search(
-    *,
-    session: Session,
-    q: str | None = None,
-    render_status: str | None = None,
-    flagged: bool = False,
-    offset: int = 0,
-    limit: int = 100,
-    annotator_id: int | None = None,
-) -> tuple[list[Clip], int]:
-    """(one page of clips, oldest first; the number matching). ``q``: words that must all
-    appear in the clip's sentences; ``flagged``: only clips flagged as broken;
-    ``annotator_id``: search only this annotator's sentences, or the clip names."""
-    filters = _search_filters(q, render_status, flagged, annotator_id)
-    total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
-    page = session.scalars(
-        select(Clip).where(*filters).order_by(Clip.id).offset(offset).limit(limit)
-    )
-    return list(page), int(total)
-
-
-def _count_by_clip(
-    session: Session, column: InstrumentedAttribute[int], clip_ids: Sequence[int]
-) -> dict[int, int]:
-    rows = session.execute(
-        select(column, func.count()).where(column.in_(clip_ids)).group_by(column)
-    ).all()
-    return {int(clip_id): int(n) for clip_id, n in rows}
-
-
-def count_children(*, session: Session, clips: Sequence[Clip]) -> dict[int, tuple[int, int]]:
-    """{clip id: (n_annotations, n_segments)}: the first kept on the clip row by triggers
-    (app/clips/counters.py), the second counted on ``ix_segments_clip_id``."""
-    if not clips:
-        return {}
-    ids = [c.id for c in clips]
-    # Read again rather than from the objects: a trigger changes the row behind the session.
-    n_annotations = dict(
-        session.execute(select(Clip.id, Clip.n_annotations).where(Clip.id.in_(ids))).all()
-    )
-    n_segments = _count_by_clip(session, Segment.clip_id, ids)
-    return {i: (int(n_annotations.get(i, 0)), int(n_segments.get(i, 0))) for i in ids}
-
-
-def broken_report_counts(*, session: Session, clip_ids: Sequence[int]) -> dict[int, int]:
-    """{clip id: open broken-video reports (distinct annotators)} for the given clips."""
-    if not clip_ids:
-        return {}
-    rows = session.execute(
-        select(Clip.id, _open_broken_reports()).where(Clip.id.in_(clip_ids))
-    ).all()
-    return {int(clip_id): int(n or 0) for clip_id, n in rows}
-
-
-def publish(*, session: Session, clips: Sequence[Clip]) -> list[ClipPublic]:
-    """The clips as the API shows them, with their counts and broken-video reports."""
-    ids = [c.id for c in clips]
-    counts = count_children(session=session, clips=clips)
-    reports = broken_report_counts(session=session, clip_ids=ids)
-    return [
-        ClipPublic.from_clip(
-            c,
-            n_annotations=counts[c.id][0],
-            n_segments=counts[c.id][1],
-            n_broken_reports=reports.get(c.id, 0),
-            flag_at=BROKEN_REPORTS_TO_FLAG,
-        )
-        for c in clips
-    ]
-
-
-def list_reports(*, session: Session, clip_id: int) -> list[ClipReport]:
-    """Every skip of the clip's task, newest first, with its reason and comment."""
-    clip = get(session=session, clip_id=clip_id)
-    rows = session.execute(
-        select(TaskSkip, User.name)
-        .join(User, User.id == TaskSkip.annotator_id)
-        .where(TaskSkip.clip_id == clip.id)
-        .order_by(TaskSkip.created_at.desc(), TaskSkip.id.desc())
-    )
-    cleared = clip.reports_cleared_at
-    if cleared is not None and cleared.tzinfo is None:
-        cleared = cleared.replace(tzinfo=UTC)
-    out = []
-    for skip, name in rows:
-        created = skip.created_at if skip.created_at.tzinfo else skip.created_at.replace(tzinfo=UTC)
-        out.append(
-            ClipReport(
-                id=skip.id,
-                annotator=name,
-                reason=skip.reason,
-                comment=skip.comment,
-                time_s=skip.time_s,
-                created_at=created,
-                open=cleared is None or created > cleared,
-            )
-        )
-    return out
-
-
-def clear_reports(*, session: Session, clip_id: int) -> ClipPublic:
-    """Mark the clip's reports as dealt with (the flag goes until new reports arrive)."""
-    clip = get(session=session, clip_id=clip_id)
-    clip.reports_cleared_at = utcnow()
-    session.commit()
-    return publish(session=session, clips=[clip])[0]
 
 
 def media_file(*, media_dir: Path, clip: Clip, kind: str) -> Path:

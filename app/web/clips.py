@@ -10,8 +10,8 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
+from app.annotation import library as clip_library
 from app.auth import ResearcherPage
-from app.clips import service as clip_service
 from app.clips.models import RENDER_STATUSES
 from app.deps import SessionDep
 from app.errors import InvalidInput
@@ -36,7 +36,7 @@ def clips_page(
     status = render_status if render_status in RENDER_STATUSES else ""
     error = None
     try:
-        clips, total = clip_service.search(
+        clips, total = clip_library.search(
             session=session,
             q=q or None,
             render_status=status or None,
@@ -45,7 +45,7 @@ def clips_page(
         )
     except InvalidInput as e:
         clips, total, error = [], 0, str(e)
-    initial = clip_service.publish(session=session, clips=clips)
+    initial = clip_library.publish(session=session, clips=clips)
     return render(
         request,
         "clips.html",

@@ -11,6 +11,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
+from app.annotation import library as clip_library
 from app.auth import ResearcherPage
 from app.clips import service as clip_service
 from app.deps import SessionDep
@@ -28,5 +29,5 @@ def segment_page(
         clip = clip_service.get(session=session, clip_id=clip_id)
     except NotFound as e:
         return render(request, "segment.html", user, status_code=404, clip=None, missing=str(e))
-    public = clip_service.publish(session=session, clips=[clip])[0]
+    public = clip_library.publish(session=session, clips=[clip])[0]
     return render(request, "segment.html", user, clip=public.model_dump(mode="json"))

@@ -8,6 +8,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import FileResponse
 
+from app.annotation import library as clip_library
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, read_file_upload
 from app.bounds import MAX_DB_INT, DbInt
@@ -42,7 +43,7 @@ async def read_upload(request: Request, _user: ResearcherUser, settings: Setting
 
 
 def _public(session: SessionDep, clip: Clip) -> ClipPublic:
-    return clip_service.publish(session=session, clips=[clip])[0]
+    return clip_library.publish(session=session, clips=[clip])[0]
 
 
 @router.post(
@@ -93,7 +94,7 @@ def read_clips(
 
     The number of matching clips is in the X-Total-Count header.
     """
-    clips, total = clip_service.search(
+    clips, total = clip_library.search(
         session=session,
         q=q,
         render_status=render_status,
@@ -104,7 +105,7 @@ def read_clips(
         annotator_id=None if user.has_role("researcher") else user.id,
     )
     response.headers["X-Total-Count"] = str(total)
-    return clip_service.publish(session=session, clips=clips)
+    return clip_library.publish(session=session, clips=clips)
 
 
 @router.get("/clips/{clip_id}")
@@ -118,13 +119,13 @@ def read_clip_reports(
     _user: ResearcherUser, session: SessionDep, clip_id: DbInt
 ) -> list[ClipReport]:
     """What annotators said when they skipped the clip (reason, comment), newest first."""
-    return clip_service.list_reports(session=session, clip_id=clip_id)
+    return clip_library.list_reports(session=session, clip_id=clip_id)
 
 
 @router.post("/clips/{clip_id}/reports/clear")
 def clear_clip_reports(_user: ResearcherUser, session: SessionDep, clip_id: DbInt) -> ClipPublic:
     """Mark the clip's broken-video reports as dealt with: the flag goes until new ones come."""
-    return clip_service.clear_reports(session=session, clip_id=clip_id)
+    return clip_library.clear_reports(session=session, clip_id=clip_id)
 
 
 @router.get(
