@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.annotation.models import Annotation, Segment, segment_annotations
 from app.annotation.schemas import PairingLink, PairingResult
-from app.annotation.service import links_changed
+from app.annotation.service import LinksChanged
 from app.clips import boundaries as boundary_service
 from app.clips.models import Clip
 from app.errors import InvalidInput, NotFound
@@ -169,7 +169,7 @@ def pair_clips(
     actions: Sequence[str],
     author: User,
     media_dir: Path,
-    auto_train_threshold: int,
+    on_links_changed: LinksChanged | None = None,
 ) -> list[PairingResult]:
     """Apply ``actions`` to each clip of ``clip_ids`` (in order) in one transaction."""
     wanted = list(dict.fromkeys(int(i) for i in clip_ids))
@@ -197,6 +197,6 @@ def pair_clips(
         sum(len(r.created_segment_ids) for r in results),
         n_links,
     )
-    if n_links:
-        links_changed(session, auto_train_threshold)
+    if n_links and on_links_changed is not None:
+        on_links_changed(session)
     return results

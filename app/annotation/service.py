@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
@@ -331,22 +331,9 @@ def _publish(session: Session, segments: Sequence[Segment], clip: Clip) -> list[
     return [_segment_public(s, clip, others, names) for s in segments]
 
 
-def links_changed(session: Session, auto_train_threshold: int) -> None:
-    """Let training queue an automatic run once enough new pairs have arrived.
-
-    Called after the change is committed (the training side counts committed pairs and rolls
-    back when it queues nothing). A failure there is logged, not raised: the segment is saved,
-    and a 500 would make the client retry and create it twice; the next link change (or a
-    manual run) tries again.
-    """
-    # Imported here: training pulls in the whole learner, which annotation requests rarely need.
-    from app.training.runs import maybe_schedule_auto_run
-
-    try:
-        maybe_schedule_auto_run(session=session, threshold=auto_train_threshold)
-    except Exception:
-        session.rollback()
-        log.exception("could not schedule an automatic training run")
+# Called after new (segment, sentence) links are committed, with the session: the edge passes
+# training's trigger (`app.training.runs.auto_run_trigger`), so annotation never imports training.
+LinksChanged = Callable[[Session], None]
 
 
 def _get_segment(session: Session, segment_id: int) -> Segment:
@@ -359,7 +346,7 @@ def create_segment(
     clip_id: int,
     author: User,
     segment_in: SegmentCreate,
-    auto_train_threshold: int,
+    on_links_changed: LinksChanged | None = None,
 ) -> SegmentPublic:
     """A segment ``[start_s, end_s)`` of a clip, linked to sentences written for that clip."""
     clip = clip_service.get(session=session, clip_id=clip_id)
@@ -370,8 +357,8 @@ def create_segment(
     session.add(segment)
     session.commit()
     metrics.instruments().segments_created.inc()
-    if annotations:
-        links_changed(session, auto_train_threshold)
+    if annotations and on_links_changed is not None:
+        on_links_changed(session)
     return _publish(session, [segment], clip)[0]
 
 
@@ -392,7 +379,7 @@ def update_segment(
     session: Session,
     segment_id: int,
     segment_in: SegmentUpdate,
-    auto_train_threshold: int,
+    on_links_changed: LinksChanged | None = None,
 ) -> SegmentPublic:
     """New bounds (each optional) and links: replaced by ``annotation_ids``, then changed by
     ``add_annotation_ids`` and ``remove_annotation_ids``."""
@@ -414,8 +401,8 @@ def update_segment(
     if set(ids) != set(before):
         segment.annotations = _annotations_of_clip(session, clip.id, ids)
     session.commit()
-    if set(ids) - set(before):
-        links_changed(session, auto_train_threshold)
+    if set(ids) - set(before) and on_links_changed is not None:
+        on_links_changed(session)
     return _publish(session, [segment], clip)[0]
 
 

@@ -148,6 +148,24 @@ def maybe_schedule_auto_run(*, session: Session, threshold: int) -> TrainingRun 
     return create_run(session=session, requested_by=None, trigger="auto")
 
 
+def auto_run_trigger(threshold: int) -> Callable[[Session], None]:
+    """What annotation calls after new links are committed: queue an automatic run once
+    ``threshold`` new pairs have arrived.
+
+    A failure is logged, not raised: the segment is saved, and a 500 would make the client
+    retry and create it twice; the next link change (or a manual run) tries again.
+    """
+
+    def links_changed(session: Session) -> None:
+        try:
+            maybe_schedule_auto_run(session=session, threshold=threshold)
+        except Exception:
+            session.rollback()
+            log.exception("could not schedule an automatic training run")
+
+    return links_changed
+
+
 def get_run(*, session: Session, run_id: int) -> TrainingRun:
     return get_or_404(session, TrainingRun, run_id, "training run")
 

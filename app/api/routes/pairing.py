@@ -9,6 +9,7 @@ from app.annotation import pairing as pairing_service
 from app.annotation.schemas import BulkPairingCreate, PairingCreate, PairingResult
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import DbInt
+from app.training import runs as run_service
 
 router = APIRouter()
 
@@ -28,7 +29,7 @@ def pair_clip(
         actions=body.actions,
         author=user,
         media_dir=settings.media_dir,
-        auto_train_threshold=settings.auto_train_threshold,
+        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
     )[0]
 
 
@@ -43,5 +44,5 @@ def pair_clips(
         actions=body.actions,
         author=user,
         media_dir=settings.media_dir,
-        auto_train_threshold=settings.auto_train_threshold,
+        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
     )

@@ -8,6 +8,7 @@ from app.annotation import service as annotation_service
 from app.annotation.schemas import SegmentCreate, SegmentPublic, SegmentUpdate
 from app.api.deps import ResearcherUser, SessionDep
 from app.bounds import DbInt
+from app.training import runs as run_service
 
 router = APIRouter()
 
@@ -26,7 +27,9 @@ def create_segment(
         clip_id=clip_id,
         author=user,
         segment_in=body,
-        auto_train_threshold=request.app.state.settings.auto_train_threshold,
+        on_links_changed=run_service.auto_run_trigger(
+            request.app.state.settings.auto_train_threshold
+        ),
     )
 
 
@@ -55,7 +58,9 @@ def update_segment(
         session=session,
         segment_id=segment_id,
         segment_in=body,
-        auto_train_threshold=request.app.state.settings.auto_train_threshold,
+        on_links_changed=run_service.auto_run_trigger(
+            request.app.state.settings.auto_train_threshold
+        ),
     )
 
 
