@@ -41,6 +41,12 @@ def _warm(app: FastAPI) -> None:
         log.warning("could not preload the active model: %s", e)
 
 
+def close_app(app: FastAPI) -> None:
+    """Close every database connection pool the app opened (safe to call twice)."""
+    for engine in app.state.engines:
+        engine.dispose()
+
+
 def create_app(settings: Settings | None = None, *, migrate: bool = True) -> FastAPI:
     settings = settings or get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
@@ -57,6 +63,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         # first describe does not pay for it; failures only cost the warm-up.
         threading.Thread(target=_warm, args=(application,), daemon=True, name="warm").start()
         yield
+        close_app(application)
 
     app = FastAPI(
         lifespan=lifespan,
@@ -75,9 +82,12 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.state.session_factory = make_session_factory(engine)
     # The limiter's own pool: a request holds its session's connection while it is counted, so
     # on one shared pool a crowd of submissions would leave none free for the count.
-    app.state.rate_limiter = make_limiter(
-        engine=make_engine(url), redis_url=settings.redis_url or None
-    )
+    limiter_engine = make_engine(url)
+    redis_url = settings.redis_url or None
+    app.state.rate_limiter = make_limiter(engine=limiter_engine, redis_url=redis_url)
+    # Every pool the app opened, for close_app: a process that makes many apps (the tests, a
+    # reloader) would otherwise keep their connections until the server refuses new clients.
+    app.state.engines = [engine, limiter_engine]
     app.state.describe_slots = ConcurrencyLimit(settings.describe_concurrency)
 
     @app.exception_handler(AppError)

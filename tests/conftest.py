@@ -144,12 +144,12 @@ def settings(database_url, tmp_path):
 
 @pytest.fixture()
 def app(settings):
-    from app.main import create_app
+    from app.main import close_app, create_app
 
     application = create_app(settings, migrate=False)
     _empty_all_tables(application.state.engine)
     yield application
-    application.state.engine.dispose()
+    close_app(application)
 
 
 @pytest.fixture()

@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 
 from app import readiness
 from app.config import Settings
-from app.main import create_app
+from app.main import close_app, create_app
 from app.migrate import head_revisions, upgrade
 from app.training.models import ModelVersion
 from tests.conftest import _drop_postgres_database, _fresh_postgres_database
@@ -65,7 +65,7 @@ def test_read_readyz_not_ready_before_the_migrations_reach_head(backend, tmp_pat
         app = create_app(Settings(data_dir=tmp_path / "data", database_url=url), migrate=False)
         with TestClient(app) as client:
             response = client.get("/readyz")
-        app.state.engine.dispose()
+        close_app(app)
         assert response.status_code == 503
         migrations = response.json()["checks"]["migrations"]
         assert migrations["ok"] is False

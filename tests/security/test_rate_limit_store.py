@@ -63,7 +63,7 @@ def test_redis_store_serves_the_app(app, settings, redis_limiter, session_factor
     """With MOTIONSCRIBE_REDIS_URL the sign-in limit is counted in Redis."""
     from fastapi.testclient import TestClient
 
-    from app.main import create_app
+    from app.main import close_app, create_app
     from tests.utils import make_user
 
     make_user(session_factory, "annotator", name="ann")
@@ -76,7 +76,7 @@ def test_redis_store_serves_the_app(app, settings, redis_limiter, session_factor
             assert wrong.status_code == 401
         refused = client.post("/api/v1/auth/login", json={"name": "ann", "password": "x" * 8})
         assert refused.status_code == 429, refused.text
-    redis_app.state.engine.dispose()
+    close_app(redis_app)
 
 
 def test_limiter_answers_while_every_session_connection_is_in_use(app):

@@ -173,6 +173,7 @@ def test_healthz_is_503_when_supervisor_is_silent(app, tmp_path):
     app.state.settings = app.state.settings.model_copy(update={"worker_status_file": str(stale)})
     from app import main as app_main
 
+    # The client's exit runs the lifespan's shutdown, which closes this app's pools.
     with TestClient(app_main.create_app(app.state.settings, migrate=False)) as client:
         response = client.get("/healthz")
     assert response.status_code == 503

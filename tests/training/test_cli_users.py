@@ -5,7 +5,7 @@ from fastapi.testclient import TestClient
 
 from app.cli import main
 from app.config import Settings, get_settings
-from app.main import create_app
+from app.main import close_app, create_app
 
 
 @pytest.fixture()
@@ -24,7 +24,7 @@ def _me(data_dir, token):
         with TestClient(app) as client:
             return client.get("/api/v1/auth/me", headers={"Authorization": f"Bearer {token}"})
     finally:
-        app.state.engine.dispose()
+        close_app(app)
 
 
 def test_users_create_admin_prints_working_token_last(data_dir, capsys):
