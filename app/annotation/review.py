@@ -5,24 +5,25 @@ author sees it with the reason and may fix it, which makes it pending again) but
 training and of every export by default (``app.annotation.pairs.list_pairs``). Bulk review picks
 sentences by ids, by annotator and by the agreement flags of ``app.stats`` (an annotator whose
 sentences agree much less than the others' with the rest of the crowd), so a flag can be acted on.
+
+The flags are computed by ``app.stats`` (which reads annotation's tables); this module takes them
+as an ``agreement_flags`` callable the route passes in, called only when they are needed, so
+annotation does not import the statistics back.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import ColumnElement, case, func, select, update
+from sqlalchemy import ColumnElement, func, select, update
 from sqlalchemy.orm import Session
 
 from app.annotation.models import (
     REVIEW_STATUSES,
     REVIEW_VERDICTS,
     Annotation,
-    Segment,
-    segment_annotations,
 )
 from app.annotation.schemas import (
     AnnotationListItem,
@@ -44,6 +45,11 @@ MAX_REASON_CHARS = 500
 MAX_BULK_IDS = 1000
 UPDATE_CHUNK = 500
 AGREEMENT_FLAGS = frozenset({"low agreement", "far timestamps"})
+
+AgreementFlags = dict[str, list[str]]
+"""{annotator name: agreement flags} for the annotators that have any."""
+FlagSource = Callable[[], AgreementFlags]
+"""Computes the current agreement flags (``app.stats.service.annotator_flags`` at the edge)."""
 
 
 def _check_verdict(verdict: str, reason: str | None) -> str | None:
@@ -96,55 +102,6 @@ def _apply_verdict(
         )
 
 
-def _data_fingerprint(session: Session) -> tuple[object, ...]:
-    """What the agreement flags depend on, from three aggregate queries: any new, edited,
-    reviewed or deleted sentence, and any change to the segments or their links, changes it."""
-    sa = segment_annotations.c
-    annotations = select(
-        func.count(Annotation.id),
-        func.max(Annotation.id),
-        func.max(Annotation.updated_at),
-        func.max(Annotation.reviewed_at),
-        func.sum(case((Annotation.status == "rejected", 1), else_=0)),
-    )
-    links = select(func.count(), func.sum(sa.segment_id), func.sum(sa.annotation_id * 7919))
-    segments = select(func.count(Segment.id), func.max(Segment.updated_at))
-    row = (
-        *session.execute(annotations).one(),
-        *session.execute(links.select_from(segment_annotations)).one(),
-        *session.execute(segments).one(),
-    )
-    return (str(session.get_bind().engine.url), *row)
-
-
-_flags_cache: dict[tuple[object, ...], dict[str, list[str]]] = {}
-_flags_lock = threading.Lock()
-
-
-def annotator_flags(*, session: Session) -> dict[str, list[str]]:
-    """{annotator name: agreement flags} for the annotators that have any (see app.stats).
-
-    The statistics read every sentence; the review page asks after every verdict, so the
-    answer is kept until the data it depends on changes (``_data_fingerprint``).
-    """
-    from app.stats import service as stats_service  # the statistics need the text metrics
-
-    large = stats_service.snapshot_flags(session=session)  # None: small enough to compute
-    if large is not None:
-        return large
-    key = _data_fingerprint(session)
-    with _flags_lock:
-        cached = _flags_cache.get(key)
-    if cached is not None:
-        return {name: list(flags) for name, flags in cached.items()}
-    stats = stats_service.dataset_stats(session=session)
-    flags = {a.annotator: list(a.flags) for a in stats.annotators if a.flags}
-    with _flags_lock:
-        _flags_cache.clear()  # one entry: the current data
-        _flags_cache[key] = flags
-    return {name: list(f) for name, f in flags.items()}
-
-
 def _check_flag(flag: str) -> None:
     if flag not in AGREEMENT_FLAGS:
         raise InvalidInput(
@@ -163,7 +120,7 @@ def _check_status(status: str) -> None:
 @dataclass(frozen=True)
 class _Filters:
     where: list[ColumnElement[bool]]
-    flags: dict[str, list[str]] | None  # computed only when a flag was asked for
+    flags: AgreementFlags | None  # computed only when a flag was asked for
 
 
 def _filters(
@@ -173,6 +130,7 @@ def _filters(
     annotator: str | None,
     clip_id: int | None,
     flag: str | None,
+    agreement_flags: FlagSource,
 ) -> _Filters:
     where: list[ColumnElement[bool]] = []
     if status is not None:
@@ -185,7 +143,7 @@ def _filters(
     flags = None
     if flag is not None:
         _check_flag(flag)
-        flags = annotator_flags(session=session)
+        flags = agreement_flags()
         where.append(User.name.in_(sorted(n for n, f in flags.items() if flag in f)))
     return _Filters(where, flags)
 
@@ -200,11 +158,12 @@ def list_annotations(
     flag: str | None = None,
     offset: int = 0,
     limit: int = 100,
+    agreement_flags: FlagSource,
 ) -> tuple[list[AnnotationListItem], int]:
     """(one page, oldest first; the number matching) of annotations across clips.
 
     Annotators get only their own (``annotator`` may name only themselves; no ``flag``);
-    researchers and admins everyone's.
+    researchers and admins everyone's, with each annotator's ``agreement_flags``.
     """
     if offset < 0 or not 1 <= limit <= MAX_LIST_LIMIT:
         raise InvalidInput(f"need offset >= 0 and 1 <= limit <= {MAX_LIST_LIMIT}")
@@ -214,7 +173,14 @@ def list_annotations(
         if flag is not None:
             raise NotYours("agreement flags are for researchers")
         annotator = user.name
-    filters = _filters(session, status=status, annotator=annotator, clip_id=clip_id, flag=flag)
+    filters = _filters(
+        session,
+        status=status,
+        annotator=annotator,
+        clip_id=clip_id,
+        flag=flag,
+        agreement_flags=agreement_flags,
+    )
     base = (
         select(Annotation, User.name, Clip)
         .join(User, User.id == Annotation.annotator_id)
@@ -231,7 +197,7 @@ def list_annotations(
     )
     flags = filters.flags
     if flags is None and user.has_role("researcher") and rows:
-        flags = annotator_flags(session=session)
+        flags = agreement_flags()
     items = []
     for annotation, name, clip in rows:
         items.append(
@@ -259,14 +225,14 @@ def list_annotations(
     return items, int(total)
 
 
-def summary(*, session: Session) -> ReviewSummary:
+def summary(*, session: Session, agreement_flags: FlagSource) -> ReviewSummary:
     """Sentences by status (every status, 0 included) and the flagged annotators."""
     counts = dict.fromkeys(sorted(REVIEW_STATUSES), 0)
     for status, n in session.execute(
         select(Annotation.status, func.count()).group_by(Annotation.status)
     ):
         counts[status] = int(n)
-    flags = annotator_flags(session=session)
+    flags = agreement_flags()
     pending = dict(
         session.execute(
             select(User.name, func.count())
@@ -282,7 +248,9 @@ def summary(*, session: Session) -> ReviewSummary:
     return ReviewSummary(counts=counts, flagged=flagged)
 
 
-def _selected_ids(session: Session, body: BulkReviewCreate) -> list[int]:
+def _selected_ids(
+    session: Session, body: BulkReviewCreate, agreement_flags: FlagSource
+) -> list[int]:
     ids: Sequence[int] | None = body.annotation_ids
     if ids is None and body.annotator is None and body.flag is None:
         raise InvalidInput(
@@ -304,7 +272,12 @@ def _selected_ids(session: Session, body: BulkReviewCreate) -> list[int]:
     ):
         raise NotFound(f"user {body.annotator!r} not found")
     filters = _filters(
-        session, status=body.status, annotator=body.annotator, clip_id=None, flag=body.flag
+        session,
+        status=body.status,
+        annotator=body.annotator,
+        clip_id=None,
+        flag=body.flag,
+        agreement_flags=agreement_flags,
     )
     query = (
         select(Annotation.id).join(User, User.id == Annotation.annotator_id).where(*filters.where)
@@ -314,10 +287,12 @@ def _selected_ids(session: Session, body: BulkReviewCreate) -> list[int]:
     return list(session.scalars(query.order_by(Annotation.id)))
 
 
-def bulk_review(*, session: Session, reviewer: User, body: BulkReviewCreate) -> BulkReviewPublic:
+def bulk_review(
+    *, session: Session, reviewer: User, body: BulkReviewCreate, agreement_flags: FlagSource
+) -> BulkReviewPublic:
     """Give one verdict to every annotation the selection picks, in one transaction."""
     text = _check_verdict(body.verdict, body.reason)
-    ids = _selected_ids(session, body)
+    ids = _selected_ids(session, body, agreement_flags)
     n_changed = 0
     for lo in range(0, len(ids), UPDATE_CHUNK):
         chunk = ids[lo : lo + UPDATE_CHUNK]

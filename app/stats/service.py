@@ -36,11 +36,12 @@ from datetime import UTC, datetime, timedelta
 from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, exists, func, select
+from sqlalchemy import case, delete, exists, func, select
 from sqlalchemy.orm import Session
 
 from app.annotation.models import Annotation, Segment, segment_annotations
 from app.annotation.pairs import list_pairs
+from app.annotation.review import AgreementFlags
 from app.clips.models import Clip
 from app.db import utcnow
 from app.learning.evaluation import corpus_bleu, rouge_l
@@ -570,3 +571,51 @@ def snapshot_flags(*, session: Session) -> dict[str, list[str]] | None:
         return {}
     annotators = _payload(session, head).get("annotators", [])
     return {a["annotator"]: list(a["flags"]) for a in annotators if a.get("flags")}
+
+
+def _data_fingerprint(session: Session) -> tuple[object, ...]:
+    """What the agreement flags depend on, from three aggregate queries: any new, edited,
+    reviewed or deleted sentence, and any change to the segments or their links, changes it."""
+    sa = segment_annotations.c
+    annotations = select(
+        func.count(Annotation.id),
+        func.max(Annotation.id),
+        func.max(Annotation.updated_at),
+        func.max(Annotation.reviewed_at),
+        func.sum(case((Annotation.status == "rejected", 1), else_=0)),
+    )
+    links = select(func.count(), func.sum(sa.segment_id), func.sum(sa.annotation_id * 7919))
+    segments = select(func.count(Segment.id), func.max(Segment.updated_at))
+    row = (
+        *session.execute(annotations).one(),
+        *session.execute(links.select_from(segment_annotations)).one(),
+        *session.execute(segments).one(),
+    )
+    return (str(session.get_bind().engine.url), *row)
+
+
+_flags_cache: dict[tuple[object, ...], AgreementFlags] = {}
+_flags_lock = threading.Lock()
+
+
+def annotator_flags(*, session: Session) -> AgreementFlags:
+    """{annotator name: agreement flags} for the annotators that have any.
+
+    The statistics read every sentence; the review page asks after every verdict, so the
+    answer is kept until the data it depends on changes (``_data_fingerprint``). A large
+    dataset's come from the latest snapshot (``snapshot_flags``).
+    """
+    large = snapshot_flags(session=session)  # None: small enough to compute
+    if large is not None:
+        return large
+    key = _data_fingerprint(session)
+    with _flags_lock:
+        cached = _flags_cache.get(key)
+    if cached is not None:
+        return {name: list(flags) for name, flags in cached.items()}
+    stats = dataset_stats(session=session)
+    flags = {a.annotator: list(a.flags) for a in stats.annotators if a.flags}
+    with _flags_lock:
+        _flags_cache.clear()  # one entry: the current data
+        _flags_cache[key] = flags
+    return {name: list(f) for name, f in flags.items()}

@@ -22,6 +22,7 @@ from app.annotation.schemas import (
 )
 from app.api.deps import AnnotatorUser, ResearcherUser, SessionDep, annotation_rate_limit
 from app.bounds import MAX_DB_INT, DbInt
+from app.stats import service as stats_service
 
 router = APIRouter()
 
@@ -151,6 +152,7 @@ def read_all_annotations(
         flag=flag,
         offset=offset,
         limit=limit,
+        agreement_flags=lambda: stats_service.annotator_flags(session=session),
     )
     response.headers["X-Total-Count"] = str(total)
     return items
@@ -175,10 +177,17 @@ def bulk_review_annotations(
     body: BulkReviewCreate, session: SessionDep, user: ResearcherUser
 ) -> BulkReviewPublic:
     """One verdict for many sentences: by ids, by annotator and/or by agreement flag."""
-    return review_service.bulk_review(session=session, reviewer=user, body=body)
+    return review_service.bulk_review(
+        session=session,
+        reviewer=user,
+        body=body,
+        agreement_flags=lambda: stats_service.annotator_flags(session=session),
+    )
 
 
 @router.get("/review/summary", response_model=ReviewSummary)
 def read_review_summary(session: SessionDep, user: ResearcherUser) -> ReviewSummary:
     """How many sentences are pending, approved and rejected, and the flagged annotators."""
-    return review_service.summary(session=session)
+    return review_service.summary(
+        session=session, agreement_flags=lambda: stats_service.annotator_flags(session=session)
+    )
