@@ -225,6 +225,17 @@ def _exit_on_signal(signum: int, _frame: object) -> None:
     raise SystemExit(0)
 
 
+def positive_int(value: str) -> int:
+    """An argparse type: a whole number of at least 1."""
+    try:
+        number = int(value)
+    except ValueError:
+        number = 0
+    if number < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number of at least 1 (got {value!r})")
+    return number
+
+
 def _listen(host: str, port: int) -> tuple[socket.socket, str]:
     """A bound, listening socket and its URL; bound here (not by uvicorn) so the start line
     names the real port (``--port 0`` picks a free one) and a taken port fails before the
@@ -292,9 +303,16 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # uvicorn re-raises the SIGTERM that stopped it once it has shut down; with the default
     # action that kills this process before `finally`, orphaning the worker. Exit instead.
     signal.signal(signal.SIGTERM, _exit_on_signal)
+    many = args.workers > 1
+    if many:
+        # The web processes are spawned: they get this environment and nothing else, so they
+        # log as told here (and read the worker's state from its status file, set above).
+        os.environ[LOG_LEVEL_ENV] = logging.getLevelName(logging.getLogger().level)
+        os.environ[LOG_FORMAT_ENV] = args.log_format
     config = uvicorn.Config(
-        "app.main:create_app",
+        "app.main:create_web_process_app" if many else "app.main:create_app",
         factory=True,
+        workers=args.workers,
         host=args.host,
         port=sock.getsockname()[1],
         log_config=None,  # our handler and format (app.logs); our access line (app.middleware)
@@ -305,15 +323,22 @@ def cmd_serve(args: argparse.Namespace) -> int:
         server_header=False,
     )
     log.info(
-        "listening on %s (data %s%s)",
+        "listening on %s (data %s%s%s)",
         url,
         settings.data_dir,
+        f", {args.workers} web processes" if many else "",
         ", no worker"
         if supervisor is None or supervisor.process is None
         else f", worker pid {supervisor.process.pid}",
     )
     try:
-        uvicorn.Server(config).run(sockets=[sock])
+        if many:
+            from uvicorn.supervisors import Multiprocess
+
+            # Restarts a web process that dies; SIGTERM/SIGINT stop them all, then us.
+            Multiprocess(config, sockets=[sock]).run()
+        else:
+            uvicorn.Server(config).run(sockets=[sock])
     finally:
         if supervisor is not None:
             supervisor.stop()
@@ -535,6 +560,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--port", type=int, default=8000, help="TCP port (default 8000; 0 = any free)")
     p.add_argument("--no-worker", action="store_true", help="do not start a worker alongside")
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        metavar="N",
+        help="web processes on the one port (default 1); there is still one background worker, "
+        "and rate limits and sessions are shared through the database (or Redis)",
+    )
     p.add_argument(
         "--forwarded-allow-ips",
         default="127.0.0.1",

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import logging
+import os
 import secrets
 import threading
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import FastAPI, Request, Response
 from fastapi.exceptions import RequestValidationError
@@ -175,3 +177,35 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     # Outermost, so the access line and the request metrics see every response, errors too.
     app.add_middleware(RequestMiddleware)
     return app
+
+
+def create_web_process_app() -> FastAPI:
+    """The app of one of ``serve --workers N``'s web processes.
+
+    They are spawned, not forked: only the environment comes from ``serve``, which has already
+    run the migrations, named the metrics directory and started the one worker. So each process
+    sets up its logging and metrics files from the environment, and ``/readyz`` reads the
+    worker's state from its supervisor's status file, as ``/healthz`` does.
+    """
+    from app import readiness
+    from app.health import read_worker_status
+    from app.logs import LOG_FORMAT_ENV, LOG_LEVEL_ENV, configure_logging
+
+    level = os.environ.get(LOG_LEVEL_ENV, "INFO").upper()
+    configure_logging(
+        logging.getLevelNamesMapping().get(level, logging.INFO),
+        os.environ.get(LOG_FORMAT_ENV, "text"),
+    )
+    directory = metrics.multiprocess_dir()
+    if directory is not None:
+        metrics.use_multiprocess_dir(directory)
+    settings = get_settings()
+    if settings.worker_status_file:
+        status_file = Path(settings.worker_status_file)
+
+        def worker_problem() -> str | None:
+            state = read_worker_status(status_file)["state"]
+            return None if state == "ok" else f"the worker is {state}"
+
+        readiness.watch_embedded_worker(worker_problem)
+    return create_app(settings, migrate=False)

@@ -26,6 +26,7 @@ from prometheus_client import (
     REGISTRY,
     CollectorRegistry,
     Counter,
+    Gauge,
     Histogram,
     generate_latest,
     values,
@@ -113,6 +114,13 @@ class Instruments:
             ["method", "route", "status"],
             buckets=_FAST_BUCKETS,
         )
+        # A gauge so that multiprocess mode keeps one sample per process (a pid label): how
+        # evenly the web processes of ``serve --workers N`` share the requests.
+        self.process_requests = Gauge(
+            f"{PREFIX}_process_http_requests",
+            "HTTP requests answered by this process since it started",
+            multiprocess_mode="all",
+        )
         self.annotations_created = Counter(
             f"{PREFIX}_annotations_created", "Sentences stored by annotators"
         )
@@ -151,6 +159,7 @@ def observe_request(*, method: str, route: str, status: int, seconds: float) -> 
     labels = {"method": method, "route": route, "status": str(status)}
     instruments().requests.labels(**labels).inc()
     instruments().request_seconds.labels(**labels).observe(seconds)
+    instruments().process_requests.inc()
 
 
 def render(gauges: Collector | None = None) -> bytes:
