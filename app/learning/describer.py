@@ -78,6 +78,10 @@ class DescriberConfig:
     # Variance floor in the front end's units (unit variance over the training frames): a broad
     # floor stops states fitted to a few performances from being overconfident on new ones.
     min_covar: float = 1.0
+    # Recognition runs the forward pass only for the symbols the bank's prefilter ranks in the
+    # top `shortlist` (HMMBank.prefilter: best emission path over a few frames); the rest are
+    # not candidates. Only banks with more symbols than this are prefiltered; 0 never.
+    shortlist: int = 500
     # Motion language module.
     n_latent: int = 30
     latent_iter: int = 200
@@ -170,6 +174,10 @@ def _check_config(config: DescriberConfig) -> None:
         raise ValueError(f"topology must be one of {sorted(TOPOLOGIES)} (got {config.topology!r})")
     if config.grouping not in GROUPINGS:
         raise ValueError(f"grouping must be one of {sorted(GROUPINGS)} (got {config.grouping!r})")
+    if isinstance(config.shortlist, bool) or not (
+        isinstance(config.shortlist, int) and config.shortlist >= 0
+    ):
+        raise ValueError(f"shortlist must be an int >= 0 (got {config.shortlist!r})")
 
 
 @dataclass(frozen=True)
@@ -217,14 +225,26 @@ def _recognition_scores(
     config: DescriberConfig,
     fps: float,
 ) -> np.ndarray:
-    """One score per symbol (higher = more likely) from the configured experts."""
+    """One score per symbol (higher = more likely) from the configured experts.
+
+    Symbols whose log-likelihood is -inf (left out by the bank's prefilter) score -inf: the
+    experts rank the shortlisted symbols among themselves.
+    """
     per_frame = log_likelihoods / max(len(features), 1)
     if config.recognition == "hmm" or descriptor_model is None:
         return per_frame
     descriptor = descriptor_model.score(segment_descriptor(features, fps))
-    if config.recognition == "descriptor":
+    scored = np.isfinite(log_likelihoods)
+    if scored.all() and config.recognition == "descriptor":
         return descriptor
-    return rank_fusion(per_frame, descriptor)
+    if scored.all():
+        return rank_fusion(per_frame, descriptor)
+    scores = np.full(len(log_likelihoods), -np.inf)
+    if config.recognition == "descriptor":
+        scores[scored] = descriptor[scored]
+    else:
+        scores[scored] = rank_fusion(per_frame[scored], descriptor[scored])
+    return scores
 
 
 class Describer:
@@ -278,8 +298,15 @@ class Describer:
 
     # -- recognition ---------------------------------------------------------------------------
     def symbol_log_likelihoods(self, features: np.ndarray) -> np.ndarray:
-        """log P(segment | symbol) under every symbol's HMM, shape (n_symbols,)."""
-        return self.bank.score(_model_input(features, self.normaliser, self.config, self.fps))
+        """log P(segment | symbol) under every symbol's HMM, shape (n_symbols,).
+
+        With a bank larger than ``config.shortlist``, only the shortlisted symbols are scored;
+        the others are -inf.
+        """
+        return self.bank.score(
+            _model_input(features, self.normaliser, self.config, self.fps),
+            shortlist=self.config.shortlist or None,
+        )
 
     def symbol_posterior(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(HMM log-likelihoods, probability of each symbol), both shape (n_symbols,)."""
@@ -345,6 +372,7 @@ class Describer:
         log_likelihoods: np.ndarray,
         listed: np.ndarray,
     ) -> Description:
+        listed = listed[np.isfinite(log_likelihoods[listed])]  # not the prefilter's rejects
         sentences = [(text, self.probability(text, posterior)) for text in texts]
         top = sentences[0][1] if sentences else 0.0
         return Description(

@@ -43,6 +43,9 @@ IMPLEMENTATIONS = frozenset({"auto", "compiled", "numpy", "hmmlearn"})
 # as fast, and importing numba and loading its cached kernels costs a second or more.
 _COMPILED_FROM_STATES = 2048
 
+# Frames `HMMBank.prefilter` looks at by default (evenly spaced over the clip).
+PREFILTER_FRAMES = 16
+
 # Emissions are computed for at most this many (frame, state) cells at a time (64 MB): a
 # 10 s clip against 2000 symbols is one matrix product (chunks re-read all the weights).
 _CHUNK_CELLS = 1 << 23
@@ -112,6 +115,9 @@ class HMMBank:
     Scoring with the compiled implementation keeps a reusable emission buffer per thread
     (n_frames * n_states * n_symbols doubles, at most 64 MB).
     """
+
+    # Float32 copies of the blocks' emission weights for `prefilter`, made on its first call.
+    _prefilter_weights: list[NDArray[np.float32]] | None
 
     def __init__(
         self,
@@ -463,7 +469,14 @@ class HMMBank:
 
     # ------------------------------------------------------------------ scoring
 
-    def score(self, X: ArrayLike, *, implementation: str = "auto") -> NDArray[np.float64]:
+    def score(
+        self,
+        X: ArrayLike,
+        *,
+        implementation: str = "auto",
+        shortlist: int | None = None,
+        prefilter_frames: int = PREFILTER_FRAMES,
+    ) -> NDArray[np.float64]:
         """Log-likelihood of one clip under every symbol's HMM.
 
         Parameters
@@ -474,15 +487,145 @@ class HMMBank:
             emissions of all symbols as one matrix product and run the forward pass over all
             symbols at once, in numpy or in a numba kernel; "auto" takes the kernel for banks
             of 2048 (symbol, state) pairs or more and numpy below.
+        shortlist : int, optional
+            Run the forward pass only for the ``shortlist`` symbols that `prefilter` scores
+            highest (`shortlist`); the others get -inf. None, or a value >= ``n_symbols_``,
+            scores every symbol (the result is then exactly the full scoring).
+        prefilter_frames : int
+            Frames the prefilter looks at (see `prefilter`).
 
         Returns
         -------
         log_prob : array, shape (n_symbols,)
-            ``log P(X | symbol)``, equal to ``to_hmmlearn(symbol).score(X)``.
+            ``log P(X | symbol)``, equal to ``to_hmmlearn(symbol).score(X)``; -inf for the
+            symbols left out of the shortlist.
         """
         X = self._check_score_input(X)
-        log_prob: NDArray[np.float64] = self._score(X, np.array([X.shape[0]]), implementation)[0]
+        lengths = np.array([X.shape[0]])
+        if shortlist is None or _check_count(shortlist, "shortlist") >= self.n_symbols_:
+            log_prob: NDArray[np.float64] = self._score(X, lengths, implementation)[0]
+            return log_prob
+        _check_implementation(implementation)
+        chosen = np.sort(self.shortlist(X, shortlist, frames=prefilter_frames))
+        log_prob = np.full(self.n_symbols_, -np.inf)
+        log_prob[chosen] = self._score_blocks(
+            _split_blocks(self, chosen), X, lengths, implementation
+        )[0]
         return log_prob
+
+    def score_symbols(
+        self, X: ArrayLike, symbols: ArrayLike, *, implementation: str = "auto"
+    ) -> NDArray[np.float64]:
+        """Log-likelihood of one clip under some symbols' HMMs only.
+
+        Parameters
+        ----------
+        X : array, shape (n_frames, n_features)
+        symbols : array of int, shape (n,)
+            Symbols to score, in any order (repeats allowed).
+        implementation : {"auto", "compiled", "numpy", "hmmlearn"}
+
+        Returns
+        -------
+        log_prob : array, shape (n,)
+            ``score(X)[symbols]`` (equal up to rounding: the emission product is another
+            matrix's).
+        """
+        X = self._check_score_input(X)
+        _check_implementation(implementation)
+        symbols = np.atleast_1d(np.asarray(symbols))
+        if symbols.ndim != 1 or symbols.size == 0 or not np.issubdtype(symbols.dtype, np.integer):
+            raise ValueError(
+                f"symbols must be a non-empty 1-D array of ints (got {symbols.dtype} "
+                f"of shape {symbols.shape})"
+            )
+        if np.any(symbols < 0) or np.any(symbols >= self.n_symbols_):
+            raise ValueError(
+                f"symbols must be in 0..{self.n_symbols_ - 1} "
+                f"(got {symbols[(symbols < 0) | (symbols >= self.n_symbols_)][:10].tolist()})"
+            )
+        unique, inverse = np.unique(symbols, return_inverse=True)
+        log_prob = self._score_blocks(
+            _split_blocks(self, unique), X, np.array([X.shape[0]]), implementation
+        )[0]
+        scored: NDArray[np.float64] = log_prob[inverse]
+        return scored
+
+    def prefilter(self, X: ArrayLike, *, frames: int = PREFILTER_FRAMES) -> NDArray[np.float64]:
+        """A cheap score per symbol for one clip: its best emission path, transitions ignored.
+
+        For a left-to-right bank (no transition to an earlier state) the score of a symbol is
+        the largest mean over the looked-at frames of ``log b_q(x_t)`` over every
+        non-decreasing state sequence ``q`` that starts in a possible first state; for other
+        banks, the mean over those frames of the best state's ``log b_j(x_t)``. Every path of
+        positive probability is such a sequence and the transition probabilities are <= 1,
+        so over all frames ``n_frames * prefilter(X) >= log P(X | symbol)``: the score is an
+        upper bound of the per-frame log-likelihood that ignores what the transitions cost.
+        It costs one matrix product over the looked-at frames and a running maximum over the
+        states, instead of a log-space forward pass over every frame.
+
+        Parameters
+        ----------
+        X : array, shape (n_frames, n_features)
+        frames : int
+            Evenly spaced frames to look at (the first and last among them); every frame when
+            the clip has no more.
+
+        Returns
+        -------
+        scores : array, shape (n_symbols,)
+            Higher means more worth a full forward pass.
+        """
+        X = self._check_score_input(X)
+        frames = _check_count(frames, "frames")
+        if not hasattr(self, "_blocks"):
+            self._prepare()
+        n_frames = X.shape[0]
+        rows = np.unique(np.linspace(0, n_frames - 1, min(frames, n_frames)).round().astype(int))
+        z = _features(X[rows])
+        out = np.empty(self.n_symbols_)
+
+        if self._prefilter_weights is None:  # built on first use: only large banks need it
+            self._prefilter_weights = [b.w_t.astype(np.float32) for b in self._blocks]
+        weights = dict(zip((b.start for b in self._blocks), self._prefilter_weights, strict=True))
+
+        def run(block: _Block) -> None:
+            out[block.start : block.stop] = _best_path(
+                block, weights[block.start], self._monotone, z
+            )
+
+        _each_block(run, self._blocks)
+        return out
+
+    def shortlist(
+        self, X: ArrayLike, n: int, *, frames: int = PREFILTER_FRAMES
+    ) -> NDArray[np.int64]:
+        """The ``n`` symbols that `prefilter` scores highest for one clip, best first.
+
+        Parameters
+        ----------
+        X : array, shape (n_frames, n_features)
+        n : int
+            Symbols to keep; every symbol when ``n >= n_symbols_``.
+        frames : int
+            Frames the prefilter looks at.
+
+        Returns
+        -------
+        symbols : array of int, shape (min(n, n_symbols),)
+            Ties keep the lower index first.
+        """
+        n = _check_count(n, "n")
+        scores = self.prefilter(X, frames=frames)
+        if n >= scores.shape[0]:
+            return np.argsort(-scores, kind="stable")
+        kept = np.argpartition(-scores, n - 1)[:n]
+        # argpartition splits ties at the boundary arbitrarily: take every tied symbol, then
+        # the stable order decides.
+        threshold = scores[kept].min()
+        kept = np.flatnonzero(scores >= threshold)
+        best: NDArray[np.int64] = kept[np.argsort(-scores[kept], kind="stable")][:n]
+        return best
 
     def score_many(
         self, X: ArrayLike, lengths: ArrayLike, *, implementation: str = "auto"
@@ -505,17 +648,20 @@ class HMMBank:
         return self._score(X, lengths, implementation)
 
     def _score(self, X: np.ndarray, lengths: np.ndarray, implementation: str) -> np.ndarray:
-        if implementation not in IMPLEMENTATIONS:
-            raise ValueError(
-                f"implementation must be one of {sorted(IMPLEMENTATIONS)} (got {implementation!r})"
-            )
+        _check_implementation(implementation)
         if not hasattr(self, "_blocks"):
             self._prepare()
+        return self._score_blocks(self._blocks, X, lengths, implementation)
+
+    def _score_blocks(
+        self, blocks: list[_Block], X: np.ndarray, lengths: np.ndarray, implementation: str
+    ) -> np.ndarray:
+        """Forward pass of the symbols of ``blocks``: (n_sequences, blocks[-1].stop)."""
         if implementation == "auto":
-            large = self.n_symbols_ * self.n_states >= _COMPILED_FROM_STATES
+            large = blocks[-1].stop * self.n_states >= _COMPILED_FROM_STATES
             implementation = "compiled" if large else "numpy"
         ends = np.cumsum(lengths)
-        return _SCORERS[implementation](self, X, ends - lengths, ends)
+        return _SCORERS[implementation](self, blocks, X, ends - lengths, ends)
 
     def _check_score_input(self, X: ArrayLike) -> np.ndarray:
         self._check_fitted()
@@ -543,34 +689,37 @@ class HMMBank:
         band[idx, idx] = True
         band[idx[:-1], idx[1:]] = True
         self._banded = bool(np.all(self.transmat_[:, ~band] == 0.0))
-        n_blocks = max(1, min(_n_cpus(), self.n_symbols_ // _MIN_BLOCK_SYMBOLS))
-        edges = np.linspace(0, self.n_symbols_, n_blocks + 1).round().astype(int)
-        self._blocks = [
-            _Block.build(self, a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)
-        ]
+        # No transition to an earlier state (left-to-right, with or without skips): every path
+        # of positive probability is a non-decreasing state sequence (used by `prefilter`).
+        below = np.tril_indices(n_states, -1)
+        self._monotone = bool(np.all(self.transmat_[:, below[0], below[1]] == 0.0))
+        self._blocks = _split_blocks(self, np.arange(self.n_symbols_))
         self._hmmlearn_models: list[GaussianHMM] | None = None
+        self._prefilter_weights = None
 
 
 @dataclass(frozen=True)
 class _Block:
-    """Scoring parameters of symbols ``start:stop``, state-major (j, s)."""
+    """Scoring parameters of some symbols, state-major (j, s); output columns ``start:stop``."""
 
     start: int
     stop: int
+    symbols: np.ndarray  # (n_block,): the bank's index of each symbol of the block
     w_t: np.ndarray  # (n_states * n_block, 2F + 1): log b = [x**2, x, 1] @ w_t.T
     log_startprob: np.ndarray  # (n_states, n_block)
     log_stay: np.ndarray  # (n_states, n_block): log transmat[s, j, j]
     log_next: np.ndarray  # (n_states, n_block): log transmat[s, j - 1, j]; row 0 -inf
     log_transmat: np.ndarray  # (n_states, n_states, n_block): log transmat[s, j, k]
+    padding: np.ndarray  # (n_states, n_block): 0 for a state in use, -inf for padding
 
     @classmethod
-    def build(cls, bank: HMMBank, start: int, stop: int) -> _Block:
+    def build(cls, bank: HMMBank, symbols: np.ndarray, start: int) -> _Block:
         """For diagonal Gaussians (Rabiner 1989 eq. 49 with diagonal U)
         ``log N(x; m, v) = sum_d [-x_d^2 / (2 v_d) + x_d m_d / v_d]
         - (sum_d m_d^2 / v_d + sum_d log v_d + F log 2 pi) / 2``, i.e. ``[x**2, x, 1] @ w``
         with one column of ``w`` per (state, symbol).
         """
-        means, covars = bank.means_[start:stop], bank.covars_[start:stop]
+        means, covars = bank.means_[symbols], bank.covars_[symbols]
         n_block, n_states, n_features = means.shape
         precision = 1.0 / covars
         const = -0.5 * (
@@ -584,19 +733,31 @@ class _Block:
         w_t[:, :, -1] = const.T
         idx = np.arange(n_states)
         with np.errstate(divide="ignore"):  # log(0) = -inf: impossible starts and transitions
-            log_startprob = np.log(bank.startprob_[start:stop])
-            log_transmat = np.log(bank.transmat_[start:stop])
+            log_startprob = np.log(bank.startprob_[symbols])
+            log_transmat = np.log(bank.transmat_[symbols])
         log_next = np.full((n_states, n_block), -np.inf)
         log_next[1:] = log_transmat[:, idx[:-1], idx[1:]].T
+        padding = np.where(idx[:, None] < bank.n_states_[symbols][None, :], 0.0, -np.inf)
         return cls(
             start=start,
-            stop=stop,
+            stop=start + n_block,
+            symbols=np.asarray(symbols, dtype=np.int64),
             w_t=w_t.reshape(n_states * n_block, -1),
             log_startprob=np.ascontiguousarray(log_startprob.T),
             log_stay=np.ascontiguousarray(log_transmat[:, idx, idx].T),
             log_next=log_next,
             log_transmat=np.ascontiguousarray(np.moveaxis(log_transmat, 0, -1)),
+            padding=padding,
         )
+
+
+def _split_blocks(bank: HMMBank, symbols: np.ndarray) -> list[_Block]:
+    """``symbols`` in a few contiguous blocks, one per core (fewer for small sets)."""
+    n_blocks = max(1, min(_n_cpus(), symbols.shape[0] // _MIN_BLOCK_SYMBOLS))
+    edges = np.linspace(0, symbols.shape[0], n_blocks + 1).round().astype(int)
+    return [
+        _Block.build(bank, symbols[a:b], int(a)) for a, b in zip(edges[:-1], edges[1:], strict=True)
+    ]
 
 
 # ---------------------------------------------------------------------- per-symbol fit
@@ -648,21 +809,24 @@ def _emissions(block: _Block, z: np.ndarray) -> np.ndarray:
 
 
 def _score_hmmlearn(
-    bank: HMMBank, X: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    bank: HMMBank, blocks: list[_Block], X: np.ndarray, starts: np.ndarray, ends: np.ndarray
 ) -> np.ndarray:
     if bank._hmmlearn_models is None:
         bank._hmmlearn_models = [bank.to_hmmlearn(k) for k in range(bank.n_symbols_)]
-    out = np.empty((starts.shape[0], bank.n_symbols_))
+    symbols = np.concatenate([block.symbols for block in blocks])
+    out = np.empty((starts.shape[0], symbols.shape[0]))
     for q, (a, e) in enumerate(zip(starts, ends, strict=True)):
-        for k, model in enumerate(bank._hmmlearn_models):
-            out[q, k] = model.score(X[a:e])
+        for i, k in enumerate(symbols.tolist()):
+            out[q, i] = bank._hmmlearn_models[k].score(X[a:e])
     return out
 
 
-def _score_numpy(bank: HMMBank, X: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+def _score_numpy(
+    bank: HMMBank, blocks: list[_Block], X: np.ndarray, starts: np.ndarray, ends: np.ndarray
+) -> np.ndarray:
     z = _features(X)
-    out = np.empty((starts.shape[0], bank.n_symbols_))
-    for block in bank._blocks:
+    out = np.empty((starts.shape[0], blocks[-1].stop))
+    for block in blocks:
         out[:, block.start : block.stop] = _forward_numpy(block, bank._banded, z, starts, ends)
     return out
 
@@ -705,8 +869,46 @@ def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
     return out
 
 
+def _best_path(
+    block: _Block, w_t: np.ndarray, monotone: bool, z: np.ndarray
+) -> NDArray[np.float64]:
+    """Per symbol of the block, the mean over the rows of ``z`` of the best emission path.
+
+    ``w_t`` is the block's emission weights in float32 (a ranking needs no more; half the
+    memory traffic of the product, which is most of the cost). ``monotone``: the path may only
+    stay or move to a later state (a running maximum over the states between frames),
+    starting where startprob > 0; otherwise any state at any frame. Padding states are never
+    on a path. Returns shape (n_block,).
+    """
+    n_states, n_block = block.log_startprob.shape
+    z32 = z.astype(np.float32)
+    size = max(1, _CHUNK_CELLS // w_t.shape[0])
+    padding = block.padding.astype(np.float32)
+    start_bias = np.where(np.isfinite(block.log_startprob), padding, -np.inf).astype(np.float32)
+    path = np.empty((n_states, n_block), dtype=np.float32)
+    total = np.zeros(n_block, dtype=np.float32)
+    for a in range(0, z.shape[0], size):
+        log_b = (z32[a : a + size] @ w_t.T).reshape(-1, n_states, n_block)
+        for t in range(log_b.shape[0]):
+            if not monotone:
+                total += (log_b[t] + padding).max(axis=0)
+            elif a + t == 0:
+                np.add(log_b[t], start_bias, out=path)
+            else:
+                # Running maximum over the states, row by row: np.maximum.accumulate along
+                # axis 0 was 5x slower than these contiguous row operations.
+                for j in range(1, n_states):
+                    np.maximum(path[j], path[j - 1], out=path[j])
+                path += log_b[t]
+                path += padding
+    if monotone:
+        total = path.max(axis=0)
+    scores: NDArray[np.float64] = total.astype(np.float64) / z.shape[0]
+    return scores
+
+
 def _score_compiled(
-    bank: HMMBank, X: np.ndarray, starts: np.ndarray, ends: np.ndarray
+    bank: HMMBank, blocks: list[_Block], X: np.ndarray, starts: np.ndarray, ends: np.ndarray
 ) -> np.ndarray:
     """Emissions by BLAS, forward pass in a numba kernel; one thread per block of symbols.
 
@@ -715,17 +917,22 @@ def _score_compiled(
     the kernels on a shared 2-core machine made the whole call 1.5-2x slower.
     """
     z = _features(X)
-    out = np.empty((starts.shape[0], bank.n_symbols_))
+    out = np.empty((starts.shape[0], blocks[-1].stop))
 
     def run(block: _Block) -> None:
         out[:, block.start : block.stop] = _forward_compiled(block, bank._banded, z, starts, ends)
 
-    if len(bank._blocks) == 1:
-        run(bank._blocks[0])
-        return out
-    with _BLAS_LIMIT:
-        list(_executor().map(run, bank._blocks))  # list(): re-raises a block's exception
+    _each_block(run, blocks)
     return out
+
+
+def _each_block(run: Callable[[_Block], None], blocks: list[_Block]) -> None:
+    """``run`` on every block, in the scoring threads when there are several."""
+    if len(blocks) == 1:
+        run(blocks[0])
+        return
+    with _BLAS_LIMIT:
+        list(_executor().map(run, blocks))  # list(): re-raises a block's exception
 
 
 def _forward_compiled(
@@ -804,7 +1011,9 @@ class _SingleThreadedBlas:
 _BLAS_LIMIT = _SingleThreadedBlas()
 
 
-_SCORERS: dict[str, Callable[[HMMBank, np.ndarray, np.ndarray, np.ndarray], np.ndarray]] = {
+_SCORERS: dict[
+    str, Callable[[HMMBank, list[_Block], np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+] = {
     "hmmlearn": _score_hmmlearn,
     "numpy": _score_numpy,
     "compiled": _score_compiled,
@@ -812,6 +1021,20 @@ _SCORERS: dict[str, Callable[[HMMBank, np.ndarray, np.ndarray, np.ndarray], np.n
 
 
 # ---------------------------------------------------------------------- validation
+
+
+def _check_implementation(implementation: str) -> None:
+    if implementation not in IMPLEMENTATIONS:
+        raise ValueError(
+            f"implementation must be one of {sorted(IMPLEMENTATIONS)} (got {implementation!r})"
+        )
+
+
+def _check_count(value: object, name: str) -> int:
+    """A positive int (numpy ints too; not a bool or a float)."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be a positive int (got {value!r})")
+    return int(value)
 
 
 def _check_frames(X: ArrayLike, name: str) -> np.ndarray:
@@ -876,4 +1099,10 @@ def _check_distributions(a: np.ndarray, name: str) -> None:
         )
 
 
-__all__: Sequence[str] = ("COVARIANCE_TYPES", "IMPLEMENTATIONS", "TOPOLOGIES", "HMMBank")
+__all__: Sequence[str] = (
+    "COVARIANCE_TYPES",
+    "IMPLEMENTATIONS",
+    "PREFILTER_FRAMES",
+    "TOPOLOGIES",
+    "HMMBank",
+)
