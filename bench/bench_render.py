@@ -111,7 +111,8 @@ def main() -> int:
         f"load average {os.getloadavg()[0]:.2f} at start"
     )
     cfg = RenderConfig()
-    print(f"render {cfg.width}x{cfg.height}, <= {cfg.max_fps:g} fps, libx264 crf 23, yuv420p")
+    cap = "the clip's own fps" if cfg.max_fps is None else f"<= {cfg.max_fps:g} fps"
+    print(f"render {cfg.width}x{cfg.height}, {cap}, libx264 crf 23, yuv420p")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for label, motion in clips():

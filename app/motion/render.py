@@ -8,8 +8,8 @@ Scene
 - Joint positions by :func:`~app.motion.skeleton.forward_kinematics` for the 16 key joints
   (:func:`~app.motion.skeleton.map_key_joints`) plus a tip for each hand and foot (the end of
   the longest bone chain below the wrist or ankle), rotated to a Y-up frame by the up axis read
-  from the motion (:func:`~app.motion.skeleton.detect_up_axis`) and resampled linearly to
-  ``min(clip fps, max_fps)``.
+  from the motion (:func:`~app.motion.skeleton.detect_up_axis`); one video frame per BVH
+  frame by default (resampled linearly only when a ``max_fps`` cap is set and exceeded).
 - Sizes follow the body: limb radii, camera distance and grid spacing are fractions of the body
   scale (trunk plus mean leg length, from median bone lengths, as in the features).
 - The camera keeps one direction for the whole clip (3/4 front view of the initial facing, at a
@@ -97,8 +97,10 @@ class RenderConfig:
     ----------
     width, height : int
         Output size in pixels (even numbers, as H.264 in yuv420p needs).
-    max_fps : float
-        Frame rate cap; clips recorded faster are resampled to this rate.
+    max_fps : float or None
+        Frame rate cap; clips recorded faster are resampled to this rate. None (the default)
+        keeps the clip's own rate: the video has exactly the BVH's frames, so a frame stepped
+        on the segment page is a motion-capture frame.
     supersample : int
         Draw at this multiple of the size and downsample (box filter): antialiasing at about
         ``supersample**2`` times the drawing cost.
@@ -125,7 +127,7 @@ class RenderConfig:
 
     width: int = 640
     height: int = 360
-    max_fps: float = 30.0
+    max_fps: float | None = None
     supersample: int = 1
     fov_deg: float = 40.0
     elevation_deg: float = 14.0
@@ -143,7 +145,7 @@ class RenderConfig:
             )
         if not 1 <= self.supersample <= 4:
             raise ValueError(f"supersample must be 1..4 (got {self.supersample})")
-        if not (math.isfinite(self.max_fps) and self.max_fps > 0):
+        if self.max_fps is not None and not (math.isfinite(self.max_fps) and self.max_fps > 0):
             raise ValueError(f"max_fps must be positive (got {self.max_fps})")
         if not 5.0 <= self.fov_deg <= 120.0:
             raise ValueError(f"fov_deg must be in [5, 120] (got {self.fov_deg})")
@@ -161,12 +163,14 @@ class RenderConfig:
 PIXEL_FORMATS = frozenset({"rgb24", "rgb0"})
 
 
-def output_fps(fps: float, max_fps: float) -> float:
-    """Frame rate of the rendering: the clip's own, capped at ``max_fps``.
+def output_fps(fps: float, max_fps: float | None) -> float:
+    """Frame rate of the rendering: the clip's own, capped at ``max_fps`` if one is set.
 
     A clip at the cap up to the rounding of its BVH frame time (``1 / 0.0333333`` is
     30.0000003) keeps its own rate, so it is not resampled for a rounding error.
     """
+    if max_fps is None:
+        return float(fps)
     fps, max_fps = float(fps), float(max_fps)
     return fps if fps <= max_fps * (1 + 1e-4) else max_fps
 

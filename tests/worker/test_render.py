@@ -81,9 +81,16 @@ def with_z_up_root(motion: Motion) -> Motion:
     return Motion(tuple(joints), motion.frame_time, frames, offsets)
 
 
-def test_render_frames_at_capped_fps(rng):
+def test_render_keeps_every_frame_of_a_60_fps_clip_by_default(rng):
     motion = make_motion("wave", rng=rng, fps=60.0, duration_s=2.0)
     renderer = MotionRenderer(motion)
+    assert renderer.fps == 60.0
+    assert renderer.n_frames == motion.n_frames == len(list(renderer.frames()))
+
+
+def test_render_frames_at_capped_fps(rng):
+    motion = make_motion("wave", rng=rng, fps=60.0, duration_s=2.0)
+    renderer = MotionRenderer(motion, RenderConfig(max_fps=30.0))
     frames = list(renderer.frames())
     assert renderer.fps == 30.0
     assert len(frames) == renderer.n_frames == 60  # times 0, 1/30, ..., 59/30 within 119/60 s
@@ -189,13 +196,14 @@ def test_write_clip_media_bandai_clip(shared_data, tmp_path):
 
 
 @pytest.mark.shared_data
-def test_write_clip_media_cmu_clip_at_30_fps(shared_data, tmp_path):
+def test_write_clip_media_cmu_clip_at_its_own_60_fps(shared_data, tmp_path):
+    # The video has exactly the BVH's frames: stepping a frame on the segment page is one
+    # motion-capture frame, at any recording rate.
     motion = read_bvh(shared_data / "cmu" / "002_01.bvh")
     result = media.write_clip_media(motion=motion, media_dir=tmp_path, clip_id=1)
     info = probe(tmp_path / result.video_path)
-    assert re.search(r"\b30 fps\b", str(info["video"]))
-    assert info["frames"] == result.n_frames
-    assert abs(result.n_frames / 30.0 - motion.duration_s) < 0.1
+    assert re.search(r"\b60 fps\b", str(info["video"]))
+    assert info["frames"] == result.n_frames == motion.n_frames
 
 
 def test_write_clip_media_failure_keeps_old_files(rng, tmp_path):
