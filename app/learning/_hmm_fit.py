@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 from hmmlearn.base import ConvergenceMonitor  # type: ignore[import-untyped]
@@ -103,3 +105,11 @@ def fit_symbol(
         "symbol %d: %d states, %d EM iterations, %.2f s", symbol, n, fit.history.size, fit.seconds
     )
     return symbol, fit
+
+
+_Call = tuple[Callable[..., Any], tuple[Any, ...], dict[str, Any]]
+
+
+def fit_batch(calls: Sequence[_Call]) -> list[Any]:
+    """Run several ``joblib.delayed`` calls (function, args, kwargs) in order: one Dask task."""
+    return [function(*args, **kwargs) for function, args, kwargs in calls]

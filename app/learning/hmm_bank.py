@@ -17,7 +17,6 @@ import os
 import threading
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import ExitStack
 from dataclasses import dataclass
 from importlib.metadata import version
 from typing import TYPE_CHECKING, Any
@@ -269,23 +268,18 @@ class HMMBank:
         return self
 
     def _run(self, jobs: Iterator[Any], n_symbols: int) -> Iterator[tuple[int, _SymbolFit]]:
-        """Run the per-symbol fits with joblib, locally or on a Dask cluster, in any order."""
+        """Run the per-symbol fits with joblib, or on a Dask cluster, in any order."""
         import joblib
         from tqdm.auto import tqdm
 
-        with ExitStack() as stack:
-            n_jobs = self.n_jobs
+        bar = tqdm(total=n_symbols, disable=not self.progress, desc="fit HMMs", unit="symbol")
+        with bar:
             if self.scheduler_address is not None:
-                from distributed import Client  # heavy import, only when a cluster is used
-
-                client = stack.enter_context(Client(self.scheduler_address))  # type: ignore[no-untyped-call]
-                stack.enter_context(joblib.parallel_config(backend="dask", client=client))
-                n_jobs = -1
-            bar = stack.enter_context(
-                tqdm(total=n_symbols, disable=not self.progress, desc="fit HMMs", unit="symbol")
-            )
-            parallel = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-            for k, fit in parallel(jobs):
+                results = _run_on_dask(self.scheduler_address, list(jobs))
+            else:
+                parallel = joblib.Parallel(n_jobs=self.n_jobs, return_as="generator_unordered")
+                results = parallel(jobs)
+            for k, fit in results:
                 bar.update()
                 yield k, fit
 
@@ -762,6 +756,31 @@ def _split_blocks(bank: HMMBank, symbols: np.ndarray) -> list[_Block]:
 
 # ---------------------------------------------------------------------- per-symbol fit
 
+# Dask tasks per worker thread: enough to even out fits of unequal cost, few enough that the
+# scheduler's ~1 ms per task stays small next to fits of 10-100 ms (per-segment symbols).
+_TASKS_PER_THREAD = 4
+
+
+def _run_on_dask(address: str, jobs: list[Any]) -> Iterator[tuple[int, _SymbolFit]]:
+    """The fits on the Dask cluster at ``address``, in batches, as they finish.
+
+    One task per symbol (joblib's dask backend) cost more in scheduling than the small fits of
+    per-segment symbols; batches of symbols, about ``_TASKS_PER_THREAD`` per worker thread, keep
+    every worker busy with one round trip per batch.
+    """
+    from distributed import Client, as_completed  # heavy import, only when a cluster is used
+
+    from app.learning._hmm_fit import fit_batch
+
+    with Client(address) as client:  # type: ignore[no-untyped-call]
+        workers = client.scheduler_info()["workers"].values()
+        threads = max(1, sum(int(w.get("nthreads", 1)) for w in workers))
+        n_batches = min(len(jobs), _TASKS_PER_THREAD * threads)
+        batches = [jobs[i::n_batches] for i in range(n_batches)]  # interleaved: mixed sizes
+        futures = [client.submit(fit_batch, batch, pure=False) for batch in batches]
+        for future in as_completed(futures):  # type: ignore[no-untyped-call]
+            yield from future.result()
+
 
 def _symbol_seeds(random_state: int | np.random.Generator | None, n_symbols: int) -> list[int]:
     """One independent seed per symbol, fixed by random_state alone."""
@@ -888,7 +907,9 @@ def _best_path(
     path = np.empty((n_states, n_block), dtype=np.float32)
     total = np.zeros(n_block, dtype=np.float32)
     for a in range(0, z.shape[0], size):
-        log_b = (z32[a : a + size] @ w_t.T).reshape(-1, n_states, n_block)
+        # w_t @ z.T, then frames first: for a few frames 1.6x faster than z @ w_t.T, which
+        # OpenBLAS runs by packing (copying) all of w_t.
+        log_b = (w_t @ z32[a : a + size].T).T.reshape(-1, n_states, n_block)
         for t in range(log_b.shape[0]):
             if not monotone:
                 total += (log_b[t] + padding).max(axis=0)
