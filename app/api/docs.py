@@ -4,9 +4,10 @@ the same Content-Security-Policy as the rest."""
 
 from __future__ import annotations
 
+import html
 from pathlib import Path
 
-from fastapi import FastAPI
+from fastapi import FastAPI, Request
 from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
@@ -17,13 +18,13 @@ _PAGE = """<!doctype html>
 <head>
   <meta charset="utf-8">
   <title>{title} - API</title>
-  <link rel="stylesheet" href="{assets}/swagger-ui.css">
-  <link rel="icon" href="/static/favicon.svg">
+  <link rel="stylesheet" href="{root}{assets}/swagger-ui.css">
+  <link rel="icon" href="{root}/static/favicon.svg">
 </head>
 <body>
-  <div id="swagger-ui" data-openapi-url="{openapi_url}"></div>
-  <script src="{assets}/swagger-ui-bundle.js"></script>
-  <script src="/static/js/swagger-init.js"></script>
+  <div id="swagger-ui" data-openapi-url="{root}{openapi_url}"></div>
+  <script src="{root}{assets}/swagger-ui-bundle.js"></script>
+  <script src="{root}/static/js/swagger-init.js"></script>
 </body>
 </html>
 """
@@ -35,8 +36,12 @@ def install_docs(app: FastAPI) -> None:
 
     files = Path(swagger_ui.__file__).resolve().parent / "static"
     app.mount(ASSETS, StaticFiles(directory=files), name="swagger-ui")
-    page = _PAGE.format(title=app.title, assets=ASSETS, openapi_url=app.openapi_url)
 
     @app.get("/docs", include_in_schema=False)
-    def read_docs() -> HTMLResponse:
-        return HTMLResponse(page)
+    def read_docs(request: Request) -> HTMLResponse:
+        # Under a proxy's prefix (serve --root-path) every URL of the page carries it.
+        scope = request.scope
+        root = html.escape(str(scope.get("app_root_path", scope.get("root_path", ""))).rstrip("/"))
+        return HTMLResponse(
+            _PAGE.format(title=app.title, root=root, assets=ASSETS, openapi_url=app.openapi_url)
+        )

@@ -15,14 +15,16 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.auth import PageForbidden, PageSignInRequired, page_user
 from app.users.models import User
-from app.web.templating import templates
+from app.web.templating import site_path, templates
 
 __all__ = ["forbidden", "install_page_errors", "page_user", "render", "sign_in_redirect"]
 
 
 def sign_in_redirect(request: Request) -> RedirectResponse:
+    """To the sign-in page, then back: ``next`` is the path the browser asked for, the proxy's
+    prefix included (``request.url.path`` carries the root path)."""
     target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
-    return RedirectResponse(f"/login?next={quote(target)}", status_code=303)
+    return RedirectResponse(site_path(request, f"/login?next={quote(target)}"), status_code=303)
 
 
 def render(

@@ -20,6 +20,7 @@ from app.errors import NotFound
 from app.training.serving import MAX_K
 from app.users.models import User
 from app.web.context import render
+from app.web.templating import site_path
 
 router = APIRouter(include_in_schema=False)
 
@@ -63,5 +64,6 @@ def open_segment(
         )
         return _page(request, user, status_code=404, notice=notice)
     return RedirectResponse(
-        f"/clips/{segment.clip_id}/segment#segment-{segment.id}", status_code=303
+        site_path(request, f"/clips/{segment.clip_id}/segment#segment-{segment.id}"),
+        status_code=303,
     )

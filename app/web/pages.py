@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from typing import Annotated
-from urllib.parse import urlparse
+from urllib.parse import unquote, urlsplit
 
 from fastapi import APIRouter, Form, Request
 from fastapi.responses import RedirectResponse, Response
@@ -13,27 +13,38 @@ from app.deps import SessionDep
 from app.ratelimit import RateLimited
 from app.users.schemas import PASSWORD_MAX_CHARS
 from app.web.context import page_user, render
+from app.web.templating import app_root, site_path
 
 router = APIRouter(include_in_schema=False)
 
 DEACTIVATED_MESSAGE = "This account is deactivated. Ask an admin to reactivate it."
 
 
-def _safe_next(target: str | None) -> str:
-    """Only local paths: never redirect a signed-in user to another site."""
-    if not target:
-        return "/"
-    parsed = urlparse(target)
-    if parsed.scheme or parsed.netloc or not target.startswith("/") or target.startswith("//"):
-        return "/"
+def _safe_next(request: Request, target: str | None) -> str:
+    """Where to go after signing in: a path of this app as the browser writes it (under the
+    proxy's prefix, when there is one), else the home page. Never another site: no scheme or
+    host, no ``//`` or backslash (browsers read ``/\\evil.example`` as ``//evil.example``), no
+    control character or space, and no ``.``/``..`` segment that would climb out of the prefix.
+    """
+    home = site_path(request, "/")
+    if not target or any(ord(char) < 0x21 or char in "\\\x7f" for char in target):
+        return home
+    parsed = urlsplit(target)
+    if parsed.scheme or parsed.netloc or not target.startswith("/") or "//" in parsed.path:
+        return home
+    root = app_root(request)
+    if parsed.path != root and not parsed.path.startswith(f"{root}/"):
+        return home
+    if any(unquote(part) in {".", ".."} for part in parsed.path.split("/")):
+        return home
     return target
 
 
 @router.get("/login")
 def login_page(request: Request, session: SessionDep, next: str | None = None) -> Response:
     if page_user(request, session) is not None:
-        return RedirectResponse(_safe_next(next), status_code=303)
-    return render(request, "login.html", None, next=_safe_next(next))
+        return RedirectResponse(_safe_next(request, next), status_code=303)
+    return render(request, "login.html", None, next=_safe_next(request, next))
 
 
 @router.post("/login")
@@ -42,7 +53,7 @@ def login(
     session: SessionDep,
     name: Annotated[str, Form(max_length=64)] = "",
     password: Annotated[str, Form(max_length=PASSWORD_MAX_CHARS)] = "",
-    next: Annotated[str, Form(max_length=2000)] = "/",
+    next: Annotated[str, Form(max_length=2000)] = "",
 ) -> Response:
     try:
         signed_in = auth.sign_in(request, session, name=name, password=password)
@@ -59,12 +70,12 @@ def login(
             status_code=status_code,
             error=error,
             name=name,
-            next=_safe_next(next),
+            next=_safe_next(request, next),
         )
         if isinstance(e, RateLimited):
             response.headers.update(e.headers)
         return response
-    redirect = RedirectResponse(_safe_next(next), status_code=303)
+    redirect = RedirectResponse(_safe_next(request, next), status_code=303)
     auth.set_session_cookie(request, redirect, signed_in.secret)
     return redirect
 
@@ -77,7 +88,7 @@ def logout(
     user = page_user(request, session)
     if user is not None and not auth.csrf_matches(request, csrf_token):
         return Response("missing or wrong CSRF token", status_code=403)
-    response = RedirectResponse("/login", status_code=303)
+    response = RedirectResponse(site_path(request, "/login"), status_code=303)
     auth.sign_out(request, response, session)
     return response
 

@@ -1,6 +1,7 @@
 // Admin page: users and roles, API tokens (shown once), dataset statistics and exports.
 // Every name, sentence and word from the server is added as a text node (h(), charts.js).
 import { api, confirmAction, h, toast } from "./api.js";
+import { url } from "./url.js";
 import { hBarChart, histogram } from "./charts.js";
 
 const $ = (id) => document.getElementById(id);
@@ -343,7 +344,7 @@ function statsView(stats) {
         h("td", {}, row.mean_time_diff_s === null ? "—" : `${fixed(row.mean_time_diff_s, 1)} s`),
         h("td", {}, row.flags.map((f) => h("span", { class: "badge failed" }, f)),
           row.flags.length ? h("a", { class: "review-link", href:
-            `/review?annotator=${encodeURIComponent(row.annotator)}` }, " review their sentences")
+            url(`/review?annotator=${encodeURIComponent(row.annotator)}`) }, " review their sentences")
             : null)))))) : null);
 
   const outliers = h("div", { class: "outliers" },

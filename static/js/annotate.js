@@ -5,6 +5,7 @@
 // Free mode: the sentence is stamped with the current video time and a subject of one's choice.
 // Every user-supplied string is put in the page as text (h() / textContent), never as HTML.
 import { api, ApiError, h, toast } from "./api.js";
+import { apiUrl, url } from "./url.js";
 
 const config = JSON.parse(document.getElementById("annotate-config").textContent);
 const $ = (id) => document.getElementById(id);
@@ -185,7 +186,7 @@ function showNoVideo(clip, why) {
   video.pause();
   video.hidden = true;
   // A poster may exist before the video does; if not, the image's error handler hides it.
-  poster.src = clip.poster_url || `/api/v1/clips/${clip.id}/poster`;
+  poster.src = clip.poster_url ? url(clip.poster_url) : apiUrl(`/clips/${clip.id}/poster`);
   poster.hidden = false;
   const status = {
     pending: "is waiting to be rendered",
@@ -208,12 +209,12 @@ function setClip(clip, { cue = 0, autoplay = true } = {}) {
   root.dataset.render = clip.render_status;
   const ready = clip.render_status === "ready";
   if (ready) {
-    const src = clip.video_url || `/api/v1/clips/${clip.id}/video`;
+    const src = clip.video_url ? url(clip.video_url) : apiUrl(`/clips/${clip.id}/video`);
     notice.hidden = true;
     poster.hidden = true;
     video.hidden = false;
     state.hasVideo = true;
-    video.poster = clip.poster_url || `/api/v1/clips/${clip.id}/poster`;
+    video.poster = clip.poster_url ? url(clip.poster_url) : apiUrl(`/clips/${clip.id}/poster`);
     const start = () => {
       video.currentTime = clamp(cue);
       showTime();
@@ -806,7 +807,7 @@ function fixItem(a) {
     h("span", { class: "badge review-rejected" }, `rejected: ${a.review_reason || "no reason"}`),
     h("span", { class: "an-own-actions" },
       h("button", { type: "button", class: "edit", onclick: () => editFix(item, a) }, "Fix it"),
-      h("a", { href: `/annotate?clip=${a.clip_id}`, class: "an-fix-open" }, "Open the clip")));
+      h("a", { href: url(`/annotate?clip=${a.clip_id}`), class: "an-fix-open" }, "Open the clip")));
   return item;
 }
 

@@ -1,5 +1,7 @@
 // Small fetch wrapper: JSON in and out, the session's CSRF token on every unsafe request,
 // and one error shape ({detail}) turned into an Error with .status and .detail.
+import { apiUrl } from "./url.js";
+
 const csrfToken = () => document.querySelector('meta[name="csrf-token"]')?.content || "";
 
 export class ApiError extends Error {
@@ -22,8 +24,8 @@ export async function api(path, { method = "GET", json, form, signal } = {}) {
   } else if (form !== undefined) {
     body = form; // FormData: the browser sets the multipart boundary
   }
-  const response = await fetch(`/api/v1${path}`, { method, headers, body, signal,
-                                                   credentials: "same-origin" });
+  const response = await fetch(apiUrl(path), { method, headers, body, signal,
+                                          credentials: "same-origin" });
   const type = response.headers.get("content-type") || "";
   // 204 No Content has no body even when labelled JSON.
   const empty = response.status === 204 || response.headers.get("content-length") === "0";

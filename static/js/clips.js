@@ -1,6 +1,7 @@
 // Clips page: the library grid (posters, live render status, counts), search and filter, and
 // upload of several BVH files with a progress bar and a clear outcome per file.
 import { ApiError, api, h, toast } from "./api.js";
+import { apiUrl, url } from "./url.js";
 
 const initial = JSON.parse(document.getElementById("clips-data").textContent);
 const grid = document.getElementById("clip-grid");
@@ -55,7 +56,7 @@ const plural = (n, one, many = `${one}s`) => `${n} ${n === 1 ? one : many}`;
 // --- the grid ------------------------------------------------------------------------------
 function poster(clip) {
   if (clip.poster_url) {
-    return h("img", { class: "clip-poster", src: clip.poster_url, alt: `Poster of ${clip.name}`,
+    return h("img", { class: "clip-poster", src: url(clip.poster_url), alt: `Poster of ${clip.name}`,
                       loading: "lazy", width: "320", height: "180" });
   }
   const text = { pending: "Waiting to render…", rendering: "Rendering…",
@@ -105,7 +106,7 @@ async function clearReports(clip) {
 }
 
 function card(clip) {
-  const href = `/clips/${clip.id}/segment`;
+  const href = url(`/clips/${clip.id}/segment`);
   const pick = h("input", { type: "checkbox", class: "clip-pick", id: `pick-${clip.id}`,
                             "aria-label": `Select ${clip.name} for bulk pairing` });
   pick.checked = state.selected.has(clip.id);
@@ -143,7 +144,7 @@ function card(clip) {
       reportsBlock(clip),
       h("p", { class: "clip-actions" },
         h("a", { href, class: "button-link" }, "Segment"),
-        clip.video_url ? h("a", { href: clip.video_url, class: "button-link secondary" },
+        clip.video_url ? h("a", { href: url(clip.video_url), class: "button-link secondary" },
                            "Video") : null),
       pairMenu));
 }
@@ -269,7 +270,7 @@ async function fetchClips({ offset = 0 } = {}) {
   if (state.query.q) params.set("q", state.query.q);
   if (state.query.status) params.set("render_status", state.query.status);
   if (state.query.flagged) params.set("flagged", "true");
-  const response = await fetch(`/api/v1/clips?${params}`, { credentials: "same-origin" });
+  const response = await fetch(apiUrl(`/clips?${params}`), { credentials: "same-origin" });
   const body = await response.json().catch(() => null);
   if (!response.ok) throw new ApiError(response.status, body?.detail ?? response.statusText);
   return { clips: body, total: Number(response.headers.get("X-Total-Count") || body.length) };
@@ -279,12 +280,12 @@ async function runSearch() {
   const token = ++state.listToken;
   state.query = { q: qInput.value.trim(), status: statusSelect.value,
                   flagged: flaggedBox.checked };
-  const url = new URL(window.location.href);
-  url.search = "";
-  if (state.query.q) url.searchParams.set("q", state.query.q);
-  if (state.query.status) url.searchParams.set("render_status", state.query.status);
-  if (state.query.flagged) url.searchParams.set("flagged", "true");
-  history.replaceState(null, "", url);
+  const here = new URL(window.location.href);
+  here.search = "";
+  if (state.query.q) here.searchParams.set("q", state.query.q);
+  if (state.query.status) here.searchParams.set("render_status", state.query.status);
+  if (state.query.flagged) here.searchParams.set("flagged", "true");
+  history.replaceState(null, "", here);
   try {
     const { clips, total } = await fetchClips();
     if (token !== state.listToken) return; // a newer search has started
@@ -398,7 +399,7 @@ function sendFile(file, row) {
     const xhr = new XMLHttpRequest();
     const body = new FormData();
     body.append("file", file, file.name);
-    xhr.open("POST", "/api/v1/clips");
+    xhr.open("POST", apiUrl("/clips"));
     xhr.setRequestHeader("X-CSRF-Token", csrfToken());
     xhr.responseType = "json";
     xhr.upload.addEventListener("progress", (event) => {
@@ -434,7 +435,7 @@ async function upload(file, row) {
     return;
   }
   const { status, body } = await sendFile(file, row);
-  const segmentLink = (clip) => h("a", { href: `/clips/${clip.id}/segment` }, "open");
+  const segmentLink = (clip) => h("a", { href: url(`/clips/${clip.id}/segment`) }, "open");
   if (status === 201) {
     row.render = h("span", { class: "upload-render", "data-role": "render" }, "");
     finishRow(row, "uploaded", `uploaded as clip #${body.id} · `);

@@ -4,6 +4,7 @@
 // the motion symbols behind them and, on request, a timeline of the motions in the clip.
 // Every piece of user text is added as a text node (h()).
 import { api, ApiError, h } from "./api.js";
+import { url } from "./url.js";
 
 const $ = (id) => document.getElementById(id);
 const form = $("describe-form");
@@ -40,9 +41,10 @@ function showVideo(clip) {
     player.removeAttribute("src");
     return;
   }
-  if (player.getAttribute("src") !== clip.video_url) {
-    player.src = clip.video_url;
-    if (clip.poster_url) player.poster = clip.poster_url;
+  const src = url(clip.video_url);
+  if (player.getAttribute("src") !== src) {
+    player.src = src;
+    if (clip.poster_url) player.poster = url(clip.poster_url);
   }
   box.hidden = false;
 }
@@ -84,8 +86,8 @@ function syncSource() {
 
 // --- request ------------------------------------------------------------------------------
 async function bvhOf(clip) {
-  const url = form.dataset.clipBvhUrl.replace("{clip_id}", encodeURIComponent(clip.id));
-  const response = await fetch(url, { credentials: "same-origin" });
+  const bvhUrl = form.dataset.clipBvhUrl.replace("{clip_id}", encodeURIComponent(clip.id));
+  const response = await fetch(bvhUrl, { credentials: "same-origin" });
   if (!response.ok) throw new ApiError(response.status, `could not fetch the clip's BVH (${response.status})`);
   return response.blob();
 }
@@ -169,7 +171,7 @@ function showError(e, which) {
   if (e instanceof ApiError && e.status === 409) {
     const box = $("no-model");
     box.replaceChildren(h("strong", {}, "No model yet. "), String(e.message),
-      h("br"), "A researcher can train one on the ", h("a", { href: "/models" }, "Models page"),
+      h("br"), "A researcher can train one on the ", h("a", { href: url("/models") }, "Models page"),
       ".");
     box.hidden = false;
     $("result").hidden = true;
@@ -202,7 +204,7 @@ const linkSegments = form.dataset.linkSegments === "on";
 function segmentLink(id) {
   const text = `segment ${id}`;
   if (!linkSegments) return h("span", { class: "segment-ref" }, text);
-  return h("a", { class: "segment-ref", href: `/describe/segments/${encodeURIComponent(id)}` },
+  return h("a", { class: "segment-ref", href: url(`/describe/segments/${encodeURIComponent(id)}`) },
     text);
 }
 

@@ -3,6 +3,7 @@
 // keyboard, and bulk verdicts by selection, annotator or flag. Every sentence, name and reason
 // is put in the page as text (h()).
 import { ApiError, api, h, toast } from "./api.js";
+import { apiUrl, url } from "./url.js";
 
 const config = JSON.parse(document.getElementById("review-config").textContent);
 const $ = (id) => document.getElementById(id);
@@ -40,7 +41,7 @@ function query(offset = 0) {
 }
 
 async function fetchPage(offset) {
-  const response = await fetch(`/api/v1/annotations?${query(offset)}`,
+  const response = await fetch(apiUrl(`/annotations?${query(offset)}`),
     { credentials: "same-origin" });
   const body = await response.json().catch(() => null);
   if (!response.ok) throw new ApiError(response.status, body?.detail ?? response.statusText);
@@ -67,13 +68,13 @@ async function loadQueue({ keep = false } = {}) {
 }
 
 function syncUrl() {
-  const url = new URL(window.location.href);
-  url.search = "";
+  const here = new URL(window.location.href);
+  here.search = "";
   const { status, annotator, flag } = state.filters;
-  if (status !== "pending") url.searchParams.set("status", status);
-  if (annotator) url.searchParams.set("annotator", annotator);
-  if (flag) url.searchParams.set("flag", flag);
-  history.replaceState(null, "", url);
+  if (status !== "pending") here.searchParams.set("status", status);
+  if (annotator) here.searchParams.set("annotator", annotator);
+  if (flag) here.searchParams.set("flag", flag);
+  history.replaceState(null, "", here);
 }
 
 function queueItem(a) {
@@ -143,7 +144,7 @@ function showCurrent() {
   box.replaceChildren(
     h("p", { class: "rv-sentence" }, h("q", {}, a.sentence)),
     h("p", { class: "muted" }, `${a.annotator} (subject “${a.subject}”) at ${fmt(a.time_s)} of `,
-      h("a", { href: `/clips/${a.clip_id}/segment` }, a.clip_name),
+      h("a", { href: url(`/clips/${a.clip_id}/segment`) }, a.clip_name),
       ` · ${a.clip_duration_s.toFixed(1)} s`),
     h("p", {}, h("span", { class: `badge review-${a.status}` }, a.status),
       a.review_reason ? h("span", { class: "muted" }, ` ${a.review_reason}`) : null,
@@ -154,9 +155,10 @@ function showCurrent() {
     $("rv-no-video").hidden = true;
     video.hidden = false;
     const cue = () => playAround(a);
-    if (video.getAttribute("src") !== a.video_url) {
+    const src = url(a.video_url);
+    if (video.getAttribute("src") !== src) {
       video.addEventListener("loadedmetadata", cue, { once: true });
-      video.src = a.video_url;
+      video.src = src;
     } else cue();
   } else {
     video.pause();
@@ -318,7 +320,7 @@ async function countMatching(body, scope) {
   const params = new URLSearchParams({ status: "pending", limit: "1" });
   if (body.annotator) params.set("annotator", body.annotator);
   if (body.flag) params.set("flag", body.flag);
-  const response = await fetch(`/api/v1/annotations?${params}`, { credentials: "same-origin" });
+  const response = await fetch(apiUrl(`/annotations?${params}`), { credentials: "same-origin" });
   if (!response.ok) {
     const data = await response.json().catch(() => null);
     throw new ApiError(response.status, data?.detail ?? response.statusText);

@@ -2,6 +2,7 @@
 // the clip's own rate (a playhead at frame f sits at time f / fps; a segment [start, end) is
 // stored as exact frames by the API), so what is marked here is exactly what is saved.
 import { ApiError, api, h, toast, toastAction } from "./api.js";
+import { url } from "./url.js";
 
 const clip = JSON.parse(document.getElementById("clip-data").textContent);
 const FPS = clip.fps;
@@ -95,8 +96,8 @@ class ClockPlayer {
 let player = new ClockPlayer(clip.duration_s);
 let video = null;
 
-function attachVideo(url) {
-  video = h("video", { id: "video", src: url, preload: "auto", muted: "", playsinline: "",
+function attachVideo(src) {
+  video = h("video", { id: "video", src, preload: "auto", muted: "", playsinline: "",
                        "aria-label": `Video of ${clip.name}` });
   video.muted = true;
   video.addEventListener("click", togglePlay);
@@ -1307,7 +1308,7 @@ new ResizeObserver(() => render()).observe(el.wrap);
 
 // A clip still rendering: follow its status and attach the video once it is ready.
 async function followRender() {
-  if (clip.video_url) { attachVideo(clip.video_url); return; }
+  if (clip.video_url) { attachVideo(url(clip.video_url)); return; }
   let delay = 1500;
   while (["pending", "rendering"].includes(clip.render_status)) {
     await new Promise((resolve) => setTimeout(resolve, delay));
@@ -1318,7 +1319,7 @@ async function followRender() {
     el.badge.textContent = clip.render_status;
     el.badge.className = `badge ${clip.render_status}`;
   }
-  if (clip.video_url) { attachVideo(clip.video_url); toast("Video ready"); }
+  if (clip.video_url) { attachVideo(url(clip.video_url)); toast("Video ready"); }
   else if (clip.render_status === "failed") {
     el.noVideoText.textContent = `The video could not be rendered (${clip.render_error || "no reason recorded"}); the timeline works on its own clock.`;
   }
