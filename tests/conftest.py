@@ -11,9 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.utils import free_port
+from tests.utils import REPO_ROOT, free_port
+from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
+from tests.utils.databases import (
+    POSTGRES_URL_ENV,
+    drop_postgres_database,
+    fresh_postgres_database,
+    postgres_admin_url,
+)
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA_ENV = "MOTIONSCRIBE_SHARED_DATA"
 
 
@@ -44,44 +50,6 @@ def rng() -> np.random.Generator:
 
 # --- databases: every API test runs on SQLite and on a real PostgreSQL --------------------------
 
-POSTGRES_URL_ENV = "MOTIONSCRIBE_TEST_POSTGRES_URL"
-DEFAULT_POSTGRES_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
-
-
-def _postgres_admin_url() -> str:
-    return os.environ.get(POSTGRES_URL_ENV, DEFAULT_POSTGRES_URL)
-
-
-def _fresh_postgres_database() -> str | None:
-    """Create a throw-away database for this test session; None if no server answers."""
-    import uuid
-
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.engine import make_url
-    from sqlalchemy.exc import OperationalError
-
-    admin_url = make_url(_postgres_admin_url())
-    name = f"motionscribe_test_{uuid.uuid4().hex[:10]}"
-    try:
-        engine = create_engine(admin_url, isolation_level="AUTOCOMMIT")
-        with engine.connect() as connection:
-            connection.execute(text(f'CREATE DATABASE "{name}"'))
-        engine.dispose()
-    except OperationalError:
-        return None
-    return admin_url.set(database=name).render_as_string(hide_password=False)
-
-
-def _drop_postgres_database(url: str) -> None:
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.engine import make_url
-
-    name = make_url(url).database
-    engine = create_engine(make_url(_postgres_admin_url()), isolation_level="AUTOCOMMIT")
-    with engine.connect() as connection:
-        connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-    engine.dispose()
-
 
 @pytest.fixture(scope="session", params=["sqlite", "postgresql"])
 def database_url(request, tmp_path_factory):
@@ -93,16 +61,16 @@ def database_url(request, tmp_path_factory):
         upgrade(url)
         yield url
         return
-    url = _fresh_postgres_database()
+    url = fresh_postgres_database()
     if url is None:
         if os.environ.get("CI"):
             pytest.fail(
-                f"PostgreSQL not reachable at {_postgres_admin_url()} (set {POSTGRES_URL_ENV})"
+                f"PostgreSQL not reachable at {postgres_admin_url()} (set {POSTGRES_URL_ENV})"
             )
-        pytest.skip(f"PostgreSQL not reachable at {_postgres_admin_url()}")
+        pytest.skip(f"PostgreSQL not reachable at {postgres_admin_url()}")
     upgrade(url)
     yield url
-    _drop_postgres_database(url)
+    drop_postgres_database(url)
 
 
 def _empty_all_tables(engine) -> None:
@@ -166,17 +134,6 @@ def session_factory(app):
 
 
 # --- browser tests: a live server and Debian's headless Chromium (see tests/web/conftest.py) ----
-
-CHROMIUM = os.environ.get("MOTIONSCRIBE_CHROMIUM", "/usr/bin/chromium")
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--disable-quic",
-    "--no-first-run",
-]
 
 
 @pytest.fixture()

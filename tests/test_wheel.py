@@ -24,8 +24,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from tests.conftest import REPO_ROOT
-from tests.utils import free_port
+from tests.utils import REPO_ROOT, free_port
 
 pytestmark = pytest.mark.slow
 

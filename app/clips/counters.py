@@ -10,7 +10,7 @@ bulk inserts, and the cascades when a user or a clip is deleted.
 The migration ``20261215_scale_clip_counts`` installs the same SQL (migrations keep their own
 copy: they must not change when this module does). A migration that recreates the
 ``annotations`` table on SQLite (Alembic's batch mode) drops its triggers and must install them
-again; ``tests/api/test_clip_counters.py`` notices when they are missing.
+again; ``tests/clips/test_clip_counters.py`` notices when they are missing.
 """
 
 from __future__ import annotations

@@ -15,8 +15,8 @@ from fastapi.testclient import TestClient
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.motion.bvh import BVHParseError, parse_bvh
-from tests.api.test_training import build_dataset, train
 from tests.utils import make_user
+from tests.utils.training import build_dataset, train
 
 
 def flat_joints_bvh(n_joints: int, n_frames: int = 2) -> bytes:

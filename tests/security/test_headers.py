@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from app.clips import service as clip_service
 from app.demo.synthetic import make_clip
 from tests.utils import free_port, make_user
-from tests.web.conftest import sign_in
+from tests.utils.browser import sign_in
 
 PAGES = ["/", "/annotate", "/clips", "/clips/{clip}/segment", "/models", "/describe", "/admin"]
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.api.test_annotations import add_clip
 from tests.utils import make_user
+from tests.utils.clips import add_clip
 
 HUGE = 2**63
 HUGE_32 = 2**31

@@ -15,7 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from tests.utils import free_port, make_user
-from tests.web.conftest import sign_in
+from tests.utils.browser import sign_in
 
 PASSWORD = "correct horse battery"
 

@@ -3,8 +3,8 @@ answer told whether another annotator had written the word."""
 
 from __future__ import annotations
 
-from tests.api.test_annotations import add_clip
 from tests.utils import add_annotation, make_user
+from tests.utils.clips import add_clip
 
 
 def _found(client, headers, q):

@@ -4,7 +4,7 @@ import sys
 from collections import Counter
 
 from app.training.dataset import read_pairs
-from tests.conftest import REPO_ROOT
+from tests.utils import REPO_ROOT
 
 sys.path.insert(0, str(REPO_ROOT / "scripts"))
 

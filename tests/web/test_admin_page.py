@@ -11,8 +11,8 @@ from app.annotation.models import Annotation
 from app.clips.models import Clip
 from app.users.models import User
 from tests.utils import make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
-from tests.web.test_models_page import build_training_data
+from tests.utils.browser import shoot, shoot_sizes, sign_in, wait_for_js
+from tests.utils.training import build_training_data
 
 # Long enough to fall outside the Tukey fences of the other sentences' lengths.
 MARKUP_SENTENCE = (

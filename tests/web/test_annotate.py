@@ -2,23 +2,17 @@
 
 from __future__ import annotations
 
-import shutil
 from datetime import timedelta
 
-import numpy as np
 import pytest
 from playwright.sync_api import expect
 from sqlalchemy import select
 
 from app.annotation.models import Annotation
-from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.demo.synthetic import make_clip
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
-
-CLIP_S = 4.0
-FPS = 30
+from tests.utils.browser import shoot, shoot_sizes, sign_in, wait_for_js
+from tests.utils.clips import FPS, add_clips
 
 
 @pytest.fixture()
@@ -33,31 +27,6 @@ def dialogs(page):
     page.on("dialog", on_dialog)
     yield opened
     assert opened == [], f"the page opened dialogs: {opened}"
-
-
-def add_clips(session_factory, settings, actions, *, media=None) -> list[int]:
-    """Upload synthetic clips; with ``media``, give each a rendered video and poster."""
-    ids = []
-    rng = np.random.default_rng(7)
-    with session_factory() as session:
-        for action in actions:
-            data = make_clip(action, rng=rng, fps=FPS, duration_s=CLIP_S).encode()
-            clip, _ = clip_service.create_from_upload(
-                session=session,
-                media_dir=settings.media_dir,
-                filename=f"{action}.bvh",
-                data=data,
-                uploaded_by=None,
-            )
-            if media is not None:
-                (settings.media_dir / "renders").mkdir(parents=True, exist_ok=True)
-                video, poster = f"renders/{clip.id}.mp4", f"renders/{clip.id}.png"
-                shutil.copy(media / "clip.mp4", settings.media_dir / video)
-                shutil.copy(media / "poster.png", settings.media_dir / poster)
-                clip.video_path, clip.poster_path, clip.render_status = video, poster, "ready"
-                session.commit()
-            ids.append(clip.id)
-    return ids
 
 
 def own_annotations(session_factory, user_id: int) -> list[Annotation]:

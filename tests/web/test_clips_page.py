@@ -9,9 +9,9 @@ from sqlalchemy import func, select
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
-from app.jobs.models import Job
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
+from tests.utils.browser import shoot, shoot_sizes, sign_in, wait_for_js
+from tests.utils.clips import render_clip
 
 TIMEOUT_MS = 15_000
 
@@ -24,20 +24,6 @@ def add_clip(session_factory, media_dir, action: str, seed: int, name: str) -> i
         )
         assert created
         return clip.id
-
-
-def render_clip(session_factory, media_dir, clip_id: int) -> bool:
-    """Run the worker's render job of the clip directly; False if the worker has no render."""
-    try:
-        from worker.jobs import render
-    except ImportError:
-        return False
-    with session_factory() as session:
-        for job in session.scalars(select(Job).where(Job.kind == "render")):
-            if job.payload.get("clip_id") == clip_id:
-                render(session, job, media_dir=media_dir)
-                return True
-    return False
 
 
 def card(page, clip_id: int):

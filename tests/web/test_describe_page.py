@@ -12,8 +12,8 @@ from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.motion.bvh import parse_bvh, write_bvh
 from tests.utils import make_user, written_with_subject
-from tests.web.conftest import shoot, sign_in
-from tests.web.test_models_page import build_training_data, train_now
+from tests.utils.browser import shoot, sign_in
+from tests.utils.training import build_training_data, train_now
 
 MARKUP_SENTENCE = "<b>x</b> a person walks"
 MARKUP_FILENAME = '<img src=x onerror="window.pwned=1">.bvh'

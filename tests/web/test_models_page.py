@@ -8,78 +8,15 @@ from __future__ import annotations
 
 import threading
 
-import numpy as np
 from playwright.sync_api import expect
 from sqlalchemy import select
 
-from app.annotation.models import Annotation, Segment
-from app.clips import service as clip_service
-from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
 from app.training import versions as version_service
 from app.training.models import TrainingRun
 from tests.utils import make_user
-from tests.web.conftest import shoot, sign_in
-
-ACTIONS = ("walk", "wave", "squat")
-
-
-def build_training_data(
-    session_factory,
-    media_dir,
-    annotator_id: int,
-    *,
-    clips_per_action: int = 3,
-    extra_sentences: dict[str, str] | None = None,
-    seed: int = 0,
-) -> list[int]:
-    """Synthetic clips, two sentences each, one whole-clip segment linked to both; clip ids.
-
-    ``extra_sentences`` adds one more sentence (stored as typed, past the quality checks) to the
-    first clip of an action.
-    """
-    rng = np.random.default_rng(seed)
-    clip_ids = []
-    with session_factory() as session:
-        for action in ACTIONS:
-            phrasings = DEMO_SENTENCES[action]
-            for take in range(clips_per_action):
-                clip, _ = clip_service.create_from_upload(
-                    session=session,
-                    media_dir=media_dir,
-                    filename=f"{action}_{take + 1:02d}.bvh",
-                    data=make_clip(action, rng=rng).encode(),
-                    uploaded_by=annotator_id,
-                )
-                texts = [phrasings[take % len(phrasings)], phrasings[(take + 1) % len(phrasings)]]
-                if take == 0 and extra_sentences and action in extra_sentences:
-                    texts.append(extra_sentences[action])
-                annotations = [
-                    Annotation(
-                        clip_id=clip.id,
-                        annotator_id=annotator_id,
-                        time_s=0.5 + i,
-                        subject="a person",
-                        sentence=text,
-                    )
-                    for i, text in enumerate(texts)
-                ]
-                segment = Segment(
-                    clip_id=clip.id, start_frame=0, end_frame=clip.n_frames, author_id=annotator_id
-                )
-                segment.annotations = annotations
-                session.add_all([*annotations, segment])
-                session.commit()
-                clip_ids.append(clip.id)
-    return clip_ids
-
-
-def train_now(session_factory, settings, requested_by: int) -> int:
-    """Queue a run and execute it in this thread, as the worker's train job does; its id."""
-    with session_factory() as session:
-        run = run_service.create_run(session=session, requested_by=requested_by)
-        run_service.execute_run(session=session, run_id=run.id, settings=settings)
-        return run.id
+from tests.utils.browser import shoot, sign_in
+from tests.utils.training import build_training_data, train_now
 
 
 def _execute_in_thread(session_factory, settings, run_id: int) -> threading.Thread:

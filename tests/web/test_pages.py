@@ -9,8 +9,8 @@ from playwright.sync_api import expect
 from app.users import service as user_service
 from app.users.models import User
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, sign_in
-from tests.web.test_annotate import add_clips
+from tests.utils.browser import shoot, sign_in
+from tests.utils.clips import add_clips
 
 SIZES = {"desktop": (1366, 768), "phone": (390, 844)}
 

@@ -1,5 +1,5 @@
 from tests.utils import make_user
-from tests.web.conftest import shoot, sign_in
+from tests.utils.browser import shoot, sign_in
 
 
 def test_sign_in_shows_home_for_role(live_server, page, session_factory, database_url):

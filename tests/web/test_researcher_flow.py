@@ -11,11 +11,10 @@ from sqlalchemy import select
 
 from app.annotation.models import Segment
 from app.motion.bvh import write_bvh
-from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, sign_in, wait_for_js
-from tests.web.test_models_page import build_training_data
-from tests.web.test_segment_page import CURVE_Y, canvas_y, frame_x, wait_saved
+from tests.utils.browser import CURVE_Y, canvas_y, frame_x, shoot, sign_in, wait_for_js, wait_saved
+from tests.utils.motion import walk_then_squat
+from tests.utils.training import build_training_data
 
 TIMEOUT_MS = 60_000
 

@@ -8,8 +8,8 @@ from sqlalchemy import select
 
 from app.annotation.models import Annotation, Segment
 from tests.utils import make_user
-from tests.web.conftest import shoot_sizes, sign_in, wait_for_js
-from tests.web.test_annotate import add_clips
+from tests.utils.browser import shoot_sizes, sign_in, wait_for_js
+from tests.utils.clips import add_clips
 
 AGREEING = "a person walks forward with long steps"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from playwright.sync_api import expect
 
 from tests.utils import make_user
-from tests.web.conftest import sign_in
+from tests.utils.browser import sign_in
 
 RESEARCHER_PAGES = ("/clips", "/models", "/clips/1/segment", "/review")
 ADMIN_PAGES = ("/admin",)

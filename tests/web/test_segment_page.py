@@ -9,14 +9,21 @@ from sqlalchemy import select
 from app.annotation.models import Segment
 from app.clips import service as clip_service
 from app.motion.bvh import write_bvh
-from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import add_annotation, make_user
-from tests.web.conftest import shoot, shoot_sizes, sign_in, wait_for_js
-from tests.web.test_clips_page import render_clip
+from tests.utils.browser import (
+    CURVE_Y,
+    canvas_y,
+    frame_x,
+    shoot,
+    shoot_sizes,
+    sign_in,
+    wait_for_js,
+    wait_saved,
+)
+from tests.utils.clips import render_clip
+from tests.utils.motion import walk_then_squat
 
 TIMEOUT_MS = 15_000
-X0 = 8  # the timeline's left and right margin (segment.js)
-CURVE_Y = 36  # inside the speed-curve band: a drag there starts a new segment
 MARKER_Y = 22 + 30 + 8  # the sentence markers' band
 LANE_Y = 22 + 30 + 16 + 10 + 9  # middle of the first segment lane
 
@@ -34,27 +41,12 @@ def add_walk_squat_clip(session_factory, media_dir) -> tuple[int, float, int]:
         return clip.id, junction, clip.n_frames
 
 
-def frame_x(page, frame: int, n_frames: int) -> float:
-    box = page.locator("#timeline").bounding_box()
-    return box["x"] + X0 + frame / n_frames * (box["width"] - 2 * X0)
-
-
-def canvas_y(page, y: float) -> float:
-    return page.locator("#timeline").bounding_box()["y"] + y
-
-
 def segments_in_db(session_factory, clip_id: int) -> list[tuple[int, int, list[int]]]:
     with session_factory() as session:
         rows = session.scalars(
             select(Segment).where(Segment.clip_id == clip_id).order_by(Segment.id)
         )
         return [(s.start_frame, s.end_frame, sorted(a.id for a in s.annotations)) for s in rows]
-
-
-def wait_saved(page, text: str) -> None:
-    wait_for_js(
-        page, "t => document.getElementById('save-state').textContent.includes(t)", arg=text
-    )
 
 
 def test_segment_page_marks_by_keys_and_drag_links_sentences_and_warns(

@@ -22,8 +22,8 @@ from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.jobs import service as job_service
 from app.jobs.models import Job
-from tests.conftest import REPO_ROOT
-from tests.worker.test_render import probe
+from tests.utils import REPO_ROOT
+from tests.utils.media import probe
 from worker import jobs
 from worker.main import Worker
 

@@ -137,7 +137,7 @@ def test_check_sentence_endpoint_needs_sign_in(client):
 
 
 def test_rejected_sentence_lists_problems_whole_even_with_semicolons(client, session_factory):
-    from tests.api.test_annotations import add_clip
+    from tests.utils.clips import add_clip
 
     # Problems carry ";" inside ("...1 word; write at least 3"): the body lists them one by one,
     # so a page never has to split the joined message.

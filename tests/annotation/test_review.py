@@ -11,8 +11,9 @@ from sqlalchemy import select
 from app.annotation.models import Annotation, Segment
 from app.annotation.pairs import list_pairs
 from app.training.runs import count_pairs
-from tests.api.test_annotations import add_clip, post_annotation
 from tests.utils import make_user
+from tests.utils.annotation import post_annotation
+from tests.utils.clips import add_clip
 
 SENTENCES = [
     "a person walks forward slowly",

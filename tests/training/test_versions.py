@@ -5,8 +5,8 @@ from __future__ import annotations
 from sqlalchemy import func, select
 
 from app.training.models import ModelVersion
-from tests.api.test_training import build_dataset, train
 from tests.utils import make_user
+from tests.utils.training import build_dataset, train
 
 
 def active_ids(session_factory):

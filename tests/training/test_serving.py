@@ -15,8 +15,8 @@ from app.jobs.models import Job
 from app.motion.bvh import parse_bvh, write_bvh
 from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
-from tests.api.test_training import build_dataset, train
 from tests.utils import make_user, written_with_subject
+from tests.utils.training import build_dataset, train
 
 
 def upload(client, headers, data, **fields):

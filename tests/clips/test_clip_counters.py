@@ -9,8 +9,8 @@ from app.annotation.tasks import need_score
 from app.clips import counters
 from app.clips.models import Clip
 from app.users.models import User
-from tests.api.test_annotations import add_clip
 from tests.utils import make_user
+from tests.utils.clips import add_clip
 
 
 def counts(session_factory, clip_id):

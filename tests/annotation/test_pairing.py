@@ -8,9 +8,10 @@ from sqlalchemy import func, select
 from app.annotation.models import Segment, segment_annotations
 from app.annotation.pairing import containing_span, spans_between
 from app.motion.bvh import write_bvh
-from tests.api.test_annotations import add_clip, post_annotation
-from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import make_user
+from tests.utils.annotation import post_annotation
+from tests.utils.clips import add_clip
+from tests.utils.motion import walk_then_squat
 
 
 def test_spans_between_cover_the_clip_without_gaps():

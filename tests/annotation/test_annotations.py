@@ -4,51 +4,13 @@ from __future__ import annotations
 
 import threading
 
-import numpy as np
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
 from app.annotation.models import Annotation
-from app.clips import service as clip_service
-from app.clips.models import Clip
-from app.demo.synthetic import make_clip
 from tests.utils import make_user
-
-SENTENCE = "A person walks forward slowly."
-
-
-def add_clip(
-    session_factory,
-    settings,
-    action: str = "walk",
-    *,
-    seed: int = 0,
-    fps: float = 30.0,
-    duration_s: float | None = None,
-    render_status: str = "ready",
-) -> Clip:
-    """A synthetic clip stored through the upload service."""
-    data = make_clip(action, rng=np.random.default_rng(seed), fps=fps, duration_s=duration_s)
-    with session_factory() as session:
-        clip, created = clip_service.create_from_upload(
-            session=session,
-            media_dir=settings.media_dir,
-            filename=f"{action}-{seed}.bvh",
-            data=data.encode(),
-            uploaded_by=None,
-        )
-        assert created
-        clip.render_status = render_status
-        session.commit()
-        return clip
-
-
-def post_annotation(client, headers, clip_id, *, time_s=0.5, subject="a person", sentence=SENTENCE):
-    return client.post(
-        f"/api/v1/clips/{clip_id}/annotations",
-        json={"time_s": time_s, "subject": subject, "sentence": sentence},
-        headers=headers,
-    )
+from tests.utils.annotation import post_annotation
+from tests.utils.clips import add_clip
 
 
 def test_create_annotation_stores_sentence_as_typed(client, session_factory, settings):

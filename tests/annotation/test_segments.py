@@ -7,8 +7,9 @@ import pytest
 
 from app.annotation.service import seconds_to_frame
 from app.motion.features import slice_segment
-from tests.api.test_annotations import add_clip, post_annotation
 from tests.utils import make_user
+from tests.utils.annotation import post_annotation
+from tests.utils.clips import add_clip
 
 
 def post_segment(client, headers, clip_id, start_s, end_s, annotation_ids=()):

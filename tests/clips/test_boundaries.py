@@ -7,8 +7,8 @@ import numpy as np
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.motion.bvh import write_bvh
-from tests.motion.test_boundaries import walk_then_squat
 from tests.utils import make_user
+from tests.utils.motion import walk_then_squat
 
 
 def _upload(client, headers, data: bytes, filename: str = "clip.bvh") -> dict:

@@ -7,9 +7,7 @@ import pytest
 from sqlalchemy import func, select
 
 from app.annotation.models import Annotation, Segment
-from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.errors import Conflict, InvalidInput
 from app.jobs.models import Job
 from app.learning.hmm_bank import HMMBank
@@ -18,73 +16,9 @@ from app.training import runs as run_service
 from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
+from tests.utils.training import SMALL, add_paired_clip, build_dataset, small, train
 
-ACTIONS = ("walk", "wave", "squat", "jump")
-# Small HMMs and short EM: the whole file trains a dozen models in seconds.
-SMALL = {"n_states": 4, "n_iter": 3, "pca_components": 8, "latent_iter": 20}
 BANK_ARRAYS = ("startprob", "transmat", "means", "covars", "n_states")
-
-
-def small(settings):
-    return settings.model_copy(update={"train_overrides": SMALL})
-
-
-def add_clip(session, settings, action, rng, *, author_id, annotator_id, n_sentences=2):
-    """Upload a synthetic clip of ``action``; one whole-clip segment with its sentences linked."""
-    data = make_clip(action, rng=rng, duration_s=2.0).encode()
-    clip, _ = clip_service.create_from_upload(
-        session=session,
-        media_dir=settings.media_dir,
-        filename=f"{action}.bvh",
-        data=data,
-        uploaded_by=author_id,
-    )
-    offset = int(rng.integers(len(DEMO_SENTENCES[action])))
-    annotations = [
-        Annotation(
-            clip_id=clip.id,
-            annotator_id=annotator_id,
-            time_s=1.0,
-            subject="a person",
-            sentence=DEMO_SENTENCES[action][(offset + j) % len(DEMO_SENTENCES[action])],
-        )
-        for j in range(n_sentences)
-    ]
-    segment = Segment(clip_id=clip.id, start_frame=0, end_frame=clip.n_frames, author_id=author_id)
-    segment.annotations = annotations
-    session.add_all([*annotations, segment])
-    session.commit()
-    return segment
-
-
-def build_dataset(session_factory, settings, rng, *, actions=ACTIONS, clips_per_action=4):
-    """Clips, sentences and segments for ``actions``; returns {segment id: action}."""
-    researcher, _ = make_user(session_factory, "researcher")
-    annotator, _ = make_user(session_factory, "annotator")
-    actions_of = {}
-    with session_factory() as session:
-        for action in actions:
-            for _ in range(clips_per_action):
-                segment = add_clip(
-                    session,
-                    settings,
-                    action,
-                    rng,
-                    author_id=researcher.id,
-                    annotator_id=annotator.id,
-                )
-                actions_of[segment.id] = action
-    return actions_of
-
-
-def train(session_factory, settings, **create):
-    """Create a run and execute it as the worker's train job does; returns the run id."""
-    with session_factory() as session:
-        run = run_service.create_run(session=session, requested_by=None, **create)
-        run_id = run.id
-    with session_factory() as session:
-        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
-    return run_id
 
 
 def model_files(settings):
@@ -320,7 +254,9 @@ def test_incremental_run_refits_everything_when_a_segment_is_added(session_facto
     researcher, _ = make_user(session_factory, "researcher")
     annotator, _ = make_user(session_factory, "annotator")
     with session_factory() as session:
-        add_clip(session, settings, "walk", rng, author_id=researcher.id, annotator_id=annotator.id)
+        add_paired_clip(
+            session, settings, "walk", rng, author_id=researcher.id, annotator_id=annotator.id
+        )
     second = train(session_factory, settings)
     with session_factory() as session:
         # The normaliser is fitted on all segments, so every symbol's inputs changed.
@@ -370,9 +306,13 @@ def test_maybe_schedule_auto_run_after_threshold_new_pairs(session_factory, sett
     researcher, _ = make_user(session_factory, "researcher")
     annotator, _ = make_user(session_factory, "annotator")
     with session_factory() as session:
-        add_clip(session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id)
+        add_paired_clip(
+            session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
+        )
         assert run_service.maybe_schedule_auto_run(session=session, threshold=3) is None  # 2 new
-        add_clip(session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id)
+        add_paired_clip(
+            session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
+        )
         again = run_service.maybe_schedule_auto_run(session=session, threshold=3)
         assert again is not None and again.n_pairs == 8
         assert session.scalar(select(func.count()).select_from(Job).where(Job.kind == "train")) == 2

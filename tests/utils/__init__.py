@@ -1,15 +1,24 @@
-"""Plain builder functions for tests (no fixtures hidden inside)."""
+"""Plain builder functions for tests (no fixtures hidden inside).
+
+Users, sentences stored as typed and free ports live here; the rest is split by subject:
+``clips``, ``annotation``, ``training``, ``motion``, ``media``, ``browser`` and ``databases``.
+Test modules import helpers only from this package, never from one another
+(tests/test_layout.py checks it).
+"""
 
 from __future__ import annotations
 
 import itertools
 import socket
+from pathlib import Path
 
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.annotation.models import Annotation
 from app.users import service as user_service
 from app.users.models import User
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 _names = itertools.count(1)
 

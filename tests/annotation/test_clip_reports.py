@@ -3,8 +3,8 @@ researchers (in the clip's JSON, as a filter), who read the comments and clear t
 
 from __future__ import annotations
 
-from tests.api.test_annotations import add_clip
 from tests.utils import make_user
+from tests.utils.clips import add_clip
 
 
 def _skip(client, headers, clip_id, reason, comment=None):

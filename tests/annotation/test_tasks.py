@@ -17,8 +17,8 @@ from app.learning.ngram import NGramModel
 from app.learning.text import Vocabulary, tokenize
 from app.training import pipeline
 from app.training.dataset import PairsSegment, clip_features
-from tests.api.test_annotations import add_clip
 from tests.utils import make_user
+from tests.utils.clips import add_clip
 
 SUBJECTS = ["a person", "he", "she"]
 

@@ -10,7 +10,7 @@ from app.config import Settings
 from app.main import close_app, create_app
 from app.migrate import head_revisions, upgrade
 from app.training.models import ModelVersion
-from tests.conftest import _drop_postgres_database, _fresh_postgres_database
+from tests.utils.databases import drop_postgres_database, fresh_postgres_database
 
 
 def test_read_readyz_ready_on_a_migrated_database(client):
@@ -57,7 +57,7 @@ def test_read_readyz_not_ready_before_the_migrations_reach_head(backend, tmp_pat
     if backend == "sqlite":
         url = f"sqlite:///{tmp_path / 'old.db'}"
     else:
-        url = _fresh_postgres_database()
+        url = fresh_postgres_database()
         if url is None:
             pytest.skip("PostgreSQL not reachable")
     try:
@@ -72,7 +72,7 @@ def test_read_readyz_not_ready_before_the_migrations_reach_head(backend, tmp_pat
         assert migrations["detail"].startswith("at 0001, head is ")
     finally:
         if backend == "postgresql":
-            _drop_postgres_database(url)
+            drop_postgres_database(url)
 
 
 def test_read_readyz_not_ready_when_the_database_is_gone(tmp_path):
