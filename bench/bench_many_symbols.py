@@ -139,53 +139,59 @@ def recognition(
     sizes = args.shortlists
     # Warm-up, excluded from the timings: numba kernels, buffers, the prefilter's float32 copy.
     bank.score(clips[0][1])
-    bank.score(clips[0][1], shortlist=sizes[0])
+    for kept in args.states_kept:  # (a merged-states prefilter is built on its first use)
+        bank.score(clips[0][1], shortlist=sizes[0], prefilter_states=kept or None)
     full_ms: list[float] = []
     full_cpu: list[float] = []
-    rows: dict[tuple[int, int], dict[str, list[float]]] = {
-        (n, f): {"ms": [], "cpu": [], "drop1": [], "drop5": []} for n in sizes for f in args.frames
+    rows: dict[tuple[int, int, int], dict[str, list[float]]] = {
+        (n, f, k): {"ms": [], "cpu": [], "drop1": [], "drop5": []}
+        for n in sizes
+        for f in args.frames
+        for k in args.states_kept
     }
-    kinds: dict[tuple[int, int], dict[str, int]] = {key: {} for key in rows}
+    kinds: dict[tuple[int, int, int], dict[str, int]] = {key: {} for key in rows}
     for kind, clip in clips:
         ms, cpu, full = timed(lambda c=clip: bank.score(c))
         full_ms.append(ms)
         full_cpu.append(cpu)
         top5 = np.argsort(-full, kind="stable")[:5]
-        for n in sizes:
-            for frames in args.frames:
-                ms, cpu, got = timed(
-                    lambda c=clip, n=n, f=frames: bank.score(c, shortlist=n, prefilter_frames=f)
+        for n, frames, kept in rows:
+            ms, cpu, got = timed(
+                lambda c=clip, n=n, f=frames, k=kept: bank.score(
+                    c, shortlist=n, prefilter_frames=f, prefilter_states=k or None
                 )
-                row = rows[(n, frames)]
-                row["ms"].append(ms)
-                row["cpu"].append(cpu)
-                dropped = bool(not np.isfinite(got[top5[0]]))
-                row["drop1"].append(dropped)
-                row["drop5"].append(float(np.sum(~np.isfinite(got[top5]))))
-                if dropped:
-                    kinds[(n, frames)][kind] = kinds[(n, frames)].get(kind, 0) + 1
-                if np.isfinite(got[top5[0]]) and got[top5[0]] != full[top5[0]]:
-                    assert np.isclose(got[top5[0]], full[top5[0]], rtol=1e-9), "shortlist score"
+            )
+            row = rows[(n, frames, kept)]
+            row["ms"].append(ms)
+            row["cpu"].append(cpu)
+            dropped = bool(not np.isfinite(got[top5[0]]))
+            row["drop1"].append(dropped)
+            row["drop5"].append(float(np.sum(~np.isfinite(got[top5]))))
+            if dropped:
+                kinds[(n, frames, kept)][kind] = kinds[(n, frames, kept)].get(kind, 0) + 1
+            if np.isfinite(got[top5[0]]) and got[top5[0]] != full[top5[0]]:
+                assert np.isclose(got[top5[0]], full[top5[0]], rtol=1e-9), "shortlist score"
     base50, base99 = percentiles(full_ms)
     print(
         f"\nRecognise {len(clips)} clips against {bank.n_symbols_} symbols x {bank.n_states} states"
         f" x {bank.n_features_} dims ({load()})\n"
     )
     print(
-        "| scoring | shortlist | prefilter frames | p50 ms | p99 ms | p50 ratio vs full "
-        "| CPU ms p50 | full top-1 dropped | top-5 symbols dropped |"
+        "| scoring | shortlist | prefilter frames | prefilter states | p50 ms | p99 ms "
+        "| p50 ratio vs full | CPU ms p50 | full top-1 dropped | top-5 symbols dropped |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     print(
-        f"| full (every symbol) | - | - | {base50:.1f} | {base99:.1f} | 1.00x "
+        f"| full (every symbol) | - | - | - | {base50:.1f} | {base99:.1f} | 1.00x "
         f"| {np.median(full_cpu):.0f} | - | - |"
     )
-    for (n, frames), row in rows.items():
+    for (n, frames, kept), row in rows.items():
         p50, p99 = percentiles(row["ms"])
         drops = int(sum(row["drop1"]))
-        by_kind = ", ".join(f"{k} {v}" for k, v in kinds[(n, frames)].items())
+        by_kind = ", ".join(f"{k} {v}" for k, v in kinds[(n, frames, kept)].items())
         print(
-            f"| prefiltered | {n} | {frames} | {p50:.1f} | {p99:.1f} | {base50 / p50:.2f}x "
+            f"| prefiltered | {n} | {frames} | {kept or bank.n_states} | {p50:.1f} | {p99:.1f} "
+            f"| {base50 / p50:.2f}x "
             f"| {np.median(row['cpu']):.0f} "
             f"| {drops}/{len(clips)} ({drops / len(clips):.1%}){' ' + by_kind if by_kind else ''} "
             f"| {int(sum(row['drop5']))}/{5 * len(clips)} |"
@@ -282,6 +288,13 @@ def main() -> int:
     parser.add_argument("--clips", type=int, default=60, help="clips of each kind to recognise")
     parser.add_argument("--shortlists", type=int, nargs="+", default=[100, 300, 1000])
     parser.add_argument("--frames", type=int, nargs="+", default=[PREFILTER_FRAMES])
+    parser.add_argument(
+        "--states-kept",
+        type=int,
+        nargs="+",
+        default=[0],
+        help="prefilter_states to try (0: every state, the bound)",
+    )
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address for the fits")
     parser.add_argument("--no-fit-bench", action="store_true")
     parser.add_argument("--no-recognition", action="store_true")

@@ -82,6 +82,9 @@ class DescriberConfig:
     # top `shortlist` (HMMBank.prefilter: best emission path over a few frames); the rest are
     # not candidates. Only banks with more symbols than this are prefiltered; 0 never.
     shortlist: int = 500
+    # The prefilter merges each symbol's states into this many groups (HMMBank.prefilter's
+    # `states`: ~states / n_states of its cost, an approximation of its bound); 0 keeps all.
+    prefilter_states: int = 4
     # Motion language module.
     n_latent: int = 30
     latent_iter: int = 200
@@ -178,6 +181,10 @@ def _check_config(config: DescriberConfig) -> None:
         isinstance(config.shortlist, int) and config.shortlist >= 0
     ):
         raise ValueError(f"shortlist must be an int >= 0 (got {config.shortlist!r})")
+    if isinstance(config.prefilter_states, bool) or not (
+        isinstance(config.prefilter_states, int) and config.prefilter_states >= 0
+    ):
+        raise ValueError(f"prefilter_states must be an int >= 0 (got {config.prefilter_states!r})")
 
 
 @dataclass(frozen=True)
@@ -306,6 +313,7 @@ class Describer:
         return self.bank.score(
             _model_input(features, self.normaliser, self.config, self.fps),
             shortlist=self.config.shortlist or None,
+            prefilter_states=self.config.prefilter_states or None,
         )
 
     def symbol_posterior(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

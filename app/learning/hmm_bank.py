@@ -470,6 +470,7 @@ class HMMBank:
         implementation: str = "auto",
         shortlist: int | None = None,
         prefilter_frames: int = PREFILTER_FRAMES,
+        prefilter_states: int | None = None,
     ) -> NDArray[np.float64]:
         """Log-likelihood of one clip under every symbol's HMM.
 
@@ -485,8 +486,8 @@ class HMMBank:
             Run the forward pass only for the ``shortlist`` symbols that `prefilter` scores
             highest (`shortlist`); the others get -inf. None, or a value >= ``n_symbols_``,
             scores every symbol (the result is then exactly the full scoring).
-        prefilter_frames : int
-            Frames the prefilter looks at (see `prefilter`).
+        prefilter_frames, prefilter_states : int
+            The prefilter's ``frames`` and ``states`` (see `prefilter`).
 
         Returns
         -------
@@ -500,7 +501,9 @@ class HMMBank:
             log_prob: NDArray[np.float64] = self._score(X, lengths, implementation)[0]
             return log_prob
         _check_implementation(implementation)
-        chosen = np.sort(self.shortlist(X, shortlist, frames=prefilter_frames))
+        chosen = np.sort(
+            self.shortlist(X, shortlist, frames=prefilter_frames, states=prefilter_states)
+        )
         log_prob = np.full(self.n_symbols_, -np.inf)
         log_prob[chosen] = self._score_blocks(
             _split_blocks(self, chosen), X, lengths, implementation
@@ -545,7 +548,9 @@ class HMMBank:
         scored: NDArray[np.float64] = log_prob[inverse]
         return scored
 
-    def prefilter(self, X: ArrayLike, *, frames: int = PREFILTER_FRAMES) -> NDArray[np.float64]:
+    def prefilter(
+        self, X: ArrayLike, *, frames: int = PREFILTER_FRAMES, states: int | None = None
+    ) -> NDArray[np.float64]:
         """A cheap score per symbol for one clip: its best emission path, transitions ignored.
 
         For a left-to-right bank (no transition to an earlier state) the score of a symbol is
@@ -556,7 +561,8 @@ class HMMBank:
         so over all frames ``n_frames * prefilter(X) >= log P(X | symbol)``: the score is an
         upper bound of the per-frame log-likelihood that ignores what the transitions cost.
         It costs one matrix product over the looked-at frames and a running maximum over the
-        states, instead of a log-space forward pass over every frame.
+        states, instead of a log-space forward pass over every frame; the product reads every
+        state's parameters, so its cost grows with the states per symbol.
 
         Parameters
         ----------
@@ -564,6 +570,12 @@ class HMMBank:
         frames : int
             Evenly spaced frames to look at (the first and last among them); every frame when
             the clip has no more.
+        states : int, optional
+            For a left-to-right bank, score each symbol with its states merged into this many
+            consecutive groups (one Gaussian per group, moment-matched, weighting each state by
+            its expected stay ``1 / (1 - a_jj)``, at most 20 frames): about ``states /
+            n_states`` of the cost, no longer a bound but an approximation of it. None (or
+            ``states >= n_states``, or a bank that is not left-to-right) keeps every state.
 
         Returns
         -------
@@ -574,6 +586,10 @@ class HMMBank:
         frames = _check_count(frames, "frames")
         if not hasattr(self, "_blocks"):
             self._prepare()
+        if states is not None and _check_count(states, "states") < self.n_states and self._monotone:
+            if states not in self._merged:
+                self._merged[states] = _merged_states(self, states)
+            return self._merged[states].prefilter(X, frames=frames)
         n_frames = X.shape[0]
         rows = np.unique(np.linspace(0, n_frames - 1, min(frames, n_frames)).round().astype(int))
         z = _features(X[rows])
@@ -592,7 +608,7 @@ class HMMBank:
         return out
 
     def shortlist(
-        self, X: ArrayLike, n: int, *, frames: int = PREFILTER_FRAMES
+        self, X: ArrayLike, n: int, *, frames: int = PREFILTER_FRAMES, states: int | None = None
     ) -> NDArray[np.int64]:
         """The ``n`` symbols that `prefilter` scores highest for one clip, best first.
 
@@ -601,8 +617,8 @@ class HMMBank:
         X : array, shape (n_frames, n_features)
         n : int
             Symbols to keep; every symbol when ``n >= n_symbols_``.
-        frames : int
-            Frames the prefilter looks at.
+        frames, states
+            The prefilter's (see `prefilter`).
 
         Returns
         -------
@@ -610,7 +626,7 @@ class HMMBank:
             Ties keep the lower index first.
         """
         n = _check_count(n, "n")
-        scores = self.prefilter(X, frames=frames)
+        scores = self.prefilter(X, frames=frames, states=states)
         if n >= scores.shape[0]:
             return np.argsort(-scores, kind="stable")
         kept = np.argpartition(-scores, n - 1)[:n]
@@ -690,6 +706,7 @@ class HMMBank:
         self._blocks = _split_blocks(self, np.arange(self.n_symbols_))
         self._hmmlearn_models: list[GaussianHMM] | None = None
         self._prefilter_weights = None
+        self._merged: dict[int, HMMBank] = {}  # prefilter(states=k)'s banks, made on first use
 
 
 @dataclass(frozen=True)
@@ -743,6 +760,56 @@ class _Block:
             log_transmat=np.ascontiguousarray(np.moveaxis(log_transmat, 0, -1)),
             padding=padding,
         )
+
+
+def _merged_states(bank: HMMBank, n_groups: int) -> HMMBank:
+    """A left-to-right bank whose symbol k has bank's states of symbol k merged into
+    ``min(n_groups, n_states_[k])`` consecutive groups (for `HMMBank.prefilter`).
+
+    Each group is one Gaussian with the mean and variance of its states' mixture, each state
+    weighted by its expected stay 1 / (1 - a_jj) (at most 20 frames; the absorbing last state
+    gets 20). Its transitions only keep the order (stay or move on, 1/2 each).
+    """
+    n_symbols, n_states, n_features = bank.means_.shape
+    idx = np.arange(n_states)
+    stay = bank.transmat_[:, idx, idx]
+    weight = 1.0 / np.maximum(1.0 - stay, 0.05)
+    used = np.minimum(bank.n_states_, n_groups)
+    # Group of each state: state j of a symbol with n used states and g groups is in group
+    # floor(j * g / n); padding states get weight 0.
+    in_use = idx[None, :] < bank.n_states_[:, None]
+    group = np.where(in_use, (idx[None, :] * used[:, None]) // bank.n_states_[:, None], 0)
+    weight = np.where(in_use, weight, 0.0)
+    one_hot = (group[:, :, None] == np.arange(n_groups)[None, None, :]) * weight[:, :, None]
+    total = one_hot.sum(axis=1)  # (n_symbols, n_groups)
+    share = one_hot / np.where(total > 0, total, 1.0)[:, None, :]  # (n_symbols, n_states, g)
+    means = np.einsum("sjg,sjf->sgf", share, bank.means_)
+    second = np.einsum("sjg,sjf->sgf", share, bank.covars_ + bank.means_**2)
+    covars = np.maximum(second - means**2, bank.min_covar)
+    empty = total == 0
+    means[empty], covars[empty] = 0.0, 1.0  # padding groups, as in `fit`
+    startprob = np.zeros((n_symbols, n_groups))
+    np.add.at(
+        startprob,
+        (np.repeat(np.arange(n_symbols), n_states), group.ravel()),
+        np.where(idx[None, :] < bank.n_states_[:, None], bank.startprob_, 0.0).ravel(),
+    )
+    g = np.arange(n_groups)
+    transmat = np.zeros((n_symbols, n_groups, n_groups))
+    transmat[:, g, g] = 1.0
+    moves = g[None, :-1] < (used[:, None] - 1)  # (n_symbols, n_groups - 1)
+    transmat[:, g[:-1], g[:-1]] = np.where(moves, 0.5, 1.0)
+    transmat[:, g[:-1], g[1:]] = np.where(moves, 0.5, 0.0)
+    return HMMBank.from_arrays(
+        {
+            "startprob": startprob,
+            "transmat": transmat,
+            "means": means,
+            "covars": covars,
+            "n_states": used,
+        },
+        min_covar=bank.min_covar,
+    )
 
 
 def _split_blocks(bank: HMMBank, symbols: np.ndarray) -> list[_Block]:

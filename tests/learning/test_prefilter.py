@@ -187,6 +187,47 @@ def test_shortlist_is_ordered_by_prefilter_and_breaks_ties_by_index(rng) -> None
     assert np.all(np.diff(scores[order]) <= 0)
 
 
+def test_merged_states_prefilter(rng) -> None:
+    """Merging states: exact when every group holds identical states, ignored when it would
+    not merge anything or the bank is not left-to-right."""
+    arrays = random_bank(rng, 30, 8, 3).to_arrays()
+    for name in ("means", "covars"):
+        arrays[name] = np.repeat(arrays[name][:, ::2], 2, axis=1)  # states 2i and 2i + 1 alike
+    bank = HMMBank.from_arrays(arrays)
+    X = rng.standard_normal((25, 3))
+    full = bank.prefilter(X, frames=25)
+    np.testing.assert_allclose(bank.prefilter(X, frames=25, states=4), full, rtol=1e-5)
+    assert not np.allclose(bank.prefilter(X, frames=25, states=2), full, rtol=1e-3)
+    np.testing.assert_array_equal(bank.prefilter(X, frames=25, states=8), full)
+    np.testing.assert_array_equal(bank.prefilter(X, frames=25, states=50), full)
+    ergodic = random_bank(rng, 10, 4, 3, topology="ergodic")
+    np.testing.assert_array_equal(ergodic.prefilter(X, states=2), ergodic.prefilter(X))
+
+
+def test_merged_states_keep_padded_symbols_apart(fitted_padded) -> None:
+    bank, X = fitted_padded
+    bank.prefilter(X, states=3)
+    merged = bank._merged[3]
+    assert merged.n_states_.tolist() == np.minimum(bank.n_states_, 3).tolist()
+    assert np.all(merged.means_[merged.n_states_ < 3, 2] == 0.0)
+    got = bank.prefilter(np.zeros((9, X.shape[1])), frames=9, states=3)
+    assert np.all(np.isfinite(got))
+
+
+def test_merged_states_shortlist_keeps_the_best_symbol(rng) -> None:
+    """Merged states approximate motion whose consecutive states are alike (a smooth path
+    through pose space, as fitted on real motion); families of near-twins as above."""
+    bank = family_bank(rng, 100, 20).to_arrays()
+    smooth = np.cumsum(0.5 * rng.standard_normal((100, 8, 6)), axis=1)
+    bank["means"] = np.repeat(smooth, 20, axis=0) + 0.3 * rng.standard_normal((2000, 8, 6))
+    bank = HMMBank.from_arrays(bank)
+    for symbol in rng.choice(bank.n_symbols_, 15, replace=False):
+        X = sample(bank, int(symbol), int(rng.integers(15, 60)), rng)
+        best = int(np.argmax(bank.score(X)))
+        assert best in bank.shortlist(X, 100, states=4).tolist()
+        assert int(np.argmax(bank.score(X, shortlist=100, prefilter_states=4))) == best
+
+
 @pytest.mark.parametrize("bad", [0, -3, 2.5, True, "10", None])
 def test_bad_shortlist_sizes_raise(bad, rng) -> None:
     bank = random_bank(rng, 5, 3, 2)
@@ -205,6 +246,8 @@ def test_bad_prefilter_arguments_raise(rng) -> None:
         bank.prefilter(X, frames=0)
     with pytest.raises(ValueError, match="frames must be a positive int"):
         bank.score(X, shortlist=2, prefilter_frames=-1)
+    with pytest.raises(ValueError, match="states must be a positive int"):
+        bank.prefilter(X, states=0)
     with pytest.raises(ValueError, match="X has 3 features but the bank was fit with 2"):
         bank.shortlist(np.zeros((4, 3)), 2)
     with pytest.raises(ValueError, match="implementation must be one of"):
@@ -253,4 +296,7 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
 def test_describer_config_refuses_a_bad_shortlist() -> None:
     config = PRESETS["default"].replace(shortlist=-1)
     with pytest.raises(ValueError, match="shortlist must be an int >= 0"):
+        fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
+    config = PRESETS["default"].replace(prefilter_states=1.5)
+    with pytest.raises(ValueError, match="prefilter_states must be an int >= 0"):
         fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
