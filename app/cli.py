@@ -176,6 +176,39 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """The admin's dataset export as a folder that train and evaluate read as it is."""
+    from app.annotation.pairs import parse_statuses
+    from app.config import get_settings
+    from app.db import make_engine, make_session_factory
+    from app.export import service as export_service
+
+    statuses = parse_statuses(args.status)
+    _apply_data_dir(args)
+    settings = get_settings()
+    url = settings.resolved_database_url
+    if not settings.database_url and not (settings.data_dir / "motionscribe.db").is_file():
+        raise InvalidInput(f"no database in {settings.data_dir}: give the service's --data-dir")
+    engine = make_engine(url)
+    try:
+        with make_session_factory(engine)() as session:
+            n = export_service.dataset_dir(
+                session=session,
+                media_dir=settings.media_dir,
+                out=args.out,
+                statuses=statuses,
+                include_unlinked=args.include_unlinked,
+            )
+    finally:
+        engine.dispose()
+    print(
+        f"exported {n} (segment, sentence) pairs to {args.out}: train with\n"
+        f"  motionscribe train --clips {args.out} --annotations {args.out / 'pairs.csv'} "
+        "--out model.msm"
+    )
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from app.demo import dataset as demo_data
     from app.training import pipeline
@@ -542,6 +575,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default="paper,default", help="comma-separated: paper,default")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=cmd_evaluate)
+
+    p = command("export", "write the dataset export (pairs.csv and its clips) to a folder")
+    data_dir_option(p)
+    p.add_argument(
+        "--out", required=True, type=Path, help="folder to create (must not exist, or be empty)"
+    )
+    p.add_argument(
+        "--status",
+        help="review statuses, comma-separated (pending, approved, rejected) or all; "
+        "default: all but rejected",
+    )
+    p.add_argument(
+        "--include-unlinked",
+        action="store_true",
+        help="also the sentences no segment links yet, as whole-clip rows",
+    )
+    p.set_defaults(func=cmd_export)
 
     p = command("demo", "generate synthetic clips and sentences, train, describe")
     p.add_argument("--dir", default="demo", help="where to write the demo data (default ./demo)")

@@ -13,6 +13,8 @@ pairs the worker trains on, so what an admin downloads is what the model learnt 
   one leading ``'`` (``dataset.neutralise_cell``); ``read_pairs`` strips it from the sentence
   again. Numbers, ids, paths and timestamps are written by the service and never start with a
   formula character (times are >= 0), so they stay numbers.
+- ``dataset_zip`` / ``dataset_dir``: that CSV as ``pairs.csv`` with the BVHs it names, as an
+  archive (the API) or a folder (``motionscribe export --out DIR``, for an admin on the server).
 - ``humanml3d_zip``: HumanML3D's layout (Guo et al., CVPR 2022; see ``HUMANML3D_README``):
   ``index.csv`` with its four columns and frames at 20 fps, ``HumanML3D/texts/<6-digit id>.txt``
   with one ``caption#tokens#start#end`` line per sentence (tokens ``word/POS`` from the offline
@@ -32,6 +34,7 @@ import io
 import json
 import logging
 import math
+import shutil
 import tempfile
 import zipfile
 from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
@@ -266,17 +269,23 @@ def write_humanml3d(
     return len(segments)
 
 
-def _write_clips(archive: zipfile.ZipFile, rows: Iterable[PairRow], media_dir: Path) -> None:
-    """Each clip the rows name, once, as ``clips/<id>-<name>.bvh``."""
-    written: set[int] = set()
+def _clip_files(rows: Iterable[PairRow], media_dir: Path) -> Iterator[tuple[Path, str]]:
+    """(stored BVH, ``clips/<id>-<name>.bvh``) for each clip the rows name, once."""
+    seen: set[int] = set()
     for row in rows:
-        if row.clip_id in written:
+        if row.clip_id in seen:
             continue
-        written.add(row.clip_id)
+        seen.add(row.clip_id)
         source = media_dir / row.clip_path
         if not source.is_file():
             raise NotFound(f"clip {row.clip_id}'s BVH is missing from the media directory")
-        archive.write(source, export_clip_path(row.clip_id, row.clip_name))
+        yield source, export_clip_path(row.clip_id, row.clip_name)
+
+
+def _write_clips(archive: zipfile.ZipFile, rows: Iterable[PairRow], media_dir: Path) -> None:
+    """Each clip the rows name, once, as ``clips/<id>-<name>.bvh``."""
+    for source, name in _clip_files(rows, media_dir):
+        archive.write(source, name)
 
 
 DATASET_README = """MotionScribe dataset export: the pairs the learner trains on, and their clips.
@@ -285,7 +294,8 @@ pairs.csv                    one row per (segment, sentence) in the pairs format
                              README (clip, start_s, end_s, sentence, annotator, subject, time_s,
                              then ids, frames, the clip's frame rate, review status); rows
                              without a segment_id are sentences not linked yet, as whole-clip
-                             rows at their time (only with ?include=unlinked).
+                             rows at their time (only with ?include=unlinked or
+                             motionscribe export --include-unlinked).
 clips/<clip id>-<name>.bvh   the motion capture, under the names the clip column uses.
 
 Train and evaluate on it as it is:
@@ -301,6 +311,51 @@ def write_dataset(rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path) -
         archive.writestr("README.txt", DATASET_README)
         _write_clips(archive, rows, media_dir)
     return len(rows)
+
+
+def write_dataset_dir(rows: Sequence[PairRow], out: Path, *, media_dir: Path) -> int:
+    """The dataset export as a folder: ``out/pairs.csv``, ``out/README.txt`` and
+    ``out/clips/<id>-<name>.bvh``, what ``dataset.zip`` holds; returns the number of rows.
+
+    ``out`` must not exist yet, or be an empty folder. Everything is written into a folder
+    beside it first and renamed into place at the end, so a failure (a clip's BVH missing from
+    the media directory, a full disk) leaves nothing half written.
+    """
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InvalidInput(f"{out} already exists and is not an empty folder")
+    if not out.parent.is_dir():
+        raise InvalidInput(f"{out.parent} is not a folder")
+    partial = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".partial", dir=out.parent))
+    try:
+        with (partial / "pairs.csv").open("w", encoding="utf-8", newline="") as pairs:
+            pairs.writelines(csv_chunks(rows))
+        (partial / "README.txt").write_text(DATASET_README, encoding="utf-8")
+        (partial / "clips").mkdir()
+        for source, name in _clip_files(rows, media_dir):
+            shutil.copyfile(source, partial / name)
+        if out.exists():
+            out.rmdir()  # empty (checked above): the rename takes its place
+        partial.rename(out)
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    log.info("exported %d (segment, sentence) pairs to %s", len(rows), out)
+    return len(rows)
+
+
+def dataset_dir(
+    *,
+    session: Session,
+    media_dir: Path,
+    out: Path,
+    statuses: Collection[str] = USABLE_STATUSES,
+    include_unlinked: bool = False,
+) -> int:
+    """``dataset.zip``'s contents written to the folder ``out`` (``motionscribe export``), so
+    ``motionscribe train --clips out --annotations out/pairs.csv`` runs on it as it is."""
+    rows = _rows(session, statuses, include_unlinked)
+    return write_dataset_dir(rows, out, media_dir=media_dir)
 
 
 def kit_meta(segment: ExportSegment) -> dict[str, object]:
