@@ -1,29 +1,34 @@
-"""Annotators under load: N concurrent annotators submitting sentences to one ``serve`` on SQLite.
+"""Annotators under load: ``motionscribe serve`` against the stack's floor, in the same run.
 
-Starts ``motionscribe serve --data-dir <tmp> --host 127.0.0.1 --port <free> --no-worker`` (the
-embedded default: SQLite in WAL mode), makes an admin with the CLI (``users create --token``),
-researcher and annotator accounts and tokens through the users API, uploads a few synthetic
-clips, then:
+Servers, each in its own process and database, all started before the first phase:
 
-1. baseline: one annotator submitting sequentially for ``--baseline-seconds``;
-2. load: ``--annotators`` threads, each with its own keep-alive ``httpx.Client`` and token,
-   submitting valid, varied sentences to ``POST /api/v1/clips/{id}/annotations`` for
-   ``--seconds`` (each loop also stops at ``--max-requests-per-annotator``).
+- the floor (``bench/floor_server.py``): FastAPI + a pydantic body + the bearer token looked up
+  by SHA-256 + one INSERT and COMMIT (``sqlite3`` in WAL mode, or ``psycopg``), nothing else;
+- ``motionscribe serve --no-worker`` (``--workers N`` for each N of ``--workers``) on SQLite
+  (the embedded default, WAL) or, with ``--database postgresql``, on a throw-away PostgreSQL
+  database; an admin made with the CLI, annotator tokens through the users API, a few uploaded
+  synthetic clips. The annotation rate limit is lifted (it is still counted on every request).
 
-Afterwards it reads the database file directly and checks that every accepted annotation (201
-with an id) is there: the ids must match exactly (none lost, none stored unacknowledged).
-Prints requests/s, p50/p99 latency and errors by status per phase, and the throughput ratio
-to the sequential baseline. Traffic goes to 127.0.0.1 only; the server is stopped at the end.
-The rate limit is lifted for the run (MOTIONSCRIBE_ANNOTATIONS_PER_MINUTE). Client threads and
-the server share the machine's cores, so the numbers are a floor for a separate client.
+Then ``--rounds`` rounds, each running every server in turn (alternating, so a change in the
+machine's load hits them alike): ``--annotators`` threads, each with its own keep-alive
+``httpx.Client`` and token, submit valid, varied sentences to
+``POST /api/v1/clips/{id}/annotations`` for ``--seconds``. The same client code drives every
+server. Afterwards every database is read: each accepted id (201) must be stored, and nothing
+stored that was not acknowledged.
 
-    python bench/bench_annotators.py [--seconds 60] [--annotators 50] [--clips 4]
+Prints one row per phase (with the load average before and after), then per server
+requests/s, p50 and p99 over all its phases and the ratio of its throughput to the floor's
+(per round and overall). Client threads and servers share the machine's cores.
+
+    python bench/bench_annotators.py [--seconds 20] [--rounds 2] [--annotators 50]
+    python bench/bench_annotators.py --database postgresql --workers 1 2
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import secrets
 import shutil
 import socket
 import subprocess
@@ -124,6 +129,7 @@ class Results:
     accepted_ids: list[int] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
     wall_s: float = 0.0
+    cpu_s: float = 0.0  # the server's CPU time during the phase
 
     def add(self, status: str, latency_s: float, annotation_id: int | None) -> None:
         with self.lock:
@@ -200,23 +206,12 @@ def run_phase(
     return results
 
 
-def stored_annotation_ids(data_dir: Path) -> list[int]:
-    from sqlalchemy import create_engine, text
-
-    engine = create_engine(f"sqlite:///{data_dir / 'motionscribe.db'}")
-    with engine.connect() as connection:
-        ids = [row[0] for row in connection.execute(text("SELECT id FROM annotations"))]
-    engine.dispose()
-    return ids
-
-
 def setup(
-    base: str, data_dir: Path, n_annotators: int, n_clips: int
+    base: str, env: dict[str, str], n_annotators: int, n_clips: int
 ) -> tuple[list[tuple[int, float]], list[str]]:
     completed = subprocess.run(
-        [*motionscribe_command(), "users", "create", "bench-admin", "--role", "admin"]
-        + ["--data-dir", str(data_dir), "--token"],
-        env=server_env(data_dir),
+        [*motionscribe_command(), "users", "create", "bench-admin", "--role", "admin", "--token"],
+        env=env,
         capture_output=True,
         text=True,
         check=True,
@@ -232,7 +227,7 @@ def setup(
         return str(token["token"])
 
     researcher = new_user("bench-researcher", "researcher")
-    tokens = [new_user(f"bench-annotator-{i:03d}", "annotator") for i in range(n_annotators + 1)]
+    tokens = [new_user(f"bench-annotator-{i:03d}", "annotator") for i in range(n_annotators)]
     rng = np.random.default_rng(0)
     clips = []
     actions = ("walk", "wave", "bow", "squat", "run", "kick", "jump", "punch")
@@ -259,85 +254,310 @@ def setup(
     return clips, tokens
 
 
-def row(label: str, n_annotators: int, results: Results, baseline_rps: float | None) -> str:
-    rps = results.n_requests / results.wall_s if results.wall_s else 0.0
-    accepted_rps = len(results.accepted_ids) / results.wall_s if results.wall_s else 0.0
-    p50, p99 = (
-        (np.percentile(results.latencies_s, [50, 99]) * 1e3) if results.latencies_s else (0, 0)
-    )
-    errors = ", ".join(f"{s}: {n}" for s, n in sorted(results.statuses.items()) if s != "201")
-    ratio = f"{accepted_rps / baseline_rps:.2f}x" if baseline_rps else "1.00x"
-    return (
-        f"| {label} | {n_annotators} | {results.wall_s:.1f} | {results.n_requests} | "
-        f"{len(results.accepted_ids)} | {rps:.1f} | {p50:.1f} | {p99:.1f} | {errors or 'none'} | "
-        f"{ratio} |"
-    )
+@dataclass
+class Server:
+    label: str
+    base: str
+    process: subprocess.Popen[bytes]
+    database_url: str  # where its annotations are, for the check
+    clips: list[tuple[int, float]]
+    tokens: list[str]
+    phases: list[Results] = field(default_factory=list)
+    warmup_ids: list[int] = field(default_factory=list)
+    table: str = "annotations"
+
+
+def stop(process: subprocess.Popen[bytes]) -> None:
+    process.terminate()
+    try:
+        process.wait(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+class Databases:
+    """Throw-away PostgreSQL databases (dropped at the end), or SQLite files in the data dir."""
+
+    def __init__(self, kind: str, admin_url: str, data_dir: Path) -> None:
+        self.kind = kind
+        self.admin_url = admin_url
+        self.data_dir = data_dir
+        self.created: list[str] = []
+
+    def new(self, name: str) -> str:
+        if self.kind == "sqlite":
+            # serve's embedded default: motionscribe.db in its data dir
+            return f"sqlite:///{self.data_dir / name / 'motionscribe.db'}"
+        from sqlalchemy import create_engine, make_url, text
+
+        database = f"bench_annotators_{os.getpid()}_{name}".replace("-", "_")
+        engine = create_engine(self.admin_url, isolation_level="AUTOCOMMIT")
+        with engine.connect() as connection:
+            connection.execute(text(f'CREATE DATABASE "{database}"'))
+        engine.dispose()
+        self.created.append(database)
+        return make_url(self.admin_url).set(database=database).render_as_string(hide_password=False)
+
+    def drop_all(self) -> None:
+        from sqlalchemy import create_engine, text
+
+        if not self.created:
+            return
+        engine = create_engine(self.admin_url, isolation_level="AUTOCOMMIT")
+        with engine.connect() as connection:
+            for database in self.created:
+                connection.execute(text(f'DROP DATABASE IF EXISTS "{database}" WITH (FORCE)'))
+        engine.dispose()
+
+
+def stored_ids(database_url: str, table: str) -> list[int]:
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(database_url)
+    with engine.connect() as connection:
+        ids = [row[0] for row in connection.execute(text(f"SELECT id FROM {table}"))]
+    engine.dispose()
+    return ids
+
+
+def start_serve(
+    label: str, workers: int, database_url: str, data_dir: Path, args: argparse.Namespace
+) -> Server:
+    data_dir.mkdir(parents=True, exist_ok=True)
+    env = server_env(data_dir)
+    if database_url.startswith("postgresql"):
+        env["DATABASE_URL"] = database_url
+    port = free_port()
+    base = f"http://{HOST}:{port}"
+    with (data_dir / "serve.log").open("wb") as log_file:
+        process = subprocess.Popen(
+            [*motionscribe_command(), "serve", "--host", HOST, "--port", str(port), "--no-worker"]
+            + ["--workers", str(workers)],
+            env=env,
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        wait_healthy(base, process)
+        clips, tokens = setup(base, env, args.annotators, args.clips)
+    except BaseException:
+        stop(process)
+        raise
+    return Server(label, base, process, database_url, clips, tokens)
+
+
+def start_floor(database_url: str, data_dir: Path, n_annotators: int) -> Server:
+    data_dir.mkdir(parents=True, exist_ok=True)
+    tokens = [secrets.token_urlsafe(32) for _ in range(n_annotators)]
+    tokens_file = data_dir / "tokens.txt"
+    tokens_file.write_text("\n".join(tokens) + "\n")
+    port = free_port()
+    base = f"http://{HOST}:{port}"
+    with (data_dir / "floor.log").open("wb") as log_file:
+        process = subprocess.Popen(
+            [sys.executable, str(Path(__file__).with_name("floor_server.py"))]
+            + ["--database", database_url, "--tokens", str(tokens_file), "--port", str(port)],
+            stdout=log_file,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        wait_healthy(base, process)
+    except BaseException:
+        stop(process)
+        raise
+    clips = [(i, 10.0) for i in range(1, 5)]
+    return Server("floor (bench/floor_server.py)", base, process, database_url, clips, tokens)
+
+
+def _descendants(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        try:
+            children = [int(p) for p in (task / "children").read_text().split()]
+        except OSError:
+            continue
+        for child in children:
+            found += [child, *_descendants(child)]
+    return found
+
+
+def cpu_seconds(pid: int) -> float:
+    """CPU time (user + system) of ``pid`` and its live descendants (the web processes)."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    total = 0.0
+    for each in [pid, *_descendants(pid)]:
+        try:
+            fields = Path(f"/proc/{each}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / ticks
+    return total
+
+
+def percentiles(latencies_s: list[float]) -> tuple[float, float]:
+    if not latencies_s:
+        return 0.0, 0.0
+    p50, p99 = np.percentile(latencies_s, [50, 99]) * 1e3
+    return float(p50), float(p99)
+
+
+def errors_of(statuses: Counter[str]) -> str:
+    return ", ".join(f"{s}: {n}" for s, n in sorted(statuses.items()) if s != "201") or "none"
+
+
+def rps(results: Results) -> float:
+    return results.n_requests / results.wall_s if results.wall_s else 0.0
+
+
+def cpu_ms(results: Results) -> float:
+    return 1e3 * results.cpu_s / results.n_requests if results.n_requests else 0.0
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=60.0, help="length of the load phase")
-    parser.add_argument("--baseline-seconds", type=float, default=10.0)
-    parser.add_argument("--annotators", type=int, default=50)
-    parser.add_argument("--clips", type=int, default=4)
+    parser.add_argument("--seconds", type=float, default=20.0, help="length of each phase")
+    parser.add_argument("--rounds", type=int, default=2, help="times every server is measured")
+    parser.add_argument("--annotators", type=int, default=50, help="concurrent annotators")
+    parser.add_argument("--clips", type=int, default=4, help="clips uploaded to each serve")
+    parser.add_argument(
+        "--database", choices=("sqlite", "postgresql"), default="sqlite", help="for every server"
+    )
+    parser.add_argument(
+        "--postgres-url",
+        default=os.environ.get(
+            "MOTIONSCRIBE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+        ),
+        help="a PostgreSQL database to create the throw-away ones from",
+    )
+    parser.add_argument(
+        "--workers", type=int, nargs="+", default=[1], help="serve --workers N, one server each"
+    )
+    parser.add_argument(
+        "--warmup-seconds", type=float, default=2.0, help="unmeasured load on each server first"
+    )
+    parser.add_argument("--no-floor", action="store_true", help="leave the floor server out")
     parser.add_argument("--max-requests-per-annotator", type=int, default=100_000)
     parser.add_argument("--data-dir", type=Path, help="keep the data here (default: a temp dir)")
     args = parser.parse_args()
-    if args.seconds <= 0 or args.annotators < 1:
-        parser.error("--seconds must be > 0 and --annotators >= 1")
+    if args.seconds <= 0 or args.annotators < 1 or args.rounds < 1 or min(args.workers) < 1:
+        parser.error("--seconds must be > 0, --annotators, --rounds and --workers >= 1")
     data_dir = args.data_dir or Path(tempfile.mkdtemp(prefix="bench-annotators-"))
     data_dir.mkdir(parents=True, exist_ok=True)
-    port = free_port()
-    base = f"http://{HOST}:{port}"
-    process = subprocess.Popen(
-        [*motionscribe_command(), "serve", "--data-dir", str(data_dir), "--host", HOST]
-        + ["--port", str(port), "--no-worker"],
-        env=server_env(data_dir),
-    )
+    databases = Databases(args.database, args.postgres_url, data_dir)
+    servers: list[Server] = []
+    print(f"uptime before setup: {uptime()}")
     try:
-        wait_healthy(base, process)
-        clips, tokens = setup(base, data_dir, args.annotators, args.clips)
+        if not args.no_floor:
+            url = databases.new("floor")
+            servers.append(start_floor(url, data_dir / "floor", args.annotators))
+        for workers in args.workers:
+            name = f"serve-{workers}"
+            label = f"motionscribe serve --no-worker --workers {workers}"
+            servers.append(start_serve(label, workers, databases.new(name), data_dir / name, args))
+        for server in servers:
+            # Not measured: first connections, statement compilation, lazy imports.
+            warm_up = run_phase(
+                server.base, server.tokens, server.clips, args.warmup_seconds, 100, 7
+            )
+            server.warmup_ids = warm_up.accepted_ids
+        print()
         print(
-            f"load average {os.getloadavg()[0]:.2f}; {len(clips)} clips; server pid {process.pid}"
+            "| round | server | requests | requests/s | p50 ms | p99 ms | server CPU ms/request "
+            "| errors | load avg |"
         )
-        baseline = run_phase(
-            base, tokens[:1], clips, args.baseline_seconds, args.max_requests_per_annotator, 1000
-        )
-        load = run_phase(
-            base, tokens[1:], clips, args.seconds, args.max_requests_per_annotator, 2000
-        )
-        print(f"load average after {os.getloadavg()[0]:.2f}")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for round_ in range(1, args.rounds + 1):
+            for number, server in enumerate(servers):
+                before = os.getloadavg()[0]
+                cpu_before = cpu_seconds(server.process.pid)
+                results = run_phase(
+                    server.base,
+                    server.tokens,
+                    server.clips,
+                    args.seconds,
+                    args.max_requests_per_annotator,
+                    seed=1000 * round_ + 100 * number,
+                )
+                results.cpu_s = cpu_seconds(server.process.pid) - cpu_before
+                server.phases.append(results)
+                p50, p99 = percentiles(results.latencies_s)
+                print(
+                    f"| {round_} | {server.label} | {results.n_requests} | {rps(results):.1f} | "
+                    f"{p50:.1f} | {p99:.1f} | {cpu_ms(results):.2f} | "
+                    f"{errors_of(results.statuses)} | "
+                    f"{before:.2f} -> {os.getloadavg()[0]:.2f} |",
+                    flush=True,
+                )
     finally:
-        process.terminate()
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+        for server in servers:
+            stop(server.process)
+    print(f"\nuptime after the last phase: {uptime()}")
 
-    stored = stored_annotation_ids(data_dir)
-    accepted = baseline.accepted_ids + load.accepted_ids
-    lost = sorted(set(accepted) - set(stored))
-    unacknowledged = sorted(set(stored) - set(accepted))
-    duplicates = len(accepted) - len(set(accepted))
-    baseline_rps = len(baseline.accepted_ids) / baseline.wall_s
+    floor = None if args.no_floor else servers[0]
     print()
     print(
-        "| phase | annotators | wall s | requests | accepted (201) | requests/s | p50 ms | "
-        "p99 ms | errors by status | accepted/s vs sequential |"
+        f"{args.annotators} annotators, {args.rounds} x {args.seconds:g} s per server, "
+        f"{args.database}:"
+    )
+    print()
+    print(
+        "| server | requests | accepted (201) | requests/s | p50 ms | p99 ms | CPU ms/request | "
+        "errors | vs floor (per round) | vs floor |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|")
-    print(row("sequential baseline", 1, baseline, None))
-    print(row("concurrent", args.annotators, load, baseline_rps))
+    failed = False
+    for server in servers:
+        everything = Results()
+        for results in server.phases:
+            everything.latencies_s += results.latencies_s
+            everything.statuses.update(results.statuses)
+            everything.accepted_ids += results.accepted_ids
+            everything.wall_s += results.wall_s
+            everything.cpu_s += results.cpu_s
+        p50, p99 = percentiles(everything.latencies_s)
+        if floor is None or server is floor:
+            per_round, overall = "", ""
+        else:
+            ratios = [rps(a) / rps(b) for a, b in zip(server.phases, floor.phases, strict=True)]
+            per_round = ", ".join(f"{r:.2f}x" for r in ratios)
+            overall = f"{rps(everything) / rps(floor_total(floor)):.2f}x"
+        print(
+            f"| {server.label} | {everything.n_requests} | {len(everything.accepted_ids)} | "
+            f"{rps(everything):.1f} | {p50:.1f} | {p99:.1f} | {cpu_ms(everything):.2f} | "
+            f"{errors_of(everything.statuses)} "
+            f"| {per_round} | {overall} |"
+        )
+        stored = stored_ids(server.database_url, server.table)
+        accepted = everything.accepted_ids + server.warmup_ids
+        lost = set(accepted) - set(stored)
+        unacknowledged = set(stored) - set(accepted)
+        duplicates = len(accepted) - len(set(accepted))
+        server_failed = bool(lost or unacknowledged or duplicates)
+        failed |= server_failed
+        server.table = (
+            f"{len(stored)} rows for {len(accepted)} accepted ids (warm-up included): lost "
+            f"{len(lost)}, stored unacknowledged {len(unacknowledged)}, duplicates {duplicates}"
+        )
     print()
-    print(
-        f"database check: {len(stored)} annotation rows, {len(accepted)} accepted ids; "
-        f"lost {len(lost)}, stored but not acknowledged {len(unacknowledged)}, "
-        f"duplicate ids {duplicates}"
-    )
+    for server in servers:
+        print(f"database check, {server.label}: {server.table}")
+    databases.drop_all()
     if not args.data_dir:
         shutil.rmtree(data_dir, ignore_errors=True)
-    return 1 if lost or unacknowledged or duplicates else 0
+    return 1 if failed else 0
+
+
+def floor_total(floor: Server) -> Results:
+    total = Results()
+    for results in floor.phases:
+        total.statuses.update(results.statuses)
+        total.wall_s += results.wall_s
+    return total
+
+
+def uptime() -> str:
+    return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
 
 
 if __name__ == "__main__":
