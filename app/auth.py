@@ -19,7 +19,7 @@ to the sign-in page, one without the role gets the 403 page (``app/web`` renders
 from __future__ import annotations
 
 import secrets
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -27,7 +27,7 @@ from fastapi import Depends, Request, Response
 from sqlalchemy.orm import Session
 
 from app import ratelimit
-from app.deps import SessionDep
+from app.deps import SessionDep, request_settings
 from app.errors import AppError
 from app.users import service as user_service
 from app.users import sessions as session_service
@@ -115,7 +115,7 @@ def sign_in(request: Request, session: Session, *, name: str, password: str) -> 
     password hash, so neither a cross-site page nor a flood costs argon2 time.
     """
     check_login_origin(request)
-    settings = request.app.state.settings
+    settings = request_settings(request)
     with ratelimit.login_attempt(
         request.app.state.rate_limiter,
         name=name,
@@ -144,7 +144,7 @@ def set_session_cookie(request: Request, response: Response, secret: str) -> Non
     response.set_cookie(
         SESSION_COOKIE,
         secret,
-        max_age=int(request.app.state.settings.session_max_age_s),
+        max_age=int(request_settings(request).session_max_age_s),
         path="/",
         httponly=True,
         samesite="lax",
@@ -193,6 +193,7 @@ def csrf_matches(request: Request, sent: str | None) -> bool:
 
 
 def optional_user(request: Request, session: SessionDep) -> User | None:
+    """The user of the bearer token or the session cookie, or None; 401/403 for bad ones."""
     header = request.headers.get("authorization", "")
     if header:
         scheme, _, token = header.partition(" ")
@@ -215,22 +216,67 @@ def optional_user(request: Request, session: SessionDep) -> User | None:
     return row.user
 
 
-def current_user(user: Annotated[User | None, Depends(optional_user)]) -> User:
+def _signed_in(user: User | None) -> User:
     if user is None:
         raise Unauthorized("sign in or send a bearer token")
     return user
 
 
+def _with_role(user: User, role: str) -> User:
+    if not user.has_role(role):
+        raise Forbidden(f"this needs the {role} role (you are {user.role})")
+    return user
+
+
+# The checks after the look-up are async: they touch no database, and FastAPI runs a plain
+# def dependency in the threadpool (a hop there and back per check).
+async def current_user(user: Annotated[User | None, Depends(optional_user)]) -> User:
+    return _signed_in(user)
+
+
 CurrentUser = Annotated[User, Depends(current_user)]
 
 
-def require_role(role: str) -> Callable[[User], User]:
-    def check(user: CurrentUser) -> User:
-        if not user.has_role(role):
-            raise Forbidden(f"this needs the {role} role (you are {user.role})")
-        return user
+def require_role(role: str) -> Callable[[User], Awaitable[User]]:
+    async def check(user: CurrentUser) -> User:
+        return _with_role(user, role)
 
     return check
+
+
+async def credentials_sent(request: Request) -> None:
+    """401 at once for a request without credentials or with a malformed Authorization header,
+    as :func:`optional_user` would say; for routes that look the user up later, in the one
+    threadpool call that does all their database work (:func:`user_with_role`)."""
+    header = request.headers.get("authorization", "")
+    if header:
+        scheme, _, token = header.partition(" ")
+        if scheme.lower() != "bearer" or not token:
+            raise Unauthorized("Authorization header must be 'Bearer <token>'")
+    elif not request.cookies.get(SESSION_COOKIE):
+        raise Unauthorized("sign in or send a bearer token")
+
+
+def user_with_role(request: Request, session: Session, role: str) -> User:
+    """Who ``Depends(require_role(role))`` would give, same errors, for a route that does all
+    its database work in one threadpool call and looks the user up there.
+
+    A bearer token's user comes from one Core statement
+    (:func:`app.users.service.token_owner`): a plain User to read id, name and role from,
+    not one to change. Cookie sessions are looked up as for every other route.
+    """
+    header = request.headers.get("authorization", "")
+    if not header:
+        return _with_role(_signed_in(optional_user(request, session)), role)
+    scheme, _, token = header.partition(" ")
+    if scheme.lower() != "bearer" or not token:
+        raise Unauthorized("Authorization header must be 'Bearer <token>'")
+    user = user_service.token_owner(session=session, token=token.strip())
+    if user is None:
+        raise Unauthorized("invalid or revoked API token")
+    request.state.auth = "token"
+    request.state.user_id = user.id  # for the access log
+    return _with_role(user, role)
 
 
 AnnotatorUser = Annotated[User, Depends(require_role("annotator"))]

@@ -20,8 +20,9 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterable, Sequence
+from typing import cast
 
-from sqlalchemy import select
+from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.orm import Session, selectinload
 
 from app import metrics
@@ -39,8 +40,8 @@ from app.annotation.schemas import (
 )
 from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.db import get_or_404
-from app.errors import AppError, InvalidInput
+from app.db import get_or_404, utcnow
+from app.errors import AppError, InvalidInput, NotFound
 from app.users.models import User
 
 log = logging.getLogger(__name__)
@@ -64,11 +65,11 @@ def check(*, sentence: str, max_chars: int, min_words: int) -> SentenceCheckPubl
 
 
 # --- annotations -------------------------------------------------------------------------------
-def _check_time(time_s: float, clip: Clip) -> float:
-    if not math.isfinite(time_s) or not 0.0 <= time_s <= clip.duration_s:
+def _check_time(time_s: float, clip_id: int, duration_s: float) -> float:
+    if not math.isfinite(time_s) or not 0.0 <= time_s <= duration_s:
         raise InvalidInput(
-            f"time_s {time_s!r} is outside clip {clip.id}: give a time between 0 and "
-            f"{clip.duration_s:g} s"
+            f"time_s {time_s!r} is outside clip {clip_id}: give a time between 0 and "
+            f"{duration_s:g} s"
         )
     return float(time_s)
 
@@ -117,25 +118,57 @@ def create_annotation(
     max_chars: int,
     min_words: int,
 ) -> AnnotationPublic:
-    """Store a sentence written at ``time_s`` of a clip, after the quality checks."""
-    clip = clip_service.get(session=session, clip_id=clip_id)
-    time_s = _check_time(annotation_in.time_s, clip)
+    """Store a sentence written at ``time_s`` of a clip, after the quality checks.
+
+    The busiest write there is, so it is two statements, not the ORM's unit of work: the
+    clip's duration (404 if there is no such clip), and one INSERT ... RETURNING id (the clip
+    counters' triggers run inside it), then the commit.
+    """
+    connection = session.connection()  # Core statements: no ORM work to do for them
+    duration_s = connection.scalar(_CLIP_DURATION, {"clip_id": clip_id})
+    if duration_s is None:
+        raise NotFound(f"clip {clip_id} not found")
+    time_s = _check_time(annotation_in.time_s, clip_id, duration_s)
     subject = normalise_subject(annotation_in.subject, max_chars=MAX_SUBJECT_CHARS)
     sentence = require_good_sentence(
         annotation_in.sentence, max_chars=max_chars, min_words=min_words
     )
-    annotation = Annotation(
-        clip_id=clip.id,
+    now = utcnow()
+    values = {
+        "clip_id": clip_id,
+        "annotator_id": annotator.id,
+        "time_s": time_s,
+        "subject": subject,
+        "sentence": sentence,
+        "status": "pending",
+        "created_at": now,
+        "updated_at": now,
+    }
+    new_id = connection.execute(_INSERT_ANNOTATION, values).scalar_one()
+    session.commit()
+    metrics.instruments().annotations_created.inc()
+    log.debug("annotation %d on clip %d by %s", new_id, clip_id, annotator.name)
+    return AnnotationPublic(
+        id=new_id,
+        clip_id=clip_id,
         annotator_id=annotator.id,
+        annotator=annotator.name,
         time_s=time_s,
         subject=subject,
         sentence=sentence,
+        status="pending",
+        review_reason=None,
+        reviewed_at=None,
+        created_at=now,
+        updated_at=now,
     )
-    session.add(annotation)
-    session.commit()
-    metrics.instruments().annotations_created.inc()
-    log.debug("annotation %d on clip %d by %s", annotation.id, clip.id, annotator.name)
-    return _annotation_public(annotation, annotator.name)
+
+
+# Built once (a statement's construction and cache key cost more than its execution here).
+_ANNOTATIONS = cast(Table, Annotation.__table__)
+_CLIPS = cast(Table, Clip.__table__)
+_CLIP_DURATION = select(_CLIPS.c.duration_s).where(_CLIPS.c.id == bindparam("clip_id"))
+_INSERT_ANNOTATION = insert(_ANNOTATIONS).returning(_ANNOTATIONS.c.id)
 
 
 def list_annotations(
@@ -197,7 +230,7 @@ def update_annotation(
     before = (annotation.time_s, annotation.subject, annotation.sentence)
     if annotation_in.time_s is not None:
         clip = clip_service.get(session=session, clip_id=annotation.clip_id)
-        annotation.time_s = _check_time(annotation_in.time_s, clip)
+        annotation.time_s = _check_time(annotation_in.time_s, clip.id, clip.duration_s)
     if annotation_in.subject is not None:
         annotation.subject = normalise_subject(annotation_in.subject, max_chars=MAX_SUBJECT_CHARS)
     if annotation_in.sentence is not None:

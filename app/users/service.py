@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import hashlib
 import secrets
-from datetime import UTC, timedelta
+from datetime import UTC, datetime, timedelta
+from typing import cast
 
+import sqlalchemy as sa
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy import func, select
@@ -166,19 +168,64 @@ def list_tokens(*, session: Session, user: User) -> list[ApiToken]:
     )
 
 
-def user_for_token(*, session: Session, token: str) -> User | None:
-    row = session.scalar(select(ApiToken).where(ApiToken.token_sha256 == _token_digest(token)))
-    if row is None or row.revoked or not row.user.is_active:
+# Built once: every API request runs it.
+_TOKEN_USER = (
+    select(User, ApiToken.id, ApiToken.revoked, ApiToken.last_used_at)
+    .join(ApiToken, ApiToken.user_id == User.id)
+    .where(ApiToken.token_sha256 == sa.bindparam("digest"))
+)
+
+
+_USERS = cast(sa.Table, User.__table__)
+_TOKENS = cast(sa.Table, ApiToken.__table__)
+_TOKEN_OWNER = (
+    select(
+        _USERS.c.id,
+        _USERS.c.name,
+        _USERS.c.role,
+        _USERS.c.is_active,
+        _TOKENS.c.id.label("token_id"),
+        _TOKENS.c.revoked,
+        _TOKENS.c.last_used_at,
+    )
+    .select_from(_TOKENS.join(_USERS, _TOKENS.c.user_id == _USERS.c.id))
+    .where(_TOKENS.c.token_sha256 == sa.bindparam("digest"))
+)
+
+
+def token_owner(*, session: Session, token: str) -> User | None:
+    """:func:`user_for_token` for a route that only needs to know who is asking (id, name,
+    role): one Core statement, no ORM loading. The User is a plain, unattached object: reading
+    its columns works, changing it or following its relationships does not."""
+    connection = session.connection()
+    found = connection.execute(_TOKEN_OWNER, {"digest": _token_digest(token)}).first()
+    if found is None or found.revoked or not found.is_active:
         return None
+    _record_use(session, found.token_id, found.last_used_at)
+    return User(id=found.id, name=found.name, role=found.role, is_active=True)
+
+
+def _record_use(session: Session, token_id: int, last: datetime | None) -> None:
     now = utcnow()
-    last = row.last_used_at
     if last is not None and last.tzinfo is None:  # SQLite hands back naive UTC
         last = last.replace(tzinfo=UTC)
     # Record use at most once a minute: a write on every request would serialise SQLite.
     if last is None or now - last > TOKEN_USE_RESOLUTION:
-        row.last_used_at = now
+        session.execute(sa.update(ApiToken).where(ApiToken.id == token_id).values(last_used_at=now))
         session.commit()
-    return row.user
+
+
+def user_for_token(*, session: Session, token: str) -> User | None:
+    # One query for the token and its user (every API request asks).
+    found = session.execute(_TOKEN_USER, {"digest": _token_digest(token)}).first()
+    if found is None:
+        return None
+    user, token_id, revoked, last = found
+    if revoked or not user.is_active:
+        return None
+    _record_use(session, token_id, last)
+    user_row: User = user
+    return user_row
 
 
 def revoke_token(*, session: Session, token_id: int) -> None:

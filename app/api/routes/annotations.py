@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
+from starlette.concurrency import run_in_threadpool
 
 from app.annotation import review as review_service
 from app.annotation import service as annotation_service
@@ -20,8 +21,16 @@ from app.annotation.schemas import (
     SentenceCheckPublic,
     SentenceCheckRequest,
 )
-from app.api.deps import AnnotatorUser, ResearcherUser, SessionDep, annotation_rate_limit
+from app.api.deps import (
+    AnnotatorUser,
+    ResearcherUser,
+    SessionDep,
+    SettingsDep,
+    annotation_rate_limit,
+)
+from app.auth import credentials_sent, user_with_role
 from app.bounds import MAX_DB_INT, DbInt
+from app.config import Settings
 from app.stats import service as stats_service
 
 router = APIRouter()
@@ -29,10 +38,9 @@ router = APIRouter()
 
 @router.post("/sentences/check", response_model=SentenceCheckPublic)
 def check_sentence(
-    body: SentenceCheckRequest, request: Request, user: AnnotatorUser
+    body: SentenceCheckRequest, settings: SettingsDep, user: AnnotatorUser
 ) -> SentenceCheckPublic:
     """Check a sentence against the quality rules without storing it."""
-    settings = request.app.state.settings
     return annotation_service.check(
         sentence=body.sentence,
         max_chars=settings.sentence_max_chars,
@@ -40,25 +48,38 @@ def check_sentence(
     )
 
 
-@router.post("/clips/{clip_id}/annotations", response_model=AnnotationPublic, status_code=201)
-def create_annotation(
-    clip_id: DbInt,
-    body: AnnotationCreate,
-    request: Request,
-    session: SessionDep,
-    user: AnnotatorUser,
-) -> AnnotationPublic:
+@router.post(
+    "/clips/{clip_id}/annotations",
+    response_model=AnnotationPublic,
+    status_code=201,
+    dependencies=[Depends(credentials_sent)],
+)
+async def create_annotation(
+    clip_id: DbInt, body: AnnotationCreate, request: Request, settings: SettingsDep
+) -> Response:
     """Store a sentence for a clip at a playback time (quality-checked, rate limited)."""
-    settings = request.app.state.settings
-    annotation_rate_limit(request, user, settings)
-    return annotation_service.create_annotation(
-        session=session,
-        clip_id=clip_id,
-        annotator=user,
-        annotation_in=body,
-        max_chars=settings.sentence_max_chars,
-        min_words=settings.sentence_min_words,
-    )
+    # The busiest route: all of its database work (who is asking, the rate limit, the clip,
+    # the insert) in one threadpool call with one session, so a request never holds a
+    # connection while it waits for a thread, nor a thread while it waits for a connection.
+    created = await run_in_threadpool(_create_annotation, request, clip_id, body, settings)
+    # Built from validated values just now: sent as it is, not validated again on the way out.
+    return Response(created.model_dump_json(), status_code=201, media_type="application/json")
+
+
+def _create_annotation(
+    request: Request, clip_id: int, body: AnnotationCreate, settings: Settings
+) -> AnnotationPublic:
+    with request.app.state.session_factory() as session:  # closing it rolls back what is left
+        user = user_with_role(request, session, "annotator")
+        annotation_rate_limit(request, user, settings)
+        return annotation_service.create_annotation(
+            session=session,
+            clip_id=clip_id,
+            annotator=user,
+            annotation_in=body,
+            max_chars=settings.sentence_max_chars,
+            min_words=settings.sentence_min_words,
+        )
 
 
 @router.get("/clips/{clip_id}/annotations", response_model=list[AnnotationPublic])
@@ -95,12 +116,11 @@ def read_annotation(
 def update_annotation(
     annotation_id: DbInt,
     body: AnnotationUpdate,
-    request: Request,
     session: SessionDep,
+    settings: SettingsDep,
     user: AnnotatorUser,
 ) -> AnnotationPublic:
     """Change one's own annotation (admins: anyone's); a new sentence is checked again."""
-    settings = request.app.state.settings
     return annotation_service.update_annotation(
         session=session,
         annotation_id=annotation_id,
