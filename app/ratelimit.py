@@ -20,9 +20,9 @@ import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
-from sqlalchemy import Float, String, case, delete, select, text, update
+from sqlalchemy import Float, Integer, String, Table, bindparam, case, delete, event, select, update
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Mapped, mapped_column
 
@@ -94,23 +94,72 @@ class RateLimiter(Protocol):
         """Forget every count (tests; an admin clearing a lock-out)."""
 
 
+_COUNTERS = cast(Table, RateLimitCounter.__table__)
+
+
+def _hit_statement(dialect: str) -> Any:
+    """The upsert that counts one hit, built once: its values are bound parameters
+    (``key``, ``index``: the current window, ``now``), so each hit only executes it."""
+    from sqlalchemy.dialects import postgresql, sqlite
+
+    insert: Any = postgresql.insert if dialect == "postgresql" else sqlite.insert
+    row = _COUNTERS.c
+    index = bindparam("index", type_=Integer)
+    now = bindparam("now", type_=Float)
+    return (
+        insert(_COUNTERS)
+        .values(
+            name=bindparam("key"), window_index=index, n_current=1, n_previous=0, updated_at=now
+        )
+        .on_conflict_do_update(
+            index_elements=["name"],
+            # Every right-hand side reads the row as it was (SQL's rule for SET).
+            set_={
+                "n_previous": case(
+                    (row.window_index == index, row.n_previous),
+                    (row.window_index == index - 1, row.n_current),
+                    else_=0,
+                ),
+                "n_current": case((row.window_index == index, row.n_current + 1), else_=1),
+                "window_index": index,
+                "updated_at": now,
+            },
+        )
+        .returning(row.n_previous, row.n_current)
+    )
+
+
+_UNCOUNT = (
+    update(_COUNTERS)
+    .where(_COUNTERS.c.name == bindparam("key"))
+    .values(n_current=_COUNTERS.c.n_current - 1)
+)
+
+
+def _no_commit_wait(dbapi_connection: Any, _record: Any) -> None:
+    # A count lost in a crash costs nothing; waiting for the WAL flush costs a round trip and
+    # a disk flush per hit. Session-wide: this engine's connections only count.
+    with dbapi_connection.cursor() as cursor:
+        cursor.execute("SET synchronous_commit TO OFF")
+    dbapi_connection.commit()
+
+
 class DatabaseRateLimiter:
-    """Counters in ``rate_limit_counters``: one upsert per hit, atomic in one transaction."""
+    """Counters in ``rate_limit_counters``: one upsert per hit, atomic in one transaction.
+
+    Give it an engine of its own (``create_app`` does): a request holds its session's
+    connection while it is counted, and on PostgreSQL this engine's connections do not wait
+    for the WAL flush at commit.
+    """
 
     def __init__(self, engine: Engine, clock: Callable[[], float] = time.time) -> None:
         self.engine = engine
         self.clock = clock
         self._n_hits = 0
         self._lock = threading.Lock()
-
-    def _insert(self) -> Any:
-        if self.engine.dialect.name == "postgresql":
-            from sqlalchemy.dialects import postgresql
-
-            return postgresql.insert(RateLimitCounter)
-        from sqlalchemy.dialects import sqlite
-
-        return sqlite.insert(RateLimitCounter)
+        self._hit = _hit_statement(engine.dialect.name)
+        if engine.dialect.name == "postgresql":
+            event.listen(engine, "connect", _no_commit_wait)
 
     def hit(self, key: str, limit: int, window_s: float) -> float | None:
         if limit <= 0:
@@ -118,42 +167,17 @@ class DatabaseRateLimiter:
         now = self.clock()
         index = math.floor(now / window_s)
         elapsed = now - index * window_s
-        row = RateLimitCounter.__table__.c
-        statement = (
-            self._insert()
-            .values(name=key, window_index=index, n_current=1, n_previous=0, updated_at=now)
-            .on_conflict_do_update(
-                index_elements=["name"],
-                # Every right-hand side reads the row as it was (SQL's rule for SET).
-                set_={
-                    "n_previous": case(
-                        (row.window_index == index, row.n_previous),
-                        (row.window_index == index - 1, row.n_current),
-                        else_=0,
-                    ),
-                    "n_current": case((row.window_index == index, row.n_current + 1), else_=1),
-                    "window_index": index,
-                    "updated_at": now,
-                },
-            )
-            .returning(row.n_previous, row.n_current)
-        )
         with self.engine.begin() as connection:
-            if self.engine.dialect.name == "postgresql":
-                # A count lost in a crash costs nothing; waiting for the WAL flush costs ms.
-                connection.execute(text("SET LOCAL synchronous_commit TO OFF"))
-            n_previous, n_current = connection.execute(statement).one()
+            n_previous, n_current = connection.execute(
+                self._hit, {"key": key, "index": index, "now": now}
+            ).one()
             estimate = n_previous * (1.0 - elapsed / window_s) + n_current
             if estimate <= limit:
                 accepted = True
             else:
                 accepted = False
                 # Refused events do not count; the row stays locked until this commit.
-                connection.execute(
-                    update(RateLimitCounter)
-                    .where(RateLimitCounter.name == key)
-                    .values(n_current=RateLimitCounter.n_current - 1)
-                )
+                connection.execute(_UNCOUNT, {"key": key})
         self._maybe_purge(now)
         if accepted:
             return None
