@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import re
+import string
 import unicodedata
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -71,13 +72,47 @@ def _english() -> Any:
     return SpellChecker(language="en")
 
 
+@lru_cache(maxsize=1)
+def _english_words() -> tuple[Any, int]:
+    """The word list itself (a dict) and the longest word's length: immutable once loaded."""
+    frequency = _english().word_frequency
+    return frequency.dictionary, frequency.longest_word_length
+
+
+def _unknown(words: set[str]) -> set[str]:
+    """``SpellChecker.unknown(words)``, with the word list looked up directly for words of
+    letters only: for those its checks reduce to the length limit (``float()`` parses no word
+    of letters but nan/inf/infinity, which it checks anyway). Other words go to the library."""
+    known_words, longest = _english_words()
+    unknown = set()
+    others = set()
+    for word in words:
+        if word.isalpha():
+            lower = word.lower()
+            if len(word) <= longest + 3 and lower not in known_words:
+                unknown.add(lower)
+        else:
+            others.add(word)
+    if others:
+        unknown |= _english().unknown(others)
+    return unknown
+
+
+def _known(word: str) -> bool:
+    """``bool(SpellChecker.known([word]))``, with the same shortcut for words of letters."""
+    if word.isalpha():
+        known_words, longest = _english_words()
+        lower = word.lower()
+        return len(lower) <= longest + 3 and lower in known_words
+    return bool(_english().known([word]))
+
+
 def unknown_words(words: list[str]) -> list[str]:
     """The words of ``words`` (lower-case tokens) not in the English word list, in order."""
-    dictionary = _english()
     candidates = {w for w in words if any(c.isalpha() for c in w)}
-    unknown = dictionary.unknown(candidates)
+    unknown = _unknown(candidates)
     # A possessive or contraction counts as known when its stem is ("person's", "dancers'").
-    still = {w for w in unknown if "'" not in w or not dictionary.known([w.split("'")[0]])}
+    still = {w for w in unknown if "'" not in w or not _known(w.split("'")[0])}
     seen: set[str] = set()
     out = []
     for w in words:
@@ -89,6 +124,26 @@ def unknown_words(words: list[str]) -> list[str]:
 
 def _is_punctuation(char: str) -> bool:
     return not char.isspace() and not char.isalnum() and unicodedata.category(char)[0] in "PS"
+
+
+# ASCII shortcuts for the per-character rules (most sentences are ASCII): the ASCII characters
+# of categories P and S are exactly string.punctuation, those of Cc are 0-31 and 127, and no
+# ASCII character is Cf.
+_ASCII_PUNCTUATION = frozenset(string.punctuation)
+_ASCII_CONTROL = re.compile(r"[\x00-\x1f\x7f]")
+
+
+def _controls(text: str) -> list[str]:
+    """The control and invisible format characters (Cc, Cf) of ``text``, sorted, once each."""
+    if text.isascii():
+        return sorted(set(_ASCII_CONTROL.findall(text)))
+    return sorted({c for c in text if unicodedata.category(c) in ("Cc", "Cf")})
+
+
+def _n_punctuation(text: str) -> int:
+    if text.isascii():
+        return sum(c in _ASCII_PUNCTUATION for c in text)
+    return sum(_is_punctuation(c) for c in text)
 
 
 def check_sentence(sentence: str, *, max_chars: int, min_words: int) -> SentenceCheck:
@@ -112,7 +167,7 @@ def check_sentence(sentence: str, *, max_chars: int, min_words: int) -> Sentence
         problems.append(
             f"the sentence has {len(text)} characters; shorten it to at most {max_chars}"
         )
-    controls = sorted({c for c in text if unicodedata.category(c) in ("Cc", "Cf")})
+    controls = _controls(text)
     if controls:
         names = ", ".join(f"U+{ord(c):04X}" for c in controls)
         problems.append(f"remove the invisible control characters ({names})")
@@ -161,7 +216,7 @@ def _punctuation_problems(text: str) -> list[str]:
     if runs:
         problems.append(f"remove the run of punctuation {runs[0]!r}; one mark is enough")
     counted = _ELLIPSIS.sub(".", _WORD_JOINER.sub("", text))
-    n_punct = sum(_is_punctuation(c) for c in counted)
+    n_punct = _n_punctuation(counted)
     if n_punct / len(text) > MAX_PUNCTUATION_FRACTION:
         problems.append(
             f"{n_punct} of {len(text)} characters are punctuation or symbols; use at most "
@@ -192,6 +247,6 @@ def normalise_subject(subject: str, *, max_chars: int = 64) -> str:
         raise InvalidInput("subject is empty: give the sentence's subject, e.g. 'a person'")
     if len(text) > max_chars:
         raise InvalidInput(f"subject has {len(text)} characters; shorten it to at most {max_chars}")
-    if any(unicodedata.category(c) in ("Cc", "Cf") for c in text):
+    if _controls(text):
         raise InvalidInput("subject contains invisible control characters; remove them")
     return text
