@@ -155,10 +155,21 @@ def instruments() -> Instruments:
     return Instruments()
 
 
-def observe_request(*, method: str, route: str, status: int, seconds: float) -> None:
+@functools.cache
+def _request_series(method: str, route: str, status: int) -> tuple[Counter, Histogram]:
+    # labels() validates and locks on every call; the series are few (route templates, not
+    # paths), so each is looked up once per process.
     labels = {"method": method, "route": route, "status": str(status)}
-    instruments().requests.labels(**labels).inc()
-    instruments().request_seconds.labels(**labels).observe(seconds)
+    return (
+        instruments().requests.labels(**labels),
+        instruments().request_seconds.labels(**labels),
+    )
+
+
+def observe_request(*, method: str, route: str, status: int, seconds: float) -> None:
+    count, latency = _request_series(method, route, status)
+    count.inc()
+    latency.observe(seconds)
     instruments().process_requests.inc()
 
 
