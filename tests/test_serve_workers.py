@@ -6,6 +6,7 @@ import os
 import re
 import subprocess
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -63,17 +64,19 @@ def two_web_processes(tmp_path):
         text=True,
     )
     base = f"http://127.0.0.1:{port}"
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(server.stdout), daemon=True)
+    reader.start()
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if httpx.get(f"{base}/readyz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert server.poll() is None, server.stdout.read()
-            assert time.monotonic() < deadline, "serve --workers 2 did not become ready"
+        # Both web processes started (each logs its startup), not just the first to answer.
+        deadline = time.monotonic() + 120
+        while sum("Application startup complete" in line for line in list(lines)) < 2:
+            assert server.poll() is None, "".join(lines)
+            assert time.monotonic() < deadline, "two web processes did not start:\n" + "".join(
+                lines
+            )
             time.sleep(0.2)
+        assert httpx.get(f"{base}/readyz", timeout=10).status_code == 200
         yield server, base
     finally:
         server.terminate()
@@ -93,27 +96,33 @@ def test_two_web_processes_share_one_port_one_worker_and_the_login_limit(two_web
     assert len(workers) == 1, children
     assert len(web) >= 2, children
 
-    before = _requests_by_process(base)
-
     # Wrong passwords for one name from one address, each on a new connection and many at
-    # once, so both processes accept some: the limit is counted once, not once per process.
-    def attempt(_: int) -> int:
+    # once. Which process accepts a connection is the kernel's choice, so a round where one
+    # process took every attempt proves nothing: try another name (the per-address budget,
+    # 5x the per-name one, allows a few rounds).
+    def attempt(name: str) -> int:
         response = httpx.post(
             f"{base}/api/v1/auth/login",
-            json={"name": "alice", "password": "not her password"},
+            json={"name": name, "password": "not her password"},
             timeout=30,
         )
         return response.status_code
 
-    with ThreadPoolExecutor(max_workers=8) as pool:
-        statuses = list(pool.map(attempt, range(8 * PER_MINUTE)))
-
-    after = _requests_by_process(base)
-    answered = {pid: after[pid] - before.get(pid, 0.0) for pid in after}
-    busy = [pid for pid, n in answered.items() if n >= 2]  # the scrape itself counts one
-    assert len(busy) >= 2, f"only one process answered: {answered}"
-    assert statuses.count(401) == PER_MINUTE, statuses
-    assert statuses.count(429) == len(statuses) - PER_MINUTE, statuses
+    rounds = []
+    for round_ in range(4):
+        before = _requests_by_process(base)
+        with ThreadPoolExecutor(max_workers=16) as pool:
+            statuses = list(pool.map(attempt, [f"alice-{round_}"] * (6 * PER_MINUTE)))
+        after = _requests_by_process(base)
+        answered = {pid: after[pid] - before.get(pid, 0.0) for pid in after}
+        rounds.append((answered, statuses))
+        if sum(n >= 2 for n in answered.values()) >= 2:  # the scrape itself counts one
+            break
+    else:
+        pytest.fail(f"one process answered every attempt in every round: {rounds}")
+    # Counted once across both processes: a limit per process would let each say 401 4 times.
+    assert statuses.count(401) == PER_MINUTE, rounds
+    assert statuses.count(429) == len(statuses) - PER_MINUTE, rounds
 
     server.terminate()
     assert server.wait(timeout=30) == 0
