@@ -1,7 +1,10 @@
 """The service-level error hierarchy. Services raise these; the CLI and the web layer map them.
 
-Core modules (app/motion, app/learning) raise ValueError or BVHParseError; services turn those into
-these classes on purpose at their boundary, so a bug in the core is never reported as bad input.
+Core modules (app/motion, app/learning) raise ValueError or their own ValueError subclasses; the
+motion core's input errors (BVHParseError, RigMappingError) become InvalidInput in one place,
+``app.clips.reading.motion_input``, which services read motion inside. Other core errors are
+turned into these classes on purpose at a service's boundary, so a bug in the core is never
+reported as bad input.
 """
 
 from __future__ import annotations

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from app.clips.models import Clip
-from app.errors import InvalidInput, NotFound
+from app.clips.reading import motion_input
+from app.errors import NotFound
 from app.motion.boundaries import body_speed, suggest_boundaries
-from app.motion.bvh import BVHParseError, read_bvh
+from app.motion.bvh import read_bvh
 from app.motion.features import FeatureConfig, extract_features
-from app.motion.skeleton import RigMappingError
 
 log = logging.getLogger(__name__)
 
@@ -37,11 +37,9 @@ class ClipBoundaries:
 @lru_cache(maxsize=CACHE_CLIPS)
 def _analyse(path: str, sha256: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(boundaries in s, speed curve) of one BVH file; keyed by content, so safe to cache."""
-    try:
+    with motion_input(f"clip file {Path(path).name} cannot be analysed"):
         motion = read_bvh(path)
         features = extract_features(motion, FEATURES)
-    except (BVHParseError, RigMappingError) as e:
-        raise InvalidInput(f"clip file {Path(path).name} cannot be analysed: {e}") from None
     boundaries = suggest_boundaries(features, FEATURES.fps)
     speed = body_speed(features, FEATURES.fps)
     log.debug("boundaries of %s: %d", sha256[:12], len(boundaries))

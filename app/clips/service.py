@@ -11,11 +11,12 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.clips.models import Clip
+from app.clips.reading import motion_input
 from app.db import get_or_404
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
-from app.motion.bvh import NO_LIMITS, BVHLimits, BVHParseError, Motion, parse_bvh
-from app.motion.skeleton import RigMappingError, map_key_joints
+from app.motion.bvh import NO_LIMITS, BVHLimits, Motion, parse_bvh
+from app.motion.skeleton import map_key_joints
 
 MEDIA_KINDS = frozenset({"video", "poster", "bvh"})
 
@@ -33,18 +34,14 @@ def parse_upload(filename: str, data: bytes, limits: BVHLimits = NO_LIMITS) -> M
     """The parsed motion, or InvalidInput carrying the reader's message (with its line)."""
     if not data:
         raise InvalidInput(f"{filename}: empty file")
-    try:
+    with motion_input(filename):
         motion = parse_bvh(data, limits)
-    except BVHParseError as e:
-        raise InvalidInput(f"{filename}: not a valid BVH file: {e}") from None
     if motion.n_frames < 2:
         raise InvalidInput(
             f"{filename}: the motion has {motion.n_frames} frame(s); need at least 2"
         )
-    try:
+    with motion_input(filename):
         map_key_joints(motion.joint_names)
-    except RigMappingError as e:
-        raise InvalidInput(f"{filename}: {e}") from None
     return motion
 
 

@@ -38,10 +38,10 @@ from pathlib import Path
 
 import numpy as np
 
+from app.clips.reading import motion_input
 from app.errors import InvalidInput
-from app.motion.bvh import BVHParseError, read_bvh
+from app.motion.bvh import read_bvh
 from app.motion.features import FeatureConfig, extract_features, slice_segment
-from app.motion.skeleton import RigMappingError
 
 REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
 OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label")
@@ -251,9 +251,5 @@ def clip_features(path: Path, config: FeatureConfig) -> np.ndarray:
     """Parse one BVH and extract its features, turning core errors into InvalidInput."""
     if not path.is_file():
         raise InvalidInput(f"clip not found: {path}")
-    try:
+    with motion_input(str(path)):
         return extract_features(read_bvh(path), config)
-    except BVHParseError as e:
-        raise InvalidInput(f"{path}: {e}") from None
-    except RigMappingError as e:
-        raise InvalidInput(f"{path}: {e}") from None

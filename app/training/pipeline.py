@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from app import __version__
+from app.clips.reading import motion_input
 from app.errors import InvalidInput, ModelFileError
 from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
 from app.learning.evaluation import (
@@ -33,7 +34,6 @@ from app.learning.text import normalise_sentence, tokenize
 from app.learning.timeline import TimelineEntry, describe_timeline
 from app.motion.bvh import Motion
 from app.motion.features import FeatureConfig, extract_features, feature_layout
-from app.motion.skeleton import RigMappingError
 from app.training.dataset import (
     PairsSegment,
     clip_features,
@@ -192,10 +192,8 @@ def describe_clip(
 
 def motion_features(model: TrainedModel, motion: Motion) -> np.ndarray:
     """A parsed motion's features as ``model`` expects them; a rig it cannot map is refused."""
-    try:
+    with motion_input():
         return extract_features(motion, model.features)
-    except RigMappingError as e:
-        raise InvalidInput(str(e)) from None
 
 
 def describe_motion(
