@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime
 from typing import Any, TypeVar
 
@@ -31,6 +33,31 @@ class Base(DeclarativeBase):
 
 def utcnow() -> datetime:
     return datetime.now(UTC)
+
+
+# One lock per SQLite file for this process's hot write transactions (see sqlite_writer).
+_SQLITE_WRITERS: dict[str, threading.Lock] = {}
+_SQLITE_WRITERS_LOCK = threading.Lock()
+
+
+@contextmanager
+def sqlite_writer(engine: Engine) -> Iterator[None]:
+    """Around a short write transaction: on SQLite, this process's writers queue on a lock.
+
+    SQLite has one writer at a time; a writer that finds the file locked polls it, sleeping
+    1, 2, 5, 10... ms between tries, so under a crowd of threads a few wait far longer than the
+    writes take. Queued on a lock they are woken as soon as the writer before them commits.
+    (Writers of other processes, and writes not wrapped in this, still poll: correctness never
+    depends on the lock.) On other databases it does nothing.
+    """
+    if engine.dialect.name != "sqlite":
+        yield
+        return
+    key = str(engine.url)
+    with _SQLITE_WRITERS_LOCK:
+        lock = _SQLITE_WRITERS.setdefault(key, threading.Lock())
+    with lock:
+        yield
 
 
 def make_engine(url: str, **kwargs: Any) -> Engine:

@@ -26,7 +26,7 @@ from sqlalchemy import Float, Integer, String, Table, bindparam, case, delete, e
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Mapped, mapped_column
 
-from app.db import Base
+from app.db import Base, sqlite_writer
 from app.errors import AppError
 
 # A login's per-address budget is this many times the per-(name, address) one: a class of
@@ -167,7 +167,7 @@ class DatabaseRateLimiter:
         now = self.clock()
         index = math.floor(now / window_s)
         elapsed = now - index * window_s
-        with self.engine.begin() as connection:
+        with sqlite_writer(self.engine), self.engine.begin() as connection:
             n_previous, n_current = connection.execute(
                 self._hit, {"key": key, "index": index, "now": now}
             ).one()

@@ -40,7 +40,7 @@ from app.annotation.schemas import (
 )
 from app.clips import service as clip_service
 from app.clips.models import Clip
-from app.db import get_or_404, utcnow
+from app.db import get_or_404, sqlite_writer, utcnow
 from app.errors import AppError, InvalidInput, NotFound
 from app.users.models import User
 
@@ -144,8 +144,9 @@ def create_annotation(
         "created_at": now,
         "updated_at": now,
     }
-    new_id = connection.execute(_INSERT_ANNOTATION, values).scalar_one()
-    session.commit()
+    with sqlite_writer(connection.engine):  # from the insert to its commit
+        new_id = connection.execute(_INSERT_ANNOTATION, values).scalar_one()
+        session.commit()
     metrics.instruments().annotations_created.inc()
     log.debug("annotation %d on clip %d by %s", new_id, clip_id, annotator.name)
     return AnnotationPublic(
