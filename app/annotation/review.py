@@ -35,6 +35,7 @@ from app.annotation.schemas import (
 )
 from app.annotation.service import MAX_LIST_LIMIT, NotYours, get_annotation
 from app.clips.models import Clip
+from app.clips.schemas import clip_video_url
 from app.db import get_or_404, utcnow
 from app.errors import InvalidInput, NotFound
 from app.users.models import User
@@ -217,7 +218,7 @@ def list_annotations(
                 clip_name=clip.name,
                 clip_duration_s=clip.duration_s,
                 clip_fps=clip.fps,
-                video_url=f"/api/v1/clips/{clip.id}/video" if clip.video_path else None,
+                video_url=clip_video_url(clip.id) if clip.video_path else None,
                 reviewer=reviewers.get(annotation.reviewed_by) if annotation.reviewed_by else None,
                 annotator_flags=(flags or {}).get(name, []),
             )

@@ -1,7 +1,7 @@
 """The per-clip counts the task choice orders by, kept by database triggers.
 
 ``clips.n_annotations`` (every sentence), ``clips.n_usable_annotations`` (not rejected),
-``clips.need`` = 1 / (1 + n_usable / max(duration_s, 1)) (``tasks.need_score``) and
+``clips.need`` = 1 / (1 + n_usable / max(duration_s, 1)) (``task_scoring.need_score``) and
 ``clips.annotations_rev`` (bumped by every change to the clip's sentences) follow each insert,
 delete, and change of status, sentence or clip of an ``annotations`` row. Triggers rather than
 service code, so that every way a row changes keeps them right: the API, the review routes,
@@ -27,7 +27,7 @@ _USABLE = "(CASE WHEN {row}.status <> 'rejected' THEN 1 ELSE 0 END)"
 
 
 def _need(n_usable: str, greatest: str) -> str:
-    # Same arithmetic as tasks.need_score, in double precision on both databases.
+    # Same arithmetic as task_scoring.need_score, in double precision on both databases.
     return f"1.0 / (1.0 + ({n_usable}) / {greatest}(duration_s, 1.0))"
 
 

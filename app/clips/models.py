@@ -57,7 +57,7 @@ class Clip(Base):
     reports_cleared_at: Mapped[datetime | None] = mapped_column(default=None)
     n_annotations: Mapped[int] = mapped_column(default=0, server_default="0")
     n_usable_annotations: Mapped[int] = mapped_column(default=0, server_default="0")
-    # 1 / (1 + usable sentences per second, durations under 1 s as 1 s): tasks.need_score.
+    # 1 / (1 + usable sentences per second, durations under 1 s as 1 s): task_scoring.need_score.
     need: Mapped[float] = mapped_column(default=1.0, server_default="1")
     # Bumped by every insert, edit, review or delete of the clip's sentences (cache keys).
     annotations_rev: Mapped[int] = mapped_column(default=0, server_default="0")

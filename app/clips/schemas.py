@@ -20,6 +20,16 @@ UtcDatetime = Annotated[datetime, AfterValidator(_as_utc)]
 API_PREFIX = "/api/v1"
 
 
+def clip_video_url(clip_id: int) -> str:
+    """Where the API serves a clip's rendered video."""
+    return f"{API_PREFIX}/clips/{clip_id}/video"
+
+
+def clip_poster_url(clip_id: int) -> str:
+    """Where the API serves a clip's poster frame."""
+    return f"{API_PREFIX}/clips/{clip_id}/poster"
+
+
 class ClipPublic(BaseModel):
     id: int
     name: str
@@ -55,7 +65,6 @@ class ClipPublic(BaseModel):
         n_broken_reports: int = 0,
         flag_at: int = 2,
     ) -> ClipPublic:
-        base = f"{API_PREFIX}/clips/{clip.id}"
         return cls(
             id=clip.id,
             name=clip.name,
@@ -67,8 +76,8 @@ class ClipPublic(BaseModel):
             duration_s=clip.duration_s,
             render_status=clip.render_status,
             render_error=clip.render_error,
-            video_url=f"{base}/video" if clip.video_path else None,
-            poster_url=f"{base}/poster" if clip.poster_path else None,
+            video_url=clip_video_url(clip.id) if clip.video_path else None,
+            poster_url=clip_poster_url(clip.id) if clip.poster_path else None,
             uploaded_by=clip.uploaded_by,
             created_at=clip.created_at,
             n_annotations=n_annotations,

@@ -1,17 +1,25 @@
-"""Describing with the active model: an upload in, sentences and a timeline out; stores nothing."""
+"""Serving the active model: describing an upload (sentences and a timeline out; stores nothing),
+and scoring annotation tasks with it (:class:`TaskScorer`, the annotation's ``TaskModel``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import logging
+from collections.abc import Hashable
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from sqlalchemy.orm import Session
 
+from app.annotation.task_scoring import sentence_log_prob
 from app.clips import service as clip_service
-from app.errors import Conflict, InvalidInput
+from app.errors import AppError, Conflict, InvalidInput
 from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.training import pipeline
+from app.training.dataset import clip_features, segment_features
 from app.training.versions import load_active_model
+
+log = logging.getLogger(__name__)
 
 MAX_K = 20
 
@@ -105,3 +113,47 @@ def describe_upload(
         not_sure=description.not_sure,
         timeline=pieces,
     )
+
+
+@dataclass
+class TaskScorer:
+    """The active model as the annotation task choice asks for it (its ``TaskModel``).
+
+    Made per request: it keeps the features of the clips it has read, so several segments of a
+    clip are extracted once.
+    """
+
+    version: Hashable
+    model: pipeline.TrainedModel
+    media_dir: Path
+    _features: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def sentence_log_prob(self, sentence: str) -> tuple[float, int]:
+        describer = self.model.describer
+        return sentence_log_prob(describer.ngram, describer.vocabulary, sentence)
+
+    def best_sentence(self, bvh_path: str, fps: float, span: tuple[int, int] | None) -> str:
+        if bvh_path not in self._features:
+            self._features[bvh_path] = clip_features(self.media_dir / bvh_path, self.model.features)
+        features = self._features[bvh_path]
+        start_s, end_s = (None, None) if span is None else (span[0] / fps, span[1] / fps)
+        piece = segment_features(features, self.model.features.fps, start_s, end_s)
+        if piece is None or len(piece) < 2:
+            return ""
+        description = self.model.describer.describe(piece, k=1)
+        return description.sentences[0][0] if description.sentences else ""
+
+
+def task_model(*, session: Session, models_dir: Path, media_dir: Path) -> TaskScorer | None:
+    """The active model version as a TaskScorer, or None before the first one (or when its file
+    is missing or changed: tasks are then chosen as if untrained, with a warning)."""
+    try:
+        loaded = load_active_model(session=session, models_dir=models_dir)
+    except AppError as e:
+        log.warning("task selection without the model: %s", e)
+        return None
+    if loaded is None:
+        return None
+    version, trained = loaded
+    # The digest too: ids restart when a database is recreated, a model file's digest does not.
+    return TaskScorer(version=(version.id, version.sha256), model=trained, media_dir=media_dir)

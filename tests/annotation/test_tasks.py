@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from sqlalchemy import select
 
+from app.annotation import task_scoring as scoring
 from app.annotation import tasks
 from app.annotation.models import Annotation, Segment, TaskSkip
 from app.db import utcnow
@@ -17,6 +18,7 @@ from app.learning.ngram import NGramModel
 from app.learning.text import Vocabulary, tokenize
 from app.training import pipeline
 from app.training.dataset import PairsSegment, clip_features
+from app.training.serving import TaskScorer
 from tests.utils import make_user
 from tests.utils.clips import add_clip
 
@@ -32,12 +34,12 @@ def fit_ngram(sentences: list[str], **kwargs) -> tuple[NGramModel, Vocabulary]:
 
 
 def test_need_score_falls_with_sentences_per_second():
-    assert tasks.need_score(0, 5.0) == 1.0
-    assert tasks.need_score(5, 5.0) == 0.5
-    assert tasks.need_score(2, 5.0) > tasks.need_score(2, 2.0) > tasks.need_score(3, 2.0)
-    assert tasks.need_score(1, 0.2) == tasks.need_score(1, 1.0) == 0.5  # at least 1 s
+    assert scoring.need_score(0, 5.0) == 1.0
+    assert scoring.need_score(5, 5.0) == 0.5
+    assert scoring.need_score(2, 5.0) > scoring.need_score(2, 2.0) > scoring.need_score(3, 2.0)
+    assert scoring.need_score(1, 0.2) == scoring.need_score(1, 1.0) == 0.5  # at least 1 s
     with pytest.raises(ValueError, match="n_annotations must be >= 0"):
-        tasks.need_score(-1, 1.0)
+        scoring.need_score(-1, 1.0)
 
 
 def test_log_perplexity_matches_hand_worked_unigram():
@@ -45,70 +47,71 @@ def test_log_perplexity_matches_hand_worked_unigram():
     model, vocabulary = fit_ngram(
         ["walk fast", "walk slow"], order=1, smoothing="mle", floor=0.0, end_token=False
     )
-    got = tasks.log_perplexity(model, vocabulary, ["Walk, fast!"])
+    got = scoring.log_perplexity(model, vocabulary, ["Walk, fast!"])
     assert got == pytest.approx(-(math.log(0.5) + math.log(0.25)) / 2)
-    assert tasks.log_perplexity(model, vocabulary, ["walk", "slow"]) == pytest.approx(
+    assert scoring.log_perplexity(model, vocabulary, ["walk", "slow"]) == pytest.approx(
         -(math.log(0.5) + math.log(0.25)) / 2
     )
-    assert tasks.log_perplexity(model, vocabulary, ["...", ""]) is None
+    assert scoring.log_perplexity(model, vocabulary, ["...", ""]) is None
 
 
 def test_log_perplexity_higher_for_unusual_sentences():
     model, vocabulary = fit_ngram(
         ["a person walks forward", "someone walks forward", "a person waves a hand"] * 3
     )
-    usual = tasks.log_perplexity(model, vocabulary, ["a person walks forward"])
-    unusual = tasks.log_perplexity(model, vocabulary, ["the acrobat juggles purple umbrellas"])
+    usual = scoring.log_perplexity(model, vocabulary, ["a person walks forward"])
+    unusual = scoring.log_perplexity(model, vocabulary, ["the acrobat juggles purple umbrellas"])
     assert usual is not None and unusual is not None and unusual > 2 * usual
 
 
 def test_perplexing_score_half_at_reference():
-    assert tasks.perplexing_score(2.0, 2.0) == 0.5
-    assert tasks.perplexing_score(6.0, 2.0) == 0.75
-    assert tasks.perplexing_score(None, 2.0) == 0.0
-    assert tasks.reference_perplexity([1.0, None, 3.0, 2.0]) == 2.0
-    assert tasks.reference_perplexity([None]) == 1.0
+    assert scoring.perplexing_score(2.0, 2.0) == 0.5
+    assert scoring.perplexing_score(6.0, 2.0) == 0.75
+    assert scoring.perplexing_score(None, 2.0) == 0.0
+    assert scoring.reference_perplexity([1.0, None, 3.0, 2.0]) == 2.0
+    assert scoring.reference_perplexity([None]) == 1.0
 
 
 def test_word_overlap_and_disagreement():
-    assert tasks.word_overlap("a person walks forward", "He walks forward.") == 1.0
-    assert tasks.word_overlap("a person walks forward", "someone waves a hand") == 0.0
-    assert tasks.word_overlap("walks forward", "walks back") == 0.5
-    assert tasks.word_overlap("a person", "the man") == 1.0  # stop words only: no conflict
-    assert tasks.disagreement("a person walks forward", ["someone waves", "he walks"]) == (
+    assert scoring.word_overlap("a person walks forward", "He walks forward.") == 1.0
+    assert scoring.word_overlap("a person walks forward", "someone waves a hand") == 0.0
+    assert scoring.word_overlap("walks forward", "walks back") == 0.5
+    assert scoring.word_overlap("a person", "the man") == 1.0  # stop words only: no conflict
+    assert scoring.disagreement("a person walks forward", ["someone waves", "he walks"]) == (
         pytest.approx(1 - 2 / 3)
     )
-    assert tasks.disagreement("a person walks", []) == 0.0
+    assert scoring.disagreement("a person walks", []) == 0.0
 
 
 def test_task_score_formula():
-    assert tasks.task_score(0.4) == 0.4
-    assert tasks.task_score(0.4, 0.5, 1.0, has_model=True) == pytest.approx(
-        tasks.W_NEED * 0.4 + tasks.W_PERPLEXITY * 0.5 + tasks.W_DISAGREEMENT * 1.0
+    assert scoring.task_score(0.4) == 0.4
+    assert scoring.task_score(0.4, 0.5, 1.0, has_model=True) == pytest.approx(
+        scoring.W_NEED * 0.4 + scoring.W_PERPLEXITY * 0.5 + scoring.W_DISAGREEMENT * 1.0
     )
     # An unannotated clip beats one of median perplexity that agrees with the model ...
-    assert tasks.task_score(1.0, has_model=True) > tasks.task_score(0.5, 0.5, has_model=True)
+    assert scoring.task_score(1.0, has_model=True) > scoring.task_score(0.5, 0.5, has_model=True)
     # ... and loses to one the model finds far more perplexing and describes differently.
-    assert tasks.task_score(1.0, has_model=True) < tasks.task_score(0.5, 0.8, 0.8, has_model=True)
+    perplexing_and_disagreeing = scoring.task_score(0.5, 0.8, 0.8, has_model=True)
+    assert scoring.task_score(1.0, has_model=True) < perplexing_and_disagreeing
 
 
 def test_playback_time_avoids_annotated_times():
-    assert tasks.playback_time(4.0, []) == 2.0
-    later = tasks.playback_time(4.0, [0.2, 0.5, 1.0, 1.5, 2.0])
+    assert scoring.playback_time(4.0, []) == 2.0
+    later = scoring.playback_time(4.0, [0.2, 0.5, 1.0, 1.5, 2.0])
     assert later > 3.0
-    assert 0.0 <= tasks.playback_time(4.0, [3.9, 3.5, 3.0]) < 1.0
-    assert tasks.playback_time(0.0, [1.0]) == 0.0
-    assert 0 < tasks.playback_time(0.1, [0.05]) <= 0.1
+    assert 0.0 <= scoring.playback_time(4.0, [3.9, 3.5, 3.0]) < 1.0
+    assert scoring.playback_time(0.0, [1.0]) == 0.0
+    assert 0 < scoring.playback_time(0.1, [0.05]) <= 0.1
 
 
 def test_pick_subject_rotates():
-    assert [tasks.pick_subject(SUBJECTS, n) for n in range(4)] == [
+    assert [scoring.pick_subject(SUBJECTS, n) for n in range(4)] == [
         "a person",
         "he",
         "she",
         "a person",
     ]
-    assert tasks.pick_subject([], 3) == tasks.DEFAULT_SUBJECT
+    assert scoring.pick_subject([], 3) == scoring.DEFAULT_SUBJECT
 
 
 # --- the choice, on both databases -------------------------------------------------------------
@@ -131,14 +134,13 @@ def annotate(
 
 
 def choose(session_factory, settings, user, model=None, policy=None):
+    """The task chosen with ``model`` ((version, trained model) or None), as the route does."""
+    scorer = None
+    if model is not None:
+        scorer = TaskScorer(version=model[0], model=model[1], media_dir=settings.media_dir)
     with session_factory() as session:
         return tasks.choose_task(
-            session=session,
-            user=user,
-            subject_words=SUBJECTS,
-            media_dir=settings.media_dir,
-            model=model,
-            policy=policy,
+            session=session, user=user, subject_words=SUBJECTS, model=scorer, policy=policy
         )
 
 
@@ -274,7 +276,7 @@ def test_skip_task_bad_input(client, session_factory, settings, body, status, me
     assert response.status_code == status, response.text
     assert message in response.json()["detail"]
     with session_factory() as session:
-        assert session.query(tasks.TaskSkip).count() == 0
+        assert session.query(TaskSkip).count() == 0
 
 
 def test_next_task_needs_sign_in(client):
@@ -396,7 +398,7 @@ def reference_choice(session, user, policy, now):
         )
     ).all()
     usable = Counter(r.clip_id for r in rows if r.status != "rejected")
-    need = {c.id: tasks.need_score(usable[c.id], c.duration_s) for c in clips}
+    need = {c.id: scoring.need_score(usable[c.id], c.duration_s) for c in clips}
     own = Counter(r.clip_id for r in rows if r.annotator_id == user.id)
     cutoff = now - timedelta(seconds=policy.recent_s)
     recent = {
@@ -413,7 +415,7 @@ def reference_choice(session, user, policy, now):
     if not pool:
         pool = [min(eligible, key=lambda c: (last_skip[c.id], c.id))]
     pool = [c for c in pool if c.render_status == "ready"] or pool
-    return min(pool, key=lambda c: (-need[c.id], tasks.tie_break(user.id, c.task_key), c.id)).id
+    return min(pool, key=lambda c: (-need[c.id], scoring.tie_break(user.id, c.task_key), c.id)).id
 
 
 def test_next_task_walk_agrees_with_rules_over_every_row(session_factory, settings, rng):
@@ -473,8 +475,7 @@ def test_next_task_walk_agrees_with_rules_over_every_row(session_factory, settin
             for user in users:
                 expected = reference_choice(session, user, policy, now)
                 chosen = tasks.choose_task(
-                    session=session, user=user, subject_words=SUBJECTS,
-                    media_dir=settings.media_dir, policy=policy, now=now,
+                    session=session, user=user, subject_words=SUBJECTS, policy=policy, now=now,
                 )  # fmt: skip
                 assert chosen.clip_id == expected, (round_, user.id, chosen.reason)
                 if rng.random() < 0.5:  # pass on it, as an annotator would

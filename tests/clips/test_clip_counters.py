@@ -5,7 +5,7 @@ from __future__ import annotations
 from sqlalchemy import delete, select, update
 
 from app.annotation.models import Annotation
-from app.annotation.tasks import need_score
+from app.annotation.task_scoring import need_score
 from app.clips import counters
 from app.clips.models import Clip
 from app.users.models import User
