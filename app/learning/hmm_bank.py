@@ -667,8 +667,8 @@ class HMMBank:
         self, blocks: list[_Block], X: np.ndarray, lengths: np.ndarray, implementation: str
     ) -> np.ndarray:
         """Forward pass of the symbols of ``blocks``: (n_sequences, blocks[-1].stop)."""
-        if implementation == "auto":
-            large = blocks[-1].stop * self.n_states >= _COMPILED_FROM_STATES
+        if implementation == "auto":  # by the bank's size: a shortlist of a large bank too
+            large = self.n_symbols_ * self.n_states >= _COMPILED_FROM_STATES
             implementation = "compiled" if large else "numpy"
         ends = np.cumsum(lengths)
         return _SCORERS[implementation](self, blocks, X, ends - lengths, ends)
