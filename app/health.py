@@ -18,7 +18,6 @@ from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app import __version__
-from app.config import Settings
 from app.jobs import service as job_service
 
 log = logging.getLogger(__name__)
@@ -59,16 +58,21 @@ class Health(BaseModel):
     )
 
 
-def worker_state(settings: Settings) -> tuple[str, int | None]:
-    """(state, restarts) of the embedded worker, from its supervisor's status file."""
-    if not settings.worker_status_file:
+def worker_state(worker_status_file: str | Path | None) -> tuple[str, int | None]:
+    """(state, restarts) of the embedded worker, from its supervisor's status file (none given:
+    no worker is embedded, ``external``)."""
+    if not worker_status_file:
         return "external", None
-    status = read_worker_status(Path(settings.worker_status_file))
+    status = read_worker_status(Path(worker_status_file))
     restarts = status.get("restarts")
     return str(status["state"]), int(restarts) if isinstance(restarts, int) else None
 
 
-def check_health(session_factory: sessionmaker[Session], settings: Settings) -> Health:
+def check_health(
+    session_factory: sessionmaker[Session], worker_status_file: str | Path | None
+) -> Health:
+    """The database's answer, the embedded worker's state (``worker_status_file``: its
+    supervisor's status file, the ``worker_status_file`` setting) and the job queue's wait."""
     database, oldest = "ok", None
     try:
         with session_factory() as session:
@@ -77,7 +81,7 @@ def check_health(session_factory: sessionmaker[Session], settings: Settings) -> 
     except SQLAlchemyError as e:
         log.error("health check: the database does not answer: %s", e)
         database = "down"
-    worker, restarts = worker_state(settings)
+    worker, restarts = worker_state(worker_status_file)
     healthy = database == "ok" and worker in {"ok", "external"}
     return Health(
         status="ok" if healthy else "down",

@@ -118,7 +118,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     )
     def healthz(response: Response) -> Health:
         """Alive: the database answers and the worker runs (or is external); 503 otherwise."""
-        health = check_health(app.state.session_factory, settings)
+        health = check_health(app.state.session_factory, settings.worker_status_file)
         if health.status != "ok":
             response.status_code = 503
         return health

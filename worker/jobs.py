@@ -17,6 +17,7 @@ from app.clips import media
 from app.clips.models import Clip
 from app.jobs.models import Job
 from app.motion.bvh import read_bvh
+from app.training.place import RunPlace
 
 if TYPE_CHECKING:
     from app.config import Settings
@@ -83,12 +84,23 @@ def stats(session: Session, job: Job) -> None:
     stats_service.compute_snapshot(session=session)
 
 
-def train(session: Session, job: Job, *, settings: Settings) -> None:
+def run_place(settings: Settings) -> RunPlace:
+    """Where and with what training runs execute, from the settings."""
+    return RunPlace(
+        models_dir=settings.models_dir,
+        media_dir=settings.media_dir,
+        overrides=dict(settings.train_overrides),
+        n_jobs=settings.train_jobs,
+        scheduler_address=settings.dask_scheduler,
+    )
+
+
+def train(session: Session, job: Job, *, place: RunPlace) -> None:
     """Run the training run ``job.payload["run_id"]`` (the training service does the work)."""
     from app.training.runs import execute_run  # imports the learner only when training
 
     started = time.perf_counter()
-    execute_run(session=session, run_id=int(job.payload["run_id"]), settings=settings)
+    execute_run(session=session, run_id=int(job.payload["run_id"]), place=place)
     metrics.instruments().training_seconds.observe(time.perf_counter() - started)
 
 
@@ -110,13 +122,13 @@ def reclaim_render(session: Session, job: Job, *, failed: bool, media_dir: Path)
     session.commit()
 
 
-def reclaim_train(session: Session, job: Job, *, failed: bool, settings: Settings) -> None:
+def reclaim_train(session: Session, job: Job, *, failed: bool, place: RunPlace) -> None:
     """The run's partial model files go; the run waits again (or shows the failure)."""
     from app.training.runs import interrupted
 
     interrupted(
         session=session,
         run_id=int(job.payload["run_id"]),
-        models_dir=settings.models_dir,
+        models_dir=place.models_dir,
         failed=failed,
     )

@@ -68,7 +68,10 @@ _TICK_S = 0.1  # how often the main thread looks at the running job and the stop
 
 def job_arguments(settings: Settings) -> dict[str, dict[str, Any]]:
     """Keyword arguments of each job function, from the settings."""
-    return {"render": {"media_dir": settings.media_dir}, "train": {"settings": settings}}
+    return {
+        "render": {"media_dir": settings.media_dir},
+        "train": {"place": jobs.run_place(settings)},
+    }
 
 
 def default_worker_id() -> str:

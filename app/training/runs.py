@@ -31,7 +31,6 @@ from sqlalchemy.orm import Session
 
 from app.annotation import pairs as pairs_service
 from app.annotation.models import Annotation, segment_annotations
-from app.config import Settings
 from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput
 from app.jobs import service as job_service
@@ -43,6 +42,7 @@ from app.training import pipeline
 from app.training.dataset import PairsSegment, clip_features, segment_features
 from app.training.models import ModelVersion, TrainingRun
 from app.training.pipeline import TrainedModel
+from app.training.place import RunPlace
 from app.training.versions import active_model_or_none, file_sha256, serialise_training
 
 log = logging.getLogger(__name__)
@@ -287,14 +287,14 @@ class _Progress:
 
 
 def run_config(name: str, overrides: dict[str, Any]) -> DescriberConfig:
-    """The preset ``name`` with ``overrides`` (Settings.train_overrides) applied."""
+    """The preset ``name`` with ``overrides`` (the ``train_overrides`` setting) applied."""
     try:
         return pipeline.config_by_name(name, **overrides)
     except TypeError as e:
         raise InvalidInput(f"train_overrides: {e}") from None
 
 
-def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
+def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
     """The worker's train job: train, evaluate, save, and activate the new model version.
 
     Re-running a run that already succeeded does nothing; re-running a failed or interrupted
@@ -306,7 +306,7 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
     if run.status == "succeeded":
         log.info("training run %d already succeeded; nothing to do", run_id)
         return
-    models_dir = settings.models_dir
+    models_dir = place.models_dir
     _remove_orphans(session=session, models_dir=models_dir, run_id=run_id)
     run.status, run.stage, run.progress = "running", "starting", 0.0
     run.error, run.started_at, run.finished_at = None, utcnow(), None
@@ -316,17 +316,17 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
     progress = _Progress(session, run)
     written: Path | None = None
     try:
-        config = run_config(run.config, settings.train_overrides)
+        config = run_config(run.config, place.overrides)
         feature_config = pipeline.DEFAULT_FEATURES
         progress.enter("features")
         data = gather_dataset(
-            session=session, media_dir=settings.media_dir, feature_config=feature_config
+            session=session, media_dir=place.media_dir, feature_config=feature_config
         )
         run.n_segments, run.n_pairs = len(data.segments), data.n_pairs
 
         previous = active_model_or_none(session=session, models_dir=models_dir)
         progress.enter("evaluate")
-        metrics = _evaluate(data, config, settings, progress.evaluating, previous)
+        metrics = _evaluate(data, config, place, progress.evaluating, previous)
 
         reuse = pipeline.bank_reuse_from(previous[1]) if previous else {}
         model = pipeline.train_model(
@@ -335,8 +335,8 @@ def execute_run(*, session: Session, run_id: int, settings: Settings) -> None:
             config,
             feature_config,
             random_state=SEED,
-            n_jobs=settings.train_jobs,
-            scheduler_address=settings.dask_scheduler,
+            n_jobs=place.n_jobs,
+            scheduler_address=place.scheduler_address,
             bank_reuse=reuse,
             on_progress=progress.training,
         )
@@ -499,7 +499,7 @@ def _held_out_split(
 def _evaluate(
     data: RunDataset,
     config: DescriberConfig,
-    settings: Settings,
+    place: RunPlace,
     on_progress: Callable[[str, float], None],
     previous: tuple[ModelVersion, TrainedModel] | None = None,
 ) -> dict[str, Any]:
@@ -524,8 +524,8 @@ def _evaluate(
         pipeline.DEFAULT_FEATURES,
         k=EVAL_K,
         seed=SEED,
-        n_jobs=settings.train_jobs,
-        scheduler_address=settings.dask_scheduler,
+        n_jobs=place.n_jobs,
+        scheduler_address=place.scheduler_address,
         on_progress=on_progress,
     )
     scores = {name: _plain(value) for name, value in result.as_dict().items()}

@@ -13,7 +13,7 @@ from fastapi.responses import Response
 from app.annotation import library as clip_library
 from app.auth import ResearcherPage
 from app.clips.models import RENDER_STATUSES
-from app.deps import SessionDep
+from app.deps import SessionDep, SettingsDep
 from app.errors import InvalidInput
 from app.web.context import render
 
@@ -29,6 +29,7 @@ def clips_page(
     request: Request,
     user: ResearcherPage,
     session: SessionDep,
+    settings: SettingsDep,
     q: str = "",
     render_status: str = "",
     flagged: bool = False,
@@ -54,7 +55,7 @@ def clips_page(
             "clips": [c.model_dump(mode="json") for c in initial],
             "total": total,
             "page_size": PAGE_SIZE,
-            "upload_max_bytes": request.app.state.settings.upload_max_bytes,
+            "upload_max_bytes": settings.upload_max_bytes,
         },
         q=q,
         render_status=status,

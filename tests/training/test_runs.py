@@ -17,6 +17,7 @@ from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
 from tests.utils.training import SMALL, add_paired_clip, build_dataset, small, train
+from worker.jobs import run_place
 
 BANK_ARRAYS = ("startprob", "transmat", "means", "covars", "n_states")
 
@@ -121,7 +122,7 @@ def test_execute_run_reports_progress_while_fitting(session_factory, settings, r
             reader.rollback()
 
         monkeypatch.setattr(worker, "commit", commit_and_look)
-        run_service.execute_run(session=worker, run_id=run_id, settings=small(settings))
+        run_service.execute_run(session=worker, run_id=run_id, place=run_place(small(settings)))
     stages = [stage for stage, _ in seen]
     for stage in ("features", "evaluate", "fit HMMs", "language", "save", "done"):
         assert stage in stages
@@ -141,7 +142,9 @@ def test_execute_run_failing_keeps_previous_model_and_leaves_no_file(
         lost = session.scalars(select(Clip).order_by(Clip.id)).first()
         (settings.media_dir / lost.bvh_path).unlink()
         with pytest.raises(InvalidInput, match="clip not found"):
-            run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+            run_service.execute_run(
+                session=session, run_id=run_id, place=run_place(small(settings))
+            )
     with session_factory() as session:
         run = session.get(TrainingRun, run_id)
         assert run.status == "failed" and "clip not found" in run.error
@@ -162,7 +165,7 @@ def test_execute_run_failing_to_save_keeps_previous_model(session_factory, setti
     settings.models_dir.rename(aside)
     settings.models_dir.write_text("not a folder")
     with session_factory() as session, pytest.raises(OSError):
-        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
     settings.models_dir.unlink()
     aside.rename(settings.models_dir)
     with session_factory() as session:
@@ -174,7 +177,7 @@ def test_execute_run_failing_to_save_keeps_previous_model(session_factory, setti
     # The job is retried: the same run succeeds now. Too few held-out segments to judge it
     # against the active version, so that one keeps serving and the new one waits.
     with session_factory() as session:
-        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
         run = session.get(TrainingRun, run_id)
         assert run.status == "succeeded" and run.error is None
         assert run.metrics["activated"] is False
@@ -187,7 +190,7 @@ def test_execute_run_again_after_success_does_nothing(session_factory, settings,
     build_dataset(session_factory, settings, rng, clips_per_action=1)
     run_id = train(session_factory, settings)
     with session_factory() as session:
-        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
         assert session.scalar(select(func.count()).select_from(ModelVersion)) == 1
 
 
@@ -302,7 +305,7 @@ def test_maybe_schedule_auto_run_after_threshold_new_pairs(session_factory, sett
         assert run_service.maybe_schedule_auto_run(session=session, threshold=1) is None
         run_id = run.id
     with session_factory() as session:
-        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
     researcher, _ = make_user(session_factory, "researcher")
     annotator, _ = make_user(session_factory, "annotator")
     with session_factory() as session:

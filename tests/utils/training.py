@@ -9,6 +9,7 @@ from app.clips import service as clip_service
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.training import runs as run_service
 from tests.utils import make_user
+from worker.jobs import run_place
 
 ACTIONS = ("walk", "wave", "squat", "jump")
 
@@ -75,7 +76,7 @@ def train(session_factory, settings, **create):
         run = run_service.create_run(session=session, requested_by=None, **create)
         run_id = run.id
     with session_factory() as session:
-        run_service.execute_run(session=session, run_id=run_id, settings=small(settings))
+        run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
     return run_id
 
 
@@ -137,5 +138,5 @@ def train_now(session_factory, settings, requested_by: int) -> int:
     """Queue a run and execute it in this thread, as the worker's train job does; its id."""
     with session_factory() as session:
         run = run_service.create_run(session=session, requested_by=requested_by)
-        run_service.execute_run(session=session, run_id=run.id, settings=settings)
+        run_service.execute_run(session=session, run_id=run.id, place=run_place(settings))
         return run.id

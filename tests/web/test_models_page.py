@@ -17,6 +17,7 @@ from app.training.models import TrainingRun
 from tests.utils import make_user
 from tests.utils.browser import shoot, sign_in
 from tests.utils.training import build_training_data, train_now
+from worker.jobs import run_place
 
 
 def _execute_in_thread(session_factory, settings, run_id: int) -> threading.Thread:
@@ -25,7 +26,7 @@ def _execute_in_thread(session_factory, settings, run_id: int) -> threading.Thre
     def work() -> None:
         try:
             with session_factory() as session:
-                run_service.execute_run(session=session, run_id=run_id, settings=settings)
+                run_service.execute_run(session=session, run_id=run_id, place=run_place(settings))
         except BaseException as e:  # re-raised by the test through `errors`
             errors.append(e)
 

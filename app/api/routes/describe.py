@@ -118,12 +118,12 @@ def describe_allowed(request: Request, user: CurrentUser, settings: SettingsDep)
 
 
 async def read_describe_request(
-    request: Request, _user: Annotated[User, Depends(describe_allowed)]
+    request: Request, settings: SettingsDep, _user: Annotated[User, Depends(describe_allowed)]
 ) -> DescribeRequest:
     """The multipart ``file`` and fields, the file held to the upload limit as it arrives."""
     upload = await read_file_upload(
         request,
-        max_bytes=request.app.state.settings.upload_max_bytes,
+        max_bytes=settings.upload_max_bytes,
         default_name="upload.bvh",
         fields=frozenset({"start_s", "end_s", "k", "subject", "timeline"}),
     )

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request
+from fastapi import APIRouter, Query
 
-from app.api.deps import ResearcherUser, SessionDep
+from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import MAX_DB_INT, DbInt
 from app.training import versions as version_service
 from app.training.schemas import ModelVersionPublic
@@ -28,10 +28,10 @@ def read_models(
 
 @router.post("/models/{version_id}/activate")
 def activate_model(
-    _user: ResearcherUser, request: Request, session: SessionDep, version_id: DbInt
+    _user: ResearcherUser, settings: SettingsDep, session: SessionDep, version_id: DbInt
 ) -> ModelVersionPublic:
     """Make this version the one describe uses (the previous one is deactivated)."""
     version = version_service.activate(
-        session=session, version_id=version_id, models_dir=request.app.state.settings.models_dir
+        session=session, version_id=version_id, models_dir=settings.models_dir
     )
     return ModelVersionPublic.model_validate(version)

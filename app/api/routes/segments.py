@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Request, Response
+from fastapi import APIRouter, Response
 
 from app.annotation import service as annotation_service
 from app.annotation.schemas import SegmentCreate, SegmentPublic, SegmentUpdate
-from app.api.deps import ResearcherUser, SessionDep
+from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import DbInt
 from app.training import runs as run_service
 
@@ -17,7 +17,7 @@ router = APIRouter()
 def create_segment(
     clip_id: DbInt,
     body: SegmentCreate,
-    request: Request,
+    settings: SettingsDep,
     session: SessionDep,
     user: ResearcherUser,
 ) -> SegmentPublic:
@@ -27,9 +27,7 @@ def create_segment(
         clip_id=clip_id,
         author=user,
         segment_in=body,
-        on_links_changed=run_service.auto_run_trigger(
-            request.app.state.settings.auto_train_threshold
-        ),
+        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
     )
 
 
@@ -49,7 +47,7 @@ def read_segment(segment_id: DbInt, session: SessionDep, user: ResearcherUser) -
 def update_segment(
     segment_id: DbInt,
     body: SegmentUpdate,
-    request: Request,
+    settings: SettingsDep,
     session: SessionDep,
     user: ResearcherUser,
 ) -> SegmentPublic:
@@ -58,9 +56,7 @@ def update_segment(
         session=session,
         segment_id=segment_id,
         segment_in=body,
-        on_links_changed=run_service.auto_run_trigger(
-            request.app.state.settings.auto_train_threshold
-        ),
+        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
     )
 
 
