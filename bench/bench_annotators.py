@@ -27,6 +27,7 @@ requests/s, p50 and p99 over all its phases and the ratio of its throughput to t
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import secrets
 import shutil
@@ -130,9 +131,12 @@ class Results:
     lock: threading.Lock = field(default_factory=threading.Lock)
     wall_s: float = 0.0
     cpu_s: float = 0.0  # the server's CPU time during the phase
+    examples: dict[str, str] = field(default_factory=dict)  # a body per error status
 
-    def add(self, status: str, latency_s: float, annotation_id: int | None) -> None:
+    def add(self, status: str, latency_s: float, annotation_id: int | None, body: str = "") -> None:
         with self.lock:
+            if status != "201" and status not in self.examples:
+                self.examples[status] = body[:300]
             self.statuses[status] += 1
             self.latencies_s.append(latency_s)
             if annotation_id is not None:
@@ -161,7 +165,9 @@ def annotate_loop(
                 return
             clip_id, duration = clips[int(rng.integers(len(clips)))]
             subject, text = sentence_for(rng)
-            body = {"time_s": round(float(rng.uniform(0, duration)), 3), "subject": subject}
+            # Rounded down: rounding to the nearest ms could land past the clip's end (a 422).
+            time_s = math.floor(float(rng.uniform(0, duration)) * 1000) / 1000
+            body = {"time_s": time_s, "subject": subject}
             body["sentence"] = text
             started = time.perf_counter()
             try:
@@ -176,7 +182,8 @@ def annotate_loop(
             annotation_id = None
             if response.status_code == 201:
                 annotation_id = response.json().get("id")
-            results.add(str(response.status_code), latency, annotation_id)
+            body_text = "" if response.status_code == 201 else f"{body} -> {response.text}"
+            results.add(str(response.status_code), latency, annotation_id, body_text)
 
 
 def run_phase(
@@ -333,7 +340,7 @@ def start_serve(
     with (data_dir / "serve.log").open("wb") as log_file:
         process = subprocess.Popen(
             [*motionscribe_command(), "serve", "--host", HOST, "--port", str(port), "--no-worker"]
-            + ["--workers", str(workers)],
+            + (["--workers", str(workers)] if workers > 1 else []),
             env=env,
             stdout=log_file,
             stderr=subprocess.STDOUT,
@@ -453,7 +460,9 @@ def main() -> int:
             servers.append(start_floor(url, data_dir / "floor", args.annotators))
         for workers in args.workers:
             name = f"serve-{workers}"
-            label = f"motionscribe serve --no-worker --workers {workers}"
+            label = "motionscribe serve --no-worker" + (
+                f" --workers {workers}" if workers > 1 else ""
+            )
             servers.append(start_serve(label, workers, databases.new(name), data_dir / name, args))
         for server in servers:
             # Not measured: first connections, statement compilation, lazy imports.
@@ -542,6 +551,9 @@ def main() -> int:
     print()
     for server in servers:
         print(f"database check, {server.label}: {server.table}")
+        for results in server.phases:
+            for status, example in results.examples.items():
+                print(f"  {status}: {example}")
     databases.drop_all()
     if not args.data_dir:
         shutil.rmtree(data_dir, ignore_errors=True)
