@@ -1,7 +1,8 @@
 """Settings from the environment (prefix ``MOTIONSCRIBE_``) and ``.env``; read once, cached.
 
-Only main.py, db.py, cli.py, worker/main.py and migrations/env.py read settings; everything else
-gets values as arguments.
+Only main.py, db.py, cli.py, worker/main.py and migrations/env.py read settings; routes and pages
+get them through ``SettingsDep`` (app/deps.py), the worker's jobs through ``worker.jobs.run_place``
+and ``job_arguments``; services and the core get plain values as arguments.
 """
 
 from __future__ import annotations

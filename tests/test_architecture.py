@@ -184,7 +184,8 @@ def module_cycles(graph: Mapping[str, list[Import]]) -> list[str]:
 
 def domain_of(module: str) -> str:
     """``app.<package>`` (a top-level module of app/ is its own), ``worker``, ``app``."""
-    return ".".join(module.split(".")[:2])
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "app" else parts[0]
 
 
 def domain_cycles(graph: Mapping[str, list[Import]]) -> list[str]:
@@ -314,6 +315,7 @@ def test_a_cycle_between_domains_is_found_though_no_module_cycles(tmp_path):
         },
     )
     assert module_cycles(graph) == []
+    assert domain_of("worker.jobs") == "worker" and domain_of("app.cli") == "app.cli"
     (problem,) = domain_cycles(graph)
     assert "app.annotation, app.training" in problem
     assert "app.annotation.tasks -> app.training.serving" in problem
