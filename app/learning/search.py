@@ -24,8 +24,8 @@ over each context's stored n-grams and bounds the backed-off words through the s
 so it is admissible and nearly tight (where the best continuation runs through stored n-grams it
 is the exact best completion). Without normalisation the recursion stops once longer
 continuations cannot matter (beyond that, U_m <= D1 + max U_{m_stop} + (m - m_stop - 1) * the
-best one-word gain). Its inner loop is a numba kernel here, O(n_ngrams) per step, with a numpy
-twin for the tests.
+best one-word gain). Its inner loop is a numba kernel (in ``_kernels``), O(n_ngrams) per step,
+with a numpy twin for the tests.
 
 Sentences leave the heap in score order, so **the result is the exact top k** whenever the
 search finishes within ``max_expansions`` node expansions (``SearchResult.exact``).
