@@ -12,12 +12,11 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from app.annotation.review import AGREEMENT_FLAGS
-from app.deps import SessionDep
-from app.web.context import forbidden, page_user, render, sign_in_redirect
+from app.auth import ResearcherPage
+from app.web.context import render
 
 router = APIRouter(include_in_schema=False)
 
-ROLE = "researcher"
 # Reasons a reviewer picks with one click (free text otherwise).
 QUICK_REASONS = (
     "does not describe the motion in the clip",
@@ -30,16 +29,11 @@ QUICK_REASONS = (
 @router.get("/review")
 def review_page(
     request: Request,
-    session: SessionDep,
+    user: ResearcherPage,
     status: str = "pending",
     annotator: str = "",
     flag: str = "",
 ) -> Response:
-    user = page_user(request, session)
-    if user is None:
-        return sign_in_redirect(request)
-    if not user.has_role(ROLE):
-        return forbidden(request, user, ROLE)
     return render(
         request,
         "review.html",
