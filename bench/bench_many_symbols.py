@@ -11,7 +11,8 @@ self-transition probabilities jittered), so most symbols have close siblings, as
 per-segment symbols would. This is NOT 15,000 independent real fits; it says so in the output.
 
 Clips to recognise: real segments (their unperturbed symbol is in the bank, among its perturbed
-siblings) and clips sampled from random symbols of the bank. For each clip: full scoring (the
+siblings), real segments played 0.8-1.25x faster or slower with noise added (another
+performance), and clips sampled from random symbols of the bank. For each clip: full scoring (the
 forward pass over every symbol; the baseline) and prefiltered scoring (`HMMBank.score` with
 ``shortlist=n``) for several shortlist sizes; p50/p99 ms, the ratio to full scoring, and how
 often the prefilter dropped the symbol full scoring ranks first (and any of its top 5).
@@ -120,6 +121,14 @@ def sample(bank: HMMBank, symbol: int, n_frames: int, rng: np.random.Generator) 
         frames.append(mean + np.sqrt(var) * rng.standard_normal(mean.shape))
         state = int(rng.choice(n, p=transmat[state]))
     return np.array(frames)
+
+
+def warped(clip: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Another performance of a clip: 0.8-1.25x its speed, plus noise of 0.3 (whitened units)."""
+    n = max(10, int(round(len(clip) / rng.uniform(0.8, 1.25))))
+    t = np.linspace(0, len(clip) - 1, n)
+    columns = [np.interp(t, np.arange(len(clip)), clip[:, d]) for d in range(clip.shape[1])]
+    return np.stack(columns, axis=1) + 0.3 * rng.standard_normal((n, clip.shape[1]))
 
 
 def percentiles(ms: list[float]) -> tuple[float, float]:
@@ -323,7 +332,11 @@ def main() -> int:
             ("sampled", sample(bank, int(k), int(rng.integers(30, 90)), rng))
             for k in rng.choice(bank.n_symbols_, args.clips, replace=False)
         ]
-        recognition(args, bank, real + drawn)
+        faster_slower = [
+            ("warped", warped(projected[int(i)], rng))
+            for i in rng.choice(len(projected), args.clips, replace=False)
+        ]
+        recognition(args, bank, real + faster_slower + drawn)
         del bank
     if not args.no_fit_bench:
         fitting(args, projected)

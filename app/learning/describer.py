@@ -84,7 +84,9 @@ class DescriberConfig:
     shortlist: int = 500
     # The prefilter merges each symbol's states into this many groups (HMMBank.prefilter's
     # `states`: ~states / n_states of its cost, an approximation of its bound); 0 keeps all.
-    prefilter_states: int = 4
+    # Off: merged states dropped the best symbol of 9-46 of 60 clips played faster or slower
+    # than their segment, where every state kept dropped none (docs/performance.md).
+    prefilter_states: int = 0
     # Motion language module.
     n_latent: int = 30
     latent_iter: int = 200

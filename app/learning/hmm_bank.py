@@ -5,7 +5,9 @@ default with a left-to-right topology (start in state 0, stay or move one state 
 state absorbing). Fits run in parallel over symbols with joblib, or on a Dask distributed
 cluster. Scoring a clip against the whole bank is vectorised: the Gaussian log-densities of all
 states of all symbols are one matrix product, and the forward pass runs over all symbols at once
-(in numpy, or in a numba kernel from `app.learning._kernels`).
+(in numpy, or in a numba kernel from `app.learning._kernels`). For banks of thousands of symbols
+`HMMBank.prefilter` ranks them by a cheap emission-only score and `score(..., shortlist=n)` runs
+the forward pass for the best ``n`` only.
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ _CHUNK_CELLS = 1 << 23
 # Blocks of fewer symbols are not worth a thread.
 _MIN_BLOCK_SYMBOLS = 64
 _BUFFERS = threading.local()
+# Held while a bank builds what its prefilter needs on first use.
+_LAZY_BUILD = threading.Lock()
 _LOG_2PI = float(np.log(2.0 * np.pi))
 # Part of every fit key: bump it when `_hmm_fit.fit_symbol` or `_initial_parameters` changes
 # results.
@@ -587,16 +591,18 @@ class HMMBank:
         if not hasattr(self, "_blocks"):
             self._prepare()
         if states is not None and _check_count(states, "states") < self.n_states and self._monotone:
-            if states not in self._merged:
-                self._merged[states] = _merged_states(self, states)
+            with _LAZY_BUILD:  # concurrent first calls (a server's threads) build it once
+                if states not in self._merged:
+                    self._merged[states] = _merged_states(self, states)
             return self._merged[states].prefilter(X, frames=frames)
         n_frames = X.shape[0]
         rows = np.unique(np.linspace(0, n_frames - 1, min(frames, n_frames)).round().astype(int))
         z = _features(X[rows])
         out = np.empty(self.n_symbols_)
 
-        if self._prefilter_weights is None:  # built on first use: only large banks need it
-            self._prefilter_weights = [b.w_t.astype(np.float32) for b in self._blocks]
+        with _LAZY_BUILD:  # built on first use: only large banks need it
+            if self._prefilter_weights is None:
+                self._prefilter_weights = [b.w_t.astype(np.float32) for b in self._blocks]
         weights = dict(zip((b.start for b in self._blocks), self._prefilter_weights, strict=True))
 
         def run(block: _Block) -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import pytest
 
@@ -300,3 +302,16 @@ def test_describer_config_refuses_a_bad_shortlist() -> None:
     config = PRESETS["default"].replace(prefilter_states=1.5)
     with pytest.raises(ValueError, match="prefilter_states must be an int >= 0"):
         fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
+
+
+def test_concurrent_first_prefilters_agree_and_build_once(rng) -> None:
+    bank = random_bank(rng, 200, 6, 4)
+    X = rng.standard_normal((20, 4))
+    with ThreadPoolExecutor(4) as pool:
+        merged = list(pool.map(lambda _: bank.prefilter(X, states=3), range(8)))
+        full = list(pool.map(lambda _: bank.prefilter(X), range(8)))
+    for got in merged[1:]:
+        np.testing.assert_array_equal(got, merged[0])
+    for got in full[1:]:
+        np.testing.assert_array_equal(got, full[0])
+    assert list(bank._merged) == [3]
