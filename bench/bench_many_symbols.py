@@ -286,6 +286,26 @@ def fitting(args: argparse.Namespace, segments: list[np.ndarray]) -> None:
     )
 
 
+def break_even(args: argparse.Namespace, base: HMMBank, clips: list[np.ndarray]) -> None:
+    """CPU ms of full scoring vs a shortlist, for banks of ``--break-even`` symbols."""
+    rng = np.random.default_rng(args.seed + 1)
+    n = args.break_even_shortlist
+    print(
+        f"\nSmaller banks (replicated the same way): CPU ms p50, full vs shortlist {n} ({load()})\n"
+    )
+    print("| symbols | full CPU ms p50 | prefiltered CPU ms p50 | ratio |")
+    print("|---:|---:|---:|---:|")
+    for n_symbols in args.break_even:
+        bank = replicate(base, n_symbols, args.spread, rng)
+        bank.score(clips[0], shortlist=n)  # warm-up
+        full = [timed(lambda c=c, b=bank: b.score(c))[1] for c in clips]
+        short = [timed(lambda c=c, b=bank: b.score(c, shortlist=n))[1] for c in clips]
+        print(
+            f"| {n_symbols} | {np.median(full):.1f} | {np.median(short):.1f} "
+            f"| {np.median(full) / np.median(short):.2f}x |"
+        )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--symbols", type=int, default=15_000)
@@ -307,6 +327,14 @@ def main() -> int:
     parser.add_argument("--scheduler", default=None, help="Dask scheduler address for the fits")
     parser.add_argument("--no-fit-bench", action="store_true")
     parser.add_argument("--no-recognition", action="store_true")
+    parser.add_argument(
+        "--break-even",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also time full vs prefiltered scoring for banks of these sizes",
+    )
+    parser.add_argument("--break-even-shortlist", type=int, default=500)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -338,6 +366,8 @@ def main() -> int:
         ]
         recognition(args, bank, real + faster_slower + drawn)
         del bank
+    if args.break_even:
+        break_even(args, base, [projected[int(i)] for i in rng.choice(len(projected), 30)])
     if not args.no_fit_bench:
         fitting(args, projected)
     print(f"\n{load()} at the end")

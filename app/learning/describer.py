@@ -80,8 +80,11 @@ class DescriberConfig:
     min_covar: float = 1.0
     # Recognition runs the forward pass only for the symbols the bank's prefilter ranks in the
     # top `shortlist` (HMMBank.prefilter: best emission path over a few frames); the rest are
-    # not candidates. Only banks with more symbols than this are prefiltered; 0 never.
+    # not candidates. Only banks of at least `prefilter_from` symbols (and more than
+    # `shortlist`) are prefiltered: below ~2,000 symbols the prefilter and the shortlist's
+    # forward pass cost more than scoring every symbol (docs/performance.md). 0 turns it off.
     shortlist: int = 500
+    prefilter_from: int = 3000
     # The prefilter merges each symbol's states into this many groups (HMMBank.prefilter's
     # `states`: ~states / n_states of its cost, an approximation of its bound); 0 keeps all.
     # Off: merged states dropped the best symbol of 9-46 of 60 clips played faster or slower
@@ -183,6 +186,10 @@ def _check_config(config: DescriberConfig) -> None:
         isinstance(config.shortlist, int) and config.shortlist >= 0
     ):
         raise ValueError(f"shortlist must be an int >= 0 (got {config.shortlist!r})")
+    if isinstance(config.prefilter_from, bool) or not (
+        isinstance(config.prefilter_from, int) and config.prefilter_from >= 0
+    ):
+        raise ValueError(f"prefilter_from must be an int >= 0 (got {config.prefilter_from!r})")
     if isinstance(config.prefilter_states, bool) or not (
         isinstance(config.prefilter_states, int) and config.prefilter_states >= 0
     ):
@@ -309,13 +316,15 @@ class Describer:
     def symbol_log_likelihoods(self, features: np.ndarray) -> np.ndarray:
         """log P(segment | symbol) under every symbol's HMM, shape (n_symbols,).
 
-        With a bank larger than ``config.shortlist``, only the shortlisted symbols are scored;
-        the others are -inf.
+        With a bank of at least ``config.prefilter_from`` symbols and more than
+        ``config.shortlist``, only the shortlisted symbols are scored; the others are -inf.
         """
+        config = self.config
+        large = self.bank.n_symbols_ >= config.prefilter_from
         return self.bank.score(
-            _model_input(features, self.normaliser, self.config, self.fps),
-            shortlist=self.config.shortlist or None,
-            prefilter_states=self.config.prefilter_states or None,
+            _model_input(features, self.normaliser, config, self.fps),
+            shortlist=(config.shortlist or None) if large else None,
+            prefilter_states=config.prefilter_states or None,
         )
 
     def symbol_posterior(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

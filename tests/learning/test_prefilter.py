@@ -275,10 +275,13 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
         for _ in range(4):
             segments.append(extract_features(make_motion(action, rng=rng, duration_s=2.0)))
             sentences.append(list(DEMO_SENTENCES[action][:2]))
-    config = PRESETS[preset].replace(grouping="per-segment", n_states=5, n_iter=3, shortlist=6)
+    config = PRESETS[preset].replace(
+        grouping="per-segment", n_states=5, n_iter=3, shortlist=6, prefilter_from=20
+    )
     describer = fit_describer(segments, sentences, config)
     assert describer.n_symbols == 24
     full = config.replace(shortlist=0)
+    too_few = config.replace(prefilter_from=25)
     for action in actions:
         clip = extract_features(make_motion(action, rng=rng, duration_s=2.0))
         log_likelihoods = describer.symbol_log_likelihoods(clip)
@@ -289,6 +292,8 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
         assert np.all(posterior[~np.isfinite(log_likelihoods)] == 0.0)
         describer.config = full
         reference = describer.describe(clip, k=5)
+        describer.config = too_few  # a bank smaller than prefilter_from is scored in full
+        assert np.all(np.isfinite(describer.symbol_log_likelihoods(clip)))
         describer.config = config
         best = reference.symbols[0][0]
         assert np.isfinite(log_likelihoods[best])
@@ -298,6 +303,9 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
 def test_describer_config_refuses_a_bad_shortlist() -> None:
     config = PRESETS["default"].replace(shortlist=-1)
     with pytest.raises(ValueError, match="shortlist must be an int >= 0"):
+        fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
+    config = PRESETS["default"].replace(prefilter_from=-2)
+    with pytest.raises(ValueError, match="prefilter_from must be an int >= 0"):
         fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
     config = PRESETS["default"].replace(prefilter_states=1.5)
     with pytest.raises(ValueError, match="prefilter_states must be an int >= 0"):
