@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol, cast
 
 from sqlalchemy import Float, Integer, String, Table, bindparam, case, delete, event, select, update
-from sqlalchemy.engine import Engine
+from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, sqlite_writer
@@ -164,22 +164,34 @@ class DatabaseRateLimiter:
     def hit(self, key: str, limit: int, window_s: float) -> float | None:
         if limit <= 0:
             return None
+        with sqlite_writer(self.engine), self.engine.begin() as connection:
+            return self._count(connection, key, limit, window_s)
+
+    def counts_in(self, connection: Connection) -> bool:
+        """Whether :meth:`hit_in` may count on ``connection``: one of the same database."""
+        return connection.engine.url == self.engine.url
+
+    def hit_in(self, connection: Connection, key: str, limit: int, window_s: float) -> float | None:
+        """:meth:`hit` inside the caller's transaction: the count commits with the caller's
+        writes (one commit instead of two), or rolls back with them. The caller commits even
+        when it then refuses the request, if that refusal is to count."""
+        if limit <= 0:
+            return None
+        return self._count(connection, key, limit, window_s)
+
+    def _count(self, connection: Connection, key: str, limit: int, window_s: float) -> float | None:
         now = self.clock()
         index = math.floor(now / window_s)
         elapsed = now - index * window_s
-        with sqlite_writer(self.engine), self.engine.begin() as connection:
-            n_previous, n_current = connection.execute(
-                self._hit, {"key": key, "index": index, "now": now}
-            ).one()
-            estimate = n_previous * (1.0 - elapsed / window_s) + n_current
-            if estimate <= limit:
-                accepted = True
-            else:
-                accepted = False
-                # Refused events do not count; the row stays locked until this commit.
-                connection.execute(_UNCOUNT, {"key": key})
-        self._maybe_purge(now)
-        if accepted:
+        n_previous, n_current = connection.execute(
+            self._hit, {"key": key, "index": index, "now": now}
+        ).one()
+        estimate = n_previous * (1.0 - elapsed / window_s) + n_current
+        if estimate > limit:
+            # Refused events do not count; the row stays locked until the commit.
+            connection.execute(_UNCOUNT, {"key": key})
+        self._maybe_purge(connection, now)
+        if estimate <= limit:
             return None
         return retry_after_s(
             n_previous=n_previous,
@@ -213,15 +225,16 @@ class DatabaseRateLimiter:
         with self.engine.begin() as connection:
             connection.execute(delete(RateLimitCounter))
 
-    def _maybe_purge(self, now: float) -> None:
+    def _maybe_purge(self, connection: Connection, now: float) -> None:
+        # In the hit's own transaction: on SQLite another connection could not write while
+        # that transaction holds the write lock.
         with self._lock:
             self._n_hits += 1
             if self._n_hits % _PURGE_EVERY:
                 return
-        with self.engine.begin() as connection:
-            connection.execute(
-                delete(RateLimitCounter).where(RateLimitCounter.updated_at < now - _STALE_S)
-            )
+        connection.execute(
+            delete(RateLimitCounter).where(RateLimitCounter.updated_at < now - _STALE_S)
+        )
 
 
 # KEYS[1]: the counter's hash. ARGV: limit, window_s, now. Same arithmetic as the SQL above.
@@ -296,9 +309,27 @@ def make_limiter(*, engine: Engine, redis_url: str | None) -> RateLimiter:
     return RedisRateLimiter(redis_url) if redis_url else DatabaseRateLimiter(engine)
 
 
-def check(limiter: RateLimiter, key: str, limit: int, window_s: float, message: str) -> None:
-    """Count one event or raise RateLimited with ``message`` and when to try again."""
-    retry_after = limiter.hit(key, limit, window_s)
+def check(
+    limiter: RateLimiter,
+    key: str,
+    limit: int,
+    window_s: float,
+    message: str,
+    connection: Connection | None = None,
+) -> None:
+    """Count one event or raise RateLimited with ``message`` and when to try again.
+
+    With ``connection`` (a transaction the caller commits), a database limiter on the same
+    database counts inside it; any other limiter counts on its own.
+    """
+    if (
+        connection is not None
+        and isinstance(limiter, DatabaseRateLimiter)
+        and limiter.counts_in(connection)
+    ):
+        retry_after = limiter.hit_in(connection, key, limit, window_s)
+    else:
+        retry_after = limiter.hit(key, limit, window_s)
     if retry_after is not None:
         raise RateLimited(
             f"{message}; try again in {_whole_seconds(retry_after)} s", retry_after=retry_after
@@ -352,8 +383,16 @@ def login_attempt(
                 limiter.refund(key, 60.0)
 
 
-def limit_annotations(limiter: RateLimiter, *, user_id: int, role: str, per_minute: int) -> None:
-    """Count one annotation submission; admins are exempt (bulk imports)."""
+def limit_annotations(
+    limiter: RateLimiter,
+    *,
+    user_id: int,
+    role: str,
+    per_minute: int,
+    connection: Connection | None = None,
+) -> None:
+    """Count one annotation submission; admins are exempt (bulk imports). ``connection``: as
+    for :func:`check`."""
     if role == "admin":
         return
     check(
@@ -362,6 +401,7 @@ def limit_annotations(limiter: RateLimiter, *, user_id: int, role: str, per_minu
         per_minute,
         60.0,
         f"too many sentences submitted: at most {per_minute} per minute",
+        connection,
     )
 
 

@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import cast
 
 from sqlalchemy import Table, bindparam, insert, select
+from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session, selectinload
 
 from app import metrics
@@ -109,6 +110,11 @@ def _require_change_right(annotation: Annotation, user: User) -> None:
         )
 
 
+# Counts one submission against the submitter's rate limit (raises RateLimited when over it),
+# inside the given connection's transaction when the limiter can count there.
+CountSubmission = Callable[[Connection], None]
+
+
 def create_annotation(
     *,
     session: Session,
@@ -117,22 +123,33 @@ def create_annotation(
     annotation_in: AnnotationCreate,
     max_chars: int,
     min_words: int,
+    count: CountSubmission | None = None,
 ) -> AnnotationPublic:
     """Store a sentence written at ``time_s`` of a clip, after the quality checks.
 
-    The busiest write there is, so it is two statements, not the ORM's unit of work: the
-    clip's duration (404 if there is no such clip), and one INSERT ... RETURNING id (the clip
-    counters' triggers run inside it), then the commit.
+    The busiest write there is, so it is a few statements, not the ORM's unit of work: the
+    clip's duration (404 if there is no such clip), ``count`` (the rate limit), one INSERT ...
+    RETURNING id (the clip counters' triggers run inside it), one commit for both. Every
+    submission is counted, refused ones too, and the limit comes first: over it, the answer is
+    429 whatever else is wrong. The count is taken after the checks, so the write transaction
+    (SQLite's one writer) spans only the count, the insert and the commit.
     """
     connection = session.connection()  # Core statements: no ORM work to do for them
-    duration_s = connection.scalar(_CLIP_DURATION, {"clip_id": clip_id})
-    if duration_s is None:
-        raise NotFound(f"clip {clip_id} not found")
-    time_s = _check_time(annotation_in.time_s, clip_id, duration_s)
-    subject = normalise_subject(annotation_in.subject, max_chars=MAX_SUBJECT_CHARS)
-    sentence = require_good_sentence(
-        annotation_in.sentence, max_chars=max_chars, min_words=min_words
-    )
+    try:
+        duration_s = connection.scalar(_CLIP_DURATION, {"clip_id": clip_id})
+        if duration_s is None:
+            raise NotFound(f"clip {clip_id} not found")
+        time_s = _check_time(annotation_in.time_s, clip_id, duration_s)
+        subject = normalise_subject(annotation_in.subject, max_chars=MAX_SUBJECT_CHARS)
+        sentence = require_good_sentence(
+            annotation_in.sentence, max_chars=max_chars, min_words=min_words
+        )
+    except AppError:
+        if count is not None:
+            with sqlite_writer(connection.engine):
+                count(connection)  # over the limit: RateLimited instead, nothing counted
+                session.commit()  # a refused sentence still counts
+        raise
     now = utcnow()
     values = {
         "clip_id": clip_id,
@@ -144,7 +161,9 @@ def create_annotation(
         "created_at": now,
         "updated_at": now,
     }
-    with sqlite_writer(connection.engine):  # from the insert to its commit
+    with sqlite_writer(connection.engine):  # from the count to the commit
+        if count is not None:
+            count(connection)
         new_id = connection.execute(_INSERT_ANNOTATION, values).scalar_one()
         session.commit()
     metrics.instruments().annotations_created.inc()

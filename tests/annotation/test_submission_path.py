@@ -37,6 +37,22 @@ def test_refused_submissions_count_against_the_limit(session_factory, settings, 
         assert len(session.scalars(select(Annotation.id)).all()) == 1
 
 
+def test_over_the_limit_the_answer_is_429_whatever_else_is_wrong(session_factory, settings, app):
+    app.state.rate_limiter.reset()
+    settings.annotations_per_minute = 1
+    clip = add_clip(session_factory, settings)
+    _, headers = make_user(session_factory, "annotator")
+    with TestClient(app) as client:
+        assert post_annotation(client, headers, clip.id).status_code == 201
+        assert (
+            post_annotation(client, headers, clip.id, sentence="walk walk walk").status_code == 429
+        )
+        assert post_annotation(client, headers, 999_999).status_code == 429
+        assert post_annotation(client, headers, clip.id).status_code == 429
+    with session_factory() as session:
+        assert len(session.scalars(select(Annotation.id)).all()) == 1
+
+
 def test_who_may_submit_and_the_errors_of_those_who_may_not(client, session_factory, settings):
     clip = add_clip(session_factory, settings)
     researcher, researcher_headers = make_user(session_factory, "researcher")

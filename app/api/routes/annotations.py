@@ -5,8 +5,10 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request, Response
+from sqlalchemy.engine import Connection
 from starlette.concurrency import run_in_threadpool
 
+from app import ratelimit
 from app.annotation import review as review_service
 from app.annotation import service as annotation_service
 from app.annotation.schemas import (
@@ -26,7 +28,6 @@ from app.api.deps import (
     ResearcherUser,
     SessionDep,
     SettingsDep,
-    annotation_rate_limit,
 )
 from app.auth import credentials_sent, user_with_role
 from app.bounds import MAX_DB_INT, DbInt
@@ -69,9 +70,20 @@ async def create_annotation(
 def _create_annotation(
     request: Request, clip_id: int, body: AnnotationCreate, settings: Settings
 ) -> AnnotationPublic:
+    limiter = request.app.state.rate_limiter
     with request.app.state.session_factory() as session:  # closing it rolls back what is left
         user = user_with_role(request, session, "annotator")
-        annotation_rate_limit(request, user, settings)
+
+        def count(connection: Connection) -> None:
+            # In the insert's transaction when the limits live in this database.
+            ratelimit.limit_annotations(
+                limiter,
+                user_id=user.id,
+                role=user.role,
+                per_minute=settings.annotations_per_minute,
+                connection=connection,
+            )
+
         return annotation_service.create_annotation(
             session=session,
             clip_id=clip_id,
@@ -79,6 +91,7 @@ def _create_annotation(
             annotation_in=body,
             max_chars=settings.sentence_max_chars,
             min_words=settings.sentence_min_words,
+            count=count,
         )
 
 
