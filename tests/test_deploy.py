@@ -184,6 +184,7 @@ def test_docs_name_only_commands_and_options_the_cli_has():
     for doc in ("README.md", "docs/operations.md"):
         for line in (ROOT / doc).read_text().splitlines():
             line = line.strip()
+            line = re.sub(r"\s+#\s.*$", "", line)  # a shell comment after the command
             command = re.sub(r"^(\S*/)?motionscribe\s+", "", line)
             if command == line or line.startswith(("#", "|", "`")):
                 continue
