@@ -6,7 +6,8 @@ annotators writing ``--annotations`` sentences (a few annotators write most of t
 do; 5 % rejected; times spread over 90 days, the heaviest annotators' last ones within the
 recent window), segments with linked sentences on a third of the clips, and skips (some
 'broken_video'). The count triggers are dropped for the load and the counts recomputed in one
-statement (``app.clips.counters``), as an operator importing data would.
+statement (``app.clips.counters``), and the search index is built once after the load
+(``app.annotation.search_index``), as an operator importing data would.
 
 Then starts ``motionscribe serve --no-worker`` on that database and times, one request at a
 time over one keep-alive connection, ``GET /api/v1/tasks/next`` for annotators of every size,
@@ -39,6 +40,7 @@ from sqlalchemy.engine import Engine, make_url
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.annotation import search_index  # noqa: E402
 from app.clips import counters  # noqa: E402
 
 HOST = "127.0.0.1"
@@ -203,10 +205,12 @@ COLUMNS = {
 
 
 def load(engine: Engine, rows: dict[str, list[tuple]]) -> float:  # type: ignore[type-arg]
-    """Bulk insert every table (triggers off), recount, triggers on; returns seconds."""
+    """Bulk insert every table (triggers and search index off), recount, triggers and index
+    on; returns seconds."""
     started = time.perf_counter()
     with engine.begin() as connection:
         counters.drop(connection)
+        search_index.drop(connection)  # built once over the loaded rows, as for the counts
         if engine.dialect.name == "postgresql":
             cursor = connection.connection.cursor()
             for table, columns in COLUMNS.items():
@@ -227,6 +231,7 @@ def load(engine: Engine, rows: dict[str, list[tuple]]) -> float:  # type: ignore
                 )
         counters.recount(connection)
         counters.install(connection)
+        search_index.install(connection)
     # As autovacuum would have by the time such a table is in use (visibility map, statistics).
     with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:
         connection.execute(

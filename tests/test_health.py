@@ -18,11 +18,13 @@ def test_migrations_match_models(database_url):
     from alembic.autogenerate import compare_metadata
     from alembic.migration import MigrationContext
 
+    from app.annotation.search_index import include_object
     from app.models import metadata
 
     engine = create_engine(database_url)
     with engine.connect() as connection:
-        diff = compare_metadata(MigrationContext.configure(connection), metadata)
+        context = MigrationContext.configure(connection, opts={"include_object": include_object})
+        diff = compare_metadata(context, metadata)
     engine.dispose()
     assert diff == [], f"models and migrations disagree: {diff}"
 

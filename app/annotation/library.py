@@ -10,9 +10,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import UTC
 
-from sqlalchemy import ColumnElement, ScalarSelect, Select, exists, func, or_, select
+from sqlalchemy import ColumnElement, ScalarSelect, Select, func, or_, select
 from sqlalchemy.orm import InstrumentedAttribute, Session
 
+from app.annotation import search_index
 from app.annotation.models import Annotation, Segment, TaskSkip
 from app.clips import service as clip_service
 from app.clips.models import RENDER_STATUSES, Clip
@@ -61,7 +62,10 @@ def _search_filters(
     render_status: str | None,
     flagged: bool = False,
     annotator_id: int | None = None,
+    fts: bool = False,
 ) -> list[ColumnElement[bool]]:
+    """``fts``: the database has the SQLite trigram table (``app.annotation.search_index``);
+    PostgreSQL's trigram index needs nothing from the query."""
     filters: list[ColumnElement[bool]] = []
     if flagged:
         # The superset first, so the per-clip count (which knows when reports were cleared)
@@ -81,16 +85,25 @@ def _search_filters(
     for word in words:
         # Each word somewhere in the clip's sentences (case-insensitive substring).
         pattern = _like_pattern(word)
-        in_sentences = exists().where(
-            Annotation.clip_id == Clip.id, Annotation.sentence.ilike(pattern, escape="!")
-        )
+        matching: ColumnElement[bool] = Annotation.sentence.ilike(pattern, escape="!")
+        if fts and len(word) >= search_index.MIN_INDEXED_CHARS:
+            # The trigram table narrows the sentences; the ILIKE above still decides.
+            candidates = select(search_index.search_table.c.rowid).where(
+                search_index.search_table.c[search_index.SEARCH_TABLE].match(
+                    search_index.phrase(word)
+                )
+            )
+            matching = Annotation.id.in_(candidates) & matching
+        # The matching sentences' clips once (IN), not a correlated EXISTS per clip: SQLite
+        # would re-run the trigram lookup for every clip (seconds at 20,000 clips).
+        in_sentences = select(Annotation.clip_id).where(matching)
         if annotator_id is None:
-            filters.append(in_sentences)
+            filters.append(Clip.id.in_(in_sentences))
         else:
             # Only the searcher's own sentences (or the clip's name): otherwise the answer
             # would tell whether another annotator wrote the word.
             own = in_sentences.where(Annotation.annotator_id == annotator_id)
-            filters.append(or_(own, Clip.name.ilike(pattern, escape="!")))
+            filters.append(or_(Clip.id.in_(own), Clip.name.ilike(pattern, escape="!")))
     return filters
 
 
@@ -107,7 +120,8 @@ def search(
     """(one page of clips, oldest first; the number matching). ``q``: words that must all
     appear in the clip's sentences; ``flagged``: only clips flagged as broken;
     ``annotator_id``: search only this annotator's sentences, or the clip names."""
-    filters = _search_filters(q, render_status, flagged, annotator_id)
+    fts = session.get_bind().dialect.name == "sqlite"
+    filters = _search_filters(q, render_status, flagged, annotator_id, fts)
     total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
     page = session.scalars(
         select(Clip).where(*filters).order_by(Clip.id).offset(offset).limit(limit)
