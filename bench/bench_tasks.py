@@ -42,6 +42,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from app.annotation import search_index  # noqa: E402
 from app.clips import counters  # noqa: E402
+from app.users import counters as user_counters  # noqa: E402
 
 HOST = "127.0.0.1"
 ADMIN_URL = os.environ.get(
@@ -210,6 +211,7 @@ def load(engine: Engine, rows: dict[str, list[tuple]]) -> float:  # type: ignore
     started = time.perf_counter()
     with engine.begin() as connection:
         counters.drop(connection)
+        user_counters.drop(connection)
         search_index.drop(connection)  # built once over the loaded rows, as for the counts
         if engine.dialect.name == "postgresql":
             cursor = connection.connection.cursor()
@@ -231,6 +233,8 @@ def load(engine: Engine, rows: dict[str, list[tuple]]) -> float:  # type: ignore
                 )
         counters.recount(connection)
         counters.install(connection)
+        user_counters.recount(connection)
+        user_counters.install(connection)
         search_index.install(connection)
     # As autovacuum would have by the time such a table is in use (visibility map, statistics).
     with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:

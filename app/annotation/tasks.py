@@ -30,7 +30,7 @@ from datetime import datetime
 from typing import Protocol
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.annotation import task_cache
@@ -201,7 +201,9 @@ def choose_task(
     policy = policy or TaskPolicy()
     now = now or utcnow()
     annotator = annotator_view(session, user, policy, now)
-    n_done = session.scalar(select(func.count()).where(Annotation.annotator_id == user.id)) or 0
+    # The count kept on the user row by triggers (app/users/counters.py): counting a heavy
+    # annotator's rows took longer than the rest of the choice.
+    n_done = session.scalar(select(User.n_annotations).where(User.id == user.id)) or 0
     notes: list[str] = []
     statuses, best = first_choice(annotator, notes)
 
