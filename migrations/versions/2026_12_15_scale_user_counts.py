@@ -1,7 +1,7 @@
 """each user's sentence count kept by triggers (users.n_annotations)
 
 Revision ID: 20261215_scale_user_counts
-Revises: 20261215_scale_stats_snapshots
+Revises: 20261215_search_trigram_index
 Create Date: 2026-12-15 16:30:00
 
 The task choice counted the annotator's sentences on every request (12 ms for an annotator with
@@ -17,7 +17,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision: str = "20261215_scale_user_counts"
-down_revision: str | None = "20261215_scale_stats_snapshots"
+down_revision: str | None = "20261215_search_trigram_index"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

@@ -14,7 +14,7 @@ from tests.utils.clips import add_clip
 
 def n_annotations(session_factory) -> dict[int, int]:
     with session_factory() as session:
-        return {uid: n for uid, n in session.execute(select(User.id, User.n_annotations))}
+        return dict(session.execute(select(User.id, User.n_annotations)).all())
 
 
 def test_user_counts_follow_inserts_moves_and_deletes(session_factory, settings):
