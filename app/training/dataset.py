@@ -250,6 +250,13 @@ def segment_features(
 def clip_features(path: Path, config: FeatureConfig) -> np.ndarray:
     """Parse one BVH and extract its features, turning core errors into InvalidInput."""
     if not path.is_file():
-        raise InvalidInput(f"clip not found: {path}")
+        hint = ""
+        if path.parent.name == "clips":  # the export's clips/<id>-<name>.bvh
+            hint = (
+                " (a CSV exported from the service names its clips clips/<id>-<name>.bvh, which"
+                " the media folder does not hold: train on dataset.zip or on the folder that"
+                " `motionscribe export --out DIR` writes)"
+            )
+        raise InvalidInput(f"clip not found: {path}{hint}")
     with motion_input(str(path)):
         return extract_features(read_bvh(path), config)

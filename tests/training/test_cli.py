@@ -160,6 +160,17 @@ def test_train_reports_missing_clip(tmp_path, capsys):
     assert "clip not found" in capsys.readouterr().err
 
 
+def test_train_on_an_exported_csv_without_its_clips_points_to_the_export(tmp_path, capsys):
+    # The service's CSV names clips/<id>-<name>.bvh; the media folder holds them by hash.
+    pairs = tmp_path / "dataset.csv"
+    pairs.write_text("clip,start_s,end_s,sentence\nclips/7-walk.bvh,,,A person walks.\n")
+    out = str(tmp_path / "m.msm")
+    code = main(["train", "--clips", str(tmp_path), "--annotations", str(pairs), "--out", out])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "clip not found" in err and "motionscribe export --out DIR" in err
+
+
 @pytest.mark.slow
 def test_describe_loads_no_training_stack(bandai_subset, tmp_path):
     """One describe must not import what only training needs (2-3 s of imports)."""
