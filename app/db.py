@@ -8,8 +8,8 @@ from contextlib import contextmanager
 from datetime import UTC, datetime
 from typing import Any, TypeVar
 
-from sqlalchemy import JSON, DateTime, MetaData, create_engine, event
-from sqlalchemy.engine import Engine
+from sqlalchemy import JSON, DateTime, MetaData, create_engine, event, text
+from sqlalchemy.engine import Connection, Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
 from app.errors import NotFound
@@ -101,3 +101,29 @@ def get_or_404(session: Session, model: type[_Row], ident: int, what: str) -> _R
     if row is None:
         raise NotFound(f"{what} {ident} not found")
     return row
+
+
+# --- triggers: the counts kept on rows (app/clips/counters.py, app/users/counters.py) -----------
+
+
+def create_triggers(connection: Connection, *, sqlite: list[str], postgresql: list[str]) -> None:
+    """Run the backend's CREATE statements (the triggers must not exist yet)."""
+    postgres = connection.dialect.name == "postgresql"
+    for statement in postgresql if postgres else sqlite:
+        connection.execute(text(statement))
+
+
+def drop_triggers(connection: Connection, table: str, names: tuple[str, ...]) -> None:
+    """Drop the named triggers on ``table`` where present."""
+    on = f" ON {table}" if connection.dialect.name == "postgresql" else ""
+    for name in names:
+        connection.execute(text(f"DROP TRIGGER IF EXISTS {name}{on}"))
+
+
+def present_triggers(connection: Connection, table: str, names: tuple[str, ...]) -> set[str]:
+    """Which of the named triggers exist on ``table``."""
+    if connection.dialect.name == "postgresql":
+        query = text("SELECT tgname FROM pg_trigger WHERE tgrelid = CAST(:t AS regclass)")
+    else:
+        query = text("SELECT name FROM sqlite_master WHERE type = 'trigger' AND tbl_name = :t")
+    return {row[0] for row in connection.execute(query, {"t": table})} & set(names)

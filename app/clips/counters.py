@@ -18,6 +18,8 @@ from __future__ import annotations
 from sqlalchemy import text
 from sqlalchemy.engine import Connection
 
+from app.db import create_triggers, drop_triggers, present_triggers
+
 TRIGGER_NAMES = (
     "trg_annotations_counts_insert",
     "trg_annotations_counts_delete",
@@ -82,18 +84,12 @@ $$ LANGUAGE plpgsql"""
 
 def install(connection: Connection) -> None:
     """Create the triggers (they must not exist yet)."""
-    postgres = connection.dialect.name == "postgresql"
-    for statement in postgresql_statements() if postgres else sqlite_statements():
-        connection.execute(text(statement))
+    create_triggers(connection, sqlite=sqlite_statements(), postgresql=postgresql_statements())
 
 
 def drop(connection: Connection) -> None:
     """Drop the triggers (bulk loads: insert, ``recount``, ``install`` again)."""
-    postgres = connection.dialect.name == "postgresql"
-    for name in TRIGGER_NAMES:
-        connection.execute(
-            text(f"DROP TRIGGER IF EXISTS {name}" + (" ON annotations" if postgres else ""))
-        )
+    drop_triggers(connection, "annotations", TRIGGER_NAMES)
 
 
 def recount(connection: Connection) -> None:
@@ -112,8 +108,4 @@ def recount(connection: Connection) -> None:
 
 def installed(connection: Connection) -> set[str]:
     """The names of the counting triggers present in the database."""
-    if connection.dialect.name == "postgresql":
-        query = "SELECT tgname FROM pg_trigger WHERE tgrelid = 'annotations'::regclass"
-    else:
-        query = "SELECT name FROM sqlite_master WHERE type = 'trigger' AND tbl_name = 'annotations'"
-    return {row[0] for row in connection.execute(text(query))} & set(TRIGGER_NAMES)
+    return present_triggers(connection, "annotations", TRIGGER_NAMES)
