@@ -15,6 +15,7 @@ import httpx
 import pytest
 
 from tests.utils import free_port
+from tests.utils.processes import child_pids
 
 
 def _motionscribe(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
@@ -25,17 +26,6 @@ def _motionscribe(*args: str, env: dict[str, str]) -> subprocess.CompletedProces
         text=True,
         timeout=120,
     )
-
-
-def _children(pid: int) -> list[int]:
-    """Child processes of every thread of ``pid`` (serve's supervisor thread starts the worker)."""
-    found = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        try:
-            found += [int(p) for p in (task / "children").read_text().split()]
-        except OSError:
-            pass
-    return found
 
 
 def _alive(pid: int) -> bool:
@@ -113,7 +103,7 @@ def test_serve_embedded_default_answers_healthz_and_tokens(tmp_path, clean_env):
         assert duplicate.returncode == 1 and "already exists" in duplicate.stderr
 
         # SIGTERM stops the service and the worker it started (no orphan left claiming jobs).
-        children = _children(server.pid)
+        children = child_pids(server.pid)
         assert children, "serve started no worker process"
         server.terminate()
         assert server.wait(timeout=30) == 0

@@ -15,20 +15,11 @@ import httpx
 import pytest
 
 from tests.utils import free_port
+from tests.utils.processes import child_pids
 
 METRICS_TOKEN = "metrics-token-for-the-test"
 PER_MINUTE = 4
 _PROCESS_SAMPLE = re.compile(r'^motionscribe_process_http_requests\{pid="([^"]+)"\} (\S+)$', re.M)
-
-
-def _children(pid: int) -> list[int]:
-    found = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        try:
-            found += [int(p) for p in (task / "children").read_text().split()]
-        except OSError:
-            pass
-    return found
 
 
 def _command_line(pid: int) -> str:
@@ -90,7 +81,7 @@ def two_web_processes(tmp_path):
 @pytest.mark.slow
 def test_two_web_processes_share_one_port_one_worker_and_the_login_limit(two_web_processes):
     server, base = two_web_processes
-    children = {pid: _command_line(pid) for pid in _children(server.pid)}
+    children = {pid: _command_line(pid) for pid in child_pids(server.pid)}
     workers = [pid for pid, line in children.items() if "worker.main" in line]
     web = [pid for pid, line in children.items() if "multiprocessing" in line and "spawn" in line]
     assert len(workers) == 1, children
