@@ -27,6 +27,7 @@ from fastapi import Depends, Request, Response
 from sqlalchemy.orm import Session
 
 from app import ratelimit
+from app.db_driver import DriverConnection
 from app.deps import SessionDep, request_settings
 from app.errors import AppError
 from app.users import service as user_service
@@ -257,21 +258,30 @@ async def credentials_sent(request: Request) -> None:
         raise Unauthorized("sign in or send a bearer token")
 
 
-def user_with_role(request: Request, session: Session, role: str) -> User:
+def user_with_role(
+    request: Request,
+    role: str,
+    *,
+    connection: DriverConnection,
+    session_factory: Callable[[], Session],
+) -> User:
     """Who ``Depends(require_role(role))`` would give, same errors, for a route that does all
-    its database work in one threadpool call and looks the user up there.
+    its database work in one threadpool call on the driver's connection (:mod:`app.db_driver`)
+    and looks the user up there.
 
-    A bearer token's user comes from one Core statement
+    A bearer token's user comes from one statement on ``connection``
     (:func:`app.users.service.token_owner`): a plain User to read id, name and role from,
-    not one to change. Cookie sessions are looked up as for every other route.
+    not one to change. Cookie sessions are looked up as for every other route, in a session
+    of their own that is closed before this returns.
     """
     header = request.headers.get("authorization", "")
     if not header:
-        return _with_role(_signed_in(optional_user(request, session)), role)
+        with session_factory() as session:
+            return _with_role(_signed_in(optional_user(request, session)), role)
     scheme, _, token = header.partition(" ")
     if scheme.lower() != "bearer" or not token:
         raise Unauthorized("Authorization header must be 'Bearer <token>'")
-    user = user_service.token_owner(session=session, token=token.strip())
+    user = user_service.token_owner(connection=connection, token=token.strip())
     if user is None:
         raise Unauthorized("invalid or revoked API token")
     request.state.auth = "token"

@@ -14,6 +14,7 @@ that succeeded: only failed attempts use up the budget).
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -23,10 +24,11 @@ from dataclasses import dataclass
 from typing import Any, Protocol, cast
 
 from sqlalchemy import Float, Integer, String, Table, bindparam, case, delete, event, select, update
-from sqlalchemy.engine import Connection, Engine
+from sqlalchemy.engine import Engine
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, sqlite_writer
+from app.db_driver import DriverConnection, driver_connection
 from app.errors import AppError
 
 # A login's per-address budget is this many times the per-(name, address) one: a class of
@@ -97,8 +99,9 @@ class RateLimiter(Protocol):
 _COUNTERS = cast(Table, RateLimitCounter.__table__)
 
 
+@functools.cache
 def _hit_statement(dialect: str) -> Any:
-    """The upsert that counts one hit, built once: its values are bound parameters
+    """The upsert that counts one hit, built once per dialect: its values are bound parameters
     (``key``, ``index``: the current window, ``now``), so each hit only executes it."""
     from sqlalchemy.dialects import postgresql, sqlite
 
@@ -136,6 +139,9 @@ _UNCOUNT = (
 )
 
 
+_PURGE = delete(_COUNTERS).where(_COUNTERS.c.updated_at < bindparam("before", type_=Float))
+
+
 def _no_commit_wait(dbapi_connection: Any, _record: Any) -> None:
     # A count lost in a crash costs nothing; waiting for the WAL flush costs a round trip and
     # a disk flush per hit. Session-wide: this engine's connections only count.
@@ -164,14 +170,18 @@ class DatabaseRateLimiter:
     def hit(self, key: str, limit: int, window_s: float) -> float | None:
         if limit <= 0:
             return None
-        with sqlite_writer(self.engine), self.engine.begin() as connection:
-            return self._count(connection, key, limit, window_s)
+        with sqlite_writer(self.engine), driver_connection(self.engine) as connection:
+            retry_after = self._count(connection, key, limit, window_s)
+            connection.commit()
+        return retry_after
 
-    def counts_in(self, connection: Connection) -> bool:
+    def counts_in(self, connection: DriverConnection) -> bool:
         """Whether :meth:`hit_in` may count on ``connection``: one of the same database."""
         return connection.engine.url == self.engine.url
 
-    def hit_in(self, connection: Connection, key: str, limit: int, window_s: float) -> float | None:
+    def hit_in(
+        self, connection: DriverConnection, key: str, limit: int, window_s: float
+    ) -> float | None:
         """:meth:`hit` inside the caller's transaction: the count commits with the caller's
         writes (one commit instead of two), or rolls back with them. The caller commits even
         when it then refuses the request, if that refusal is to count."""
@@ -179,17 +189,17 @@ class DatabaseRateLimiter:
             return None
         return self._count(connection, key, limit, window_s)
 
-    def _count(self, connection: Connection, key: str, limit: int, window_s: float) -> float | None:
+    def _count(
+        self, connection: DriverConnection, key: str, limit: int, window_s: float
+    ) -> float | None:
         now = self.clock()
         index = math.floor(now / window_s)
         elapsed = now - index * window_s
-        n_previous, n_current = connection.execute(
-            self._hit, {"key": key, "index": index, "now": now}
-        ).one()
+        n_previous, n_current = connection.one(self._hit, {"key": key, "index": index, "now": now})
         estimate = n_previous * (1.0 - elapsed / window_s) + n_current
         if estimate > limit:
             # Refused events do not count; the row stays locked until the commit.
-            connection.execute(_UNCOUNT, {"key": key})
+            connection.run(_UNCOUNT, {"key": key})
         self._maybe_purge(connection, now)
         if estimate <= limit:
             return None
@@ -225,16 +235,14 @@ class DatabaseRateLimiter:
         with self.engine.begin() as connection:
             connection.execute(delete(RateLimitCounter))
 
-    def _maybe_purge(self, connection: Connection, now: float) -> None:
+    def _maybe_purge(self, connection: DriverConnection, now: float) -> None:
         # In the hit's own transaction: on SQLite another connection could not write while
         # that transaction holds the write lock.
         with self._lock:
             self._n_hits += 1
             if self._n_hits % _PURGE_EVERY:
                 return
-        connection.execute(
-            delete(RateLimitCounter).where(RateLimitCounter.updated_at < now - _STALE_S)
-        )
+        connection.run(_PURGE, {"before": now - _STALE_S})
 
 
 # KEYS[1]: the counter's hash. ARGV: limit, window_s, now. Same arithmetic as the SQL above.
@@ -315,7 +323,7 @@ def check(
     limit: int,
     window_s: float,
     message: str,
-    connection: Connection | None = None,
+    connection: DriverConnection | None = None,
 ) -> None:
     """Count one event or raise RateLimited with ``message`` and when to try again.
 
@@ -389,7 +397,7 @@ def limit_annotations(
     user_id: int,
     role: str,
     per_minute: int,
-    connection: Connection | None = None,
+    connection: DriverConnection | None = None,
 ) -> None:
     """Count one annotation submission; admins are exempt (bulk imports). ``connection``: as
     for :func:`check`."""

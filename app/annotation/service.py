@@ -23,7 +23,6 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import cast
 
 from sqlalchemy import Table, bindparam, insert, select
-from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session, selectinload
 
 from app import metrics
@@ -42,6 +41,7 @@ from app.annotation.schemas import (
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.db import get_or_404, sqlite_writer, utcnow
+from app.db_driver import DriverConnection
 from app.errors import AppError, InvalidInput, NotFound
 from app.users.models import User
 
@@ -112,12 +112,12 @@ def _require_change_right(annotation: Annotation, user: User) -> None:
 
 # Counts one submission against the submitter's rate limit (raises RateLimited when over it),
 # inside the given connection's transaction when the limiter can count there.
-CountSubmission = Callable[[Connection], None]
+CountSubmission = Callable[[DriverConnection], None]
 
 
 def create_annotation(
     *,
-    session: Session,
+    connection: DriverConnection,
     clip_id: int,
     annotator: User,
     annotation_in: AnnotationCreate,
@@ -127,14 +127,14 @@ def create_annotation(
 ) -> AnnotationPublic:
     """Store a sentence written at ``time_s`` of a clip, after the quality checks.
 
-    The busiest write there is, so it is a few statements, not the ORM's unit of work: the
-    clip's duration (404 if there is no such clip), ``count`` (the rate limit), one INSERT ...
-    RETURNING id (the clip counters' triggers run inside it), one commit for both. Every
+    The busiest write there is, so it is a few Core statements on the driver's connection
+    (:mod:`app.db_driver`), not the ORM's unit of work: the clip's duration (404 if there is no
+    such clip), ``count`` (the rate limit), one INSERT ... RETURNING id (the counters' and the
+    search index's triggers run inside it), one commit for both. Every
     submission is counted, refused ones too, and the limit comes first: over it, the answer is
     429 whatever else is wrong. The count is taken after the checks, so the write transaction
     (SQLite's one writer) spans only the count, the insert and the commit.
     """
-    connection = session.connection()  # Core statements: no ORM work to do for them
     try:
         duration_s = connection.scalar(_CLIP_DURATION, {"clip_id": clip_id})
         if duration_s is None:
@@ -148,7 +148,7 @@ def create_annotation(
         if count is not None:
             with sqlite_writer(connection.engine):
                 count(connection)  # over the limit: RateLimited instead, nothing counted
-                session.commit()  # a refused sentence still counts
+                connection.commit()  # a refused sentence still counts
         raise
     now = utcnow()
     values = {
@@ -164,8 +164,8 @@ def create_annotation(
     with sqlite_writer(connection.engine):  # from the count to the commit
         if count is not None:
             count(connection)
-        new_id = connection.execute(_INSERT_ANNOTATION, values).scalar_one()
-        session.commit()
+        new_id = int(connection.scalar(_INSERT_ANNOTATION, values))
+        connection.commit()
     metrics.instruments().annotations_created.inc()
     log.debug("annotation %d on clip %d by %s", new_id, clip_id, annotator.name)
     return AnnotationPublic(
@@ -188,7 +188,21 @@ def create_annotation(
 _ANNOTATIONS = cast(Table, Annotation.__table__)
 _CLIPS = cast(Table, Clip.__table__)
 _CLIP_DURATION = select(_CLIPS.c.duration_s).where(_CLIPS.c.id == bindparam("clip_id"))
-_INSERT_ANNOTATION = insert(_ANNOTATIONS).returning(_ANNOTATIONS.c.id)
+_SUBMITTED_COLUMNS = (
+    "clip_id",
+    "annotator_id",
+    "time_s",
+    "subject",
+    "sentence",
+    "status",
+    "created_at",
+    "updated_at",
+)
+_INSERT_ANNOTATION = (
+    insert(_ANNOTATIONS)
+    .values({name: bindparam(name) for name in _SUBMITTED_COLUMNS})
+    .returning(_ANNOTATIONS.c.id)
+)
 
 
 def list_annotations(

@@ -14,7 +14,8 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from app.db import get_or_404, utcnow
+from app.db import get_or_404, sqlite_writer, utcnow
+from app.db_driver import DriverConnection
 from app.errors import Conflict, InvalidInput
 from app.users import sessions as session_service
 from app.users.models import ROLES, ApiToken, User
@@ -193,24 +194,43 @@ _TOKEN_OWNER = (
 )
 
 
-def token_owner(*, session: Session, token: str) -> User | None:
-    """:func:`user_for_token` for a route that only needs to know who is asking (id, name,
-    role): one Core statement, no ORM loading. The User is a plain, unattached object: reading
-    its columns works, changing it or following its relationships does not."""
-    connection = session.connection()
-    found = connection.execute(_TOKEN_OWNER, {"digest": _token_digest(token)}).first()
-    if found is None or found.revoked or not found.is_active:
+def token_owner(*, connection: DriverConnection, token: str) -> User | None:
+    """:func:`user_for_token` for the submission route (:mod:`app.db_driver`), which only needs
+    to know who is asking (id, name, role): one Core statement, no ORM loading. The User is a
+    plain, unattached object: reading its columns works, changing it or following its
+    relationships does not. A recorded use is committed at once (on SQLite, under this
+    process's writer lock, which the caller's own write takes later: never the other way)."""
+    found = connection.first(_TOKEN_OWNER, {"digest": _token_digest(token)})
+    if found is None:
         return None
-    _record_use(session, found.token_id, found.last_used_at)
-    return User(id=found.id, name=found.name, role=found.role, is_active=True)
+    user_id, name, role, is_active, token_id, revoked, last_used_at = found
+    if revoked or not is_active:
+        return None
+    now = utcnow()
+    if _use_is_news(last_used_at, now):
+        with sqlite_writer(connection.engine):
+            connection.run(_RECORD_USE, {"token_id": token_id, "now": now})
+            connection.commit()
+    return User(id=user_id, name=name, role=role, is_active=True)
+
+
+_RECORD_USE = (
+    sa.update(_TOKENS)
+    .where(_TOKENS.c.id == sa.bindparam("token_id"))
+    .values(last_used_at=sa.bindparam("now", type_=_TOKENS.c.last_used_at.type))
+)
+
+
+def _use_is_news(last: datetime | None, now: datetime) -> bool:
+    # Record use at most once a minute: a write on every request would serialise SQLite.
+    if last is not None and last.tzinfo is None:  # SQLite hands back naive UTC
+        last = last.replace(tzinfo=UTC)
+    return last is None or now - last > TOKEN_USE_RESOLUTION
 
 
 def _record_use(session: Session, token_id: int, last: datetime | None) -> None:
     now = utcnow()
-    if last is not None and last.tzinfo is None:  # SQLite hands back naive UTC
-        last = last.replace(tzinfo=UTC)
-    # Record use at most once a minute: a write on every request would serialise SQLite.
-    if last is None or now - last > TOKEN_USE_RESOLUTION:
+    if _use_is_news(last, now):
         session.execute(sa.update(ApiToken).where(ApiToken.id == token_id).values(last_used_at=now))
         session.commit()
 

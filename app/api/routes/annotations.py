@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Annotated
 
+import anyio
 from fastapi import APIRouter, Depends, Query, Request, Response
-from sqlalchemy.engine import Connection
-from starlette.concurrency import run_in_threadpool
 
 from app import ratelimit
 from app.annotation import review as review_service
@@ -32,6 +32,7 @@ from app.api.deps import (
 from app.auth import credentials_sent, user_with_role
 from app.bounds import MAX_DB_INT, DbInt
 from app.config import Settings
+from app.db_driver import DriverConnection, driver_connection
 from app.stats import service as stats_service
 
 router = APIRouter()
@@ -60,24 +61,38 @@ async def create_annotation(
 ) -> Response:
     """Store a sentence for a clip at a playback time (quality-checked, rate limited)."""
     # The busiest route: all of its database work (who is asking, the rate limit, the clip,
-    # the insert) in one threadpool call with one session, so a request never holds a
+    # the insert) in one threadpool call on one driver connection, so a request never holds a
     # connection while it waits for a thread, nor a thread while it waits for a connection.
-    created = await run_in_threadpool(_create_annotation, request, clip_id, body, settings)
+    # Few threads: the work is short and holds the GIL, and forty threads taking turns at it
+    # (the default pool) only add switching and tail latency.
+    created = await anyio.to_thread.run_sync(
+        _create_annotation, request, clip_id, body, settings, limiter=_submission_threads()
+    )
     # Built from validated values just now: sent as it is, not validated again on the way out.
     return Response(created.model_dump_json(), status_code=201, media_type="application/json")
+
+
+SUBMISSION_THREADS = 4
+
+
+@functools.cache
+def _submission_threads() -> anyio.CapacityLimiter:
+    return anyio.CapacityLimiter(SUBMISSION_THREADS)  # made in the event loop's thread
 
 
 def _create_annotation(
     request: Request, clip_id: int, body: AnnotationCreate, settings: Settings
 ) -> AnnotationPublic:
-    limiter = request.app.state.rate_limiter
-    with request.app.state.session_factory() as session:  # closing it rolls back what is left
-        user = user_with_role(request, session, "annotator")
+    state = request.app.state
+    with driver_connection(state.engine) as connection:
+        user = user_with_role(
+            request, "annotator", connection=connection, session_factory=state.session_factory
+        )
 
-        def count(connection: Connection) -> None:
+        def count(connection: DriverConnection) -> None:
             # In the insert's transaction when the limits live in this database.
             ratelimit.limit_annotations(
-                limiter,
+                state.rate_limiter,
                 user_id=user.id,
                 role=user.role,
                 per_minute=settings.annotations_per_minute,
@@ -85,7 +100,7 @@ def _create_annotation(
             )
 
         return annotation_service.create_annotation(
-            session=session,
+            connection=connection,
             clip_id=clip_id,
             annotator=user,
             annotation_in=body,
