@@ -23,7 +23,7 @@ from app.db import make_engine, make_session_factory
 from app.errors import AppError
 from app.gauges import DatabaseGauges
 from app.health import Health, check_health
-from app.middleware import BodySizeLimit, RequestMiddleware, SecurityHeaders
+from app.middleware import HttpEdge
 from app.migrate import head_revisions, upgrade
 from app.ratelimit import ConcurrencyLimit, make_limiter
 from app.readiness import check_readiness
@@ -75,8 +75,6 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         docs_url=None,  # served from local files by install_docs (no CDN)
         redoc_url=None,
     )
-    app.add_middleware(BodySizeLimit, max_bytes=settings.json_body_max_bytes)
-    app.add_middleware(SecurityHeaders)  # around the body limit: its 413s get the headers too
     install_docs(app)
     install_openapi(app)
     app.state.settings = settings
@@ -174,8 +172,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
 
     # check_dir: a package installed without its static files fails here, not with 404s later.
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    # Outermost, so the access line and the request metrics see every response, errors too.
-    app.add_middleware(RequestMiddleware)
+    # The only middleware of ours: the access line and the request metrics see every
+    # response, errors and refused bodies too, and every response gets the security headers.
+    app.add_middleware(HttpEdge, max_body_bytes=settings.json_body_max_bytes)
     return app
 
 

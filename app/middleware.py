@@ -1,7 +1,9 @@
-"""ASGI middleware: a request id, one access log line and the HTTP metrics per request; the
-security headers on every response; the cap on request bodies.
+"""ASGI middleware, one layer at the edge of every HTTP request: a request id, one access log
+line and the HTTP metrics; the security headers on every response; the cap on request bodies.
 
-Pure ASGI (no BaseHTTPMiddleware), so streamed exports and uploads pass through untouched.
+One pure ASGI layer (no BaseHTTPMiddleware), so streamed exports and uploads pass through
+untouched, and each message passes one wrapper, not three (the busiest route is a few hundred
+microseconds of Python all told; docs/performance.md).
 """
 
 from __future__ import annotations
@@ -43,69 +45,6 @@ def route_template(scope: Scope, app_root: str = "") -> str:
     return "unmatched"
 
 
-class RequestMiddleware:
-    def __init__(self, app: ASGIApp) -> None:
-        self.app = app
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        headers = dict(scope.get("headers") or [])
-        raw = headers.get(REQUEST_ID_HEADER)
-        request_id = accept_request_id(raw.decode("latin-1") if raw else None)
-        app_root = scope.get("root_path", "")
-        state: dict[str, Any] = scope.setdefault("state", {})
-        state["request_id"] = request_id
-        status = 500
-        started = time.perf_counter()
-
-        async def send_with_id(message: Message) -> None:
-            nonlocal status
-            if message["type"] == "http.response.start":
-                status = int(message["status"])
-                message.setdefault("headers", [])
-                message["headers"] = [
-                    *[(k, v) for k, v in message["headers"] if k.lower() != REQUEST_ID_HEADER],
-                    (REQUEST_ID_HEADER, request_id.encode("latin-1")),
-                ]
-            await send(message)
-
-        token = set_request_id(request_id)
-        try:
-            await self.app(scope, receive, send_with_id)
-        finally:
-            seconds = time.perf_counter() - started
-            method = scope["method"]
-            route = route_template(scope, app_root)
-            metrics.observe_request(method=method, route=route, status=status, seconds=seconds)
-            path = scope["path"]
-            user_id = state.get("user_id")
-            log.info(
-                "%s %s %d %.1f ms user=%s",
-                method,
-                path,
-                status,
-                seconds * 1000,
-                user_id if user_id is not None else "-",
-                extra={
-                    "method": method,
-                    "path": path,
-                    "route": route,
-                    "status": status,
-                    "duration_ms": round(seconds * 1000, 1),
-                    "user_id": user_id,
-                    "client": _client(scope),
-                },
-            )
-            reset_request_id(token)
-
-
-def _client(scope: Scope) -> str | None:
-    client = scope.get("client")
-    return str(client[0]) if client else None
-
-
 # No inline script or style anywhere (pages load static/js and static/css); data blocks are
 # <script type="application/json">, which a CSP does not run. Nothing may frame a page.
 CONTENT_SECURITY_POLICY = "; ".join(
@@ -134,66 +73,87 @@ SECURITY_HEADERS = [
 HSTS = (b"strict-transport-security", b"max-age=31536000; includeSubDomains")
 
 
-class SecurityHeaders:
-    """Add the headers above to every HTTP response that does not set them itself."""
+class HttpEdge:
+    """Around every HTTP request:
 
-    def __init__(self, app: ASGIApp) -> None:
+    - a request id (the client's ``X-Request-ID`` if it is sane, else a new one) in the logs
+      and on the response;
+    - one access line and the request metrics when the request ends, errors included;
+    - the security headers on every response that does not set them itself (HSTS over TLS);
+    - a request body over ``max_bytes`` refused (413) before the application sees it, except
+      multipart uploads, which the upload readers hold to their own, larger limit while they
+      stream. JSON bodies are parsed whole anyway, so an oversized body costs at most
+      ``max_bytes`` of memory, whether or not it declared a Content-Length.
+    """
+
+    def __init__(self, app: ASGIApp, *, max_body_bytes: int) -> None:
         self.app = app
+        self.max_bytes = max_body_bytes
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        extra = [*SECURITY_HEADERS, HSTS] if scope.get("scheme") == "https" else SECURITY_HEADERS
+        headers = dict(scope.get("headers") or [])
+        raw = headers.get(REQUEST_ID_HEADER)
+        request_id = accept_request_id(raw.decode("latin-1") if raw else None)
+        app_root = scope.get("root_path", "")
+        state: dict[str, Any] = scope.setdefault("state", {})
+        state["request_id"] = request_id
+        security = [*SECURITY_HEADERS, HSTS] if scope.get("scheme") == "https" else SECURITY_HEADERS
+        own_headers = [*security, (REQUEST_ID_HEADER, request_id.encode("latin-1"))]
+        status = 500
+        started = time.perf_counter()
 
         async def send_with_headers(message: Message) -> None:
+            nonlocal status
             if message["type"] == "http.response.start":
-                headers = list(message.get("headers", []))
-                present = {name.lower() for name, _ in headers}
-                headers += [(name, value) for name, value in extra if name not in present]
-                message = {**message, "headers": headers}
+                status = int(message["status"])
+                sent = [
+                    (name, value)
+                    for name, value in message.get("headers", [])
+                    if name.lower() != REQUEST_ID_HEADER
+                ]
+                present = {name.lower() for name, _ in sent}
+                sent += [(name, value) for name, value in own_headers if name not in present]
+                message = {**message, "headers": sent}
             await send(message)
 
-        await self.app(scope, receive, send_with_headers)
+        token = set_request_id(request_id)
+        try:
+            replay = await self._capped_body(headers, receive, send_with_headers)
+            if replay is not None:
+                await self.app(scope, replay, send_with_headers)
+        finally:
+            seconds = time.perf_counter() - started
+            self._log(scope, state, route_template(scope, app_root), status, seconds)
+            reset_request_id(token)
 
-
-class BodySizeLimit:
-    """Refuse (413) a request body over ``max_bytes``, except multipart uploads, which the
-    upload readers hold to their own, larger limit while they stream.
-
-    The body is read up to the limit before the application sees it (JSON bodies are parsed
-    whole anyway), so an oversized body costs at most ``max_bytes`` of memory, whether or not
-    it declared a Content-Length.
-    """
-
-    def __init__(self, app: ASGIApp, *, max_bytes: int) -> None:
-        self.app = app
-        self.max_bytes = max_bytes
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or self.max_bytes <= 0:
-            await self.app(scope, receive, send)
-            return
-        headers = {name.lower(): value for name, value in scope.get("headers", [])}
+    async def _capped_body(
+        self, headers: dict[bytes, bytes], receive: Receive, send: Send
+    ) -> Receive | None:
+        """``receive`` for the application: the body read whole up to the cap and replayed, or
+        the original for a multipart upload. None if the request was refused or abandoned."""
+        if self.max_bytes <= 0:
+            return receive
         content_type = headers.get(b"content-type", b"").split(b";")[0].strip().lower()
         if content_type == b"multipart/form-data":
-            await self.app(scope, receive, send)
-            return
+            return receive
         declared = headers.get(b"content-length", b"")
         if declared.isdigit() and int(declared) > self.max_bytes:
             await self._refuse(send)
-            return
+            return None
         body = bytearray()
         more = True
         while more:
             message = await receive()
             if message["type"] == "http.disconnect":
-                return
+                return None
             body += message.get("body", b"")
             more = bool(message.get("more_body", False))
             if len(body) > self.max_bytes:
                 await self._refuse(send)
-                return
+                return None
         replayed = False
 
         async def replay() -> Message:
@@ -203,7 +163,31 @@ class BodySizeLimit:
                 return {"type": "http.request", "body": bytes(body), "more_body": False}
             return await receive()
 
-        await self.app(scope, replay, send)
+        return replay
+
+    @staticmethod
+    def _log(scope: Scope, state: dict[str, Any], route: str, status: int, seconds: float) -> None:
+        method = scope["method"]
+        metrics.observe_request(method=method, route=route, status=status, seconds=seconds)
+        path = scope["path"]
+        user_id = state.get("user_id")
+        log.info(
+            "%s %s %d %.1f ms user=%s",
+            method,
+            path,
+            status,
+            seconds * 1000,
+            user_id if user_id is not None else "-",
+            extra={
+                "method": method,
+                "path": path,
+                "route": route,
+                "status": status,
+                "duration_ms": round(seconds * 1000, 1),
+                "user_id": user_id,
+                "client": _client(scope),
+            },
+        )
 
     async def _refuse(self, send: Send) -> None:
         content = json.dumps(
@@ -221,3 +205,8 @@ class BodySizeLimit:
             }
         )
         await send({"type": "http.response.body", "body": content})
+
+
+def _client(scope: Scope) -> str | None:
+    client = scope.get("client")
+    return str(client[0]) if client else None

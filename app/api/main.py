@@ -21,11 +21,13 @@ from app.api.routes import (
 )
 
 api_router = APIRouter()
+# Routes are matched in order, one by one: the annotators' (the crowd, most of the traffic) come
+# first. No two routers share a path, so the order changes nothing else.
+api_router.include_router(annotations.router, tags=["annotations"])
+api_router.include_router(tasks.router, tags=["tasks"])
 api_router.include_router(auth.router, tags=["auth"])
 api_router.include_router(users.router, tags=["users"])
 api_router.include_router(clips.router, tags=["clips"])
-api_router.include_router(tasks.router, tags=["tasks"])
-api_router.include_router(annotations.router, tags=["annotations"])
 api_router.include_router(segments.router, tags=["segments"])
 api_router.include_router(training.router, tags=["training"])
 api_router.include_router(models.router, tags=["models"])
