@@ -6,6 +6,7 @@ import logging
 import os
 import secrets
 import threading
+import weakref
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -89,6 +90,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     # reloader) would otherwise keep their connections until the server refuses new clients.
     app.state.engines = [engine, limiter_engine]
     app.state.describe_slots = ConcurrencyLimit(settings.describe_concurrency)
+    app.state.submission_threads = weakref.WeakKeyDictionary()  # per event loop (api/routes)
 
     @app.exception_handler(AppError)
     async def _app_error(_request: Request, exc: AppError) -> JSONResponse:

@@ -44,8 +44,14 @@ PREFIX = "motionscribe"
 CONTENT_TYPE = CONTENT_TYPE_LATEST
 
 
+@functools.cache
+def _host() -> str:
+    return socket.gethostname()
+
+
 def _process_identifier() -> str:
-    return f"{socket.gethostname()}-{os.getpid()}"
+    # Asked on every sample recorded (prometheus-client checks for a fork): no syscall for it.
+    return f"{_host()}-{os.getpid()}"
 
 
 def multiprocess_dir() -> Path | None:

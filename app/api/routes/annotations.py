@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import functools
+import asyncio
+import weakref
 from typing import Annotated
 
 import anyio
@@ -66,18 +67,35 @@ async def create_annotation(
     # Few threads: the work is short and holds the GIL, and forty threads taking turns at it
     # (the default pool) only add switching and tail latency.
     created = await anyio.to_thread.run_sync(
-        _create_annotation, request, clip_id, body, settings, limiter=_submission_threads()
+        _create_annotation, request, clip_id, body, settings, limiter=_submission_threads(request)
     )
     # Built from validated values just now: sent as it is, not validated again on the way out.
     return Response(created.model_dump_json(), status_code=201, media_type="application/json")
 
 
-SUBMISSION_THREADS = 4
+# Threads for submissions, by database (bench/bench_annotators.py, docs/performance.md): on
+# SQLite the database's work runs in this process too and one writer goes at a time, so 2 beat
+# 4 (p99 150 against 250 ms); on PostgreSQL a thread also waits for the server, and 4 did best
+# (0.60x the floor, against 0.54x with 2 and 0.47x with 8).
+SUBMISSION_THREADS = {"sqlite": 2}
+SUBMISSION_THREADS_DEFAULT = 4
 
 
-@functools.cache
-def _submission_threads() -> anyio.CapacityLimiter:
-    return anyio.CapacityLimiter(SUBMISSION_THREADS)  # made in the event loop's thread
+def _submission_threads(request: Request) -> anyio.CapacityLimiter:
+    """This app's submission threads on the running event loop. One loop per server process,
+    but a limiter made on one loop never wakes waiters of another (tests run one app on many
+    loops), so each loop has its own. Made here because anyio needs a running loop for it."""
+    state = request.app.state
+    per_loop: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, anyio.CapacityLimiter] = (
+        state.submission_threads
+    )
+    loop = asyncio.get_running_loop()
+    limiter = per_loop.get(loop)
+    if limiter is None:  # no await since the lookup: no other request can race to make one
+        name = state.engine.dialect.name
+        limiter = anyio.CapacityLimiter(SUBMISSION_THREADS.get(name, SUBMISSION_THREADS_DEFAULT))
+        per_loop[loop] = limiter
+    return limiter
 
 
 def _create_annotation(
