@@ -201,9 +201,9 @@ def choose_task(
     policy = policy or TaskPolicy()
     now = now or utcnow()
     annotator = annotator_view(session, user, policy, now)
-    # The count kept on the user row by triggers (app/users/counters.py): counting a heavy
-    # annotator's rows took longer than the rest of the choice.
-    n_done = session.scalar(select(User.n_annotations).where(User.id == user.id)) or 0
+    # The count kept on the user row by triggers (app/users/counters.py), read with the user
+    # at sign-in: counting a heavy annotator's rows took longer than the rest of the choice.
+    n_done = user.n_annotations or 0
     notes: list[str] = []
     statuses, best = first_choice(annotator, notes)
 

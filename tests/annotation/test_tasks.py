@@ -19,6 +19,7 @@ from app.learning.text import Vocabulary, tokenize
 from app.training import pipeline
 from app.training.dataset import PairsSegment, clip_features
 from app.training.serving import TaskScorer
+from app.users.models import User
 from tests.utils import make_user
 from tests.utils.clips import add_clip
 
@@ -139,8 +140,9 @@ def choose(session_factory, settings, user, model=None, policy=None):
     if model is not None:
         scorer = TaskScorer(version=model[0], model=model[1], media_dir=settings.media_dir)
     with session_factory() as session:
+        fresh = session.get(User, user.id)  # as the route's sign-in reads it: its count now
         return tasks.choose_task(
-            session=session, user=user, subject_words=SUBJECTS, model=scorer, policy=policy
+            session=session, user=fresh, subject_words=SUBJECTS, model=scorer, policy=policy
         )
 
 
