@@ -85,6 +85,16 @@ def _searched(session, q: str, annotator_id: int | None) -> list[int]:
     clips, total = library.search(session=session, q=q, annotator_id=annotator_id, limit=1000)
     ids = [c.id for c in clips]
     assert total == len(ids)
+    # Page by page, one past the end too (with words the count comes with the page's rows):
+    # the same clips in the same order, and the same total on every page.
+    paged: list[int] = []
+    for offset in range(0, len(ids) + 3, 3):
+        page, page_total = library.search(
+            session=session, q=q, annotator_id=annotator_id, offset=offset, limit=3
+        )
+        assert page_total == total, (q, offset)
+        paged += [c.id for c in page]
+    assert paged == ids, q
     return ids
 
 
