@@ -10,6 +10,7 @@ import sqlalchemy as sa
 from sqlalchemy.dialects import postgresql, sqlite
 
 from app.annotation.models import Annotation
+from app.annotation.service import SUBMITTED_COLUMNS
 from app.db_driver import compile_for, driver_connection
 from app.users.models import ApiToken
 from tests.utils import make_user
@@ -20,21 +21,7 @@ TOKENS = ApiToken.__table__
 
 INSERT = (
     sa.insert(ANNOTATIONS)
-    .values(
-        {
-            name: sa.bindparam(name)
-            for name in (
-                "clip_id",
-                "annotator_id",
-                "time_s",
-                "subject",
-                "sentence",
-                "status",
-                "created_at",
-                "updated_at",
-            )
-        }
-    )
+    .values({name: sa.bindparam(name) for name in SUBMITTED_COLUMNS})
     .returning(ANNOTATIONS.c.id, ANNOTATIONS.c.created_at)
 )
 READ_BACK = sa.select(ANNOTATIONS.c.created_at, ANNOTATIONS.c.time_s).where(

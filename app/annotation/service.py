@@ -188,7 +188,7 @@ def create_annotation(
 _ANNOTATIONS = cast(Table, Annotation.__table__)
 _CLIPS = cast(Table, Clip.__table__)
 _CLIP_DURATION = select(_CLIPS.c.duration_s).where(_CLIPS.c.id == bindparam("clip_id"))
-_SUBMITTED_COLUMNS = (
+SUBMITTED_COLUMNS = (
     "clip_id",
     "annotator_id",
     "time_s",
@@ -200,7 +200,7 @@ _SUBMITTED_COLUMNS = (
 )
 _INSERT_ANNOTATION = (
     insert(_ANNOTATIONS)
-    .values({name: bindparam(name) for name in _SUBMITTED_COLUMNS})
+    .values({name: bindparam(name) for name in SUBMITTED_COLUMNS})
     .returning(_ANNOTATIONS.c.id)
 )
 
