@@ -22,23 +22,13 @@ import pytest
 
 from app.demo.synthetic import make_clip
 from tests.utils import free_port
+from tests.utils.processes import child_pids
 from worker.supervisor import DOWN_AFTER_DEATHS
 
 ROOT = Path(__file__).resolve().parents[2]
 LEASE_S = 60  # the default: a reclaim that waited for the lease would take a minute
 # Kills per run; MOTIONSCRIBE_KILL_ROUNDS=10 (say) for the longer run in docs/security.md.
 N_KILLS = int(os.environ.get("MOTIONSCRIBE_KILL_ROUNDS", "2"))
-
-
-def _children(pid: int) -> list[int]:
-    """Child processes of every thread of ``pid`` (the supervisor thread starts the worker)."""
-    found = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        try:
-            found += [int(p) for p in (task / "children").read_text().split()]
-        except OSError:
-            pass
-    return found
 
 
 def _wait(condition, timeout: float, what: str):
@@ -120,7 +110,7 @@ def test_serve_restarts_killed_worker_and_finishes_its_job(tmp_path):
 
             _wait(lambda: clip()["render_status"] == "rendering", 60, "the render to start")
             _wait(lambda: list(media.glob("videos/.tmp-*")), 30, "the render's temporary")
-            [worker_pid] = _children(server.pid)
+            [worker_pid] = child_pids(server.pid)
             os.kill(worker_pid, signal.SIGKILL)
             killed_at = time.monotonic()
 
@@ -140,7 +130,7 @@ def test_serve_restarts_killed_worker_and_finishes_its_job(tmp_path):
             status, body = _health(base)
             assert status == 200 and body["worker"] == "ok", body
             assert body["worker_restarts"] == kill
-            [new_pid] = _children(server.pid)
+            [new_pid] = child_pids(server.pid)
             assert new_pid != worker_pid
             # The killed render's temporaries are gone; only finished files remain.
             assert not list(media.glob("*/.tmp-*")), list(media.glob("*/.tmp-*"))
@@ -151,7 +141,7 @@ def test_serve_restarts_killed_worker_and_finishes_its_job(tmp_path):
         assert text.count(": back in the queue") == N_KILLS, text
         server.send_signal(signal.SIGTERM)
         assert server.wait(timeout=30) == 0
-        assert not _children(server.pid)
+        assert not child_pids(server.pid)
     finally:
         if server.poll() is None:
             server.kill()
