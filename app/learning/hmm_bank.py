@@ -591,18 +591,20 @@ class HMMBank:
         if not hasattr(self, "_blocks"):
             self._prepare()
         if states is not None and _check_count(states, "states") < self.n_states and self._monotone:
-            with _LAZY_BUILD:  # concurrent first calls (a server's threads) build it once
-                if states not in self._merged:
-                    self._merged[states] = _merged_states(self, states)
+            if states not in self._merged:
+                with _LAZY_BUILD:  # concurrent first calls (a server's threads) build it once
+                    if states not in self._merged:
+                        self._merged[states] = _merged_states(self, states)
             return self._merged[states].prefilter(X, frames=frames)
         n_frames = X.shape[0]
         rows = np.unique(np.linspace(0, n_frames - 1, min(frames, n_frames)).round().astype(int))
         z = _features(X[rows])
         out = np.empty(self.n_symbols_)
 
-        with _LAZY_BUILD:  # built on first use: only large banks need it
-            if self._prefilter_weights is None:
-                self._prefilter_weights = [b.w_t.astype(np.float32) for b in self._blocks]
+        if self._prefilter_weights is None:  # built on first use: only large banks need it
+            with _LAZY_BUILD:  # checked again inside: another thread may have just built it
+                if self._prefilter_weights is None:
+                    self._prefilter_weights = [b.w_t.astype(np.float32) for b in self._blocks]
         weights = dict(zip((b.start for b in self._blocks), self._prefilter_weights, strict=True))
 
         def run(block: _Block) -> None:
