@@ -231,7 +231,7 @@ def _use_is_news(last: datetime | None, now: datetime) -> bool:
 def _record_use(session: Session, token_id: int, last: datetime | None) -> None:
     now = utcnow()
     if _use_is_news(last, now):
-        session.execute(sa.update(ApiToken).where(ApiToken.id == token_id).values(last_used_at=now))
+        session.execute(_RECORD_USE, {"token_id": token_id, "now": now})
         session.commit()
 
 
