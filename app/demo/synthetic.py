@@ -345,7 +345,8 @@ def _bump(t: np.ndarray, start: float, rise: float, hold: float, fall: float) ->
     """0 -> 1 over ``rise`` s from ``start``, 1 for ``hold`` s, back to 0 over ``fall`` s."""
     up = _smoothstep((t - start) / max(rise, 1e-6))
     down = _smoothstep((t - start - rise - hold) / max(fall, 1e-6))
-    return up * (1.0 - down)
+    bump: np.ndarray = up * (1.0 - down)
+    return bump
 
 
 def _smooth_noise(rng: np.random.Generator, t: np.ndarray, degrees: float) -> np.ndarray:
@@ -374,7 +375,7 @@ def _gait(
 
     ``backward`` reverses the swing: the knee bends while the thigh moves back, not forward.
     """
-    w = 2 * np.pi * freq * c.speed * c.t + c.phase
+    w: np.ndarray = 2 * np.pi * freq * c.speed * c.t + c.phase
     a = c.amplitude
     for side, shift in (("L", 0.0), ("R", np.pi)):
         s = np.sin(w + shift)

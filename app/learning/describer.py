@@ -246,7 +246,7 @@ def _recognition_scores(
     Symbols whose log-likelihood is -inf (left out by the bank's prefilter) score -inf: the
     experts rank the shortlisted symbols among themselves.
     """
-    per_frame = log_likelihoods / max(len(features), 1)
+    per_frame: np.ndarray = log_likelihoods / max(len(features), 1)
     if config.recognition == "hmm" or descriptor_model is None:
         return per_frame
     descriptor = descriptor_model.score(segment_descriptor(features, fps))
