@@ -1,29 +1,31 @@
 # MotionScribe web service and worker (docker-compose.yml runs both against PostgreSQL).
-FROM python:3.11-slim AS wheel
-
-# Build the wheel the operator would install: templates, static files and migrations inside.
-WORKDIR /src
-COPY . .
-RUN pip install --no-cache-dir --disable-pip-version-check "build>=1.2" \
-    && python -m build --wheel --outdir /dist .
-
-FROM python:3.11-slim
+FROM python:3.11-slim AS deps
 
 ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    PIP_DISABLE_PIP_VERSION_CHECK=1 \
-    MOTIONSCRIBE_DATA_DIR=/data \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
+
+# Exactly the locked dependencies, each file checked against its hash, in their own layer
+# (rebuilt only when the lock changes). The lock includes setuptools, which builds the wheel.
+COPY requirements/service.txt /tmp/requirements.txt
+RUN pip install --require-hashes -r /tmp/requirements.txt && rm /tmp/requirements.txt
+
+# Build the wheel the operator would install: templates, static files and migrations inside,
+# built with the locked setuptools (no build isolation, so nothing unlocked is fetched).
+FROM deps AS wheel
+WORKDIR /src
+COPY . .
+RUN pip wheel --no-deps --no-build-isolation --wheel-dir /dist .
+
+FROM deps
+
+ENV MOTIONSCRIBE_DATA_DIR=/data \
     MOTIONSCRIBE_ENVIRONMENT=production \
     NUMBA_CACHE_DIR=/tmp/numba-cache
 
-# Dependencies in their own layer, rebuilt only when pyproject.toml changes; then the wheel
-# alone (--no-deps), and pip check that the two agree. Nothing of the source tree stays in
-# the image: the service runs from site-packages, as it would from any wheel install.
-COPY pyproject.toml /tmp/pyproject.toml
-RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/requirements.txt \
-    && pip install -r /tmp/requirements.txt \
-    && rm /tmp/pyproject.toml /tmp/requirements.txt
+# The wheel alone (--no-deps) and pip check that it and the lock agree. Nothing of the source
+# tree stays in the image: the service runs from site-packages, as it would from any wheel install.
 COPY --from=wheel /dist/ /tmp/dist/
 RUN pip install --no-deps /tmp/dist/motionscribe-*.whl \
     && pip check \

@@ -120,9 +120,11 @@ def test_compose_environment_makes_production_settings(compose, tmp_path):
 def test_dockerfile_installs_the_wheel_and_serves():
     text = (ROOT / "Dockerfile").read_text()
     stages = re.findall(r"^FROM (\S+)(?: AS (\w+))?$", text, re.M)
-    assert stages == [("python:3.11-slim", "wheel"), ("python:3.11-slim", "")]
-    # The image runs the built wheel from site-packages, not an editable checkout.
-    assert "pip install -e" not in text and "python -m build --wheel" in text
+    assert stages == [("python:3.11-slim", "deps"), ("deps", "wheel"), ("deps", "")]
+    # The image runs the built wheel from site-packages, not an editable checkout; the wheel is
+    # built with the lock's setuptools, nothing fetched beside it.
+    assert "pip install -e" not in text
+    assert "pip wheel --no-deps --no-build-isolation --wheel-dir /dist ." in text
     assert re.search(r"pip install --no-deps /tmp/dist/motionscribe-\*\.whl", text)
     assert "pip check" in text
     for source in re.findall(r"^COPY (?!--from)(\S+) ", text, re.M):
@@ -153,6 +155,7 @@ def test_dockerignore_keeps_what_the_image_needs():
         if line.strip() and not line.startswith("#")
     ]
     needed = ["pyproject.toml", "README.md", "alembic.ini", "app/main.py", "worker/main.py"]
+    needed += ["requirements/service.txt"]
     needed += ["migrations/env.py", "templates/base.html", "static", "app/_resources/templates"]
     for path in needed:
         assert (ROOT / path).exists(), path
