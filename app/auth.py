@@ -21,18 +21,18 @@ from __future__ import annotations
 import secrets
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import Depends, Request, Response
 from sqlalchemy.orm import Session
 
 from app import ratelimit
-from app.db_driver import DriverConnection
+from app.db_driver import DriverConnection, driver_connection
 from app.deps import SessionDep, request_settings
 from app.errors import AppError
 from app.users import service as user_service
 from app.users import sessions as session_service
-from app.users.models import User, UserSession
+from app.users.models import ROLE_RANK, User, UserSession
 
 SESSION_COOKIE = "ms_session"
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
@@ -229,12 +229,76 @@ def _with_role(user: User, role: str) -> User:
     return user
 
 
+# --- the gate: who is asking, before a route's body is read (app/routing.py) --------------------
+
+
+@dataclass(frozen=True)
+class GateRequirement:
+    """What a dependency below needs of the user; GuardedRoute checks it before the body."""
+
+    role: str
+    page: bool = False  # a page guard: sign-in redirect and 403 page, not 401/403 JSON
+
+    def rank(self) -> int:
+        return ROLE_RANK[self.role]
+
+
+# The dependencies that need a user, each with what it needs. Filled where they are made, so a
+# new role check is known to the gate without a list to keep in step.
+_GATED: dict[Callable[..., Any], GateRequirement] = {}
+
+
+def gate_requirement(call: Callable[..., Any] | None) -> GateRequirement | None:
+    return _GATED.get(call) if call is not None else None
+
+
+def pass_gate(request: Request, requirement: GateRequirement) -> None:
+    """Raise what the dependency would (401, 403, sign-in redirect, 403 page) unless the
+    request's user meets ``requirement``; else keep the user for :func:`gate_user`.
+
+    Runs in the threadpool before any of the body is read. The route's own dependencies then
+    look the user up again in the request's session, so this one's session row is dropped.
+    """
+    state = request.app.state
+    user: User
+    if requirement.page:
+        with state.session_factory() as session:
+            user = _page_guard(request, session, requirement.role)
+    else:
+        with driver_connection(state.engine) as connection:
+            user = user_with_role(
+                request,
+                requirement.role,
+                connection=connection,
+                session_factory=state.session_factory,
+            )
+    if hasattr(request.state, "user_session"):
+        del request.state.user_session
+    request.state.gate_user = user
+
+
+def gate_user(role: str) -> Callable[[Request], Awaitable[User]]:
+    """The user the gate found, for a route that does all its database work in one threadpool
+    call of its own and should not look the user up a second time. A plain User: read id, name
+    and role; do not change it (:func:`user_with_role`)."""
+
+    async def passed(request: Request) -> User:
+        user: User | None = getattr(request.state, "gate_user", None)
+        if user is None:  # a bug: gate_user on a route that is not gated
+            raise RuntimeError("gate_user() needs a GuardedRoute that reads a body")
+        return user
+
+    _GATED[passed] = GateRequirement(role)
+    return passed
+
+
 # The checks after the look-up are async: they touch no database, and FastAPI runs a plain
 # def dependency in the threadpool (a hop there and back per check).
 async def current_user(user: Annotated[User | None, Depends(optional_user)]) -> User:
     return _signed_in(user)
 
 
+_GATED[current_user] = GateRequirement("annotator")  # every role ranks at least annotator
 CurrentUser = Annotated[User, Depends(current_user)]
 
 
@@ -242,20 +306,8 @@ def require_role(role: str) -> Callable[[User], Awaitable[User]]:
     async def check(user: CurrentUser) -> User:
         return _with_role(user, role)
 
+    _GATED[check] = GateRequirement(role)
     return check
-
-
-async def credentials_sent(request: Request) -> None:
-    """401 at once for a request without credentials or with a malformed Authorization header,
-    as :func:`optional_user` would say; for routes that look the user up later, in the one
-    threadpool call that does all their database work (:func:`user_with_role`)."""
-    header = request.headers.get("authorization", "")
-    if header:
-        scheme, _, token = header.partition(" ")
-        if scheme.lower() != "bearer" or not token:
-            raise Unauthorized("Authorization header must be 'Bearer <token>'")
-    elif not request.cookies.get(SESSION_COOKIE):
-        raise Unauthorized("sign in or send a bearer token")
 
 
 def user_with_role(
@@ -316,20 +368,25 @@ def page_user(request: Request, session: Session) -> User | None:
     return row.user if row is not None else None
 
 
+def _page_guard(request: Request, session: Session, role: str) -> User:
+    user = page_user(request, session)
+    if user is None:
+        raise PageSignInRequired()
+    if not user.has_role(role):
+        # The 403 page is rendered after this request's session rolled back, which would
+        # expire the user's attributes; detached, they stay as loaded.
+        session.expunge(user)
+        raise PageForbidden(user, role)
+    return user
+
+
 def require_page(role: str) -> Callable[[Request, Session], User]:
     """The page guard: the signed-in user with ``role``, else sign-in redirect or 403 page."""
 
     def guard(request: Request, session: SessionDep) -> User:
-        user = page_user(request, session)
-        if user is None:
-            raise PageSignInRequired()
-        if not user.has_role(role):
-            # The 403 page is rendered after this request's session rolled back, which would
-            # expire the user's attributes; detached, they stay as loaded.
-            session.expunge(user)
-            raise PageForbidden(user, role)
-        return user
+        return _page_guard(request, session, role)
 
+    _GATED[guard] = GateRequirement(role, page=True)
     return guard
 
 

@@ -29,6 +29,7 @@ from app.migrate import head_revisions, upgrade
 from app.ratelimit import ConcurrencyLimit, make_limiter
 from app.readiness import check_readiness
 from app.resources import resource_path
+from app.routing import GuardedRoute
 
 log = logging.getLogger(__name__)
 STATIC_DIR = resource_path("static")
@@ -76,6 +77,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
         docs_url=None,  # served from local files by install_docs (no CDN)
         redoc_url=None,
     )
+    # Every route, these of the app's own too, caps its body (app/routing.py).
+    app.router.route_class = GuardedRoute
     install_docs(app)
     install_openapi(app)
     app.state.settings = settings
@@ -90,7 +93,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     # reloader) would otherwise keep their connections until the server refuses new clients.
     app.state.engines = [engine, limiter_engine]
     app.state.describe_slots = ConcurrencyLimit(settings.describe_concurrency)
-    app.state.submission_threads = weakref.WeakKeyDictionary()  # per event loop (api/routes)
+    app.state.database_threads = weakref.WeakKeyDictionary()  # per event loop (app/routing.py)
 
     @app.exception_handler(AppError)
     async def _app_error(_request: Request, exc: AppError) -> JSONResponse:
@@ -176,7 +179,8 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     # The only middleware of ours: the access line and the request metrics see every
     # response, errors and refused bodies too, and every response gets the security headers.
-    app.add_middleware(HttpEdge, max_body_bytes=settings.json_body_max_bytes)
+    # (Bodies are capped, and read only after the sender is checked, by GuardedRoute.)
+    app.add_middleware(HttpEdge)
     return app
 
 

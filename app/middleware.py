@@ -1,5 +1,6 @@
 """ASGI middleware, one layer at the edge of every HTTP request: a request id, one access log
-line and the HTTP metrics; the security headers on every response; the cap on request bodies.
+line and the HTTP metrics; the security headers on every response. (Request bodies are capped
+by each route, before anything reads them: app/routing.py.)
 
 One pure ASGI layer (no BaseHTTPMiddleware), so streamed exports and uploads pass through
 untouched, and each message passes one wrapper, not three (the busiest route is a few hundred
@@ -8,7 +9,6 @@ microseconds of Python all told; docs/performance.md).
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from typing import Any
@@ -79,16 +79,11 @@ class HttpEdge:
     - a request id (the client's ``X-Request-ID`` if it is sane, else a new one) in the logs
       and on the response;
     - one access line and the request metrics when the request ends, errors included;
-    - the security headers on every response that does not set them itself (HSTS over TLS);
-    - a request body over ``max_bytes`` refused (413) before the application sees it, except
-      multipart uploads, which the upload readers hold to their own, larger limit while they
-      stream. JSON bodies are parsed whole anyway, so an oversized body costs at most
-      ``max_bytes`` of memory, whether or not it declared a Content-Length.
+    - the security headers on every response that does not set them itself (HSTS over TLS).
     """
 
-    def __init__(self, app: ASGIApp, *, max_body_bytes: int) -> None:
+    def __init__(self, app: ASGIApp) -> None:
         self.app = app
-        self.max_bytes = max_body_bytes
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -121,49 +116,11 @@ class HttpEdge:
 
         token = set_request_id(request_id)
         try:
-            replay = await self._capped_body(headers, receive, send_with_headers)
-            if replay is not None:
-                await self.app(scope, replay, send_with_headers)
+            await self.app(scope, receive, send_with_headers)
         finally:
             seconds = time.perf_counter() - started
             self._log(scope, state, route_template(scope, app_root), status, seconds)
             reset_request_id(token)
-
-    async def _capped_body(
-        self, headers: dict[bytes, bytes], receive: Receive, send: Send
-    ) -> Receive | None:
-        """``receive`` for the application: the body read whole up to the cap and replayed, or
-        the original for a multipart upload. None if the request was refused or abandoned."""
-        if self.max_bytes <= 0:
-            return receive
-        content_type = headers.get(b"content-type", b"").split(b";")[0].strip().lower()
-        if content_type == b"multipart/form-data":
-            return receive
-        declared = headers.get(b"content-length", b"")
-        if declared.isdigit() and int(declared) > self.max_bytes:
-            await self._refuse(send)
-            return None
-        body = bytearray()
-        more = True
-        while more:
-            message = await receive()
-            if message["type"] == "http.disconnect":
-                return None
-            body += message.get("body", b"")
-            more = bool(message.get("more_body", False))
-            if len(body) > self.max_bytes:
-                await self._refuse(send)
-                return None
-        replayed = False
-
-        async def replay() -> Message:
-            nonlocal replayed
-            if not replayed:
-                replayed = True
-                return {"type": "http.request", "body": bytes(body), "more_body": False}
-            return await receive()
-
-        return replay
 
     @staticmethod
     def _log(scope: Scope, state: dict[str, Any], route: str, status: int, seconds: float) -> None:
@@ -188,23 +145,6 @@ class HttpEdge:
                 "client": _client(scope),
             },
         )
-
-    async def _refuse(self, send: Send) -> None:
-        content = json.dumps(
-            {"detail": f"the request body is larger than the limit of {self.max_bytes} bytes"}
-        ).encode()
-        await send(
-            {
-                "type": "http.response.start",
-                "status": 413,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(content)).encode()),
-                    (b"connection", b"close"),
-                ],
-            }
-        )
-        await send({"type": "http.response.body", "body": content})
 
 
 def _client(scope: Scope) -> str | None:

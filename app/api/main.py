@@ -19,8 +19,9 @@ from app.api.routes import (
     training,
     users,
 )
+from app.routing import GuardedRoute
 
-api_router = APIRouter()
+api_router = APIRouter(route_class=GuardedRoute)
 # Routes are matched in order, one by one: the annotators' (the crowd, most of the traffic) come
 # first. No two routers share a path, so the order changes nothing else.
 api_router.include_router(annotations.router, tags=["annotations"])

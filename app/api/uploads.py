@@ -1,7 +1,9 @@
 """Reading a multipart BVH upload under the size limit, shared by clip upload and describe.
 
-The limit holds while the body arrives (whatever Content-Length said), so an oversized upload
-is refused with 413 before it is read into memory, and nothing is stored.
+The route (``@body_limit(UPLOAD)``, app/routing.py) holds the whole body to the upload limit
+plus the multipart framing while it arrives, whatever Content-Length said; here the file's own
+bytes are held to the limit exactly. An oversized upload is refused with 413 before it is read
+whole, and nothing is stored.
 """
 
 from __future__ import annotations
@@ -10,12 +12,9 @@ from dataclasses import dataclass, field
 
 from fastapi import Request
 from starlette.datastructures import UploadFile
-from starlette.types import Message, Receive
 
 from app.errors import AppError, InvalidInput
 
-# Room for the multipart framing and the small fields on top of the file itself.
-MULTIPART_OVERHEAD_BYTES = 64 * 1024
 READ_CHUNK_BYTES = 1024 * 1024
 
 
@@ -34,22 +33,6 @@ def _too_large(max_bytes: int) -> UploadTooLarge:
     return UploadTooLarge(f"the upload is larger than the limit of {max_bytes} bytes")
 
 
-def _limited_receive(receive: Receive, max_body: int, max_bytes: int) -> Receive:
-    """``receive`` that stops the request once its body passes ``max_body`` bytes."""
-    seen = 0
-
-    async def limited() -> Message:
-        nonlocal seen
-        message = await receive()
-        if message["type"] == "http.request":
-            seen += len(message.get("body", b""))
-            if seen > max_body:
-                raise _too_large(max_bytes)
-        return message
-
-    return limited
-
-
 async def read_file_upload(
     request: Request,
     *,
@@ -59,15 +42,10 @@ async def read_file_upload(
 ) -> Upload:
     """The multipart field ``file`` (and the text ``fields`` beside it), held to ``max_bytes``;
     any other field is refused, as the documented form says."""
-    max_body = max_bytes + MULTIPART_OVERHEAD_BYTES
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     if content_type != "multipart/form-data":
         raise InvalidInput("send the BVH file as the multipart/form-data field 'file'")
-    declared = request.headers.get("content-length", "")
-    if declared.isdigit() and int(declared) > max_body:
-        raise _too_large(max_bytes)
-    limited = Request(request.scope, _limited_receive(request.receive, max_body, max_bytes))
-    async with limited.form(max_files=1, max_fields=8, max_part_size=64 * 1024) as form:
+    async with request.form(max_files=1, max_fields=8, max_part_size=64 * 1024) as form:
         upload = form.get("file")
         if not isinstance(upload, UploadFile):
             raise InvalidInput("send the BVH file as the multipart/form-data field 'file'")

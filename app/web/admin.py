@@ -10,10 +10,11 @@ from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
 from app.auth import AdminPage
+from app.routing import GuardedRoute
 from app.users.models import ROLE_RANK
 from app.web.context import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 
 @router.get("/admin")

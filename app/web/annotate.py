@@ -16,9 +16,10 @@ from app.auth import AnnotatorPage
 from app.clips import service as clip_service
 from app.deps import SessionDep, SettingsDep
 from app.errors import NotFound
+from app.routing import GuardedRoute
 from app.web.context import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 # How far before the task's playback time the video starts, so the motion is seen coming.
 CUE_LEAD_S = 1.0

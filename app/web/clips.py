@@ -15,9 +15,10 @@ from app.auth import ResearcherPage
 from app.clips.models import RENDER_STATUSES
 from app.deps import SessionDep, SettingsDep
 from app.errors import InvalidInput
+from app.routing import GuardedRoute
 from app.web.context import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 PAGE_SIZE = 60
 # Display order of the render-status filter.

@@ -17,12 +17,13 @@ from app.annotation import service as annotation_service
 from app.auth import AnnotatorPage, ResearcherPage
 from app.deps import SessionDep
 from app.errors import NotFound
+from app.routing import GuardedRoute
 from app.training.serving import MAX_K
 from app.users.models import User
 from app.web.context import render
 from app.web.templating import site_path
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 API_PREFIX = "/api/v1"
 CLIP_BVH_ROUTE = f"{API_PREFIX}/clips/{{clip_id}}/bvh"

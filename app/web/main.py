@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.routing import GuardedRoute
 from app.web import admin, annotate, clips, describe, models, pages, review, segment
 
-web_router = APIRouter(include_in_schema=False)
+web_router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 web_router.include_router(pages.router)
 web_router.include_router(annotate.router)
 web_router.include_router(clips.router)

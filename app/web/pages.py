@@ -11,11 +11,12 @@ from fastapi.responses import RedirectResponse, Response
 from app import auth
 from app.deps import SessionDep
 from app.ratelimit import RateLimited
+from app.routing import SIGN_IN, GuardedRoute, body_limit
 from app.users.schemas import PASSWORD_MAX_CHARS
 from app.web.context import page_user, render
 from app.web.templating import app_root, site_path
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 DEACTIVATED_MESSAGE = "This account is deactivated. Ask an admin to reactivate it."
 
@@ -48,6 +49,7 @@ def login_page(request: Request, session: SessionDep, next: str | None = None) -
 
 
 @router.post("/login")
+@body_limit(SIGN_IN)
 def login(
     request: Request,
     session: SessionDep,
@@ -81,6 +83,7 @@ def login(
 
 
 @router.post("/logout")
+@body_limit(SIGN_IN)
 def logout(
     request: Request, session: SessionDep, csrf_token: Annotated[str, Form()] = ""
 ) -> Response:

@@ -13,9 +13,10 @@ from fastapi.responses import Response
 
 from app.annotation.review import AGREEMENT_FLAGS
 from app.auth import ResearcherPage
+from app.routing import GuardedRoute
 from app.web.context import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 # Reasons a reviewer picks with one click (free text otherwise).
 QUICK_REASONS = (

@@ -16,9 +16,10 @@ from app.auth import ResearcherPage
 from app.clips import service as clip_service
 from app.deps import SessionDep
 from app.errors import NotFound
+from app.routing import GuardedRoute
 from app.web.context import render
 
-router = APIRouter(include_in_schema=False)
+router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 
 @router.get("/clips/{clip_id}/segment")

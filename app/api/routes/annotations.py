@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
-import weakref
 from typing import Annotated
 
 import anyio
@@ -30,13 +28,15 @@ from app.api.deps import (
     SessionDep,
     SettingsDep,
 )
-from app.auth import credentials_sent, user_with_role
+from app.auth import gate_user
 from app.bounds import MAX_DB_INT, DbInt
 from app.config import Settings
 from app.db_driver import DriverConnection, driver_connection
+from app.routing import GuardedRoute, database_threads
 from app.stats import service as stats_service
+from app.users.models import User
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.post("/sentences/check", response_model=SentenceCheckPublic)
@@ -51,61 +51,34 @@ def check_sentence(
     )
 
 
-@router.post(
-    "/clips/{clip_id}/annotations",
-    response_model=AnnotationPublic,
-    status_code=201,
-    dependencies=[Depends(credentials_sent)],
-)
+@router.post("/clips/{clip_id}/annotations", response_model=AnnotationPublic, status_code=201)
 async def create_annotation(
-    clip_id: DbInt, body: AnnotationCreate, request: Request, settings: SettingsDep
+    clip_id: DbInt,
+    body: AnnotationCreate,
+    request: Request,
+    settings: SettingsDep,
+    user: Annotated[User, Depends(gate_user("annotator"))],
 ) -> Response:
     """Store a sentence for a clip at a playback time (quality-checked, rate limited)."""
-    # The busiest route: all of its database work (who is asking, the rate limit, the clip,
-    # the insert) in one threadpool call on one driver connection, so a request never holds a
-    # connection while it waits for a thread, nor a thread while it waits for a connection.
-    # Few threads: the work is short and holds the GIL, and forty threads taking turns at it
-    # (the default pool) only add switching and tail latency.
+    # The busiest route. Who is asking was settled before the body was read (the gate,
+    # app/routing.py); the rest of its database work (the rate limit, the clip, the insert) is
+    # one threadpool call on one driver connection, so a request never holds a connection
+    # while it waits for a thread, nor a thread while it waits for a connection. Few threads:
+    # the work is short and holds the GIL, and forty threads taking turns at it (the default
+    # pool) only add switching and tail latency.
     created = await anyio.to_thread.run_sync(
-        _create_annotation, request, clip_id, body, settings, limiter=_submission_threads(request)
-    )
+        _create_annotation, request, clip_id, body, settings, user,
+        limiter=database_threads(request),
+    )  # fmt: skip
     # Built from validated values just now: sent as it is, not validated again on the way out.
     return Response(created.model_dump_json(), status_code=201, media_type="application/json")
 
 
-# Threads for submissions, by database (bench/bench_annotators.py, docs/performance.md): on
-# SQLite the database's work runs in this process too and one writer goes at a time, so 2 beat
-# 4 (p99 150 against 250 ms); on PostgreSQL a thread also waits for the server, and 4 did best
-# (0.60x the floor, against 0.54x with 2 and 0.47x with 8).
-SUBMISSION_THREADS = {"sqlite": 2}
-SUBMISSION_THREADS_DEFAULT = 4
-
-
-def _submission_threads(request: Request) -> anyio.CapacityLimiter:
-    """This app's submission threads on the running event loop. One loop per server process,
-    but a limiter made on one loop never wakes waiters of another (tests run one app on many
-    loops), so each loop has its own. Made here because anyio needs a running loop for it."""
-    state = request.app.state
-    per_loop: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, anyio.CapacityLimiter] = (
-        state.submission_threads
-    )
-    loop = asyncio.get_running_loop()
-    limiter = per_loop.get(loop)
-    if limiter is None:  # no await since the lookup: no other request can race to make one
-        name = state.engine.dialect.name
-        limiter = anyio.CapacityLimiter(SUBMISSION_THREADS.get(name, SUBMISSION_THREADS_DEFAULT))
-        per_loop[loop] = limiter
-    return limiter
-
-
 def _create_annotation(
-    request: Request, clip_id: int, body: AnnotationCreate, settings: Settings
+    request: Request, clip_id: int, body: AnnotationCreate, settings: Settings, user: User
 ) -> AnnotationPublic:
     state = request.app.state
     with driver_connection(state.engine) as connection:
-        user = user_with_role(
-            request, "annotator", connection=connection, session_factory=state.session_factory
-        )
 
         def count(connection: DriverConnection) -> None:
             # In the insert's transaction when the limits live in this database.

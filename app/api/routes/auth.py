@@ -11,13 +11,12 @@ from pydantic import ValidationError
 from app import auth
 from app.api.deps import CurrentUser, SessionDep
 from app.errors import InvalidInput
+from app.routing import SIGN_IN, GuardedRoute, body_limit
 from app.users.models import User
 from app.users.schemas import LoginRequest, LoginResult, Me, UserPublic
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
-# A sign-in body is two short strings; refuse to buffer more than this.
-LOGIN_MAX_BODY_BYTES = 8 * 1024
 _LOGIN_BODY = {
     "required": True,
     "content": {
@@ -27,22 +26,13 @@ _LOGIN_BODY = {
 }
 
 
-async def _read_body(request: Request, max_bytes: int) -> bytes:
-    body = bytearray()
-    async for chunk in request.stream():
-        body += chunk
-        if len(body) > max_bytes:
-            raise InvalidInput(f"request body over {max_bytes} bytes")
-    return bytes(body)
-
-
 async def login_request(request: Request) -> LoginRequest:
     """The sign-in form, sent as JSON or as an HTML form."""
     content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
     raw: Any
     if content_type == "application/json":
         try:
-            raw = json.loads(await _read_body(request, LOGIN_MAX_BODY_BYTES))
+            raw = json.loads(await request.body())  # at most SIGN_IN_BODY_MAX_BYTES (the route)
         except (UnicodeDecodeError, json.JSONDecodeError):
             raise InvalidInput("the body is not valid JSON") from None
     elif content_type in {"application/x-www-form-urlencoded", "multipart/form-data"}:
@@ -57,6 +47,7 @@ async def login_request(request: Request) -> LoginRequest:
 
 
 @router.post("/auth/login", openapi_extra={"requestBody": _LOGIN_BODY})
+@body_limit(SIGN_IN)
 def login(
     request: Request,
     response: Response,

@@ -10,8 +10,9 @@ from app.bounds import DbInt
 from app.clips import boundaries as boundary_service
 from app.clips import service as clip_service
 from app.motion.boundaries import METHOD
+from app.routing import GuardedRoute
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 class BoundariesPublic(BaseModel):

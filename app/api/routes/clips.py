@@ -15,8 +15,9 @@ from app.bounds import MAX_DB_INT, DbInt
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic, ClipReport
+from app.routing import UPLOAD, GuardedRoute, body_limit
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 # Room for the multipart framing (boundaries, part headers, a few small fields) on top of the
 # file itself; the file's own bytes are then held to the limit exactly.
@@ -52,6 +53,7 @@ def _public(session: SessionDep, clip: Clip) -> ClipPublic:
     openapi_extra={"requestBody": _UPLOAD_BODY},
     responses={200: {"model": ClipPublic, "description": "The same file was uploaded before"}},
 )
+@body_limit(UPLOAD)
 def create_clip(
     user: ResearcherUser,
     upload: Annotated[Upload, Depends(read_upload)],

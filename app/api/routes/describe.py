@@ -13,6 +13,7 @@ from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
 from app.bounds import MAX_SECONDS
 from app.errors import InvalidInput
+from app.routing import UPLOAD, GuardedRoute, body_limit
 from app.training import serving
 from app.training.schemas import (
     DescribedSentence,
@@ -22,7 +23,7 @@ from app.training.schemas import (
 )
 from app.users.models import User
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 _DESCRIBE_BODY = {
     "required": True,
@@ -139,6 +140,7 @@ async def read_describe_request(
 
 
 @router.post("/describe", openapi_extra={"requestBody": _DESCRIBE_BODY})
+@body_limit(UPLOAD)
 def describe(
     body: Annotated[DescribeRequest, Depends(read_describe_request)],
     request: Request,

@@ -11,8 +11,9 @@ from app.annotation.pairs import parse_statuses
 from app.api.deps import AdminUser, SessionDep, SettingsDep
 from app.errors import InvalidInput
 from app.export import service as export_service
+from app.routing import GuardedRoute
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 def _attachment(filename: str) -> dict[str, str]:

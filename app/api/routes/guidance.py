@@ -7,8 +7,9 @@ from fastapi import APIRouter
 from app.annotation import guidance as guidance_service
 from app.annotation.schemas import GuidancePublic, GuidanceUpdate
 from app.api.deps import AdminUser, AnnotatorUser, SessionDep
+from app.routing import GuardedRoute
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.get("/guidance", response_model=GuidancePublic)

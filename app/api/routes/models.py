@@ -8,10 +8,11 @@ from fastapi import APIRouter, Query
 
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import MAX_DB_INT, DbInt
+from app.routing import GuardedRoute
 from app.training import versions as version_service
 from app.training.schemas import ModelVersionPublic
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.get("/models")

@@ -9,9 +9,10 @@ from app.annotation import pairing as pairing_service
 from app.annotation.schemas import BulkPairingCreate, PairingCreate, PairingResult
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import DbInt
+from app.routing import GuardedRoute
 from app.training import runs as run_service
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.post("/clips/{clip_id}/pairing", response_model=PairingResult)

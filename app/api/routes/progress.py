@@ -9,8 +9,9 @@ from fastapi import APIRouter, Query
 from app.annotation import progress as progress_service
 from app.annotation.progress import ProgressPublic
 from app.api.deps import CurrentUser, SessionDep
+from app.routing import GuardedRoute
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.get("/progress")

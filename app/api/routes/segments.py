@@ -8,9 +8,10 @@ from app.annotation import service as annotation_service
 from app.annotation.schemas import SegmentCreate, SegmentPublic, SegmentUpdate
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import DbInt
+from app.routing import GuardedRoute
 from app.training import runs as run_service
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.post("/clips/{clip_id}/segments", response_model=SegmentPublic, status_code=201)

@@ -6,10 +6,11 @@ from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
 from app.api.deps import AdminUser, SessionDep
+from app.routing import GuardedRoute
 from app.stats import service as stats_service
 from app.stats.schemas import StatsPublic
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.get("/stats", response_model=StatsPublic)

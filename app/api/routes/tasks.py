@@ -8,9 +8,10 @@ from app.annotation import tasks as task_service
 from app.annotation.schemas import TaskClip, TaskPublic, TaskSkipCreate, TaskSkipPublic
 from app.api.deps import AnnotatorUser, SessionDep, SettingsDep
 from app.clips.schemas import clip_poster_url, clip_video_url
+from app.routing import GuardedRoute
 from app.training.serving import task_model
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 def task_public(task: task_service.Task) -> TaskPublic:

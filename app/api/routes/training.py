@@ -8,10 +8,11 @@ from fastapi import APIRouter, Query, status
 
 from app.api.deps import ResearcherUser, SessionDep
 from app.bounds import MAX_DB_INT, DbInt
+from app.routing import GuardedRoute
 from app.training import runs as run_service
 from app.training.schemas import TrainingRunCreate, TrainingRunPublic
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.post("/training-runs", status_code=status.HTTP_201_CREATED)

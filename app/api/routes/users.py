@@ -8,6 +8,7 @@ from fastapi import APIRouter, Query, status
 
 from app.api.deps import AdminUser, SessionDep
 from app.bounds import MAX_DB_INT, DbInt
+from app.routing import GuardedRoute
 from app.users import service as user_service
 from app.users import sessions as session_service
 from app.users.models import UserSession
@@ -22,7 +23,7 @@ from app.users.schemas import (
     UserUpdate,
 )
 
-router = APIRouter()
+router = APIRouter(route_class=GuardedRoute)
 
 
 @router.get("/users")
