@@ -161,6 +161,15 @@ def instruments() -> Instruments:
     return Instruments()
 
 
+# The methods a label may name; any other (a client may send any token as the method) is
+# counted as "other", so made-up methods cannot grow the series without bound.
+HTTP_METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
+
+
+def method_label(method: str) -> str:
+    return method if method in HTTP_METHODS else "other"
+
+
 @functools.cache
 def _request_series(method: str, route: str, status: int) -> tuple[Counter, Histogram]:
     # labels() validates and locks on every call; the series are few (route templates, not
@@ -173,7 +182,7 @@ def _request_series(method: str, route: str, status: int) -> tuple[Counter, Hist
 
 
 def observe_request(*, method: str, route: str, status: int, seconds: float) -> None:
-    count, latency = _request_series(method, route, status)
+    count, latency = _request_series(method_label(method), route, status)
     count.inc()
     latency.observe(seconds)
     instruments().process_requests.inc()
