@@ -123,12 +123,11 @@ def sign_in(request: Request, session: Session, *, name: str, password: str) -> 
         client_ip=client_ip(request),
         per_minute=settings.login_per_minute,
     ) as attempt:
-        user = user_service.authenticate(session=session, name=name.strip(), password=password)
+        checked = user_service.check_password(session=session, name=name.strip(), password=password)
+        if checked.deactivated:
+            raise AccountDeactivated("this account is deactivated: ask an admin to reactivate it")
+        user = checked.user
         if user is None:
-            if user_service.is_deactivated(session=session, name=name.strip(), password=password):
-                raise AccountDeactivated(
-                    "this account is deactivated: ask an admin to reactivate it"
-                )
             raise WrongCredentials("wrong user name or password")
         attempt.succeeded()
     row, secret = session_service.create(

@@ -65,6 +65,9 @@ class Settings(BaseSettings):
     annotations_per_minute: int = 60
     describe_per_minute: int = 30
     describe_concurrency: int = 2  # describe calls running at once, per web process
+    # Describe shows an annotator only meanings this many different annotators wrote (the
+    # crowd's agreement, never one annotator's words); researchers and admins see all.
+    min_authors: int = Field(default=2, ge=1)
     # Where rate limits are counted: empty = this database; redis://host:6379/0 = Redis.
     redis_url: str = ""
     session_max_age_s: float = 14 * 24 * 3600.0
@@ -74,6 +77,9 @@ class Settings(BaseSettings):
     bvh_max_joints: int = 1000
     bvh_max_channels: int = 6000
     bvh_max_values: int = 50_000_000  # frames x channels (400 MB as float64)
+    # One clip's length: a render holds the only worker for ~1/10 of the clip's duration.
+    bvh_max_frames: int = 144_000  # 20 min at 120 fps
+    bvh_max_duration_s: float = 20 * 60.0
 
     # Sentence quality checks.
     sentence_min_words: int = 3
@@ -106,6 +112,8 @@ class Settings(BaseSettings):
             max_joints=self.bvh_max_joints,
             max_channels=self.bvh_max_channels,
             max_values=self.bvh_max_values,
+            max_frames=self.bvh_max_frames,
+            max_duration_s=self.bvh_max_duration_s,
         )
 
     @property

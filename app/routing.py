@@ -23,6 +23,7 @@ Routes without a user to check (sign-in, sign-out) are only capped.
 from __future__ import annotations
 
 import asyncio
+import re
 import weakref
 from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
@@ -126,6 +127,40 @@ def _capped(receive: Receive, max_bytes: int, message: str) -> Receive:
     return capped
 
 
+# Deeper JSON than any of our bodies needs; far below what makes Python's parser recurse out.
+MAX_JSON_DEPTH = 32
+# A JSON string (skipped whole, escapes included) or a bracket: all that nesting depends on.
+_JSON_NESTING = re.compile(rb'"[^"\\]*(?:\\.[^"\\]*)*"|[\[{\]}]')
+
+
+def json_depth(body: bytes, *, stop_after: int = MAX_JSON_DEPTH) -> int:
+    """How deep the arrays and objects of ``body`` nest (counting stops past ``stop_after``)."""
+    depth = deepest = 0
+    for token in _JSON_NESTING.finditer(body):
+        first = body[token.start()]
+        if first in b"[{":
+            depth += 1
+            if depth > deepest:
+                deepest = depth
+                if deepest > stop_after:
+                    break
+        elif first in b"]}":
+            depth -= 1
+    return deepest
+
+
+class JsonTooDeep(HTTPException):
+    def __init__(self) -> None:
+        super().__init__(
+            status_code=422, detail=f"the JSON body nests deeper than {MAX_JSON_DEPTH} levels"
+        )
+
+
+def _is_json(request: Request) -> bool:
+    content_type = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    return content_type == "application/json" or content_type.endswith("+json")
+
+
 def _requirement(dependant: Dependant) -> auth.GateRequirement | None:
     """The strictest user requirement among the route's dependencies, sub-dependencies too."""
     found: list[auth.GateRequirement] = []
@@ -161,6 +196,11 @@ class GuardedRoute(APIRoute):
                     auth.pass_gate, request, requirement, limiter=database_threads(request)
                 )
             capped = Request(request.scope, _capped(request.receive, max_bytes, message))
+            if self.body_field is not None and _is_json(capped):
+                # Read here (FastAPI then reuses it) to refuse nesting that would make the
+                # parser recurse out, before it tries.
+                if json_depth(await capped.body()) > MAX_JSON_DEPTH:
+                    raise JsonTooDeep()
             return await handle(capped)
 
         return guarded

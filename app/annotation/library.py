@@ -15,6 +15,7 @@ from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from app.annotation import search_index
 from app.annotation.models import Annotation, Segment, TaskSkip
+from app.bounds import check_text
 from app.clips import service as clip_service
 from app.clips.models import RENDER_STATUSES, Clip
 from app.clips.schemas import ClipPublic, ClipReport
@@ -79,7 +80,11 @@ def _search_filters(
                 f"(got {render_status!r})"
             )
         filters.append(Clip.render_status == render_status)
-    words = (q or "").split()
+    try:
+        # A NUL ends an FTS5 string ("unterminated string") and PostgreSQL refuses one.
+        words = check_text(q or "").split()
+    except ValueError as e:
+        raise InvalidInput(f"search: {e}") from None
     if len(words) > MAX_SEARCH_WORDS:
         raise InvalidInput(f"search for at most {MAX_SEARCH_WORDS} words (got {len(words)})")
     for word in words:

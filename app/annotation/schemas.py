@@ -11,7 +11,7 @@ from datetime import UTC, datetime
 
 from pydantic import BaseModel, Field, field_validator
 
-from app.bounds import BodyInt, Seconds
+from app.bounds import BodyInt, Seconds, Text
 
 
 class _Timestamped(BaseModel):
@@ -26,7 +26,7 @@ class _Timestamped(BaseModel):
 
 
 class SentenceCheckRequest(BaseModel):
-    sentence: str
+    sentence: Text
 
 
 class SentenceCheckPublic(BaseModel):
@@ -37,16 +37,16 @@ class SentenceCheckPublic(BaseModel):
 
 class AnnotationCreate(BaseModel):
     time_s: Seconds = Field(description="Playback time in seconds, within [0, clip duration]")
-    subject: str = Field(description="The sentence's subject, e.g. 'a person' (free text, <= 64)")
-    sentence: str
+    subject: Text = Field(description="The sentence's subject, e.g. 'a person' (free text, <= 64)")
+    sentence: Text
 
 
 class AnnotationUpdate(BaseModel):
     """Fields left out (or null) keep their value; a new sentence is checked again."""
 
     time_s: Seconds | None = None
-    subject: str | None = None
-    sentence: str | None = None
+    subject: Text | None = None
+    sentence: Text | None = None
 
 
 class AnnotationPublic(_Timestamped):
@@ -88,7 +88,7 @@ class ReviewCreate(BaseModel):
     verdict: str = Field(
         description="'approved' or 'rejected'", json_schema_extra={"enum": ["approved", "rejected"]}
     )
-    reason: str | None = Field(
+    reason: Text | None = Field(
         default=None, description="Required when rejecting: shown to the annotator (<= 500)"
     )
 
@@ -100,9 +100,9 @@ class BulkReviewCreate(BaseModel):
     verdict: str = Field(
         description="'approved' or 'rejected'", json_schema_extra={"enum": ["approved", "rejected"]}
     )
-    reason: str | None = None
+    reason: Text | None = None
     annotation_ids: list[BodyInt] | None = Field(default=None, description="At most 1000 ids")
-    annotator: str | None = Field(default=None, description="Every sentence of this user (name)")
+    annotator: Text | None = Field(default=None, description="Every sentence of this user (name)")
     flag: str | None = Field(
         default=None,
         description="Every sentence of the annotators with this agreement flag",
@@ -198,10 +198,10 @@ class TaskPublic(BaseModel):
 class TaskSkipCreate(BaseModel):
     clip_id: BodyInt
     time_s: Seconds = Field(description="The task's playback time")
-    reason: str | None = Field(
+    reason: Text | None = Field(
         default=None, description="Why: 'unclear', 'broken_video' or 'other' (optional)"
     )
-    comment: str | None = Field(default=None, max_length=1000, description="Optional free text")
+    comment: Text | None = Field(default=None, max_length=1000, description="Optional free text")
 
 
 class TaskSkipPublic(BaseModel):
@@ -250,12 +250,12 @@ class PairingResult(BaseModel):
 
 
 class GuidanceExample(BaseModel):
-    sentence: str
-    why: str = ""
+    sentence: Text
+    why: Text = ""
 
 
 class GuidanceUpdate(BaseModel):
-    instructions: str = Field(description="Plain text; blank lines separate paragraphs")
+    instructions: Text = Field(description="Plain text; blank lines separate paragraphs")
     good_examples: list[GuidanceExample] = Field(default_factory=list)
     bad_examples: list[GuidanceExample] = Field(default_factory=list)
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.bounds import check_name
 from app.clips.models import Clip
 from app.clips.reading import motion_input
 from app.db import get_or_404
@@ -74,6 +75,11 @@ def create_from_upload(
     SQLite: on the write lock) and then fail, so only the winner writes the file, and a loser
     never deletes the winner's file.
     """
+    name = Path(filename).name[:255] or "clip.bvh"
+    try:
+        check_name(name)
+    except ValueError as e:
+        raise InvalidInput(f"the file name {name!r} {e}") from None
     digest = hashlib.sha256(data).hexdigest()
     existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
     if existing is not None:
@@ -84,7 +90,7 @@ def create_from_upload(
     wrote_file = False
     try:
         clip = Clip(
-            name=Path(filename).name[:255] or "clip.bvh",
+            name=name,
             sha256=digest,
             rig=detect_rig(motion),
             n_joints=len(motion.joints),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Container, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -360,12 +360,19 @@ class Describer:
 
     # -- description ---------------------------------------------------------------------------
     def describe(
-        self, features: np.ndarray, k: int = 5, *, subject: str | None = None
+        self,
+        features: np.ndarray,
+        k: int = 5,
+        *,
+        subject: str | None = None,
+        visible: Container[tuple[str, ...]] | None = None,
     ) -> Description:
         """Top-k sentences for one segment's features, shape (n_frames, n_features).
 
         ``subject`` (e.g. "she") replaces each sentence's subject; without it a sentence keeps
-        the subject the crowd wrote most often with it.
+        the subject the crowd wrote most often with it. ``visible``: only sentences whose
+        meaning (:meth:`meaning`) is in it, and none made up by the search (so possibly fewer
+        than k); for callers who may see only what enough of the crowd said.
         """
         if k < 1:
             raise ValueError(f"k must be at least 1 (got {k})")
@@ -375,12 +382,14 @@ class Describer:
             symbols, weights = self.symbol_weights(log_likelihoods, len(features))
             ranked = self.rank_sentences(symbols, weights, k)
             texts = [self._with_subject(self.vocabulary.decode(s.ids), subject) for s in ranked]
+            if visible is not None:
+                texts = [text for text in texts if self.meaning(text) in visible]
             posterior = np.zeros(self.n_symbols)
             posterior[symbols] = weights
             listed = np.argsort(-log_likelihoods, kind="stable")[: max(k, len(symbols))]
             return self._description(texts, posterior, log_likelihoods, listed)
         posterior = self._posterior(log_likelihoods, features)
-        texts = self._consensus(posterior, k, subject)
+        texts = self._consensus(posterior, k, subject, visible)
         listed = np.argsort(-posterior, kind="stable")[: max(k, self.config.n_mix_symbols)]
         return self._description(texts, posterior, log_likelihoods, listed)
 
@@ -401,11 +410,16 @@ class Describer:
             not_sure=bool(top < self.config.sure_probability),
         )
 
+    def meaning(self, text: str) -> tuple[str, ...]:
+        """What a sentence says, apart from its subject and wording (``meaning_key``): the key
+        under which sentences of the same meaning count as one."""
+        _, rest = split_subject(tokenize(text), self.subjects)
+        return meaning_key(rest)
+
     def probability(self, text: str, posterior: np.ndarray) -> float:
         """P(the sentence describes the motion): the posterior of the symbols whose crowd said
         something with its meaning (0 for a sentence no training segment supports)."""
-        _, rest = split_subject(tokenize(text), self.subjects)
-        owners = self._said_in.get(meaning_key(rest), [])
+        owners = self._said_in.get(self.meaning(text), [])
         return float(min(1.0, sum(posterior[o] for o in owners)))
 
     def _with_subject(self, words: Sequence[str], subject: str | None) -> str:
@@ -415,8 +429,15 @@ class Describer:
             return " ".join(words)
         return " ".join([*tokenize(subject), *rest])
 
-    def _consensus(self, posterior: np.ndarray, k: int, subject: str | None) -> list[str]:
-        """The crowd's descriptions of the probable symbols, one per meaning.
+    def _consensus(
+        self,
+        posterior: np.ndarray,
+        k: int,
+        subject: str | None,
+        visible: Container[tuple[str, ...]] | None = None,
+    ) -> list[str]:
+        """The crowd's descriptions of the probable symbols, one per meaning (only those in
+        ``visible``, when given, and then none made up by the search).
 
         A meaning scores sum_l P(l | motion) * (its weight in l / l's total weight), summed over
         the phrases that say it ("runs", "is running"): the chance that a crowd member
@@ -436,6 +457,8 @@ class Describer:
             own: dict[tuple[str, ...], float] = {}
             for phrase in table:
                 key = self._meaning[phrase.rest]
+                if visible is not None and key not in visible:
+                    continue
                 share = phrase.weight / total
                 own[key] = own.get(key, 0.0) + share
                 score[key] = score.get(key, 0.0) + posterior[symbol] * share
@@ -445,7 +468,7 @@ class Describer:
                     -len(heaviest[1].rest),
                 ):
                     wording[key] = (phrase.weight, phrase)
-            if first is None:
+            if first is None and own:
                 first = max(own, key=lambda key: (own[key], -len(key)))
         ranked = sorted(score, key=lambda key: (-score[key], len(key), key))
         if first is not None:
@@ -458,7 +481,7 @@ class Describer:
             # The asked subject replaces the crowd's; a phrase written without one stays as is.
             subject_words = tokenize(subject) if subject and usual else usual
             chosen.append(" ".join([*subject_words, *self.vocabulary.decode(phrase.rest)]))
-        if len(chosen) < k:
+        if len(chosen) < k and visible is None:
             chosen += self._generated(posterior, k - len(chosen), set(ranked), subject)
         return chosen
 

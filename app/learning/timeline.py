@@ -17,6 +17,7 @@ the decision to keep them from the bank's likelihoods.
 
 from __future__ import annotations
 
+from collections.abc import Container
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -47,6 +48,7 @@ def describe_timeline(
     *,
     k: int = 3,
     subject: str | None = None,
+    visible: Container[tuple[str, ...]] | None = None,
     min_piece_s: float = 0.8,
     min_gap_s: float = 0.5,
 ) -> list[TimelineEntry]:
@@ -56,6 +58,7 @@ def describe_timeline(
     ----------
     describer : a fitted Describer (its ``fps`` is the features' rate)
     features : array, shape (n_frames, n_features), the whole clip
+    visible : only sentences of these meanings (see ``Describer.describe``)
     min_piece_s : pieces shorter than this are merged into a neighbour
     min_gap_s : the closest two suggested boundaries may be
 
@@ -106,6 +109,8 @@ def describe_timeline(
             changed = True
             break
     return [
-        TimelineEntry(a / fps, b / fps, describer.describe(features[a:b], k, subject=subject))
+        TimelineEntry(
+            a / fps, b / fps, describer.describe(features[a:b], k, subject=subject, visible=visible)
+        )
         for a, b in zip(cuts[:-1], cuts[1:], strict=True)
     ]

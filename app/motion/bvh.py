@@ -57,13 +57,17 @@ class BVHLimits:
     """Largest file the reader accepts, checked while parsing, before the costly parts.
 
     A joint over ``max_joints`` or a channel over ``max_channels`` stops the hierarchy at the
-    line that declares it; ``Frames`` times the channel count over ``max_values`` stops before
-    the data table is allocated. None: no limit (the default for files from the shell).
+    line that declares it; ``Frames`` over ``max_frames``, ``Frames`` x ``Frame Time`` over
+    ``max_duration_s``, or ``Frames`` times the channel count over ``max_values`` stops at the
+    motion header, before the data table is read. None: no limit (the default for files from
+    the shell).
     """
 
     max_joints: int | None = None
     max_channels: int | None = None
     max_values: int | None = None
+    max_frames: int | None = None
+    max_duration_s: float | None = None
 
 
 NO_LIMITS = BVHLimits()
@@ -723,6 +727,17 @@ def _parse(source: _Source, limits: BVHLimits = NO_LIMITS) -> Motion:
     if n_channels == 0:
         raise BVHParseError("the hierarchy declares no CHANNELS", reader.lineno)
     n_frames, frame_time, frames_line = _parse_motion_header(reader)
+    if limits.max_frames is not None and n_frames > limits.max_frames:
+        raise BVHParseError(
+            f"Frames: {n_frames} is over the limit of {limits.max_frames} frames for one clip",
+            frames_line,
+        )
+    if limits.max_duration_s is not None and n_frames * frame_time > limits.max_duration_s:
+        raise BVHParseError(
+            f"{n_frames} frames of {frame_time:g} s last {n_frames * frame_time:.0f} s, over the "
+            f"limit of {limits.max_duration_s:g} s for one clip",
+            frames_line,
+        )
     if limits.max_values is not None and n_frames * n_channels > limits.max_values:
         raise BVHParseError(
             f"Frames: {n_frames} times {n_channels} channels is {n_frames * n_channels} values, "

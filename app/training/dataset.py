@@ -122,6 +122,8 @@ class PairsSegment:
     start_s: float | None
     end_s: float | None
     sentences: list[str] = field(default_factory=list)
+    # Who wrote each sentence (the ``annotator`` column; "" where the file does not say).
+    annotators: list[str] = field(default_factory=list)
     split: str | None = None
     label: str | None = None
     line: int = 0  # first line of the CSV that names this segment, for messages
@@ -129,6 +131,11 @@ class PairsSegment:
     @property
     def key(self) -> tuple[str, float | None, float | None]:
         return (self.clip, self.start_s, self.end_s)
+
+    def add(self, sentence: str, annotator: str = "") -> None:
+        """One more sentence (whitespace collapsed) and who wrote it ("" when unknown)."""
+        self.sentences.append(" ".join(sentence.split()))
+        self.annotators.append(annotator.strip())
 
 
 def _parse_time(value: str, column: str, line: int) -> float | None:
@@ -200,7 +207,7 @@ def read_pairs(
                 label = (row.get("label") or "").strip()
                 if label:
                     segment.label = label
-                segment.sentences.append(sentence)
+                segment.add(sentence, row.get("annotator") or "")
         except csv.Error as e:
             raise InvalidInput(f"{path}: line {reader.line_num}: {e}") from None
         except UnicodeDecodeError:

@@ -11,7 +11,7 @@ import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Container, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -105,8 +105,30 @@ def train_model(
         # What each symbol's HMM was fitted from, so a later training can reuse it.
         "symbol_fit_keys": list(describer.bank.fit_keys_),
         "n_symbols_reused": int(describer.bank.reused_.sum()),
+        "meaning_authors": meaning_authors(describer, segments),
     }
     return TrainedModel(describer, feature_config, meta)
+
+
+def meaning_authors(describer: Describer, segments: Sequence[PairsSegment]) -> dict[str, int]:
+    """How many different annotators wrote each meaning (``Describer.meaning``, words joined
+    by spaces); sentences whose writer the pairs do not name count for nobody."""
+    authors: dict[str, set[str]] = {}
+    for segment in segments:
+        for sentence, annotator in zip(segment.sentences, segment.annotators, strict=False):
+            if annotator:
+                key = " ".join(describer.meaning(sentence))
+                authors.setdefault(key, set()).add(annotator)
+    return {key: len(names) for key, names in sorted(authors.items())}
+
+
+def meanings_with_authors(model: TrainedModel, min_authors: int) -> frozenset[tuple[str, ...]]:
+    """The meanings at least ``min_authors`` different annotators wrote (none for a model file
+    from before authors were counted)."""
+    counts = model.meta.get("meaning_authors")
+    if not isinstance(counts, dict):
+        return frozenset()
+    return frozenset(tuple(key.split()) for key, n in counts.items() if int(n) >= min_authors)
 
 
 def bank_reuse_from(model: TrainedModel) -> dict[str, dict[str, np.ndarray]]:
@@ -245,10 +267,13 @@ def describe_features(
     end_s: float | None = None,
     k: int = 5,
     subject: str | None = None,
+    visible: Container[tuple[str, ...]] | None = None,
 ) -> Description:
-    """Describe a clip's features, shape (n_frames, n_dims) at ``model.features.fps``."""
+    """Describe a clip's features, shape (n_frames, n_dims) at ``model.features.fps``
+    (``visible``: only sentences of these meanings, see ``Describer.describe``)."""
     _check_describe_request(start_s, end_s, k, subject)
-    return model.describer.describe(_piece(model, features, start_s, end_s), k, subject=subject)
+    piece = _piece(model, features, start_s, end_s)
+    return model.describer.describe(piece, k, subject=subject, visible=visible)
 
 
 def timeline_features(
@@ -259,6 +284,7 @@ def timeline_features(
     end_s: float | None = None,
     k: int = 3,
     subject: str | None = None,
+    visible: Container[tuple[str, ...]] | None = None,
 ) -> list[TimelineEntry]:
     """The clip (or [start_s, end_s]) as motion primitives, each described (times in the clip)."""
     _check_describe_request(start_s, end_s, k, subject)
@@ -266,7 +292,9 @@ def timeline_features(
     offset = start_s or 0.0
     return [
         dataclasses.replace(entry, start_s=entry.start_s + offset, end_s=entry.end_s + offset)
-        for entry in describe_timeline(model.describer, piece, k=k, subject=subject)
+        for entry in describe_timeline(
+            model.describer, piece, k=k, subject=subject, visible=visible
+        )
     ]
 
 

@@ -213,7 +213,7 @@ def gather_dataset(
             segment = by_segment[row.segment_id] = PairsSegment(
                 row.clip_path, row.start_s, row.end_s
             )
-        segment.sentences.append(" ".join(row.sentence.split()))
+        segment.add(row.sentence, row.annotator)
     cache: dict[str, np.ndarray] = {}
     data = RunDataset([], [], [], len(rows))
     for segment_id, segment in by_segment.items():

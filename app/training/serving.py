@@ -4,19 +4,23 @@ and scoring annotation tasks with it (:class:`TaskScorer`, the annotation's ``Ta
 from __future__ import annotations
 
 import logging
+import threading
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from app.annotation.models import Annotation
 from app.annotation.task_scoring import sentence_log_prob
 from app.clips import service as clip_service
 from app.errors import AppError, Conflict, InvalidInput
 from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.training import pipeline
 from app.training.dataset import clip_features, segment_features
+from app.training.models import ModelVersion
 from app.training.versions import load_active_model
 
 log = logging.getLogger(__name__)
@@ -61,12 +65,15 @@ def describe_upload(
     limits: BVHLimits = NO_LIMITS,
     subject: str | None = None,
     timeline: bool = False,
+    min_authors: int | None = None,
 ) -> DescribeResult:
     """Describe an uploaded BVH with the active model. Stores nothing.
 
     With ``timeline`` the clip (or [start_s, end_s]) is also split into motion primitives, each
-    described. Conflict when no model is trained yet; InvalidInput with the reader's message
-    for a bad file, a segment outside the clip or an unusable subject.
+    described. With ``min_authors`` (for annotators, who may not see each other's sentences)
+    only meanings that many different annotators wrote, none rejected since, and nothing the
+    search made up. Conflict when no model is trained yet; InvalidInput with the reader's
+    message for a bad file, a segment outside the clip or an unusable subject.
     """
     if not 1 <= k <= MAX_K:
         raise InvalidInput(f"k must be between 1 and {MAX_K} (got {k})")
@@ -79,9 +86,14 @@ def describe_upload(
             "once segments have linked sentences"
         )
     version, model = loaded
+    visible = None
+    if min_authors is not None:
+        visible = pipeline.meanings_with_authors(model, min_authors) - rejected_meanings(
+            session=session, version=version, model=model
+        )
     features = pipeline.motion_features(model, motion)
     description = pipeline.describe_features(
-        model, features, start_s=start_s, end_s=end_s, k=k, subject=subject
+        model, features, start_s=start_s, end_s=end_s, k=k, subject=subject, visible=visible
     )
     pieces = None
     if timeline:
@@ -93,7 +105,13 @@ def describe_upload(
                 not_sure=e.description.not_sure,
             )
             for e in pipeline.timeline_features(
-                model, features, start_s=start_s, end_s=end_s, k=min(k, 3), subject=subject
+                model,
+                features,
+                start_s=start_s,
+                end_s=end_s,
+                k=min(k, 3),
+                subject=subject,
+                visible=visible,
             )
         ]
     return DescribeResult(
@@ -113,6 +131,34 @@ def describe_upload(
         not_sure=description.not_sure,
         timeline=pieces,
     )
+
+
+# Per model version: (the rejected sentences' state, their meanings). A rejection changes the
+# state (how many, the latest review), and the meanings are worked out again.
+_REJECTED: dict[int, tuple[tuple[int, object], frozenset[tuple[str, ...]]]] = {}
+_REJECTED_LOCK = threading.Lock()
+
+
+def rejected_meanings(
+    *, session: Session, version: ModelVersion, model: pipeline.TrainedModel
+) -> frozenset[tuple[str, ...]]:
+    """The meanings of every rejected sentence, in the model's terms. Training leaves rejected
+    sentences out, but one rejected after the model was trained is still in it."""
+    rejected = Annotation.status == "rejected"
+    state = session.execute(
+        select(func.count(), func.max(Annotation.reviewed_at)).where(rejected)
+    ).one()
+    key = (int(state[0]), state[1])
+    with _REJECTED_LOCK:
+        cached = _REJECTED.get(version.id)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    sentences = session.scalars(select(Annotation.sentence).where(rejected))
+    meanings = frozenset(model.describer.meaning(sentence) for sentence in sentences)
+    with _REJECTED_LOCK:
+        _REJECTED.clear()  # only the active version is asked for
+        _REJECTED[version.id] = (key, meanings)
+    return meanings
 
 
 @dataclass

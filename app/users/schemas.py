@@ -7,6 +7,8 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, StrictBool
 
+from app.bounds import Name, Text
+
 
 def _as_utc(value: datetime) -> datetime:
     # SQLite hands back naive datetimes (stored as UTC); PostgreSQL aware ones. Same JSON for both.
@@ -57,7 +59,7 @@ class UserUpdate(BaseModel):
 class LoginRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")  # as the documented schema says
 
-    name: str = Field(max_length=64)
+    name: Text = Field(max_length=64)
     password: str = Field(max_length=PASSWORD_MAX_CHARS)
 
 
@@ -75,7 +77,7 @@ class Me(BaseModel):
 
 
 class TokenCreate(BaseModel):
-    name: str = Field(default="token", min_length=1, max_length=64)
+    name: Name = Field(default="token", min_length=1, max_length=64)
 
 
 class TokenPublic(BaseModel):

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import hashlib
+import re
 import secrets
+from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import cast
 
@@ -29,20 +31,22 @@ def _token_digest(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
 
 
+# ASCII only, as the API schema says: str.isalnum() also took "ａｄｍｉｎ" (full-width) and
+# "аdmin" (Cyrillic а), which look like "admin". Unique whatever the case (users.name_folded).
+USER_NAME = re.compile(r"[A-Za-z0-9._-]{1,64}")
+
+
 def create(*, session: Session, name: str, role: str, password: str | None = None) -> User:
     name = name.strip()
-    if (
-        not name
-        or len(name) > 64
-        or not name.replace("-", "").replace("_", "").replace(".", "").isalnum()
-    ):
-        raise InvalidInput("user name must be 1-64 letters, digits, '-', '_' or '.'")
+    if USER_NAME.fullmatch(name) is None:
+        raise InvalidInput("user name must be 1-64 ASCII letters, digits, '-', '_' or '.'")
     if role not in ROLES:
         raise InvalidInput(f"role must be one of {', '.join(sorted(ROLES))} (got {role!r})")
     if password is not None and len(password) < 8:
         raise InvalidInput("password must have at least 8 characters")
-    if session.scalar(select(User).where(User.name == name)) is not None:
-        raise Conflict(f"user {name!r} already exists")
+    existing = session.scalar(select(User).where(User.name_folded == name.lower()))
+    if existing is not None:
+        raise Conflict(f"user {existing.name!r} already exists")
     user = User(name=name, role=role, password_hash=_hasher.hash(password) if password else None)
     session.add(user)
     try:
@@ -77,7 +81,8 @@ def update(
 
     Refuses to demote or deactivate the last active admin, which would leave nobody able to
     manage users except through the command line. A new password or a deactivation ends every
-    browser session of the user (whoever held the old password is signed out).
+    browser session of the user and revokes every API token (whoever held the old password, or
+    a token made with it, is out); reactivating brings neither back.
     """
     if role is not None and role not in ROLES:
         raise InvalidInput(f"role must be one of {', '.join(sorted(ROLES))} (got {role!r})")
@@ -97,9 +102,19 @@ def update(
     if password is not None:
         user.password_hash = _hasher.hash(password)
     if password is not None or is_active is False:
-        session_service.revoke_all(session=session, user_id=user.id, commit=False)
+        _sign_out_everywhere(session, user)
     session.commit()
     return user
+
+
+def _sign_out_everywhere(session: Session, user: User) -> None:
+    """End every browser session and revoke every API token of ``user`` (not committed)."""
+    session_service.revoke_all(session=session, user_id=user.id, commit=False)
+    session.execute(
+        sa.update(ApiToken)
+        .where(ApiToken.user_id == user.id, ApiToken.revoked.is_(False))
+        .values(revoked=True)
+    )
 
 
 def get(*, session: Session, user_id: int) -> User:
@@ -107,42 +122,46 @@ def get(*, session: Session, user_id: int) -> User:
 
 
 def get_by_name(*, session: Session, name: str) -> User | None:
+    """The user of that name (exactly); None for a name no user could have, which is not looked
+    up (PostgreSQL refuses a NUL in a query's text)."""
+    if USER_NAME.fullmatch(name) is None:
+        return None
     return session.scalar(select(User).where(User.name == name))
 
 
-def authenticate(*, session: Session, name: str, password: str) -> User | None:
-    """The user if name and password match, else None (same answer for unknown names)."""
+# What an unknown name, or an account without a password, is checked against: one argon2
+# verification whatever the account's state, so the time does not tell them apart.
+_NO_PASSWORD_HASH = _hasher.hash(secrets.token_urlsafe(32))
+
+
+@dataclass(frozen=True)
+class PasswordCheck:
+    user: User | None  # the user, when the name and password match an active account
+    deactivated: bool = False  # the right password for an account an admin switched off
+
+
+def check_password(*, session: Session, name: str, password: str) -> PasswordCheck:
+    """Exactly one argon2 verification, for any name: an unknown one, an active or a
+    deactivated account. Only the right password learns that an account is deactivated."""
     user = get_by_name(session=session, name=name)
-    if user is None or not user.is_active or user.password_hash is None:
-        _hasher.hash(password)  # spend the same time as a real check
-        return None
+    stored = user.password_hash if user is not None and user.password_hash else None
     try:
-        _hasher.verify(user.password_hash, password)
+        matches = bool(_hasher.verify(stored or _NO_PASSWORD_HASH, password))
     except (VerificationError, InvalidHashError):
-        return None
-    return user
-
-
-def is_deactivated(*, session: Session, name: str, password: str) -> bool:
-    """True when ``name`` and ``password`` match a deactivated account.
-
-    Sign-in tells such a user why they cannot get in; the right password is needed first, so
-    this says nothing about accounts to someone who only guesses names.
-    """
-    user = get_by_name(session=session, name=name)
-    if user is None or user.is_active or user.password_hash is None:
-        return False
-    try:
-        return bool(_hasher.verify(user.password_hash, password))
-    except (VerificationError, InvalidHashError):
-        return False
+        matches = False
+    if user is None or stored is None or not matches:
+        return PasswordCheck(user=None)
+    if not user.is_active:
+        return PasswordCheck(user=None, deactivated=True)
+    return PasswordCheck(user=user)
 
 
 def set_password(*, session: Session, user: User, password: str) -> None:
+    """A new password; every browser session and API token of the user ends."""
     if len(password) < 8:
         raise InvalidInput("password must have at least 8 characters")
     user.password_hash = _hasher.hash(password)
-    session_service.revoke_all(session=session, user_id=user.id, commit=False)
+    _sign_out_everywhere(session, user)
     session.commit()
 
 

@@ -132,3 +132,29 @@ def test_json_body_over_limit_is_413(client, session_factory, settings):
     # Small bodies pass untouched.
     ok = client.post("/api/v1/users", json={"name": "fine", "role": "annotator"}, headers=headers)
     assert ok.status_code == 201, ok.text
+
+
+def _declaring(n_frames: int, frame_time: float) -> bytes:
+    """A small file whose motion header declares ``n_frames`` of ``frame_time`` s (two rows)."""
+    head = flat_joints_bvh(2, n_frames=2).decode().replace("Frames: 2", f"Frames: {n_frames}")
+    return head.replace("Frame Time: 0.033333", f"Frame Time: {frame_time}").encode()
+
+
+@pytest.mark.parametrize(
+    ("n_frames", "frame_time", "fragment"),
+    [
+        (370_000, 1 / 30, "over the limit of 144000 frames"),  # issue 17, attack 11: 3.4 h
+        (13_000, 0.1, "last 1300 s, over the limit of 1200 s"),
+    ],
+)
+def test_clip_length_is_refused_at_the_motion_header(
+    client, session_factory, settings, n_frames, frame_time, fragment
+):
+    _, headers = make_user(session_factory, "researcher", password=None)
+    for path in ("/api/v1/clips", "/api/v1/describe"):
+        response = _upload(client, headers, path, _declaring(n_frames, frame_time))
+        assert response.status_code == 422, response.text
+        assert fragment in response.json()["detail"] and "line " in response.json()["detail"]
+    with session_factory() as session:
+        assert session.query(Clip).count() == 0
+    assert not list(settings.media_dir.rglob("*.bvh"))

@@ -39,7 +39,8 @@ def row_counts(session_factory):
 def test_describe_new_clip_returns_sentences_and_symbols(client, session_factory, settings, rng):
     actions_of = build_dataset(session_factory, settings, rng)
     train(session_factory, settings)
-    _, headers = make_user(session_factory, "annotator")
+    # A researcher sees every meaning (annotators: tests/security/test_describe_privacy.py).
+    _, headers = make_user(session_factory, "researcher")
     before, files_before = row_counts(session_factory), sorted(settings.data_dir.rglob("*"))
     data = make_clip("wave", rng=np.random.default_rng(99), duration_s=2.0).encode()
     response = upload(client, headers, data, k=3)
@@ -68,7 +69,8 @@ def test_describe_new_clip_returns_sentences_and_symbols(client, session_factory
 def test_describe_segment_of_a_clip(client, session_factory, settings, rng):
     build_dataset(session_factory, settings, rng, clips_per_action=2)
     train(session_factory, settings)
-    _, headers = make_user(session_factory, "annotator")
+    # A researcher sees every meaning (annotators: tests/security/test_describe_privacy.py).
+    _, headers = make_user(session_factory, "researcher")
     data = make_clip("squat", rng=rng, duration_s=3.0).encode()
     response = upload(client, headers, data, start_s=0.5, end_s=2.5, k=1)
     assert response.status_code == 200, response.text
@@ -82,7 +84,8 @@ def test_describe_segment_of_a_clip(client, session_factory, settings, rng):
 def test_describe_with_a_subject_and_a_timeline(client, session_factory, settings, rng):
     build_dataset(session_factory, settings, rng, clips_per_action=2)
     train(session_factory, settings)
-    _, headers = make_user(session_factory, "annotator")
+    # A researcher sees every meaning (annotators: tests/security/test_describe_privacy.py).
+    _, headers = make_user(session_factory, "researcher")
     rng = np.random.default_rng(5)
     # Two motions back to back: a walk, then a squat.
     walk = make_clip("walk", rng=rng, duration_s=3.0)

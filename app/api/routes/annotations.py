@@ -29,7 +29,7 @@ from app.api.deps import (
     SettingsDep,
 )
 from app.auth import gate_user
-from app.bounds import MAX_DB_INT, DbInt
+from app.bounds import MAX_DB_INT, DbInt, Text
 from app.config import Settings
 from app.db_driver import DriverConnection, driver_connection
 from app.routing import GuardedRoute, database_threads
@@ -106,7 +106,7 @@ def read_annotations(
     clip_id: DbInt,
     session: SessionDep,
     user: AnnotatorUser,
-    annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
+    annotator: Annotated[Text | None, Query(description="Only this user's (by name)")] = None,
     offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
 ) -> list[AnnotationPublic]:
@@ -169,7 +169,7 @@ def read_all_annotations(
             json_schema_extra={"enum": ["approved", "pending", "rejected"]},
         ),
     ] = None,
-    annotator: Annotated[str | None, Query(description="Only this user's (by name)")] = None,
+    annotator: Annotated[Text | None, Query(description="Only this user's (by name)")] = None,
     clip_id: Annotated[int | None, Query(ge=1, le=MAX_DB_INT)] = None,
     flag: Annotated[
         str | None,

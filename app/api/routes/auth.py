@@ -11,7 +11,7 @@ from pydantic import ValidationError
 from app import auth
 from app.api.deps import CurrentUser, SessionDep
 from app.errors import InvalidInput
-from app.routing import SIGN_IN, GuardedRoute, body_limit
+from app.routing import MAX_JSON_DEPTH, SIGN_IN, GuardedRoute, body_limit, json_depth
 from app.users.models import User
 from app.users.schemas import LoginRequest, LoginResult, Me, UserPublic
 
@@ -32,7 +32,10 @@ async def login_request(request: Request) -> LoginRequest:
     raw: Any
     if content_type == "application/json":
         try:
-            raw = json.loads(await request.body())  # at most SIGN_IN_BODY_MAX_BYTES (the route)
+            body = await request.body()  # at most SIGN_IN_BODY_MAX_BYTES (the route)
+            if json_depth(body) > MAX_JSON_DEPTH:
+                raise InvalidInput(f"the JSON body nests deeper than {MAX_JSON_DEPTH} levels")
+            raw = json.loads(body)
         except (UnicodeDecodeError, json.JSONDecodeError):
             raise InvalidInput("the body is not valid JSON") from None
     elif content_type in {"application/x-www-form-urlencoded", "multipart/form-data"}:

@@ -11,7 +11,7 @@ from fastapi.responses import FileResponse
 from app.annotation import library as clip_library
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, read_file_upload
-from app.bounds import MAX_DB_INT, DbInt
+from app.bounds import MAX_DB_INT, DbInt, Text
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic, ClipReport
@@ -80,7 +80,7 @@ def read_clips(
     user: AnnotatorUser,
     session: SessionDep,
     response: Response,
-    q: Annotated[str | None, Query(max_length=200)] = None,
+    q: Annotated[Text | None, Query(max_length=200)] = None,
     render_status: Annotated[
         str | None,
         Query(json_schema_extra={"enum": ["failed", "pending", "ready", "rendering"]}),

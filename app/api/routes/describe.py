@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends, Request
 from app import metrics, ratelimit
 from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
-from app.bounds import MAX_SECONDS
+from app.bounds import MAX_SECONDS, TEXT_PATTERN, check_text
 from app.errors import InvalidInput
 from app.routing import UPLOAD, GuardedRoute, body_limit
 from app.training import serving
@@ -46,6 +46,7 @@ _DESCRIBE_BODY = {
                     "subject": {
                         "type": "string",
                         "maxLength": 64,
+                        "pattern": TEXT_PATTERN,
                         "description": "the sentences' subject, e.g. 'she' (default: the crowd's)",
                     },
                     "timeline": {
@@ -87,7 +88,10 @@ def _number(value: Any, name: str) -> float | None:
 def _subject(value: Any) -> str | None:
     if value is None or (isinstance(value, str) and not value.strip()):
         return None
-    return str(value).strip()
+    try:
+        return check_text(str(value).strip())
+    except ValueError as e:
+        raise InvalidInput(f"subject: {e}") from None
 
 
 def _flag(value: Any, name: str) -> bool:
@@ -143,6 +147,7 @@ async def read_describe_request(
 @body_limit(UPLOAD)
 def describe(
     body: Annotated[DescribeRequest, Depends(read_describe_request)],
+    user: Annotated[User, Depends(describe_allowed)],  # the same call as the body's: counted once
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
@@ -150,7 +155,9 @@ def describe(
     """Top-k sentences and the recognised motion symbols of a clip, or of [start_s, end_s];
     with ``timeline=true`` also its motion primitives, each described.
 
-    Rate limited per user, and at most a few run at once (429 with Retry-After).
+    Annotators get only meanings at least MOTIONSCRIBE_MIN_AUTHORS different annotators wrote
+    (so possibly fewer than k); researchers and admins get all. Rate limited per user, and at
+    most a few run at once (429 with Retry-After).
     """
     with (
         request.app.state.describe_slots.hold("describe"),
@@ -167,6 +174,7 @@ def describe(
             limits=settings.bvh_limits,
             subject=body.subject,
             timeline=body.timeline,
+            min_authors=None if user.has_role("researcher") else settings.min_authors,
         )
 
     def sentences(pairs: list[tuple[str, float]]) -> list[DescribedSentence]:

@@ -9,6 +9,7 @@ from fastapi.responses import StreamingResponse
 
 from app.annotation.pairs import parse_statuses
 from app.api.deps import AdminUser, SessionDep, SettingsDep
+from app.bounds import Text
 from app.errors import InvalidInput
 from app.export import service as export_service
 from app.routing import GuardedRoute
@@ -21,7 +22,7 @@ def _attachment(filename: str) -> dict[str, str]:
 
 
 StatusQuery = Annotated[
-    str | None,
+    Text | None,
     Query(
         max_length=100,
         description="Review statuses to export, comma-separated (pending, approved, "
@@ -29,7 +30,7 @@ StatusQuery = Annotated[
     ),
 ]
 IncludeQuery = Annotated[
-    str | None,
+    Text | None,
     Query(
         max_length=20,
         description="'unlinked': also the sentences no segment links yet, as whole-clip rows",
@@ -103,7 +104,7 @@ def export_humanml3d(
     settings: SettingsDep,
     _admin: AdminUser,
     split: Annotated[
-        str | None,
+        Text | None,
         Query(
             max_length=50,
             description="train,val,test shares by clip, e.g. 80,5,15 (HumanML3D's, the default)",
