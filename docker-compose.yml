@@ -18,6 +18,8 @@ x-motionscribe: &motionscribe
     MOTIONSCRIBE_ENVIRONMENT: production
     MOTIONSCRIBE_SECRET_KEY: ${MOTIONSCRIBE_SECRET_KEY:?set MOTIONSCRIBE_SECRET_KEY to a long random value}
     MOTIONSCRIBE_DATA_DIR: /data
+    # The names browsers and clients reach the web container by (a proxy's public name too).
+    MOTIONSCRIBE_ALLOWED_HOSTS: ${MOTIONSCRIBE_ALLOWED_HOSTS:-localhost,127.0.0.1}
   volumes:
     - media:/data
 

@@ -290,6 +290,10 @@ def _listen(host: str, port: int) -> tuple[socket.socket, str]:
     return sock, f"http://{shown}:{bound_port}"
 
 
+# Addresses that mean "every interface": no client sends one as its Host.
+WILDCARD_ADDRESSES = frozenset({"0.0.0.0", "::", ""})
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     import os
     import signal
@@ -308,6 +312,18 @@ def cmd_serve(args: argparse.Namespace) -> int:
         problem = secret_problem(settings.secret_key)
         if problem:
             raise InvalidInput(f"refusing to listen on {args.host}: {problem}; {MAKE_SECRET_HINT}")
+        if not settings.allowed_hosts and args.host in WILDCARD_ADDRESSES:
+            log.warning(
+                "listening on every address, but only the loopback names are allowed as Host: "
+                "set MOTIONSCRIBE_ALLOWED_HOSTS to the names clients reach this server by"
+            )
+        elif not settings.allowed_hosts:
+            # The web processes read the environment: the host bound is a name clients use.
+            os.environ["MOTIONSCRIBE_ALLOWED_HOSTS"] = ",".join(
+                [*sorted(LOOPBACK_HOSTS), args.host]
+            )
+            get_settings.cache_clear()
+            settings = get_settings()
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     # Before anything records a metric; the worker started below inherits the directory.
     metrics.use_multiprocess_dir(settings.data_dir / "metrics")

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import Field, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from app.motion.bvh import BVHLimits
 
@@ -55,6 +55,10 @@ class Settings(BaseSettings):
 
     # GET /metrics answers only "Authorization: Bearer <this>"; empty = /metrics is off (404).
     metrics_token: str = ""
+    # The names clients may send as Host ("*.example.org" for subdomains, "*" for any): other
+    # Host headers get 400, so a DNS-rebinding page cannot drive a loopback instance. Comma-
+    # separated in the environment. Empty: the loopback names (serve adds the host it binds).
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(default_factory=list)
 
     upload_max_bytes: int = 200 * 1024 * 1024
     subject_words: list[str] = ["a person", "he", "she", "someone"]
@@ -115,6 +119,17 @@ class Settings(BaseSettings):
             max_frames=self.bvh_max_frames,
             max_duration_s=self.bvh_max_duration_s,
         )
+
+    @field_validator("allowed_hosts", mode="before")
+    @classmethod
+    def _split_hosts(cls, value: object) -> object:
+        if isinstance(value, str):
+            return [part.strip() for part in value.split(",") if part.strip()]
+        return value
+
+    @property
+    def allowed_host_names(self) -> frozenset[str]:
+        return frozenset(h.lower() for h in self.allowed_hosts) or LOOPBACK_HOSTS
 
     @property
     def media_dir(self) -> Path:

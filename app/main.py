@@ -180,7 +180,7 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     # The only middleware of ours: the access line and the request metrics see every
     # response, errors and refused bodies too, and every response gets the security headers.
     # (Bodies are capped, and read only after the sender is checked, by GuardedRoute.)
-    app.add_middleware(HttpEdge)
+    app.add_middleware(HttpEdge, allowed_hosts=settings.allowed_host_names)
     return app
 
 

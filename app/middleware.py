@@ -9,6 +9,7 @@ microseconds of Python all told; docs/performance.md).
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from typing import Any
@@ -73,17 +74,36 @@ SECURITY_HEADERS = [
 HSTS = (b"strict-transport-security", b"max-age=31536000; includeSubDomains")
 
 
+def host_allowed(host: bytes, patterns: frozenset[str]) -> bool:
+    """Whether a Host header names one of ``patterns`` (lower-case names; ``*.example.org``
+    for its subdomains; ``*`` for any). The port does not count."""
+    if "*" in patterns:
+        return True
+    name = host.decode("latin-1").strip().lower()
+    if name.startswith("["):  # [::1]:8000
+        name = name[1 : name.find("]")] if "]" in name else ""
+    elif name.count(":") == 1:
+        name = name.partition(":")[0]
+    if not name:
+        return False
+    if name in patterns:
+        return True
+    return any(p.startswith("*.") and name.endswith(p[1:]) for p in patterns)
+
+
 class HttpEdge:
     """Around every HTTP request:
 
     - a request id (the client's ``X-Request-ID`` if it is sane, else a new one) in the logs
       and on the response;
     - one access line and the request metrics when the request ends, errors included;
-    - the security headers on every response that does not set them itself (HSTS over TLS).
+    - the security headers on every response that does not set them itself (HSTS over TLS);
+    - a Host header outside ``allowed_hosts`` refused (400) before anything else runs.
     """
 
-    def __init__(self, app: ASGIApp) -> None:
+    def __init__(self, app: ASGIApp, *, allowed_hosts: frozenset[str]) -> None:
         self.app = app
+        self.allowed_hosts = allowed_hosts
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -116,7 +136,10 @@ class HttpEdge:
 
         token = set_request_id(request_id)
         try:
-            await self.app(scope, receive, send_with_headers)
+            if host_allowed(headers.get(b"host", b""), self.allowed_hosts):
+                await self.app(scope, receive, send_with_headers)
+            else:
+                await _refuse_host(send_with_headers)
         finally:
             seconds = time.perf_counter() - started
             self._log(scope, state, route_template(scope, app_root), status, seconds)
@@ -145,6 +168,22 @@ class HttpEdge:
                 "client": _client(scope),
             },
         )
+
+
+async def _refuse_host(send: Send) -> None:
+    detail = "the Host header is not a host this server answers for (MOTIONSCRIBE_ALLOWED_HOSTS)"
+    body = json.dumps({"detail": detail}).encode()
+    await send(
+        {
+            "type": "http.response.start",
+            "status": 400,
+            "headers": [
+                (b"content-type", b"application/json"),
+                (b"content-length", str(len(body)).encode()),
+            ],
+        }
+    )
+    await send({"type": "http.response.body", "body": body})
 
 
 def _client(scope: Scope) -> str | None:

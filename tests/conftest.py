@@ -105,6 +105,8 @@ def settings(database_url, tmp_path):
     return Settings(
         data_dir=tmp_path / "data",
         database_url=database_url,
+        # TestClient's host, beside the loopback names a real client sends.
+        allowed_hosts=["testserver", "localhost", "127.0.0.1", "::1"],
         annotations_per_minute=10_000,
         login_per_minute=10_000,
     )

@@ -62,7 +62,10 @@ def test_read_readyz_not_ready_before_the_migrations_reach_head(backend, tmp_pat
             pytest.skip("PostgreSQL not reachable")
     try:
         upgrade(url, "0001")
-        app = create_app(Settings(data_dir=tmp_path / "data", database_url=url), migrate=False)
+        app = create_app(
+            Settings(data_dir=tmp_path / "data", database_url=url, allowed_hosts=["testserver"]),
+            migrate=False,
+        )
         with TestClient(app) as client:
             response = client.get("/readyz")
         close_app(app)
@@ -77,7 +80,10 @@ def test_read_readyz_not_ready_before_the_migrations_reach_head(backend, tmp_pat
 
 def test_read_readyz_not_ready_when_the_database_is_gone(tmp_path):
     url = "postgresql+psycopg://nobody@127.0.0.1:1/none"
-    app = create_app(Settings(data_dir=tmp_path / "data", database_url=url), migrate=False)
+    app = create_app(
+        Settings(data_dir=tmp_path / "data", database_url=url, allowed_hosts=["testserver"]),
+        migrate=False,
+    )
     with TestClient(app) as client:
         response = client.get("/readyz")
     assert response.status_code == 503

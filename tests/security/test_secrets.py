@@ -75,24 +75,32 @@ def test_serve_refuses_public_host_without_strong_secret(tmp_path, clean_env, se
 
 
 @pytest.mark.slow
-def test_serve_public_host_with_strong_secret_starts(tmp_path, clean_env):
+@pytest.mark.parametrize("host", ["0.0.0.0", "127.0.0.2"])
+def test_serve_public_host_with_strong_secret_starts(tmp_path, clean_env, host):
+    """...and answers only the Host names allowed (issue 17, attack 12): without
+    MOTIONSCRIBE_ALLOWED_HOSTS, the loopback names and the address it binds, if it names one."""
     clean_env["MOTIONSCRIBE_SECRET_KEY"] = STRONG_SECRET
     port = free_port()
-    server = _serve(tmp_path / "data", "0.0.0.0", port, clean_env)
+    server = _serve(tmp_path / "data", host, port, clean_env)
+    reach = "127.0.0.1" if host == "0.0.0.0" else host
     try:
         deadline = time.monotonic() + 60
         while True:
             try:
-                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                if httpx.get(f"http://{reach}:{port}/healthz", timeout=1).status_code == 200:
                     break
             except httpx.HTTPError:
                 pass
             assert server.poll() is None, server.stdout.read()
             assert time.monotonic() < deadline, "service did not become ready"
             time.sleep(0.2)
+        for name, status in [("evil.com", 400), ("localhost", 200), (reach, 200)]:
+            answer = httpx.get(f"http://{reach}:{port}/healthz", headers={"Host": name})
+            assert answer.status_code == status, (name, answer.text)
     finally:
         server.terminate()
-        server.wait(timeout=30)
+        output, _ = server.communicate(timeout=30)
+    assert ("MOTIONSCRIBE_ALLOWED_HOSTS" in output) == (host == "0.0.0.0"), output
 
 
 @pytest.mark.parametrize("secret", ["", "x" * (SECRET_MIN_CHARS - 1), DEFAULT_SECRET])

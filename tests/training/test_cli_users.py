@@ -19,7 +19,7 @@ def data_dir(tmp_path, monkeypatch):
 
 
 def _me(data_dir, token):
-    app = create_app(Settings(data_dir=data_dir))
+    app = create_app(Settings(data_dir=data_dir, allowed_hosts=["testserver"]))
     try:
         with TestClient(app) as client:
             return client.get("/api/v1/auth/me", headers={"Authorization": f"Bearer {token}"})

@@ -113,7 +113,7 @@ def _seed(data_dir: Path, media: Path) -> int:
     for name, role in (("ada", "admin"), ("ann", "annotator")):
         _cli("users", "create", name, "--role", role, "--password", PASSWORD,
              "--data-dir", str(data_dir))  # fmt: skip
-    settings = Settings(data_dir=data_dir, database_url="")
+    settings = Settings(data_dir=data_dir, database_url="", allowed_hosts=["*"])
     app = create_app(settings, migrate=False)
     try:
         with app.state.session_factory() as session:
