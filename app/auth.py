@@ -28,8 +28,8 @@ from sqlalchemy.orm import Session
 
 from app import ratelimit
 from app.db_driver import DriverConnection, driver_connection
-from app.deps import SessionDep, request_settings
-from app.errors import AppError
+from app.deps import SessionDep, app_root, request_settings
+from app.errors import AppError, InvalidInput
 from app.users import service as user_service
 from app.users import sessions as session_service
 from app.users.models import ROLE_RANK, User, UserSession
@@ -61,6 +61,10 @@ class CrossSiteLogin(Forbidden):
 
 class AccountDeactivated(Forbidden):
     """The right password for an account an admin has switched off."""
+
+
+class NewPasswordRequired(Forbidden):
+    """The right password, but the one README's first command sets: choose another first."""
 
 
 def client_ip(request: Request) -> str | None:
@@ -109,11 +113,20 @@ class SignedIn:
     csrf_token: str
 
 
-def sign_in(request: Request, session: Session, *, name: str, password: str) -> SignedIn:
+def sign_in(
+    request: Request,
+    session: Session,
+    *,
+    name: str,
+    password: str,
+    new_password: str | None = None,
+) -> SignedIn:
     """A new session for a right name and password sent from this site; raises otherwise.
 
     Order matters: the origin check and the rate limit come before the (deliberately slow)
-    password hash, so neither a cross-site page nor a flood costs argon2 time.
+    password hash, so neither a cross-site page nor a flood costs argon2 time. The password
+    README's first command sets (``SETUP_PASSWORD``) signs in only with a ``new_password``,
+    which replaces it. A session the browser already had ends: one sign-in, one session.
     """
     check_login_origin(request)
     settings = request_settings(request)
@@ -129,7 +142,19 @@ def sign_in(request: Request, session: Session, *, name: str, password: str) -> 
         user = checked.user
         if user is None:
             raise WrongCredentials("wrong user name or password")
+        if password == user_service.SETUP_PASSWORD:
+            if not new_password:
+                raise NewPasswordRequired(
+                    "this is the password README's first command sets, which anyone can read: "
+                    "choose a new one (at least 8 characters) to sign in"
+                )
+            if new_password == user_service.SETUP_PASSWORD:
+                raise InvalidInput("choose a password other than the README's")
+            user_service.set_password(session=session, user=user, password=new_password)
         attempt.succeeded()
+    previous = cookie_session(request, session)
+    if previous is not None:
+        session_service.revoke(session=session, session_id=previous.id)
     row, secret = session_service.create(
         session=session,
         user=user,
@@ -145,7 +170,7 @@ def set_session_cookie(request: Request, response: Response, secret: str) -> Non
         SESSION_COOKIE,
         secret,
         max_age=int(request_settings(request).session_max_age_s),
-        path="/",
+        path=app_root(request) or "/",  # under --root-path, only this application's paths
         httponly=True,
         samesite="lax",
         secure=request.url.scheme == "https",
@@ -155,7 +180,7 @@ def set_session_cookie(request: Request, response: Response, secret: str) -> Non
 def clear_session_cookie(request: Request, response: Response) -> None:
     response.delete_cookie(
         SESSION_COOKIE,
-        path="/",
+        path=app_root(request) or "/",
         httponly=True,
         samesite="lax",
         secure=request.url.scheme == "https",

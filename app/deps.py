@@ -16,6 +16,7 @@ from typing import Annotated
 from fastapi import Depends, Request
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
+from starlette.requests import HTTPConnection
 
 from app.config import Settings
 
@@ -56,3 +57,14 @@ async def app_settings(request: Request) -> Settings:
 
 
 SettingsDep = Annotated[Settings, Depends(app_settings)]
+
+
+def app_root(request: HTTPConnection) -> str:
+    """The prefix a proxy strips before forwarding (``/ms``), ``""`` at the site root.
+
+    Inside a Mount the scope's ``root_path`` grows by the mount's path; ``app_root_path``
+    keeps the application's own, so this answers the same everywhere.
+    """
+    scope = request.scope
+    root = scope.get("app_root_path", scope.get("root_path", ""))
+    return str(root or "").rstrip("/")

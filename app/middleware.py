@@ -97,7 +97,8 @@ class HttpEdge:
     - a request id (the client's ``X-Request-ID`` if it is sane, else a new one) in the logs
       and on the response;
     - one access line and the request metrics when the request ends, errors included;
-    - the security headers on every response that does not set them itself (HSTS over TLS);
+    - the security headers on every response that does not set them itself (HSTS over TLS),
+      and ``Cache-Control: no-store`` on an authenticated one that sets no Cache-Control;
     - a Host header outside ``allowed_hosts`` refused (400) before anything else runs.
     """
 
@@ -131,6 +132,9 @@ class HttpEdge:
                 ]
                 present = {name.lower() for name, _ in sent}
                 sent += [(name, value) for name, value in own_headers if name not in present]
+                if b"cache-control" not in present and state.get("user_id") is not None:
+                    # What a signed-in user was shown stays out of every cache.
+                    sent.append((b"cache-control", b"no-store"))
                 message = {**message, "headers": sent}
             await send(message)
 

@@ -72,8 +72,10 @@ def _files(templates_dir: Path, static_dir: Path) -> Check:
     missing = [name for name in REQUIRED_TEMPLATES if not (templates_dir / name).is_file()]
     missing += [f"static/{n}" for n in REQUIRED_STATIC if not (static_dir / n).is_file()]
     if missing:
-        return Check("templates", False, f"missing from {templates_dir.parent}: {missing}")
-    return Check("templates", True, str(templates_dir))
+        log.warning("readiness: missing from %s: %s", templates_dir.parent, missing)
+        return Check("templates", False, f"missing: {missing}")
+    # No paths in an answer anyone may read; the log has them.
+    return Check("templates", True, "all present")
 
 
 def _worker() -> Check | None:
@@ -92,7 +94,9 @@ def _model(session_factory: sessionmaker[Session], models_dir: Path) -> Check:
         with session_factory() as session:
             loaded = load_active_model(session=session, models_dir=models_dir)
     except AppError as e:
-        return Check("model", False, str(e))
+        log.warning("readiness: the active model: %s", e)
+        # The model file by its name in the models directory, not its path on this machine.
+        return Check("model", False, str(e).replace(f"{models_dir}/", ""))
     except Exception as e:  # noqa: BLE001 - the database check reports database failures
         return Check("model", False, f"{type(e).__name__}: {e}".splitlines()[0][:300])
     if loaded is None:

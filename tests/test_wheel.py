@@ -122,7 +122,15 @@ def test_wheel_installed_in_a_fresh_venv_serves_from_an_empty_directory(
                 pass
         checks = ready.json()["checks"]
         assert checks["worker"] == {"ok": True, "detail": "running"}, checks
-        assert checks["templates"]["detail"].startswith(str(installed.parent)), checks
+        assert checks["templates"] == {"ok": True, "detail": "all present"}, checks
+        # ...found in the installed package (the path is for the log and this, not /readyz).
+        found = _run(
+            [installed / "python", "-c",
+             "from app.resources import resource_path; print(resource_path('templates'))"],
+            cwd=workdir,
+        )  # fmt: skip
+        assert found.stdout.strip().startswith(str(installed.parent)), found.stdout
+        assert str(workdir) not in ready.text and str(installed.parent) not in ready.text
 
         with httpx.Client(base_url=base, timeout=10) as browser:
             login = browser.get("/login")

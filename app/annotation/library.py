@@ -143,6 +143,17 @@ def _count_by_clip(
     return {int(clip_id): int(n) for clip_id, n in rows}
 
 
+def _count_by_clip_for(
+    session: Session, clip_ids: Sequence[int], annotator_id: int
+) -> dict[int, int]:
+    rows = session.execute(
+        select(Annotation.clip_id, func.count())
+        .where(Annotation.clip_id.in_(clip_ids), Annotation.annotator_id == annotator_id)
+        .group_by(Annotation.clip_id)
+    ).all()
+    return {int(clip_id): int(n) for clip_id, n in rows}
+
+
 def count_children(*, session: Session, clips: Sequence[Clip]) -> dict[int, tuple[int, int]]:
     """{clip id: (n_annotations, n_segments)}: the first kept on the clip row by triggers
     (app/clips/counters.py), the second counted on ``ix_segments_clip_id``."""
@@ -167,10 +178,17 @@ def broken_report_counts(*, session: Session, clip_ids: Sequence[int]) -> dict[i
     return {int(clip_id): int(n or 0) for clip_id, n in rows}
 
 
-def publish(*, session: Session, clips: Sequence[Clip]) -> list[ClipPublic]:
-    """The clips as the API shows them, with their counts and broken-video reports."""
+def publish(
+    *, session: Session, clips: Sequence[Clip], annotator_id: int | None = None
+) -> list[ClipPublic]:
+    """The clips as the API shows them, with their counts and broken-video reports. For an
+    annotator (``annotator_id``) ``n_annotations`` counts their own sentences only: how much
+    others wrote is not theirs to see."""
     ids = [c.id for c in clips]
     counts = count_children(session=session, clips=clips)
+    if annotator_id is not None:
+        own = _count_by_clip_for(session, ids, annotator_id)
+        counts = {i: (own.get(i, 0), n_segments) for i, (_, n_segments) in counts.items()}
     reports = broken_report_counts(session=session, clip_ids=ids)
     return [
         ClipPublic.from_clip(

@@ -46,8 +46,9 @@ from app.motion.features import FeatureConfig, extract_features, slice_segment
 REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
 OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label")
 SPLITS = frozenset({"train", "test"})
-# A cell starting with one of these is run as a formula by spreadsheets (OWASP CSV injection).
-FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r")
+# A cell starting with one of these is run as a formula by spreadsheets (OWASP CSV injection):
+# "|" starts a DDE call in older Excel; the full-width forms are read as their ASCII ones.
+FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r", "|", "\uff1d", "\uff0b", "\uff0d", "\uff20")
 
 
 def neutralise_cell(value: str) -> str:

@@ -61,6 +61,10 @@ class LoginRequest(BaseModel):
 
     name: Text = Field(max_length=64)
     password: str = Field(max_length=PASSWORD_MAX_CHARS)
+    # Needed, and then set, when ``password`` is the one README's first command sets.
+    new_password: str | None = Field(
+        default=None, max_length=PASSWORD_MAX_CHARS, json_schema_extra={"minLength": 8}
+    )
 
 
 class LoginResult(BaseModel):

@@ -23,6 +23,8 @@ from app.users import sessions as session_service
 from app.users.models import ROLES, ApiToken, User
 
 _hasher = PasswordHasher()
+# The admin password README's first command sets: public, so it signs in only to be replaced.
+SETUP_PASSWORD = "change-me-now"
 TOKEN_PREFIX = "ms_"
 TOKEN_USE_RESOLUTION = timedelta(minutes=1)
 

@@ -41,8 +41,11 @@ def create(
     """(row, secret): a new session for ``user``; the secret goes into the cookie only."""
     now = utcnow()
     # The user's sessions that have run out are of no use to anyone: drop them here.
+    # (Not matched against rows already in the Session: SQLite's are naive, now is aware.)
     session.execute(
-        delete(UserSession).where(UserSession.user_id == user.id, UserSession.expires_at < now)
+        delete(UserSession)
+        .where(UserSession.user_id == user.id, UserSession.expires_at < now)
+        .execution_options(synchronize_session=False)
     )
     secret = secrets.token_urlsafe(32)
     row = UserSession(

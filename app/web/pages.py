@@ -9,16 +9,22 @@ from fastapi import APIRouter, Form, Request
 from fastapi.responses import RedirectResponse, Response
 
 from app import auth
-from app.deps import SessionDep
+from app.deps import SessionDep, app_root
+from app.errors import InvalidInput
 from app.ratelimit import RateLimited
 from app.routing import SIGN_IN, GuardedRoute, body_limit
 from app.users.schemas import PASSWORD_MAX_CHARS
+from app.users.service import SETUP_PASSWORD
 from app.web.context import page_user, render
-from app.web.templating import app_root, site_path
+from app.web.templating import site_path
 
 router = APIRouter(include_in_schema=False, route_class=GuardedRoute)
 
 DEACTIVATED_MESSAGE = "This account is deactivated. Ask an admin to reactivate it."
+NEW_PASSWORD_MESSAGE = (
+    "This is the password the README gives, which anyone can read. Choose a new one "
+    "(at least 8 characters) to sign in."
+)
 
 
 def _safe_next(request: Request, target: str | None) -> str:
@@ -55,16 +61,32 @@ def login(
     session: SessionDep,
     name: Annotated[str, Form(max_length=64)] = "",
     password: Annotated[str, Form(max_length=PASSWORD_MAX_CHARS)] = "",
+    new_password: Annotated[str, Form(max_length=PASSWORD_MAX_CHARS)] = "",
+    new_password_again: Annotated[str, Form(max_length=PASSWORD_MAX_CHARS)] = "",
     next: Annotated[str, Form(max_length=2000)] = "",
 ) -> Response:
+    choosing = password == SETUP_PASSWORD  # the README's: sign-in asks for a new one first
     try:
-        signed_in = auth.sign_in(request, session, name=name, password=password)
-    except (auth.CrossSiteLogin, auth.AccountDeactivated, RateLimited, auth.WrongCredentials) as e:
+        if choosing and new_password != new_password_again:
+            raise InvalidInput("The two new passwords differ.")
+        signed_in = auth.sign_in(
+            request, session, name=name, password=password, new_password=new_password or None
+        )
+    except (
+        auth.CrossSiteLogin,
+        auth.AccountDeactivated,
+        auth.NewPasswordRequired,
+        RateLimited,
+        auth.WrongCredentials,
+        InvalidInput,
+    ) as e:
         status_code = e.status_code
         error = {
             auth.WrongCredentials: "Wrong user name or password.",
             auth.AccountDeactivated: DEACTIVATED_MESSAGE,
+            auth.NewPasswordRequired: NEW_PASSWORD_MESSAGE,
         }.get(type(e), str(e))
+        asks_new = choosing and isinstance(e, auth.NewPasswordRequired | InvalidInput)
         response = render(
             request,
             "login.html",
@@ -73,6 +95,8 @@ def login(
             error=error,
             name=name,
             next=_safe_next(request, next),
+            # The README's password is public: it may be sent back with the new one.
+            setup_password=SETUP_PASSWORD if asks_new else None,
         )
         if isinstance(e, RateLimited):
             response.headers.update(e.headers)

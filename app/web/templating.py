@@ -14,22 +14,12 @@ from fastapi.templating import Jinja2Templates
 from jinja2 import pass_context
 from starlette.requests import HTTPConnection
 
+from app.deps import app_root
 from app.resources import resource_path
 
 TEMPLATES_DIR = resource_path("templates")
 
 templates = Jinja2Templates(directory=TEMPLATES_DIR)
-
-
-def app_root(request: HTTPConnection) -> str:
-    """The prefix a proxy strips before forwarding (``/ms``), ``""`` at the site root.
-
-    Inside a Mount the scope's ``root_path`` grows by the mount's path; ``app_root_path``
-    keeps the application's own, so this answers the same everywhere.
-    """
-    scope = request.scope
-    root = scope.get("app_root_path", scope.get("root_path", ""))
-    return str(root or "").rstrip("/")
 
 
 def site_path(request: HTTPConnection, path: str) -> str:

@@ -68,7 +68,8 @@ def call(app: FastAPI, method: str, path: str, headers: dict[str, str]) -> tuple
         "raw_path": path.encode(),
         "query_string": b"",
         "root_path": "",
-        "headers": [(k.lower().encode(), v.encode()) for k, v in headers.items()],
+        "headers": [(b"host", b"testserver")]
+        + [(k.lower().encode(), v.encode()) for k, v in headers.items()],
         "client": ("127.0.0.1", 40000),
         "server": ("testserver", 80),
     }

@@ -118,7 +118,7 @@ def test_every_string_a_request_body_or_query_sends_states_its_rule(client):
                 visit(option, f"{where}[{i}]", stated)
         visit(node.get("items"), f"{where}[]")
         for name, prop in node.get("properties", {}).items():
-            if name != "password":  # hashed, never stored as text nor shown
+            if "password" not in name:  # hashed, never stored as text nor shown
                 visit(prop, f"{where}.{name}")
 
     for path, operations in schema["paths"].items():

@@ -59,9 +59,16 @@ def login(
 ) -> LoginResult:
     """Sign in with name and password; sets the session cookie and returns the CSRF token.
 
-    Refused (403) when the browser says another site sent it; 429 after too many failures.
+    Refused (403) when the browser says another site sent it, and for the password README's
+    first command sets unless ``new_password`` replaces it; 429 after too many failures.
     """
-    signed_in = auth.sign_in(request, session, name=credentials.name, password=credentials.password)
+    signed_in = auth.sign_in(
+        request,
+        session,
+        name=credentials.name,
+        password=credentials.password,
+        new_password=credentials.new_password,
+    )
     auth.set_session_cookie(request, response, signed_in.secret)
     return LoginResult(
         user=UserPublic.model_validate(signed_in.user), csrf_token=signed_in.csrf_token

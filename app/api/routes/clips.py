@@ -16,8 +16,14 @@ from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic, ClipReport
 from app.routing import UPLOAD, GuardedRoute, body_limit
+from app.users.models import User
 
 router = APIRouter(route_class=GuardedRoute)
+
+# A clip's video and poster: the signed-in browser may keep them and asks again with the
+# ETag each time (a 304 when unchanged; a render again changes them); no shared cache keeps
+# them. (Every other authenticated answer is no-store: HttpEdge.)
+PRIVATE_MEDIA = {"Cache-Control": "private, no-cache"}
 
 # Room for the multipart framing (boundaries, part headers, a few small fields) on top of the
 # file itself; the file's own bytes are then held to the limit exactly.
@@ -41,6 +47,11 @@ async def read_upload(request: Request, _user: ResearcherUser, settings: Setting
     return await read_file_upload(
         request, max_bytes=settings.upload_max_bytes, default_name="clip.bvh"
     )
+
+
+def _own_only(user: User) -> int | None:
+    """Whose sentences a clip's ``n_annotations`` counts for ``user``: an annotator's own."""
+    return None if user.has_role("researcher") else user.id
 
 
 def _public(session: SessionDep, clip: Clip) -> ClipPublic:
@@ -107,13 +118,14 @@ def read_clips(
         annotator_id=None if user.has_role("researcher") else user.id,
     )
     response.headers["X-Total-Count"] = str(total)
-    return clip_library.publish(session=session, clips=clips)
+    return clip_library.publish(session=session, clips=clips, annotator_id=_own_only(user))
 
 
 @router.get("/clips/{clip_id}")
-def read_clip(_user: AnnotatorUser, session: SessionDep, clip_id: DbInt) -> ClipPublic:
-    """One clip."""
-    return _public(session, clip_service.get(session=session, clip_id=clip_id))
+def read_clip(user: AnnotatorUser, session: SessionDep, clip_id: DbInt) -> ClipPublic:
+    """One clip (annotators: ``n_annotations`` counts their own sentences)."""
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    return clip_library.publish(session=session, clips=[clip], annotator_id=_own_only(user))[0]
 
 
 @router.get("/clips/{clip_id}/reports", response_model=list[ClipReport])
@@ -141,7 +153,7 @@ def read_clip_video(
     """The clip's rendered MP4 (H.264); supports HTTP Range requests for seeking."""
     clip = clip_service.get(session=session, clip_id=clip_id)
     path = clip_service.media_file(media_dir=settings.media_dir, clip=clip, kind="video")
-    return FileResponse(path, media_type="video/mp4")
+    return FileResponse(path, media_type="video/mp4", headers=PRIVATE_MEDIA)
 
 
 @router.get(
@@ -156,7 +168,7 @@ def read_clip_poster(
     clip = clip_service.get(session=session, clip_id=clip_id)
     path = clip_service.media_file(media_dir=settings.media_dir, clip=clip, kind="poster")
     media_type = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
-    return FileResponse(path, media_type=media_type)
+    return FileResponse(path, media_type=media_type, headers=PRIVATE_MEDIA)
 
 
 @router.get(
