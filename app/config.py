@@ -68,7 +68,11 @@ class Settings(BaseSettings):
     login_per_minute: int = 10
     annotations_per_minute: int = 60
     describe_per_minute: int = 30
-    describe_concurrency: int = 2  # describe calls running at once, per web process
+    describe_concurrency: int = 2  # describe calls running at once, per web process (one a user)
+    # Describe uploads held at once per web process (each counted before it is read), and how
+    # long one may take before it stops with 503.
+    describe_budget_bytes: int = 512 * 1024 * 1024
+    describe_timeout_s: float = Field(default=30.0, gt=0)
     # Describe shows an annotator only meanings this many different annotators wrote (the
     # crowd's agreement, never one annotator's words); researchers and admins see all.
     min_authors: int = Field(default=2, ge=1)

@@ -26,7 +26,7 @@ from app.gauges import DatabaseGauges
 from app.health import Health, check_health
 from app.middleware import HttpEdge
 from app.migrate import head_revisions, upgrade
-from app.ratelimit import ConcurrencyLimit, make_limiter
+from app.ratelimit import DescribeBudget, make_limiter
 from app.readiness import check_readiness
 from app.resources import resource_path
 from app.routing import GuardedRoute
@@ -92,7 +92,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     # Every pool the app opened, for close_app: a process that makes many apps (the tests, a
     # reloader) would otherwise keep their connections until the server refuses new clients.
     app.state.engines = [engine, limiter_engine]
-    app.state.describe_slots = ConcurrencyLimit(settings.describe_concurrency)
+    app.state.describe_budget = DescribeBudget(
+        slots=settings.describe_concurrency, max_bytes=settings.describe_budget_bytes
+    )
     app.state.database_threads = weakref.WeakKeyDictionary()  # per event loop (app/routing.py)
 
     @app.exception_handler(AppError)

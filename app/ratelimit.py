@@ -424,21 +424,60 @@ def limit_describe(limiter: RateLimiter, *, user_id: int, per_minute: int) -> No
     )
 
 
-class ConcurrencyLimit:
-    """At most ``n`` holders at once in this process; the next is refused (429), not queued."""
+class Busy(AppError):
+    """The server has no room for this now (its budget is spent); try again shortly."""
 
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self._semaphore = threading.BoundedSemaphore(max(1, n))
+    status_code = 503
+    headers = {"Retry-After": "1"}
+
+
+class TooLarge(AppError):
+    status_code = 413
+
+
+class DescribeBudget:
+    """What describe may hold at once in this process: ``slots`` requests, one per user, and
+    ``max_bytes`` of uploads between them. A request takes its share (its declared size, or
+    the most it may send) before a byte of its body is read; the next that does not fit is
+    refused (429 for the user's second, 503 for the server's budget), not queued."""
+
+    def __init__(self, *, slots: int, max_bytes: int) -> None:
+        self.slots = max(1, slots)
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+        self._users: set[int] = set()
+        self._bytes = 0
+
+    @property
+    def held(self) -> tuple[int, int]:
+        """(requests, bytes) held now."""
+        with self._lock:
+            return len(self._users), self._bytes
 
     @contextmanager
-    def hold(self, what: str) -> Iterator[None]:
-        if not self._semaphore.acquire(blocking=False):
-            raise RateLimited(
-                f"the server is busy with {self.n} {what} request(s); try again in 1 s",
-                retry_after=1.0,
+    def hold(self, *, user_id: int, n_bytes: int) -> Iterator[None]:
+        if n_bytes > self.max_bytes:
+            raise TooLarge(
+                f"the upload of {n_bytes} bytes is larger than the describe budget of "
+                f"{self.max_bytes} bytes (MOTIONSCRIBE_DESCRIBE_BUDGET_BYTES)"
             )
+        with self._lock:
+            if user_id in self._users:
+                raise RateLimited(
+                    "you have a describe running already: one at a time", retry_after=1.0
+                )
+            if len(self._users) >= self.slots:
+                raise RateLimited(
+                    f"the server is busy with {self.slots} describe request(s); try again in 1 s",
+                    retry_after=1.0,
+                )
+            if self._bytes + n_bytes > self.max_bytes:
+                raise Busy("the server is reading other describe uploads; try again in 1 s")
+            self._users.add(user_id)
+            self._bytes += n_bytes
         try:
             yield
         finally:
-            self._semaphore.release()
+            with self._lock:
+                self._users.discard(user_id)
+                self._bytes -= n_bytes

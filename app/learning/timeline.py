@@ -17,7 +17,7 @@ the decision to keep them from the bank's likelihoods.
 
 from __future__ import annotations
 
-from collections.abc import Container
+from collections.abc import Callable, Container
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -27,6 +27,10 @@ from app.motion.boundaries import suggest_boundaries
 
 if TYPE_CHECKING:
     from app.learning.describer import Describer, Description
+
+
+class Stopped(Exception):
+    """The caller's ``stop`` said so: the work was abandoned part-way (nothing is wrong)."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,7 @@ def describe_timeline(
     visible: Container[tuple[str, ...]] | None = None,
     min_piece_s: float = 0.8,
     min_gap_s: float = 0.5,
+    stop: Callable[[], bool] | None = None,
 ) -> list[TimelineEntry]:
     """The clip's motion primitives, in order, each described.
 
@@ -59,6 +64,8 @@ def describe_timeline(
     describer : a fitted Describer (its ``fps`` is the features' rate)
     features : array, shape (n_frames, n_features), the whole clip
     visible : only sentences of these meanings (see ``Describer.describe``)
+    stop : asked before each recognition; True abandons the work (``Stopped``): a long clip
+        takes many, and the caller may have a deadline or have lost its client
     min_piece_s : pieces shorter than this are merged into a neighbour
     min_gap_s : the closest two suggested boundaries may be
 
@@ -75,9 +82,14 @@ def describe_timeline(
     min_frames = max(2, int(round(min_piece_s * fps)))
     cache: dict[tuple[int, int], tuple[int, float]] = {}
 
+    def check() -> None:
+        if stop is not None and stop():
+            raise Stopped("the timeline was stopped part-way")
+
     def recognise(a: int, b: int) -> tuple[int, float]:
         """(most probable symbol, its HMM log-likelihood per frame) of frames [a, b)."""
         if (a, b) not in cache:
+            check()
             log_likelihoods, posterior = describer.symbol_posterior(features[a:b])
             best = int(np.argmax(posterior))
             cache[(a, b)] = (best, float(log_likelihoods[best]) / (b - a))
@@ -108,9 +120,9 @@ def describe_timeline(
             cuts.remove(max(options)[1])
             changed = True
             break
-    return [
-        TimelineEntry(
-            a / fps, b / fps, describer.describe(features[a:b], k, subject=subject, visible=visible)
-        )
-        for a, b in zip(cuts[:-1], cuts[1:], strict=True)
-    ]
+    entries = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        check()
+        description = describer.describe(features[a:b], k, subject=subject, visible=visible)
+        entries.append(TimelineEntry(a / fps, b / fps, description))
+    return entries

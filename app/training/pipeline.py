@@ -285,15 +285,17 @@ def timeline_features(
     k: int = 3,
     subject: str | None = None,
     visible: Container[tuple[str, ...]] | None = None,
+    stop: Callable[[], bool] | None = None,
 ) -> list[TimelineEntry]:
-    """The clip (or [start_s, end_s]) as motion primitives, each described (times in the clip)."""
+    """The clip (or [start_s, end_s]) as motion primitives, each described (times in the clip);
+    ``stop`` as in ``describe_timeline`` (raises its ``Stopped``)."""
     _check_describe_request(start_s, end_s, k, subject)
     piece = _piece(model, features, start_s, end_s)
     offset = start_s or 0.0
     return [
         dataclasses.replace(entry, start_s=entry.start_s + offset, end_s=entry.end_s + offset)
         for entry in describe_timeline(
-            model.describer, piece, k=k, subject=subject, visible=visible
+            model.describer, piece, k=k, subject=subject, visible=visible, stop=stop
         )
     ]
 

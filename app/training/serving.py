@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Hashable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +18,7 @@ from app.annotation.models import Annotation
 from app.annotation.task_scoring import sentence_log_prob
 from app.clips import service as clip_service
 from app.errors import AppError, Conflict, InvalidInput
+from app.learning.timeline import Stopped
 from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.training import pipeline
 from app.training.dataset import clip_features, segment_features
@@ -26,6 +28,37 @@ from app.training.versions import load_active_model
 log = logging.getLogger(__name__)
 
 MAX_K = 20
+
+
+class DescribeStopped(AppError):
+    """A describe given up part-way: past its time limit, or its client went away."""
+
+    status_code = 503
+    headers = {"Retry-After": "1"}
+
+
+@dataclass(frozen=True)
+class Deadline:
+    """When a describe gives up: ``timeout_s`` from now, or as soon as ``cancelled`` is set
+    (its client went away). Checked between the stages and inside the timeline."""
+
+    timeout_s: float
+    cancelled: threading.Event = field(default_factory=threading.Event)
+    started: float = field(default_factory=time.monotonic)
+
+    def passed(self) -> bool:
+        return self.cancelled.is_set() or time.monotonic() - self.started > self.timeout_s
+
+    def check(self) -> None:
+        if not self.passed():
+            return
+        if self.cancelled.is_set():
+            raise DescribeStopped("the client went away: the describe was stopped")
+        raise DescribeStopped(
+            f"describing took longer than {self.timeout_s:g} s "
+            "(MOTIONSCRIBE_DESCRIBE_TIMEOUT_S): describe a shorter clip, a segment of it "
+            "(start_s, end_s), or without the timeline"
+        )
 
 
 @dataclass(frozen=True)
@@ -66,6 +99,7 @@ def describe_upload(
     subject: str | None = None,
     timeline: bool = False,
     min_authors: int | None = None,
+    deadline: Deadline | None = None,
 ) -> DescribeResult:
     """Describe an uploaded BVH with the active model. Stores nothing.
 
@@ -73,12 +107,15 @@ def describe_upload(
     described. With ``min_authors`` (for annotators, who may not see each other's sentences)
     only meanings that many different annotators wrote, none rejected since, and nothing the
     search made up. Conflict when no model is trained yet; InvalidInput with the reader's
-    message for a bad file, a segment outside the clip or an unusable subject.
+    message for a bad file, a segment outside the clip or an unusable subject; DescribeStopped
+    once ``deadline`` has passed.
     """
+    check = deadline.check if deadline is not None else (lambda: None)
     if not 1 <= k <= MAX_K:
         raise InvalidInput(f"k must be between 1 and {MAX_K} (got {k})")
     # The file first: a refused file costs a parse held to ``limits``, nothing more.
     motion = clip_service.parse_upload(filename, data, limits)
+    check()
     loaded = load_active_model(session=session, models_dir=models_dir)
     if loaded is None:
         raise Conflict(
@@ -91,29 +128,37 @@ def describe_upload(
         visible = pipeline.meanings_with_authors(model, min_authors) - rejected_meanings(
             session=session, version=version, model=model
         )
+    check()
     features = pipeline.motion_features(model, motion)
+    check()
     description = pipeline.describe_features(
         model, features, start_s=start_s, end_s=end_s, k=k, subject=subject, visible=visible
     )
     pieces = None
     if timeline:
-        pieces = [
-            DescribedPiece(
-                start_s=round(e.start_s, 3),
-                end_s=round(e.end_s, 3),
-                sentences=[(t, float(p)) for t, p in e.description.sentences],
-                not_sure=e.description.not_sure,
-            )
-            for e in pipeline.timeline_features(
-                model,
-                features,
-                start_s=start_s,
-                end_s=end_s,
-                k=min(k, 3),
-                subject=subject,
-                visible=visible,
-            )
-        ]
+        check()
+        try:
+            pieces = [
+                DescribedPiece(
+                    start_s=round(e.start_s, 3),
+                    end_s=round(e.end_s, 3),
+                    sentences=[(t, float(p)) for t, p in e.description.sentences],
+                    not_sure=e.description.not_sure,
+                )
+                for e in pipeline.timeline_features(
+                    model,
+                    features,
+                    start_s=start_s,
+                    end_s=end_s,
+                    k=min(k, 3),
+                    subject=subject,
+                    visible=visible,
+                    stop=deadline.passed if deadline is not None else None,
+                )
+            ]
+        except Stopped:
+            check()  # raises DescribeStopped: the deadline is what stopped the timeline
+            raise
     return DescribeResult(
         model_version=version.id,
         sentences=[(text, float(p)) for text, p in description.sentences],

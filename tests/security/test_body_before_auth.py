@@ -18,10 +18,8 @@ from __future__ import annotations
 import ast
 import re
 import socket
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
-import anyio
 import pytest
 from fastapi import FastAPI
 from fastapi.routing import APIRoute
@@ -30,57 +28,14 @@ from app.api.deps import AnnotatorUser
 from app.routing import DEFAULT, SIGN_IN_BODY_MAX_BYTES, GuardedRoute, _requirement
 from app.users import sessions as session_service
 from tests.utils import REPO_ROOT, make_user
+from tests.utils.asgi import CHUNK, ENDLESS, call
 
-CHUNK = b"-" * 65536
-ENDLESS = 8 * 1024 * 1024  # "endless": more than any cap but the upload limit's
 CONTENT_TYPES = {
     "json": "application/json",
     "multipart": "multipart/form-data; boundary=x",  # the attack's
 }
 # Open to everyone, so only capped: the forms that sign in and out.
 PUBLIC_BODY_ROUTES = {("POST", "/login"), ("POST", "/logout"), ("POST", "/api/v1/auth/login")}
-
-
-def call(app: FastAPI, method: str, path: str, headers: dict[str, str]) -> tuple[int, int]:
-    """One request straight to the ASGI app with an endless body (unless headers declare a
-    Content-Length, which is then all it is told); returns (status, body bytes it pulled)."""
-    pulled = 0
-    status: list[int] = []
-
-    async def receive() -> dict[str, Any]:
-        nonlocal pulled
-        if pulled >= ENDLESS:
-            return {"type": "http.request", "body": b"", "more_body": False}
-        pulled += len(CHUNK)
-        return {"type": "http.request", "body": CHUNK, "more_body": True}
-
-    async def send(message: dict[str, Any]) -> None:
-        if message["type"] == "http.response.start":
-            status.append(message["status"])
-
-    scope = {
-        "type": "http",
-        "asgi": {"version": "3.0"},
-        "http_version": "1.1",
-        "method": method,
-        "scheme": "http",
-        "path": path,
-        "raw_path": path.encode(),
-        "query_string": b"",
-        "root_path": "",
-        "headers": [(b"host", b"testserver")]
-        + [(k.lower().encode(), v.encode()) for k, v in headers.items()],
-        "client": ("127.0.0.1", 40000),
-        "server": ("testserver", 80),
-    }
-
-    async def run() -> None:
-        await app(scope, receive, send)
-
-    # Its own thread: the browser tests' Playwright keeps an event loop in the main thread.
-    with ThreadPoolExecutor(1) as pool:
-        pool.submit(anyio.run, run).result()
-    return status[0], pulled
 
 
 def all_routes(routes: list[Any], prefix: str = "") -> list[tuple[str, Any]]:

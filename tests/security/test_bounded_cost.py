@@ -89,9 +89,9 @@ def test_describe_is_bounded(app, settings, session_factory, rng):
     app.state.settings = settings.model_copy(
         update={"describe_per_minute": 6, "describe_concurrency": 1}
     )
-    from app.ratelimit import ConcurrencyLimit
+    from app.ratelimit import DescribeBudget
 
-    app.state.describe_slots = ConcurrencyLimit(1)
+    app.state.describe_budget = DescribeBudget(slots=1, max_bytes=settings.describe_budget_bytes)
     _, headers = make_user(session_factory, "annotator", password=None)
     clip = make_clip("walk", rng=np.random.default_rng(5), duration_s=2.0).encode()
     with TestClient(app) as client:
@@ -103,7 +103,7 @@ def test_describe_is_bounded(app, settings, session_factory, rng):
             far = _upload(client, headers, "/api/v1/describe", clip, **fields)
             assert far.status_code == 422, (fields, far.text)
         # 3. A slot held by a running describe: the next caller is told to come back.
-        with app.state.describe_slots.hold("describe"):
+        with app.state.describe_budget.hold(user_id=-1, n_bytes=0):  # someone else's
             busy = _upload(client, headers, "/api/v1/describe", clip)
         assert busy.status_code == 429 and busy.headers["retry-after"] == "1", busy.text
         # 4. The per-user rate limit: 6 a minute, and the 5 calls above counted.

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
 from typing import Annotated, Any
 
+import anyio
 from fastapi import APIRouter, Depends, Request
 
 from app import metrics, ratelimit
@@ -13,7 +16,7 @@ from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
 from app.bounds import MAX_SECONDS, TEXT_PATTERN, check_text
 from app.errors import InvalidInput
-from app.routing import UPLOAD, GuardedRoute, body_limit
+from app.routing import MULTIPART_OVERHEAD_BYTES, UPLOAD, GuardedRoute, body_limit
 from app.training import serving
 from app.training.schemas import (
     DescribedSentence,
@@ -122,8 +125,23 @@ def describe_allowed(request: Request, user: CurrentUser, settings: SettingsDep)
     return user
 
 
+async def describe_slot(
+    request: Request, settings: SettingsDep, user: Annotated[User, Depends(describe_allowed)]
+) -> AsyncIterator[User]:
+    """The user, holding this process's describe budget (one request a user, a few at once,
+    their upload's bytes) from before the body is read until the describe is done."""
+    declared = request.headers.get("content-length", "")
+    n_bytes = (
+        int(declared)
+        if declared.isdigit()
+        else settings.upload_max_bytes + MULTIPART_OVERHEAD_BYTES  # the most it may send
+    )
+    with request.app.state.describe_budget.hold(user_id=user.id, n_bytes=n_bytes):
+        yield user
+
+
 async def read_describe_request(
-    request: Request, settings: SettingsDep, _user: Annotated[User, Depends(describe_allowed)]
+    request: Request, settings: SettingsDep, _user: Annotated[User, Depends(describe_slot)]
 ) -> DescribeRequest:
     """The multipart ``file`` and fields, the file held to the upload limit as it arrives."""
     upload = await read_file_upload(
@@ -143,11 +161,42 @@ async def read_describe_request(
     )
 
 
+async def _watch_for_disconnect(request: Request, deadline: serving.Deadline) -> None:
+    """Cancel the describe when its client goes away (the body is read by now, so the next
+    message is the disconnect)."""
+    while (await request.receive())["type"] != "http.disconnect":
+        pass
+    deadline.cancelled.set()
+
+
+async def _run_watching(
+    request: Request, deadline: serving.Deadline, work: Callable[[], serving.DescribeResult]
+) -> serving.DescribeResult:
+    """``work`` in a thread while the client is watched; its error raised as it is (a task
+    group would wrap it in an ExceptionGroup, which no error handler knows)."""
+    outcome: list[serving.DescribeResult] = []
+    failure: list[BaseException] = []
+
+    async def run() -> None:
+        try:
+            outcome.append(await anyio.to_thread.run_sync(work))
+        except Exception as e:  # noqa: BLE001 - raised again below, outside the task group
+            failure.append(e)
+
+    async with anyio.create_task_group() as watching:
+        watching.start_soon(_watch_for_disconnect, request, deadline)
+        await run()
+        watching.cancel_scope.cancel()
+    if failure:
+        raise failure[0]
+    return outcome[0]
+
+
 @router.post("/describe", openapi_extra={"requestBody": _DESCRIBE_BODY})
 @body_limit(UPLOAD)
-def describe(
+async def describe(
     body: Annotated[DescribeRequest, Depends(read_describe_request)],
-    user: Annotated[User, Depends(describe_allowed)],  # the same call as the body's: counted once
+    user: Annotated[User, Depends(describe_slot)],  # the same call as the body's: counted once
     request: Request,
     session: SessionDep,
     settings: SettingsDep,
@@ -156,26 +205,29 @@ def describe(
     with ``timeline=true`` also its motion primitives, each described.
 
     Annotators get only meanings at least MOTIONSCRIBE_MIN_AUTHORS different annotators wrote
-    (so possibly fewer than k); researchers and admins get all. Rate limited per user, and at
-    most a few run at once (429 with Retry-After).
+    (so possibly fewer than k); researchers and admins get all. One describe a user and a few
+    at once per process (429 with Retry-After); the uploads being read share a byte budget
+    (503); a describe stops after MOTIONSCRIBE_DESCRIBE_TIMEOUT_S (503) or when its client
+    goes away.
     """
-    with (
-        request.app.state.describe_slots.hold("describe"),
-        metrics.instruments().describe_seconds.time(),
-    ):
-        result = serving.describe_upload(
-            session=session,
-            models_dir=settings.models_dir,
-            filename=body.filename,
-            data=body.data,
-            start_s=body.start_s,
-            end_s=body.end_s,
-            k=body.k,
-            limits=settings.bvh_limits,
-            subject=body.subject,
-            timeline=body.timeline,
-            min_authors=None if user.has_role("researcher") else settings.min_authors,
-        )
+    deadline = serving.Deadline(timeout_s=settings.describe_timeout_s)
+    work = functools.partial(
+        serving.describe_upload,
+        session=session,
+        models_dir=settings.models_dir,
+        filename=body.filename,
+        data=body.data,
+        start_s=body.start_s,
+        end_s=body.end_s,
+        k=body.k,
+        limits=settings.bvh_limits,
+        subject=body.subject,
+        timeline=body.timeline,
+        min_authors=None if user.has_role("researcher") else settings.min_authors,
+        deadline=deadline,
+    )
+    with metrics.instruments().describe_seconds.time():
+        result = await _run_watching(request, deadline, work)
 
     def sentences(pairs: list[tuple[str, float]]) -> list[DescribedSentence]:
         return [DescribedSentence(text=t, probability=round(p, 4)) for t, p in pairs]
