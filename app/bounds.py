@@ -23,7 +23,7 @@ from collections.abc import Callable
 from typing import Annotated
 
 from annotated_types import Ge, Le
-from pydantic import AfterValidator, Field, Strict
+from pydantic import AfterValidator, BeforeValidator, Field, Strict
 
 MIN_DB_INT = -(2**31)
 MAX_DB_INT = 2**31 - 1
@@ -31,8 +31,22 @@ MAX_SECONDS = 1e7  # 116 days
 
 # Any integer a request sends that reaches the database: in a path or a query (text).
 DbInt = Annotated[int, Ge(MIN_DB_INT), Le(MAX_DB_INT)]
-# The same in a JSON body, where it must be a JSON integer (not true, "3" or 3.0).
-BodyInt = Annotated[int, Strict(), Ge(MIN_DB_INT), Le(MAX_DB_INT)]
+
+
+def _whole_number(value: object) -> object:
+    """A JSON integer: 3, or 3.0 (JSON Schema's "integer" takes a number with no fraction);
+    not true, "3" or 3.5."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError("must be a whole number (a JSON number, not a string or true/false)")
+    if isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError(f"must be a whole number (got {value!r})")
+        return int(value)
+    return value
+
+
+# The same in a JSON body, where it must be a JSON integer (not true, "3" or 3.5).
+BodyInt = Annotated[int, Ge(MIN_DB_INT), Le(MAX_DB_INT), BeforeValidator(_whole_number)]
 # A time in seconds in a JSON body: a finite number of a size arithmetic can take.
 Seconds = Annotated[float, Strict(), Ge(-MAX_SECONDS), Le(MAX_SECONDS), Field(allow_inf_nan=False)]
 
@@ -74,3 +88,9 @@ Text = Annotated[
 Name = Annotated[
     str, AfterValidator(check_name), Field(json_schema_extra={"pattern": NAME_PATTERN})
 ]
+
+# Text with something in it, not empty nor only whitespace (for the schema; the services say
+# "empty" in their own words).
+NON_BLANK_PATTERN = (
+    f"^[^{TEXT_FORBIDDEN[1:-1]}]*[^\\s{TEXT_FORBIDDEN[1:-1]}][^{TEXT_FORBIDDEN[1:-1]}]*$"
+)

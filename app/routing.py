@@ -10,7 +10,7 @@ spooled temporary file, before it answered 401. GuardedRoute puts two steps in f
    declares it, else as soon as the bytes that arrived pass it. Multipart is no exception. The
    limit is one of :data:`BODY_LIMITS`, named on the endpoint with :func:`body_limit`
    (``default``: ``MOTIONSCRIBE_JSON_BODY_MAX_BYTES``; ``upload``: the BVH upload limit;
-   ``sign-in``: a few KiB) and read from the settings at request time.
+   ``sign-in``: 64 KiB) and read from the settings at request time.
 2. **The gate.** A route whose dependencies need a signed-in user with some role
    (:func:`app.auth.gate_requirement` knows which do) and that reads a body has that user
    looked up, and the role checked, before a byte of the body is read: 401, 403 or the page
@@ -40,8 +40,9 @@ from app.config import Settings
 
 # Room for the multipart framing and the small fields on top of an uploaded file itself.
 MULTIPART_OVERHEAD_BYTES = 64 * 1024
-# A sign-in or sign-out form: a name, a password (<= 1024 characters), a next= path, a token.
-SIGN_IN_BODY_MAX_BYTES = 16 * 1024
+# A sign-in or sign-out form: a name, two passwords of <= 1024 characters (each up to 12 bytes
+# in JSON, as \\ud83d\\ude00), a next= path, a token.
+SIGN_IN_BODY_MAX_BYTES = 64 * 1024
 
 DEFAULT = "default"
 UPLOAD = "upload"

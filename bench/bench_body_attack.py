@@ -6,7 +6,7 @@ bodies the way an attacker would, measuring the server process's resident memory
 - baseline: a sentence check by an annotator (the idle RSS is printed too);
 - 2 GB ``multipart/form-data`` to ``POST /api/v1/sentences/check``: without credentials, with a
   made-up token, and with a real annotator's token (held to the 1 MiB JSON cap);
-- 1.5 GB file part to ``POST /login`` (the sign-in form, open to everyone: 16 KiB cap);
+- 1.5 GB file part to ``POST /login`` (the sign-in form, open to everyone: 64 KiB cap);
 - the same two with the size declared in Content-Length.
 
 For each: the answer, the body bytes the client had sent when the answer came (what the

@@ -10,13 +10,20 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.annotation.models import Guidance
-from app.annotation.schemas import GuidanceExample, GuidancePublic, GuidanceUpdate
+from app.annotation.schemas import (
+    GUIDANCE_MAX_EXAMPLE_CHARS,
+    GUIDANCE_MAX_EXAMPLES,
+    GUIDANCE_MAX_INSTRUCTIONS_CHARS,
+    GuidanceExample,
+    GuidancePublic,
+    GuidanceUpdate,
+)
 from app.errors import InvalidInput
 from app.users.models import User
 
-MAX_INSTRUCTIONS_CHARS = 5000
-MAX_EXAMPLES = 20
-MAX_EXAMPLE_CHARS = 300
+MAX_INSTRUCTIONS_CHARS = GUIDANCE_MAX_INSTRUCTIONS_CHARS
+MAX_EXAMPLES = GUIDANCE_MAX_EXAMPLES
+MAX_EXAMPLE_CHARS = GUIDANCE_MAX_EXAMPLE_CHARS
 
 DEFAULT_INSTRUCTIONS = """Watch the clip and describe, in one English sentence, what the subject \
 starts doing at the marked time. Write what the body does (walks, bows, kicks with the left leg), \
@@ -85,7 +92,8 @@ def _clean_examples(examples: list[GuidanceExample], kind: str) -> list[dict[str
         why = " ".join(example.why.split())
         if not sentence:
             raise InvalidInput(f"{kind} example {i} has no sentence")
-        if len(sentence) > MAX_EXAMPLE_CHARS or len(why) > MAX_EXAMPLE_CHARS:
+        # As sent, as the schema states it (tidying the spaces first could let a longer pass).
+        if len(example.sentence) > MAX_EXAMPLE_CHARS or len(example.why) > MAX_EXAMPLE_CHARS:
             raise InvalidInput(
                 f"{kind} example {i} is too long: at most {MAX_EXAMPLE_CHARS} characters for "
                 "the sentence and for the why"
@@ -104,9 +112,9 @@ def update_guidance(
     problems = []
     if not instructions:
         problems.append("the instructions are empty: say what annotators should write")
-    if len(instructions) > MAX_INSTRUCTIONS_CHARS:
+    if len(guidance_in.instructions) > MAX_INSTRUCTIONS_CHARS:
         problems.append(
-            f"the instructions have {len(instructions)} characters; at most "
+            f"the instructions have {len(guidance_in.instructions)} characters; at most "
             f"{MAX_INSTRUCTIONS_CHARS}"
         )
     good = bad = []

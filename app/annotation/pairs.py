@@ -71,6 +71,13 @@ class PairRow:
         return self.end_frame / self.fps
 
 
+# What parse_statuses takes, for a schema to state: statuses separated by commas (empty
+# places and spaces around them allowed), or "all" (in as many places).
+_STATUS = r"\s*(?:pending|approved|rejected)?\s*"
+_ALL = r"\s*(?:all)?\s*"
+STATUSES_PATTERN = rf"^(?:{_STATUS}(?:,{_STATUS})*|{_ALL}(?:,{_ALL})*)$"
+
+
 def parse_statuses(text: str | None) -> frozenset[str]:
     """The review statuses a ``?status=`` names: comma-separated, or ``all``; none given: all
     but the rejected."""

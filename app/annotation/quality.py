@@ -245,8 +245,10 @@ def normalise_subject(subject: str, *, max_chars: int = 64) -> str:
     text = normalise_whitespace(subject)
     if not text:
         raise InvalidInput("subject is empty: give the sentence's subject, e.g. 'a person'")
-    if len(text) > max_chars:
-        raise InvalidInput(f"subject has {len(text)} characters; shorten it to at most {max_chars}")
+    if len(subject) > max_chars:  # as sent, as the API schema states it
+        raise InvalidInput(
+            f"subject has {len(subject)} characters; shorten it to at most {max_chars}"
+        )
     if _controls(text):
         raise InvalidInput("subject contains invisible control characters; remove them")
     return text

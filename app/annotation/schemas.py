@@ -8,10 +8,18 @@ what to fix.
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import Annotated, Any
 
-from pydantic import BaseModel, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic.config import JsonDict, JsonValue
 
-from app.bounds import BodyInt, Seconds, Text
+from app.bounds import NON_BLANK_PATTERN, TEXT_PATTERN, BodyInt, Seconds, Text
+
+
+def _stated(**rules: str | int) -> Any:
+    """Rules for the schema alone (the service checks them, in its own words)."""
+    stated: JsonDict = dict(rules)
+    return Field(json_schema_extra=stated)
 
 
 class _Timestamped(BaseModel):
@@ -37,7 +45,9 @@ class SentenceCheckPublic(BaseModel):
 
 class AnnotationCreate(BaseModel):
     time_s: Seconds = Field(description="Playback time in seconds, within [0, clip duration]")
-    subject: Text = Field(description="The sentence's subject, e.g. 'a person' (free text, <= 64)")
+    subject: Annotated[Text, _stated(pattern=NON_BLANK_PATTERN, maxLength=64)] = Field(
+        description="The sentence's subject, e.g. 'a person' (free text)"
+    )
     sentence: Text
 
 
@@ -84,7 +94,20 @@ class AnnotationListItem(AnnotationPublic):
     )
 
 
+# A rejection needs a reason (its author sees it): stated for clients and fuzzers, checked by
+# the review service (which says so in its own words).
+_REASON_WHEN_REJECTING: JsonDict = {
+    "if": {"properties": {"verdict": {"const": "rejected"}}, "required": ["verdict"]},
+    "then": {
+        "required": ["reason"],
+        "properties": {"reason": {"type": "string", "pattern": "\\S", "maxLength": 500}},
+    },
+}
+
+
 class ReviewCreate(BaseModel):
+    model_config = ConfigDict(json_schema_extra=_REASON_WHEN_REJECTING)
+
     verdict: str = Field(
         description="'approved' or 'rejected'", json_schema_extra={"enum": ["approved", "rejected"]}
     )
@@ -93,15 +116,30 @@ class ReviewCreate(BaseModel):
     )
 
 
+_CHOSEN_RULES: list[tuple[str, JsonDict]] = [
+    ("annotation_ids", {"type": "array", "minItems": 1}),
+    ("annotator", {"type": "string", "pattern": TEXT_PATTERN}),
+    ("flag", {"type": "string", "enum": ["far timestamps", "low agreement"]}),
+]
+# The service's "give annotation_ids, an annotator or an agreement flag".
+_CHOSEN_BY: list[JsonValue] = [
+    {"required": [key], "properties": {key: rule}} for key, rule in _CHOSEN_RULES
+]
+
+
 class BulkReviewCreate(BaseModel):
     """Annotations chosen by ids, by annotator and/or by an agreement flag (all given must
     match), among those whose current status is ``status`` (null: any status)."""
+
+    model_config = ConfigDict(json_schema_extra={**_REASON_WHEN_REJECTING, "anyOf": _CHOSEN_BY})
 
     verdict: str = Field(
         description="'approved' or 'rejected'", json_schema_extra={"enum": ["approved", "rejected"]}
     )
     reason: Text | None = None
-    annotation_ids: list[BodyInt] | None = Field(default=None, description="At most 1000 ids")
+    annotation_ids: list[BodyInt] | None = Field(
+        default=None, description="At most 1000 ids", json_schema_extra={"minItems": 1}
+    )
     annotator: Text | None = Field(default=None, description="Every sentence of this user (name)")
     flag: str | None = Field(
         default=None,
@@ -198,8 +236,10 @@ class TaskPublic(BaseModel):
 class TaskSkipCreate(BaseModel):
     clip_id: BodyInt
     time_s: Seconds = Field(description="The task's playback time")
-    reason: Text | None = Field(
-        default=None, description="Why: 'unclear', 'broken_video' or 'other' (optional)"
+    reason: str | None = Field(
+        default=None,
+        description="Why: 'unclear', 'broken_video' or 'other' (optional)",
+        json_schema_extra={"enum": ["broken_video", "other", "unclear", None]},
     )
     comment: Text | None = Field(default=None, max_length=1000, description="Optional free text")
 
@@ -249,15 +289,30 @@ class PairingResult(BaseModel):
     notes: list[str] = Field(default_factory=list, description="What was skipped, and why")
 
 
+# The guidance's limits. Stated here for the schema; app/annotation/guidance.py checks them,
+# listing every problem at once for the Admin page's form.
+GUIDANCE_MAX_EXAMPLES = 20
+GUIDANCE_MAX_EXAMPLE_CHARS = 300
+GUIDANCE_MAX_INSTRUCTIONS_CHARS = 5000
+
+
 class GuidanceExample(BaseModel):
-    sentence: Text
-    why: Text = ""
+    sentence: Annotated[
+        Text, _stated(pattern=NON_BLANK_PATTERN, maxLength=GUIDANCE_MAX_EXAMPLE_CHARS)
+    ]
+    why: Annotated[Text, _stated(maxLength=GUIDANCE_MAX_EXAMPLE_CHARS)] = ""
 
 
 class GuidanceUpdate(BaseModel):
-    instructions: Text = Field(description="Plain text; blank lines separate paragraphs")
-    good_examples: list[GuidanceExample] = Field(default_factory=list)
-    bad_examples: list[GuidanceExample] = Field(default_factory=list)
+    instructions: Annotated[
+        Text, _stated(pattern=NON_BLANK_PATTERN, maxLength=GUIDANCE_MAX_INSTRUCTIONS_CHARS)
+    ] = Field(description="Plain text; blank lines separate paragraphs")
+    good_examples: list[GuidanceExample] = Field(
+        default_factory=list, json_schema_extra={"maxItems": GUIDANCE_MAX_EXAMPLES}
+    )
+    bad_examples: list[GuidanceExample] = Field(
+        default_factory=list, json_schema_extra={"maxItems": GUIDANCE_MAX_EXAMPLES}
+    )
 
 
 class GuidancePublic(GuidanceUpdate):

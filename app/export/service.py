@@ -34,6 +34,7 @@ import io
 import json
 import logging
 import math
+import re
 import shutil
 import tempfile
 import zipfile
@@ -181,10 +182,23 @@ def humanml3d_id(segment_id: int) -> str:
     return f"{segment_id:06d}"
 
 
+# Three shares, not all zero, or nothing for the default (parse_split's rule, for a schema).
+_SHARE = r"\s*[0-9]+(?:\.[0-9]+)?\s*"
+_ZERO = r"\s*0+(?:\.0+)?\s*"
+_SOME = r"\s*(?:[0-9]*[1-9][0-9]*(?:\.[0-9]+)?|[0-9]+\.[0-9]*[1-9][0-9]*)\s*"
+SPLIT_PATTERN = (
+    rf"^(?:\s*|{_SOME},{_SHARE},{_SHARE}|{_ZERO},{_SOME},{_SHARE}|{_ZERO},{_ZERO},{_SOME})$"
+)
+
+
 def parse_split(text: str | None) -> tuple[float, float, float]:
     """``?split=80,5,15`` (any scale; shares of train, val, test) -> fractions summing to 1."""
     if text is None or not text.strip():
         return HUMANML3D_SPLIT
+    if re.fullmatch(SPLIT_PATTERN, text) is None:
+        raise InvalidInput(
+            f"split must be three shares >= 0 for train,val,test, e.g. 80,5,15 (got {text!r})"
+        )
     try:
         parts = [float(part) for part in text.split(",")]
     except ValueError:

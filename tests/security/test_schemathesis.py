@@ -3,9 +3,11 @@ did not say what the API does (schemathesis found 76 failures with ``--checks al
 
 schemathesis runs against a live server as an admin, with every check and every phase that
 generates requests (coverage, fuzzing, stateful), and must find nothing: no 5xx, no response
-outside the documented statuses and schemas, no wrong ``Allow``. The suite's run is small
-(``MAX_EXAMPLES`` per operation); docs/security.md gives the figures of a larger one and the
-command for it.
+outside the documented statuses and schemas, no wrong ``Allow``, no schema-valid request
+refused and no schema-violating one accepted (issue 17, point 14: there is no
+schemathesis.toml any more). The suite's run is small (``MAX_EXAMPLES`` per operation);
+docs/security.md gives the figures of larger ones and the command for them
+(``MOTIONSCRIBE_FUZZ_EXAMPLES``, ``MOTIONSCRIBE_FUZZ_SEED``).
 """
 
 from __future__ import annotations
@@ -54,6 +56,9 @@ def seed_data(base: str, headers: dict[str, str]) -> None:
 
 @pytest.mark.slow
 def test_schemathesis_finds_nothing(live_server, app, settings, database_url, session_factory):
+    """With every check as schemathesis ships it, no allowance: each rule of the API that a
+    JSON schema can state is stated (issue 17, point 14); the few it cannot (a file that is
+    BVH, times inside a clip, ids that exist) the hooks keep in the positive cases."""
     backend = "postgresql" if database_url.startswith("postgresql") else "sqlite"
     app.state.settings = settings.model_copy(
         update={"describe_per_minute": 100_000, "describe_concurrency": 8}
@@ -69,8 +74,6 @@ def test_schemathesis_finds_nothing(live_server, app, settings, database_url, se
     }
     command = [
         str(Path(sys.executable).with_name("schemathesis")),
-        "--config-file",
-        str(HERE / "schemathesis.toml"),
         "run",
         f"{live_server}/openapi.json",
         "--checks",
@@ -80,7 +83,7 @@ def test_schemathesis_finds_nothing(live_server, app, settings, database_url, se
         "--max-examples",
         OVERRIDE or str(MAX_EXAMPLES[backend]),
         "--seed",
-        str(SEED),
+        os.environ.get("MOTIONSCRIBE_FUZZ_SEED", str(SEED)),
         "--workers",
         "1",
         "--no-color",

@@ -37,8 +37,18 @@ _DESCRIBE_BODY = {
                 "required": ["file"],
                 "properties": {
                     "file": {"type": "string", "format": "binary", "description": "a BVH clip"},
-                    "start_s": {"type": "number", "minimum": 0, "description": "segment start"},
-                    "end_s": {"type": "number", "description": "segment end, after start_s"},
+                    "start_s": {
+                        "type": "number",
+                        "minimum": 0,
+                        "maximum": MAX_SECONDS,
+                        "description": "segment start",
+                    },
+                    "end_s": {
+                        "type": "number",
+                        "minimum": 0,
+                        "maximum": MAX_SECONDS,
+                        "description": "segment end, after start_s",
+                    },
                     "k": {
                         "type": "integer",
                         "minimum": 1,

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Query
 from fastapi.responses import StreamingResponse
 
-from app.annotation.pairs import parse_statuses
+from app.annotation.pairs import STATUSES_PATTERN, parse_statuses
 from app.api.deps import AdminUser, SessionDep, SettingsDep
-from app.bounds import Text
-from app.errors import InvalidInput
 from app.export import service as export_service
 from app.routing import GuardedRoute
 
@@ -22,28 +20,23 @@ def _attachment(filename: str) -> dict[str, str]:
 
 
 StatusQuery = Annotated[
-    Text | None,
+    str | None,
     Query(
         max_length=100,
+        # Stated for the schema; parse_statuses follows it and says what is wrong.
+        json_schema_extra={"pattern": STATUSES_PATTERN},
         description="Review statuses to export, comma-separated (pending, approved, "
         "rejected) or 'all'; default: all but rejected",
     ),
 ]
 IncludeQuery = Annotated[
-    Text | None,
-    Query(
-        max_length=20,
-        description="'unlinked': also the sentences no segment links yet, as whole-clip rows",
-    ),
+    Literal["linked", "unlinked"] | None,
+    Query(description="'unlinked': also the sentences no segment links yet, as whole-clip rows"),
 ]
 
 
 def _include_unlinked(include: str | None) -> bool:
-    if include is None or include.strip() in ("", "linked"):
-        return False
-    if include.strip() == "unlinked":
-        return True
-    raise InvalidInput(f"include must be 'unlinked' (got {include!r})")
+    return include == "unlinked"
 
 
 @router.get(
@@ -104,9 +97,10 @@ def export_humanml3d(
     settings: SettingsDep,
     _admin: AdminUser,
     split: Annotated[
-        Text | None,
+        str | None,
         Query(
             max_length=50,
+            json_schema_extra={"pattern": export_service.SPLIT_PATTERN},
             description="train,val,test shares by clip, e.g. 80,5,15 (HumanML3D's, the default)",
         ),
     ] = None,
