@@ -159,6 +159,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     header = ["config", "test segs", "symbols"]
     header += [f"acc@{i}" for i in range(1, args.k + 1)]
     header += ["BLEU-4", "ROUGE-L", "symbol acc", "label acc", f"distinct@{args.k}", "ECE"]
+    header += [f"ECE@{args.k}", f"Brier@{args.k}", "not sure: wrong", "not sure: right"]
     header += ["ceiling"]
     print(" | ".join(header))
 
@@ -171,7 +172,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         row += [f"{a:.3f}" for a in report.accuracy_at_k]
         row += [f"{report.bleu4:.3f}", f"{report.rouge_l:.3f}", cell(report.symbol_accuracy)]
         row += [cell(report.label_accuracy), cell(report.distinct_at_k)]
-        row += [cell(report.calibration_error), f"{r.ceiling:.3f}"]
+        row += [cell(report.calibration_error), cell(report.calibration_error_top_k)]
+        row += [cell(report.brier_top_k), cell(report.not_sure_wrong), cell(report.not_sure_right)]
+        row += [f"{r.ceiling:.3f}"]
         print(" | ".join(row))
     return 0
 

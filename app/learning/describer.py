@@ -19,9 +19,17 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from app.learning.evaluation import LabelIndex
 from app.learning.grouping import GROUPINGS, group_segments, split_by_words_and_motion
 from app.learning.hmm_bank import TOPOLOGIES, HMMBank
 from app.learning.latent import MotionLanguageModel
+from app.learning.meanings import (
+    MeaningCalibration,
+    MeaningTable,
+    Phrase,
+    ShownMeaning,
+    phrase_tables,
+)
 from app.learning.ngram import NGramModel
 from app.learning.normalise import DiscriminantProjection, PoseNormaliser
 from app.learning.phrasing import (
@@ -116,8 +124,13 @@ class DescriberConfig:
     min_words: int = 0
     max_words: int = 20
     length_normalise: bool = True
-    # Describe says "not sure" when the top sentence is less likely right than this.
+    # Session-grouped folds inside the training set that fit the meaning probabilities
+    # (meanings.MeaningCalibration); 0 shows the uncalibrated evidence.
+    probability_folds: int = 5
+    # Describe says "not sure" when the top sentence is less likely right than this, or when
+    # the second contradicts it (another symbol's meaning) and is within this margin of it.
     sure_probability: float = 0.5
+    contradiction_margin: float = 0.1
 
     def replace(self, **changes: Any) -> DescriberConfig:
         return dataclasses.replace(self, **changes)
@@ -204,22 +217,14 @@ class Description:
     the first is the crowd's most common description of the most probable symbol, the rest
     follow by how likely the crowd would say them, one per meaning. ``symbols`` are
     (symbol, HMM log-likelihood) and ``weights`` their probabilities, most probable first.
-    ``not_sure``: the top sentence is less likely right than ``config.sure_probability``.
+    ``not_sure``: the top sentence is less likely right than ``config.sure_probability``, or
+    the second says another symbol's meaning and is within ``config.contradiction_margin``.
     """
 
     sentences: list[tuple[str, float]]
     symbols: list[tuple[int, float]]
     weights: list[float]
     not_sure: bool = False
-
-
-@dataclass(frozen=True)
-class _Phrase:
-    """What the crowd said for one symbol: a sentence after its subject, and how often."""
-
-    rest: tuple[int, ...]  # word ids after the subject
-    subject: tuple[int, ...]  # the subject most often written before it
-    weight: float  # sum over the symbol's segments of the share of their sentences saying it
 
 
 def _model_input(
@@ -280,8 +285,9 @@ class Describer:
         fps: float = 15.0,
         descriptor_model: DescriptorModel | None = None,
         temperature: float = 1.0,
-        phrases: list[list[_Phrase]] | None = None,
+        phrases: list[list[Phrase]] | None = None,
         subjects: frozenset[tuple[str, ...]] = frozenset(),
+        calibration: MeaningCalibration | None = None,
     ) -> None:
         self.config = config
         self.normaliser = normaliser
@@ -296,17 +302,11 @@ class Describer:
         self.temperature = temperature
         self.phrases = phrases or [[] for _ in symbol_sentences]
         self.subjects = subjects
+        self.calibration = calibration
         self._log_word_given_symbol = language.log_word_given_symbol()
-        # Meaning of each phrase, and the symbols whose crowd said it (for probabilities).
-        self._meaning: dict[tuple[int, ...], tuple[str, ...]] = {}
-        self._said_in: dict[tuple[str, ...], list[int]] = {}
-        for symbol, table in enumerate(self.phrases):
-            for phrase in table:
-                key = meaning_key(self.vocabulary.decode(phrase.rest))
-                self._meaning[phrase.rest] = key
-                owners = self._said_in.setdefault(key, [])
-                if symbol not in owners:
-                    owners.append(symbol)
+        self.meanings = MeaningTable(
+            self.phrases, lambda rest: meaning_key(self.vocabulary.decode(rest))
+        )
 
     @property
     def n_symbols(self) -> int:
@@ -402,13 +402,25 @@ class Describer:
     ) -> Description:
         listed = listed[np.isfinite(log_likelihoods[listed])]  # not the prefilter's rejects
         sentences = [(text, self.probability(text, posterior)) for text in texts]
-        top = sentences[0][1] if sentences else 0.0
         return Description(
             sentences=sentences,
             symbols=[(int(i), float(log_likelihoods[i])) for i in listed],
             weights=[float(posterior[i]) for i in listed],
-            not_sure=bool(top < self.config.sure_probability),
+            not_sure=self._not_sure(sentences, posterior),
         )
+
+    def _not_sure(self, sentences: list[tuple[str, float]], posterior: np.ndarray) -> bool:
+        """The top sentence is more likely wrong than right, or the next one, said by another
+        symbol's crowd (a different motion), is nearly as likely."""
+        if not sentences or sentences[0][1] < self.config.sure_probability:
+            return True
+        if len(sentences) < 2:
+            return False
+        (first, p_first), (second, p_second) = sentences[0], sentences[1]
+        owner = self.meanings.strongest_owner(self.meaning(first), posterior)
+        other = self.meanings.strongest_owner(self.meaning(second), posterior)
+        contradicts = other is not None and other != owner
+        return contradicts and p_first - p_second < self.config.contradiction_margin
 
     def meaning(self, text: str) -> tuple[str, ...]:
         """What a sentence says, apart from its subject and wording (``meaning_key``): the key
@@ -417,10 +429,16 @@ class Describer:
         return meaning_key(rest)
 
     def probability(self, text: str, posterior: np.ndarray) -> float:
-        """P(the sentence describes the motion): the posterior of the symbols whose crowd said
-        something with its meaning (0 for a sentence no training segment supports)."""
-        owners = self._said_in.get(self.meaning(text), [])
-        return float(min(1.0, sum(posterior[o] for o in owners)))
+        """P(the sentence describes the motion), from its meaning's evidence
+        (``MeaningTable.evidence``) through the held-out calibration; 0 for a sentence whose
+        meaning no training segment's crowd said."""
+        evidence = self.meanings.evidence(self.meaning(text), posterior)
+        if evidence <= 0.0:
+            return 0.0
+        if self.calibration is None:
+            return evidence
+        shown = ShownMeaning(evidence, float(posterior.max()))
+        return float(self.calibration.predict([shown])[0])
 
     def _with_subject(self, words: Sequence[str], subject: str | None) -> str:
         """The sentence with its subject replaced by ``subject`` (when it has one)."""
@@ -439,50 +457,19 @@ class Describer:
         """The crowd's descriptions of the probable symbols, one per meaning (only those in
         ``visible``, when given, and then none made up by the search).
 
-        A meaning scores sum_l P(l | motion) * (its weight in l / l's total weight), summed over
-        the phrases that say it ("runs", "is running"): the chance that a crowd member
-        describing this motion would say it. Each meaning is written the way the crowd wrote it
-        most often (its heaviest phrase). The first sentence is the most common meaning of the
-        most probable symbol, so the top answer always describes the recognised motion.
+        The ranking is ``MeaningTable.rank``'s; each meaning is written the way the crowd wrote
+        it most often (its heaviest phrase).
         """
-        order = np.argsort(-posterior, kind="stable")[: self.config.n_mix_symbols]
-        score: dict[tuple[str, ...], float] = {}
-        wording: dict[tuple[str, ...], tuple[float, _Phrase]] = {}  # meaning -> heaviest phrase
-        first: tuple[str, ...] | None = None
-        for symbol in order.tolist():
-            table = self.phrases[symbol]
-            total = sum(p.weight for p in table)
-            if not table or total <= 0:
-                continue
-            own: dict[tuple[str, ...], float] = {}
-            for phrase in table:
-                key = self._meaning[phrase.rest]
-                if visible is not None and key not in visible:
-                    continue
-                share = phrase.weight / total
-                own[key] = own.get(key, 0.0) + share
-                score[key] = score.get(key, 0.0) + posterior[symbol] * share
-                heaviest = wording.get(key)
-                if heaviest is None or (phrase.weight, -len(phrase.rest)) > (
-                    heaviest[0],
-                    -len(heaviest[1].rest),
-                ):
-                    wording[key] = (phrase.weight, phrase)
-            if first is None and own:
-                first = max(own, key=lambda key: (own[key], -len(key)))
-        ranked = sorted(score, key=lambda key: (-score[key], len(key), key))
-        if first is not None:
-            ranked.remove(first)
-            ranked.insert(0, first)
+        ranked = self.meanings.rank(posterior, k, self.config.n_mix_symbols, visible)
         chosen: list[str] = []
-        for key in ranked[:k]:
-            phrase = wording[key][1]
+        for _, phrase in ranked:
             usual = self.vocabulary.decode(phrase.subject)
             # The asked subject replaces the crowd's; a phrase written without one stays as is.
             subject_words = tokenize(subject) if subject and usual else usual
             chosen.append(" ".join([*subject_words, *self.vocabulary.decode(phrase.rest)]))
         if len(chosen) < k and visible is None:
-            chosen += self._generated(posterior, k - len(chosen), set(ranked), subject)
+            seen = {key for key, _ in ranked}
+            chosen += self._generated(posterior, k - len(chosen), seen, subject)
         return chosen
 
     def _generated(
@@ -584,6 +571,7 @@ class Describer:
         subject_lengths: list[int] = []
         phrase_owner: list[int] = []
         phrase_weight: list[float] = []
+        phrase_support: list[float] = []
         for symbol, phrases in enumerate(self.phrases):
             for phrase in phrases:
                 rest_ids.extend(phrase.rest)
@@ -592,12 +580,16 @@ class Describer:
                 subject_lengths.append(len(phrase.subject))
                 phrase_owner.append(symbol)
                 phrase_weight.append(phrase.weight)
+                phrase_support.append(phrase.support)
         arrays["phrases.rest_ids"] = np.array(rest_ids, dtype=np.int64)
         arrays["phrases.rest_lengths"] = np.array(rest_lengths, dtype=np.int64)
         arrays["phrases.subject_ids"] = np.array(subject_ids, dtype=np.int64)
         arrays["phrases.subject_lengths"] = np.array(subject_lengths, dtype=np.int64)
         arrays["phrases.symbol"] = np.array(phrase_owner, dtype=np.int64)
         arrays["phrases.weight"] = np.array(phrase_weight, dtype=np.float64)
+        arrays["phrases.support"] = np.array(phrase_support, dtype=np.float64)
+        if self.calibration is not None:
+            arrays.update({f"calibration.{k}": v for k, v in self.calibration.to_arrays().items()})
         seg_owner = [s for s, members in enumerate(self.symbol_segments) for _ in members]
         arrays["segments.symbol"] = np.array(seg_owner, dtype=np.int64)
         arrays["segments.index"] = np.array(
@@ -659,15 +651,19 @@ class Describer:
             strict=True,
         ):
             symbol_sentences[int(symbol)][ids] = int(count)
-        phrases: list[list[_Phrase]] = [[] for _ in range(n_symbols)]
-        for rest, subject, symbol, weight in zip(
+        phrases: list[list[Phrase]] = [[] for _ in range(n_symbols)]
+        # Models saved before supports were kept: every meaning counts as fully supported.
+        supports = arrays.get("phrases.support", np.ones(len(arrays["phrases.weight"])))
+        for rest, subject, symbol, weight, support in zip(
             runs(arrays["phrases.rest_ids"], arrays["phrases.rest_lengths"]),
             runs(arrays["phrases.subject_ids"], arrays["phrases.subject_lengths"]),
             arrays["phrases.symbol"],
             arrays["phrases.weight"],
+            supports,
             strict=True,
         ):
-            phrases[int(symbol)].append(_Phrase(rest, subject, float(weight)))
+            phrases[int(symbol)].append(Phrase(rest, subject, float(weight), float(support)))
+        calibration_arrays = part("calibration")
         symbol_segments: list[list[int]] = [[] for _ in range(n_symbols)]
         for symbol, index in zip(arrays["segments.symbol"], arrays["segments.index"], strict=True):
             symbol_segments[int(symbol)].append(int(index))
@@ -685,6 +681,9 @@ class Describer:
             temperature=float(meta["temperature"]),
             phrases=phrases,
             subjects=frozenset(tuple(s.split()) for s in meta["subjects"]),
+            calibration=(
+                MeaningCalibration.from_arrays(calibration_arrays) if calibration_arrays else None
+            ),
         )
 
 
@@ -784,13 +783,10 @@ def _calibrated_temperature(
     segments; T maximises the held-out log-likelihood of their symbols. 1.0 when there are too
     few clips to hold any out.
     """
-    unique = sorted(set(groups))
-    n_folds = min(config.calibration_folds, len(unique))
-    if n_folds < 2:
+    folds = _grouped_folds(groups, config.calibration_folds, random_state)
+    if folds is None:
         return 1.0
-    order = np.random.default_rng(random_state).permutation(len(unique))
-    fold_of = {unique[j]: rank % n_folds for rank, j in enumerate(order)}
-    folds = np.array([fold_of[g] for g in groups])
+    n_folds = int(folds.max()) + 1
     held_scores: list[np.ndarray] = []
     truth: list[int] = []
     for fold in range(n_folds):
@@ -928,7 +924,37 @@ def fit_describer(
         for ids in sentences:
             symbol_sentences[symbol][ids] += 1
             np.add.at(counts[symbol], list(ids), 1.0)
-    phrases = _phrase_tables(split, symbols, vocabulary, n_symbols)
+    said = [
+        [
+            (
+                tuple(int(i) for i in vocabulary.encode(subject)),
+                tuple(int(i) for i in vocabulary.encode(rest)),
+            )
+            for subject, rest in segment
+        ]
+        for segment in split
+    ]
+
+    def meaning_of(rest: tuple[int, ...]) -> tuple[str, ...]:
+        return meaning_key(vocabulary.decode(rest))
+
+    phrases = phrase_tables(said, symbols.tolist(), n_symbols, meaning_of)
+    calibration = None
+    if config.sentences == "consensus" and config.probability_folds:
+        calibration = _meaning_calibration(
+            segment_features,
+            descriptors,
+            symbols,
+            said,
+            meaning_of,
+            list(groups) if groups is not None else [str(i) for i in range(len(tokens))],
+            config,
+            fps,
+            temperature=temperature,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+        )
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
     ).fit(counts)
@@ -951,30 +977,108 @@ def fit_describer(
         temperature=temperature,
         phrases=phrases,
         subjects=subjects,
+        calibration=calibration,
     )
 
 
-def _phrase_tables(
-    split: list[list[tuple[tuple[str, ...], tuple[str, ...]]]],
+# Shown sentences per held-out segment that the meaning calibration learns from (describe's k).
+_CALIBRATION_K = 5
+# Below this many training segments a calibration would be fitted to noise (and training a
+# handful of clips should stay quick): the evidence is shown as it is.
+MIN_CALIBRATION_SEGMENTS = 30
+
+
+def _grouped_folds(groups: Sequence[str], n_folds: int, random_state: int) -> np.ndarray | None:
+    """Fold of each segment, whole groups (clips or sessions) to a fold; None if too few."""
+    unique = sorted(set(groups))
+    n_folds = min(n_folds, len(unique))
+    if n_folds < 2:
+        return None
+    order = np.random.default_rng(random_state).permutation(len(unique))
+    fold_of = {unique[j]: rank % n_folds for rank, j in enumerate(order)}
+    return np.array([fold_of[g] for g in groups])
+
+
+def _meaning_calibration(
+    segment_features: Sequence[np.ndarray],
+    descriptors: np.ndarray,
     symbols: np.ndarray,
-    vocabulary: Vocabulary,
-    n_symbols: int,
-) -> list[list[_Phrase]]:
-    """Per symbol, what its segments' crowds said after the subject, each segment weighing 1."""
-    weights: list[dict[tuple[int, ...], float]] = [{} for _ in range(n_symbols)]
-    subjects: dict[tuple[int, ...], Counter[tuple[int, ...]]] = {}
-    for symbol, segment in zip(symbols.tolist(), split, strict=True):
-        for subject, rest in segment:
-            rest_ids = tuple(int(i) for i in vocabulary.encode(rest))
-            table = weights[symbol]
-            table[rest_ids] = table.get(rest_ids, 0.0) + 1.0 / len(segment)
-            subjects.setdefault(rest_ids, Counter())[
-                tuple(int(i) for i in vocabulary.encode(subject))
-            ] += 1
-    return [
-        [
-            _Phrase(rest, subjects[rest].most_common(1)[0][0], weight)
-            for rest, weight in sorted(table.items())
-        ]
-        for table in weights
-    ]
+    said: Sequence[Sequence[tuple[tuple[int, ...], tuple[int, ...]]]],
+    meaning_of: Callable[[tuple[int, ...]], tuple[str, ...]],
+    groups: Sequence[str],
+    config: DescriberConfig,
+    fps: float,
+    *,
+    temperature: float,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+) -> MeaningCalibration | None:
+    """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
+
+    Each fold refits the recognisers and the meaning table on the other groups (same symbols)
+    and describes its own segments as ``Describer`` would. A shown meaning counts as right by
+    label accuracy's rule with the learner's symbols for labels: the training sentences with
+    that meaning come mostly from segments of the held-out segment's symbol. None with fewer
+    than ``MIN_CALIBRATION_SEGMENTS`` segments, too few groups to hold any out, or no
+    held-out segment with a symbol left to find.
+    """
+    if len(segment_features) < MIN_CALIBRATION_SEGMENTS:
+        return None
+    folds = _grouped_folds(groups, config.probability_folds, random_state)
+    if folds is None:
+        return None
+    shown: list[ShownMeaning] = []
+    correct: list[bool] = []
+    for fold in range(int(folds.max()) + 1):
+        train = np.flatnonzero(folds != fold)
+        test = np.flatnonzero(folds == fold)
+        present = np.unique(symbols[train])
+        if len(present) < 2:
+            continue
+        renumber = {int(s): i for i, s in enumerate(present)}
+        train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
+        normaliser, bank, descriptor_model = _fit_recognisers(
+            [segment_features[int(i)] for i in train],
+            descriptors[train],
+            train_symbols,
+            config,
+            fps,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            progress=False,
+            bank_reuse=None,
+            on_symbol=None,
+        )
+        table = MeaningTable(
+            phrase_tables(
+                [said[int(i)] for i in train], train_symbols.tolist(), len(present), meaning_of
+            ),
+            meaning_of,
+        )
+        labels = LabelIndex(
+            [meaning_of(rest) for i in train.tolist() for _, rest in said[i]],
+            [str(renumber[int(symbols[i])]) for i in train.tolist() for _ in said[i]],
+        )
+        for i in test.tolist():
+            if int(symbols[i]) not in renumber:
+                continue  # its symbol has no training segment in this fold
+            features = segment_features[i]
+            log_likelihoods = bank.score(_model_input(features, normaliser, config, fps))
+            scores = _recognition_scores(log_likelihoods, features, descriptor_model, config, fps)
+            posterior = softmax(scores, temperature)
+            truth = str(renumber[int(symbols[i])])
+            ranked = table.rank(posterior, _CALIBRATION_K, config.n_mix_symbols)
+            for key, _ in ranked:
+                shown.append(ShownMeaning(table.evidence(key, posterior), float(posterior.max())))
+                correct.append(labels.label_of(key) == truth)
+    if not correct:
+        return None
+    calibration = MeaningCalibration().fit(shown, correct)
+    log.info(
+        "meaning probabilities calibrated on %d shown sentences (%.0f%% right)",
+        len(correct),
+        100.0 * float(np.mean(correct)),
+    )
+    return calibration

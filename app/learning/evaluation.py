@@ -9,12 +9,18 @@ the caller decides the normalisation (``text.tokenize`` lower-cases and drops pu
   and takes the majority label of the segments they were written for; correct when it is the
   test segment's label.
 - *distinct@k*: the share of different meanings (``phrasing.meaning_key``) among the top k.
-- *expected calibration error*: the gap between the probability shown for the top sentence and
-  how often such sentences are right (label accuracy), over 10 equal-width bins.
+- *expected calibration error*: the gap between the probability shown for a sentence and how
+  often such sentences are right (label accuracy's rule), over 10 equal-width bins: of the top
+  sentence, and of every sentence shown in the top k. The *Brier score* is the mean squared gap
+  between each shown probability and its outcome (0 or 1); :func:`reliability_bins` gives the
+  reliability diagram.
+- *not sure*: the share of wrong top sentences the describer flagged ``not_sure`` (higher is
+  better), and the share of right ones it flagged (lower is better).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from collections.abc import Sequence
@@ -167,6 +173,67 @@ def expected_calibration_error(
     return float(error)
 
 
+def brier_score(probabilities: Sequence[float], correct: Sequence[bool]) -> float:
+    """Mean of (probability - outcome)^2; 0 is perfect, 0.25 is always saying 0.5."""
+    if len(probabilities) != len(correct):
+        raise ValueError(f"{len(probabilities)} probabilities but {len(correct)} outcomes")
+    if not probabilities:
+        return 0.0
+    p = np.clip(np.asarray(probabilities, dtype=float), 0.0, 1.0)
+    return float(np.mean((p - np.asarray(correct, dtype=float)) ** 2))
+
+
+@dataclass(frozen=True)
+class ReliabilityBin:
+    """One bar of a reliability diagram: probabilities in [low, high)."""
+
+    low: float
+    high: float
+    n: int
+    mean_probability: float
+    accuracy: float
+
+
+def reliability_bins(
+    probabilities: Sequence[float], correct: Sequence[bool], n_bins: int = 10
+) -> list[ReliabilityBin]:
+    """The non-empty equal-width bins of a reliability diagram (the bins of the ECE)."""
+    if len(probabilities) != len(correct):
+        raise ValueError(f"{len(probabilities)} probabilities but {len(correct)} outcomes")
+    p = np.clip(np.asarray(probabilities, dtype=float), 0.0, 1.0)
+    hit = np.asarray(correct, dtype=float)
+    bins = np.minimum((p * n_bins).astype(int), n_bins - 1)
+    result = []
+    for b in range(n_bins):
+        inside = bins == b
+        if inside.any():
+            result.append(
+                ReliabilityBin(
+                    b / n_bins,
+                    (b + 1) / n_bins,
+                    int(inside.sum()),
+                    float(p[inside].mean()),
+                    float(hit[inside].mean()),
+                )
+            )
+    return result
+
+
+def flag_rates(
+    flagged: Sequence[bool], correct: Sequence[bool]
+) -> tuple[float | None, float | None]:
+    """(share of wrong answers flagged, share of right answers flagged); None where there are
+    no wrong (or no right) answers."""
+    if len(flagged) != len(correct):
+        raise ValueError(f"{len(flagged)} flags but {len(correct)} outcomes")
+    wrong = [f for f, c in zip(flagged, correct, strict=True) if not c]
+    right = [f for f, c in zip(flagged, correct, strict=True) if c]
+    return (
+        float(np.mean(wrong)) if wrong else None,
+        float(np.mean(right)) if right else None,
+    )
+
+
 @dataclass(frozen=True)
 class EvaluationReport:
     """What ``motionscribe evaluate`` prints and the training run stores."""
@@ -179,6 +246,13 @@ class EvaluationReport:
     label_accuracy: float | None = None
     distinct_at_k: float | None = None
     calibration_error: float | None = None
+    reliability_top: tuple[ReliabilityBin, ...] = ()  # of the top sentence
+    # Over every sentence shown in the top k (probability against label accuracy's rule).
+    calibration_error_top_k: float | None = None
+    brier_top_k: float | None = None
+    reliability_top_k: tuple[ReliabilityBin, ...] = ()
+    not_sure_wrong: float | None = None  # share of wrong top sentences flagged not_sure
+    not_sure_right: float | None = None  # share of right top sentences flagged not_sure
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -190,6 +264,12 @@ class EvaluationReport:
             "label_accuracy": self.label_accuracy,
             "distinct_at_k": self.distinct_at_k,
             "calibration_error": self.calibration_error,
+            "calibration_error_top_k": self.calibration_error_top_k,
+            "brier_top_k": self.brier_top_k,
+            "reliability_top": [dataclasses.asdict(b) for b in self.reliability_top],
+            "reliability_top_k": [dataclasses.asdict(b) for b in self.reliability_top_k],
+            "not_sure_wrong": self.not_sure_wrong,
+            "not_sure_right": self.not_sure_right,
         }
 
 
@@ -202,18 +282,38 @@ def evaluate_sentences(
     label_correct: Sequence[bool] | None = None,
     top_k_meanings: Sequence[Sequence[Sequence[str]]] | None = None,
     top_probabilities: Sequence[float] | None = None,
+    shown_probabilities: Sequence[Sequence[float]] | None = None,
+    shown_correct: Sequence[Sequence[bool]] | None = None,
+    not_sure: Sequence[bool] | None = None,
 ) -> EvaluationReport:
     """Score the top-k sentences of each test segment against its reference sentences.
 
     ``label_correct`` (per segment: its top sentence describes the right motion),
     ``top_k_meanings`` and ``top_probabilities`` (the probability shown for the top sentence)
-    add label accuracy, distinct@k and the expected calibration error.
+    add label accuracy, distinct@k and the expected calibration error. ``shown_probabilities``
+    and ``shown_correct`` (per segment, per sentence of its top k: the probability shown, and
+    whether the sentence is right) add the ECE, Brier score and reliability diagram over every
+    shown sentence; ``not_sure`` (per segment) the flag rates. Without ``label_correct`` the
+    top sentence's outcome is its ``shown_correct``.
     """
     if len(top_k) != len(references):
         raise ValueError(f"{len(top_k)} results but {len(references)} reference lists")
     ranks = [first_correct_rank(h[:k], refs) for h, refs in zip(top_k, references, strict=True)]
     top1 = [h[0] if h else [] for h in top_k]
     rouge = [rouge_l(h, refs) for h, refs in zip(top1, references, strict=True)]
+    # The top sentence's outcome: label accuracy's, else the shown sentences' rule.
+    top_correct = label_correct
+    if top_correct is None and shown_correct is not None:
+        top_correct = [bool(hits) and bool(hits[0]) for hits in shown_correct]
+    flat_p: list[float] = []
+    flat_hit: list[bool] = []
+    if shown_probabilities is not None and shown_correct is not None:
+        for ps, hits in zip(shown_probabilities, shown_correct, strict=True):
+            flat_p += list(ps)[:k]
+            flat_hit += list(hits)[:k]
+    wrong_flagged, right_flagged = (
+        flag_rates(not_sure, top_correct) if not_sure is not None and top_correct else (None, None)
+    )
     return EvaluationReport(
         n_segments=len(top_k),
         accuracy_at_k=tuple(float(a) for a in accuracy_at_k(ranks, k)),
@@ -223,8 +323,18 @@ def evaluate_sentences(
         label_accuracy=float(np.mean(label_correct)) if label_correct else None,
         distinct_at_k=distinct_at_k(top_k_meanings, k) if top_k_meanings else None,
         calibration_error=(
-            expected_calibration_error(top_probabilities, label_correct)
-            if top_probabilities is not None and label_correct
+            expected_calibration_error(top_probabilities, top_correct)
+            if top_probabilities is not None and top_correct
             else None
         ),
+        reliability_top=(
+            tuple(reliability_bins(top_probabilities, top_correct))
+            if top_probabilities is not None and top_correct
+            else ()
+        ),
+        calibration_error_top_k=expected_calibration_error(flat_p, flat_hit) if flat_p else None,
+        brier_top_k=brier_score(flat_p, flat_hit) if flat_p else None,
+        reliability_top_k=tuple(reliability_bins(flat_p, flat_hit)) if flat_p else (),
+        not_sure_wrong=wrong_flagged,
+        not_sure_right=right_flagged,
     )

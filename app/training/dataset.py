@@ -44,7 +44,7 @@ from app.motion.bvh import read_bvh
 from app.motion.features import FeatureConfig, extract_features, slice_segment
 
 REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
-OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label")
+OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label", "session")
 SPLITS = frozenset({"train", "test"})
 # A cell starting with one of these is run as a formula by spreadsheets (OWASP CSV injection):
 # "|" starts a DDE call in older Excel; the full-width forms are read as their ASCII ones.
@@ -127,6 +127,9 @@ class PairsSegment:
     annotators: list[str] = field(default_factory=list)
     split: str | None = None
     label: str | None = None
+    # Recording session (the optional ``session`` column): held-out folds inside training keep
+    # a session together, so probabilities are fitted on performances as new as a new clip's.
+    session: str | None = None
     line: int = 0  # first line of the CSV that names this segment, for messages
 
     @property
@@ -208,6 +211,9 @@ def read_pairs(
                 label = (row.get("label") or "").strip()
                 if label:
                     segment.label = label
+                session = (row.get("session") or "").strip()
+                if session:
+                    segment.session = session
                 segment.add(sentence, row.get("annotator") or "")
         except csv.Error as e:
             raise InvalidInput(f"{path}: line {reader.line_num}: {e}") from None

@@ -29,7 +29,7 @@ from app.learning.evaluation import (
     first_correct_rank,
 )
 from app.learning.phrasing import learn_subject_phrases, meaning_key, split_subject
-from app.learning.retrieval import NearestNeighbourDescriber
+from app.learning.retrieval import NearestNeighbourDescriber, RocketNeighbourDescriber
 from app.learning.text import normalise_sentence, tokenize
 from app.learning.timeline import TimelineEntry, describe_timeline
 from app.motion.bvh import Motion
@@ -83,7 +83,7 @@ def train_model(
             [s.sentences for s in segments],
             config,
             fps=feature_config.fps,
-            groups=[s.clip for s in segments],
+            groups=[s.session or s.clip for s in segments],
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
@@ -312,6 +312,9 @@ class EvaluationResult:
     examples: list[dict[str, Any]]
     # Per test segment (in test order): rank of its first correct sentence, None if none.
     ranks: list[int | None] = field(default_factory=list)
+    # When a shown sentence counts as right for the calibration figures: "label" (label
+    # accuracy's rule) or "crowd" (without labels: the clip's own crowd said its meaning).
+    right_when: str = "label"
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -322,6 +325,7 @@ class EvaluationResult:
             "exact_match_ceiling": self.ceiling,
             "train_seconds": self.train_seconds,
             "describe_ms_p50": self.describe_ms_p50,
+            "right_when": self.right_when,
         }
 
 
@@ -426,7 +430,8 @@ def evaluate_split(
     """Train each config on ``train_idx``, describe the ``test_idx`` segments, score top-k.
 
     ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`.
-    ``with_retrieval`` adds a ``retrieval`` row: the nearest-neighbour peer on the same split.
+    ``with_retrieval`` adds the peers' rows on the same split: ``retrieval`` (nearest
+    neighbours on segment summaries) and ``retrieval-rocket`` (on MiniRocket features).
     """
     train_segments = [segments[i] for i in train_idx]
     seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
@@ -455,15 +460,27 @@ def evaluate_split(
         name: str,
         tops: list[list[str]],
         correct: list[bool],
-        probabilities: list[float] | None,
+        shown: list[list[float]] | None,
+        not_sure: list[bool] | None,
         n_symbols: int,
         train_seconds: float,
         timings: list[float],
     ) -> EvaluationResult:
-        label_correct = None
+        label_correct = shown_correct = None
         if label_index is not None:
-            label_correct = [
-                bool(top) and label_index.label_of(meaning(top[0])) == segments[i].label
+            # Every shown sentence judged by label accuracy's rule; the top one is label acc.
+            shown_correct = [
+                [label_index.label_of(meaning(text)) == segments[i].label for text in top[:k]]
+                for top, i in zip(tops, test_idx, strict=True)
+            ]
+            label_correct = [bool(hits) and hits[0] for hits in shown_correct]
+        else:
+            # No labels: a shown sentence is right when the clip's own crowd said its meaning.
+            shown_correct = [
+                [
+                    meaning(text) in {meaning(ref) for ref in segments[i].sentences}
+                    for text in top[:k]
+                ]
                 for top, i in zip(tops, test_idx, strict=True)
             ]
         examples = [
@@ -479,7 +496,10 @@ def evaluate_split(
                 correct,
                 label_correct=label_correct,
                 top_k_meanings=[[meaning(t) for t in top] for top in tops],
-                top_probabilities=probabilities,
+                top_probabilities=[p[0] if p else 0.0 for p in shown] if shown else None,
+                shown_probabilities=shown,
+                shown_correct=shown_correct if shown is not None else None,
+                not_sure=not_sure,
             ),
             n_train_segments=len(train_idx),
             n_symbols=n_symbols,
@@ -491,6 +511,7 @@ def evaluate_split(
                 first_correct_rank([normalise_sentence(t).split() for t in top[:k]], refs)
                 for top, refs in zip(tops, references, strict=True)
             ],
+            right_when="label" if label_index is not None else "crowd",
         )
 
     results = []
@@ -506,13 +527,16 @@ def evaluate_split(
             progress=progress,
             on_progress=on_progress,
         )
-        tops, correct, timings, probabilities = [], [], [], []
+        tops, correct, timings = [], [], []
+        shown: list[list[float]] = []
+        flags: list[bool] = []
         for i in test_idx:
             started = time.perf_counter()
             description = model.describer.describe(features[i], k)
             timings.append(time.perf_counter() - started)
             tops.append([text for text, _ in description.sentences])
-            probabilities.append(description.sentences[0][1] if description.sentences else 0.0)
+            shown.append([p for _, p in description.sentences])
+            flags.append(description.not_sure)
             symbol = description.symbols[0][0]
             correct.append(symbol_is_correct(model, symbol, train_segments, segments[i]))
         results.append(
@@ -520,17 +544,22 @@ def evaluate_split(
                 config.name,
                 tops,
                 correct,
-                probabilities,
+                shown,
+                flags,
                 model.describer.n_symbols,
                 float(model.meta["trained_seconds"]),
                 timings,
             )
         )
+    peers: list[tuple[str, NearestNeighbourDescriber | RocketNeighbourDescriber]] = []
     if with_retrieval:
+        peers += [
+            ("retrieval", NearestNeighbourDescriber(fps=feature_config.fps)),
+            ("retrieval-rocket", RocketNeighbourDescriber(random_state=seed)),
+        ]
+    for name, peer in peers:
         started = time.perf_counter()
-        peer = NearestNeighbourDescriber(fps=feature_config.fps).fit(
-            [features[i] for i in train_idx], [s.sentences for s in train_segments]
-        )
+        peer.fit([features[i] for i in train_idx], [s.sentences for s in train_segments])
         train_seconds = time.perf_counter() - started
         tops, correct, timings = [], [], []
         for i in test_idx:
@@ -539,7 +568,7 @@ def evaluate_split(
             timings.append(time.perf_counter() - started)
             tops.append(retrieved.sentences)
             correct.append(_neighbours_correct(retrieved.neighbours, train_segments, segments[i]))
-        results.append(score("retrieval", tops, correct, None, 0, train_seconds, timings))
+        results.append(score(name, tops, correct, None, None, 0, train_seconds, timings))
     return results
 
 

@@ -176,3 +176,37 @@ export function lineChart(points, { label = "Line chart", width = 360, height = 
       xFormat(x1)));
   return chart;
 }
+
+// A reliability diagram: for each probability bin [{low, high, n, mean_probability, accuracy}],
+// a bar as tall as the share of right answers, over the bin; the diagonal is perfect calibration
+// (a bar above it: the figures were too low; below: too high). Each bar's title gives its counts.
+export function reliabilityChart(bins, { label = "Reliability diagram", size = 200,
+  className = "" } = {}) {
+  const left = 36, right = 8, top = 8, bottom = 30;
+  const width = size + left + right, height = size + top + bottom;
+  const chart = frame(width, height, label);
+  chart.classList.add("reliability");
+  if (className) chart.classList.add(...className.split(" "));
+  const sx = (p) => round(left + p * size);
+  const sy = (p) => round(top + (1 - p) * size);
+  for (const t of [0, 0.5, 1]) {
+    chart.append(svg("line", { x1: left, x2: left + size, y1: sy(t), y2: sy(t), class: "grid" }),
+      svg("text", { x: left - 6, y: sy(t) + 4, "text-anchor": "end" }, `${t * 100}%`),
+      svg("text", { x: sx(t), y: height - 14, "text-anchor": "middle" }, `${t * 100}%`));
+  }
+  const bars = svg("g", { class: "bar" });
+  for (const b of bins) {
+    const y = sy(b.accuracy);
+    bars.append(svg("rect", { x: sx(b.low) + 1, y, width: Math.max(1, sx(b.high) - sx(b.low) - 2),
+      height: round(top + size - y) },
+    svg("title", {}, `shown ${Math.round(b.low * 100)}-${Math.round(b.high * 100)}%: ${b.n} ` +
+      `sentences, mean ${Math.round(b.mean_probability * 100)}%, right ` +
+      `${Math.round(b.accuracy * 100)}%`)));
+  }
+  chart.append(bars,
+    svg("line", { x1: sx(0), y1: sy(0), x2: sx(1), y2: sy(1), class: "diagonal" }),
+    svg("text", { x: left + size / 2, y: height - 2, "text-anchor": "middle",
+      class: "axis-label" }, "probability shown"),
+    svg("text", { x: 2, y: top - 1, class: "axis-label" }, "right"));
+  return chart;
+}

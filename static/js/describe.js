@@ -276,7 +276,8 @@ function showResult(result, clip, range) {
   const unsure = $("not-sure");
   unsure.hidden = !result.not_sure;
   unsure.textContent = result.not_sure
-    ? "Not sure: the model cannot tell the likely motions apart here; read the alternatives."
+    ? "Not sure: the top sentence is more likely wrong than right, or the next one describes " +
+      "another motion and is nearly as likely; read the alternatives."
     : "";
   $("sentences").replaceChildren(...sentenceItems(sentences));
   const symbols = result.symbols || [];

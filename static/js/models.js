@@ -1,7 +1,7 @@
 // Models page: start a training run, follow it live, read the history of runs with their
 // metrics, activate a model version. Everything goes through the JSON API.
 import { api, h, toast } from "./api.js";
-import { barChart, lineChart } from "./charts.js";
+import { barChart, lineChart, reliabilityChart } from "./charts.js";
 
 const POLL_MS = 1000;
 const DONE = new Set(["succeeded", "failed"]);
@@ -34,7 +34,9 @@ function duration(run) {
 }
 
 // Metrics as a run records them (app.training.runs): accuracy_at_k (list, k = 1..), bleu4,
-// rouge_l, symbol_accuracy, n_test_segments, exact_match_ceiling, describe_ms_p50; or
+// rouge_l, symbol_accuracy, label_accuracy, calibration_error (top sentence) and
+// calibration_error_top_k, brier_top_k, reliability_top_k (bins), not_sure_wrong and
+// not_sure_right, n_test_segments, exact_match_ceiling, describe_ms_p50; or
 // evaluation "unavailable" with a reason when there were too few clips to hold any out.
 export function readMetrics(metrics) {
   const m = metrics || {};
@@ -48,6 +50,14 @@ export function readMetrics(metrics) {
     bleu4: m.bleu4 ?? null,
     rougeL: m.rouge_l ?? null,
     symbolAccuracy: m.symbol_accuracy ?? null,
+    labelAccuracy: m.label_accuracy ?? null,
+    ece: m.calibration_error ?? null,
+    eceTopK: m.calibration_error_top_k ?? null,
+    brier: m.brier_top_k ?? null,
+    reliability: Array.isArray(m.reliability_top_k) ? m.reliability_top_k : [],
+    notSureWrong: m.not_sure_wrong ?? null,
+    notSureRight: m.not_sure_right ?? null,
+    rightWhen: m.right_when ?? "label",
     nTest: m.n_test_segments ?? null,
     ceiling: m.exact_match_ceiling ?? null,
     describeMs: m.describe_ms_p50 ?? null,
@@ -140,13 +150,32 @@ function metricsBlock(run) {
     max: 1, format: (v) => `${Math.round(v * 100)}%`, className: "accuracy-chart",
     barWidth: 30, gap: 12 });
   const fact = (label, value, key) => [h("dt", {}, label), h("dd", { "data-metric": key }, value)];
+  const shown = m.reliability.reduce((total, b) => total + b.n, 0);
+  const reliability = m.reliability.length ? h("figure", { class: "reliability-figure" },
+    reliabilityChart(m.reliability, { label: `Run ${run.id}: reliability of the probabilities` +
+      ` shown for ${shown} test sentences` }),
+    h("figcaption", {}, "Probability shown against how often those sentences were right (",
+      m.rightWhen === "crowd" ? "the held-out clip's own crowd wrote that meaning"
+        : "they describe the clip's labelled motion",
+      m.eceTopK !== null ? `; ECE ${num(m.eceTopK)})` : ")")) : null;
   return h("div", { class: "run-metrics" },
     h("figure", {}, chart,
       h("figcaption", {}, "Accuracy@k: a reference sentence among the top k")),
+    reliability,
     h("dl", { class: "metric-numbers" },
       fact("BLEU-4", num(m.bleu4), "bleu4"),
       fact("ROUGE-L", num(m.rougeL), "rouge_l"),
       fact("Symbol accuracy", pct(m.symbolAccuracy), "symbol_accuracy"),
+      m.labelAccuracy !== null ? fact("Label accuracy", pct(m.labelAccuracy), "label_accuracy")
+        : null,
+      m.ece !== null ? fact("Calibration error, top sentence", num(m.ece), "ece") : null,
+      m.eceTopK !== null ? fact("Calibration error, all shown", num(m.eceTopK), "ece_top_k")
+        : null,
+      m.brier !== null ? fact("Brier score", num(m.brier), "brier") : null,
+      m.notSureWrong !== null ? fact("“Not sure” on wrong answers", pct(m.notSureWrong),
+        "not_sure_wrong") : null,
+      m.notSureRight !== null ? fact("“Not sure” on right answers", pct(m.notSureRight),
+        "not_sure_right") : null,
       m.ceiling !== null ? fact("Exact-match ceiling", pct(m.ceiling), "ceiling") : null,
       m.nTest !== null ? fact("Test segments", m.nTest, "n_test") : null,
       m.nSymbols !== null ? fact("Symbols", m.nReused ? `${m.nSymbols} (${m.nReused} reused)`

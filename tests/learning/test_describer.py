@@ -60,9 +60,29 @@ def test_describe_default_gives_one_sentence_per_meaning_and_the_asked_subject(t
     assert all(written_with_subject(text, "she") for text, _ in asked.sentences)
     assert asked.sentences[0][0].startswith("she ")
     assert [p for _, p in asked.sentences] == [p for _, p in plain.sentences]
-    # The first sentence describes the most probable symbol, with that symbol's probability.
+    # 12 segments: too few for a calibration, so the figure is the evidence itself. The first
+    # sentence is said for every segment of the most probable symbol: that symbol's posterior.
+    assert fitted.calibration is None
     assert plain.sentences[0][1] == pytest.approx(plain.weights[0])
-    assert plain.not_sure == (plain.sentences[0][1] < fitted.config.sure_probability)
+
+
+def test_not_sure_when_the_top_is_unlikely_or_another_motion_is_as_likely(training_set):
+    features, sentences, _ = training_set
+    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    walk, wave = DEMO_SENTENCES["walk"][0], DEMO_SENTENCES["wave"][0]
+    walk_symbol = fitted.meanings.strongest_owner(fitted.meaning(walk), np.ones(3))
+    wave_symbol = fitted.meanings.strongest_owner(fitted.meaning(wave), np.ones(3))
+    posterior = np.zeros(fitted.n_symbols)
+    posterior[walk_symbol], posterior[wave_symbol] = 0.55, 0.45
+    margin = fitted.config.contradiction_margin
+    assert fitted._not_sure([(walk, 0.45)], posterior)  # more likely wrong than right
+    assert not fitted._not_sure([(walk, 0.8)], posterior)
+    # The next sentence is another symbol's (another motion) and nearly as likely: not sure.
+    assert fitted._not_sure([(walk, 0.55), (wave, 0.55 - margin / 2)], posterior)
+    assert not fitted._not_sure([(walk, 0.55), (wave, 0.55 - 2 * margin)], posterior)
+    # A second wording of the same motion is no contradiction.
+    other_walk = DEMO_SENTENCES["walk"][1]
+    assert not fitted._not_sure([(walk, 0.55), (other_walk, 0.55)], posterior)
 
 
 def test_describe_default_names_the_new_motion(training_set):

@@ -93,3 +93,39 @@ def test_distinct_at_k_and_calibration_error_by_hand():
     assert expected_calibration_error([0.9, 0.9, 0.3, 0.3], [True, True, False, False]) == (
         pytest.approx(0.2)
     )
+
+
+def test_brier_reliability_and_flag_rates_by_hand():
+    from app.learning.evaluation import brier_score, flag_rates, reliability_bins
+
+    p, hit = [0.9, 0.9, 0.3, 0.35], [True, False, False, False]
+    assert brier_score(p, hit) == pytest.approx((0.01 + 0.81 + 0.09 + 0.1225) / 4)
+    bins = reliability_bins(p, hit)
+    assert [(b.low, b.n) for b in bins] == [(0.3, 2), (0.9, 2)]
+    assert bins[0].mean_probability == pytest.approx(0.325) and bins[0].accuracy == 0.0
+    assert bins[1].accuracy == 0.5
+    # not_sure flagged one of the three wrong answers and the one right answer.
+    assert flag_rates([True, False, True, False], hit) == (pytest.approx(1 / 3), 1.0)
+    assert flag_rates([False], [True]) == (None, 0.0)
+    with pytest.raises(ValueError, match="outcomes"):
+        brier_score([0.5], [])
+
+
+def test_report_scores_every_shown_sentence_and_the_flags():
+    from app.learning.evaluation import evaluate_sentences
+
+    report = evaluate_sentences(
+        [[["a", "b"], ["c"]], [["d"], ["e"]]],
+        [[["a", "b"]], [["x"]]],
+        2,
+        label_correct=[True, False],
+        top_probabilities=[0.8, 0.6],
+        shown_probabilities=[[0.8, 0.1], [0.6, 0.5]],
+        shown_correct=[[True, False], [False, True]],
+        not_sure=[False, True],
+    )
+    assert report.calibration_error == pytest.approx((0.2 + 0.6) / 2)
+    assert report.brier_top_k == pytest.approx((0.04 + 0.01 + 0.36 + 0.25) / 4)
+    assert sum(b.n for b in report.reliability_top_k) == 4
+    assert (report.not_sure_wrong, report.not_sure_right) == (1.0, 0.0)
+    assert report.as_dict()["reliability_top"][0]["n"] == 1

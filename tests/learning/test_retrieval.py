@@ -24,3 +24,35 @@ def test_summary_is_mean_std_and_mean_absolute_velocity():
 def test_retrieval_rejects_mismatched_training_data():
     with pytest.raises(ValueError, match="as many sentence lists as segments"):
         NearestNeighbourDescriber().fit([np.zeros((2, 2))], [])
+
+
+def test_resample_stretches_each_feature_to_the_asked_steps():
+    from app.learning.retrieval import resample
+
+    x = np.array([[0.0, 10.0], [1.0, 20.0], [2.0, 30.0]])
+    np.testing.assert_allclose(resample(x, 5), [[0, 0.5, 1, 1.5, 2], [10, 15, 20, 25, 30]])
+    np.testing.assert_allclose(resample(x[:1], 3), [[0, 0, 0], [10, 10, 10]])
+
+
+def test_rocket_peer_finds_segments_of_the_same_shape_whatever_their_length(rng):
+    from app.learning.retrieval import RocketNeighbourDescriber
+
+    def swing(n):  # one limb swinging back and forth (periodic)
+        t = np.linspace(0, 4 * np.pi, n)
+        return np.column_stack([np.sin(t), np.cos(t), 0.1 * t]) + rng.normal(0, 0.05, (n, 3))
+
+    def reach(n):  # one movement out and back, once
+        t = np.linspace(0, 1, n)
+        return np.column_stack([np.exp(-((t - 0.5) ** 2) / 0.02), 0 * t, t]) + rng.normal(
+            0, 0.05, (n, 3)
+        )
+
+    segments = [swing(40 + 7 * i) for i in range(4)] + [reach(30 + 9 * i) for i in range(4)]
+    sentences = [["A person swings an arm."]] * 4 + [["A person reaches out once."]] * 4
+    peer = RocketNeighbourDescriber(n_neighbours=3).fit(segments, sentences)
+    assert peer.describe(swing(90), k=1).sentences == ["a person swings an arm"]
+    retrieved = peer.describe(reach(25), k=1)
+    assert retrieved.sentences == ["a person reaches out once"]
+    assert set(retrieved.neighbours) <= {4, 5, 6, 7}
+    with pytest.raises(ValueError, match="as many sentence lists as segments"):
+        RocketNeighbourDescriber().fit(segments, sentences[:2])

@@ -76,6 +76,21 @@ def test_start_run_shows_progress_then_metrics_chart(live_server, page, app, ses
     expect(card.locator('[data-metric="bleu4"]')).to_have_text(f"{metrics['bleu4']:.3f}")
     expect(card.locator('[data-metric="rouge_l"]')).to_have_text(f"{metrics['rouge_l']:.3f}")
     expect(card.locator(".run-timings")).to_contain_text("fit HMMs")
+    # The reliability diagram: a bar per probability bin of the shown sentences, at the share
+    # of them that were right, and the calibration figures beside it.
+    bins = metrics["reliability_top_k"]
+    assert bins and sum(b["n"] for b in bins) <= 5 * metrics["n_test_segments"]
+    rects = card.locator("svg.reliability .bar rect")
+    expect(rects).to_have_count(len(bins))
+    for i, b in enumerate(bins):
+        expect(rects.nth(i).locator("title")).to_contain_text(f"{b['n']} sentences")
+    expect(card.locator(".reliability-figure figcaption")).to_contain_text(
+        "own crowd wrote that meaning"  # no labels in the service: the crowd's own sentences
+    )
+    expect(card.locator('[data-metric="ece_top_k"]')).to_have_text(
+        f"{metrics['calibration_error_top_k']:.3f}"
+    )
+    expect(card.locator('[data-metric="brier"]')).to_have_text(f"{metrics['brier_top_k']:.3f}")
     expect(page.locator("#models-table tbody tr")).to_have_count(1)
     expect(page.locator("#models-table .badge.active")).to_have_text("active")
     expect(page.locator("#start-training")).to_be_enabled()

@@ -1,0 +1,72 @@
+"""Probabilities per meaning on a real crowd: fitted on held-out folds, calibrated on new clips.
+
+Trains on the KIT annotators' sentences for the Bandai-1 clips (crowd-kit's own split) and
+describes its 30 held-out clips, whose styles the training never saw.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.learning.describer import PRESETS
+from app.motion.features import FeatureConfig
+from app.training import pipeline
+from app.training.dataset import load_segment_features, read_pairs
+
+pytestmark = [pytest.mark.slow, pytest.mark.shared_data]
+
+
+@pytest.fixture(scope="module")
+def crowd(shared_data):
+    segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+    features = load_segment_features(segments, shared_data / "bandai-1", FeatureConfig())
+    train = [i for i, s in enumerate(segments) if s.split != "test"]
+    test = [i for i, s in enumerate(segments) if s.split == "test"]
+    return segments, features, train, test
+
+
+def test_shown_probabilities_are_calibrated_on_clips_of_new_styles(crowd, tmp_path):
+    segments, features, train, test = crowd
+    [calibrated] = pipeline.evaluate_split(
+        segments, features, train, test, [PRESETS["default"]], k=5, n_jobs=2
+    )
+    [raw] = pipeline.evaluate_split(
+        segments,
+        features,
+        train,
+        test,
+        [PRESETS["default"].replace(name="raw", probability_folds=0)],
+        k=5,
+        n_jobs=2,
+    )
+    # Same sentences either way: the calibration changes only the figures shown.
+    assert calibrated.ranks == raw.ranks
+    assert calibrated.report.label_accuracy == raw.report.label_accuracy
+    # The evidence taken at face value is far off over the top 5; the fitted figures are not.
+    assert raw.report.calibration_error_top_k > 0.3
+    assert calibrated.report.calibration_error_top_k < 0.1
+    assert calibrated.report.brier_top_k < raw.report.brier_top_k
+
+
+def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
+    segments, features, train, test = crowd
+    model = pipeline.train_model(
+        [segments[i] for i in train],
+        [features[i] for i in train],
+        PRESETS["default"],
+        FeatureConfig(),
+        n_jobs=2,
+    )
+    assert model.describer.calibration is not None
+    spread = []
+    for i in test[:10]:
+        figures = [p for _, p in model.describer.describe(features[i], 5).sentences]
+        assert all(0.0 <= p <= 1.0 for p in figures)
+        spread.append(max(figures) - min(figures))
+    # Not one figure per symbol: the meanings of one description get different figures.
+    assert np.mean(spread) > 0.05
+    path = pipeline.save_trained_model(tmp_path / "model.msm", model)
+    loaded = pipeline.load_trained_model(path)
+    for i in test[:3]:
+        assert loaded.describer.describe(features[i], 5) == model.describer.describe(features[i], 5)
