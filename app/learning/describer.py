@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 from collections import Counter
-from collections.abc import Callable, Container, Mapping, Sequence
+from collections.abc import Callable, Container, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -765,6 +765,57 @@ def _fit_recognisers(
     return normaliser, bank, DescriptorModel().fit(descriptors, symbols)
 
 
+@dataclass(frozen=True)
+class _HeldOutFold:
+    """The recognisers refitted without one fold's segments (the same symbols, renumbered)."""
+
+    train: np.ndarray  # segment indices the recognisers saw
+    test: np.ndarray  # segment indices held out
+    renumber: dict[int, int]  # symbol -> its index among the symbols left in training
+    symbols: np.ndarray  # the training segments' renumbered symbols
+    normaliser: PoseNormaliser | DiscriminantProjection
+    bank: HMMBank
+    descriptor_model: DescriptorModel
+
+
+def _held_out_folds(
+    segment_features: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    folds: np.ndarray,
+    config: DescriberConfig,
+    fps: float,
+    *,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+) -> Iterator[_HeldOutFold]:
+    """Per fold (``folds``: each segment's), the recognisers fitted on the other folds; a fold
+    whose training part keeps fewer than two symbols is skipped."""
+    for fold in range(int(folds.max()) + 1):
+        train = np.flatnonzero(folds != fold)
+        test = np.flatnonzero(folds == fold)
+        present = np.unique(symbols[train])
+        if len(present) < 2:
+            continue
+        renumber = {int(s): i for i, s in enumerate(present)}
+        train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
+        normaliser, bank, descriptor_model = _fit_recognisers(
+            [segment_features[int(i)] for i in train],
+            descriptors[train],
+            train_symbols,
+            config,
+            fps,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            progress=False,
+            bank_reuse=None,
+            on_symbol=None,
+        )
+        yield _HeldOutFold(train, test, renumber, train_symbols, normaliser, bank, descriptor_model)
+
+
 def _calibrated_temperature(
     segment_features: Sequence[np.ndarray],
     descriptors: np.ndarray,
@@ -786,30 +837,21 @@ def _calibrated_temperature(
     folds = _grouped_folds(groups, config.calibration_folds, random_state)
     if folds is None:
         return 1.0
-    n_folds = int(folds.max()) + 1
     held_scores: list[np.ndarray] = []
     truth: list[int] = []
-    for fold in range(n_folds):
-        train = np.flatnonzero(folds != fold)
-        test = np.flatnonzero(folds == fold)
-        present = np.unique(symbols[train])
-        if len(present) < 2:
-            continue
-        renumber = {int(s): i for i, s in enumerate(present)}
-        train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
-        normaliser, bank, descriptor_model = _fit_recognisers(
-            [segment_features[int(i)] for i in train],
-            descriptors[train],
-            train_symbols,
-            config,
-            fps,
-            random_state=random_state,
-            n_jobs=n_jobs,
-            scheduler_address=scheduler_address,
-            progress=False,
-            bank_reuse=None,
-            on_symbol=None,
-        )
+    for fold in _held_out_folds(
+        segment_features,
+        descriptors,
+        symbols,
+        folds,
+        config,
+        fps,
+        random_state=random_state,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+    ):
+        normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
+        renumber, test = fold.renumber, fold.test
         for i in test.tolist():
             if int(symbols[i]) not in renumber:
                 continue  # its symbol has no training segment in this fold
@@ -1030,30 +1072,22 @@ def _meaning_calibration(
         return None
     shown: list[ShownMeaning] = []
     correct: list[bool] = []
-    for fold in range(int(folds.max()) + 1):
-        train = np.flatnonzero(folds != fold)
-        test = np.flatnonzero(folds == fold)
-        present = np.unique(symbols[train])
-        if len(present) < 2:
-            continue
-        renumber = {int(s): i for i, s in enumerate(present)}
-        train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
-        normaliser, bank, descriptor_model = _fit_recognisers(
-            [segment_features[int(i)] for i in train],
-            descriptors[train],
-            train_symbols,
-            config,
-            fps,
-            random_state=random_state,
-            n_jobs=n_jobs,
-            scheduler_address=scheduler_address,
-            progress=False,
-            bank_reuse=None,
-            on_symbol=None,
-        )
+    for fold in _held_out_folds(
+        segment_features,
+        descriptors,
+        symbols,
+        folds,
+        config,
+        fps,
+        random_state=random_state,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+    ):
+        normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
+        renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
             phrase_tables(
-                [said[int(i)] for i in train], train_symbols.tolist(), len(present), meaning_of
+                [said[int(i)] for i in train], train_symbols.tolist(), len(renumber), meaning_of
             ),
             meaning_of,
         )
