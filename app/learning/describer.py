@@ -791,12 +791,14 @@ def _held_out_folds(
     scheduler_address: str | None,
 ) -> Iterator[_HeldOutFold]:
     """Per fold (``folds``: each segment's), the recognisers fitted on the other folds; a fold
-    whose training part keeps fewer than two symbols is skipped."""
+    with nothing to score is skipped."""
     for fold in range(int(folds.max()) + 1):
         train = np.flatnonzero(folds != fold)
         test = np.flatnonzero(folds == fold)
         present = np.unique(symbols[train])
-        if len(present) < 2:
+        # No fit when nothing held out could be scored: a fold needs two symbols left, and a
+        # held-out segment whose symbol is among them (never so with a symbol per segment).
+        if len(present) < 2 or not np.isin(symbols[test], present).any():
             continue
         renumber = {int(s): i for i, s in enumerate(present)}
         train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
