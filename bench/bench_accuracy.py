@@ -57,6 +57,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, eq. 26 search ranking", sentences="search", n_mix_symbols=3),
     DEFAULT.replace(name="default, T fitted on 3 held-out folds", calibration_folds=3),
     DEFAULT.replace(name="default, raw evidence (no calibration)", probability_folds=0),
+    DEFAULT.replace(name="default, 3 calibration folds", probability_folds=3),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]
