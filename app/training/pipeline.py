@@ -476,12 +476,10 @@ def evaluate_split(
             label_correct = [bool(hits) and hits[0] for hits in shown_correct]
         else:
             # No labels: a shown sentence is right when the clip's own crowd said its meaning.
+            said = [{meaning(ref) for ref in segments[i].sentences} for i in test_idx]
             shown_correct = [
-                [
-                    meaning(text) in {meaning(ref) for ref in segments[i].sentences}
-                    for text in top[:k]
-                ]
-                for top, i in zip(tops, test_idx, strict=True)
+                [meaning(text) in own for text in top[:k]]
+                for top, own in zip(tops, said, strict=True)
             ]
         examples = [
             {"clip": segments[i].clip, "references": segments[i].sentences, "top": top}
