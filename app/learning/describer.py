@@ -1105,10 +1105,14 @@ def _meaning_calibration(
             scores = _recognition_scores(log_likelihoods, features, descriptor_model, config, fps)
             posterior = softmax(scores, temperature)
             truth = str(renumber[int(symbols[i])])
+            own = {meaning_of(rest) for _, rest in said[i]}
             ranked = table.rank(posterior, _CALIBRATION_K, config.n_mix_symbols)
             for key, _ in ranked:
                 shown.append(ShownMeaning(table.evidence(key, posterior), float(posterior.max())))
-                correct.append(labels.label_of(key) == truth)
+                # Right if mostly said of the segment's symbol, or said of the segment itself:
+                # two symbols may share a meaning ("walks" fast and slow), and a sentence
+                # the crowd wrote for this very segment describes it whichever symbol owns it.
+                correct.append(labels.label_of(key) == truth or key in own)
     if not correct:
         return None
     calibration = MeaningCalibration().fit(shown, correct)
