@@ -58,6 +58,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, T fitted on 3 held-out folds", calibration_folds=3),
     DEFAULT.replace(name="default, raw evidence (no calibration)", probability_folds=0),
     DEFAULT.replace(name="default, 3 calibration folds", probability_folds=3),
+    DEFAULT.replace(name="default, moderated motion tests (prior df 4)", split_prior_df=4.0),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]

@@ -49,7 +49,12 @@ from app.learning.recognition import (
     softmax,
 )
 from app.learning.text import Vocabulary, tokenize
-from app.motion.descriptors import DESCRIPTOR_NAMES, segment_descriptor, with_trajectory
+from app.motion.descriptors import (
+    DESCRIPTOR_NAMES,
+    DESCRIPTOR_RESOLUTION,
+    segment_descriptor,
+    with_trajectory,
+)
 
 if TYPE_CHECKING:
     from app.learning.search import ScoredSentence
@@ -77,6 +82,9 @@ class DescriberConfig:
     split_alpha: float = 0.01  # "words-motion": significance of a split
     split_word_share: float = 1.0 / 3.0  # share of a segment's sentences that use the word
     split_min_side: int = 3  # segments each side of a split keeps
+    # Moderated motion tests (grouping.py): pseudo degrees of freedom of the usual within-symbol
+    # spread; 0 = plain t-tests, which cannot tell two single segments apart.
+    split_prior_df: float = 0.0
     # Subject phrases the task uses; the crowd's own are learnt from these (phrasing.py).
     subject_seeds: tuple[str, ...] = DEFAULT_SUBJECT_SEEDS
     # HMM bank: "left-to-right" (the paper's), "left-to-right-skip" or "ergodic".
@@ -207,6 +215,8 @@ def _check_config(config: DescriberConfig) -> None:
         isinstance(config.prefilter_states, int) and config.prefilter_states >= 0
     ):
         raise ValueError(f"prefilter_states must be an int >= 0 (got {config.prefilter_states!r})")
+    if not (isinstance(config.split_prior_df, int | float) and config.split_prior_df >= 0):
+        raise ValueError(f"split_prior_df must be a number >= 0 (got {config.split_prior_df!r})")
 
 
 @dataclass(frozen=True)
@@ -702,6 +712,8 @@ def _symbols(
             alpha=config.split_alpha,
             word_share=config.split_word_share,
             min_side=config.split_min_side,
+            prior_df=config.split_prior_df,
+            resolution=np.array(DESCRIPTOR_RESOLUTION),
             function_words=frozenset(stem(w) for w in FUNCTION_WORDS),
         )
         for split in splits:

@@ -27,6 +27,12 @@ meaning gives each HMM many performances to learn from. No labels are given; two
     segments. So "walks to the left" and "walks to the right" part once the motion tells them
     apart; a crowd that writes "left hand" or "right hand" at random for the same waves keeps
     one symbol; "bows" and "waves" stay apart however few segments say them.
+
+    With ``prior_df`` > 0 the tests are moderated (limma's empirical-Bayes t-test): a first
+    pass gives symbols, the median of their within-symbol variances is the usual spread of a
+    descriptor among performances of one motion, and a second pass shrinks each test's variance
+    towards it. A small crowd's single "kicks forward" and "runs forward" then part when their
+    motions differ by several usual spreads, where a plain t-test has no power at all.
 """
 
 from __future__ import annotations
@@ -102,16 +108,30 @@ class Split:
     n_without: int
 
 
-def t_test_p_values(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def t_test_p_values(
+    a: np.ndarray,
+    b: np.ndarray,
+    *,
+    prior_variance: np.ndarray | None = None,
+    prior_df: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """Two-sided Student t-test p-values (pooled variance) and |Cohen's d| per column.
 
     The pooled variance borrows the larger side's spread, so two similar segments against a
     dozen are not "significantly different" just because two values happen to agree (Welch's
     test would trust their near-zero variance).
 
+    With ``prior_variance`` the test is moderated (Smyth's limma, 2004): the pooled variance is
+    shrunk towards the prior with ``prior_df`` pseudo degrees of freedom, which are added to the
+    test's, so even one segment against one has a test, judged on the spread that performances
+    of one motion usually have; never below the sides' own pooled variance.
+
     Parameters
     ----------
-    a, b : arrays, shape (n_a, n_columns) and (n_b, n_columns), n_a + n_b >= 3
+    a, b : arrays, shape (n_a, n_columns) and (n_b, n_columns), n_a + n_b >= 3 (or >= 2 with a
+        prior)
+    prior_variance : array, shape (n_columns,), the usual within-motion variance
+        (:func:`within_symbol_variance`)
 
     Returns
     -------
@@ -121,11 +141,18 @@ def t_test_p_values(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarra
     from scipy.special import stdtr
 
     n_a, n_b = len(a), len(b)
-    df = n_a + n_b - 2
-    pooled = (
-        (n_a - 1) * a.var(axis=0, ddof=1 if n_a > 1 else 0)
-        + (n_b - 1) * b.var(axis=0, ddof=1 if n_b > 1 else 0)
-    ) / df
+    df: float = n_a + n_b - 2
+    spread = (n_a - 1) * a.var(axis=0, ddof=1 if n_a > 1 else 0) + (n_b - 1) * b.var(
+        axis=0, ddof=1 if n_b > 1 else 0
+    )
+    if prior_variance is not None and prior_df > 0:
+        # The prior adds evidence of spread; it never makes the sides' own spread smaller.
+        own = spread / max(df, 1)
+        spread = spread + prior_df * prior_variance
+        df = df + prior_df
+        pooled = np.maximum(spread / df, own if n_a + n_b > 2 else 0.0)
+    else:
+        pooled = spread / df
     difference = np.abs(a.mean(axis=0) - b.mean(axis=0))
     flat = pooled <= 1e-24
     pooled = np.where(flat, 1.0, pooled)
@@ -142,24 +169,52 @@ def motion_differs(
     alpha: float,
     min_effect: float,
     n_comparisons: int = 1,
+    prior_variance: np.ndarray | None = None,
+    prior_df: float = 0.0,
 ) -> tuple[bool, float, int]:
     """Whether some descriptor differs between two sets of segments.
 
-    Student's t-test on each descriptor, Bonferroni-corrected for the descriptors and
-    ``n_comparisons`` other comparisons, counted only with |Cohen's d| >= ``min_effect``.
-    A side of one segment is no evidence of a difference.
+    Student's t-test on each descriptor (moderated by ``prior_variance`` where given),
+    Bonferroni-corrected for the descriptors and ``n_comparisons`` other comparisons, counted
+    only with |Cohen's d| >= ``min_effect``. Without a prior, a side of one segment is no
+    evidence of a difference.
 
     Returns
     -------
     differs, corrected p-value of the best descriptor, its index
     """
-    if len(first) < 2 or len(second) < 2:
+    moderated = prior_variance is not None and prior_df > 0
+    if len(first) < 1 or len(second) < 1 or (not moderated and min(len(first), len(second)) < 2):
         return False, 1.0, -1  # one segment is no evidence
-    p, effect = t_test_p_values(descriptors[first], descriptors[second])
+    p, effect = t_test_p_values(
+        descriptors[first], descriptors[second], prior_variance=prior_variance, prior_df=prior_df
+    )
     p = np.where(effect >= min_effect, p, 1.0)
     best = int(np.argmin(p))
     corrected = min(1.0, float(p[best]) * descriptors.shape[1] * max(1, n_comparisons))
     return corrected < alpha, corrected, best
+
+
+def within_symbol_variance(
+    descriptors: np.ndarray, symbols: np.ndarray, resolution: np.ndarray | None = None
+) -> np.ndarray | None:
+    """The usual spread of each descriptor among one symbol's segments: the median over the
+    symbols with two or more segments of their variance (a median, so the few symbols that
+    still merge different motions do not set it), and never below ``resolution`` squared (a
+    difference smaller than the resolution is no different motion, however still most motions
+    hold that descriptor). ``None`` when no symbol has two segments.
+    """
+    variances = [
+        descriptors[symbols == s].var(axis=0, ddof=1)
+        for s in np.unique(symbols)
+        if int((symbols == s).sum()) >= 2
+    ]
+    if not variances:
+        return None
+    usual: np.ndarray = np.median(np.array(variances), axis=0)
+    if resolution is not None:
+        usual = np.maximum(usual, np.asarray(resolution, dtype=float) ** 2)
+    return usual
 
 
 def _sentence_groups(
@@ -170,6 +225,8 @@ def _sentence_groups(
     alpha: float,
     min_effect: float,
     min_shared_words: int,
+    prior_variance: np.ndarray | None = None,
+    prior_df: float = 0.0,
 ) -> list[np.ndarray]:
     """Average-linkage agglomeration of the sentence profiles, with two cannot-link rules.
 
@@ -197,7 +254,13 @@ def _sentence_groups(
         differs = (
             not shared
             or motion_differs(
-                descriptors, members[a], members[b], alpha=alpha, min_effect=min_effect
+                descriptors,
+                members[a],
+                members[b],
+                alpha=alpha,
+                min_effect=min_effect,
+                prior_variance=prior_variance,
+                prior_df=prior_df,
             )[0]
         )
         if differs:
@@ -226,6 +289,8 @@ def _word_splits(
     min_side: int,
     min_effect: float,
     splits: list[Split],
+    prior_variance: np.ndarray | None = None,
+    prior_df: float = 0.0,
 ) -> list[np.ndarray]:
     """Split ``group`` recursively by the word whose sides' motions differ most (module doc)."""
     pending, done = [group], []
@@ -251,6 +316,8 @@ def _word_splits(
                 alpha=alpha,
                 min_effect=min_effect,
                 n_comparisons=len(candidates),
+                prior_variance=prior_variance,
+                prior_df=prior_df,
             )
             if differs and (best is None or p < best[0]):
                 best = (p, w, d)
@@ -275,6 +342,8 @@ def split_by_words_and_motion(
     min_shared_words: int = 1,
     merge_alpha: float = 0.05,
     function_words: frozenset[str] = frozenset(),
+    prior_df: float = 0.0,
+    resolution: np.ndarray | None = None,
 ) -> tuple[np.ndarray, list[Split]]:
     """The ``"words-motion"`` grouping (module docstring).
 
@@ -304,30 +373,45 @@ def split_by_words_and_motion(
     idf = np.log(n / np.maximum((shares > 0).sum(axis=0), 1))
     profiles = shares * idf
     profiles /= np.maximum(np.linalg.norm(profiles, axis=1, keepdims=True), 1e-12)
-    splits: list[Split] = []
-    groups: list[np.ndarray] = []
-    for group in _sentence_groups(
-        profiles,
-        says & content,
-        descriptors,
-        alpha=merge_alpha,
-        min_effect=min_effect,
-        min_shared_words=min_shared_words,
-    ):
-        groups += _word_splits(
-            group,
-            says,
-            words,
+
+    def grouped(prior_variance: np.ndarray | None) -> tuple[np.ndarray, list[Split]]:
+        splits: list[Split] = []
+        groups: list[np.ndarray] = []
+        for group in _sentence_groups(
+            profiles,
+            says & content,
             descriptors,
-            alpha=alpha,
-            min_side=min_side,
+            alpha=merge_alpha,
             min_effect=min_effect,
-            splits=splits,
-        )
-    raw = np.empty(n, dtype=int)
-    for label, group in enumerate(groups):
-        raw[group] = label
-    return _first_appearance_order(raw), splits
+            min_shared_words=min_shared_words,
+            prior_variance=prior_variance,
+            prior_df=prior_df,
+        ):
+            groups += _word_splits(
+                group,
+                says,
+                words,
+                descriptors,
+                alpha=alpha,
+                min_side=min_side,
+                min_effect=min_effect,
+                splits=splits,
+                prior_variance=prior_variance,
+                prior_df=prior_df,
+            )
+        raw = np.empty(n, dtype=int)
+        for label, group in enumerate(groups):
+            raw[group] = label
+        return _first_appearance_order(raw), splits
+
+    symbols, splits = grouped(None)
+    if prior_df > 0:
+        # Second pass: the first pass's symbols say how much performances of one motion
+        # usually vary, which lets even two single segments be told apart.
+        prior_variance = within_symbol_variance(descriptors, symbols, resolution)
+        if prior_variance is not None:
+            symbols, splits = grouped(prior_variance)
+    return symbols, splits
 
 
 def group_segments(

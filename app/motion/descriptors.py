@@ -51,6 +51,28 @@ DESCRIPTOR_NAMES: tuple[str, ...] = (
     "duration_s",
 )
 
+
+def _resolutions() -> tuple[float, ...]:
+    """The smallest difference in each descriptor that tells two motions apart, for the
+    learner's moderated motion tests (``app.learning.grouping``): about what two performances
+    of one motion differ by at least, however still most motions hold that descriptor."""
+    resolution = {"duration_s": 0.2}  # s
+    for name in ("turn", "twist_range", "pitch_max", "pitch_mean"):
+        resolution[name] = 0.05  # rad, about 3 degrees
+    for name in ("travel_fwd", "travel_left", "net_speed", "mean_v_fwd", "mean_v_left"):
+        resolution[name] = 0.05  # body scales, or body scales per second
+    for name in ("height_range", "height_mean"):
+        resolution[name] = 0.02  # body scales
+    for side in "lr":
+        resolution[f"{side}_wrist_speed"] = resolution[f"{side}_ankle_speed"] = 0.05
+        resolution[f"{side}_wrist_raise"] = 0.02  # body scales
+        for joint in ("elbow", "knee_max", "shoulder_max", "hip_max"):
+            resolution[f"{side}_{joint}"] = 0.05  # rad
+    return tuple(resolution[name] for name in DESCRIPTOR_NAMES)
+
+
+DESCRIPTOR_RESOLUTION = _resolutions()
+
 _NAMES = feature_names(FeatureConfig())
 _COLUMN = {name: i for i, name in enumerate(_NAMES)}
 N_FEATURES = len(_NAMES)

@@ -128,3 +128,72 @@ def test_words_motion_parts_the_real_crowds_directions(shared_data):
         others = Counter(m for m in members if m != label)
         assert all(n == 1 for n in others.values()), (label, Counter(members))
         assert not others.keys() & {"walk", "walk-left", "walk-right", "walk-back"}, others
+
+
+def test_moderated_tests_part_two_single_segments_whose_motions_differ_clearly(rng):
+    # One kick and one run share a word ("forward"); plain t-tests have no power at one
+    # segment a side, the moderated test judges them on how much one motion usually varies.
+    background = [["waves goodbye"]] * 6 + [["bows politely"]] * 6
+    segment_words = words_of(*background, ["kicks forward"], ["runs forward"], ["kicks ahead"])
+    motion = np.vstack([descriptors(rng, 12, 0.0), descriptors(rng, 3, 0.0)])
+    motion[12, 0], motion[13, 0], motion[14, 0] = 8.0, -8.0, 8.1  # far apart, in sds of 0.1-1
+    plain, _ = split_by_words_and_motion(segment_words, motion)
+    moderated, _ = split_by_words_and_motion(segment_words, motion, prior_df=4.0)
+    assert plain[12] == plain[13]  # the plain test cannot part them
+    assert moderated[12] != moderated[13]
+    assert moderated[12] == moderated[14]  # a kick like the first still joins it
+    assert len(set(moderated[:6])) == 1 and len(set(moderated[6:12])) == 1
+
+
+def label_purity(symbols, labels) -> float:
+    """Share of segments whose label is their symbol's most common one."""
+    from collections import Counter
+
+    by_symbol = Counter(zip(symbols.tolist(), labels, strict=True))
+    majority: dict[int, int] = {}
+    for (symbol, _), n in by_symbol.items():
+        majority[symbol] = max(majority.get(symbol, 0), n)
+    return sum(majority.values()) / len(labels)
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_moderated_tests_give_a_small_real_crowd_purer_symbols(shared_data):
+    """Real clips, a small real crowd (30 clips x 2 sentences, as bench_accuracy.py draws it):
+    the moderated motion tests part motions the plain tests merge (kicks and dashes among the
+    walks), so more of each symbol's segments share one action label."""
+    import sys
+    from pathlib import Path
+
+    from app.learning.phrasing import FUNCTION_WORDS, learn_subject_phrases, split_subject, stem
+    from app.motion.descriptors import DESCRIPTOR_RESOLUTION, segment_descriptor
+    from app.motion.features import FeatureConfig
+    from app.training.dataset import load_segment_features, read_pairs
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_accuracy import small_crowd
+
+    segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+    trimmed, draws = small_crowd(segments)
+    gains = []
+    for train, _ in draws:
+        crowd = [trimmed[i] for i in train]
+        features = load_segment_features(crowd, shared_data / "bandai-1", FeatureConfig())
+        tokens = [[tokenize(t) for t in s.sentences] for s in crowd]
+        subjects = learn_subject_phrases(t for sentences in tokens for t in sentences)
+        words = [[stems(split_subject(t, subjects)[1]) for t in ts] for ts in tokens]
+        motion = np.array([segment_descriptor(f, FeatureConfig().fps) for f in features])
+
+        plain, moderated = (
+            split_by_words_and_motion(
+                words,
+                motion,
+                prior_df=prior_df,
+                resolution=np.array(DESCRIPTOR_RESOLUTION),
+                function_words=frozenset(stem(w) for w in FUNCTION_WORDS),
+            )[0]
+            for prior_df in (0.0, 4.0)
+        )
+        labels = [s.label for s in crowd]
+        gains.append(label_purity(moderated, labels) - label_purity(plain, labels))
+    assert min(gains) >= 0.0 and float(np.mean(gains)) >= 0.05, gains
