@@ -98,6 +98,8 @@ class Settings(BaseSettings):
     job_max_attempts: int = 3
     worker_poll_s: float = 1.0
     auto_train_threshold: int = 50  # new (segment, sentence) pairs that trigger a training run
+    # ... or this many minutes after the last run, if a pair has arrived since (0 = off).
+    auto_train_minutes: float = 0.0
     train_config: str = "default"
     # DescriberConfig fields set over the run's preset (JSON): '{"n_states": 8, "n_iter": 5}'.
     train_overrides: dict[str, Any] = {}

@@ -171,6 +171,7 @@ class Worker:
             if self.abandoned_thread is not None:
                 break
             if not worked:
+                self.when_idle()
                 self._stop.wait(self.settings.worker_poll_s)
         log.info("worker %s stopped", self.worker_id)
 
@@ -204,6 +205,27 @@ class Worker:
                     session.rollback()
                     log.exception("could not clean up after job %d", job.id)
         return len(reclaimed)
+
+    def when_idle(self) -> None:
+        """What the worker does between jobs: queue a timed training run when one is due
+        (``auto_train_minutes``). A failure is logged; the claim loop goes on."""
+        if self.settings.auto_train_minutes <= 0 or "train" not in self.functions:
+            return
+        from app.training import runs as run_service  # the train job imports it too, lazily
+
+        try:
+            with self.session_factory() as session:
+                run = run_service.maybe_schedule_timed_run(
+                    session=session, minutes=self.settings.auto_train_minutes
+                )
+            if run is not None:
+                log.info(
+                    "training run %d queued: %g minutes since the last run",
+                    run.id,
+                    self.settings.auto_train_minutes,
+                )
+        except SQLAlchemyError:
+            log.exception("could not check for a timed training run")
 
     # --- one job ----------------------------------------------------------------------------
 

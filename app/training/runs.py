@@ -22,6 +22,7 @@ import secrets
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +117,28 @@ def create_run(
     return run
 
 
+def _pairs_since_last_run(session: Session) -> tuple[int, datetime | None] | None:
+    """(new pairs since the newest run, when that run was queued), under the training lock;
+    None while a run is queued or running (the transaction is then rolled back)."""
+    serialise_training(session)  # two annotators linking at once queue one run, not two
+    active = session.scalar(
+        select(func.count())
+        .select_from(TrainingRun)
+        .where(TrainingRun.status.in_(("queued", "running")))
+    )
+    if active:
+        session.rollback()
+        return None
+    newest = session.execute(
+        select(TrainingRun.n_pairs, TrainingRun.created_at)
+        .where(TrainingRun.n_pairs.is_not(None))
+        .order_by(TrainingRun.id.desc())
+        .limit(1)
+    ).first()
+    baseline, queued_at = (newest[0], newest[1]) if newest is not None else (0, None)
+    return count_pairs(session=session) - (baseline or 0), queued_at
+
+
 def maybe_schedule_auto_run(*, session: Session, threshold: int) -> TrainingRun | None:
     """Queue an ``auto`` run once ``threshold`` new pairs arrived since the last run; else None.
 
@@ -126,23 +149,31 @@ def maybe_schedule_auto_run(*, session: Session, threshold: int) -> TrainingRun 
     """
     if threshold < 1:
         return None
-    serialise_training(session)  # two annotators linking at once queue one run, not two
-    active = session.scalar(
-        select(func.count())
-        .select_from(TrainingRun)
-        .where(TrainingRun.status.in_(("queued", "running")))
-    )
-    if active:
+    since = _pairs_since_last_run(session)
+    if since is None or since[0] < threshold:
         session.rollback()
         return None
-    baseline = session.scalar(
-        select(TrainingRun.n_pairs)
-        .where(TrainingRun.n_pairs.is_not(None))
-        .order_by(TrainingRun.id.desc())
-        .limit(1)
-    )
-    n_pairs = count_pairs(session=session)
-    if n_pairs - (baseline or 0) < threshold:
+    return create_run(session=session, requested_by=None, trigger="auto")
+
+
+def maybe_schedule_timed_run(
+    *, session: Session, minutes: float, now: datetime | None = None
+) -> TrainingRun | None:
+    """Queue an ``auto`` run when the newest run was queued ``minutes`` ago or more (or there
+    is none) and a pair has arrived since; else None. The worker calls it when idle, so a crowd
+    that adds fewer than ``auto_train_threshold`` pairs still gets a fresh model in time.
+    ``minutes`` <= 0: off."""
+    if minutes <= 0:
+        return None
+    since = _pairs_since_last_run(session)
+    if since is None:
+        return None
+    n_new, queued_at = since
+    now = now or utcnow()
+    if queued_at is not None and queued_at.tzinfo is None:
+        queued_at = queued_at.replace(tzinfo=UTC)  # SQLite hands back naive UTC
+    due = queued_at is None or now - queued_at >= timedelta(minutes=minutes)
+    if n_new < 1 or not due:
         session.rollback()
         return None
     return create_run(session=session, requested_by=None, trigger="auto")
