@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
@@ -62,6 +62,11 @@ class Settings(BaseSettings):
 
     upload_max_bytes: int = 200 * 1024 * 1024
     subject_words: list[str] = ["a person", "he", "she", "someone"]
+    # How /tasks/next picks a clip: least-annotated | random | uncertain (task_scoring.STRATEGIES).
+    task_strategy: Literal["least-annotated", "random", "uncertain"] = "least-annotated"
+    task_coverage_floor: int = Field(
+        default=2, ge=0
+    )  # "uncertain": sentences every clip gets first
 
     # Rate limits per minute: failed sign-ins per (name, address) (5x that per address),
     # sentences per user (admins exempt), describe calls per user.

@@ -77,6 +77,24 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
     )
 
 
+def uncertainty(session: Session, job: Job, *, models_dir: Path, media_dir: Path) -> None:
+    """Score clips' uncertainty with model version ``job.payload["model_version"]`` (all its
+    unscored rendered clips, or ``job.payload["clip_ids"]``), for the ``uncertain`` task
+    strategy."""
+    from app.training.uncertainty import refresh_uncertainties  # loads the learner
+
+    clip_ids = job.payload.get("clip_ids")
+    n_done = refresh_uncertainties(
+        session=session,
+        models_dir=models_dir,
+        media_dir=media_dir,
+        version_id=int(job.payload["model_version"]),
+        clip_ids=None if clip_ids is None else [int(i) for i in clip_ids],
+        on_progress=lambda n: log.info("uncertainty of %d clips scored", n),
+    )
+    log.info("uncertainty job done: %d clips scored", n_done)
+
+
 def stats(session: Session, job: Job) -> None:
     """Compute the dataset statistics and store them as the latest snapshot (large datasets)."""
     from app.stats import service as stats_service

@@ -29,10 +29,12 @@ from dataclasses import dataclass
 from types import FrameType
 from typing import Any
 
+from sqlalchemy import select
 from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app import metrics
+from app.clips.models import Clip
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
 from app.jobs import service as job_service
@@ -44,6 +46,7 @@ from app.logs import (
     reset_request_id,
     set_request_id,
 )
+from app.training.models import ModelVersion
 from worker import jobs
 
 log = logging.getLogger(__name__)
@@ -53,6 +56,7 @@ JOB_FUNCTIONS: dict[str, JobFunction] = {
     "render": jobs.render,
     "train": jobs.train,
     "stats": jobs.stats,
+    "uncertainty": jobs.uncertainty,
 }
 # What to clean up for a job whose worker died holding it: ``cleanup(session, job, failed=...,
 # **arguments[kind])``.
@@ -61,6 +65,7 @@ RECLAIM_FUNCTIONS: dict[str, JobFunction] = {
     "train": jobs.reclaim_train,
 }
 SHUTDOWN_GRACE_S = 5.0
+UNCERTAINTY_CHECK_S = 30.0  # how often an idle worker looks for clips the model has not scored
 RETRY_BASE_S = 5.0  # first retry delay; doubles per attempt, at most RETRY_MAX_S
 RETRY_MAX_S = 300.0
 _TICK_S = 0.1  # how often the main thread looks at the running job and the stop flags
@@ -71,7 +76,36 @@ def job_arguments(settings: Settings) -> dict[str, dict[str, Any]]:
     return {
         "render": {"media_dir": settings.media_dir},
         "train": {"place": jobs.run_place(settings)},
+        "uncertainty": {"models_dir": settings.models_dir, "media_dir": settings.media_dir},
     }
+
+
+def queue_uncertainty_of_new_clips(session: Session) -> bool:
+    """Queue an ``uncertainty`` job when a model is active, a rendered clip has never been
+    scored, and no such job is waiting; whether one was queued. (A newly active model queues
+    its own job for every clip; this catches the clips that arrive after it.)"""
+    active = session.scalar(select(ModelVersion.id).where(ModelVersion.is_active.is_(True)))
+    if active is None:
+        return False
+    unscored = session.scalar(
+        select(Clip.id)
+        .where(
+            Clip.render_status == "ready",
+            Clip.uncertainty.is_(None),
+            Clip.uncertainty_model.is_(None),
+        )
+        .limit(1)
+    )
+    waiting = session.scalar(
+        select(Job.id)
+        .where(Job.kind == "uncertainty", Job.status.in_(("queued", "running")))
+        .limit(1)
+    )
+    if unscored is None or waiting is not None:
+        return False
+    job_service.enqueue(session=session, kind="uncertainty", payload={"model_version": active})
+    session.commit()
+    return True
 
 
 def default_worker_id() -> str:
@@ -127,6 +161,7 @@ class Worker:
         self._stop = threading.Event()
         self._abandon = threading.Event()
         self._stop_time = 0.0
+        self._next_uncertainty_check = 0.0
 
     # --- control ----------------------------------------------------------------------------
 
@@ -207,8 +242,17 @@ class Worker:
         return len(reclaimed)
 
     def when_idle(self) -> None:
-        """What the worker does between jobs: queue a timed training run when one is due
-        (``auto_train_minutes``). A failure is logged; the claim loop goes on."""
+        """What the worker does between jobs: score new clips' uncertainty under the active
+        model, and queue a timed training run when one is due (``auto_train_minutes``).
+        A failure is logged; the claim loop goes on."""
+        now = time.monotonic()
+        if "uncertainty" in self.functions and now >= self._next_uncertainty_check:
+            self._next_uncertainty_check = now + UNCERTAINTY_CHECK_S
+            try:
+                with self.session_factory() as session:
+                    queue_uncertainty_of_new_clips(session)
+            except SQLAlchemyError:
+                log.exception("could not check for clips without an uncertainty")
         if self.settings.auto_train_minutes <= 0 or "train" not in self.functions:
             return
         from app.training import runs as run_service  # the train job imports it too, lazily

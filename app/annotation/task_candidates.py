@@ -45,6 +45,7 @@ class Candidate:
     perplexing: float = 0.0
     disagree: float = 0.0
     score: float = 0.0
+    uncertainty: float | None = None
 
 
 CANDIDATE_COLUMNS = (
@@ -110,22 +111,28 @@ def annotator_view(
 
 
 def candidate_rows(session: Session, query: Any) -> list[Candidate]:
-    """The candidates a ``select(*CANDIDATE_COLUMNS)`` query reads."""
-    return [
-        Candidate(int(i), int(n), float(need), int(key), int(rev))
-        for i, n, need, key, rev in session.execute(query)
-    ]
+    """The candidates a ``select(*CANDIDATE_COLUMNS)`` query reads (with ``Clip.uncertainty``
+    as a sixth column, if it has one)."""
+    rows = []
+    for i, n, need, key, rev, *rest in session.execute(query):
+        candidate = Candidate(int(i), int(n), float(need), int(key), int(rev))
+        if rest:
+            candidate.uncertainty = rest[0]
+        rows.append(candidate)
+    return rows
 
 
 def _pages(
-    session: Session, where: list[Any], order: list[Any], after: Any
+    session: Session, where: list[Any], order: list[Any], after: Any, *, uncertain: bool = False
 ) -> Iterator[list[Candidate]]:
-    """Pages of ``_PAGE`` rows in ``order`` (keyset: ``after(last row)`` is the next filter)."""
+    """Pages of ``_PAGE`` rows in ``order`` (keyset: ``after(last row)`` is the next filter;
+    ``uncertain``: the rows carry the clip's uncertainty)."""
+    columns = (*CANDIDATE_COLUMNS, Clip.uncertainty) if uncertain else CANDIDATE_COLUMNS
     cursor: list[Any] = []
     while True:
         rows = candidate_rows(
             session,
-            select(*CANDIDATE_COLUMNS).where(*where, *cursor).order_by(*order).limit(_PAGE),
+            select(*columns).where(*where, *cursor).order_by(*order).limit(_PAGE),
         )
         if rows:
             yield rows
@@ -202,6 +209,40 @@ def window(
         found += taken[:n]
     found.sort(key=lambda c: (c.task_key - start) % TASK_KEY_RING)
     return found[:n]
+
+
+def below_floor(annotator: AnnotatorView, statuses: Sequence[str], floor: int) -> Candidate | None:
+    """The first clip of ``statuses`` with fewer than ``floor`` usable sentences that the
+    annotator may be offered: fewest first, equal counts round the annotator's ring
+    (``ix_clips_coverage``)."""
+    offset = user_offset(annotator.user_id)
+    for status in statuses:
+        for count in range(floor):  # one count at a time: an index walk each
+            where = [Clip.render_status == status, Clip.n_usable_annotations == count]
+            for page in _ring_pages(annotator.session, where, offset):
+                kept = annotator.keep(page)
+                if kept:
+                    return kept[0]
+    return None
+
+
+def most_uncertain(annotator: AnnotatorView, statuses: Sequence[str]) -> Candidate | None:
+    """The clip of ``statuses`` the active model is least sure of (highest ``uncertainty``)
+    that the annotator may be offered; None when no clip has one (``ix_clips_uncertainty``)."""
+    for status in statuses:
+        where = [Clip.render_status == status, Clip.uncertainty.is_not(None)]
+        order = [Clip.uncertainty.desc(), Clip.id.desc()]
+
+        def after(c: Candidate) -> Any:
+            return tuple_(Clip.uncertainty, Clip.id) < tuple_(
+                literal(c.uncertainty), literal(c.clip_id)
+            )
+
+        for page in _pages(annotator.session, where, order, after, uncertain=True):
+            kept = annotator.keep(page)
+            if kept:
+                return kept[0]
+    return None
 
 
 def lacking_segment(

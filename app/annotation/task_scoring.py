@@ -52,6 +52,14 @@ STOPWORDS = frozenset(
 DEFAULT_SUBJECT = "a person"
 
 
+# How /tasks/next picks the clip (the fairness rules of task_candidates.first_choice hold in all):
+# "least-annotated": the score above (need, and with a model perplexity and disagreement);
+# "random": any clip the annotator may be offered, uniformly;
+# "uncertain": every clip first reaches ``coverage_floor`` sentences, then the clip the active
+# model is least sure of (``Clip.uncertainty``, computed by the worker).
+STRATEGIES = ("least-annotated", "random", "uncertain")
+
+
 @dataclass(frozen=True)
 class TaskPolicy:
     max_own_per_clip: int = 3
@@ -60,6 +68,14 @@ class TaskPolicy:
     n_described: int = 5
     max_describe_calls: int = 2
     bandwidth_s: float = 1.0
+    strategy: str = "least-annotated"
+    coverage_floor: int = 2
+
+    def __post_init__(self) -> None:
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"task strategy must be one of {', '.join(STRATEGIES)}")
+        if self.coverage_floor < 0:
+            raise ValueError(f"coverage_floor must be >= 0 (got {self.coverage_floor})")
 
 
 def need_score(n_annotations: int, duration_s: float) -> float:

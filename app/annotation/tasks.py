@@ -38,10 +38,13 @@ from app.annotation.models import SKIP_REASONS, Annotation, Segment, TaskSkip, s
 from app.annotation.schemas import TaskSkipCreate, TaskSkipPublic
 from app.annotation.task_cache import clear_caches
 from app.annotation.task_candidates import (
+    AnnotatorView,
     Candidate,
     annotator_view,
+    below_floor,
     first_choice,
     lacking_segment,
+    most_uncertain,
     neediest,
     window,
 )
@@ -64,6 +67,8 @@ from app.users.models import User
 __all__ = ["Task", "TaskModel", "TaskPolicy", "choose_task", "clear_caches", "skip_task"]
 
 log = logging.getLogger(__name__)
+
+RANDOM_DRAW = 16  # clips the "random" strategy draws from, after a random point of the ring
 
 
 class TaskModel(Protocol):
@@ -183,6 +188,45 @@ def _clip_disagreements(
         c.disagree = worst
 
 
+def _by_strategy(
+    annotator: AnnotatorView,
+    statuses: Sequence[str],
+    policy: TaskPolicy,
+    model: TaskModel | None,
+) -> tuple[Candidate, str] | None:
+    """The clip ``policy.strategy`` picks and why, or None for the score of ``least-annotated``
+    (also what ``uncertain`` falls back to before a model has scored any clip)."""
+    if policy.strategy == "random":
+        # The clips after a random point of the task_key ring, then one of them at random:
+        # the first after the point alone would favour clips after wide gaps of the ring.
+        rng = np.random.default_rng()
+        picked = window(annotator, statuses, int(rng.integers(TASK_KEY_RING)), RANDOM_DRAW, set())
+        if not picked:
+            return None
+        return picked[
+            int(rng.integers(len(picked)))
+        ], "strategy random: any clip you may be offered"
+    if policy.strategy != "uncertain":
+        return None
+    if policy.coverage_floor > 0:
+        sparse = below_floor(annotator, statuses, policy.coverage_floor)
+        if sparse is not None:
+            return sparse, (
+                f"strategy uncertain: every clip first gets {policy.coverage_floor} sentences "
+                f"(this one has {sparse.n_annotations})"
+            )
+    if model is None:
+        return None
+    unsure = most_uncertain(annotator, statuses)
+    if unsure is None or unsure.uncertainty is None:
+        return None
+    return unsure, (
+        f"strategy uncertain: the model is least sure of this clip (uncertainty "
+        f"{unsure.uncertainty:.2f}: its best sentence is right with probability "
+        f"{1.0 - unsure.uncertainty:.2f})"
+    )
+
+
 def choose_task(
     *,
     session: Session,
@@ -206,8 +250,12 @@ def choose_task(
     n_done = user.n_annotations or 0
     notes: list[str] = []
     statuses, best = first_choice(annotator, notes)
+    chosen = None if statuses is None else _by_strategy(annotator, statuses, policy, model)
 
-    if model is None:
+    if chosen is not None:
+        best, why = chosen
+        best.score = best.uncertainty if best.uncertainty is not None else task_score(best.need)
+    elif model is None:
         best.score = task_score(best.need)
     else:
         pool = [best]
@@ -241,13 +289,15 @@ def choose_task(
         time_s = playback_time(clip.duration_s, times, bandwidth_s=policy.bandwidth_s)
         where = "the time with the fewest sentences nearby"
     terms = f"need {best.need:.2f} ({best.n_annotations} sentences in {clip.duration_s:.1f} s)"
-    if model is not None:
+    if model is not None and chosen is None:
         ppl = "none" if best.perplexity is None else f"{best.perplexity:.2f} nats/word"
         terms += (
             f", perplexing {best.perplexing:.2f} (log-perplexity {ppl}),"
             f" disagreement {best.disagree:.2f}"
         )
     reason = f"score {best.score:.3f}: {terms}; time is {where}"
+    if chosen is not None:
+        reason = f"{chosen[1]}; {terms}; time is {where}"
     if notes:
         reason += "; " + "; ".join(notes)
     return Task(

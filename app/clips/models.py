@@ -33,6 +33,10 @@ class Clip(Base):
         Index("ix_clips_task_order", "render_status", "need", "task_key", "id"),
         # Random windows of clips (the model-scored sample) by status.
         Index("ix_clips_task_key", "render_status", "task_key", "id"),
+        # The "uncertain" task strategy: most uncertain first (read backwards), after the
+        # coverage floor: fewest sentences first, then round the ring.
+        Index("ix_clips_uncertainty", "render_status", "uncertainty", "id"),
+        Index("ix_clips_coverage", "render_status", "n_usable_annotations", "task_key", "id"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -62,3 +66,7 @@ class Clip(Base):
     # Bumped by every insert, edit, review or delete of the clip's sentences (cache keys).
     annotations_rev: Mapped[int] = mapped_column(default=0, server_default="0")
     task_key: Mapped[int] = mapped_column(default=new_task_key, server_default="0")
+    # 1 - P(the active model's top sentence is right), written by the worker's uncertainty job
+    # for the model version ``uncertainty_model`` (None: not yet computed for any).
+    uncertainty: Mapped[float | None] = mapped_column(default=None)
+    uncertainty_model: Mapped[int | None] = mapped_column(default=None)

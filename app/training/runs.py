@@ -44,7 +44,12 @@ from app.training.dataset import PairsSegment, clip_features, segment_features
 from app.training.models import ModelVersion, TrainingRun
 from app.training.pipeline import TrainedModel
 from app.training.place import RunPlace
-from app.training.versions import active_model_or_none, file_sha256, serialise_training
+from app.training.versions import (
+    active_model_or_none,
+    file_sha256,
+    queue_uncertainty_refresh,
+    serialise_training,
+)
 
 log = logging.getLogger(__name__)
 
@@ -410,6 +415,9 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
             is_active=activate_new,
         )
         session.add(version)
+        if activate_new:
+            session.flush()  # the version's id, for the job that scores clips with it
+            queue_uncertainty_refresh(session=session, version_id=version.id)
         run.status, run.stage, run.progress = "succeeded", "done", 1.0
         run.metrics, run.timings, run.finished_at = metrics, timings, utcnow()
         session.commit()

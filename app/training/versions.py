@@ -6,12 +6,15 @@ import hashlib
 import logging
 import threading
 from collections import OrderedDict
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import select, text, update
 from sqlalchemy.orm import Session
 
 from app.errors import AppError, Conflict, NotFound
+from app.jobs import service as job_service
 from app.training.models import ModelVersion
 from app.training.pipeline import TrainedModel, load_trained_model
 
@@ -45,6 +48,18 @@ def list_versions(*, session: Session, offset: int = 0, limit: int = 100) -> lis
     return list(session.scalars(query))
 
 
+def queue_uncertainty_refresh(
+    *, session: Session, version_id: int, clip_ids: Sequence[int] | None = None
+) -> None:
+    """Queue the worker's ``uncertainty`` job for model version ``version_id``: every rendered
+    clip it has not scored, or only ``clip_ids`` (``app.training.uncertainty``). Part of the
+    caller's transaction."""
+    payload: dict[str, Any] = {"model_version": version_id}
+    if clip_ids is not None:
+        payload["clip_ids"] = [int(i) for i in clip_ids]
+    job_service.enqueue(session=session, kind="uncertainty", payload=payload)
+
+
 def activate(*, session: Session, version_id: int, models_dir: Path | None = None) -> ModelVersion:
     """Make ``version_id`` the one active version (the old one is deactivated in the same commit).
 
@@ -63,6 +78,7 @@ def activate(*, session: Session, version_id: int, models_dir: Path | None = Non
             update(ModelVersion).where(ModelVersion.is_active.is_(True)).values(is_active=False)
         )
         version.is_active = True
+        queue_uncertainty_refresh(session=session, version_id=version.id)
     session.commit()
     session.refresh(version)
     return version

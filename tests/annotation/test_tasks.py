@@ -485,3 +485,74 @@ def test_next_task_walk_agrees_with_rules_over_every_row(session_factory, settin
                         TaskSkip(annotator_id=user.id, clip_id=expected, time_s=0.0, created_at=now)
                     )
             session.commit()
+
+
+# --- strategies -------------------------------------------------------------------------------
+def set_uncertainty(session_factory, clip_id, value, model_version=1):
+    from app.clips.models import Clip
+
+    with session_factory() as session:
+        clip = session.get(Clip, clip_id)
+        clip.uncertainty, clip.uncertainty_model = value, model_version
+        session.commit()
+
+
+def test_uncertain_strategy_covers_every_clip_first_then_asks_where_the_model_is_unsure(
+    session_factory, settings, tiny_model
+):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in range(3)]
+    other, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    annotate(session_factory, clips[0].id, other.id, 2)
+    annotate(session_factory, clips[1].id, other.id, 5)
+    for clip, value in zip(clips, (0.1, 0.8, 0.4), strict=True):
+        set_uncertainty(session_factory, clip.id, value)
+    policy = tasks.TaskPolicy(strategy="uncertain", coverage_floor=2)
+    # Clip 2 has no sentence yet: the coverage floor first, however sure the model is of it.
+    task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
+    assert task.clip_id == clips[2].id, task.reason
+    assert "every clip first gets 2 sentences (this one has 0)" in task.reason
+    annotate(session_factory, clips[2].id, other.id, 2)
+    # Every clip has 2: now the one the model is least sure of, though it has the most sentences.
+    task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
+    assert task.clip_id == clips[1].id, task.reason
+    assert "uncertainty 0.80" in task.reason and task.score == pytest.approx(0.8)
+    # The fairness rules still hold: what I wrote recently waits.
+    annotate(session_factory, clips[1].id, me.id, 1, ago_s=10)
+    task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
+    assert task.clip_id == clips[2].id, task.reason  # 0.4, the next least sure
+    # Without a model (or before it scored any clip) the score of least-annotated decides.
+    plain = choose(session_factory, settings, me, policy=policy)
+    assert plain.clip_id in {clips[0].id, clips[2].id} and plain.reason.startswith("score 0.667")
+
+
+def test_random_strategy_spreads_over_the_clips(session_factory, settings):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in range(4)]
+    other, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    for i, clip in enumerate(clips):
+        annotate(session_factory, clip.id, other.id, i)
+    least = {choose(session_factory, settings, me).clip_id for _ in range(10)}
+    assert least == {clips[0].id}  # least-annotated: always the same neediest clip
+    policy = tasks.TaskPolicy(strategy="random")
+    picked = [choose(session_factory, settings, me, policy=policy) for _ in range(40)]
+    assert {t.clip_id for t in picked} == {c.id for c in clips}  # 40 draws: each of 4 is seen
+    assert all(t.reason.startswith("strategy random") for t in picked)
+
+
+def test_task_policy_rejects_an_unknown_strategy():
+    with pytest.raises(ValueError, match="least-annotated, random, uncertain"):
+        tasks.TaskPolicy(strategy="hardest")
+
+
+def test_the_task_route_follows_the_strategy_setting(client, session_factory, settings):
+    clips = [add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in range(3)]
+    other, _ = make_user(session_factory, "annotator")
+    _, headers = make_user(session_factory, "annotator")
+    for i, clip in enumerate(clips):
+        annotate(session_factory, clip.id, other.id, i)
+    settings.task_strategy = "random"
+    seen = {client.get("/api/v1/tasks/next", headers=headers).json()["clip_id"] for _ in range(30)}
+    assert seen == {c.id for c in clips}
+    settings.task_strategy = "least-annotated"
+    assert client.get("/api/v1/tasks/next", headers=headers).json()["clip_id"] == clips[0].id

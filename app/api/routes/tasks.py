@@ -43,8 +43,15 @@ def read_next_task(session: SessionDep, settings: SettingsDep, user: AnnotatorUs
     model = task_model(
         session=session, models_dir=settings.models_dir, media_dir=settings.media_dir
     )
+    policy = task_service.TaskPolicy(
+        strategy=settings.task_strategy, coverage_floor=settings.task_coverage_floor
+    )
     task = task_service.choose_task(
-        session=session, user=user, subject_words=settings.subject_words, model=model
+        session=session,
+        user=user,
+        subject_words=settings.subject_words,
+        model=model,
+        policy=policy,
     )
     return task_public(task)
 

@@ -1,0 +1,39 @@
+"""clips.uncertainty for the "uncertain" task strategy (issue 18)
+
+Revision ID: 20261223_clip_uncertainty
+Revises: 20261222_name_folded
+Create Date: 2026-12-23 17:00:00
+
+The worker writes each clip's uncertainty under the active model (and which model it was); the
+indexes let ``/tasks/next`` walk the most uncertain clips first, and the clips under the coverage
+floor (fewest sentences first), without reading every clip.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import sqlalchemy as sa
+from alembic import op
+
+revision: str = "20261223_clip_uncertainty"
+down_revision: str | None = "20261222_name_folded"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
+
+
+def upgrade() -> None:
+    # Plain ADD COLUMNs, no batch copy: annotations, segments and skips refer to clips.
+    op.add_column("clips", sa.Column("uncertainty", sa.Double(), nullable=True))
+    op.add_column("clips", sa.Column("uncertainty_model", sa.Integer(), nullable=True))
+    op.create_index("ix_clips_uncertainty", "clips", ["render_status", "uncertainty", "id"])
+    op.create_index(
+        "ix_clips_coverage", "clips", ["render_status", "n_usable_annotations", "task_key", "id"]
+    )
+
+
+def downgrade() -> None:
+    op.drop_index("ix_clips_coverage", table_name="clips")
+    op.drop_index("ix_clips_uncertainty", table_name="clips")
+    op.drop_column("clips", "uncertainty_model")
+    op.drop_column("clips", "uncertainty")

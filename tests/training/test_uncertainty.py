@@ -1,0 +1,89 @@
+"""Clips' uncertainty under the active model: the worker's job, queued on activation and for
+clips that arrive later (the "uncertain" task strategy reads it)."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import select, update
+
+from app.clips.models import Clip
+from app.jobs.models import Job
+from app.training import pipeline
+from app.training.models import ModelVersion
+from app.training.uncertainty import clip_uncertainty
+from tests.utils import make_user
+from tests.utils.training import add_paired_clip, build_dataset, train
+from worker import jobs
+from worker.main import Worker, job_arguments
+
+
+def uncertainty_worker(session_factory, settings) -> Worker:
+    return Worker(
+        session_factory=session_factory,
+        settings=settings,
+        functions={"uncertainty": jobs.uncertainty},
+        arguments={"uncertainty": job_arguments(settings)["uncertainty"]},
+    )
+
+
+def ready(session_factory) -> None:
+    with session_factory() as session:
+        session.execute(update(Clip).values(render_status="ready"))
+        session.commit()
+
+
+def scores(session_factory) -> dict[int, tuple[float | None, int | None]]:
+    with session_factory() as session:
+        rows = session.execute(select(Clip.id, Clip.uncertainty, Clip.uncertainty_model))
+        return {i: (u, m) for i, u, m in rows}
+
+
+def test_a_new_active_model_scores_every_clip_and_later_clips_too(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, actions=("walk", "wave"), clips_per_action=2)
+    ready(session_factory)
+    train(session_factory, settings)
+    with session_factory() as session:
+        version = session.scalars(select(ModelVersion).where(ModelVersion.is_active)).one()
+        queued = session.scalars(select(Job).where(Job.kind == "uncertainty")).all()
+    assert [j.payload for j in queued] == [{"model_version": version.id}]
+    assert all(u is None for u, _ in scores(session_factory).values())
+
+    worker = uncertainty_worker(session_factory, settings)
+    assert worker.run_once() and not worker.run_once()
+    scored = scores(session_factory)
+    assert len(scored) == 4 and all(m == version.id for _, m in scored.values())
+    assert all(0.0 <= u <= 1.0 for u, _ in scored.values())
+    # The figure is 1 - the probability shown beside the model's best sentence for the clip.
+    model = pipeline.load_trained_model(settings.models_dir / version.path)
+    with session_factory() as session:
+        clip = session.scalars(select(Clip).order_by(Clip.id)).first()
+    assert scored[clip.id][0] == pytest.approx(
+        clip_uncertainty(model, settings.media_dir / clip.bvh_path)
+    )
+
+    # A clip that arrives later: the idle worker notices it and queues one job for it.
+    researcher, _ = make_user(session_factory, "researcher")
+    annotator, _ = make_user(session_factory, "annotator")
+    with session_factory() as session:
+        add_paired_clip(
+            session, settings, "walk", rng, author_id=researcher.id, annotator_id=annotator.id
+        )
+    ready(session_factory)
+    worker.when_idle()
+    worker._next_uncertainty_check = 0.0
+    worker.when_idle()  # a job is waiting: not a second one
+    with session_factory() as session:
+        assert len(session.scalars(select(Job).where(Job.kind == "uncertainty")).all()) == 2
+    assert worker.run_once()
+    assert all(u is not None and m == version.id for u, m in scores(session_factory).values())
+
+
+def test_the_job_of_a_model_no_longer_active_scores_nothing(session_factory, settings, rng):
+    build_dataset(session_factory, settings, rng, actions=("walk", "wave"), clips_per_action=2)
+    ready(session_factory)
+    train(session_factory, settings)
+    with session_factory() as session:
+        session.execute(update(ModelVersion).values(is_active=False))
+        session.commit()
+    assert uncertainty_worker(session_factory, settings).run_once()
+    assert all(u is None and m is None for u, m in scores(session_factory).values())
