@@ -115,3 +115,18 @@ class Guidance(Base):
         ForeignKey("users.id", ondelete="SET NULL"), default=None
     )
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+
+
+class TaskSettings(Base):
+    """How ``/tasks/next`` picks a clip, as an admin set it on the Admin page (one row; none:
+    the server's ``task_strategy`` and ``task_coverage_floor`` settings)."""
+
+    __tablename__ = "task_settings"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    strategy: Mapped[str] = mapped_column(String(32))
+    coverage_floor: Mapped[int]
+    updated_by: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL"), default=None
+    )
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)

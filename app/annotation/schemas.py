@@ -8,7 +8,7 @@ what to fix.
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.config import JsonDict, JsonValue
@@ -319,6 +319,30 @@ class GuidancePublic(GuidanceUpdate):
     updated_at: datetime | None
     updated_by: str | None
     is_default: bool = Field(description="No admin has edited them yet")
+
+    @field_validator("updated_at")
+    @classmethod
+    def _utc(cls, value: datetime | None) -> datetime | None:
+        return value.replace(tzinfo=UTC) if value is not None and value.tzinfo is None else value
+
+
+class TaskStrategyUpdate(BaseModel):
+    strategy: Literal["least-annotated", "random", "uncertain"] = Field(
+        description="least-annotated: the neediest clip (with a model, also the most perplexing "
+        "and most disputed); random: any clip; uncertain: every clip first gets coverage_floor "
+        "sentences, then the clip the active model is least sure of"
+    )
+    coverage_floor: Annotated[int, Field(ge=0, le=100)] = Field(
+        default=2, description="uncertain: sentences every clip gets before the model decides"
+    )
+
+
+class TaskStrategyPublic(TaskStrategyUpdate):
+    is_default: bool = Field(description="No admin has set it: the server's settings apply")
+    updated_by: str | None
+    updated_at: datetime | None
+    n_clips: int = Field(description="Rendered clips")
+    n_scored: int = Field(description="Rendered clips with an uncertainty under the active model")
 
     @field_validator("updated_at")
     @classmethod

@@ -15,6 +15,7 @@ from app.api.routes import (
     progress,
     segments,
     stats,
+    task_strategy,
     tasks,
     training,
     users,
@@ -39,3 +40,4 @@ api_router.include_router(progress.router, tags=["progress"])
 api_router.include_router(boundaries.router, tags=["segments"])
 api_router.include_router(pairing.router, tags=["segments"])
 api_router.include_router(guidance.router, tags=["annotations"])
+api_router.include_router(task_strategy.router, tags=["tasks"])

@@ -236,6 +236,14 @@ class Description:
     weights: list[float]
     not_sure: bool = False
 
+    @property
+    def uncertainty(self) -> float:
+        """1 - the probability that the top sentence describes the motion (1 without one):
+        what the ``uncertain`` task strategy asks the crowd about first."""
+        if not self.sentences:
+            return 1.0
+        return float(min(1.0, max(0.0, 1.0 - self.sentences[0][1])))
+
 
 def _model_input(
     features: np.ndarray,

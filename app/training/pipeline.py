@@ -426,10 +426,12 @@ def evaluate_split(
     progress: bool = False,
     on_progress: Callable[[str, float], None] | None = None,
     with_retrieval: bool = False,
+    on_model: Callable[[str, TrainedModel], None] | None = None,
 ) -> list[EvaluationResult]:
     """Train each config on ``train_idx``, describe the ``test_idx`` segments, score top-k.
 
-    ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`.
+    ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`;
+    ``on_model(config name, model)`` sees each trained model (to describe more with it).
     ``with_retrieval`` adds the peers' rows on the same split: ``retrieval`` (nearest
     neighbours on segment summaries) and ``retrieval-rocket`` (on MiniRocket features).
     """
@@ -525,6 +527,8 @@ def evaluate_split(
             progress=progress,
             on_progress=on_progress,
         )
+        if on_model is not None:
+            on_model(config.name, model)
         tops, correct, timings = [], [], []
         shown: list[list[float]] = []
         flags: list[bool] = []

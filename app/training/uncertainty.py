@@ -20,7 +20,6 @@ from app.clips.models import Clip
 from app.errors import AppError
 from app.training import pipeline
 from app.training.dataset import clip_features
-from app.training.models import ModelVersion
 from app.training.versions import load_active_model
 
 log = logging.getLogger(__name__)
@@ -31,10 +30,7 @@ BATCH = 50  # clips described per commit
 def clip_uncertainty(model: pipeline.TrainedModel, bvh_file: Path) -> float:
     """1 - the probability of the model's top sentence for the whole clip (1 if it has none)."""
     features = clip_features(bvh_file, model.features)
-    description = pipeline.describe_features(model, features, k=1)
-    if not description.sentences:
-        return 1.0
-    return float(min(1.0, max(0.0, 1.0 - description.sentences[0][1])))
+    return pipeline.describe_features(model, features, k=1).uncertainty
 
 
 def refresh_uncertainties(
@@ -80,8 +76,3 @@ def refresh_uncertainties(
         n_done += len(batch)
         if on_progress is not None:
             on_progress(n_done)
-
-
-def active_version_id(session: Session) -> int | None:
-    """The id of the active model version, or None."""
-    return session.scalar(select(ModelVersion.id).where(ModelVersion.is_active.is_(True)))

@@ -48,6 +48,11 @@ def list_versions(*, session: Session, offset: int = 0, limit: int = 100) -> lis
     return list(session.scalars(query))
 
 
+def active_version_id(session: Session) -> int | None:
+    """The id of the active model version, or None."""
+    return session.scalar(select(ModelVersion.id).where(ModelVersion.is_active.is_(True)))
+
+
 def queue_uncertainty_refresh(
     *, session: Session, version_id: int, clip_ids: Sequence[int] | None = None
 ) -> None:

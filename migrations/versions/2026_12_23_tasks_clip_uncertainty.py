@@ -1,4 +1,4 @@
-"""clips.uncertainty for the "uncertain" task strategy (issue 18)
+"""clips.uncertainty and task_settings for the task strategies (issue 18)
 
 Revision ID: 20261223_clip_uncertainty
 Revises: 20261222_name_folded
@@ -6,7 +6,8 @@ Create Date: 2026-12-23 17:00:00
 
 The worker writes each clip's uncertainty under the active model (and which model it was); the
 indexes let ``/tasks/next`` walk the most uncertain clips first, and the clips under the coverage
-floor (fewest sentences first), without reading every clip.
+floor (fewest sentences first), without reading every clip. ``task_settings`` holds the
+strategy an admin chose (one row; none: the server's settings).
 """
 
 from __future__ import annotations
@@ -26,6 +27,16 @@ def upgrade() -> None:
     # Plain ADD COLUMNs, no batch copy: annotations, segments and skips refer to clips.
     op.add_column("clips", sa.Column("uncertainty", sa.Double(), nullable=True))
     op.add_column("clips", sa.Column("uncertainty_model", sa.Integer(), nullable=True))
+    op.create_table(
+        "task_settings",
+        sa.Column("id", sa.Integer(), nullable=False),
+        sa.Column("strategy", sa.String(length=32), nullable=False),
+        sa.Column("coverage_floor", sa.Integer(), nullable=False),
+        sa.Column("updated_by", sa.Integer(), nullable=True),
+        sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
+        sa.ForeignKeyConstraint(["updated_by"], ["users.id"], ondelete="SET NULL"),
+        sa.PrimaryKeyConstraint("id"),
+    )
     op.create_index("ix_clips_uncertainty", "clips", ["render_status", "uncertainty", "id"])
     op.create_index(
         "ix_clips_coverage", "clips", ["render_status", "n_usable_annotations", "task_key", "id"]
@@ -33,6 +44,7 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
+    op.drop_table("task_settings")
     op.drop_index("ix_clips_coverage", table_name="clips")
     op.drop_index("ix_clips_uncertainty", table_name="clips")
     op.drop_column("clips", "uncertainty_model")

@@ -420,6 +420,57 @@ async function saveGuidance(event) {
   }
 }
 
+const STRATEGY_MEANS = {
+  "least-annotated": "The clip with the fewest sentences per second; with a trained model, clips "
+    + "whose sentences it finds perplexing or that it describes differently from the crowd.",
+  random: "Any clip, at random: the baseline to compare the others with.",
+  uncertain: "Every clip first reaches the coverage floor; then the clip the active model is "
+    + "least sure of (1 − the probability of its best sentence), scored by the worker.",
+};
+
+function showStrategyMeaning() {
+  $("strategy-means").textContent = STRATEGY_MEANS[$("strategy-choice").value] || "";
+  $("strategy-floor").disabled = $("strategy-choice").value !== "uncertain";
+}
+
+async function loadStrategy() {
+  try {
+    const s = await api("/task-strategy");
+    $("strategy-choice").value = s.strategy;
+    $("strategy-floor").value = s.coverage_floor;
+    const who = s.is_default ? "The server's setting (MOTIONSCRIBE_TASK_STRATEGY)."
+      : `Set by ${s.updated_by || "?"} on ${when(s.updated_at)}.`;
+    $("strategy-state").textContent = `${who} The active model has scored ${s.n_scored} of `
+      + `${s.n_clips} rendered clips.`;
+    showStrategyMeaning();
+  } catch (e) {
+    $("strategy-error").textContent = `Could not load the task strategy: ${e.message}`;
+  }
+}
+
+async function saveStrategy(event) {
+  event.preventDefault();
+  const floor = $("strategy-floor");
+  setFieldError(floor, "strategy-error", "");
+  const value = Number(floor.value);
+  if (!Number.isInteger(value) || value < 0 || value > 100) {
+    setFieldError(floor, "strategy-error", "The coverage floor is a whole number from 0 to 100.");
+    floor.focus();
+    return;
+  }
+  try {
+    await api("/task-strategy", { method: "PUT", json: {
+      strategy: $("strategy-choice").value, coverage_floor: value } });
+    toast("Task strategy saved: it applies from the next task");
+    await loadStrategy();
+  } catch (e) {
+    setFieldError(floor, "strategy-error", e.message);
+  }
+}
+
+$("strategy-form").addEventListener("submit", saveStrategy);
+$("strategy-choice").addEventListener("change", showStrategyMeaning);
+loadStrategy();
 $("guidance-form").addEventListener("submit", saveGuidance);
 loadGuidance();
 $("create-user").addEventListener("submit", createUser);

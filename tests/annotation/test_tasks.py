@@ -556,3 +556,23 @@ def test_the_task_route_follows_the_strategy_setting(client, session_factory, se
     assert seen == {c.id for c in clips}
     settings.task_strategy = "least-annotated"
     assert client.get("/api/v1/tasks/next", headers=headers).json()["clip_id"] == clips[0].id
+
+
+def test_task_strategy_endpoint_is_for_admins_and_checks_its_input(client, session_factory):
+    _, admin = make_user(session_factory, "admin")
+    _, researcher = make_user(session_factory, "researcher")
+    shown = client.get("/api/v1/task-strategy", headers=admin).json()
+    assert shown["strategy"] == "least-annotated" and shown["is_default"] is True
+    assert client.get("/api/v1/task-strategy", headers=researcher).status_code == 403
+    body = {"strategy": "uncertain", "coverage_floor": 1}
+    assert client.put("/api/v1/task-strategy", json=body, headers=researcher).status_code == 403
+    bad = client.put("/api/v1/task-strategy", json={"strategy": "hardest"}, headers=admin)
+    assert bad.status_code == 422
+    floor = client.put(
+        "/api/v1/task-strategy", json={"strategy": "uncertain", "coverage_floor": -1}, headers=admin
+    )
+    assert floor.status_code == 422
+    assert client.get("/api/v1/task-strategy", headers=admin).json()["is_default"] is True
+    saved = client.put("/api/v1/task-strategy", json=body, headers=admin).json()
+    assert saved["strategy"] == "uncertain" and saved["coverage_floor"] == 1
+    assert saved["is_default"] is False and saved["updated_by"]

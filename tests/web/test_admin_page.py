@@ -180,6 +180,43 @@ def test_admin_edits_the_instructions_annotators_see(live_server, page, session_
     expect(page.locator("#guide")).not_to_have_attribute("open", "")
 
 
+def test_admin_switches_the_task_strategy_and_annotators_get_tasks_by_it(
+    live_server, page, app, session_factory
+):
+    from tests.utils.clips import add_clip
+
+    make_user(session_factory, "admin", name="adele")
+    _, annotator = make_user(session_factory, "annotator", name="anke")
+    clip = add_clip(session_factory, app.state.settings, "walk", duration_s=3.0)
+    sign_in(page, live_server, "adele")
+    page.goto(f"{live_server}/admin")
+    expect(page.locator("#strategy-state")).to_contain_text("The server's setting")
+    expect(page.locator("#strategy-state")).to_contain_text("scored 0 of 1 rendered clips")
+    expect(page.locator("#strategy-choice")).to_have_value("least-annotated")
+    expect(page.locator("#strategy-floor")).to_be_disabled()
+    page.select_option("#strategy-choice", "uncertain")
+    expect(page.locator("#strategy-means")).to_contain_text("least sure of")
+    page.fill("#strategy-floor", "-1")
+    page.click("#strategy-form button[type=submit]")
+    expect(page.locator("#strategy-error")).to_contain_text("whole number from 0 to 100")
+    page.fill("#strategy-floor", "3")
+    page.click("#strategy-form button[type=submit]")
+    expect(page.locator("#strategy-state")).to_contain_text("Set by adele")
+    page.reload()
+    expect(page.locator("#strategy-choice")).to_have_value("uncertain")
+    expect(page.locator("#strategy-floor")).to_have_value("3")
+    shoot(page, "admin-task-strategy")
+
+    task = httpx.get(f"{live_server}/api/v1/tasks/next", headers=annotator).json()
+    assert task["clip_id"] == clip.id
+    assert task["reason"].startswith("strategy uncertain: every clip first gets 3 sentences")
+    page.select_option("#strategy-choice", "random")
+    page.click("#strategy-form button[type=submit]")
+    expect(page.locator("#strategy-state")).to_contain_text("Set by adele")
+    task = httpx.get(f"{live_server}/api/v1/tasks/next", headers=annotator).json()
+    assert task["reason"].startswith("strategy random")
+
+
 def test_admin_ends_a_users_browser_session(live_server, browser, page, session_factory):
     make_user(session_factory, "admin", name="ada")
     make_user(session_factory, "annotator", name="otto")

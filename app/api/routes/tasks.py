@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
+from app.annotation import task_settings
 from app.annotation import tasks as task_service
 from app.annotation.schemas import TaskClip, TaskPublic, TaskSkipCreate, TaskSkipPublic
 from app.api.deps import AnnotatorUser, SessionDep, SettingsDep
@@ -43,8 +44,10 @@ def read_next_task(session: SessionDep, settings: SettingsDep, user: AnnotatorUs
     model = task_model(
         session=session, models_dir=settings.models_dir, media_dir=settings.media_dir
     )
-    policy = task_service.TaskPolicy(
-        strategy=settings.task_strategy, coverage_floor=settings.task_coverage_floor
+    policy = task_settings.task_policy(
+        session=session,
+        strategy=settings.task_strategy,
+        coverage_floor=settings.task_coverage_floor,
     )
     task = task_service.choose_task(
         session=session,

@@ -1,0 +1,324 @@
+"""Active collection: label accuracy against sentences collected, for each task strategy.
+
+Simulates the crowd loop of ``/tasks/next`` on data whose sentences are known in advance:
+
+- crowd-kit (the real crowd's sentences for Bandai-1; its published split: 124 pool clips of 5
+  sentences, 30 test clips), and
+- simulated Bandai-1 (scripts/build_pairs_bandai.py; styles angry, old, childish and feminine
+  held out as the test set, the other clips are the pool).
+
+Each step, the strategy picks a pool clip and the crowd writes one of that clip's held-back
+sentences (in a random order per seed); after every ``--batch`` sentences the model is
+retrained on what has been collected and label accuracy and acc@1 are measured on the test
+clips. The strategies follow the service's rules (``app.annotation.task_scoring``):
+
+- ``least-annotated``: the clip of highest need (fewest sentences per second), ties at random;
+- ``random``: any clip with sentences left;
+- ``uncertain``: every clip first gets ``--floor`` sentences (fewest first), then the clip the
+  latest model is least sure of (``Description.uncertainty``, 1 - its top sentence's probability).
+
+The model is ``default`` without the calibration folds (``probability_folds=0``: five times
+faster to train; the uncertainty then ranks by the raw evidence, which the calibration maps
+monotonically enough for ranking). Prints, per data set, the mean and spread over seeds of each
+strategy's curve, the area under it (mean label acc over the points), and how many sentences
+each needs to reach ``least-annotated``'s final label acc; writes the curves as JSON for the
+chart in docs/active-learning.md.
+
+    python bench/bench_active.py [--seeds 5] [--batch 31] [--only crowd|simulated] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "scripts"))
+sys.path.insert(0, str(REPO / "bench"))
+
+import build_pairs_bandai  # noqa: E402
+from bench_accuracy import STYLE_FOLDS, style_of  # noqa: E402
+
+from app.annotation.task_scoring import STRATEGIES, need_score  # noqa: E402
+from app.learning.describer import PRESETS  # noqa: E402
+from app.motion.features import FeatureConfig  # noqa: E402
+from app.training import pipeline  # noqa: E402
+from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402
+
+CONFIG = PRESETS["default"].replace(probability_folds=0)
+
+
+def pick(
+    strategy: str,
+    taken: np.ndarray,
+    left: np.ndarray,
+    durations: np.ndarray,
+    uncertainty: np.ndarray | None,
+    floor: int,
+    rng: np.random.Generator,
+) -> int:
+    """The pool clip ``strategy`` asks about next (only clips with sentences ``left``)."""
+    open_ = np.flatnonzero(left > 0)
+    tie = rng.random(len(open_)) * 1e-9  # equal scores go at random
+    if strategy == "random":
+        return int(rng.choice(open_))
+    if strategy == "uncertain":
+        sparse = open_[taken[open_] < floor]
+        if len(sparse):
+            counts = taken[sparse] + rng.random(len(sparse)) * 1e-3
+            return int(sparse[np.argmin(counts)])
+        if uncertainty is not None:
+            return int(open_[np.argmax(uncertainty[open_] + tie)])
+    need = np.array([need_score(int(taken[i]), float(durations[i])) for i in open_])
+    return int(open_[np.argmax(need + tie)])
+
+
+def collect(
+    pool: list[PairsSegment],
+    test: list[PairsSegment],
+    pool_features: list[np.ndarray],
+    test_features: list[np.ndarray],
+    strategy: str,
+    seed: int,
+    batch: int,
+    floor: int,
+) -> list[tuple[int, float, float]]:
+    """One simulated collection: (sentences collected, label acc, acc@1) after every batch."""
+    rng = np.random.default_rng(seed)
+    order = [list(rng.permutation(len(s.sentences))) for s in pool]
+    taken = np.zeros(len(pool), dtype=int)
+    left = np.array([len(s.sentences) for s in pool])
+    durations = np.array([float(f.shape[0]) / FeatureConfig().fps for f in pool_features])
+    uncertainty: np.ndarray | None = None
+    curve: list[tuple[int, float, float]] = []
+    total = int(left.sum())
+    n = 0
+    while n < total:
+        for _ in range(min(batch, total - n)):
+            i = pick(strategy, taken, left, durations, uncertainty, floor, rng)
+            taken[i] += 1
+            left[i] -= 1
+            n += 1
+        collected = [i for i in range(len(pool)) if taken[i] > 0]
+        train = []
+        for i in collected:
+            copy = PairsSegment(pool[i].clip, pool[i].start_s, pool[i].end_s, label=pool[i].label)
+            for j in order[i][: taken[i]]:
+                copy.add(pool[i].sentences[j])
+            train.append(copy)
+        models: list[pipeline.TrainedModel] = []
+        segments = train + test
+        features = [pool_features[i] for i in collected] + test_features
+        result = pipeline.evaluate_split(
+            segments,
+            features,
+            list(range(len(train))),
+            list(range(len(train), len(segments))),
+            [CONFIG],
+            k=5,
+            seed=seed,
+            on_model=lambda _, model, kept=models: kept.append(model),
+        )[0]
+        report = result.report
+        curve.append((n, float(report.label_accuracy or 0.0), float(report.accuracy_at_k[0])))
+        describer = models[0].describer
+        uncertainty = np.array([describer.describe(f, 1).uncertainty for f in pool_features])
+    return curve
+
+
+def sentences_to_reach(curve: list[tuple[int, float, float]], level: float) -> int | None:
+    for n, label_acc, _ in curve:
+        if label_acc >= level - 1e-9:
+            return n
+    return None
+
+
+def data_sets(data: Path, only: list[str] | None, tmp: Path):  # type: ignore[no-untyped-def]
+    bandai = data / "bandai-1"
+    if not only or "crowd" in only:
+        segments = read_pairs(data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+        pool = [s for s in segments if s.split != "test"]
+        test = [s for s in segments if s.split == "test"]
+        yield "crowd-kit (real crowd), published split", pool, test, bandai
+    if not only or "simulated" in only:
+        pairs = tmp / "simulated.csv"
+        with contextlib.redirect_stdout(io.StringIO()):
+            build_pairs_bandai.main([str(bandai), "-o", str(pairs)])
+        segments = read_pairs(pairs, split_column="split")
+        held_out = set(STYLE_FOLDS[0])
+        pool = [s for s in segments if style_of(s.clip) not in held_out]
+        test = [s for s in segments if style_of(s.clip) in held_out]
+        yield f"simulated Bandai-1, styles {', '.join(STYLE_FOLDS[0])} held out", pool, test, bandai
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=31, help="sentences between retrains")
+    parser.add_argument("--floor", type=int, default=2, help="the uncertain strategy's floor")
+    parser.add_argument("--only", choices=["crowd", "simulated"], action="append")
+    parser.add_argument("--json", type=Path, help="write the curves here")
+    parser.add_argument("--svg", type=Path, help="draw the label-acc curves here")
+    parser.add_argument("--from-json", type=Path, help="no run: report and draw these curves")
+    args = parser.parse_args()
+    if args.from_json:
+        saved = json.loads(args.from_json.read_text())
+        for name, curves in saved.items():
+            print(f"\n## {name}")
+            report(curves, int(curves["least-annotated"][0][-1][0]))
+        if args.svg:
+            args.svg.write_text(chart(saved))
+        return 0
+    out: dict[str, dict[str, list[list[tuple[int, float, float]]]]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, pool, test, clips in data_sets(args.data, args.only, Path(tmp)):
+            pool_features = load_segment_features(pool, clips, FeatureConfig())
+            test_features = load_segment_features(test, clips, FeatureConfig())
+            total = sum(len(s.sentences) for s in pool)
+            print(f"\n## {name}: {len(pool)} pool clips, {total} sentences, {len(test)} test")
+            curves: dict[str, list[list[tuple[int, float, float]]]] = {}
+            for strategy in STRATEGIES:
+                started = time.perf_counter()
+                curves[strategy] = [
+                    collect(
+                        pool,
+                        test,
+                        pool_features,
+                        test_features,
+                        strategy,
+                        seed,
+                        args.batch,
+                        args.floor,
+                    )
+                    for seed in range(args.seeds)
+                ]
+                print(f"{strategy}: {time.perf_counter() - started:.0f} s", flush=True)
+            out[name] = curves
+            report(curves, total)
+    if args.json:
+        args.json.write_text(json.dumps(out))
+    if args.svg:
+        args.svg.write_text(chart(out))
+    return 0
+
+
+COLOURS = {"least-annotated": "#1f6fb4", "random": "#888888", "uncertain": "#c8302c"}
+
+
+def chart(data: dict[str, dict[str, list[list[tuple[int, float, float]]]]]) -> str:
+    """An SVG: per data set, label acc (mean over seeds, band +- one sd) against sentences."""
+    width, height, margin = 460, 300, 48
+    panels = []
+    for p, (name, curves) in enumerate(data.items()):
+        ox = p * (width + 20)
+        xs = [n for n, _, _ in curves["least-annotated"][0]]
+        x_max = max(xs)
+        every = [v for runs in curves.values() for run in runs for _, v, _ in run]
+        y_lo, y_hi = np.floor(min(every) * 10) / 10, min(1.0, np.ceil(max(every) * 10) / 10)
+
+        def x_of(n: float, ox: int = ox, x_max: float = x_max) -> float:
+            return ox + margin + (width - 1.5 * margin) * n / x_max
+
+        def y_of(v: float, y_lo: float = y_lo, y_hi: float = y_hi) -> float:
+            return height - margin + (2 * margin - height) * (v - y_lo) / max(y_hi - y_lo, 1e-9)
+
+        parts = [f'<text x="{ox + margin}" y="18" font-size="13">{name}</text>']
+        for tick in np.linspace(y_lo, y_hi, 5):
+            y = y_of(float(tick))
+            parts.append(
+                f'<line x1="{x_of(0):.1f}" y1="{y:.1f}" x2="{x_of(x_max):.1f}" y2="{y:.1f}" '
+                'stroke="#ddd"/>'
+                f'<text x="{ox + margin - 6}" y="{y + 4:.1f}" font-size="11" '
+                f'text-anchor="end">{tick:.2f}</text>'
+            )
+        for n in xs[:: max(1, len(xs) // 5)] + [xs[-1]]:
+            parts.append(
+                f'<text x="{x_of(n):.1f}" y="{height - margin + 16}" font-size="11" '
+                f'text-anchor="middle">{n}</text>'
+            )
+        parts.append(
+            f'<text x="{x_of(x_max / 2):.1f}" y="{height - 8}" font-size="12" '
+            'text-anchor="middle">sentences collected</text>'
+        )
+        for strategy, runs in curves.items():
+            values = np.array([[v for _, v, _ in run] for run in runs])
+            mean, sd = values.mean(axis=0), values.std(axis=0)
+            rows = list(zip(xs, mean, sd, strict=True))
+            upper = [f"{x_of(n):.1f},{y_of(float(m + d)):.1f}" for n, m, d in rows]
+            lower = [f"{x_of(n):.1f},{y_of(float(m - d)):.1f}" for n, m, d in rows]
+            colour = COLOURS.get(strategy, "#000")
+            parts.append(
+                f'<polygon points="{" ".join(upper + lower[::-1])}" fill="{colour}" '
+                'fill-opacity="0.12" stroke="none"/>'
+            )
+            line = " ".join(f"{x_of(n):.1f},{y_of(float(m)):.1f}" for n, m, _ in rows)
+            parts.append(
+                f'<polyline points="{line}" fill="none" stroke="{colour}" stroke-width="2"/>'
+            )
+        for k, strategy in enumerate(curves):
+            y = height - margin - 12 - 16 * k
+            parts.append(
+                f'<line x1="{x_of(x_max) - 120:.1f}" y1="{y}" x2="{x_of(x_max) - 100:.1f}" '
+                f'y2="{y}" stroke="{COLOURS.get(strategy, "#000")}" stroke-width="2"/>'
+                f'<text x="{x_of(x_max) - 95:.1f}" y="{y + 4}" font-size="11">{strategy}</text>'
+            )
+        panels.append("".join(parts))
+    total_width = len(data) * (width + 20)
+    return (
+        f'<svg xmlns="http://www.w3.org/2000/svg" width="{total_width}" height="{height}" '
+        f'viewBox="0 0 {total_width} {height}" font-family="sans-serif">'
+        '<rect width="100%" height="100%" fill="white"/>'
+        + "".join(panels)
+        + '<text x="8" y="150" font-size="12" transform="rotate(-90 8 150)" '
+        'text-anchor="middle">label acc</text></svg>\n'
+    )
+
+
+def report(curves: dict[str, list[list[tuple[int, float, float]]]], total: int) -> None:
+    """The table: per strategy, label acc at a few budgets (mean +- sd over seeds), the area
+    under the curve, and the sentences needed to reach least-annotated's final label acc."""
+    points = [n for n, _, _ in curves["least-annotated"][0]]
+    shown = sorted({points[len(points) * q // 4] for q in range(4)} | {points[-1]})
+    final = float(np.mean([c[-1][1] for c in curves["least-annotated"]]))
+    print(
+        "| strategy | "
+        + " | ".join(f"label acc at {n} ({n / total:.0%})" for n in shown)
+        + " | area (mean label acc) | acc@1 area | sentences to reach least-annotated's final "
+        f"{final:.2f} |"
+    )
+    print("|---" * (len(shown) + 4) + "|")
+    for strategy, runs in curves.items():
+        labels = np.array([[p[1] for p in run] for run in runs])
+        acc1 = np.array([[p[2] for p in run] for run in runs])
+        cells = []
+        for n in shown:
+            j = points.index(n)
+            cells.append(f"{labels[:, j].mean():.2f} +- {labels[:, j].std():.2f}")
+        reach = [sentences_to_reach(run, final) for run in runs]
+        reached = [r for r in reach if r is not None]
+        share = np.mean(reached) / total if reached else 0.0
+        reach_text = (
+            f"{np.mean(reached):.0f} ({share:.0%}; {len(reached)}/{len(runs)} runs)"
+            if reached
+            else "never"
+        )
+        print(
+            f"| {strategy} | "
+            + " | ".join(cells)
+            + f" | {labels.mean():.3f} +- {labels.mean(axis=1).std():.3f}"
+            + f" | {acc1.mean():.3f} | {reach_text} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
