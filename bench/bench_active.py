@@ -14,8 +14,10 @@ clips. The strategies follow the service's rules (``app.annotation.task_scoring`
 
 - ``least-annotated``: the clip of highest need (fewest sentences per second), ties at random;
 - ``random``: any clip with sentences left;
-- ``uncertain``: every clip first gets ``--floor`` sentences (fewest first), then the clip the
-  latest model is least sure of (``Description.uncertainty``, 1 - its top sentence's probability).
+- ``uncertain``: every clip first gets ``--floor`` sentences (fewest first), then, among the
+  ``UNCERTAIN_POOL`` clips the latest model is least sure of (``Description.uncertainty``, 1 - its
+  top sentence's probability), the best by ``task_scoring.uncertain_score`` (discounted by the
+  sentences collected since the model scored it, and away from the motions of the last 3 asks).
 
 The model is ``default`` without the calibration folds (``probability_folds=0``: five times
 faster to train; the uncertainty then ranks by the raw evidence, which the calibration maps
@@ -36,6 +38,7 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +50,12 @@ sys.path.insert(0, str(REPO / "bench"))
 import build_pairs_bandai  # noqa: E402
 from bench_accuracy import STYLE_FOLDS, style_of  # noqa: E402
 
-from app.annotation.task_scoring import STRATEGIES, need_score  # noqa: E402
+from app.annotation.task_scoring import (  # noqa: E402
+    STRATEGIES,
+    UNCERTAIN_POOL,
+    need_score,
+    uncertain_score,
+)
 from app.learning.describer import PRESETS  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
 from app.training import pipeline  # noqa: E402
@@ -56,16 +64,27 @@ from app.training.dataset import PairsSegment, load_segment_features, read_pairs
 CONFIG = PRESETS["default"].replace(probability_folds=0)
 
 
+@dataclass
+class Scored:
+    """What the latest model said of each pool clip (the uncertainty job's columns)."""
+
+    uncertainty: np.ndarray
+    symbol: np.ndarray
+    taken_then: np.ndarray  # sentences each clip had when scored
+
+
 def pick(
     strategy: str,
     taken: np.ndarray,
     left: np.ndarray,
     durations: np.ndarray,
-    uncertainty: np.ndarray | None,
+    scored: Scored | None,
+    recent: list[int],
     floor: int,
     rng: np.random.Generator,
 ) -> int:
-    """The pool clip ``strategy`` asks about next (only clips with sentences ``left``)."""
+    """The pool clip ``strategy`` asks about next (only clips with sentences ``left``);
+    ``recent``: the clips asked about last."""
     open_ = np.flatnonzero(left > 0)
     tie = rng.random(len(open_)) * 1e-9  # equal scores go at random
     if strategy == "random":
@@ -75,8 +94,18 @@ def pick(
         if len(sparse):
             counts = taken[sparse] + rng.random(len(sparse)) * 1e-3
             return int(sparse[np.argmin(counts)])
-        if uncertainty is not None:
-            return int(open_[np.argmax(uncertainty[open_] + tie)])
+        if scored is not None:
+            pool = open_[np.argsort(-(scored.uncertainty[open_] + tie))[:UNCERTAIN_POOL]]
+            recent_symbols = {int(scored.symbol[i]) for i in recent}
+            scores = [
+                uncertain_score(
+                    float(scored.uncertainty[i]),
+                    int(taken[i] - scored.taken_then[i]),
+                    int(scored.symbol[i]) in recent_symbols,
+                )
+                for i in pool
+            ]
+            return int(pool[int(np.argmax(scores))])
     need = np.array([need_score(int(taken[i]), float(durations[i])) for i in open_])
     return int(open_[np.argmax(need + tie)])
 
@@ -97,13 +126,15 @@ def collect(
     taken = np.zeros(len(pool), dtype=int)
     left = np.array([len(s.sentences) for s in pool])
     durations = np.array([float(f.shape[0]) / FeatureConfig().fps for f in pool_features])
-    uncertainty: np.ndarray | None = None
+    scored: Scored | None = None
+    recent: list[int] = []
     curve: list[tuple[int, float, float]] = []
     total = int(left.sum())
     n = 0
     while n < total:
         for _ in range(min(batch, total - n)):
-            i = pick(strategy, taken, left, durations, uncertainty, floor, rng)
+            i = pick(strategy, taken, left, durations, scored, recent, floor, rng)
+            recent = [*recent[-2:], i]
             taken[i] += 1
             left[i] -= 1
             n += 1
@@ -129,8 +160,12 @@ def collect(
         )[0]
         report = result.report
         curve.append((n, float(report.label_accuracy or 0.0), float(report.accuracy_at_k[0])))
-        describer = models[0].describer
-        uncertainty = np.array([describer.describe(f, 1).uncertainty for f in pool_features])
+        described = [models[0].describer.describe(f, 1) for f in pool_features]
+        scored = Scored(
+            np.array([d.uncertainty for d in described]),
+            np.array([d.symbols[0][0] if d.symbols else -1 for d in described]),
+            taken.copy(),
+        )
     return curve
 
 

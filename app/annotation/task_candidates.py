@@ -46,6 +46,8 @@ class Candidate:
     disagree: float = 0.0
     score: float = 0.0
     uncertainty: float | None = None
+    uncertainty_symbol: int | None = None
+    uncertainty_n: int | None = None
 
 
 CANDIDATE_COLUMNS = (
@@ -110,14 +112,17 @@ def annotator_view(
     )
 
 
+UNCERTAINTY_COLUMNS = (Clip.uncertainty, Clip.uncertainty_symbol, Clip.uncertainty_n)
+
+
 def candidate_rows(session: Session, query: Any) -> list[Candidate]:
-    """The candidates a ``select(*CANDIDATE_COLUMNS)`` query reads (with ``Clip.uncertainty``
-    as a sixth column, if it has one)."""
+    """The candidates a ``select(*CANDIDATE_COLUMNS)`` query reads (followed by the
+    ``UNCERTAINTY_COLUMNS``, if it has them)."""
     rows = []
     for i, n, need, key, rev, *rest in session.execute(query):
         candidate = Candidate(int(i), int(n), float(need), int(key), int(rev))
         if rest:
-            candidate.uncertainty = rest[0]
+            candidate.uncertainty, candidate.uncertainty_symbol, candidate.uncertainty_n = rest
         rows.append(candidate)
     return rows
 
@@ -127,7 +132,7 @@ def _pages(
 ) -> Iterator[list[Candidate]]:
     """Pages of ``_PAGE`` rows in ``order`` (keyset: ``after(last row)`` is the next filter;
     ``uncertain``: the rows carry the clip's uncertainty)."""
-    columns = (*CANDIDATE_COLUMNS, Clip.uncertainty) if uncertain else CANDIDATE_COLUMNS
+    columns = (*CANDIDATE_COLUMNS, *UNCERTAINTY_COLUMNS) if uncertain else CANDIDATE_COLUMNS
     cursor: list[Any] = []
     while True:
         rows = candidate_rows(
@@ -226,9 +231,10 @@ def below_floor(annotator: AnnotatorView, statuses: Sequence[str], floor: int) -
     return None
 
 
-def most_uncertain(annotator: AnnotatorView, statuses: Sequence[str]) -> Candidate | None:
-    """The clip of ``statuses`` the active model is least sure of (highest ``uncertainty``)
-    that the annotator may be offered; None when no clip has one (``ix_clips_uncertainty``)."""
+def most_uncertain(annotator: AnnotatorView, statuses: Sequence[str], n: int) -> list[Candidate]:
+    """The ``n`` clips of ``statuses`` the active model is least sure of (highest
+    ``uncertainty``) that the annotator may be offered (``ix_clips_uncertainty``)."""
+    found: list[Candidate] = []
     for status in statuses:
         where = [Clip.render_status == status, Clip.uncertainty.is_not(None)]
         order = [Clip.uncertainty.desc(), Clip.id.desc()]
@@ -239,10 +245,28 @@ def most_uncertain(annotator: AnnotatorView, statuses: Sequence[str]) -> Candida
             )
 
         for page in _pages(annotator.session, where, order, after, uncertain=True):
-            kept = annotator.keep(page)
-            if kept:
-                return kept[0]
-    return None
+            found += annotator.keep(page)
+            if len(found) >= n:
+                return found[:n]
+    return found
+
+
+def recent_symbols(session: Session, user_id: int, n: int = 3) -> set[int]:
+    """The motion symbols the active model recognised in the clips of the annotator's last
+    ``n`` sentences."""
+    last = (
+        select(Annotation.clip_id)
+        .where(Annotation.annotator_id == user_id)
+        .order_by(Annotation.id.desc())
+        .limit(n)
+        .subquery()
+    )
+    rows = session.scalars(
+        select(Clip.uncertainty_symbol).where(
+            Clip.id.in_(select(last.c.clip_id)), Clip.uncertainty_symbol.is_not(None)
+        )
+    )
+    return {int(s) for s in rows if s is not None}
 
 
 def lacking_segment(

@@ -58,6 +58,9 @@ DEFAULT_SUBJECT = "a person"
 # "uncertain": every clip first reaches ``coverage_floor`` sentences, then the clip the active
 # model is least sure of (``Clip.uncertainty``, computed by the worker).
 STRATEGIES = ("least-annotated", "random", "uncertain")
+# "uncertain" chooses among this many of the most uncertain clips by :func:`uncertain_score`.
+UNCERTAIN_POOL = 32
+SAME_MOTION_PENALTY = 0.25
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,16 @@ class TaskPolicy:
             raise ValueError(f"task strategy must be one of {', '.join(STRATEGIES)}")
         if self.coverage_floor < 0:
             raise ValueError(f"coverage_floor must be >= 0 (got {self.coverage_floor})")
+
+
+def uncertain_score(uncertainty: float, n_since_scored: int, repeats_recent_motion: bool) -> float:
+    """The ``uncertain`` strategy's score of a clip: its uncertainty under the active model,
+    divided by 1 + the sentences it received since the model scored it (the crowd has been
+    answering that doubt; without this every annotator would get the same clip until the next
+    retrain), less ``SAME_MOTION_PENALTY`` when the model recognised the same motion as in one
+    of the annotator's last clips (no run of near-identical clips)."""
+    score = uncertainty / (1.0 + max(0, n_since_scored))
+    return score - (SAME_MOTION_PENALTY if repeats_recent_motion else 0.0)
 
 
 def need_score(n_annotations: int, duration_s: float) -> float:

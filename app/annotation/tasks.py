@@ -46,10 +46,12 @@ from app.annotation.task_candidates import (
     lacking_segment,
     most_uncertain,
     neediest,
+    recent_symbols,
     window,
 )
 from app.annotation.task_scoring import (
     TASK_KEY_RING,
+    UNCERTAIN_POOL,
     TaskPolicy,
     disagreement,
     perplexing_score,
@@ -58,6 +60,7 @@ from app.annotation.task_scoring import (
     reference_perplexity,
     task_score,
     tie_break,
+    uncertain_score,
 )
 from app.clips.models import Clip
 from app.db import utcnow
@@ -217,14 +220,28 @@ def _by_strategy(
             )
     if model is None:
         return None
-    unsure = most_uncertain(annotator, statuses)
-    if unsure is None or unsure.uncertainty is None:
+    pool = most_uncertain(annotator, statuses, UNCERTAIN_POOL)
+    if not pool:
         return None
-    return unsure, (
-        f"strategy uncertain: the model is least sure of this clip (uncertainty "
-        f"{unsure.uncertainty:.2f}: its best sentence is right with probability "
-        f"{1.0 - unsure.uncertainty:.2f})"
-    )
+    recent = recent_symbols(annotator.session, annotator.user_id)
+    for c in pool:
+        assert c.uncertainty is not None  # the walk reads only scored clips
+        since = c.n_annotations - (c.uncertainty_n or 0)
+        c.score = uncertain_score(c.uncertainty, since, c.uncertainty_symbol in recent)
+    best = max(pool, key=lambda c: (c.score, -tie_break(annotator.user_id, c.task_key)))
+    assert best.uncertainty is not None
+    since = best.n_annotations - (best.uncertainty_n or 0)
+    notes = [
+        f"uncertainty {best.uncertainty:.2f}: its best sentence is right with probability "
+        f"{1.0 - best.uncertainty:.2f}"
+    ]
+    if since > 0:
+        notes.append(f"{since} sentences since the model scored it")
+    if best.uncertainty_symbol in recent:
+        notes.append("the same motion as one of your last clips, but the rest are surer")
+    return best, "strategy uncertain: the model is least sure of this clip (" + "; ".join(
+        notes
+    ) + ")"
 
 
 def choose_task(
@@ -254,7 +271,8 @@ def choose_task(
 
     if chosen is not None:
         best, why = chosen
-        best.score = best.uncertainty if best.uncertainty is not None else task_score(best.need)
+        if best.uncertainty is None:  # random, or the coverage floor
+            best.score = task_score(best.need)
     elif model is None:
         best.score = task_score(best.need)
     else:

@@ -70,3 +70,7 @@ class Clip(Base):
     # for the model version ``uncertainty_model`` (None: not yet computed for any).
     uncertainty: Mapped[float | None] = mapped_column(default=None)
     uncertainty_model: Mapped[int | None] = mapped_column(default=None)
+    # The motion symbol the model recognised, and the clip's usable sentences at that time: the
+    # task choice spreads the crowd over motions and discounts doubts answered since.
+    uncertainty_symbol: Mapped[int | None] = mapped_column(default=None)
+    uncertainty_n: Mapped[int | None] = mapped_column(default=None)

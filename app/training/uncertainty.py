@@ -27,10 +27,13 @@ log = logging.getLogger(__name__)
 BATCH = 50  # clips described per commit
 
 
-def clip_uncertainty(model: pipeline.TrainedModel, bvh_file: Path) -> float:
-    """1 - the probability of the model's top sentence for the whole clip (1 if it has none)."""
+def clip_uncertainty(model: pipeline.TrainedModel, bvh_file: Path) -> tuple[float, int | None]:
+    """1 - the probability of the model's top sentence for the whole clip (1 if it has none),
+    and the motion symbol it recognised."""
     features = clip_features(bvh_file, model.features)
-    return pipeline.describe_features(model, features, k=1).uncertainty
+    description = pipeline.describe_features(model, features, k=1)
+    symbol = int(description.symbols[0][0]) if description.symbols else None
+    return description.uncertainty, symbol
 
 
 def refresh_uncertainties(
@@ -62,15 +65,22 @@ def refresh_uncertainties(
         if not batch:
             return n_done
         for clip_id, bvh_path in batch:
+            value: float | None
+            symbol: int | None
             try:
-                value: float | None = clip_uncertainty(model, media_dir / bvh_path)
+                value, symbol = clip_uncertainty(model, media_dir / bvh_path)
             except (AppError, OSError, ValueError) as e:
                 log.warning("no uncertainty for clip %d: %s", clip_id, e)
-                value = None
+                value = symbol = None
             session.execute(
                 update(Clip)
                 .where(Clip.id == clip_id)
-                .values(uncertainty=value, uncertainty_model=version_id)
+                .values(
+                    uncertainty=value,
+                    uncertainty_model=version_id,
+                    uncertainty_symbol=symbol,
+                    uncertainty_n=Clip.n_usable_annotations,
+                )
             )
         session.commit()
         n_done += len(batch)

@@ -27,6 +27,8 @@ def upgrade() -> None:
     # Plain ADD COLUMNs, no batch copy: annotations, segments and skips refer to clips.
     op.add_column("clips", sa.Column("uncertainty", sa.Double(), nullable=True))
     op.add_column("clips", sa.Column("uncertainty_model", sa.Integer(), nullable=True))
+    op.add_column("clips", sa.Column("uncertainty_symbol", sa.Integer(), nullable=True))
+    op.add_column("clips", sa.Column("uncertainty_n", sa.Integer(), nullable=True))
     op.create_table(
         "task_settings",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -47,5 +49,7 @@ def downgrade() -> None:
     op.drop_table("task_settings")
     op.drop_index("ix_clips_coverage", table_name="clips")
     op.drop_index("ix_clips_uncertainty", table_name="clips")
+    op.drop_column("clips", "uncertainty_n")
+    op.drop_column("clips", "uncertainty_symbol")
     op.drop_column("clips", "uncertainty_model")
     op.drop_column("clips", "uncertainty")

@@ -488,12 +488,14 @@ def test_next_task_walk_agrees_with_rules_over_every_row(session_factory, settin
 
 
 # --- strategies -------------------------------------------------------------------------------
-def set_uncertainty(session_factory, clip_id, value, model_version=1):
+def set_uncertainty(session_factory, clip_id, value, symbol=None, model_version=1):
+    """As the worker's job writes it: scored now, with the clip's sentences of now."""
     from app.clips.models import Clip
 
     with session_factory() as session:
         clip = session.get(Clip, clip_id)
         clip.uncertainty, clip.uncertainty_model = value, model_version
+        clip.uncertainty_symbol, clip.uncertainty_n = symbol, clip.n_usable_annotations
         session.commit()
 
 
@@ -505,14 +507,14 @@ def test_uncertain_strategy_covers_every_clip_first_then_asks_where_the_model_is
     me, _ = make_user(session_factory, "annotator")
     annotate(session_factory, clips[0].id, other.id, 2)
     annotate(session_factory, clips[1].id, other.id, 5)
-    for clip, value in zip(clips, (0.1, 0.8, 0.4), strict=True):
-        set_uncertainty(session_factory, clip.id, value)
     policy = tasks.TaskPolicy(strategy="uncertain", coverage_floor=2)
     # Clip 2 has no sentence yet: the coverage floor first, however sure the model is of it.
     task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
     assert task.clip_id == clips[2].id, task.reason
     assert "every clip first gets 2 sentences (this one has 0)" in task.reason
     annotate(session_factory, clips[2].id, other.id, 2)
+    for clip, value in zip(clips, (0.1, 0.8, 0.4), strict=True):
+        set_uncertainty(session_factory, clip.id, value)
     # Every clip has 2: now the one the model is least sure of, though it has the most sentences.
     task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
     assert task.clip_id == clips[1].id, task.reason
@@ -521,9 +523,36 @@ def test_uncertain_strategy_covers_every_clip_first_then_asks_where_the_model_is
     annotate(session_factory, clips[1].id, me.id, 1, ago_s=10)
     task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
     assert task.clip_id == clips[2].id, task.reason  # 0.4, the next least sure
+    # Sentences since the model scored a clip answer its doubt: 0.4 / (1 + 4) < 0.1.
+    annotate(session_factory, clips[2].id, other.id, 4)
+    task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
+    assert task.clip_id == clips[0].id, task.reason
     # Without a model (or before it scored any clip) the score of least-annotated decides.
     plain = choose(session_factory, settings, me, policy=policy)
-    assert plain.clip_id in {clips[0].id, clips[2].id} and plain.reason.startswith("score 0.667")
+    assert plain.reason.startswith("score "), plain.reason
+
+
+def test_uncertain_strategy_spreads_an_annotator_over_motions(
+    session_factory, settings, tiny_model
+):
+    done, same, other_motion = (
+        add_clip(session_factory, settings, "walk", seed=s, duration_s=4.0) for s in (70, 71, 72)
+    )
+    crowd, _ = make_user(session_factory, "annotator")
+    me, _ = make_user(session_factory, "annotator")
+    for clip in (done, same, other_motion):
+        annotate(session_factory, clip.id, crowd.id, 2)
+    annotate(session_factory, done.id, me.id, 1)  # an hour ago: it no longer waits
+    set_uncertainty(session_factory, done.id, 0.1, symbol=7)
+    set_uncertainty(session_factory, same.id, 0.6, symbol=7)
+    set_uncertainty(session_factory, other_motion.id, 0.5, symbol=8)
+    policy = tasks.TaskPolicy(strategy="uncertain", coverage_floor=2)
+    task = choose(session_factory, settings, me, model=tiny_model, policy=policy)
+    # My last clip was motion 7: the slightly surer clip of another motion comes first.
+    assert task.clip_id == other_motion.id, task.reason
+    fresh, _ = make_user(session_factory, "annotator")
+    task = choose(session_factory, settings, fresh, model=tiny_model, policy=policy)
+    assert task.clip_id == same.id, task.reason  # no recent motion to avoid
 
 
 def test_random_strategy_spreads_over_the_clips(session_factory, settings):

@@ -57,9 +57,12 @@ def test_a_new_active_model_scores_every_clip_and_later_clips_too(session_factor
     model = pipeline.load_trained_model(settings.models_dir / version.path)
     with session_factory() as session:
         clip = session.scalars(select(Clip).order_by(Clip.id)).first()
-    assert scored[clip.id][0] == pytest.approx(
-        clip_uncertainty(model, settings.media_dir / clip.bvh_path)
-    )
+    value, symbol = clip_uncertainty(model, settings.media_dir / clip.bvh_path)
+    assert scored[clip.id][0] == pytest.approx(value)
+    with session_factory() as session:
+        stored = session.get(Clip, clip.id)
+        assert stored.uncertainty_symbol == symbol is not None
+        assert stored.uncertainty_n == stored.n_usable_annotations == 2
 
     # A clip that arrives later: the idle worker notices it and queues one job for it.
     researcher, _ = make_user(session_factory, "researcher")
