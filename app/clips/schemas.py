@@ -54,6 +54,13 @@ class ClipPublic(BaseModel):
     flagged_broken: bool = Field(
         default=False, description="Reported broken by several annotators: needs a look"
     )
+    uncertainty: float | None = Field(
+        default=None,
+        description="1 - the probability of the best sentence of the model version "
+        "uncertainty_model for the whole clip (the uncertain task strategy asks about the "
+        "highest first); null before a model has scored the clip",
+    )
+    uncertainty_model: int | None = None
 
     @classmethod
     def from_clip(
@@ -84,6 +91,8 @@ class ClipPublic(BaseModel):
             n_segments=n_segments,
             n_broken_reports=n_broken_reports,
             flagged_broken=n_broken_reports >= flag_at,
+            uncertainty=clip.uncertainty,
+            uncertainty_model=clip.uncertainty_model,
         )
 
 

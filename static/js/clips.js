@@ -138,7 +138,12 @@ function card(clip) {
           clip.render_status),
         " ",
         h("span", { class: "clip-counts", "data-role": "counts" },
-          `${plural(clip.n_annotations, "sentence")} · ${plural(clip.n_segments, "segment")}`)),
+          `${plural(clip.n_annotations, "sentence")} · ${plural(clip.n_segments, "segment")}`),
+        clip.uncertainty === null || clip.uncertainty === undefined ? null
+          : h("span", { class: "clip-doubt muted", "data-role": "uncertainty",
+                        title: "1 − the probability of the model's best sentence for this clip; "
+                          + "the uncertain task strategy asks the crowd about the highest first" },
+            ` · model ${clip.uncertainty_model}: ${Math.round(100 * clip.uncertainty)} % unsure`)),
       clip.render_status === "failed" && clip.render_error
         ? h("p", { class: "field-error clip-error" }, clip.render_error) : null,
       reportsBlock(clip),

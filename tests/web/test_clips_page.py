@@ -41,6 +41,10 @@ def test_clips_page_lists_posters_badges_search_and_live_status(
     pending_id = add_clip(session_factory, media, "wave", 2, hostile)
     rendered = render_clip(session_factory, media, ready_id)
     add_annotation(session_factory, ready_id, annotator.id, "a person squats down slowly", 1.0)
+    with session_factory() as session:  # as the worker's uncertainty job leaves it
+        session.get(Clip, ready_id).uncertainty = 0.62
+        session.get(Clip, ready_id).uncertainty_model = 3
+        session.commit()
     dialogs = []
     page.on("dialog", lambda d: (dialogs.append(d.message), d.dismiss()))
 
@@ -48,6 +52,9 @@ def test_clips_page_lists_posters_badges_search_and_live_status(
     page.goto(f"{live_server}/clips")
     assert page.locator(".clip-card").count() == 2
     assert card(page, ready_id).locator(".clip-counts").inner_text() == "1 sentence · 0 segments"
+    doubt = card(page, ready_id).locator('[data-role="uncertainty"]')
+    assert doubt.inner_text().strip() == "· model 3: 62 % unsure"
+    assert card(page, pending_id).locator('[data-role="uncertainty"]').count() == 0
     assert card(page, pending_id).locator(".clip-name").inner_text() == hostile  # shown as text
     assert card(page, pending_id).locator('[data-role="status"]').inner_text() == "pending"
     assert card(page, ready_id).locator(".clip-name a").get_attribute("href") == (
