@@ -47,6 +47,8 @@ def _whole_number(value: object) -> object:
 
 # The same in a JSON body, where it must be a JSON integer (not true, "3" or 3.5).
 BodyInt = Annotated[int, Ge(MIN_DB_INT), Le(MAX_DB_INT), BeforeValidator(_whole_number)]
+# A small count in a JSON body (0-100), such as the task strategy's coverage floor.
+BodySmallCount = Annotated[int, Ge(0), Le(100), BeforeValidator(_whole_number)]
 # A time in seconds in a JSON body: a finite number of a size arithmetic can take.
 Seconds = Annotated[float, Strict(), Ge(-MAX_SECONDS), Le(MAX_SECONDS), Field(allow_inf_nan=False)]
 

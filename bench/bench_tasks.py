@@ -305,6 +305,50 @@ def old_scan_s(engine: Engine, repeats: int) -> list[float]:
     return out
 
 
+def uncertain_choice_s(
+    engine: Engine, user_ids: list[int], n: int
+) -> list[tuple[str, list[float]]]:
+    """The ``uncertain`` strategy's choice (coverage floor, then the most uncertain clips),
+    timed in-process after every rendered clip is given an uncertainty as the worker's job
+    would leave it. No model is loaded: the choice reads only the stored uncertainties."""
+    from datetime import datetime as _datetime
+
+    from sqlalchemy.orm import Session
+
+    from app.annotation import tasks
+    from app.annotation.task_candidates import annotator_view
+    from app.users.models import User
+
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "UPDATE clips SET uncertainty = (id * 7919 % 1000) / 1000.0, "
+                "uncertainty_model = 1, uncertainty_symbol = id % 40, "
+                "uncertainty_n = n_usable_annotations WHERE render_status = 'ready'"
+            )
+        )
+    with engine.connect().execution_options(isolation_level="AUTOCOMMIT") as connection:
+        connection.execute(text("ANALYZE"))
+    rows = []
+    for floor in (2, 0):
+        policy = tasks.TaskPolicy(strategy="uncertain", coverage_floor=floor)
+        out = []
+        for i in range(n):
+            with Session(engine) as session:
+                user = session.get(User, user_ids[i % len(user_ids)])
+                assert user is not None
+                started = time.perf_counter()
+                view = annotator_view(session, user, policy, _datetime.now(UTC))
+                chosen = tasks._by_strategy(view, ("ready",), policy, model=object())  # type: ignore[arg-type]
+                out.append(time.perf_counter() - started)
+                assert chosen is not None
+        label = "coverage floor 2, then" if floor else "no floor:"
+        rows.append(
+            (f"uncertain strategy's choice, in-process ({label} the 32 most uncertain)", out)
+        )
+    return rows
+
+
 def row(label: str, seconds: list[float], baseline_p50: float | None) -> str:
     ms = np.asarray(seconds) * 1e3
     p50, p99 = np.percentile(ms, [50, 99])
@@ -386,6 +430,8 @@ def main() -> int:
         flush=True,
     )
 
+    strategy_rows = uncertain_choice_s(engine, [*heavy, *middle, *light], args.requests)
+
     port = free_port()
     base = f"http://{HOST}:{port}"
     env = {k: v for k, v in os.environ.items() if not k.startswith("MOTIONSCRIBE_")}
@@ -455,6 +501,8 @@ def main() -> int:
     for label, seconds in results:
         print(row(label, seconds, base_p50))
     print(row("baseline: the task query before (every clip + count), in-process", old, base_p50))
+    for label, seconds in strategy_rows:
+        print(row(label, seconds, base_p50))
     if not args.keep:
         shutil.rmtree(data_dir, ignore_errors=True)
         if pg_name:

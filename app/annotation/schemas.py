@@ -13,7 +13,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.config import JsonDict, JsonValue
 
-from app.bounds import NON_BLANK_PATTERN, TEXT_PATTERN, BodyInt, Seconds, Text
+from app.bounds import NON_BLANK_PATTERN, TEXT_PATTERN, BodyInt, BodySmallCount, Seconds, Text
 
 
 def _stated(**rules: str | int) -> Any:
@@ -332,7 +332,7 @@ class TaskStrategyUpdate(BaseModel):
         "and most disputed); random: any clip; uncertain: every clip first gets coverage_floor "
         "sentences, then the clip the active model is least sure of"
     )
-    coverage_floor: Annotated[int, Field(ge=0, le=100)] = Field(
+    coverage_floor: BodySmallCount = Field(
         default=2, description="uncertain: sentences every clip gets before the model decides"
     )
 
