@@ -275,7 +275,11 @@ def chart(data: dict[str, dict[str, list[list[tuple[int, float, float]]]]]) -> s
                 f'<text x="{ox + margin - 6}" y="{y + 4:.1f}" font-size="11" '
                 f'text-anchor="end">{tick:.2f}</text>'
             )
-        for n in xs[:: max(1, len(xs) // 5)] + [xs[-1]]:
+        step = max(1, len(xs) // 5)
+        ticks = xs[::step]
+        if xs[-1] - ticks[-1] > 0.5 * (xs[step] - xs[0] if len(xs) > step else 1):
+            ticks.append(xs[-1])
+        for n in ticks:
             parts.append(
                 f'<text x="{x_of(n):.1f}" y="{height - margin + 16}" font-size="11" '
                 f'text-anchor="middle">{n}</text>'
@@ -313,7 +317,7 @@ def chart(data: dict[str, dict[str, list[list[tuple[int, float, float]]]]]) -> s
         f'viewBox="0 0 {total_width} {height}" font-family="sans-serif">'
         '<rect width="100%" height="100%" fill="white"/>'
         + "".join(panels)
-        + '<text x="8" y="150" font-size="12" transform="rotate(-90 8 150)" '
+        + '<text x="14" y="150" font-size="12" transform="rotate(-90 14 150)" '
         'text-anchor="middle">label acc</text></svg>\n'
     )
 
