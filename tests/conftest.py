@@ -76,7 +76,10 @@ def database_url(request, tmp_path_factory):
 def _empty_all_tables(engine) -> None:
     from sqlalchemy import text
 
+    from app.annotation import task_settings
     from app.models import metadata
+
+    task_settings.clear_cache()  # its cached admin choice would outlive the emptied table
 
     tables = [t.name for t in reversed(metadata.sorted_tables)]
     with engine.begin() as connection:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import threading
+import time
+
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -16,12 +19,36 @@ def _row(session: Session) -> TaskSettings | None:
     return session.scalar(select(TaskSettings).order_by(TaskSettings.id).limit(1))
 
 
+# The admin's choice as this process last read it, per database: /tasks/next is the hottest
+# route, and a choice made in another web process may take CACHE_S to arrive.
+CACHE_S = 5.0
+_cache: dict[str, tuple[float, tuple[str, int] | None]] = {}
+_cache_lock = threading.Lock()
+
+
+def clear_cache() -> None:
+    """Forget the choices read (a database emptied under a running process, as tests do)."""
+    with _cache_lock:
+        _cache.clear()
+
+
+def _database(session: Session) -> str:
+    return str(session.get_bind().engine.url)
+
+
 def task_policy(*, session: Session, strategy: str, coverage_floor: int) -> TaskPolicy:
     """The policy of ``/tasks/next``: the admin's choice if one was saved, else the given
-    server settings (one primary-key read)."""
-    row = _row(session)
-    if row is not None:
-        strategy, coverage_floor = row.strategy, row.coverage_floor
+    server settings (read at most every ``CACHE_S`` seconds per process)."""
+    key, now = _database(session), time.monotonic()
+    with _cache_lock:
+        cached = _cache.get(key)
+    if cached is None or now - cached[0] > CACHE_S:
+        row = _row(session)
+        cached = (now, (row.strategy, row.coverage_floor) if row is not None else None)
+        with _cache_lock:
+            _cache[key] = cached
+    if cached[1] is not None:
+        strategy, coverage_floor = cached[1]
     return TaskPolicy(strategy=strategy, coverage_floor=coverage_floor)
 
 
@@ -67,6 +94,8 @@ def update_task_strategy(
     row.coverage_floor = strategy_in.coverage_floor
     row.updated_by = editor.id
     session.commit()
+    with _cache_lock:
+        _cache.pop(_database(session), None)  # this process sees it at once
     return get_task_strategy(
         session=session, strategy=row.strategy, coverage_floor=row.coverage_floor, active=active
     )
