@@ -56,7 +56,7 @@ from app.annotation.task_scoring import (  # noqa: E402
     need_score,
     uncertain_score,
 )
-from app.learning.describer import PRESETS  # noqa: E402
+from app.learning.describer import PRESETS, Description  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
 from app.training import pipeline  # noqa: E402
 from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402
@@ -119,6 +119,7 @@ def collect(
     seed: int,
     batch: int,
     floor: int,
+    measure: str = "top",
 ) -> list[tuple[int, float, float]]:
     """One simulated collection: (sentences collected, label acc, acc@1) after every batch."""
     rng = np.random.default_rng(seed)
@@ -160,13 +161,21 @@ def collect(
         )[0]
         report = result.report
         curve.append((n, float(report.label_accuracy or 0.0), float(report.accuracy_at_k[0])))
-        described = [models[0].describer.describe(f, 1) for f in pool_features]
+        described = [models[0].describer.describe(f, 2) for f in pool_features]
         scored = Scored(
-            np.array([d.uncertainty for d in described]),
+            np.array([doubt(d, measure) for d in described]),
             np.array([d.symbols[0][0] if d.symbols else -1 for d in described]),
             taken.copy(),
         )
     return curve
+
+
+def doubt(description: Description, measure: str) -> float:
+    """The clip's uncertainty: ``top`` (the service's, 1 - P(top sentence)) or ``margin``
+    (1 - the lead of the top sentence's probability over the second's)."""
+    if measure == "top" or len(description.sentences) < 2:
+        return description.uncertainty
+    return 1.0 - (description.sentences[0][1] - description.sentences[1][1])
 
 
 def sentences_to_reach(curve: list[tuple[int, float, float]], level: float) -> int | None:
@@ -200,6 +209,8 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--batch", type=int, default=31, help="sentences between retrains")
     parser.add_argument("--floor", type=int, default=2, help="the uncertain strategy's floor")
+    parser.add_argument("--measure", choices=["top", "margin"], default="top")
+    parser.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES))
     parser.add_argument("--only", choices=["crowd", "simulated"], action="append")
     parser.add_argument("--json", type=Path, help="write the curves here")
     parser.add_argument("--svg", type=Path, help="draw the label-acc curves here")
@@ -221,7 +232,7 @@ def main() -> int:
             total = sum(len(s.sentences) for s in pool)
             print(f"\n## {name}: {len(pool)} pool clips, {total} sentences, {len(test)} test")
             curves: dict[str, list[list[tuple[int, float, float]]]] = {}
-            for strategy in STRATEGIES:
+            for strategy in args.strategies:
                 started = time.perf_counter()
                 curves[strategy] = [
                     collect(
@@ -233,12 +244,14 @@ def main() -> int:
                         seed,
                         args.batch,
                         args.floor,
+                        args.measure,
                     )
                     for seed in range(args.seeds)
                 ]
                 print(f"{strategy}: {time.perf_counter() - started:.0f} s", flush=True)
             out[name] = curves
-            report(curves, total)
+            if "least-annotated" in curves:  # the reference of the table
+                report(curves, total)
     if args.json:
         args.json.write_text(json.dumps(out))
     if args.svg:
