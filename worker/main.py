@@ -66,6 +66,7 @@ RECLAIM_FUNCTIONS: dict[str, JobFunction] = {
 }
 SHUTDOWN_GRACE_S = 5.0
 UNCERTAINTY_CHECK_S = 30.0  # how often an idle worker looks for clips the model has not scored
+UNCERTAINTY_RETRY_S = 600.0  # before queueing again for a clip a job left unscored
 RETRY_BASE_S = 5.0  # first retry delay; doubles per attempt, at most RETRY_MAX_S
 RETRY_MAX_S = 300.0
 _TICK_S = 0.1  # how often the main thread looks at the running job and the stop flags
@@ -80,13 +81,18 @@ def job_arguments(settings: Settings) -> dict[str, dict[str, Any]]:
     }
 
 
-def queue_uncertainty_of_new_clips(session: Session) -> bool:
+def queue_uncertainty_of_new_clips(
+    session: Session, last: tuple[int, int] | None = None
+) -> tuple[int, int] | None:
     """Queue an ``uncertainty`` job when a model is active, a rendered clip has never been
-    scored, and no such job is waiting; whether one was queued. (A newly active model queues
-    its own job for every clip; this catches the clips that arrive after it.)"""
+    scored, and no such job is waiting. Returns (model version, first unscored clip) when it
+    queued one, else None. ``last``: what the previous call queued; the same again means the
+    job ran and that clip is still unscored (the model file is gone, say): nothing is queued,
+    and the caller waits longer before asking again. (A newly active model queues its own job
+    for every clip; this catches the clips that arrive after it.)"""
     active = session.scalar(select(ModelVersion.id).where(ModelVersion.is_active.is_(True)))
     if active is None:
-        return False
+        return None
     unscored = session.scalar(
         select(Clip.id)
         .where(
@@ -94,6 +100,7 @@ def queue_uncertainty_of_new_clips(session: Session) -> bool:
             Clip.uncertainty.is_(None),
             Clip.uncertainty_model.is_(None),
         )
+        .order_by(Clip.id)
         .limit(1)
     )
     waiting = session.scalar(
@@ -101,11 +108,11 @@ def queue_uncertainty_of_new_clips(session: Session) -> bool:
         .where(Job.kind == "uncertainty", Job.status.in_(("queued", "running")))
         .limit(1)
     )
-    if unscored is None or waiting is not None:
-        return False
+    if unscored is None or waiting is not None or last == (active, unscored):
+        return None
     job_service.enqueue(session=session, kind="uncertainty", payload={"model_version": active})
     session.commit()
-    return True
+    return active, unscored
 
 
 def default_worker_id() -> str:
@@ -162,6 +169,7 @@ class Worker:
         self._abandon = threading.Event()
         self._stop_time = 0.0
         self._next_uncertainty_check = 0.0
+        self._last_uncertainty_queue: tuple[tuple[int, int], float] | None = None
 
     # --- control ----------------------------------------------------------------------------
 
@@ -248,9 +256,16 @@ class Worker:
         now = time.monotonic()
         if "uncertainty" in self.functions and now >= self._next_uncertainty_check:
             self._next_uncertainty_check = now + UNCERTAINTY_CHECK_S
+            # What the last call queued is remembered for UNCERTAINTY_RETRY_S: a job that left
+            # the same clip unscored is not queued again every 30 s.
+            last = self._last_uncertainty_queue
+            if last is not None and now - last[1] > UNCERTAINTY_RETRY_S:
+                last = self._last_uncertainty_queue = None
             try:
                 with self.session_factory() as session:
-                    queue_uncertainty_of_new_clips(session)
+                    queued = queue_uncertainty_of_new_clips(session, last[0] if last else None)
+                if queued is not None:
+                    self._last_uncertainty_queue = (queued, now)
             except SQLAlchemyError:
                 log.exception("could not check for clips without an uncertainty")
         if self.settings.auto_train_minutes <= 0 or "train" not in self.functions:

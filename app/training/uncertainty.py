@@ -50,7 +50,11 @@ def refresh_uncertainties(
     no longer the active model (a newer one has its own job)."""
     n_done = 0
     while True:
-        loaded = load_active_model(session=session, models_dir=models_dir)
+        try:
+            loaded = load_active_model(session=session, models_dir=models_dir)
+        except AppError as e:  # the model file gone or changed: tasks go on without it
+            log.warning("cannot score clips' uncertainty: %s", e)
+            return n_done
         if loaded is None or loaded[0].id != version_id:
             log.info("model version %d is not active: its uncertainties are not needed", version_id)
             return n_done
@@ -69,8 +73,8 @@ def refresh_uncertainties(
             symbol: int | None
             try:
                 value, symbol = clip_uncertainty(model, media_dir / bvh_path)
-            except (AppError, OSError, ValueError) as e:
-                log.warning("no uncertainty for clip %d: %s", clip_id, e)
+            except Exception as e:  # noqa: BLE001 - one bad clip must not stop the others
+                log.warning("no uncertainty for clip %d: %s: %s", clip_id, type(e).__name__, e)
                 value = symbol = None
             session.execute(
                 update(Clip)

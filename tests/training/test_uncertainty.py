@@ -90,3 +90,40 @@ def test_the_job_of_a_model_no_longer_active_scores_nothing(session_factory, set
         session.commit()
     assert uncertainty_worker(session_factory, settings).run_once()
     assert all(u is None and m is None for u, m in scores(session_factory).values())
+
+
+def test_a_broken_clip_or_a_lost_model_file_does_not_stop_or_loop(session_factory, settings, rng):
+    from app.training.versions import MODEL_CACHE
+
+    build_dataset(session_factory, settings, rng, actions=("walk", "wave"), clips_per_action=2)
+    ready(session_factory)
+    train(session_factory, settings)
+    with session_factory() as session:
+        broken = session.scalars(select(Clip).order_by(Clip.id)).first()
+        version = session.scalars(select(ModelVersion).where(ModelVersion.is_active)).one()
+    (settings.media_dir / broken.bvh_path).write_text("HIERARCHY\nnot a motion\n")
+    worker = uncertainty_worker(session_factory, settings)
+    assert worker.run_once()
+    scored = scores(session_factory)
+    assert scored[broken.id] == (None, version.id)  # tried, and not tried again
+    assert sum(u is not None for u, _ in scored.values()) == 3
+
+    # The model file goes: the job gives up quietly, and the idle worker does not queue the
+    # same unscored clip again and again.
+    (settings.models_dir / version.path).unlink()
+    MODEL_CACHE.clear()
+    researcher, _ = make_user(session_factory, "researcher")
+    annotator, _ = make_user(session_factory, "annotator")
+    with session_factory() as session:
+        add_paired_clip(
+            session, settings, "walk", rng, author_id=researcher.id, annotator_id=annotator.id
+        )
+    ready(session_factory)
+    for _ in range(3):
+        worker._next_uncertainty_check = 0.0
+        worker.when_idle()
+        worker.run_once()
+    with session_factory() as session:
+        jobs_run = session.scalars(select(Job).where(Job.kind == "uncertainty")).all()
+    assert len(jobs_run) == 2  # the activation's and one for the new clip
+    assert all(j.status == "succeeded" for j in jobs_run)
