@@ -206,9 +206,8 @@ def _by_strategy(
         picked = window(annotator, statuses, int(rng.integers(TASK_KEY_RING)), RANDOM_DRAW, set())
         if not picked:
             return None
-        return picked[
-            int(rng.integers(len(picked)))
-        ], "strategy random: any clip you may be offered"
+        drawn = picked[int(rng.integers(len(picked)))]
+        return drawn, "strategy random: any clip you may be offered"
     if policy.strategy != "uncertain":
         return None
     if policy.coverage_floor > 0:
@@ -239,9 +238,8 @@ def _by_strategy(
         notes.append(f"{since} sentences since the model scored it")
     if best.uncertainty_symbol in recent:
         notes.append("the same motion as one of your last clips, but the rest are surer")
-    return best, "strategy uncertain: the model is least sure of this clip (" + "; ".join(
-        notes
-    ) + ")"
+    why = "; ".join(notes)
+    return best, f"strategy uncertain: the model is least sure of this clip ({why})"
 
 
 def choose_task(
