@@ -84,7 +84,13 @@ def _empty_all_tables(engine) -> None:
     tables = [t.name for t in reversed(metadata.sorted_tables)]
     with engine.begin() as connection:
         if engine.dialect.name == "postgresql":
-            connection.execute(text(f"TRUNCATE {', '.join(tables)} RESTART IDENTITY CASCADE"))
+            # DELETE, children first, and the sequences back to 1: on a few rows 20 times faster
+            # than TRUNCATE, which rewrites every table's files (once per PostgreSQL test).
+            for table in tables:
+                connection.execute(text(f"DELETE FROM {table}"))
+            connection.execute(
+                text("SELECT setval(c.oid::regclass, 1, false) FROM pg_class c WHERE relkind = 'S'")
+            )
         else:
             for table in tables:
                 connection.execute(text(f"DELETE FROM {table}"))

@@ -225,6 +225,9 @@ def test_search_plan_uses_the_index(session_factory, clips_with_sentences):
             )
             assert "VIRTUAL TABLE INDEX 0:M" in plan, plan  # MATCH, not a full scan
         else:
+            # A few rows in a table earlier tests filled and emptied: plain scans off, so the
+            # plan shows whether the trigram index can serve the search at all.
             session.execute(text("SET LOCAL enable_seqscan = off"))
+            session.execute(text("SET LOCAL enable_indexscan = off"))
             plan = " ".join(r[0] for r in session.execute(text(f"EXPLAIN {compiled}")))
             assert search_index.PG_INDEX in plan, plan

@@ -69,4 +69,15 @@ def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
     path = pipeline.save_trained_model(tmp_path / "model.msm", model)
     loaded = pipeline.load_trained_model(path)
     for i in test[:3]:
-        assert loaded.describer.describe(features[i], 5) == model.describer.describe(features[i], 5)
+        again, before = (m.describer.describe(features[i], 5) for m in (loaded, model))
+        # The same answer; log-likelihoods to the last bits (summation order may differ).
+        assert [t for t, _ in again.sentences] == [t for t, _ in before.sentences]
+        assert [p for _, p in again.sentences] == pytest.approx(
+            [p for _, p in before.sentences], rel=1e-9
+        )
+        assert again.not_sure == before.not_sure
+        assert [s for s, _ in again.symbols] == [s for s, _ in before.symbols]
+        assert [ll for _, ll in again.symbols] == pytest.approx(
+            [ll for _, ll in before.symbols], rel=1e-12
+        )
+        assert again.weights == pytest.approx(before.weights, rel=1e-9)
