@@ -112,6 +112,11 @@ def _search_filters(
     return filters
 
 
+# How the clip library lists clips: oldest first, or most uncertain under the active model first
+# (the clips a researcher would segment and annotators describe first under ``uncertain``).
+CLIP_ORDERS = ("oldest", "uncertain")
+
+
 def search(
     *,
     session: Session,
@@ -121,16 +126,21 @@ def search(
     offset: int = 0,
     limit: int = 100,
     annotator_id: int | None = None,
+    order: str = "oldest",
 ) -> tuple[list[Clip], int]:
-    """(one page of clips, oldest first; the number matching). ``q``: words that must all
-    appear in the clip's sentences; ``flagged``: only clips flagged as broken;
-    ``annotator_id``: search only this annotator's sentences, or the clip names."""
+    """(one page of clips; the number matching). ``q``: words that must all appear in the
+    clip's sentences; ``flagged``: only clips flagged as broken; ``annotator_id``: search only
+    this annotator's sentences, or the clip names. ``order`` (``CLIP_ORDERS``): oldest first,
+    or the clips the active model is least sure of first (unscored ones last)."""
+    if order not in CLIP_ORDERS:
+        raise InvalidInput(f"order must be one of {', '.join(CLIP_ORDERS)} (got {order!r})")
     fts = session.get_bind().dialect.name == "sqlite"
     filters = _search_filters(q, render_status, flagged, annotator_id, fts)
     total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
-    page = session.scalars(
-        select(Clip).where(*filters).order_by(Clip.id).offset(offset).limit(limit)
-    )
+    query = select(Clip).where(*filters)
+    if order == "uncertain":
+        query = query.order_by(Clip.uncertainty.is_(None), Clip.uncertainty.desc())
+    page = session.scalars(query.order_by(Clip.id).offset(offset).limit(limit))
     return list(page), int(total)
 
 

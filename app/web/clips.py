@@ -34,8 +34,10 @@ def clips_page(
     q: str = "",
     render_status: str = "",
     flagged: bool = False,
+    order: str = "oldest",
 ) -> Response:
     status = render_status if render_status in RENDER_STATUSES else ""
+    order = order if order in clip_library.CLIP_ORDERS else "oldest"
     error = None
     try:
         clips, total = clip_library.search(
@@ -44,6 +46,7 @@ def clips_page(
             render_status=status or None,
             flagged=flagged,
             limit=PAGE_SIZE,
+            order=order,
         )
     except InvalidInput as e:
         clips, total, error = [], 0, str(e)
@@ -61,6 +64,7 @@ def clips_page(
         q=q,
         render_status=status,
         flagged=flagged,
+        order=order,
         statuses=STATUS_ORDER,
         search_error=error,
     )

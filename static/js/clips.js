@@ -13,6 +13,7 @@ const qInput = document.getElementById("clip-q");
 const qError = document.getElementById("clip-q-error");
 const statusSelect = document.getElementById("clip-status");
 const flaggedBox = document.getElementById("clip-flagged");
+const orderSelect = document.getElementById("clip-order");
 const bulkCount = document.getElementById("bulk-count");
 const bulkResult = document.getElementById("bulk-result");
 const bulkLink = document.getElementById("bulk-link");
@@ -31,7 +32,8 @@ const state = {
   total: initial.total,
   pageSize: initial.page_size,
   maxBytes: initial.upload_max_bytes,
-  query: { q: qInput.value.trim(), status: statusSelect.value, flagged: flaggedBox.checked },
+  query: { q: qInput.value.trim(), status: statusSelect.value, flagged: flaggedBox.checked,
+    order: orderSelect.value },
   pollers: new Map(), // id -> {timer, attempt}
   selected: new Set(), // clip ids chosen for bulk pairing
   uploadRows: new Map(), // clip id -> upload row whose status follows the render
@@ -225,6 +227,7 @@ function updateSummary() {
   const filters = [q && `sentences with “${q}”`, status && `render status ${status}`,
     state.query.flagged && "reported broken"].filter(Boolean).join(", ");
   totalEl.textContent = `${plural(state.total, "clip")}${filters ? ` matching ${filters}` : ""}` +
+    (state.query.order === "uncertain" ? ", the model's least sure first" : "") +
     (shown < state.total ? ` (showing ${shown})` : "");
 }
 
@@ -275,6 +278,7 @@ async function fetchClips({ offset = 0 } = {}) {
   if (state.query.q) params.set("q", state.query.q);
   if (state.query.status) params.set("render_status", state.query.status);
   if (state.query.flagged) params.set("flagged", "true");
+  if (state.query.order !== "oldest") params.set("order", state.query.order);
   const response = await fetch(apiUrl(`/clips?${params}`), { credentials: "same-origin" });
   const body = await response.json().catch(() => null);
   if (!response.ok) throw new ApiError(response.status, body?.detail ?? response.statusText);
@@ -284,12 +288,13 @@ async function fetchClips({ offset = 0 } = {}) {
 async function runSearch() {
   const token = ++state.listToken;
   state.query = { q: qInput.value.trim(), status: statusSelect.value,
-                  flagged: flaggedBox.checked };
+                  flagged: flaggedBox.checked, order: orderSelect.value };
   const here = new URL(window.location.href);
   here.search = "";
   if (state.query.q) here.searchParams.set("q", state.query.q);
   if (state.query.status) here.searchParams.set("render_status", state.query.status);
   if (state.query.flagged) here.searchParams.set("flagged", "true");
+  if (state.query.order !== "oldest") here.searchParams.set("order", state.query.order);
   history.replaceState(null, "", here);
   try {
     const { clips, total } = await fetchClips();
@@ -321,6 +326,7 @@ qInput.addEventListener("input", () => {
 });
 statusSelect.addEventListener("change", runSearch);
 flaggedBox.addEventListener("change", runSearch);
+orderSelect.addEventListener("change", runSearch);
 document.addEventListener("keydown", (event) => {
   if (event.key !== "/" || event.ctrlKey || event.metaKey || event.altKey) return;
   const t = event.target;

@@ -17,6 +17,7 @@ from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.jobs.models import Job
 from tests.utils import make_user
+from tests.utils.clips import add_clip
 
 CLIPS = "/api/v1/clips"
 
@@ -431,3 +432,24 @@ def test_read_clip_bvh_returns_uploaded_bytes(client, session_factory):
     response = client.get(f"/api/v1/clips/{created['id']}/bvh", headers=annotator)
     assert response.status_code == 200 and response.content == data
     assert client.get(f"/api/v1/clips/{created['id']}/bvh").status_code == 401
+
+
+def test_clips_list_by_the_models_doubt_puts_unscored_clips_last(client, session_factory, settings):
+    _, headers = make_user(session_factory, "researcher")
+    ids = [add_clip(session_factory, settings, seed=i).id for i in range(4)]
+    with session_factory() as session:
+        for clip_id, doubt in zip(ids, (0.2, None, 0.9, 0.5), strict=True):
+            session.get(Clip, clip_id).uncertainty = doubt
+        session.commit()
+    listed = client.get("/api/v1/clips", params={"order": "uncertain"}, headers=headers)
+    assert listed.status_code == 200
+    assert [c["id"] for c in listed.json()] == [ids[2], ids[3], ids[0], ids[1]]
+    assert listed.headers["X-Total-Count"] == "4"
+    page = client.get(
+        "/api/v1/clips", params={"order": "uncertain", "offset": 1, "limit": 2}, headers=headers
+    )
+    assert [c["id"] for c in page.json()] == [ids[3], ids[0]]
+    assert [c["id"] for c in client.get("/api/v1/clips", headers=headers).json()] == ids
+    assert (
+        client.get("/api/v1/clips", params={"order": "hardest"}, headers=headers).status_code == 422
+    )

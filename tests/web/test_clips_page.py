@@ -83,6 +83,21 @@ def test_clips_page_lists_posters_badges_search_and_live_status(
     page.select_option("#clip-status", "")
     wait_for_js(page, "document.querySelectorAll('.clip-card').length === 2")
 
+    # The model's least sure first (unscored clips last), and back to the oldest first.
+    first_card = "document.querySelector('.clip-card').dataset.clipId"
+    with session_factory() as session:
+        session.get(Clip, pending_id).uncertainty = 0.9
+        session.get(Clip, pending_id).uncertainty_model = 3
+        session.commit()
+    page.select_option("#clip-order", "uncertain")
+    wait_for_js(page, f"{first_card} === '{pending_id}'")
+    assert "the model's least sure first" in page.locator("#clips-total").inner_text()
+    assert "order=uncertain" in page.url
+    page.reload()
+    wait_for_js(page, f"{first_card} === '{pending_id}'")
+    page.select_option("#clip-order", "oldest")
+    wait_for_js(page, f"{first_card} === '{ready_id}'")
+
     # A clip rendered while the page is open: its badge turns ready by itself.
     if render_clip(session_factory, media, pending_id):
         page.wait_for_selector(

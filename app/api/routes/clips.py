@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import mimetypes
-from typing import Annotated
+from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import FileResponse
@@ -101,9 +101,14 @@ def read_clips(
     ] = False,
     offset: Annotated[int, Query(ge=0, le=MAX_DB_INT)] = 0,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
+    order: Annotated[
+        Literal["oldest", "uncertain"],
+        Query(description="oldest first, or the clips the active model is least sure of first"),
+    ] = "oldest",
 ) -> list[ClipPublic]:
-    """List clips, oldest first; ``q`` keeps clips whose sentences contain every word
-    (an annotator's own sentences, or the clip's name; researchers search everyone's).
+    """List clips, oldest first (or ``order=uncertain``); ``q`` keeps clips whose sentences
+    contain every word (an annotator's own sentences, or the clip's name; researchers search
+    everyone's).
 
     The number of matching clips is in the X-Total-Count header.
     """
@@ -114,6 +119,7 @@ def read_clips(
         flagged=flagged,
         offset=offset,
         limit=limit,
+        order=order,
         # Annotators search only their own sentences (and clip names); others search all.
         annotator_id=None if user.has_role("researcher") else user.id,
     )
