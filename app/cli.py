@@ -57,6 +57,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         n_jobs=args.jobs,
         scheduler_address=args.scheduler,
         progress=not _quiet(args),
+        drafts=args.drafts,
     )
     describer = model.describer
     print(
@@ -152,6 +153,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         n_jobs=args.jobs,
         scheduler_address=args.scheduler,
         progress=not _quiet(args),
+        drafts=args.drafts,
     )
     if args.json:
         print(json.dumps([r.as_dict() for r in results], indent=2))
@@ -561,6 +563,13 @@ def build_parser() -> argparse.ArgumentParser:
             "--jobs", type=int, default=1, help="parallel HMM fits (joblib); -1 = all cores"
         )
         p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://10.0.0.5:8786")
+        p.add_argument(
+            "--drafts",
+            choices=("exclude", "once", "include"),  # dataset.DRAFT_POLICIES, without numpy
+            default="exclude",
+            help="what accepted model drafts (provenance draft-accepted) count for: exclude "
+            "(default), once (one copy per segment and model), include (every copy)",
+        )
 
     p = command("train", "train a model file from clips and sentences")
     learner_options(p)

@@ -67,6 +67,10 @@ class Settings(BaseSettings):
     task_coverage_floor: int = Field(
         default=2, ge=0
     )  # "uncertain": sentences every clip gets first
+    # When the annotate page offers the model's sentence as a draft (app.annotation.drafts).
+    draft_mode: Literal["off", "after-typing", "always"] = "off"
+    # What training makes of accepted drafts: exclude | once | include (drafts.DRAFT_POLICIES).
+    train_drafts: Literal["exclude", "once", "include"] = "exclude"
 
     # Rate limits per minute: failed sign-ins per (name, address) (5x that per address),
     # sentences per user (admins exempt), describe calls per user.

@@ -81,3 +81,13 @@ def test_exit_status_usage_2_failure_1_success_0(tmp_path):
     assert len(failed.stderr.strip().splitlines()) == 1, failed.stderr  # no traceback
     assert run("--version").returncode == 0
     assert "Exit status: 0 done, 1 failed" in run("--help").stdout
+
+
+def test_train_and_evaluate_offer_every_draft_policy_of_the_dataset():
+    """The CLI lists the policies without importing the learner (it starts without numpy)."""
+    from app.training.dataset import DRAFT_POLICIES
+
+    parsers = dict(_parsers(build_parser()))
+    for command in ("motionscribe train", "motionscribe evaluate"):
+        (drafts,) = [a for a in parsers[command]._actions if "--drafts" in a.option_strings]
+        assert tuple(drafts.choices) == DRAFT_POLICIES and drafts.default == "exclude"

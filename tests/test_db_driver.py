@@ -41,6 +41,8 @@ def test_a_row_written_on_the_driver_reads_back_through_sqlalchemy(app, settings
         "subject": "a person",
         "sentence": "a person walks forward.",
         "status": "pending",
+        "provenance": "draft-edited",
+        "draft_model": 3,
         "created_at": when,
         "updated_at": when,
     }
@@ -51,6 +53,7 @@ def test_a_row_written_on_the_driver_reads_back_through_sqlalchemy(app, settings
         stored = session.get(Annotation, new_id)
         assert stored is not None
         assert stored.time_s == 1.25
+        assert (stored.provenance, stored.draft_model) == ("draft-edited", 3)
         assert stored.created_at.replace(tzinfo=UTC) == when
         # SQLAlchemy's own read of the same row gives the same values as the driver's.
         expected = session.execute(READ_BACK, {"id": new_id}).one()
@@ -72,6 +75,8 @@ def test_nothing_is_kept_without_a_commit(app, settings):
         "subject": "a person",
         "sentence": "a person walks forward.",
         "status": "pending",
+        "provenance": "typed",
+        "draft_model": None,
         "created_at": now,
         "updated_at": now,
     }

@@ -77,10 +77,12 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
     )
 
 
-def uncertainty(session: Session, job: Job, *, models_dir: Path, media_dir: Path) -> None:
+def uncertainty(
+    session: Session, job: Job, *, models_dir: Path, media_dir: Path, min_authors: int = 1
+) -> None:
     """Score clips' uncertainty with model version ``job.payload["model_version"]`` (all its
     unscored rendered clips, or ``job.payload["clip_ids"]``), for the ``uncertain`` task
-    strategy."""
+    strategy, and store its drafts of them (sentences ``min_authors`` annotators wrote)."""
     from app.training.uncertainty import refresh_uncertainties  # loads the learner
 
     clip_ids = job.payload.get("clip_ids")
@@ -90,6 +92,7 @@ def uncertainty(session: Session, job: Job, *, models_dir: Path, media_dir: Path
         media_dir=media_dir,
         version_id=int(job.payload["model_version"]),
         clip_ids=None if clip_ids is None else [int(i) for i in clip_ids],
+        min_authors=min_authors,
         on_progress=lambda n: log.info("uncertainty of %d clips scored", n),
     )
     log.info("uncertainty job done: %d clips scored", n_done)
@@ -110,6 +113,7 @@ def run_place(settings: Settings) -> RunPlace:
         overrides=dict(settings.train_overrides),
         n_jobs=settings.train_jobs,
         scheduler_address=settings.dask_scheduler,
+        drafts=settings.train_drafts,
     )
 
 

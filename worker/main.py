@@ -77,7 +77,11 @@ def job_arguments(settings: Settings) -> dict[str, dict[str, Any]]:
     return {
         "render": {"media_dir": settings.media_dir},
         "train": {"place": jobs.run_place(settings)},
-        "uncertainty": {"models_dir": settings.models_dir, "media_dir": settings.media_dir},
+        "uncertainty": {
+            "models_dir": settings.models_dir,
+            "media_dir": settings.media_dir,
+            "min_authors": settings.min_authors,
+        },
     }
 
 

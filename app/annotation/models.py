@@ -49,6 +49,11 @@ class Annotation(Base):
         ForeignKey("users.id", ondelete="SET NULL"), default=None
     )
     reviewed_at: Mapped[datetime | None] = mapped_column(default=None)
+    # Where the sentence came from (``app.annotation.drafts.PROVENANCES``): typed by its author,
+    # or a model draft accepted or edited, and the model version whose draft the author saw
+    # (None: no draft was shown). Training does not count an accepted draft as a new sentence.
+    provenance: Mapped[str] = mapped_column(String(16), default="typed", server_default="typed")
+    draft_model: Mapped[int | None] = mapped_column(default=None)
 
     segments: Mapped[list[Segment]] = relationship(
         secondary=segment_annotations, back_populates="annotations"
@@ -69,10 +74,31 @@ class Segment(Base):
     )
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    # Marked by hand (``drawn``), or the model's proposed segment accepted as it was or with
+    # its bounds adjusted (``app.annotation.drafts.SEGMENT_PROVENANCES``), and by which model.
+    provenance: Mapped[str] = mapped_column(String(16), default="drawn", server_default="drawn")
+    draft_model: Mapped[int | None] = mapped_column(default=None)
 
     annotations: Mapped[list[Annotation]] = relationship(
         secondary=segment_annotations, back_populates="segments", order_by=Annotation.id
     )
+
+
+class SegmentDraftRejection(Base):
+    """A researcher turned down one of a model version's proposed segments of a clip: it is not
+    proposed again (a newer model's proposals are its own)."""
+
+    __tablename__ = "segment_draft_rejections"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    clip_id: Mapped[int] = mapped_column(ForeignKey("clips.id", ondelete="CASCADE"), index=True)
+    model_version: Mapped[int]
+    start_frame: Mapped[int]
+    end_frame: Mapped[int]
+    rejected_by: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL"), default=None
+    )
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
 class TaskSkip(Base):
@@ -126,6 +152,8 @@ class TaskSettings(Base):
     id: Mapped[int] = mapped_column(primary_key=True)
     strategy: Mapped[str] = mapped_column(String(32))
     coverage_floor: Mapped[int]
+    # When the annotate page offers the model's draft (``app.annotation.drafts.DRAFT_MODES``).
+    draft_mode: Mapped[str] = mapped_column(String(16), default="off", server_default="off")
     updated_by: Mapped[int | None] = mapped_column(
         ForeignKey("users.id", ondelete="SET NULL"), default=None
     )

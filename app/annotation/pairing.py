@@ -105,6 +105,22 @@ def _new_segments(
         )
 
 
+def loose_sentences(session: Session, clip_id: int) -> list[Annotation]:
+    """The clip's sentences no segment links yet, none rejected, by id: what linking may take."""
+    linked = select(segment_annotations.c.annotation_id)
+    return list(
+        session.scalars(
+            select(Annotation)
+            .where(
+                Annotation.clip_id == clip_id,
+                Annotation.status != "rejected",
+                Annotation.id.not_in(linked),
+            )
+            .order_by(Annotation.id)
+        )
+    )
+
+
 def _link_inside(session: Session, clip: Clip, result: PairingResult) -> None:
     segments = list(
         session.scalars(
@@ -116,18 +132,7 @@ def _link_inside(session: Session, clip: Clip, result: PairingResult) -> None:
     if not segments:
         result.notes.append("link inside: the clip has no segments to link sentences to")
         return
-    linked = select(segment_annotations.c.annotation_id)
-    loose = list(
-        session.scalars(
-            select(Annotation)
-            .where(
-                Annotation.clip_id == clip.id,
-                Annotation.status != "rejected",
-                Annotation.id.not_in(linked),
-            )
-            .order_by(Annotation.id)
-        )
-    )
+    loose = loose_sentences(session, clip.id)
     by_id = {s.id: s for s in segments}
     spans = [(s.id, s.start_frame, s.end_frame) for s in segments]
     n_outside = 0

@@ -41,6 +41,9 @@ EXPORT_COLUMNS = (
     "annotation_created_at",
     "annotation_updated_at",
     "status",
+    "provenance",
+    "draft_model",
+    "segment_provenance",
 )
 
 
@@ -61,6 +64,9 @@ class PairRow:
     created_at: datetime
     updated_at: datetime
     status: str = "pending"  # the sentence's review status
+    provenance: str = "typed"  # typed, draft-accepted or draft-edited (app.annotation.drafts)
+    draft_model: int | None = None  # the model version whose draft its author saw
+    segment_provenance: str = ""  # drawn, draft-accepted or draft-adjusted; "" without one
 
     @property
     def start_s(self) -> float:
@@ -144,6 +150,9 @@ def list_pairs(*, session: Session, statuses: Collection[str] = USABLE_STATUSES)
             created_at=annotation.created_at,
             updated_at=annotation.updated_at,
             status=annotation.status,
+            provenance=annotation.provenance,
+            draft_model=annotation.draft_model,
+            segment_provenance=segment.provenance,
         )
         for segment, annotation, clip, annotator in session.execute(query)
     ]
@@ -181,6 +190,8 @@ def list_unlinked(
             created_at=annotation.created_at,
             updated_at=annotation.updated_at,
             status=annotation.status,
+            provenance=annotation.provenance,
+            draft_model=annotation.draft_model,
         )
         for annotation, clip, annotator in session.execute(query)
     ]
@@ -207,4 +218,7 @@ def as_pairs_record(row: PairRow) -> dict[str, str]:
         "annotation_created_at": row.created_at.isoformat(),
         "annotation_updated_at": row.updated_at.isoformat(),
         "status": row.status,
+        "provenance": row.provenance,
+        "draft_model": "" if row.draft_model is None else str(row.draft_model),
+        "segment_provenance": row.segment_provenance,
     }

@@ -13,6 +13,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic.config import JsonDict, JsonValue
 
+from app.annotation.drafts import DraftMode, Provenance, SegmentProvenance
 from app.bounds import NON_BLANK_PATTERN, TEXT_PATTERN, BodyInt, BodySmallCount, Seconds, Text
 
 
@@ -43,12 +44,30 @@ class SentenceCheckPublic(BaseModel):
     problems: list[str] = Field(description="What to fix, one message per failed rule")
 
 
+class DraftShown(BaseModel):
+    """The model draft the annotator saw while writing (``GET /clips/{id}/draft``)."""
+
+    sentence: Text = Field(description="The draft as it was shown")
+    model_version: BodyInt = Field(description="The model version that drafted it")
+    started_from_draft: bool = Field(
+        default=False, description="The sentence box was filled from the draft (accept, edit)"
+    )
+    own_sentence: Text | None = Field(
+        default=None,
+        description="What the annotator had written before the draft appeared (after-typing)",
+    )
+
+
 class AnnotationCreate(BaseModel):
     time_s: Seconds = Field(description="Playback time in seconds, within [0, clip duration]")
     subject: Annotated[Text, _stated(pattern=NON_BLANK_PATTERN, maxLength=64)] = Field(
         description="The sentence's subject, e.g. 'a person' (free text)"
     )
     sentence: Text
+    draft: DraftShown | None = Field(
+        default=None,
+        description="The model draft seen while writing, if any: it decides the provenance",
+    )
 
 
 class AnnotationUpdate(BaseModel):
@@ -74,6 +93,14 @@ class AnnotationPublic(_Timestamped):
         default=None, description="Why it was rejected (or the reviewer's note on approval)"
     )
     reviewed_at: datetime | None = None
+    provenance: Provenance = Field(
+        default="typed",
+        description="typed: the author's own words; draft-accepted: the model's draft as shown; "
+        "draft-edited: written with the draft in view",
+    )
+    draft_model: int | None = Field(
+        default=None, description="The model version whose draft the author saw"
+    )
 
     @field_validator("reviewed_at")
     @classmethod
@@ -180,10 +207,36 @@ class LinkedAnnotation(BaseModel):
     annotator: str
 
 
+class ProposedBounds(BaseModel):
+    """One of a model version's proposed segments (``GET /clips/{id}/segment-drafts``)."""
+
+    model_version: BodyInt
+    start_frame: BodyInt
+    end_frame: BodyInt
+
+
 class SegmentCreate(BaseModel):
     start_s: Seconds
     end_s: Seconds
     annotation_ids: list[BodyInt] = Field(default_factory=list)
+    draft: ProposedBounds | None = Field(
+        default=None,
+        description="The proposed segment this one started from, if any: it decides the "
+        "provenance (draft-accepted with its very bounds, else draft-adjusted)",
+    )
+
+
+class SegmentDraftPublic(BaseModel):
+    model_version: int
+    start_frame: int
+    end_frame: int = Field(description="Exclusive")
+    start_s: float
+    end_s: float
+    sentence: str | None = Field(description="The model's top sentence for the piece, if any")
+    probability: float | None
+    annotation_ids: list[int] = Field(
+        description="The clip's sentences written inside the piece and not yet linked"
+    )
 
 
 class SegmentUpdate(BaseModel):
@@ -208,6 +261,20 @@ class SegmentPublic(_Timestamped):
     author_id: int | None
     annotations: list[LinkedAnnotation]
     warnings: list[str] = Field(description="Overlaps with other segments, stray annotations")
+    provenance: SegmentProvenance = Field(
+        default="drawn",
+        description="drawn by hand, or a model's proposed segment accepted or adjusted",
+    )
+    draft_model: int | None = Field(default=None, description="The proposing model version")
+
+
+class DraftPublic(BaseModel):
+    sentence: str = Field(description="The model's top sentence for the motion at time_s")
+    probability: float = Field(description="Calibrated P(the sentence describes the motion)")
+    start_s: float = Field(description="Where the model's piece holding time_s starts")
+    end_s: float
+    model_version: int
+    mode: Literal["after-typing", "always"]
 
 
 class TaskClip(BaseModel):
@@ -231,6 +298,11 @@ class TaskPublic(BaseModel):
     reason: str = Field(description="Why this clip was chosen (the score's terms)")
     score: float
     clip: TaskClip
+    draft_mode: DraftMode = Field(
+        default="off",
+        description="When to offer the model's draft (GET /clips/{clip_id}/draft): off, "
+        "after-typing or always",
+    )
 
 
 class TaskSkipCreate(BaseModel):
@@ -335,9 +407,18 @@ class TaskStrategyUpdate(BaseModel):
     coverage_floor: BodySmallCount = Field(
         default=2, description="uncertain: sentences every clip gets before the model decides"
     )
+    draft_mode: DraftMode | None = Field(
+        default=None,
+        description="When the annotate page offers the model's sentence as a draft: off "
+        "(unbiased collection), after-typing (to compare with one's own) or always; "
+        "left out: unchanged",
+    )
 
 
 class TaskStrategyPublic(TaskStrategyUpdate):
+    draft_mode: DraftMode = Field(
+        description="When the annotate page offers the model's sentence as a draft"
+    )
     is_default: bool = Field(description="No admin has set it: the server's settings apply")
     updated_by: str | None
     updated_at: datetime | None

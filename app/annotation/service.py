@@ -26,12 +26,22 @@ from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.orm import Session, selectinload
 
 from app import metrics
+from app.annotation.drafts import (
+    DraftMode,
+    Provenance,
+    SegmentProvenance,
+    draft_at,
+    provenance_after_edit,
+    provenance_of,
+    segment_provenance,
+)
 from app.annotation.models import Annotation, Segment
 from app.annotation.quality import check_sentence, normalise_subject, require_good_sentence
 from app.annotation.schemas import (
     AnnotationCreate,
     AnnotationPublic,
     AnnotationUpdate,
+    DraftPublic,
     LinkedAnnotation,
     SegmentCreate,
     SegmentPublic,
@@ -42,7 +52,7 @@ from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.db import get_or_404, sqlite_writer, utcnow
 from app.db_driver import DriverConnection
-from app.errors import AppError, InvalidInput, NotFound
+from app.errors import AppError, Conflict, InvalidInput, NotFound
 from app.users.models import User
 
 log = logging.getLogger(__name__)
@@ -87,6 +97,8 @@ def _annotation_public(annotation: Annotation, annotator: str) -> AnnotationPubl
         status=annotation.status,
         review_reason=annotation.review_reason,
         reviewed_at=annotation.reviewed_at,
+        provenance=cast(Provenance, annotation.provenance),
+        draft_model=annotation.draft_model,
         created_at=annotation.created_at,
         updated_at=annotation.updated_at,
     )
@@ -144,6 +156,14 @@ def create_annotation(
         sentence = require_good_sentence(
             annotation_in.sentence, max_chars=max_chars, min_words=min_words
         )
+        draft = annotation_in.draft
+        draft_model = None if draft is None else draft.model_version
+        provenance = provenance_of(
+            sentence,
+            draft=None if draft is None else draft.sentence,
+            started_from_draft=draft is not None and draft.started_from_draft,
+            own_sentence=None if draft is None else draft.own_sentence,
+        )
     except AppError:
         if count is not None:
             with sqlite_writer(connection.engine):
@@ -158,6 +178,8 @@ def create_annotation(
         "subject": subject,
         "sentence": sentence,
         "status": "pending",
+        "provenance": provenance,
+        "draft_model": draft_model,
         "created_at": now,
         "updated_at": now,
     }
@@ -179,6 +201,8 @@ def create_annotation(
         status="pending",
         review_reason=None,
         reviewed_at=None,
+        provenance=provenance,
+        draft_model=draft_model,
         created_at=now,
         updated_at=now,
     )
@@ -195,6 +219,8 @@ SUBMITTED_COLUMNS = (
     "subject",
     "sentence",
     "status",
+    "provenance",
+    "draft_model",
     "created_at",
     "updated_at",
 )
@@ -271,6 +297,9 @@ def update_annotation(
         annotation.sentence = require_good_sentence(
             annotation_in.sentence, max_chars=max_chars, min_words=min_words
         )
+        annotation.provenance = provenance_after_edit(
+            annotation.provenance, before[2], annotation.sentence
+        )
     if (annotation.time_s, annotation.subject, annotation.sentence) != before:
         annotation.status = "pending"
         annotation.review_reason = None
@@ -279,6 +308,31 @@ def update_annotation(
     session.commit()
     names = _user_names(session, [annotation.annotator_id])
     return _annotation_public(annotation, names.get(annotation.annotator_id, "?"))
+
+
+def read_draft(
+    *, session: Session, clip_id: int, time_s: float, subject: str | None, mode: DraftMode
+) -> DraftPublic:
+    """The active model's draft for the motion at ``time_s`` of a clip (the worker's stored
+    timeline); Conflict while drafts are off, NotFound while the clip has none."""
+    if mode == "off":
+        raise Conflict("model drafts are off: an admin can turn them on in the Admin page")
+    clip = clip_service.get(session=session, clip_id=clip_id)
+    time_s = _check_time(time_s, clip.id, clip.duration_s)
+    draft = draft_at(clip.drafts, time_s, subject)
+    if draft is None or clip.uncertainty_model is None:
+        raise NotFound(
+            f"clip {clip_id} has no model draft at {time_s:g} s yet: the worker drafts each "
+            "clip once a model is active (and leaves out sentences too few annotators wrote)"
+        )
+    return DraftPublic(
+        sentence=draft.sentence,
+        probability=round(draft.probability, 4),
+        start_s=round(draft.start_s, 3),
+        end_s=round(draft.end_s, 3),
+        model_version=clip.uncertainty_model,
+        mode=mode,
+    )
 
 
 def delete_annotation(*, session: Session, annotation_id: int, user: User) -> None:
@@ -376,6 +430,8 @@ def _segment_public(
             for a in segment.annotations
         ],
         warnings=warnings,
+        provenance=cast(SegmentProvenance, segment.provenance),
+        draft_model=segment.draft_model,
         created_at=segment.created_at,
         updated_at=segment.updated_at,
     )
@@ -419,7 +475,17 @@ def create_segment(
     clip = clip_service.get(session=session, clip_id=clip_id)
     start, end = _frames(clip, segment_in.start_s, segment_in.end_s)
     annotations = _annotations_of_clip(session, clip.id, segment_in.annotation_ids)
-    segment = Segment(clip_id=clip.id, start_frame=start, end_frame=end, author_id=author.id)
+    draft = segment_in.draft
+    segment = Segment(
+        clip_id=clip.id,
+        start_frame=start,
+        end_frame=end,
+        author_id=author.id,
+        provenance=segment_provenance(
+            start, end, None if draft is None else (draft.start_frame, draft.end_frame)
+        ),
+        draft_model=None if draft is None else draft.model_version,
+    )
     segment.annotations = annotations
     session.add(segment)
     session.commit()
@@ -455,11 +521,17 @@ def update_segment(
     if segment_in.start_s is not None or segment_in.end_s is not None:
         start_s = segment_in.start_s
         end_s = segment_in.end_s
+        bounds = (segment.start_frame, segment.end_frame)
         segment.start_frame, segment.end_frame = _frames(
             clip,
             segment.start_frame / clip.fps if start_s is None else start_s,
             segment.end_frame / clip.fps if end_s is None else end_s,
         )
+        if segment.provenance == "draft-accepted" and bounds != (
+            segment.start_frame,
+            segment.end_frame,
+        ):
+            segment.provenance = "draft-adjusted"  # the proposal's bounds, changed afterwards
     before = [a.id for a in segment.annotations]
     ids = list(before if segment_in.annotation_ids is None else segment_in.annotation_ids)
     ids += [i for i in segment_in.add_annotation_ids if i not in ids]

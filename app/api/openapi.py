@@ -39,6 +39,10 @@ EXTRA_RESPONSES: dict[tuple[str, str], dict[int, str]] = {
     ("post", "/api/v1/training-runs"): {409: "Nothing to train on yet"},
     ("post", "/api/v1/models/{version_id}/activate"): {409: "The model file is missing"},
     ("post", "/api/v1/describe"): {409: "No model is trained yet", 429: RATE_LIMITED},
+    ("get", "/api/v1/clips/{clip_id}/draft"): {409: "Model drafts are off"},
+    ("post", "/api/v1/clips/{clip_id}/segment-drafts/rejections"): {
+        409: "The active model proposes no such segment (the proposals changed)"
+    },
     ("post", "/api/v1/clips/{clip_id}/annotations"): {429: RATE_LIMITED},
     ("get", "/api/v1/tasks/next"): {404: "No clip to annotate yet"},
     ("post", "/api/v1/tasks/skip"): {404: "No such clip"},

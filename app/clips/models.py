@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import random
 from datetime import datetime
+from typing import Any
 
-from sqlalchemy import ForeignKey, Index, String
+from sqlalchemy import JSON, ForeignKey, Index, String
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
@@ -74,3 +75,6 @@ class Clip(Base):
     # task choice spreads the crowd over motions and discounts doubts answered since.
     uncertainty_symbol: Mapped[int | None] = mapped_column(default=None)
     uncertainty_n: Mapped[int | None] = mapped_column(default=None)
+    # The same model's timeline of the clip, written with the uncertainty: pieces
+    # ``{start_s, end_s, sentence, predicate, probability}`` offered as drafts (None: none yet).
+    drafts: Mapped[list[dict[str, Any]] | None] = mapped_column(JSON, default=None)

@@ -458,6 +458,12 @@ class Describer:
         shown = ShownMeaning(evidence, float(posterior.max()))
         return float(self.calibration.predict([shown])[0])
 
+    def predicate(self, text: str) -> str | None:
+        """The sentence after its subject ("a person walks" -> "walks"), for another subject to
+        stand before it; None when it has no subject the crowd uses."""
+        found, rest = split_subject(tokenize(text), self.subjects)
+        return " ".join(rest) if found and rest else None
+
     def _with_subject(self, words: Sequence[str], subject: str | None) -> str:
         """The sentence with its subject replaced by ``subject`` (when it has one)."""
         found, rest = split_subject(words, self.subjects)

@@ -54,6 +54,16 @@ class AnnotatorStatsPublic(_FromAttributes):
     flags: list[str] = Field(description="'low agreement', 'far timestamps'")
 
 
+class ProvenanceAgreementPublic(_FromAttributes):
+    provenance: str = Field(
+        description="typed: both sentences their authors' own words; draft-edited or "
+        "draft-accepted: one of them came from a model draft"
+    )
+    n_pairs: int
+    rouge_l: SummaryPublic
+    jaccard: SummaryPublic
+
+
 class AgreementPublic(_FromAttributes):
     n_segments_compared: int
     n_pairs: int
@@ -62,6 +72,10 @@ class AgreementPublic(_FromAttributes):
     bleu2: SummaryPublic
     time_diff_s: SummaryPublic
     time_inside_segment: float | None
+    by_provenance: list[ProvenanceAgreementPublic] = Field(
+        default_factory=list,
+        description="The agreement split by where the pair's sentences came from (drafts)",
+    )
 
 
 class LengthOutlierPublic(_FromAttributes):

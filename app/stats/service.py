@@ -70,6 +70,7 @@ class SentenceRecord:
     annotator: str
     sentence: str
     time_s: float
+    provenance: str = "typed"  # app.annotation.drafts.PROVENANCES
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,18 @@ class PairAgreement:
     jaccard: float
     bleu2: float
     time_diff_s: float
+    # "typed": both its author's own words; else the draft kind one of them came from
+    # ("draft-accepted" before "draft-edited"): agreement with the model's voice is not the
+    # crowd agreeing.
+    provenance: str = "typed"
+
+
+@dataclass(frozen=True)
+class ProvenanceAgreement:
+    provenance: str
+    n_pairs: int
+    rouge_l: Summary
+    jaccard: Summary
 
 
 @dataclass(frozen=True)
@@ -123,6 +136,8 @@ class AgreementSummary:
     bleu2: Summary
     time_diff_s: Summary
     time_inside_segment: float | None  # share of linked annotations timed inside their segment
+    # The same figures per pair provenance (PairAgreement.provenance), the kinds that occur.
+    by_provenance: list[ProvenanceAgreement] = field(default_factory=list)
 
 
 @dataclass
@@ -228,6 +243,14 @@ def sentence_agreement(a: Sequence[str], b: Sequence[str]) -> tuple[float, float
     return rouge, jaccard(a, b), bleu
 
 
+def pair_provenance(a: str, b: str) -> str:
+    """A pair's kind: typed when both are, else the draft kind of either (accepted first)."""
+    for kind in ("draft-accepted", "draft-edited"):
+        if kind in (a, b):
+            return kind
+    return "typed"
+
+
 def pair_agreements(segments: Sequence[SegmentRecord]) -> list[PairAgreement]:
     """Every pair of sentences by different annotators within each segment."""
     out = []
@@ -250,6 +273,7 @@ def pair_agreements(segments: Sequence[SegmentRecord]) -> list[PairAgreement]:
                         jaccard=overlap,
                         bleu2=bleu,
                         time_diff_s=abs(a.time_s - b.time_s),
+                        provenance=pair_provenance(a.provenance, b.provenance),
                     )
                 )
     return out
@@ -338,6 +362,23 @@ def length_outliers(
     return fences, out
 
 
+def by_provenance(pairs: Sequence[PairAgreement]) -> list[ProvenanceAgreement]:
+    """Agreement per pair provenance: typed pairs first, then the draft kinds present."""
+    out = []
+    for kind in ("typed", "draft-edited", "draft-accepted"):
+        chosen = [p for p in pairs if p.provenance == kind]
+        if chosen:
+            out.append(
+                ProvenanceAgreement(
+                    provenance=kind,
+                    n_pairs=len(chosen),
+                    rouge_l=summarise([p.rouge_l for p in chosen]),
+                    jaccard=summarise([p.jaccard for p in chosen]),
+                )
+            )
+    return out
+
+
 def compute_stats(
     *,
     clip_ids: Sequence[int],
@@ -382,6 +423,7 @@ def compute_stats(
             bleu2=summarise([p.bleu2 for p in pairs]),
             time_diff_s=summarise([p.time_diff_s for p in pairs]),
             time_inside_segment=float(np.mean(inside)) if inside else None,
+            by_provenance=by_provenance(pairs),
         ),
         length_fences=fences,
         length_outliers=outliers[:MAX_LISTED_OUTLIERS],
@@ -406,7 +448,14 @@ def dataset_stats(*, session: Session) -> DatasetStats:
         if row.segment_id is None:  # only linked pairs are listed here
             continue
         grouped[row.segment_id].append(
-            SentenceRecord(row.annotation_id, row.clip_id, row.annotator, row.sentence, row.time_s)
+            SentenceRecord(
+                row.annotation_id,
+                row.clip_id,
+                row.annotator,
+                row.sentence,
+                row.time_s,
+                row.provenance,
+            )
         )
         bounds[row.segment_id] = (row.clip_id, row.start_s, row.end_s)
     segments = [

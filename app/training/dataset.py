@@ -2,22 +2,25 @@
 
 Format (the admin export writes the same): one row per (segment, sentence).
 
-=========  ========  ==========================================================
-column     required  meaning
-=========  ========  ==========================================================
-clip       yes       BVH path relative to the clips folder (``--clips``)
-start_s    yes       segment start in seconds; empty = start of the clip
-end_s      yes       segment end in seconds; empty = end of the clip
-sentence   yes       one annotator's sentence for the segment
-annotator  no        who wrote it
-subject    no        the subject word the task gave ("a person", "he")
-time_s     no        playback time the sentence was written for
-split      no        ``train`` or ``test`` (``evaluate --split-column split``)
-label      no        a ground-truth motion label, used only to score recognition
-=========  ========  ==========================================================
+===========  ========  ==========================================================
+column       required  meaning
+===========  ========  ==========================================================
+clip         yes       BVH path relative to the clips folder (``--clips``)
+start_s      yes       segment start in seconds; empty = start of the clip
+end_s        yes       segment end in seconds; empty = end of the clip
+sentence     yes       one annotator's sentence for the segment
+annotator    no        who wrote it
+subject      no        the subject word the task gave ("a person", "he")
+time_s       no        playback time the sentence was written for
+split        no        ``train`` or ``test`` (``evaluate --split-column split``)
+label        no        a ground-truth motion label, used only to score recognition
+provenance   no        ``typed``, ``draft-accepted`` or ``draft-edited`` (model drafts)
+draft_model  no        the model version whose draft the annotator saw
+===========  ========  ==========================================================
 
 Rows with the same clip, start_s and end_s are several annotators' sentences for one segment.
-Other columns (ids, timestamps) are carried along and ignored.
+Other columns (ids, timestamps) are carried along and ignored. An accepted model draft is not an
+annotator's own sentence: training counts it as ``DRAFT_POLICIES`` says (default: not at all).
 
 Spreadsheet safety: the admin export prefixes one ``'`` to a text cell that a spreadsheet would
 run as a formula (it starts with ``= + - @``, a tab or a CR, possibly after quotes; OWASP "CSV
@@ -40,11 +43,27 @@ import numpy as np
 
 from app.clips.reading import motion_input
 from app.errors import InvalidInput
+from app.learning.text import normalise_sentence
 from app.motion.bvh import read_bvh
 from app.motion.features import FeatureConfig, extract_features, slice_segment
 
 REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
-OPTIONAL_COLUMNS = ("annotator", "subject", "time_s", "split", "label", "session")
+OPTIONAL_COLUMNS = (
+    "annotator",
+    "subject",
+    "time_s",
+    "split",
+    "label",
+    "session",
+    "provenance",
+    "draft_model",
+)
+# What training makes of an accepted model draft (provenance ``draft-accepted``): ``exclude``
+# leaves it out, so the model never learns from its own voice; ``once`` keeps one copy per
+# segment and model version, written by that model as if it were one more annotator; ``include``
+# counts every copy as its acceptor's own sentence (the naive choice, kept to measure against).
+DRAFT_POLICIES = ("exclude", "once", "include")
+DRAFT_ACCEPTED = "draft-accepted"
 SPLITS = frozenset({"train", "test"})
 # A cell starting with one of these is run as a formula by spreadsheets (OWASP CSV injection):
 # "|" starts a DDE call in older Excel; the full-width forms are read as their ASCII ones.
@@ -141,6 +160,21 @@ class PairsSegment:
         self.sentences.append(" ".join(sentence.split()))
         self.annotators.append(annotator.strip())
 
+    def add_row(
+        self, sentence: str, annotator: str, provenance: str, draft_model: str, drafts: str
+    ) -> None:
+        """A sentence of the pairs data with its provenance: an accepted model draft counts as
+        ``drafts`` says (``DRAFT_POLICIES``), any other sentence as its author's own."""
+        if provenance != DRAFT_ACCEPTED or drafts == "include":
+            self.add(sentence, annotator)
+        elif drafts == "once":
+            author = f"model-v{draft_model}" if draft_model else "model"
+            words = normalise_sentence(sentence)
+            for said, by in zip(self.sentences, self.annotators, strict=True):
+                if by == author and normalise_sentence(said) == words:
+                    return  # this model's words are in the segment already
+            self.add(sentence, author)
+
 
 def _parse_time(value: str, column: str, line: int) -> float | None:
     value = value.strip()
@@ -155,14 +189,25 @@ def _parse_time(value: str, column: str, line: int) -> float | None:
     return t
 
 
+def check_draft_policy(policy: str) -> None:
+    if policy not in DRAFT_POLICIES:
+        raise InvalidInput(f"drafts must be one of {', '.join(DRAFT_POLICIES)} (got {policy!r})")
+
+
 def read_pairs(
-    path: str | os.PathLike[str], *, split_column: str | None = None
+    path: str | os.PathLike[str],
+    *,
+    split_column: str | None = None,
+    drafts: str = "exclude",
 ) -> list[PairsSegment]:
-    """Read ``pairs.csv`` into segments, in order of first appearance.
+    """Read ``pairs.csv`` into segments, in order of first appearance; accepted model drafts
+    (the ``provenance`` column) count as ``drafts`` says (``DRAFT_POLICIES``), and a segment
+    with nothing else is left out when they do not count.
 
     Raises InvalidInput naming the line for a missing column, a bad time, an empty sentence,
     a segment whose end is not after its start, or a split value other than train/test.
     """
+    check_draft_policy(drafts)
     path = Path(path)
     try:
         handle = path.open(newline="", encoding="utf-8-sig")
@@ -214,14 +259,22 @@ def read_pairs(
                 session = (row.get("session") or "").strip()
                 if session:
                     segment.session = session
-                segment.add(sentence, row.get("annotator") or "")
+                segment.add_row(
+                    sentence,
+                    row.get("annotator") or "",
+                    (row.get("provenance") or "").strip(),
+                    (row.get("draft_model") or "").strip(),
+                    drafts,
+                )
         except csv.Error as e:
             raise InvalidInput(f"{path}: line {reader.line_num}: {e}") from None
         except UnicodeDecodeError:
             raise InvalidInput(f"{path}: not UTF-8 text") from None
-    if not segments:
+    # A segment whose every sentence was an accepted draft that does not count is not learnt.
+    kept = [segment for segment in segments.values() if segment.sentences]
+    if not kept:
         raise InvalidInput(f"{path}: no rows")
-    return list(segments.values())
+    return kept
 
 
 def load_segment_features(

@@ -151,9 +151,11 @@ def train(
     n_jobs: int = 1,
     scheduler_address: str | None = None,
     progress: bool = False,
+    drafts: str = "exclude",
 ) -> TrainedModel:
-    """Train on every segment of ``pairs_path`` and write the model file ``out``."""
-    segments = read_pairs(pairs_path)
+    """Train on every segment of ``pairs_path`` and write the model file ``out`` (accepted
+    model drafts count as ``drafts`` says: ``dataset.DRAFT_POLICIES``)."""
+    segments = read_pairs(pairs_path, drafts=drafts)
     features = load_segment_features(segments, clips_dir, feature_config, progress=progress)
     model = train_model(
         segments,
@@ -384,13 +386,14 @@ def evaluate(
     scheduler_address: str | None = None,
     progress: bool = False,
     with_retrieval: bool = True,
+    drafts: str = "exclude",
 ) -> list[EvaluationResult]:
     """The paper's protocol: train on one part, describe the held-out segments, score top-k.
 
     The ``retrieval`` peer (nearest neighbours, `app.learning.retrieval`) is scored on the
     same split unless ``with_retrieval`` is False.
     """
-    segments = read_pairs(pairs_path, split_column=split_column)
+    segments = read_pairs(pairs_path, split_column=split_column, drafts=drafts)
     features = load_segment_features(segments, clips_dir, feature_config, progress=progress)
     train_idx, test_idx = split_segments(
         segments, test_fraction=test_fraction, use_split_column=split_column is not None, seed=seed

@@ -14,11 +14,14 @@ from typing import Any
 @dataclass(frozen=True)
 class RunPlace:
     """Where and with what a run trains: the folders, the configuration overrides
-    (``train_overrides``), and the parallelism (``train_jobs``, ``dask_scheduler``). The worker
-    builds it from the settings (``worker.jobs.run_place``)."""
+    (``train_overrides``), the parallelism (``train_jobs``, ``dask_scheduler``) and what accepted
+    drafts count for (``train_drafts``). The worker builds it from the settings
+    (``worker.jobs.run_place``)."""
 
     models_dir: Path
     media_dir: Path
     overrides: dict[str, Any] = field(default_factory=dict)
     n_jobs: int = 1
     scheduler_address: str | None = None
+    # What accepted model drafts count for (``app.training.dataset.DRAFT_POLICIES``).
+    drafts: str = "exclude"

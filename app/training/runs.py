@@ -40,7 +40,12 @@ from app.learning.evaluation import accuracy_at_k, first_correct_rank
 from app.learning.text import normalise_sentence, tokenize
 from app.motion.features import FeatureConfig
 from app.training import pipeline
-from app.training.dataset import PairsSegment, clip_features, segment_features
+from app.training.dataset import (
+    PairsSegment,
+    check_draft_policy,
+    clip_features,
+    segment_features,
+)
 from app.training.models import ModelVersion, TrainingRun
 from app.training.pipeline import TrainedModel
 from app.training.place import RunPlace
@@ -231,14 +236,18 @@ def gather_dataset(
     session: Session,
     media_dir: Path,
     feature_config: FeatureConfig = pipeline.DEFAULT_FEATURES,
+    drafts: str = "exclude",
 ) -> RunDataset:
     """Every segment with linked sentences, and its features (each clip file parsed once).
+    Accepted model drafts count as ``drafts`` says (``DRAFT_POLICIES``; a segment with nothing
+    else is left out when they do not count).
 
     Segment bounds are the frames as seconds of the clip's own rate, exactly as the admin export
     writes them, so the worker learns what ``motionscribe train`` learns from the export.
     Segments shorter than two feature frames are skipped (listed in ``skipped``); a clip file
     that is missing or unreadable fails the run (InvalidInput).
     """
+    check_draft_policy(drafts)
     rows = pairs_service.list_pairs(session=session)
     by_segment: dict[int, PairsSegment] = {}
     for row in rows:  # ordered by segment id, then annotation id
@@ -249,7 +258,9 @@ def gather_dataset(
             segment = by_segment[row.segment_id] = PairsSegment(
                 row.clip_path, row.start_s, row.end_s
             )
-        segment.add(row.sentence, row.annotator)
+        draft_model = "" if row.draft_model is None else str(row.draft_model)
+        segment.add_row(row.sentence, row.annotator, row.provenance, draft_model, drafts)
+    by_segment = {i: segment for i, segment in by_segment.items() if segment.sentences}
     cache: dict[str, np.ndarray] = {}
     data = RunDataset([], [], [], len(rows))
     for segment_id, segment in by_segment.items():
@@ -356,7 +367,10 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
         feature_config = pipeline.DEFAULT_FEATURES
         progress.enter("features")
         data = gather_dataset(
-            session=session, media_dir=place.media_dir, feature_config=feature_config
+            session=session,
+            media_dir=place.media_dir,
+            feature_config=feature_config,
+            drafts=place.drafts,
         )
         run.n_segments, run.n_pairs = len(data.segments), data.n_pairs
 

@@ -125,8 +125,8 @@ def describe_upload(
     version, model = loaded
     visible = None
     if min_authors is not None:
-        visible = pipeline.meanings_with_authors(model, min_authors) - rejected_meanings(
-            session=session, version=version, model=model
+        visible = annotator_meanings(
+            session=session, version=version, model=model, min_authors=min_authors
         )
     check()
     features = pipeline.motion_features(model, motion)
@@ -182,6 +182,20 @@ def describe_upload(
 # state (how many, the latest review), and the meanings are worked out again.
 _REJECTED: dict[int, tuple[tuple[int, object], frozenset[tuple[str, ...]]]] = {}
 _REJECTED_LOCK = threading.Lock()
+
+
+def annotator_meanings(
+    *,
+    session: Session,
+    version: ModelVersion,
+    model: pipeline.TrainedModel,
+    min_authors: int,
+) -> frozenset[tuple[str, ...]]:
+    """The meanings an annotator may be shown: written by ``min_authors`` different
+    annotators (the crowd's agreement, never one annotator's words), none rejected since."""
+    return pipeline.meanings_with_authors(model, min_authors) - rejected_meanings(
+        session=session, version=version, model=model
+    )
 
 
 def rejected_meanings(

@@ -5,13 +5,19 @@ probability the describer shows beside its best sentence (``app.learning.meaning
 whole clip. The worker computes it in the background (the ``uncertainty`` job, queued when a
 model becomes active and when a clip's render is ready), so ``/tasks/next`` only reads an index.
 Clips whose file cannot be read keep no uncertainty (NULL) and are offered by the other rules.
+
+The same pass stores the model's timeline of each clip (``Clip.drafts``): the drafts the annotate
+page may offer (``app.annotation.drafts``) and the segment page's proposed segments. They keep to
+the meanings annotators may see (``min_authors`` different authors, none rejected).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Container, Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
@@ -20,6 +26,7 @@ from app.clips.models import Clip
 from app.errors import AppError
 from app.training import pipeline
 from app.training.dataset import clip_features
+from app.training.serving import annotator_meanings
 from app.training.versions import load_active_model
 
 log = logging.getLogger(__name__)
@@ -27,13 +34,38 @@ log = logging.getLogger(__name__)
 BATCH = 50  # clips described per commit
 
 
-def clip_uncertainty(model: pipeline.TrainedModel, bvh_file: Path) -> tuple[float, int | None]:
-    """1 - the probability of the model's top sentence for the whole clip (1 if it has none),
-    and the motion symbol it recognised."""
+@dataclass(frozen=True)
+class ClipScore:
+    uncertainty: float  # 1 - P(the top sentence for the whole clip describes it); 1: none
+    symbol: int | None  # the motion symbol recognised for the whole clip
+    drafts: list[dict[str, Any]]  # the model's timeline: the annotate page's drafts
+
+
+def clip_score(
+    model: pipeline.TrainedModel,
+    bvh_file: Path,
+    visible: Container[tuple[str, ...]] | None = None,
+) -> ClipScore:
+    """The model's uncertainty about a clip, the symbol it recognised, and its timeline of the
+    clip, each piece with its top sentence among the ``visible`` meanings (None: all) as a draft
+    ({start_s, end_s, sentence, predicate, probability}; sentence None where none is visible)."""
     features = clip_features(bvh_file, model.features)
     description = pipeline.describe_features(model, features, k=1)
     symbol = int(description.symbols[0][0]) if description.symbols else None
-    return description.uncertainty, symbol
+    drafts: list[dict[str, Any]] = []
+    if len(features) >= 2:
+        for entry in pipeline.timeline_features(model, features, k=1, visible=visible):
+            top = entry.description.sentences[0] if entry.description.sentences else None
+            drafts.append(
+                {
+                    "start_s": round(entry.start_s, 3),
+                    "end_s": round(entry.end_s, 3),
+                    "sentence": None if top is None else top[0],
+                    "predicate": None if top is None else model.describer.predicate(top[0]),
+                    "probability": None if top is None else round(float(top[1]), 4),
+                }
+            )
+    return ClipScore(description.uncertainty, symbol, drafts)
 
 
 def refresh_uncertainties(
@@ -43,11 +75,12 @@ def refresh_uncertainties(
     media_dir: Path,
     version_id: int,
     clip_ids: Sequence[int] | None = None,
+    min_authors: int = 1,
     on_progress: Callable[[int], None] | None = None,
 ) -> int:
-    """Score the rendered clips not yet scored by ``version_id`` (or just ``clip_ids``), a batch
-    per commit; how many were scored. Stops early, scoring nothing more, when ``version_id`` is
-    no longer the active model (a newer one has its own job)."""
+    """Score and draft the rendered clips not yet scored by ``version_id`` (or just
+    ``clip_ids``), a batch per commit; how many were scored. Stops early, scoring nothing more,
+    when ``version_id`` is no longer the active model (a newer one has its own job)."""
     n_done = 0
     while True:
         try:
@@ -58,7 +91,11 @@ def refresh_uncertainties(
         if loaded is None or loaded[0].id != version_id:
             log.info("model version %d is not active: its uncertainties are not needed", version_id)
             return n_done
-        _, model = loaded
+        version, model = loaded
+        # The drafts keep to the meanings describe shows annotators.
+        visible = annotator_meanings(
+            session=session, version=version, model=model, min_authors=min_authors
+        )
         query = select(Clip.id, Clip.bvh_path).where(
             Clip.render_status == "ready",
             or_(Clip.uncertainty_model.is_(None), Clip.uncertainty_model != version_id),
@@ -69,21 +106,21 @@ def refresh_uncertainties(
         if not batch:
             return n_done
         for clip_id, bvh_path in batch:
-            value: float | None
-            symbol: int | None
+            score: ClipScore | None
             try:
-                value, symbol = clip_uncertainty(model, media_dir / bvh_path)
+                score = clip_score(model, media_dir / bvh_path, visible)
             except Exception as e:  # noqa: BLE001 - one bad clip must not stop the others
                 log.warning("no uncertainty for clip %d: %s: %s", clip_id, type(e).__name__, e)
-                value = symbol = None
+                score = None
             session.execute(
                 update(Clip)
                 .where(Clip.id == clip_id)
                 .values(
-                    uncertainty=value,
+                    uncertainty=None if score is None else score.uncertainty,
                     uncertainty_model=version_id,
-                    uncertainty_symbol=symbol,
+                    uncertainty_symbol=None if score is None else score.symbol,
                     uncertainty_n=Clip.n_usable_annotations,
+                    drafts=None if score is None else score.drafts,
                 )
             )
         session.commit()

@@ -12,6 +12,7 @@ from fastapi.responses import Response
 
 from app.annotation import guidance as guidance_service
 from app.annotation import progress as progress_service
+from app.annotation import task_settings
 from app.auth import AnnotatorPage
 from app.clips import service as clip_service
 from app.deps import SessionDep, SettingsDep
@@ -72,6 +73,8 @@ def annotate_page(
             "subject_words": list(settings.subject_words),
             "max_chars": settings.sentence_max_chars,
             "cue_lead_s": CUE_LEAD_S,
+            # A task restored after a reload takes the draft mode in force now.
+            "draft_mode": task_settings.draft_mode(session=session, default=settings.draft_mode),
             "clip_id": clip,
             "progress": progress.model_dump(mode="json"),
             "batch_size": BATCH_SIZE,

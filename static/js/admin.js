@@ -324,6 +324,8 @@ function statsView(stats) {
       "bars-top-words") : null);
 
   const a = stats.agreement;
+  const PAIR_KINDS = { typed: "both typed", "draft-edited": "with an edited draft",
+    "draft-accepted": "with an accepted draft" };
   const agreement = h("div", { class: "agreement" },
     h("h3", {}, "Agreement between annotators of the same segment"),
     a.n_pairs ? h("dl", { class: "metric-numbers" },
@@ -332,7 +334,13 @@ function statsView(stats) {
       h("dt", {}, "Word overlap (Jaccard)"), h("dd", {}, summary(a.jaccard)),
       h("dt", {}, "BLEU-2"), h("dd", {}, summary(a.bleu2)),
       h("dt", {}, "Timestamp distance"), h("dd", {}, summary(a.time_diff_s, " s")),
-      h("dt", {}, "Timestamps inside their segment"), h("dd", {}, pct(a.time_inside_segment)))
+      h("dt", {}, "Timestamps inside their segment"), h("dd", {}, pct(a.time_inside_segment)),
+      // Once drafts are in use: agreement with the model's voice is not the crowd agreeing.
+      ...((a.by_provenance || []).some((row) => row.provenance !== "typed")
+        ? a.by_provenance.flatMap((row) => [
+          h("dt", {}, `ROUGE-L, ${PAIR_KINDS[row.provenance] || row.provenance}`),
+          h("dd", { "data-provenance": row.provenance }, `${summary(row.rouge_l)} (${row.n_pairs} pairs)`)])
+        : []))
       : h("p", { class: "muted" }, "No segment has sentences from two annotators yet."),
     stats.annotators.length ? h("div", { class: "table-scroll" }, h("table", { class: "annotators-table", id: "annotators-table" },
       h("thead", {}, h("tr", {}, ["Annotator", "Sentences", "Linked", "Words (mean)",
@@ -438,6 +446,7 @@ async function loadStrategy() {
     const s = await api("/task-strategy");
     $("strategy-choice").value = s.strategy;
     $("strategy-floor").value = s.coverage_floor;
+    $("draft-mode").value = s.draft_mode;
     const who = s.is_default ? "The server's setting (MOTIONSCRIBE_TASK_STRATEGY)."
       : `Set by ${s.updated_by || "?"} on ${when(s.updated_at)}.`;
     $("strategy-state").textContent = `${who} The active model has scored ${s.n_scored} of `
@@ -460,7 +469,8 @@ async function saveStrategy(event) {
   }
   try {
     await api("/task-strategy", { method: "PUT", json: {
-      strategy: $("strategy-choice").value, coverage_floor: value } });
+      strategy: $("strategy-choice").value, coverage_floor: value,
+      draft_mode: $("draft-mode").value } });
     toast("Task strategy saved: it applies from the next task");
     await loadStrategy();
   } catch (e) {

@@ -44,6 +44,8 @@ const state = {
   pollTimer: null,
   loadSeq: 0,
   onMetadata: null, // what to do once the video just set has loaded its metadata
+  // The model draft on screen for the task: {task, data, own, fromDraft, discarded}.
+  draft: null,
 };
 
 // --- small helpers --------------------------------------------------------------------------
@@ -260,6 +262,10 @@ async function pollRender(clipId) {
 // --- tasks and modes --------------------------------------------------------------------------
 function showPrompt() {
   prompt.replaceChildren();
+  // Why /tasks/next chose this clip (its strategy's terms), for the curious and for researchers.
+  const why = $("task-why");
+  why.hidden = state.mode !== "task" || !state.task || !state.task.reason;
+  if (!why.hidden) $("task-reason").textContent = state.task.reason;
   if (state.mode === "free") {
     prompt.append("Watch, pause anywhere and describe what ",
       h("strong", { class: "an-subject-word" }, subjectBox.value || "a person"),
@@ -290,6 +296,7 @@ async function loadTask({ initial = false } = {}) {
     showPrompt();
     drawMarkers();
     store();
+    offerDraft(task);
   } catch (error) {
     if (seq !== state.loadSeq) return;
     state.task = null;
@@ -311,6 +318,7 @@ function setMode(mode) {
   }
   $("free-fields").hidden = mode !== "free";
   $("skip").textContent = mode === "task" ? "Skip task" : "Another clip";
+  showDraftBox();
   if (mode === "task" && state.task) {
     if (!state.clip || state.clip.id !== state.task.clip_id) {
       setClip(state.task.clip, { cue: cueTime() });
@@ -431,6 +439,86 @@ sentenceBox.addEventListener("input", () => {
   store();
 });
 
+// --- model drafts -------------------------------------------------------------------------------
+// The admin's draft mode (task.draft_mode): "always" offers the model's sentence for the task's
+// time as soon as the task loads; "after-typing" shows it once the annotator presses Enter on
+// their own sentence, to compare (Enter again keeps theirs). The draft goes back with the save:
+// the server records the sentence's provenance (typed, draft-accepted, draft-edited) from it.
+const draftBox = $("draft");
+
+function showDraftBox() {
+  const d = state.draft;
+  const visible = Boolean(d && !d.discarded && state.mode === "task" && d.task === state.task);
+  draftBox.hidden = !visible;
+  root.dataset.draft = visible ? (d.own === null ? "offered" : "compare") : "";
+}
+
+async function fetchDraft(task) {
+  const query = new URLSearchParams({ time_s: String(task.time_s), subject: task.subject });
+  try {
+    return await api(`/clips/${task.clip_id}/draft?${query}`);
+  } catch {
+    return null; // none yet (404) or drafts turned off (409): the annotator writes unaided
+  }
+}
+
+function renderDraft(own) {
+  const d = state.draft.data;
+  $("draft-intro").textContent = own === null ? "The model's draft"
+    : "Compare with the model's sentence (Enter keeps yours)";
+  $("draft-meta").textContent = `· model v${d.model_version} · ${Math.round(d.probability * 100)}% `
+    + `likely right · ${short(d.start_s)}–${short(d.end_s)}`;
+  $("draft-text").textContent = d.sentence;
+  $("draft-discard-label").textContent = own === null ? "Discard" : "Keep mine";
+  showDraftBox();
+}
+
+async function offerDraft(task) {
+  state.draft = null;
+  showDraftBox();
+  if (!task || task.draft_mode !== "always") return;
+  const data = await fetchDraft(task);
+  if (!data || state.task !== task) return;
+  state.draft = { task, data, own: null, fromDraft: false, discarded: false };
+  renderDraft(null);
+}
+
+// after-typing: the first Enter (no draft yet) fetches the draft to compare; true when it is
+// now on screen.
+async function compareFirst(task, text) {
+  if (task.draft_mode !== "after-typing") return false;
+  const data = await fetchDraft(task);
+  if (!data || state.task !== task) return false;
+  state.draft = { task, data, own: text, fromDraft: false, discarded: false };
+  renderDraft(text);
+  return true;
+}
+
+function draftAction(action) {
+  const d = state.draft;
+  if (!d || draftBox.hidden) return;
+  if (action === "discard") {
+    d.discarded = true; // seen and not taken: the sentence stays the annotator's own
+    showDraftBox();
+    sentenceBox.focus();
+    return;
+  }
+  sentenceBox.value = d.data.sentence;
+  d.fromDraft = true;
+  store();
+  if (action === "accept") {
+    submit();
+  } else {
+    sentenceBox.focus();
+    sentenceBox.setSelectionRange(sentenceBox.value.length, sentenceBox.value.length);
+    runCheck();
+  }
+}
+
+$("draft-accept").addEventListener("click", () => draftAction("accept"));
+$("draft-edit").addEventListener("click", () => draftAction("edit"));
+$("draft-discard").addEventListener("click", () => draftAction("discard"));
+
 // --- saving -----------------------------------------------------------------------------------
 async function submit() {
   if (state.saving) return;
@@ -458,6 +546,21 @@ async function submit() {
   const body = inTask
     ? { time_s: task.time_s, subject, sentence: text }
     : { time_s: Math.round(now() * 1000) / 1000, subject, sentence: text };
+  if (inTask && !state.draft) {
+    state.saving = true; // one Enter at a time while the draft to compare is fetched
+    let shown = false;
+    try {
+      shown = await compareFirst(task, text);
+    } finally {
+      state.saving = false;
+    }
+    if (shown) return;
+  }
+  const d = state.draft;
+  if (inTask && d && d.task === task) {
+    body.draft = { sentence: d.data.sentence, model_version: d.data.model_version,
+      started_from_draft: d.fromDraft, own_sentence: d.own };
+  }
   const clip = state.clip;
   state.saving = true;
   root.dataset.busy = "true";
@@ -476,6 +579,10 @@ async function submit() {
       renderOwn();
     }
     state.lastSave = { annotation: saved, task: inTask ? task : null, mode: state.mode, clip };
+    if (inTask) {
+      state.draft = null;
+      showDraftBox();
+    }
     $("undo-save").hidden = false;
     refreshProgress({ afterSave: true });
     store();
@@ -738,6 +845,12 @@ document.addEventListener("keydown", (event) => {
     undoSave();
     return;
   }
+  if (event.altKey && !event.ctrlKey && !event.metaKey && !draftBox.hidden &&
+      ["KeyA", "KeyE", "KeyD"].includes(event.code)) {
+    event.preventDefault(); // the model draft: accept, edit or discard, typing or not
+    draftAction({ KeyA: "accept", KeyE: "edit", KeyD: "discard" }[event.code]);
+    return;
+  }
   if (typing) {
     if (event.key === "Escape") {
       event.preventDefault();
@@ -890,7 +1003,8 @@ async function start() {
     // Back to the task this tab was on (a reload must not lose the task or the draft).
     try {
       const clip = await api(`/clips/${saved.task.clip_id}`);
-      state.task = { ...saved.task, clip: { ...saved.task.clip, ...clip } };
+      state.task = { ...saved.task, clip: { ...saved.task.clip, ...clip },
+        draft_mode: config.draft_mode };
       root.dataset.task = `${state.task.clip_id}@${state.task.time_s}`;
       if (saved.mode === "free") {
         setMode("free");
@@ -899,6 +1013,7 @@ async function start() {
       showPrompt();
       root.dataset.busy = "false";
       if (sentenceBox.value) runCheck();
+      offerDraft(state.task);
       return;
     } catch { /* the clip is gone: take a new task */ }
   }

@@ -28,7 +28,12 @@ const el = {
   save: $("save-segment"), clear: $("clear-selection"),
   warnings: $("warnings"), segList: $("segment-list"), segCount: $("segment-count"),
   sentList: $("sentence-list"), sentCount: $("sentence-count"),
+  propList: $("proposal-list"), propCount: $("proposal-count"), propOrder: $("proposal-order"),
 };
+
+// The proposals in time order, or the pieces the model is least sure of first.
+const proposalsPath = () => `/clips/${clip.id}/segment-drafts` +
+  (el.propOrder.value === "uncertain" ? "?order=uncertain" : "");
 
 const state = {
   frame: 0,
@@ -39,6 +44,8 @@ const state = {
   selectedId: null, // a saved segment
   selection: { start: null, end: null }, // the new, unsaved one
   pendingLinks: new Set(),
+  proposals: [], // the active model's proposed segments (GET /clips/{id}/segment-drafts)
+  selectionDraft: null, // the proposal the new segment started from (accept, adjust)
   loop: false,
   view: { from: 0, to: N }, // frames shown across the timeline
   drag: null,
@@ -190,11 +197,14 @@ function sortSegments() {
 }
 
 async function loadAll() {
-  const [segments, annotations, boundaries] = await Promise.allSettled([
+  const [segments, annotations, boundaries, proposals] = await Promise.allSettled([
     api(`/clips/${clip.id}/segments`),
     api(`/clips/${clip.id}/annotations?limit=1000`),
     api(`/clips/${clip.id}/boundaries`),
+    api(proposalsPath()),
   ]);
+  // No model yet, or an older server: the page works without proposals.
+  state.proposals = proposals.status === "fulfilled" ? proposals.value : [];
   if (segments.status === "fulfilled") state.segments = segments.value;
   else showSaveState(`Could not load the segments: ${segments.reason.detail || segments.reason}`, true);
   if (annotations.status === "fulfilled") {
@@ -210,12 +220,16 @@ async function loadAll() {
   sortSegments();
   el.canvas.dataset.boundaries = state.boundaries.join(",");
   el.canvas.dataset.loaded = "true";
-  renderLists();
-  render();
+  renderAll();
 }
 
 async function refreshSegments() {
-  state.segments = await api(`/clips/${clip.id}/segments`);
+  const [segments, proposals] = await Promise.all([
+    api(`/clips/${clip.id}/segments`),
+    api(proposalsPath()).catch(() => state.proposals),
+  ]);
+  state.segments = segments;
+  state.proposals = proposals;
   sortSegments();
 }
 
@@ -259,12 +273,12 @@ const alias = new Map();
 const live = (id) => { let x = id; while (alias.has(x)) x = alias.get(x); return x; };
 const MAX_HISTORY = 200;
 
-const apiCreate = (start, end, ids) => api(`/clips/${clip.id}/segments`, {
-  method: "POST", json: { start_s: start / FPS, end_s: end / FPS, annotation_ids: ids } });
+const apiCreate = (start, end, ids, draft = null) => api(`/clips/${clip.id}/segments`, {
+  method: "POST", json: { start_s: start / FPS, end_s: end / FPS, annotation_ids: ids, draft } });
 const apiPatch = (id, body) => api(`/segments/${live(id)}`, { method: "PATCH", json: body });
 const apiDelete = (id) => api(`/segments/${live(id)}`, { method: "DELETE" });
-async function recreate(id, start, end, ids) {
-  const seg = await apiCreate(start, end, ids);
+async function recreate(id, start, end, ids, draft = null) {
+  const seg = await apiCreate(start, end, ids, draft);
   if (seg.id !== live(id)) alias.set(live(id), seg.id);
   return seg;
 }
@@ -348,6 +362,7 @@ function markEnd() {
 
 function clearSelection() {
   state.selection = { start: null, end: null };
+  state.selectionDraft = null;
   state.pendingLinks.clear();
   el.selError.textContent = "";
   renderAll();
@@ -367,18 +382,22 @@ async function saveSelection() {
   }
   const { start, end } = state.selection;
   const ids = [...state.pendingLinks];
+  const p = state.selectionDraft;
+  const draft = p && { model_version: p.model_version, start_frame: p.start_frame,
+    end_frame: p.end_frame };
   el.save.disabled = true;
   try {
     const seg = await mutate(`segment frames ${start}–${end}`, async () => {
-      const made = await apiCreate(start, end, ids);
+      const made = await apiCreate(start, end, ids, draft);
       keepSegment(made);
       record({ label: `new segment, frames ${made.start_frame}–${made.end_frame}`,
                undo: () => apiDelete(made.id),
-               redo: () => recreate(made.id, made.start_frame, made.end_frame, ids) });
+               redo: () => recreate(made.id, made.start_frame, made.end_frame, ids, draft) });
       return made;
     });
     await refreshSegments();
     state.selection = { start: null, end: null };
+    state.selectionDraft = null;
     state.pendingLinks.clear();
     state.selectedId = seg.id;
     el.selError.textContent = "";
@@ -736,6 +755,19 @@ function render() {
     g.fill();
   }
 
+  // The model's proposed segments: dashed outlines over the speed band (the list acts on them).
+  if (state.proposals.length) {
+    g.save();
+    g.setLineDash([5, 3]);
+    g.strokeStyle = COLORS.selEdge;
+    g.lineWidth = 1.5;
+    for (const p of state.proposals) {
+      const a = xOf(p.start_frame), b = xOf(p.end_frame);
+      g.strokeRect(a + 1, r.curveTop + 1.5, Math.max(1, b - a - 2), LAYOUT.curve - 3);
+    }
+    g.restore();
+  }
+
   // The new segment being marked.
   const sel = state.selection;
   if (sel.start !== null) {
@@ -933,7 +965,8 @@ function renderSelection() {
     el.selState.textContent = "";
   } else if (complete) {
     el.selText.textContent = `${fmtS(start)}–${fmtS(end)} s · ${end - start} frames (${fmtS(end - start)} s)`;
-    el.selState.textContent = "(not saved yet: Enter saves)";
+    el.selState.textContent = state.selectionDraft
+      ? "(the model's proposal, not saved yet: Enter saves)" : "(not saved yet: Enter saves)";
   } else {
     el.selText.textContent = start === null ? `end at frame ${end}: mark the start with [`
       : `start at frame ${start} (${fmtS(start)} s): mark the end with ]`;
@@ -956,7 +989,11 @@ function segmentItem(seg) {
                   onclick: () => selectSegment(seg.id) },
       h("strong", {}, `Segment ${segNo(seg)}`), ` frames ${seg.start_frame}–${seg.end_frame}`,
       h("span", { class: "muted" }, ` · ${fmtS(seg.start_frame)}–${fmtS(seg.end_frame)} s · ${frames} frames`)),
-    h("span", { class: "segment-sentences" }, plural(seg.annotations.length, "sentence")),
+    h("span", { class: "segment-sentences" }, plural(seg.annotations.length, "sentence"),
+      seg.provenance && seg.provenance !== "drawn"
+        ? h("span", { class: "badge", "data-provenance": seg.provenance },
+          seg.provenance === "draft-accepted" ? ` model v${seg.draft_model}, accepted`
+            : ` model v${seg.draft_model}, adjusted`) : null),
     h("span", { class: "segment-buttons" },
       h("button", { type: "button", class: "small", "aria-label": `Edit ${segName(seg)}`,
                     onclick: () => { state.editing = state.editing === seg.id ? null : seg.id; renderLists(); } },
@@ -1079,7 +1116,68 @@ function renderLists() {
   renderWarnings();
 }
 
-function renderAll() { renderLists(); render(); }
+// --- the model's proposed segments ------------------------------------------------------------
+function proposalItem(p) {
+  const n = p.annotation_ids.length;
+  const said = p.sentence ? `“${p.sentence}”${p.probability === null ? ""
+    : ` ${Math.round(p.probability * 100)}% sure`}` : "no sentence annotators may see yet";
+  const takeUp = (save) => {
+    state.selectedId = null;
+    state.selection = { start: p.start_frame, end: p.end_frame };
+    state.pendingLinks = new Set(p.annotation_ids);
+    state.selectionDraft = p;
+    el.selError.textContent = "";
+    seekTo(p.start_frame);
+    renderAll();
+    if (save) saveSelection();
+    else el.selStart.focus();
+  };
+  const reject = async () => {
+    try {
+      await mutate(`proposal frames ${p.start_frame}–${p.end_frame} rejected`, () =>
+        api(`/clips/${clip.id}/segment-drafts/rejections`, { method: "POST", json: {
+          model_version: p.model_version, start_frame: p.start_frame, end_frame: p.end_frame } }));
+      state.proposals = state.proposals.filter((q) => q !== p);
+      if (state.selectionDraft === p) state.selectionDraft = null;
+      renderAll();
+    } catch (err) {
+      toast(err.detail || String(err), 4000);
+    }
+  };
+  return h("li", { class: "proposal", "data-start": String(p.start_frame),
+    "data-end": String(p.end_frame) },
+    h("span", { class: "proposal-bounds" },
+      `frames ${p.start_frame}–${p.end_frame} (${fmtS(p.start_frame)}–${fmtS(p.end_frame)} s)`),
+    h("span", { class: "proposal-sentence" }, ` ${said} · ${plural(n, "sentence")} inside`),
+    h("span", { class: "proposal-actions" },
+      h("button", { type: "button", class: "small", onclick: () => takeUp(true),
+        "aria-label": `Accept the proposed segment, frames ${p.start_frame}–${p.end_frame}` },
+        "Accept"),
+      h("button", { type: "button", class: "small", onclick: () => takeUp(false),
+        "aria-label": `Adjust the proposed segment, frames ${p.start_frame}–${p.end_frame}` },
+        "Adjust"),
+      h("button", { type: "button", class: "small", onclick: reject,
+        "aria-label": `Reject the proposed segment, frames ${p.start_frame}–${p.end_frame}` },
+        "Reject")));
+}
+
+function renderProposals() {
+  el.propCount.textContent = `(${state.proposals.length})`;
+  el.propList.replaceChildren(...(state.proposals.length ? state.proposals.map(proposalItem)
+    : [h("li", { class: "muted" }, "None: no active model has drafted this clip, or every "
+      + "piece is marked or rejected.")]));
+}
+
+function renderAll() { renderLists(); renderProposals(); render(); }
+
+el.propOrder.addEventListener("change", async () => {
+  try {
+    state.proposals = await api(proposalsPath());
+    renderProposals();
+  } catch (err) {
+    toast(err.detail || String(err), 4000);
+  }
+});
 
 // --- pointer on the timeline ----------------------------------------------------------------
 function pointerPos(event) {

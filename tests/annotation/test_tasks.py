@@ -602,6 +602,19 @@ def test_task_strategy_endpoint_is_for_admins_and_checks_its_input(client, sessi
     )
     assert floor.status_code == 422
     assert client.get("/api/v1/task-strategy", headers=admin).json()["is_default"] is True
+    mode = client.put(
+        "/api/v1/task-strategy", json={**body, "draft_mode": "sometimes"}, headers=admin
+    )
+    assert mode.status_code == 422
+    assert shown["draft_mode"] == "off"  # the server's setting (MOTIONSCRIBE_DRAFT_MODE)
     saved = client.put("/api/v1/task-strategy", json=body, headers=admin).json()
     assert saved["strategy"] == "uncertain" and saved["coverage_floor"] == 1
     assert saved["is_default"] is False and saved["updated_by"]
+    assert saved["draft_mode"] == "off"
+    saved = client.put(
+        "/api/v1/task-strategy", json={**body, "draft_mode": "always"}, headers=admin
+    ).json()
+    assert saved["draft_mode"] == "always"
+    # Left out, the draft mode stays as it was.
+    saved = client.put("/api/v1/task-strategy", json=body, headers=admin).json()
+    assert saved["draft_mode"] == "always"

@@ -9,8 +9,9 @@ from sqlalchemy import select, update
 from app.clips.models import Clip
 from app.jobs.models import Job
 from app.training import pipeline
+from app.training.dataset import clip_features
 from app.training.models import ModelVersion
-from app.training.uncertainty import clip_uncertainty
+from app.training.uncertainty import clip_score, refresh_uncertainties
 from tests.utils import make_user
 from tests.utils.training import add_paired_clip, build_dataset, train
 from worker import jobs
@@ -57,11 +58,11 @@ def test_a_new_active_model_scores_every_clip_and_later_clips_too(session_factor
     model = pipeline.load_trained_model(settings.models_dir / version.path)
     with session_factory() as session:
         clip = session.scalars(select(Clip).order_by(Clip.id)).first()
-    value, symbol = clip_uncertainty(model, settings.media_dir / clip.bvh_path)
-    assert scored[clip.id][0] == pytest.approx(value)
+    score = clip_score(model, settings.media_dir / clip.bvh_path)
+    assert scored[clip.id][0] == pytest.approx(score.uncertainty)
     with session_factory() as session:
         stored = session.get(Clip, clip.id)
-        assert stored.uncertainty_symbol == symbol is not None
+        assert stored.uncertainty_symbol == score.symbol is not None
         assert stored.uncertainty_n == stored.n_usable_annotations == 2
 
     # A clip that arrives later: the idle worker notices it and queues one job for it.
@@ -127,3 +128,59 @@ def test_a_broken_clip_or_a_lost_model_file_does_not_stop_or_loop(session_factor
         jobs_run = session.scalars(select(Job).where(Job.kind == "uncertainty")).all()
     assert len(jobs_run) == 2  # the activation's and one for the new clip
     assert all(j.status == "succeeded" for j in jobs_run)
+
+
+def test_the_job_drafts_each_clip_with_the_sentences_annotators_may_see(
+    session_factory, settings, rng
+):
+    """The stored drafts are the model's timeline of the clip, each piece with the top sentence
+    among the meanings ``min_authors`` annotators wrote (one annotator wrote all of these)."""
+    build_dataset(session_factory, settings, rng, actions=("walk", "wave"), clips_per_action=2)
+    ready(session_factory)
+    train(session_factory, settings)
+    with session_factory() as session:
+        version = session.scalars(select(ModelVersion).where(ModelVersion.is_active)).one()
+        clips = session.scalars(select(Clip).order_by(Clip.id)).all()
+    model = pipeline.load_trained_model(settings.models_dir / version.path)
+
+    def drafts() -> dict[int, list[dict]]:
+        with session_factory() as session:
+            return dict(session.execute(select(Clip.id, Clip.drafts)).all())
+
+    def refresh(min_authors: int) -> None:
+        with session_factory() as session:
+            session.execute(update(Clip).values(uncertainty_model=None))
+            session.commit()
+            refresh_uncertainties(
+                session=session,
+                models_dir=settings.models_dir,
+                media_dir=settings.media_dir,
+                version_id=version.id,
+                min_authors=min_authors,
+            )
+
+    refresh(min_authors=2)
+    for clip in clips:
+        pieces = drafts()[clip.id]
+        assert pieces and pieces[0]["start_s"] == 0.0
+        assert pieces[-1]["end_s"] == pytest.approx(clip.n_frames / clip.fps, abs=0.05)
+        assert all(p["sentence"] is None for p in pieces)  # no meaning has two authors
+
+    refresh(min_authors=1)
+    with_subject = 0
+    for clip in clips:
+        pieces = drafts()[clip.id]
+        timeline = pipeline.timeline_features(
+            model, clip_features(settings.media_dir / clip.bvh_path, model.features), k=1
+        )
+        assert [p["sentence"] for p in pieces] == [e.description.sentences[0][0] for e in timeline]
+        assert [(p["start_s"], p["end_s"]) for p in pieces] == [
+            (round(e.start_s, 3), round(e.end_s, 3)) for e in timeline
+        ]
+        for piece in pieces:
+            assert 0.0 <= piece["probability"] <= 1.0
+            # A subject the crowd uses is split off, so the task's subject can stand in front.
+            if piece["predicate"] is not None:
+                with_subject += 1
+                assert piece["sentence"].endswith(" " + piece["predicate"])
+    assert with_subject > 0

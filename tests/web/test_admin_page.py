@@ -200,21 +200,26 @@ def test_admin_switches_the_task_strategy_and_annotators_get_tasks_by_it(
     page.click("#strategy-form button[type=submit]")
     expect(page.locator("#strategy-error")).to_contain_text("whole number from 0 to 100")
     page.fill("#strategy-floor", "3")
+    expect(page.locator("#draft-mode")).to_have_value("off")
+    page.select_option("#draft-mode", "after-typing")
     page.click("#strategy-form button[type=submit]")
     expect(page.locator("#strategy-state")).to_contain_text("Set by adele")
     page.reload()
     expect(page.locator("#strategy-choice")).to_have_value("uncertain")
     expect(page.locator("#strategy-floor")).to_have_value("3")
+    expect(page.locator("#draft-mode")).to_have_value("after-typing")
     shoot(page, "admin-task-strategy")
 
     task = httpx.get(f"{live_server}/api/v1/tasks/next", headers=annotator).json()
     assert task["clip_id"] == clip.id
     assert task["reason"].startswith("strategy uncertain: every clip first gets 3 sentences")
+    assert task["draft_mode"] == "after-typing"
     page.select_option("#strategy-choice", "random")
     page.click("#strategy-form button[type=submit]")
     expect(page.locator("#strategy-state")).to_contain_text("Set by adele")
     task = httpx.get(f"{live_server}/api/v1/tasks/next", headers=annotator).json()
     assert task["reason"].startswith("strategy random")
+    assert task["draft_mode"] == "after-typing"  # saving the strategy kept the draft mode
 
 
 def test_admin_ends_a_users_browser_session(live_server, browser, page, session_factory):

@@ -76,6 +76,11 @@ def test_annotator_completes_three_tasks_by_keyboard(
     assert video_state(page)["t"] >= max(0.0, time_s - 1.0) - 0.05
     expect(page.locator("#subject-word")).to_be_visible()
     assert page.evaluate("document.activeElement.id") == "sentence"
+    # Why this clip: the strategy's reason, one click away.
+    page.locator("#task-why summary").click()
+    expect(page.locator("#task-reason")).to_contain_text("time is")
+    page.locator("#task-why summary").click()
+    page.locator("#sentence").focus()
 
     # Esc leaves the box; then Space pauses, the arrows step one frame, / returns to the box.
     page.keyboard.press("Escape")
@@ -429,3 +434,144 @@ def test_annotator_comments_flags_undoes_and_fixes_a_rejected_sentence(
     expect(overlay).to_be_hidden()
     expect(sentence).to_have_value("")
     shoot_sizes(page, "annotate-workflow")
+
+
+DRAFT_PIECES = [
+    {
+        "start_s": 0.0,
+        "end_s": 2.0,
+        "sentence": "a person walks forward slowly",
+        "predicate": "walks forward slowly",
+        "probability": 0.71,
+    },
+    {
+        "start_s": 2.0,
+        "end_s": 4.0,
+        "sentence": "a person turns around in place",
+        "predicate": "turns around in place",
+        "probability": 0.42,
+    },
+]
+
+
+def set_draft_mode(session_factory, mode: str) -> None:
+    from app.annotation import task_settings
+    from app.annotation.models import TaskSettings
+
+    with session_factory() as session:
+        row = session.scalars(select(TaskSettings)).first()
+        if row is None:
+            session.add(TaskSettings(strategy="least-annotated", coverage_floor=2, draft_mode=mode))
+        else:
+            row.draft_mode = mode
+        session.commit()
+    task_settings.clear_cache()
+
+
+def expected_draft(page) -> str:
+    from app.annotation.drafts import draft_at
+
+    time_s = float(page.locator("#annotate").get_attribute("data-task").split("@")[1])
+    draft = draft_at(DRAFT_PIECES, time_s, page.locator("#subject-word").text_content())
+    return draft.sentence
+
+
+def test_model_drafts_are_accepted_edited_or_discarded_from_the_keyboard(
+    live_server, page, dialogs, session_factory, settings, media
+):
+    from sqlalchemy import update
+
+    dora, _ = make_user(session_factory, "annotator", name="dora")
+    clip_ids = add_clips(
+        session_factory, settings, ["walk", "wave", "jump", "bow", "squat", "kick"], media=media
+    )
+    with session_factory() as session:
+        session.execute(
+            update(Clip)
+            .where(Clip.id.in_(clip_ids))
+            .values(drafts=DRAFT_PIECES, uncertainty_model=5, uncertainty=0.3)
+        )
+        session.commit()
+    set_draft_mode(session_factory, "always")
+    open_annotate(page, live_server, "dora")
+    root = page.locator("#annotate")
+    draft, box = page.locator("#draft"), page.locator("#sentence")
+
+    def saved_last(sentence: str) -> Annotation:
+        expect(page.locator("#save-status")).to_contain_text(f"Saved: “{sentence}”")
+        expect(root).to_have_attribute("data-busy", "false")
+        return own_annotations(session_factory, dora.id)[-1]
+
+    # always: the draft is offered before typing; Alt+A saves it as it is.
+    expect(draft).to_be_visible()
+    expect(root).to_have_attribute("data-draft", "offered")
+    text = expected_draft(page)
+    expect(page.locator("#draft-text")).to_have_text(text)
+    expect(page.locator("#draft-meta")).to_contain_text("model v5")
+    shoot(page, "annotate-draft")
+    page.keyboard.press("Alt+a")
+    accepted = saved_last(text)
+    assert (accepted.sentence, accepted.provenance, accepted.draft_model) == (
+        text,
+        "draft-accepted",
+        5,
+    )
+
+    # Alt+E puts the draft in the box to change; the next task offers its own draft.
+    expect(draft).to_be_visible()
+    text = expected_draft(page)
+    page.keyboard.press("Alt+e")
+    expect(box).to_have_value(text)
+    assert page.evaluate("document.activeElement.id") == "sentence"
+    page.keyboard.press("Backspace")  # the full stop
+    page.keyboard.type(" and stops")
+    page.keyboard.press("Enter")
+    edited = saved_last(text[:-1] + " and stops")
+    assert (edited.provenance, edited.draft_model) == ("draft-edited", 5)
+
+    # Alt+D discards it: what is typed then is the annotator's own (a draft was seen).
+    expect(draft).to_be_visible()
+    page.keyboard.press("Alt+d")
+    expect(draft).to_be_hidden()
+    expect(box).to_have_value("")
+    page.keyboard.type("a person stretches both arms out")
+    page.keyboard.press("Enter")
+    own = saved_last("a person stretches both arms out")
+    assert (own.provenance, own.draft_model) == ("typed", 5)
+
+    # after-typing: the first Enter shows the draft to compare; Enter again keeps one's own.
+    set_draft_mode(session_factory, "after-typing")
+    page.reload()
+    expect(root).to_have_attribute("data-busy", "false")
+    expect(draft).to_be_hidden()
+    n_before = len(own_annotations(session_factory, dora.id))
+    page.keyboard.type("someone leans forward a little")
+    page.keyboard.press("Enter")
+    expect(root).to_have_attribute("data-draft", "compare")
+    expect(page.locator("#draft-intro")).to_contain_text("Enter keeps yours")
+    expect(page.locator("#draft-discard")).to_contain_text("Keep mine")
+    assert len(own_annotations(session_factory, dora.id)) == n_before  # not saved yet
+    shoot(page, "annotate-draft-compare")
+    page.keyboard.press("Enter")
+    kept = saved_last("someone leans forward a little")
+    assert (kept.provenance, kept.draft_model) == ("typed", 5)
+
+    # ... or Alt+A takes the model's sentence instead.
+    expect(draft).to_be_hidden()
+    page.keyboard.type("a person is doing something")
+    page.keyboard.press("Enter")
+    expect(draft).to_be_visible()
+    text = expected_draft(page)
+    page.keyboard.press("Alt+a")
+    taken = saved_last(text)
+    assert (taken.provenance, taken.draft_model) == ("draft-accepted", 5)
+
+    # off: no draft, the sentence is saved at the first Enter.
+    set_draft_mode(session_factory, "off")
+    page.reload()
+    expect(root).to_have_attribute("data-busy", "false")
+    page.keyboard.type("a person kicks with the left foot")
+    page.keyboard.press("Enter")
+    unaided = saved_last("a person kicks with the left foot")
+    assert (unaided.provenance, unaided.draft_model) == ("typed", None)
+    expect(draft).to_be_hidden()

@@ -325,3 +325,98 @@ def settings_fps(session_factory, clip_id: int) -> float:
 
     with session_factory() as session:
         return session.get(Clip, clip_id).fps
+
+
+def test_the_models_proposed_segments_are_accepted_adjusted_or_rejected(
+    live_server, page, session_factory, settings
+):
+    from sqlalchemy import update
+
+    from app.annotation.models import SegmentDraftRejection
+    from app.clips.models import Clip
+
+    make_user(session_factory, "researcher", name="rhea")
+    annotator, _ = make_user(session_factory, "annotator", name="abe")
+    clip_id, junction, n = add_walk_squat_clip(session_factory, settings.media_dir)
+    with session_factory() as session:
+        fps = session.get(Clip, clip_id).fps
+        cut = round(junction * fps) / fps
+        # The worker's drafts of the clip (tests/training/test_uncertainty.py writes real ones).
+        pieces = [
+            {
+                "start_s": 0.0,
+                "end_s": cut,
+                "sentence": "a person walks forward",
+                "predicate": "walks forward",
+                "probability": 0.8,
+            },
+            {
+                "start_s": cut,
+                "end_s": n / fps,
+                "sentence": "a person squats down",
+                "predicate": "squats down",
+                "probability": 0.6,
+            },
+        ]
+        session.execute(
+            update(Clip).where(Clip.id == clip_id).values(drafts=pieces, uncertainty_model=3)
+        )
+        session.commit()
+    walking = add_annotation(session_factory, clip_id, annotator.id, "a person walks ahead", 1.0)
+    squatting = add_annotation(
+        session_factory, clip_id, annotator.id, "a person squats down low", junction + 0.5
+    )
+    split = round(cut * fps)
+
+    sign_in(page, live_server, "rhea")
+    page.goto(f"{live_server}/clips/{clip_id}/segment")
+    page.wait_for_selector("#timeline[data-loaded=true]")
+    proposals = page.locator("#proposal-list .proposal")
+    expect(proposals).to_have_count(2)
+    expect(proposals.first).to_contain_text("“a person walks forward” 80% sure")
+    expect(proposals.first).to_contain_text("1 sentence inside")
+    shoot(page, "segment-drafts")
+    # The model's least sure piece first (the squat, 60%), and back to time order.
+    page.select_option("#proposal-order", "uncertain")
+    expect(proposals.first).to_contain_text("“a person squats down” 60% sure")
+    page.select_option("#proposal-order", "time")
+    expect(proposals.first).to_contain_text("“a person walks forward” 80% sure")
+
+    # Accept: the piece becomes a segment with the sentences written inside it.
+    proposals.first.get_by_role("button", name="Accept").click()
+    wait_saved(page, f"segment frames 0–{split}")
+    expect(proposals).to_have_count(1)
+    assert segments_in_db(session_factory, clip_id) == [(0, split, [walking])]
+    expect(page.locator(".segment-item").first).to_contain_text("model v3, accepted")
+
+    # Adjust: the piece fills the new segment's fields; a changed end is an adjusted segment.
+    proposals.first.get_by_role("button", name="Adjust").click()
+    expect(page.locator("#sel-start")).to_have_value(str(split))
+    expect(page.locator("#sel-end")).to_have_value(str(n))
+    expect(page.locator("#selection-state")).to_contain_text("the model's proposal")
+    page.fill("#sel-end", str(n - 5))
+    page.press("#sel-end", "Enter")
+    wait_saved(page, f"segment frames {split}–{n - 5}")
+    expect(proposals).to_have_count(0)
+    with session_factory() as session:
+        saved = session.scalars(select(Segment).where(Segment.clip_id == clip_id)).all()
+        assert sorted((s.start_frame, s.provenance, s.draft_model) for s in saved) == [
+            (0, "draft-accepted", 3),
+            (split, "draft-adjusted", 3),
+        ]
+    assert segments_in_db(session_factory, clip_id)[1] == (split, n - 5, [squatting])
+
+    # Undo brings the proposal back; rejected, it is gone for this model version.
+    page.locator("#timeline").focus()
+    page.keyboard.press("Control+z")
+    wait_saved(page, "undone: new segment")
+    expect(proposals).to_have_count(1)
+    proposals.first.get_by_role("button", name="Reject").click()
+    wait_saved(page, "rejected")
+    expect(proposals).to_have_count(0)
+    page.reload()
+    page.wait_for_selector("#timeline[data-loaded=true]")
+    expect(proposals).to_have_count(0)
+    with session_factory() as session:
+        rejected = session.scalars(select(SegmentDraftRejection)).all()
+        assert [(r.start_frame, r.end_frame, r.model_version) for r in rejected] == [(split, n, 3)]

@@ -2,10 +2,19 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response
+from typing import Annotated, Literal
 
+from fastapi import APIRouter, Query, Response
+
+from app.annotation import segment_drafts
 from app.annotation import service as annotation_service
-from app.annotation.schemas import SegmentCreate, SegmentPublic, SegmentUpdate
+from app.annotation.schemas import (
+    ProposedBounds,
+    SegmentCreate,
+    SegmentDraftPublic,
+    SegmentPublic,
+    SegmentUpdate,
+)
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.bounds import DbInt
 from app.routing import GuardedRoute
@@ -36,6 +45,31 @@ def create_segment(
 def read_segments(clip_id: DbInt, session: SessionDep, user: ResearcherUser) -> list[SegmentPublic]:
     """A clip's segments by start, with linked sentences and overlap warnings."""
     return annotation_service.list_segments(session=session, clip_id=clip_id)
+
+
+@router.get("/clips/{clip_id}/segment-drafts", response_model=list[SegmentDraftPublic])
+def read_segment_drafts(
+    clip_id: DbInt,
+    session: SessionDep,
+    user: ResearcherUser,
+    order: Annotated[
+        Literal["time", "uncertain"],
+        Query(description="in time order, or the pieces the model is least sure of first"),
+    ] = "time",
+) -> list[SegmentDraftPublic]:
+    """The active model's proposed segments of the clip (its timeline, as the worker stored
+    it), less those already marked or rejected; each suggests the unlinked sentences inside it.
+    Accept one by creating a segment with it as ``draft``."""
+    return segment_drafts.list_segment_drafts(session=session, clip_id=clip_id, order=order)
+
+
+@router.post("/clips/{clip_id}/segment-drafts/rejections", status_code=204)
+def reject_segment_draft(
+    clip_id: DbInt, body: ProposedBounds, session: SessionDep, user: ResearcherUser
+) -> Response:
+    """Turn down a proposed segment: this model version does not propose it again."""
+    segment_drafts.reject_segment_draft(session=session, clip_id=clip_id, user=user, draft=body)
+    return Response(status_code=204)
 
 
 @router.get("/segments/{segment_id}", response_model=SegmentPublic)

@@ -1,4 +1,5 @@
-"""The task strategy: how /tasks/next picks a clip (admins choose it on the Admin page)."""
+"""The task strategy: how /tasks/next picks a clip, and when the annotate page offers model
+drafts (admins choose both on the Admin page)."""
 
 from __future__ import annotations
 
@@ -22,15 +23,20 @@ def read_task_strategy(
         session=session,
         strategy=settings.task_strategy,
         coverage_floor=settings.task_coverage_floor,
+        draft_mode=settings.draft_mode,
         active=active_version_id(session),
     )
 
 
 @router.put("/task-strategy", response_model=TaskStrategyPublic)
 def update_task_strategy(
-    body: TaskStrategyUpdate, session: SessionDep, user: AdminUser
+    body: TaskStrategyUpdate, session: SessionDep, settings: SettingsDep, user: AdminUser
 ) -> TaskStrategyPublic:
-    """Choose the strategy; it applies from the next task handed out."""
+    """Choose the strategy (and the draft mode); it applies from the next task handed out."""
     return task_settings.update_task_strategy(
-        session=session, editor=user, strategy_in=body, active=active_version_id(session)
+        session=session,
+        editor=user,
+        strategy_in=body,
+        draft_mode=settings.draft_mode,
+        active=active_version_id(session),
     )

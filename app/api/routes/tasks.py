@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
 
+from fastapi import APIRouter, Query
+
+from app.annotation import service as annotation_service
 from app.annotation import task_settings
 from app.annotation import tasks as task_service
-from app.annotation.schemas import TaskClip, TaskPublic, TaskSkipCreate, TaskSkipPublic
+from app.annotation.drafts import DraftMode
+from app.annotation.schemas import (
+    DraftPublic,
+    TaskClip,
+    TaskPublic,
+    TaskSkipCreate,
+    TaskSkipPublic,
+)
 from app.api.deps import AnnotatorUser, SessionDep, SettingsDep
+from app.bounds import DbInt, Text
 from app.clips.schemas import clip_poster_url, clip_video_url
 from app.routing import GuardedRoute
 from app.training.serving import task_model
@@ -15,7 +26,7 @@ from app.training.serving import task_model
 router = APIRouter(route_class=GuardedRoute)
 
 
-def task_public(task: task_service.Task) -> TaskPublic:
+def task_public(task: task_service.Task, draft_mode: DraftMode = "off") -> TaskPublic:
     """The task as the API shows it, with the clip's video and poster URLs."""
     clip = task.clip
     return TaskPublic(
@@ -35,6 +46,7 @@ def task_public(task: task_service.Task) -> TaskPublic:
             video_url=clip_video_url(clip.id),
             poster_url=clip_poster_url(clip.id),
         ),
+        draft_mode=draft_mode,
     )
 
 
@@ -56,7 +68,28 @@ def read_next_task(session: SessionDep, settings: SettingsDep, user: AnnotatorUs
         model=model,
         policy=policy,
     )
-    return task_public(task)
+    return task_public(task, task_settings.draft_mode(session=session, default=settings.draft_mode))
+
+
+@router.get("/clips/{clip_id}/draft", response_model=DraftPublic)
+def read_draft(
+    clip_id: DbInt,
+    time_s: Annotated[float, Query(ge=0, le=1e9, description="Playback time, seconds")],
+    session: SessionDep,
+    settings: SettingsDep,
+    _user: AnnotatorUser,
+    subject: Annotated[Text | None, Query(max_length=64)] = None,
+) -> DraftPublic:
+    """The active model's sentence for the motion at ``time_s``, as a draft to accept, edit or
+    discard (409 while an admin has drafts off, 404 while the worker has not drafted the clip).
+    Send it back as the annotation's ``draft``: it decides the sentence's provenance."""
+    return annotation_service.read_draft(
+        session=session,
+        clip_id=clip_id,
+        time_s=time_s,
+        subject=subject,
+        mode=task_settings.draft_mode(session=session, default=settings.draft_mode),
+    )
 
 
 @router.post("/tasks/skip", response_model=TaskSkipPublic, status_code=201)
