@@ -82,9 +82,12 @@ def pick(
     recent: list[int],
     floor: int,
     rng: np.random.Generator,
+    discount: str = "since",
 ) -> int:
     """The pool clip ``strategy`` asks about next (only clips with sentences ``left``);
-    ``recent``: the clips asked about last."""
+    ``recent``: the clips asked about last. ``discount``: how ``uncertain`` discounts a clip's
+    uncertainty by its sentences (``since``: the service's, by those since it was scored;
+    ``need``: times its need, by all it has)."""
     open_ = np.flatnonzero(left > 0)
     tie = rng.random(len(open_)) * 1e-9  # equal scores go at random
     if strategy == "random":
@@ -97,6 +100,15 @@ def pick(
         if scored is not None:
             pool = open_[np.argsort(-(scored.uncertainty[open_] + tie))[:UNCERTAIN_POOL]]
             recent_symbols = {int(scored.symbol[i]) for i in recent}
+            if discount == "need":
+                pool = open_  # the need discount ranks every clip
+                scores = [
+                    float(scored.uncertainty[i]) * need_score(int(taken[i]), float(durations[i]))
+                    - (0.25 if int(scored.symbol[i]) in recent_symbols else 0.0)
+                    + float(t)
+                    for i, t in zip(open_, tie, strict=True)
+                ]
+                return int(pool[int(np.argmax(scores))])
             scores = [
                 uncertain_score(
                     float(scored.uncertainty[i]),
@@ -120,6 +132,7 @@ def collect(
     batch: int,
     floor: int,
     measure: str = "top",
+    discount: str = "since",
 ) -> list[tuple[int, float, float]]:
     """One simulated collection: (sentences collected, label acc, acc@1) after every batch."""
     rng = np.random.default_rng(seed)
@@ -134,7 +147,7 @@ def collect(
     n = 0
     while n < total:
         for _ in range(min(batch, total - n)):
-            i = pick(strategy, taken, left, durations, scored, recent, floor, rng)
+            i = pick(strategy, taken, left, durations, scored, recent, floor, rng, discount)
             recent = [*recent[-2:], i]
             taken[i] += 1
             left[i] -= 1
@@ -142,25 +155,15 @@ def collect(
         collected = [i for i in range(len(pool)) if taken[i] > 0]
         train = []
         for i in collected:
-            copy = PairsSegment(pool[i].clip, pool[i].start_s, pool[i].end_s, label=pool[i].label)
+            copy = without_sentences(pool[i])
             for j in order[i][: taken[i]]:
                 copy.add(pool[i].sentences[j])
             train.append(copy)
         models: list[pipeline.TrainedModel] = []
-        segments = train + test
-        features = [pool_features[i] for i in collected] + test_features
-        result = pipeline.evaluate_split(
-            segments,
-            features,
-            list(range(len(train))),
-            list(range(len(train), len(segments))),
-            [CONFIG],
-            k=5,
-            seed=seed,
-            on_model=lambda _, model, kept=models: kept.append(model),
-        )[0]
-        report = result.report
-        curve.append((n, float(report.label_accuracy or 0.0), float(report.accuracy_at_k[0])))
+        label_acc, acc1 = train_and_score(
+            train, test, [pool_features[i] for i in collected], test_features, seed, models
+        )
+        curve.append((n, label_acc, acc1))
         described = [models[0].describer.describe(f, 2) for f in pool_features]
         scored = Scored(
             np.array([doubt(d, measure) for d in described]),
@@ -168,6 +171,35 @@ def collect(
             taken.copy(),
         )
     return curve
+
+
+def without_sentences(segment: PairsSegment) -> PairsSegment:
+    """The same segment (clip, bounds, label) with no sentences yet."""
+    return PairsSegment(segment.clip, segment.start_s, segment.end_s, label=segment.label)
+
+
+def train_and_score(
+    train: list[PairsSegment],
+    test: list[PairsSegment],
+    train_features: list[np.ndarray],
+    test_features: list[np.ndarray],
+    seed: int,
+    kept: list[pipeline.TrainedModel] | None = None,
+) -> tuple[float, float]:
+    """(label acc, acc@1) on ``test`` of ``CONFIG`` trained on ``train``; the model goes to
+    ``kept`` when given."""
+    segments = train + test
+    result = pipeline.evaluate_split(
+        segments,
+        train_features + test_features,
+        list(range(len(train))),
+        list(range(len(train), len(segments))),
+        [CONFIG],
+        k=5,
+        seed=seed,
+        on_model=None if kept is None else (lambda _, model: kept.append(model)),
+    )[0]
+    return float(result.report.label_accuracy or 0.0), float(result.report.accuracy_at_k[0])
 
 
 def doubt(description: Description, measure: str) -> float:
@@ -210,6 +242,12 @@ def main() -> int:
     parser.add_argument("--batch", type=int, default=31, help="sentences between retrains")
     parser.add_argument("--floor", type=int, default=2, help="the uncertain strategy's floor")
     parser.add_argument("--measure", choices=["top", "margin"], default="top")
+    parser.add_argument(
+        "--discount",
+        choices=["since", "need"],
+        default="since",
+        help="uncertain: divide by 1 + sentences since scored (the service's), or times need",
+    )
     parser.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES))
     parser.add_argument("--only", choices=["crowd", "simulated"], action="append")
     parser.add_argument("--json", type=Path, help="write the curves here")
@@ -245,6 +283,7 @@ def main() -> int:
                         args.batch,
                         args.floor,
                         args.measure,
+                        args.discount,
                     )
                     for seed in range(args.seeds)
                 ]
