@@ -59,6 +59,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, raw evidence (no calibration)", probability_folds=0),
     DEFAULT.replace(name="default, 3 calibration folds", probability_folds=3),
     DEFAULT.replace(name="default, moderated motion tests (prior df 4)", split_prior_df=4.0),
+    DEFAULT.replace(name="default, MiniRocket third expert", rocket_expert=True),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]
@@ -230,54 +231,84 @@ def sessions_of(segments: list[PairsSegment]) -> list[str]:
     return [s.session or s.clip for s in segments]
 
 
+DATA_SETS = ("simulated", "crowd", "crowd-folds", "small", "cmu")
+
+
+def data_sets(
+    data: Path, tmp: Path, only: list[str] | None = None
+) -> Iterator[
+    tuple[str, list[PairsSegment], list[np.ndarray], list[tuple[list[int], list[int]]], list[str]]
+]:
+    """(name, segments, features, folds, fold names) of each shared data set (``only``: these
+    keys of ``DATA_SETS``); the simulated and CMU pairs files are built in ``tmp``."""
+    style_names = [", ".join(fold) for fold in STYLE_FOLDS]
+    crowd_pairs = data / "crowd-kit" / "bandai-1-pairs.csv"
+    bandai = data / "bandai-1"
+    sets = []
+    for key, name, builder, clips, folds, names in (
+        ("simulated", "Bandai-1, simulated crowd, 4 folds by style", build_pairs_bandai,
+         bandai, folds_by_style, style_names),
+        ("crowd", "Bandai-1, real crowd (crowd-kit split)", None, bandai,
+         fold_by_split_column, []),
+        ("crowd-folds", "Bandai-1, real crowd, 4 folds by style", None, bandai,
+         folds_by_style, style_names),
+        ("small", f"Bandai-1, small real crowd ({SMALL_CROWD_CLIPS} clips x "
+         f"{SMALL_CROWD_SENTENCES} sentences, 3 draws)", None, bandai, None,
+         [f"draw {d + 1}" for d in range(SMALL_CROWD_DRAWS)]),
+        ("cmu", "CMU, subject 7 held out", build_pairs_cmu, data / "cmu",
+         fold_by_split_column, []),
+    ):  # fmt: skip
+        if only and key not in only:
+            continue
+        if builder is None:
+            pairs = crowd_pairs
+        else:
+            pairs = tmp / f"{key}.csv"
+            with contextlib.redirect_stdout(io.StringIO()):
+                builder.main([str(clips), "-o", str(pairs)])
+        sets.append((name, pairs, clips, folds, names))
+    for name, pairs, clips, folds, names in sets:
+        segments = read_pairs(pairs, split_column="split")
+        if folds is None:
+            segments, fold_list = small_crowd(segments)
+        else:
+            fold_list = folds(segments)
+        yield (
+            name,
+            segments,
+            load_segment_features(segments, clips, FeatureConfig()),
+            list(fold_list),
+            names,
+        )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     parser.add_argument("--ablations", action="store_true", help="default with one part changed")
     parser.add_argument(
-        "--only", choices=["simulated", "crowd", "crowd-folds", "small", "cmu"], action="append"
+        "--ablation",
+        action="append",
+        metavar="TEXT",
+        help="only the ablations whose name contains TEXT (implies --ablations)",
     )
+    parser.add_argument(
+        "--no-sessions", action="store_true", help="leave out the 'sessions given' rows"
+    )
+    parser.add_argument("--only", choices=DATA_SETS, action="append")
     args = parser.parse_args()
     print(HEADER)
     print("|" + "---|" * 20)
-    configs = (PRESETS["paper"], *(ABLATIONS if args.ablations else ()), DEFAULT)
-    style_names = [", ".join(fold) for fold in STYLE_FOLDS]
-    crowd_pairs = args.data / "crowd-kit" / "bandai-1-pairs.csv"
-    bandai = args.data / "bandai-1"
+    ablations = list(ABLATIONS) if args.ablations else []
+    if args.ablation:
+        ablations = [a for a in ABLATIONS if any(t in a.name for t in args.ablation)]
+    configs = (PRESETS["paper"], *ablations, DEFAULT)
     with tempfile.TemporaryDirectory() as tmp:
-        sets = []
-        for key, name, builder, clips, folds, names in (
-            ("simulated", "Bandai-1, simulated crowd, 4 folds by style", build_pairs_bandai,
-             bandai, folds_by_style, style_names),
-            ("crowd", "Bandai-1, real crowd (crowd-kit split)", None, bandai,
-             fold_by_split_column, ()),
-            ("crowd-folds", "Bandai-1, real crowd, 4 folds by style", None, bandai,
-             folds_by_style, style_names),
-            ("small", f"Bandai-1, small real crowd ({SMALL_CROWD_CLIPS} clips x "
-             f"{SMALL_CROWD_SENTENCES} sentences, 3 draws)", None, bandai, None,
-             [f"draw {d + 1}" for d in range(SMALL_CROWD_DRAWS)]),
-            ("cmu", "CMU, subject 7 held out", build_pairs_cmu, args.data / "cmu",
-             fold_by_split_column, ()),
-        ):  # fmt: skip
-            if args.only and key not in args.only:
-                continue
-            if builder is None:
-                pairs = crowd_pairs
-            else:
-                pairs = Path(tmp) / f"{key}.csv"
-                with contextlib.redirect_stdout(io.StringIO()):
-                    builder.main([str(clips), "-o", str(pairs)])
-            sets.append((name, pairs, clips, folds, names))
-        for name, pairs, clips, folds, names in sets:
-            segments = read_pairs(pairs, split_column="split")
-            if folds is None:
-                segments, fold_list = small_crowd(segments)
-                fold_list = list(fold_list)
-            else:
-                fold_list = list(folds(segments))
-            features = load_segment_features(segments, clips, FeatureConfig())
+        for name, segments, features, fold_list, names in data_sets(
+            args.data, Path(tmp), args.only
+        ):
             evaluate(name, segments, features, fold_list, configs, names)
-            if "Bandai-1" in name:
+            if "Bandai-1" in name and not args.no_sessions:
                 # The same with the recording sessions (styles) given, as a pairs file's
                 # ``session`` column would: the calibration's folds then hold out whole sessions.
                 for s in segments:

@@ -44,6 +44,7 @@ from app.learning.phrasing import (
 from app.learning.recognition import (
     RECOGNITIONS,
     DescriptorModel,
+    RocketExpert,
     fit_temperature,
     rank_fusion,
     softmax,
@@ -115,6 +116,9 @@ class DescriberConfig:
     end_token: bool = True
     # Recognition (recognition.py): "hmm", "descriptor" or "fused" (rank fusion of both).
     recognition: str = "fused"
+    # "fused" only: a third expert, the nearest training segments in MiniRocket's embedding
+    # (recognition.RocketExpert), ranked beside the HMMs and the descriptors.
+    rocket_expert: bool = False
     # Clip-grouped folds that fit the probability temperature T of softmax(T * fused ranks);
     # 0 keeps T = 1. Folds of the training clips share their recording sessions, so the fitted T
     # trusted the HMMs too much on new sessions: T = 1 was better calibrated on every dev set
@@ -263,6 +267,7 @@ def _recognition_scores(
     descriptor_model: DescriptorModel | None,
     config: DescriberConfig,
     fps: float,
+    rocket: RocketExpert | None = None,
 ) -> np.ndarray:
     """One score per symbol (higher = more likely) from the configured experts.
 
@@ -273,16 +278,19 @@ def _recognition_scores(
     if config.recognition == "hmm" or descriptor_model is None:
         return per_frame
     descriptor = descriptor_model.score(segment_descriptor(features, fps))
+    more = [rocket.score(features)] if rocket is not None and config.recognition == "fused" else []
     scored = np.isfinite(log_likelihoods)
     if scored.all() and config.recognition == "descriptor":
         return descriptor
     if scored.all():
-        return rank_fusion(per_frame, descriptor)
+        return rank_fusion(per_frame, descriptor, *more)
     scores = np.full(len(log_likelihoods), -np.inf)
     if config.recognition == "descriptor":
         scores[scored] = descriptor[scored]
     else:
-        scores[scored] = rank_fusion(per_frame[scored], descriptor[scored])
+        scores[scored] = rank_fusion(
+            per_frame[scored], descriptor[scored], *(m[scored] for m in more)
+        )
     return scores
 
 
@@ -302,6 +310,7 @@ class Describer:
         *,
         fps: float = 15.0,
         descriptor_model: DescriptorModel | None = None,
+        rocket: RocketExpert | None = None,
         temperature: float = 1.0,
         phrases: list[list[Phrase]] | None = None,
         subjects: frozenset[tuple[str, ...]] = frozenset(),
@@ -317,6 +326,7 @@ class Describer:
         self.symbol_segments = symbol_segments
         self.fps = fps
         self.descriptor_model = descriptor_model
+        self.rocket = rocket
         self.temperature = temperature
         self.phrases = phrases or [[] for _ in symbol_sentences]
         self.subjects = subjects
@@ -352,7 +362,7 @@ class Describer:
 
     def _posterior(self, log_likelihoods: np.ndarray, features: np.ndarray) -> np.ndarray:
         scores = _recognition_scores(
-            log_likelihoods, features, self.descriptor_model, self.config, self.fps
+            log_likelihoods, features, self.descriptor_model, self.config, self.fps, self.rocket
         )
         if not self.config.soft_recognition:
             hard = np.zeros(len(scores))
@@ -573,6 +583,8 @@ class Describer:
         ]
         if self.descriptor_model is not None:
             parts.append(("descriptor", self.descriptor_model.to_arrays()))
+        if self.rocket is not None:
+            parts.append(("rocket", self.rocket.to_arrays()))
         for prefix, part in parts:
             arrays.update({f"{prefix}.{name}": value for name, value in part.items()})
         flat_ids: list[int] = []
@@ -658,6 +670,8 @@ class Describer:
         descriptor_model = (
             DescriptorModel.from_arrays(descriptor_arrays) if descriptor_arrays else None
         )
+        rocket_arrays = part("rocket")
+        rocket = RocketExpert.from_arrays(rocket_arrays) if rocket_arrays else None
         vocabulary = Vocabulary(tuple(meta["vocabulary"]))
         n_symbols = int(meta["n_symbols"])
 
@@ -702,6 +716,7 @@ class Describer:
             symbol_segments,
             fps=float(meta["fps"]),
             descriptor_model=descriptor_model,
+            rocket=rocket,
             temperature=float(meta["temperature"]),
             phrases=phrases,
             subjects=frozenset(tuple(s.split()) for s in meta["subjects"]),
@@ -758,8 +773,9 @@ def _fit_recognisers(
     progress: bool,
     bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None,
     on_symbol: Callable[[int, int], None] | None,
-) -> tuple[PoseNormaliser | DiscriminantProjection, HMMBank, DescriptorModel]:
-    """The front end, the HMM bank and the descriptor model for fixed symbols."""
+) -> tuple[PoseNormaliser | DiscriminantProjection, HMMBank, DescriptorModel, RocketExpert | None]:
+    """The front end, the HMM bank, the descriptor model and (when configured) the MiniRocket
+    expert for fixed symbols."""
     inputs = [with_trajectory(s, fps) for s in sequences] if config.trajectory else list(sequences)
     normaliser: PoseNormaliser | DiscriminantProjection
     if config.front_end == "discriminant":
@@ -788,7 +804,10 @@ def _fit_recognisers(
         reuse=bank_reuse,
         on_symbol=on_symbol,
     )
-    return normaliser, bank, DescriptorModel().fit(descriptors, symbols)
+    rocket = None
+    if config.rocket_expert and config.recognition == "fused":
+        rocket = RocketExpert(random_state=random_state).fit(sequences, symbols)
+    return normaliser, bank, DescriptorModel().fit(descriptors, symbols), rocket
 
 
 @dataclass(frozen=True)
@@ -802,6 +821,7 @@ class _HeldOutFold:
     normaliser: PoseNormaliser | DiscriminantProjection
     bank: HMMBank
     descriptor_model: DescriptorModel
+    rocket: RocketExpert | None
 
 
 def _held_out_folds(
@@ -828,7 +848,7 @@ def _held_out_folds(
             continue
         renumber = {int(s): i for i, s in enumerate(present)}
         train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
-        normaliser, bank, descriptor_model = _fit_recognisers(
+        normaliser, bank, descriptor_model, rocket = _fit_recognisers(
             [segment_features[int(i)] for i in train],
             descriptors[train],
             train_symbols,
@@ -841,7 +861,9 @@ def _held_out_folds(
             bank_reuse=None,
             on_symbol=None,
         )
-        yield _HeldOutFold(train, test, renumber, train_symbols, normaliser, bank, descriptor_model)
+        yield _HeldOutFold(
+            train, test, renumber, train_symbols, normaliser, bank, descriptor_model, rocket
+        )
 
 
 def _calibrated_temperature(
@@ -879,6 +901,7 @@ def _calibrated_temperature(
         scheduler_address=scheduler_address,
     ):
         normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
+        rocket = fold.rocket
         renumber, test = fold.renumber, fold.test
         for i in test.tolist():
             if int(symbols[i]) not in renumber:
@@ -886,7 +909,9 @@ def _calibrated_temperature(
             features = segment_features[i]
             log_likelihoods = bank.score(_model_input(features, normaliser, config, fps))
             held_scores.append(
-                _recognition_scores(log_likelihoods, features, descriptor_model, config, fps)
+                _recognition_scores(
+                    log_likelihoods, features, descriptor_model, config, fps, rocket
+                )
             )
             truth.append(renumber[int(symbols[i])])
     if not truth:
@@ -953,7 +978,7 @@ def fit_describer(
         if on_progress is not None:
             on_progress("fit HMMs", n_done / n_symbols)
 
-    normaliser, bank, descriptor_model = _fit_recognisers(
+    normaliser, bank, descriptor_model, rocket = _fit_recognisers(
         segment_features,
         descriptors,
         symbols,
@@ -1044,6 +1069,7 @@ def fit_describer(
         symbol_segments,
         fps=fps,
         descriptor_model=descriptor_model,
+        rocket=rocket,
         temperature=temperature,
         phrases=phrases,
         subjects=subjects,
@@ -1112,6 +1138,7 @@ def _meaning_calibration(
         scheduler_address=scheduler_address,
     ):
         normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
+        rocket = fold.rocket
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
             phrase_tables(
@@ -1128,7 +1155,9 @@ def _meaning_calibration(
                 continue  # its symbol has no training segment in this fold
             features = segment_features[i]
             log_likelihoods = bank.score(_model_input(features, normaliser, config, fps))
-            scores = _recognition_scores(log_likelihoods, features, descriptor_model, config, fps)
+            scores = _recognition_scores(
+                log_likelihoods, features, descriptor_model, config, fps, rocket
+            )
             posterior = softmax(scores, temperature)
             truth = str(renumber[int(symbols[i])])
             own = {meaning_of(rest) for _, rest in said[i]}

@@ -101,16 +101,95 @@ def _ranks(scores: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def rank_fusion(
-    hmm_scores: NDArray[np.float64], descriptor_scores: NDArray[np.float64]
+    hmm_scores: NDArray[np.float64],
+    descriptor_scores: NDArray[np.float64],
+    *more_scores: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Borda count of the two experts' rankings; the descriptor model's z-score breaks ties.
+    """Borda count of the experts' rankings; the descriptor model's z-score breaks ties.
 
-    Both arguments have shape (n_symbols,); so does the result (higher is better).
+    Every argument has shape (n_symbols,); so does the result (higher is better).
+    ``more_scores``: further experts' scores (the MiniRocket expert), ranked like the first two.
     """
     spread = descriptor_scores.std()
     tie_break = (descriptor_scores - descriptor_scores.mean()) / (spread if spread > 0 else 1.0)
     fused: NDArray[np.float64] = _ranks(hmm_scores) + _ranks(descriptor_scores) + 1e-3 * tie_break
+    for scores in more_scores:
+        fused = fused + _ranks(scores)
     return fused
+
+
+class RocketExpert:
+    """The symbol whose training segments look most alike in MiniRocket's embedding.
+
+    Each segment's per-frame features are resampled to ``n_steps`` and transformed by MiniRocket
+    (Dempster, Schmidt and Webb, KDD 2021; sktime's ``MiniRocketMultivariate``, the authors'
+    code), a representation made for time-series classification: thousands of random
+    convolutions and the share of each output above a bias learnt from the training series. A
+    symbol scores the cosine similarity of its nearest training segment: no labels beyond the
+    symbols, nothing tuned, and well posed for symbols of a single segment.
+    """
+
+    def __init__(self, n_steps: int = 64, random_state: int = 0) -> None:
+        self.n_steps = n_steps
+        self.random_state = random_state
+
+    def fit(
+        self, sequences: Sequence[NDArray[np.float64]], symbols: NDArray[np.int64]
+    ) -> RocketExpert:
+        """Learn the transform's ``parameters_``, the training segments' unit ``embeddings_``
+        (n_segments, n_kernels) and their ``symbols_``."""
+        # sktime (and numba's compilation of its kernels) only for models that use this expert.
+        from sktime.transformations.panel.rocket import MiniRocketMultivariate
+
+        symbols = np.asarray(symbols, dtype=np.int64)
+        if len(sequences) != len(symbols) or not len(symbols):
+            raise ValueError(f"need one symbol per sequence (got {len(sequences)}, {len(symbols)})")
+        series = self._series(sequences)
+        rocket = MiniRocketMultivariate(random_state=self.random_state).fit(series)
+        self.parameters_ = tuple(np.asarray(p) for p in rocket.parameters)
+        # float32: 9,996 features a segment, 40 kB each in the model file (float64 twice that).
+        self.embeddings_ = self._embed(series).astype(np.float32)
+        self.symbols_ = symbols
+        self.n_symbols_ = int(symbols.max()) + 1
+        return self
+
+    def _series(self, sequences: Sequence[NDArray[np.float64]]) -> NDArray[np.float32]:
+        from app.learning.retrieval import resample
+
+        return np.stack([resample(s, self.n_steps) for s in sequences]).astype(np.float32)
+
+    def _embed(self, series: NDArray[np.float32]) -> NDArray[np.float64]:
+        # The fitted transform's kernel, called on the stored parameters: a saved model needs
+        # only arrays, never a pickled transformer.
+        from sktime.transformations.panel.rocket._minirocket_multi_numba import _transform_multi
+
+        transformed = np.asarray(_transform_multi(series, self.parameters_), dtype=float)
+        norms = np.linalg.norm(transformed, axis=1, keepdims=True)
+        unit: NDArray[np.float64] = transformed / np.where(norms > 0, norms, 1.0)
+        return unit
+
+    def score(self, features: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per symbol, the cosine similarity of its nearest training segment, (n_symbols,)."""
+        similarity = self.embeddings_ @ self._embed(self._series([features]))[0]
+        scores = np.full(self.n_symbols_, -np.inf)
+        np.maximum.at(scores, self.symbols_, similarity)
+        return scores
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        arrays = {f"parameter{i}": p for i, p in enumerate(self.parameters_)}
+        arrays.update(
+            n_steps=np.array(self.n_steps), embeddings=self.embeddings_, symbols=self.symbols_
+        )
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> RocketExpert:
+        expert = cls(int(arrays["n_steps"]))
+        n_parameters = sum(1 for k in arrays if k.startswith("parameter"))
+        expert.parameters_ = tuple(arrays[f"parameter{i}"] for i in range(n_parameters))
+        expert.embeddings_, expert.symbols_ = arrays["embeddings"], arrays["symbols"]
+        expert.n_symbols_ = int(expert.symbols_.max()) + 1
+        return expert
 
 
 def _logsumexp(values: NDArray[np.float64]) -> float:

@@ -103,6 +103,25 @@ def test_describer_round_trips_arrays(describer, training_set):
     assert loaded.describe(query, k=3) == describer.describe(query, k=3)
 
 
+def test_a_describer_with_the_minirocket_expert_ranks_three_experts_and_round_trips(
+    training_set,
+):
+    features, sentences, labels = training_set
+    config = PRESETS["default"].replace(n_states=5, n_iter=5, rocket_expert=True)
+    fitted = fit_describer(features, sentences, config, random_state=0)
+    assert fitted.rocket is not None and fitted.rocket.n_symbols_ == fitted.n_symbols
+    query = extract_features(make_motion("squat", rng=np.random.default_rng(3), duration_s=3.0))
+    top = fitted.describe(query, k=3).sentences[0][0]
+    assert "squat" in top, top
+    arrays, meta = fitted.to_arrays()
+    assert any(name.startswith("rocket.") for name in arrays)
+    loaded = Describer.from_arrays(arrays, meta)
+    assert loaded.describe(query, k=3) == fitted.describe(query, k=3)
+    # Without the option no expert is fitted or saved.
+    plain = fit_describer(features, sentences, config.replace(rocket_expert=False))
+    assert plain.rocket is None and not any(n.startswith("rocket.") for n in plain.to_arrays()[0])
+
+
 def test_describe_rejects_bad_k(describer, training_set):
     with pytest.raises(ValueError, match="k must be at least 1"):
         describer.describe(training_set[0][0], k=0)

@@ -48,3 +48,45 @@ def test_fit_temperature_recovers_the_temperature_that_made_the_labels(rng):
         truth.append(int(rng.choice(5, p=softmax(s, true_temperature))))
     fitted = fit_temperature(scores, truth, bounds=(1e-3, 10.0))
     assert fitted == pytest.approx(true_temperature, rel=0.1)
+
+
+def test_rank_fusion_counts_a_third_expert_like_the_first_two():
+    hmm = np.array([0.0, -1.0, -2.0])  # symbol 0
+    descriptor = np.array([-2.0, -0.1, -1.0])  # symbol 1, then 2
+    rocket = np.array([0.1, 0.9, 0.5])  # symbol 1
+    assert np.argmax(rank_fusion(hmm, descriptor, rocket)) == 1
+    np.testing.assert_allclose(
+        rank_fusion(hmm, descriptor, rocket) - rank_fusion(hmm, descriptor), [0.0, 2.0, 1.0]
+    )
+
+
+ROCKET_ACTIONS = ("bow", "dash", "walk-back", "byebye")
+
+
+def test_rocket_expert_names_the_action_of_unseen_styles_on_real_clips(shared_data):
+    """Bandai-1: ten styles of four actions to learn from, the other five styles to name."""
+    from app.learning.recognition import RocketExpert
+    from app.motion.features import FeatureConfig
+    from app.training.dataset import clip_features
+
+    train, train_symbols, test, test_symbols = [], [], [], []
+    for symbol, action in enumerate(ROCKET_ACTIONS):
+        clips = sorted((shared_data / "bandai-1").glob(f"dataset-1_{action}_*.bvh"))
+        assert len(clips) == 15, action
+        for k, path in enumerate(clips):
+            features = clip_features(path, FeatureConfig())
+            (train if k < 10 else test).append(features)
+            (train_symbols if k < 10 else test_symbols).append(symbol)
+    expert = RocketExpert(random_state=0).fit(train, np.array(train_symbols))
+    named = [int(np.argmax(expert.score(f))) for f in test]
+    assert np.mean(np.array(named) == np.array(test_symbols)) >= 0.8, named
+    # A saved expert (plain arrays) scores as the fitted one.
+    loaded = RocketExpert.from_arrays(expert.to_arrays())
+    np.testing.assert_allclose(loaded.score(test[0]), expert.score(test[0]), rtol=1e-6)
+
+
+def test_rocket_expert_refuses_mismatched_input():
+    from app.learning.recognition import RocketExpert
+
+    with pytest.raises(ValueError, match="one symbol per sequence"):
+        RocketExpert().fit([np.zeros((20, 3))], np.array([0, 1]))
