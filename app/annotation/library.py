@@ -14,7 +14,13 @@ from sqlalchemy import ColumnElement, ScalarSelect, Select, func, or_, select
 from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from app.annotation import search_index
-from app.annotation.models import Annotation, Segment, TaskSkip
+from app.annotation.models import (
+    BROKEN_VIDEO,
+    Annotation,
+    Segment,
+    TaskSkip,
+    is_open_broken_report,
+)
 from app.bounds import check_text
 from app.clips import service as clip_service
 from app.clips.models import RENDER_STATUSES, Clip
@@ -38,11 +44,7 @@ def _open_broken_reports() -> ScalarSelect[int]:
     clip's reports were last cleared."""
     return (
         select(func.count(func.distinct(TaskSkip.annotator_id)))
-        .where(
-            TaskSkip.clip_id == Clip.id,
-            TaskSkip.reason == "broken_video",
-            (Clip.reports_cleared_at.is_(None)) | (TaskSkip.created_at > Clip.reports_cleared_at),
-        )
+        .where(TaskSkip.clip_id == Clip.id, is_open_broken_report())
         .scalar_subquery()
     )
 
@@ -52,7 +54,7 @@ def _ever_flagged_clip_ids() -> Select[int]:
     ones (some may have been cleared since), grouped from the few broken-video skips alone."""
     return (
         select(TaskSkip.clip_id)
-        .where(TaskSkip.reason == "broken_video")
+        .where(TaskSkip.reason == BROKEN_VIDEO)
         .group_by(TaskSkip.clip_id)
         .having(func.count(func.distinct(TaskSkip.annotator_id)) >= BROKEN_REPORTS_TO_FLAG)
     )

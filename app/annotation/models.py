@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import JSON, Column, ForeignKey, Index, String, Table, text
+from sqlalchemy import JSON, Column, ColumnElement, ForeignKey, Index, String, Table, text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
+from app.clips.models import Clip
 from app.db import Base, utcnow
 
 segment_annotations = Table(
@@ -120,7 +121,18 @@ class TaskSkip(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
-SKIP_REASONS = frozenset({"unclear", "broken_video", "other"})
+BROKEN_VIDEO = "broken_video"  # the skip reason that reports a clip's video broken
+SKIP_REASONS = frozenset({"unclear", BROKEN_VIDEO, "other"})
+
+
+def is_open_broken_report() -> ColumnElement[bool]:
+    """A skip (``TaskSkip``, with its ``Clip`` in the query) that reports the video broken since
+    an admin last cleared the clip's reports."""
+    return (TaskSkip.reason == BROKEN_VIDEO) & (
+        Clip.reports_cleared_at.is_(None) | (TaskSkip.created_at > Clip.reports_cleared_at)
+    )
+
+
 REVIEW_STATUSES = frozenset({"pending", "approved", "rejected"})
 REVIEW_VERDICTS = frozenset({"approved", "rejected"})
 # What training and the exports read by default: everything but the rejected sentences.

@@ -22,7 +22,13 @@ from typing import Any
 from sqlalchemy import func, literal, select, tuple_
 from sqlalchemy.orm import Session
 
-from app.annotation.models import Annotation, Segment, TaskSkip, segment_annotations
+from app.annotation.models import (
+    Annotation,
+    Segment,
+    TaskSkip,
+    is_open_broken_report,
+    segment_annotations,
+)
 from app.annotation.task_scoring import TASK_KEY_RING, TaskPolicy, task_order_key, user_offset
 from app.clips.models import RENDER_STATUSES, Clip
 from app.errors import NotFound
@@ -69,6 +75,9 @@ class AnnotatorView:
     policy: TaskPolicy
     cutoff: datetime  # sentences since then are recent
     last_skip: dict[int, datetime]  # clip id -> latest skip
+    # Clips the annotator reported broken since an admin last cleared the reports: never offered
+    # to them again until then (each would be the same broken video).
+    reported: frozenset[int] = frozenset()
     use_exclusions: bool = True
 
     def waiting(self, clip_ids: Sequence[int]) -> set[int]:
@@ -98,7 +107,8 @@ class AnnotatorView:
 def annotator_view(
     session: Session, user: User, policy: TaskPolicy, now: datetime
 ) -> AnnotatorView:
-    """``user``'s view at ``now``: their latest skip of each clip, and the recent cutoff."""
+    """``user``'s view at ``now``: their latest skip of each clip, the clips they reported
+    broken (since the reports were last cleared), and the recent cutoff."""
     last_skip = {
         int(clip_id): when
         for clip_id, when in session.execute(
@@ -107,8 +117,17 @@ def annotator_view(
             .group_by(TaskSkip.clip_id)
         )
     }
+    reported = frozenset(
+        int(clip_id)
+        for clip_id in session.scalars(
+            select(TaskSkip.clip_id)
+            .join(Clip, Clip.id == TaskSkip.clip_id)
+            .where(TaskSkip.annotator_id == user.id, is_open_broken_report())
+            .distinct()
+        )
+    )
     return AnnotatorView(
-        session, user.id, policy, now - timedelta(seconds=policy.recent_s), last_skip
+        session, user.id, policy, now - timedelta(seconds=policy.recent_s), last_skip, reported
     )
 
 
@@ -298,7 +317,8 @@ def first_choice(
 
     The fairness rules, in order: clips the annotator has written for ``max_own_per_clip``
     times or within ``recent_s`` wait (unless that is every clip); skipped clips wait until
-    nothing else is left (then the one skipped longest ago); rendered clips first.
+    nothing else is left (then the one skipped longest ago), and a clip the annotator reported
+    broken never comes back to them (until an admin clears the reports); rendered clips first.
     """
     session = annotator.session
     for use_exclusions in (True, False):
@@ -311,7 +331,9 @@ def first_choice(
                 return statuses, best[0]
         # Every clip left is skipped: come back to the one passed on longest ago.
         waiting = annotator.waiting(list(annotator.last_skip))
-        skipped = [i for i in annotator.last_skip if i not in waiting]
+        skipped = [
+            i for i in annotator.last_skip if i not in waiting and i not in annotator.reported
+        ]
         if skipped:
             notes.append(
                 "you have skipped every other clip, so this is the one skipped longest ago"
@@ -326,6 +348,11 @@ def first_choice(
         if not use_exclusions or session.scalar(select(Clip.id).limit(1)) is None:
             break
         notes.append("you have annotated every clip a lot or recently, so all clips count")
+    if annotator.reported:
+        raise NotFound(
+            "every clip left is one you reported as broken: an admin will look at them "
+            "(come back when there are new clips)"
+        )
     raise NotFound("there are no clips to annotate yet: upload a clip first")
 
 
