@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.annotation.models import Annotation, Segment, segment_annotations
 from app.annotation.schemas import PairingLink, PairingResult
-from app.annotation.service import LinksChanged
+from app.annotation.service import LinksChanged, overlaps
 from app.clips import boundaries as boundary_service
 from app.clips.models import Clip
 from app.errors import InvalidInput, NotFound
@@ -55,10 +55,6 @@ def spans_between(boundaries: Sequence[int], n_frames: int) -> list[tuple[int, i
     cuts = sorted({b for b in boundaries if 0 < b < n_frames})
     edges = [0, *cuts, n_frames]
     return [(a, b) for a, b in zip(edges, edges[1:], strict=False) if b > a]
-
-
-def overlaps(span: tuple[int, int], others: Sequence[tuple[int, int]]) -> bool:
-    return any(min(span[1], b) - max(span[0], a) > 0 for a, b in others)
 
 
 def containing_span(

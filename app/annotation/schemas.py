@@ -224,6 +224,10 @@ class SegmentCreate(BaseModel):
         description="The proposed segment this one started from, if any: it decides the "
         "provenance (draft-accepted with its very bounds, else draft-adjusted)",
     )
+    allow_overlap: bool = Field(
+        default=False,
+        description="Save it even where it overlaps another segment of the clip (409 otherwise)",
+    )
 
 
 class SegmentDraftPublic(BaseModel):
@@ -248,6 +252,10 @@ class SegmentUpdate(BaseModel):
     annotation_ids: list[BodyInt] | None = None
     add_annotation_ids: list[BodyInt] = Field(default_factory=list)
     remove_annotation_ids: list[BodyInt] = Field(default_factory=list)
+    allow_overlap: bool = Field(
+        default=False,
+        description="Take the new bounds even where they overlap another segment (409 otherwise)",
+    )
 
 
 class SegmentPublic(_Timestamped):

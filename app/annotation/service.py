@@ -381,9 +381,20 @@ def _annotations_of_clip(session: Session, clip_id: int, ids: Sequence[int]) -> 
     return [found[i] for i in wanted]
 
 
+def overlaps(span: tuple[int, int], others: Sequence[tuple[int, int]]) -> bool:
+    """Does frames ``[start, end)`` share a frame with any of ``others``? The one rule for every
+    path that makes segments (a segment, its new bounds, bulk pairing)."""
+    return any(min(span[1], b) - max(span[0], a) > 0 for a, b in others)
+
+
+def _by_start(segments: Iterable[Segment]) -> list[Segment]:
+    """Segments in the order the segment page lists and numbers them (1, 2, ...)."""
+    return sorted(segments, key=lambda s: (s.start_frame, s.id))
+
+
 def _overlap_warnings(segment: Segment, others: Iterable[Segment], fps: float) -> list[str]:
     warnings = []
-    for other in sorted(others, key=lambda s: (s.start_frame, s.id)):
+    for number, other in enumerate(_by_start(others), start=1):
         if other.id == segment.id:
             continue
         overlap = min(segment.end_frame, other.end_frame) - max(
@@ -391,10 +402,23 @@ def _overlap_warnings(segment: Segment, others: Iterable[Segment], fps: float) -
         )
         if overlap > 0:
             warnings.append(
-                f"overlaps segment {other.id} ({other.start_frame / fps:.3f}-"
+                f"overlaps segment {number} ({other.start_frame / fps:.3f}-"
                 f"{other.end_frame / fps:.3f} s) by {overlap} frames ({overlap / fps:.3f} s)"
             )
     return warnings
+
+
+def _refuse_overlap(session: Session, clip: Clip, start: int, end: int, own_id: int | None) -> None:
+    """Conflict when frames ``[start, end)`` overlap another segment of the clip (named by
+    its number in the clip's start order, as the segment page numbers them)."""
+    for number, other in enumerate(_by_start(_clip_segments(session, clip.id)), start=1):
+        if other.id != own_id and overlaps((start, end), [(other.start_frame, other.end_frame)]):
+            shared = min(end, other.end_frame) - max(start, other.start_frame)
+            raise Conflict(
+                f"frames {start}-{end} overlap segment {number} (frames {other.start_frame}-"
+                f"{other.end_frame}) by {shared} frames: move the bounds clear of it, or save "
+                "with allow_overlap to keep overlapping segments"
+            )
 
 
 def _segment_public(
@@ -475,6 +499,8 @@ def create_segment(
     clip = clip_service.get(session=session, clip_id=clip_id)
     start, end = _frames(clip, segment_in.start_s, segment_in.end_s)
     annotations = _annotations_of_clip(session, clip.id, segment_in.annotation_ids)
+    if not segment_in.allow_overlap:
+        _refuse_overlap(session, clip, start, end, None)
     draft = segment_in.draft
     segment = Segment(
         clip_id=clip.id,
@@ -522,11 +548,14 @@ def update_segment(
         start_s = segment_in.start_s
         end_s = segment_in.end_s
         bounds = (segment.start_frame, segment.end_frame)
-        segment.start_frame, segment.end_frame = _frames(
+        new_bounds = _frames(
             clip,
             segment.start_frame / clip.fps if start_s is None else start_s,
             segment.end_frame / clip.fps if end_s is None else end_s,
         )
+        if not segment_in.allow_overlap and new_bounds != bounds:
+            _refuse_overlap(session, clip, *new_bounds, segment.id)
+        segment.start_frame, segment.end_frame = new_bounds
         if segment.provenance == "draft-accepted" and bounds != (
             segment.start_frame,
             segment.end_frame,

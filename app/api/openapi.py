@@ -43,8 +43,16 @@ EXTRA_RESPONSES: dict[tuple[str, str], dict[int, str]] = {
     ("post", "/api/v1/clips/{clip_id}/segment-drafts/rejections"): {
         409: "The active model proposes no such segment (the proposals changed)"
     },
+    ("post", "/api/v1/clips/{clip_id}/segments"): {
+        409: "It overlaps another segment (send allow_overlap to keep both)"
+    },
+    ("patch", "/api/v1/segments/{segment_id}"): {
+        409: "The new bounds overlap another segment (send allow_overlap to keep both)"
+    },
     ("post", "/api/v1/clips/{clip_id}/annotations"): {429: RATE_LIMITED},
-    ("get", "/api/v1/tasks/next"): {404: "No clip to annotate yet"},
+    ("get", "/api/v1/tasks/next"): {
+        404: "No clip to annotate (none yet, or only clips you reported broken)"
+    },
     ("post", "/api/v1/tasks/skip"): {404: "No such clip"},
     ("post", "/api/v1/pairing"): {404: "A clip of the selection does not exist"},
     ("post", "/api/v1/annotations/bulk-review"): {404: "An annotation or user does not exist"},

@@ -273,12 +273,16 @@ const alias = new Map();
 const live = (id) => { let x = id; while (alias.has(x)) x = alias.get(x); return x; };
 const MAX_HISTORY = 200;
 
-const apiCreate = (start, end, ids, draft = null) => api(`/clips/${clip.id}/segments`, {
-  method: "POST", json: { start_s: start / FPS, end_s: end / FPS, annotation_ids: ids, draft } });
+// The server refuses a segment that overlaps another (409) unless allow_overlap says the
+// researcher meant it; undo and redo bring back states the researcher already had.
+const apiCreate = (start, end, ids, draft = null, allowOverlap = false) =>
+  api(`/clips/${clip.id}/segments`, { method: "POST", json: {
+    start_s: start / FPS, end_s: end / FPS, annotation_ids: ids, draft,
+    allow_overlap: allowOverlap } });
 const apiPatch = (id, body) => api(`/segments/${live(id)}`, { method: "PATCH", json: body });
 const apiDelete = (id) => api(`/segments/${live(id)}`, { method: "DELETE" });
 async function recreate(id, start, end, ids, draft = null) {
-  const seg = await apiCreate(start, end, ids, draft);
+  const seg = await apiCreate(start, end, ids, draft, true);
   if (seg.id !== live(id)) alias.set(live(id), seg.id);
   return seg;
 }
@@ -373,7 +377,7 @@ function selectionComplete() {
   return start !== null && end !== null && end > start;
 }
 
-async function saveSelection() {
+async function saveSelection({ allowOverlap = false } = {}) {
   if (!selectionComplete()) {
     el.selError.textContent = state.selection.start === null
       ? "Mark the start ([) and the end (]) first, or drag on the timeline."
@@ -388,7 +392,7 @@ async function saveSelection() {
   el.save.disabled = true;
   try {
     const seg = await mutate(`segment frames ${start}–${end}`, async () => {
-      const made = await apiCreate(start, end, ids, draft);
+      const made = await apiCreate(start, end, ids, draft, allowOverlap);
       keepSegment(made);
       record({ label: `new segment, frames ${made.start_frame}–${made.end_frame}`,
                undo: () => apiDelete(made.id),
@@ -404,6 +408,12 @@ async function saveSelection() {
     toast(`Segment ${segNo(seg)} saved: frames ${seg.start_frame}–${seg.end_frame}`);
   } catch (err) {
     el.selError.textContent = err.detail || String(err);
+    if (err.status === 409 && !allowOverlap) {
+      // It overlaps a saved segment: the researcher moves a bound, or says they mean it.
+      el.selError.textContent = `${err.detail} `;
+      el.selError.append(h("button", { type: "button", class: "small", id: "save-overlapping",
+        onclick: () => saveSelection({ allowOverlap: true }) }, "Save overlapping anyway"));
+    }
   }
   renderAll();
 }
@@ -427,7 +437,8 @@ async function setBounds(seg, start, end) {
   const before = boundsBody(seg.start_frame, seg.end_frame);
   const after = boundsBody(start, end);
   await patchSegment(seg, after, `${segName(seg)} now frames ${start}–${end}`,
-    { undo: () => apiPatch(seg.id, before), redo: () => apiPatch(seg.id, after) });
+    { undo: () => apiPatch(seg.id, { ...before, allow_overlap: true }),
+      redo: () => apiPatch(seg.id, { ...after, allow_overlap: true }) });
 }
 
 // Deleting asks nothing: it can be undone (the toast's Undo, or Ctrl+Z).

@@ -12,10 +12,10 @@ from tests.utils.annotation import post_annotation
 from tests.utils.clips import add_clip
 
 
-def post_segment(client, headers, clip_id, start_s, end_s, annotation_ids=()):
+def post_segment(client, headers, clip_id, start_s, end_s, annotation_ids=(), **extra):
     return client.post(
         f"/api/v1/clips/{clip_id}/segments",
-        json={"start_s": start_s, "end_s": end_s, "annotation_ids": list(annotation_ids)},
+        json={"start_s": start_s, "end_s": end_s, "annotation_ids": list(annotation_ids), **extra},
         headers=headers,
     )
 
@@ -105,16 +105,48 @@ def test_segment_warnings_name_overlaps_and_stray_annotations(client, session_fa
     _, annotator_h = make_user(session_factory, "annotator")
     _, headers = make_user(session_factory, "researcher")
     late = post_annotation(client, annotator_h, clip.id, time_s=2.5).json()["id"]
-    first = post_segment(client, headers, clip.id, 0.0, 1.0).json()
-    second = post_segment(client, headers, clip.id, 0.5, 1.5, [late]).json()
+    # Made second but starting first: the warnings number segments as the page lists them
+    # (by start), not by id.
+    first = post_segment(client, headers, clip.id, 1.0, 2.0).json()
+    second = post_segment(client, headers, clip.id, 0.5, 1.5, [late], allow_overlap=True).json()
     assert second["warnings"] == [
-        f"overlaps segment {first['id']} (0.000-1.000 s) by 15 frames (0.500 s)",
+        "overlaps segment 2 (1.000-2.000 s) by 15 frames (0.500 s)",
         f"annotation {late} was written at 2.500 s, outside this segment (0.500-1.500 s)",
     ]
     again = client.get(f"/api/v1/segments/{first['id']}", headers=headers).json()
-    assert again["warnings"] == [
-        f"overlaps segment {second['id']} (0.500-1.500 s) by 15 frames (0.500 s)"
-    ]
+    assert again["warnings"] == ["overlaps segment 1 (0.500-1.500 s) by 15 frames (0.500 s)"]
+
+
+def test_a_segment_that_overlaps_another_is_refused_unless_asked_for(
+    client, session_factory, settings
+):
+    """Issue 19, bug 2: frames 10-60 inside a saved 0-95 segment saved with a warning only."""
+    clip = add_clip(session_factory, settings, fps=30.0, duration_s=4.0)
+    _, headers = make_user(session_factory, "researcher")
+    whole = post_segment(client, headers, clip.id, 0.0, 95 / 30).json()
+    inside = post_segment(client, headers, clip.id, 10 / 30, 60 / 30)
+    assert inside.status_code == 409
+    assert inside.json()["detail"] == (
+        "frames 10-60 overlap segment 1 (frames 0-95) by 50 frames: move the bounds clear of "
+        "it, or save with allow_overlap to keep overlapping segments"
+    )
+    later = post_segment(client, headers, clip.id, 95 / 30, 4.0).json()  # touching is fine
+    assert later["warnings"] == []
+    # New bounds that reach into the next segment are refused too, and nothing changes.
+    url = f"/api/v1/segments/{later['id']}"
+    moved = client.patch(url, json={"start_s": 90 / 30}, headers=headers)
+    assert moved.status_code == 409 and "overlap segment 1 (frames 0-95)" in moved.text
+    assert client.get(url, headers=headers).json()["start_frame"] == 95
+    # Links alone never trip it; asked for, the overlap is kept (and warned about).
+    assert client.patch(url, json={"annotation_ids": []}, headers=headers).status_code == 200
+    kept = client.patch(url, json={"start_s": 90 / 30, "allow_overlap": True}, headers=headers)
+    assert kept.status_code == 200 and kept.json()["start_frame"] == 90
+    assert kept.json()["warnings"] == ["overlaps segment 1 (0.000-3.167 s) by 5 frames (0.167 s)"]
+    nested = post_segment(client, headers, clip.id, 10 / 30, 60 / 30, allow_overlap=True)
+    assert nested.status_code == 201
+    listed = client.get(f"/api/v1/clips/{clip.id}/segments", headers=headers).json()
+    assert [(s["start_frame"], s["end_frame"]) for s in listed] == [(0, 95), (10, 60), (90, 120)]
+    assert whole["id"] == listed[0]["id"]
 
 
 def test_update_segment_bounds_and_links(client, session_factory, settings):

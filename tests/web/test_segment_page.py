@@ -129,6 +129,13 @@ def test_segment_page_marks_by_keys_and_drag_links_sentences_and_warns(
     drag_start = int(page.input_value("#sel-start"))
     assert abs(drag_start - start) <= 1
     page.click("#save-segment")
+    # It overlaps segment 1 (issue 19 bug 2: it used to save with a warning only): refused,
+    # and saved only when the researcher says they mean it.
+    expect(page.locator("#selection-error")).to_contain_text(
+        f"frames {drag_start}-{target} overlap segment 1 (frames 15-78)"
+    )
+    assert len(segments_in_db(session_factory, clip_id)) == 1
+    page.click("#save-overlapping")
     wait_saved(page, f"frames {drag_start}–{target}")
     second = (drag_start, target, [])
     assert segments_in_db(session_factory, clip_id) == [(15, 78, sorted([s1, s2])), second]
