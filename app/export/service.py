@@ -22,7 +22,9 @@ pairs the worker trains on, so what an admin downloads is what the model learnt 
   default), and the BVHs.
 - ``kit_zip``: the KIT Motion-Language layout (Plappert et al. 2016): ``<id:05d>_annotations.json``
   (a JSON list of sentences) and ``<id:05d>_meta.json`` per motion (here: per segment), with the
-  keys the KIT Motion Annotation Tool's dataset export writes plus a ``motionscribe`` block.
+  keys the KIT Motion Annotation Tool's dataset export writes plus a ``motionscribe`` block
+  that names the clip as the other exports do (``clips/<id>-<name>.bvh``, shipped beside them;
+  KIT's own ``_mmm.xml`` motions we do not have) and its nominal frame rate.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ from app.annotation.pairs import (
 )
 from app.errors import InvalidInput, NotFound
 from app.export._tagger import humanml3d_tokens
+from app.motion.bvh import nominal_fps
 from app.training.dataset import neutralise_cell, pairs_csv
 
 log = logging.getLogger(__name__)
@@ -394,8 +397,8 @@ def kit_meta(segment: ExportSegment) -> dict[str, object]:
             "segment_id": segment.segment_id,
             "clip_id": first.clip_id,
             "clip_name": first.clip_name,
-            "clip_path": first.clip_path,
-            "fps": first.fps,
+            "clip_path": record["clip"],  # the BVH in this archive, not the store's path
+            "fps": nominal_fps(first.fps),
             "start_frame": first.start_frame,
             "end_frame": first.end_frame,
             "start_s": float(record["start_s"]),
@@ -407,8 +410,9 @@ def kit_meta(segment: ExportSegment) -> dict[str, object]:
     }
 
 
-def write_kit(rows: Sequence[PairRow], out: IO[bytes]) -> int:
-    """Write the KIT-ML archive of ``rows`` to ``out``; returns the number of motions."""
+def write_kit(rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path) -> int:
+    """Write the KIT-ML archive of ``rows`` (with the clips' BVHs) to ``out``; returns the
+    number of motions."""
     segments = group_segments(rows)
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for segment in segments:
@@ -417,6 +421,7 @@ def write_kit(rows: Sequence[PairRow], out: IO[bytes]) -> int:
                 f"{prefix}_annotations.json", json.dumps(segment.sentences, ensure_ascii=False)
             )
             archive.writestr(f"{prefix}_meta.json", json.dumps(kit_meta(segment)))
+        _write_clips(archive, rows, media_dir)
     return len(segments)
 
 
@@ -465,9 +470,9 @@ def humanml3d_zip(
     return _archive(list_pairs(session=session), write)
 
 
-def kit_zip(*, session: Session) -> IO[bytes]:
+def kit_zip(*, session: Session, media_dir: Path) -> IO[bytes]:
     """The KIT-ML archive as an open binary file at position 0 (the caller closes it)."""
-    return _archive(list_pairs(session=session), write_kit)
+    return _archive(list_pairs(session=session), functools.partial(write_kit, media_dir=media_dir))
 
 
 def file_chunks(handle: IO[bytes], chunk_bytes: int = FILE_CHUNK_BYTES) -> Iterator[bytes]:

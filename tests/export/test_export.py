@@ -11,6 +11,7 @@ from app import cli
 from app.annotation.models import Annotation, Segment
 from app.annotation.pairs import EXPORT_COLUMNS
 from app.clips import service as clip_service
+from app.clips.models import Clip
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.export import service as export_service
 from app.export._tagger import humanml3d_tokens
@@ -368,9 +369,14 @@ def test_export_kit_layout(client, session_factory, settings, rng):
     response = client.get(KIT_URL, headers=admin)
     assert response.status_code == 200
     archive = zipfile.ZipFile(io.BytesIO(response.content))
+    # Issue 19 bug 3: the BVHs ship beside the JSON files, under the name the meta gives.
+    bvh = f"clips/{clip_id}-bow.bvh"
     assert sorted(archive.namelist()) == sorted(
-        f"{s:05d}_{kind}.json" for s in (seg1, seg2) for kind in ("annotations", "meta")
+        [bvh, *(f"{s:05d}_{kind}.json" for s in (seg1, seg2) for kind in ("annotations", "meta"))]
     )
+    with session_factory() as session:
+        stored = settings.media_dir / session.get(Clip, clip_id).bvh_path
+    assert archive.read(bvh) == stored.read_bytes()
     assert json.loads(archive.read(f"{seg1:05d}_annotations.json")) == [
         "a person bows",
         "someone bows politely",
@@ -380,7 +386,13 @@ def test_export_kit_layout(client, session_factory, settings, rng):
     assert meta["motion_annotation_tool"] == {"id": seg2, "annotation_ids": ids2}
     assert meta["source"]["database"]["motion_id"] == clip_id
     ours = meta["motionscribe"]
-    assert (ours["start_frame"], ours["end_frame"], ours["fps"]) == (10, 30, fps)
+    assert (ours["start_frame"], ours["end_frame"], ours["clip_path"]) == (10, 30, bvh)
+    # The rate the Frame Time stands for (0.03333333333 s: 30, not 30.0000000003).
+    assert (
+        fps != 30
+        and ours["fps"] == 30
+        and '"fps": 30.0' in archive.read(f"{seg2:05d}_meta.json").decode()
+    )
     assert ours["start_s"] == pytest.approx(10 / fps) and ours["annotators"] == ["kit-two"]
     assert json.loads(archive.read(f"{seg1:05d}_meta.json"))["motionscribe"]["annotators"] == [
         "kit-one",

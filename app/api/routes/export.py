@@ -121,9 +121,10 @@ def export_humanml3d(
     response_class=StreamingResponse,
     responses={200: {"content": {"application/zip": {}}}},
 )
-def export_kit(session: SessionDep, _admin: AdminUser) -> StreamingResponse:
-    """The sentences in the KIT Motion-Language layout (annotations and meta JSON a segment)."""
-    archive = export_service.kit_zip(session=session)
+def export_kit(session: SessionDep, settings: SettingsDep, _admin: AdminUser) -> StreamingResponse:
+    """The sentences in the KIT Motion-Language layout (annotations and meta JSON a segment),
+    with the clips' BVHs under ``clips/<id>-<name>.bvh`` as the meta files name them."""
+    archive = export_service.kit_zip(session=session, media_dir=settings.media_dir)
     return StreamingResponse(
         export_service.file_chunks(archive),
         media_type="application/zip",
