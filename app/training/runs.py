@@ -127,6 +127,26 @@ def create_run(
     return run
 
 
+def request_run(
+    *, session: Session, requested_by: int | None, config: str = "default"
+) -> tuple[TrainingRun, bool]:
+    """(the run, whether it is new): a researcher's request, answered with the run already
+    queued with the same config when there is one (a double click, a retried request), else a
+    new one (``create_run``)."""
+    serialise_training(session)  # two identical requests at once: one run
+    queued = session.scalar(
+        select(TrainingRun)
+        .where(TrainingRun.status == "queued", TrainingRun.config == config)
+        .order_by(TrainingRun.id)
+        .limit(1)
+    )
+    if queued is not None:
+        session.commit()  # ends the transaction, and with it the lock
+        log.info("training run %d already queued with %s: not queued again", queued.id, config)
+        return queued, False
+    return create_run(session=session, requested_by=requested_by, config=config), True
+
+
 def _pairs_since_last_run(session: Session) -> tuple[int, datetime | None] | None:
     """(new pairs since the newest run, when that run was queued), under the training lock;
     None while a run is queued or running (the transaction is then rolled back)."""

@@ -50,6 +50,31 @@ def test_create_training_run_queues_run_and_train_job(client, session_factory, s
     assert [r["id"] for r in listed] == [body["id"]]
 
 
+def test_an_identical_request_while_a_run_is_queued_gets_that_run(
+    client, session_factory, settings, rng
+):
+    """Issue 19, bug 4: double-clicking "Start training" queued two identical runs."""
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    _, headers = make_user(session_factory, "researcher")
+    first = client.post("/api/v1/training-runs", headers=headers, json={})
+    assert first.status_code == 201
+    again = client.post("/api/v1/training-runs", headers=headers, json={"config": "default"})
+    assert again.status_code == 200 and again.json()["id"] == first.json()["id"]
+    other = client.post("/api/v1/training-runs", headers=headers, json={"config": "paper"})
+    assert other.status_code == 201 and other.json()["id"] != first.json()["id"]
+    with session_factory() as session:
+        trains = select(func.count()).select_from(Job).where(Job.kind == "train")
+        assert session.scalar(trains) == 2  # one job a run
+        session.get(TrainingRun, first.json()["id"]).status = "running"
+        session.commit()
+    # Once the first has started, a new request is a new run (it may see newer pairs).
+    later = client.post("/api/v1/training-runs", headers=headers, json={})
+    assert later.status_code == 201 and later.json()["id"] not in {
+        first.json()["id"],
+        other.json()["id"],
+    }
+
+
 def test_create_training_run_rejects_unknown_config(client, session_factory, settings, rng):
     build_dataset(session_factory, settings, rng, clips_per_action=1)
     _, headers = make_user(session_factory, "researcher")

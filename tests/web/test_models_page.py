@@ -46,6 +46,8 @@ def test_start_run_shows_progress_then_metrics_chart(live_server, page, app, ses
     expect(page.locator("#models-table")).to_contain_text("No model yet")
 
     page.keyboard.press("t")  # the page's shortcut for "Start training"
+    page.keyboard.press("t")  # ... pressed twice, and the button double-clicked: one run
+    page.locator("#start-training").dblclick(force=True)
     expect(page.locator("#run-progress")).to_be_visible()
     expect(page.locator("#progress-stage")).to_have_text("queued, waiting for a worker")
     expect(page.locator("#start-training")).to_be_disabled()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, status
+from fastapi import APIRouter, Query, Response, status
 
 from app.api.deps import ResearcherUser, SessionDep
 from app.bounds import MAX_DB_INT, DbInt
@@ -15,14 +15,24 @@ from app.training.schemas import TrainingRunCreate, TrainingRunPublic
 router = APIRouter(route_class=GuardedRoute)
 
 
-@router.post("/training-runs", status_code=status.HTTP_201_CREATED)
+@router.post(
+    "/training-runs",
+    status_code=status.HTTP_201_CREATED,
+    responses={200: {"description": "A run with this config is already queued: that run"}},
+)
 def create_training_run(
-    user: ResearcherUser, session: SessionDep, body: TrainingRunCreate | None = None
+    user: ResearcherUser,
+    session: SessionDep,
+    response: Response,
+    body: TrainingRunCreate | None = None,
 ) -> TrainingRunPublic:
-    """Queue a training run on every segment with linked sentences (409 if there is none)."""
-    run = run_service.create_run(
+    """Queue a training run on every segment with linked sentences (409 if there is none);
+    while a run with the same config is queued, the answer is that run (200), not a second."""
+    run, created = run_service.request_run(
         session=session, requested_by=user.id, config=(body or TrainingRunCreate()).config
     )
+    if not created:
+        response.status_code = status.HTTP_200_OK
     return TrainingRunPublic.model_validate(run)
 
 
