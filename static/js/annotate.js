@@ -409,7 +409,9 @@ function showProblems(problems, kind) {
 async function runCheck() {
   const text = sentenceBox.value;
   if (!text.trim() || !state.checkAvailable) {
-    if (!text.trim()) showProblems([]);
+    // An emptied box takes back the check's own warnings, never the save's error ("Write a
+    // sentence first" from an Enter pressed before this delayed check ran).
+    if (!text.trim() && problemsList.classList.contains("warn")) showProblems([]);
     return;
   }
   const seq = ++state.checkSeq;

@@ -217,6 +217,16 @@ def test_quality_problem_shows_before_submit_and_nothing_is_saved(
     expect(page.locator("#sentence")).to_have_value("asdf qwer")
     assert own_annotations(session_factory, bert.id) == []
 
+    # Issue 19 bug 5: emptied and submitted, "Write a sentence first" stays (it vanished when
+    # the check of the emptied box ran half a second later).
+    page.keyboard.press("Control+a")
+    page.keyboard.press("Backspace")
+    page.keyboard.press("Enter")
+    expect(problems).to_contain_text("Write a sentence first")
+    page.wait_for_timeout(1500)  # past the check's delay (CHECK_DELAY_MS)
+    expect(problems).to_contain_text("Write a sentence first")
+    expect(problems).to_have_class("an-problems error")
+
 
 def test_clip_without_video_shows_notice_and_annotates_by_time_in_free_mode(
     live_server, page, dialogs, session_factory, settings
