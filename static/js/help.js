@@ -9,10 +9,15 @@ export const isTyping = (el) => Boolean(el && el instanceof HTMLElement && (el.i
   (el.tagName === "INPUT" && !["checkbox", "radio", "button", "submit", "range", "file"]
     .includes(el.type))));
 
+let returnTo = null; // where the keyboard was when the overlay opened
+
 function toggle() {
   if (!dialog) return;
   if (dialog.open) dialog.close();
-  else dialog.showModal();
+  else {
+    returnTo = document.activeElement;
+    dialog.showModal();
+  }
 }
 
 window.addEventListener("keydown", (event) => {
@@ -36,4 +41,14 @@ window.addEventListener("keydown", (event) => {
 }, true);
 
 opener?.addEventListener("click", toggle);
-dialog?.addEventListener("close", () => opener?.focus({ preventScroll: true }));
+// Closed, the keyboard goes back where it was, so the page's keys work again; never to the "?"
+// button itself, where Space (the annotate page's play key) would open the overlay again.
+dialog?.addEventListener("close", () => {
+  const back = returnTo;
+  returnTo = null;
+  if (back instanceof HTMLElement && back !== opener && back !== document.body && back.isConnected) {
+    back.focus({ preventScroll: true });
+  } else if (document.activeElement instanceof HTMLElement) {
+    document.activeElement.blur();
+  }
+});

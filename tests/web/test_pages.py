@@ -88,6 +88,16 @@ def _check_every_page(browser, live_server, clip_id) -> None:
             expect(page.locator("#help-overlay")).to_be_visible()
             page.keyboard.press("Escape")
             expect(page.locator("#help-overlay")).to_be_hidden()
+            # Opened by its button and closed with Esc, Space does not open it again (issue 19
+            # bug 6: the focus went back to the button).
+            page.click("#help-open")
+            expect(page.locator("#help-overlay")).to_be_visible()
+            page.keyboard.press("Escape")
+            expect(page.locator("#help-overlay")).to_be_hidden()
+            assert page.evaluate("document.activeElement.id") != "help-open"
+            page.keyboard.press(" ")
+            page.wait_for_timeout(100)
+            expect(page.locator("#help-overlay")).to_be_hidden()
             if name == "models":  # no run yet: no empty "Run :" progress bar
                 expect(page.locator("#run-progress")).to_be_hidden()
             shoot_both(name)
