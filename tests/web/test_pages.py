@@ -118,3 +118,33 @@ def test_deactivated_user_is_told_why_at_sign_in(live_server, page, session_fact
     with page.expect_navigation():
         page.keyboard.press("Enter")
     expect(page.locator("#login-error")).to_have_text("Wrong user name or password.")
+
+
+def test_an_unknown_page_is_an_html_404_with_navigation_and_the_api_keeps_json(
+    live_server, browser, client, session_factory
+):
+    """Issue 19, bug 7: unknown URLs showed raw JSON, 980 px wide on a phone."""
+    make_user(session_factory, "annotator", name="nia")
+    context = browser.new_context(viewport={"width": 390, "height": 844})
+    page = context.new_page()
+    try:
+        response = page.goto(f"{live_server}/no-such-page")
+        assert response is not None and response.status == 404
+        expect(page.locator("h1")).to_have_text("Page not found")
+        expect(page.locator("main")).to_contain_text("/no-such-page")
+        expect(page.get_by_role("link", name="sign in")).to_be_visible()
+        sign_in(page, live_server, "nia")
+        page.goto(f"{live_server}/clips/12345/nothing-here")
+        expect(page.locator("h1")).to_have_text("Page not found")
+        expect(page.locator("nav")).to_contain_text("Annotate")  # the signed-in navigation
+        assert page.evaluate("document.documentElement.scrollWidth") <= 390
+        shoot(page, "not-found-phone")
+    finally:
+        context.close()
+    # The API (and anything not asking for HTML) keeps the JSON body.
+    html = {"Accept": "text/html,application/xhtml+xml"}
+    assert client.get("/api/v1/no-such-route", headers=html).json() == {"detail": "Not Found"}
+    plain = client.get("/no-such-page")
+    assert plain.status_code == 404 and plain.json() == {"detail": "Not Found"}
+    page_404 = client.get("/no-such-page", headers=html)
+    assert page_404.status_code == 404 and "text/html" in page_404.headers["content-type"]
