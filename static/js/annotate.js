@@ -585,7 +585,7 @@ async function submit() {
       state.draft = null;
       showDraftBox();
     }
-    $("undo-save").hidden = false;
+    offerUndo(saved);
     refreshProgress({ afterSave: true });
     store();
     if (inTask) await loadTask();
@@ -616,6 +616,16 @@ form.addEventListener("submit", (event) => {
   event.preventDefault();
   submit();
 });
+
+// The Undo button names the save it takes back: after a skip or a flag it is still that one.
+function offerUndo(saved) {
+  const button = $("undo-save");
+  const text = saved.sentence.length > 40 ? `${saved.sentence.slice(0, 39)}…` : saved.sentence;
+  button.textContent = `Undo “${text}”`;
+  button.title = `Delete the sentence you saved (“${saved.sentence}”) and bring it back to the ` +
+    "box, on its task (Ctrl+Z)";
+  button.hidden = false;
+}
 
 // Undo the last save: the sentence is deleted and comes back to the box, on its task.
 async function undoSave() {

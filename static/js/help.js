@@ -10,12 +10,13 @@ export const isTyping = (el) => Boolean(el && el instanceof HTMLElement && (el.i
     .includes(el.type))));
 
 let returnTo = null; // where the keyboard was when the overlay opened
+let beforePress = null; // where it was before a press on the "?" button moved it there
 
 function toggle() {
   if (!dialog) return;
   if (dialog.open) dialog.close();
   else {
-    returnTo = document.activeElement;
+    returnTo = document.activeElement === opener ? beforePress : document.activeElement;
     dialog.showModal();
   }
 }
@@ -40,15 +41,20 @@ window.addEventListener("keydown", (event) => {
   toggle();
 }, true);
 
+opener?.addEventListener("pointerdown", () => { beforePress = document.activeElement; });
 opener?.addEventListener("click", toggle);
 // Closed, the keyboard goes back where it was, so the page's keys work again; never to the "?"
-// button itself, where Space (the annotate page's play key) would open the overlay again.
+// button itself, where Space (the annotate page's play key) would open the overlay again. After
+// the browser's own focus restoration, which would put it on the button.
 dialog?.addEventListener("close", () => {
   const back = returnTo;
   returnTo = null;
-  if (back instanceof HTMLElement && back !== opener && back !== document.body && back.isConnected) {
-    back.focus({ preventScroll: true });
-  } else if (document.activeElement instanceof HTMLElement) {
-    document.activeElement.blur();
-  }
+  setTimeout(() => {
+    if (back instanceof HTMLElement && back !== opener && back !== document.body &&
+        back.isConnected) {
+      back.focus({ preventScroll: true });
+    } else if (document.activeElement === opener) {
+      opener.blur();
+    }
+  }, 0);
 });

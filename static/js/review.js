@@ -340,8 +340,10 @@ $("rv-bulk").addEventListener("submit", async (event) => {
       return;
     }
     pendingBulk = body;
-    $("rv-bulk-question").textContent =
-      `${body.verdict === "approved" ? "Approve" : "Reject"} ${plural(n, "sentence")}: ${what}?`;
+    const verb = body.verdict === "approved" ? "Approve" : "Reject";
+    // "Approve the 2 ticked sentences?", "Reject 4 sentences (every pending sentence of ...)?"
+    $("rv-bulk-question").textContent = scope === "selected"
+      ? `${verb} the ${what}?` : `${verb} ${plural(n, "sentence")} (${what})?`;
     $("rv-bulk-confirm").hidden = false;
     $("rv-bulk-yes").focus();
   } catch (err) {

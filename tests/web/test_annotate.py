@@ -415,6 +415,8 @@ def test_annotator_comments_flags_undoes_and_fixes_a_rejected_sentence(
     expect(page.locator("#save-status")).to_contain_text("Saved")
     expect(root).not_to_have_attribute("data-task", task)
     expect(page.locator("#batch")).to_have_text("Task 3 of 20 in this batch")
+    # The Undo button says which save it takes back (issue 19 bug 8).
+    expect(page.locator("#undo-save")).to_have_text("Undo “a person jumps high with both feet”")
     page.keyboard.press("Control+z")  # the box is empty: Ctrl+Z takes back the save
     expect(page.locator("#save-status")).to_contain_text("Undone")
     expect(sentence).to_have_value("a person jumps high with both feet")

@@ -9,7 +9,7 @@ from playwright.sync_api import expect
 from app.users import service as user_service
 from app.users.models import User
 from tests.utils import add_annotation, make_user
-from tests.utils.browser import shoot, sign_in
+from tests.utils.browser import shoot, sign_in, wait_for_js
 from tests.utils.clips import add_clips
 
 SIZES = {"desktop": (1366, 768), "phone": (390, 844)}
@@ -94,10 +94,24 @@ def _check_every_page(browser, live_server, clip_id) -> None:
             expect(page.locator("#help-overlay")).to_be_visible()
             page.keyboard.press("Escape")
             expect(page.locator("#help-overlay")).to_be_hidden()
-            assert page.evaluate("document.activeElement.id") != "help-open"
+            wait_for_js(page, "document.activeElement.id !== 'help-open'")
             page.keyboard.press(" ")
             page.wait_for_timeout(100)
             expect(page.locator("#help-overlay")).to_be_hidden()
+            if name == "home":  # every page the researcher may use has its card
+                for tile in ("Annotate", "Clips", "Review", "Models", "Describe", "Admin"):
+                    expect(page.locator(".tile h2", has_text=tile)).to_have_count(1)
+            if name == "describe":  # the subject's placeholder fits its box on a phone
+                fits = page.evaluate(
+                    "(() => { const i = document.querySelector('#describe-subject');"
+                    " const c = document.createElement('canvas').getContext('2d');"
+                    " c.font = getComputedStyle(i).font;"
+                    " const st = getComputedStyle(i);"
+                    " const room = i.clientWidth - parseFloat(st.paddingLeft)"
+                    " - parseFloat(st.paddingRight);"
+                    " return c.measureText(i.placeholder).width <= room; })()"
+                )
+                assert fits, "the Describe subject placeholder is cut"
             if name == "models":  # no run yet: no empty "Run :" progress bar
                 expect(page.locator("#run-progress")).to_be_hidden()
             shoot_both(name)

@@ -86,6 +86,17 @@ def test_researcher_reviews_by_keyboard_and_rejects_a_flagged_annotator_in_bulk(
     flagged.get_by_role("button").click()
     expect(page.locator("#rv-annotator-filter")).to_have_value("ann-odd")
     expect(page.locator(".rv-item")).to_have_count(4)
+    # Two ticked: the question says so once (issue 19 bug 8: "Approve 2 sentences: 2 ticked
+    # sentences?"); No leaves everything as it was.
+    page.locator(".rv-item .rv-pick").nth(0).check()
+    page.locator(".rv-item .rv-pick").nth(1).check()
+    page.select_option("#rv-bulk-verdict", "approved")
+    page.click("#rv-bulk-submit")
+    expect(page.locator("#rv-bulk-question")).to_have_text("Approve the 2 ticked sentences?")
+    page.click("#rv-bulk-no")
+    expect(page.locator("#rv-bulk-confirm")).to_be_hidden()
+    page.locator(".rv-item .rv-pick").nth(0).uncheck()
+    page.locator(".rv-item .rv-pick").nth(1).uncheck()
     page.check('input[name="scope"][value="flag"]')
     page.select_option("#rv-bulk-flag", "low agreement")
     page.select_option("#rv-bulk-verdict", "rejected")

@@ -427,3 +427,23 @@ def test_the_models_proposed_segments_are_accepted_adjusted_or_rejected(
     with session_factory() as session:
         rejected = session.scalars(select(SegmentDraftRejection)).all()
         assert [(r.start_frame, r.end_frame, r.model_version) for r in rejected] == [(split, n, 3)]
+
+
+def test_the_timeline_fills_its_column_on_a_phone(live_server, browser, session_factory, settings):
+    """Issue 19, bug 8: at 390 px the timeline stayed at its canvas's default 300 px."""
+    make_user(session_factory, "researcher", name="rhea")
+    clip_id, _, _ = add_walk_squat_clip(session_factory, settings.media_dir)
+    context = browser.new_context(viewport={"width": 390, "height": 844})
+    page = context.new_page()
+    try:
+        sign_in(page, live_server, "rhea")
+        page.goto(f"{live_server}/clips/{clip_id}/segment")
+        page.wait_for_selector("#timeline[data-loaded=true]")
+        widths = page.evaluate(
+            """() => [document.querySelector('#timeline').getBoundingClientRect().width,
+                     document.querySelector('.seg-layout').getBoundingClientRect().width]"""
+        )
+        timeline, column = widths
+        assert timeline >= column - 4, widths
+    finally:
+        context.close()
