@@ -183,12 +183,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_export(args: argparse.Namespace) -> int:
     """The admin's dataset export as a folder that train and evaluate read as it is."""
-    from app.annotation.pairs import parse_statuses
+    from app.annotation.pairs import parse_selection
     from app.config import get_settings
     from app.db import make_engine, make_session_factory
     from app.export import service as export_service
 
-    statuses = parse_statuses(args.status)
+    selection = parse_selection(
+        status=args.status, annotator=args.annotator, since=args.since, until=args.until
+    )
     _apply_data_dir(args)
     settings = get_settings()
     url = settings.resolved_database_url
@@ -201,8 +203,9 @@ def cmd_export(args: argparse.Namespace) -> int:
                 session=session,
                 media_dir=settings.media_dir,
                 out=args.out,
-                statuses=statuses,
+                selection=selection,
                 include_unlinked=args.include_unlinked,
+                part=args.part,
             )
     finally:
         engine.dispose()
@@ -618,6 +621,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--include-unlinked",
         action="store_true",
         help="also the sentences no segment links yet, as whole-clip rows",
+    )
+    p.add_argument("--annotator", help="only these annotators' sentences (names, commas)")
+    p.add_argument("--since", help="written on or after this date (2026-12-01) or ISO time")
+    p.add_argument("--until", help="written up to this date (that day included) or ISO time")
+    p.add_argument(
+        "--part",
+        choices=["train", "val", "test"],
+        help="only the clips of this part of the train/val/test split (by clip, 80/5/15)",
     )
     p.set_defaults(func=cmd_export)
 

@@ -8,11 +8,10 @@ train/evaluate`` exactly as the worker's training sees the data. Rejected senten
 from __future__ import annotations
 
 import re
-from collections.abc import Collection
-from dataclasses import dataclass
-from datetime import datetime
+from dataclasses import dataclass, field
+from datetime import UTC, date, datetime, time, timedelta
 
-from sqlalchemy import select
+from sqlalchemy import ColumnElement, select
 from sqlalchemy.orm import Session
 
 from app.annotation.models import (
@@ -101,6 +100,71 @@ def parse_statuses(text: str | None) -> frozenset[str]:
     return frozenset(names)
 
 
+@dataclass(frozen=True)
+class PairSelection:
+    """Which sentences an export reads: review statuses (default: all but the rejected, so
+    pending sentences go out too), the annotators' names (empty: everyone) and when they were
+    written, ``since`` included, ``until`` not."""
+
+    statuses: frozenset[str] = USABLE_STATUSES
+    annotators: frozenset[str] = field(default_factory=frozenset)
+    since: datetime | None = None
+    until: datetime | None = None
+
+    def conditions(self) -> list[ColumnElement[bool]]:
+        """The WHERE clauses (with ``Annotation`` and ``User`` in the query)."""
+        where: list[ColumnElement[bool]] = [Annotation.status.in_(sorted(self.statuses))]
+        if self.annotators:
+            where.append(User.name.in_(sorted(self.annotators)))
+        if self.since is not None:
+            where.append(Annotation.created_at >= self.since)
+        if self.until is not None:
+            where.append(Annotation.created_at < self.until)
+        return where
+
+
+def _moment(text: str, what: str, *, end: bool) -> datetime:
+    """``2026-12-01`` (a whole day, UTC: its start, or for an end the start of the next) or
+    an ISO date and time (UTC unless it says otherwise)."""
+    try:
+        if len(text) == 10:
+            day = date.fromisoformat(text)
+            return datetime.combine(day + timedelta(days=1 if end else 0), time(), tzinfo=UTC)
+        moment = datetime.fromisoformat(text)
+    except ValueError:
+        raise InvalidInput(
+            f"{what} must be a date (2026-12-01) or an ISO date and time (got {text!r})"
+        ) from None
+    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
+
+
+def parse_selection(
+    *,
+    status: str | None = None,
+    annotator: str | None = None,
+    since: str | None = None,
+    until: str | None = None,
+) -> PairSelection:
+    """The selection a request names: ``status`` as :func:`parse_statuses`, ``annotator`` names
+    separated by commas, ``since`` / ``until`` dates (both days included) or times."""
+    names = frozenset(n.strip() for n in (annotator or "").split(",") if n.strip())
+    start = _moment(since.strip(), "since", end=False) if since and since.strip() else None
+    stop = _moment(until.strip(), "until", end=True) if until and until.strip() else None
+    if start is not None and stop is not None and stop <= start:
+        raise InvalidInput(f"until ({until}) must come after since ({since})")
+    return PairSelection(parse_statuses(status), names, start, stop)
+
+
+def check_annotators(session: Session, selection: PairSelection) -> None:
+    """InvalidInput naming the annotators of ``selection`` no user is called."""
+    if not selection.annotators:
+        return
+    known = set(session.scalars(select(User.name).where(User.name.in_(selection.annotators))))
+    unknown = sorted(selection.annotators - known)
+    if unknown:
+        raise InvalidInput(f"no user is called {', '.join(repr(n) for n in unknown)}")
+
+
 def decimal_text(value: float, places: int = 6) -> str:
     """At most ``places`` decimals, trailing zeros dropped: 1.0 -> "1", 0.9999990000000001 ->
     "0.999999" (no binary float noise in a file people read)."""
@@ -121,16 +185,17 @@ def export_clip_path(clip_id: int, clip_name: str) -> str:
     return f"clips/{clip_id}-{safe}.bvh"
 
 
-def list_pairs(*, session: Session, statuses: Collection[str] = USABLE_STATUSES) -> list[PairRow]:
-    """Every (segment, linked annotation) pair whose sentence has one of the review
-    ``statuses`` (by default all but the rejected), ordered by segment then annotation."""
+def list_pairs(*, session: Session, selection: PairSelection | None = None) -> list[PairRow]:
+    """Every (segment, linked annotation) pair whose sentence ``selection`` picks (by default
+    all but the rejected), ordered by segment then annotation."""
+    selection = selection or PairSelection()
     query = (
         select(Segment, Annotation, Clip, User.name)
         .join(segment_annotations, segment_annotations.c.segment_id == Segment.id)
         .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
         .join(Clip, Clip.id == Segment.clip_id)
         .join(User, User.id == Annotation.annotator_id)
-        .where(Annotation.status.in_(sorted(statuses)))
+        .where(*selection.conditions())
         .order_by(Segment.id, Annotation.id)
     )
     return [
@@ -158,9 +223,7 @@ def list_pairs(*, session: Session, statuses: Collection[str] = USABLE_STATUSES)
     ]
 
 
-def list_unlinked(
-    *, session: Session, statuses: Collection[str] = USABLE_STATUSES
-) -> list[PairRow]:
+def list_unlinked(*, session: Session, selection: PairSelection | None = None) -> list[PairRow]:
     """Sentences not yet linked to any segment, each as a whole-clip row at its own time,
     ordered by clip, time and annotation."""
     linked = select(segment_annotations.c.annotation_id).where(
@@ -170,7 +233,7 @@ def list_unlinked(
         select(Annotation, Clip, User.name)
         .join(Clip, Clip.id == Annotation.clip_id)
         .join(User, User.id == Annotation.annotator_id)
-        .where(~linked.exists(), Annotation.status.in_(sorted(statuses)))
+        .where(~linked.exists(), *(selection or PairSelection()).conditions())
         .order_by(Clip.id, Annotation.time_s, Annotation.id)
     )
     return [

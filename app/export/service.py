@@ -40,18 +40,19 @@ import re
 import shutil
 import tempfile
 import zipfile
-from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
 from sqlalchemy.orm import Session
 
-from app.annotation.models import USABLE_STATUSES
 from app.annotation.pairs import (
     EXPORT_COLUMNS,
     PairRow,
+    PairSelection,
     as_pairs_record,
+    check_annotators,
     export_clip_path,
     list_pairs,
     list_unlinked,
@@ -77,15 +78,17 @@ def csv_chunks(rows: Iterable[PairRow]) -> Iterator[str]:
 def dataset_csv(
     *,
     session: Session,
-    statuses: Collection[str] = USABLE_STATUSES,
+    selection: PairSelection | None = None,
     include_unlinked: bool = False,
+    part: str | None = None,
 ) -> Iterator[str]:
     """The pairs export as CSV text chunks. The query runs now; the rows are formatted lazily.
 
-    ``statuses``: the review statuses of the sentences exported (default: all but rejected).
+    ``selection``: which sentences (default: every one not rejected, pending included).
     ``include_unlinked``: also the sentences no segment links yet, as whole-clip rows.
+    ``part``: only the clips of that part of the train/val/test split (:func:`clip_split`).
     """
-    rows = _rows(session, statuses, include_unlinked)
+    rows = _rows(session, selection, include_unlinked, part)
     log.info("exporting %d (segment, sentence) pairs as CSV", len(rows))
     return csv_chunks(rows)
 
@@ -366,12 +369,13 @@ def dataset_dir(
     session: Session,
     media_dir: Path,
     out: Path,
-    statuses: Collection[str] = USABLE_STATUSES,
+    selection: PairSelection | None = None,
     include_unlinked: bool = False,
+    part: str | None = None,
 ) -> int:
     """``dataset.zip``'s contents written to the folder ``out`` (``motionscribe export``), so
     ``motionscribe train --clips out --annotations out/pairs.csv`` runs on it as it is."""
-    rows = _rows(session, statuses, include_unlinked)
+    rows = _rows(session, selection, include_unlinked, part)
     return write_dataset_dir(rows, out, media_dir=media_dir)
 
 
@@ -440,22 +444,67 @@ def _archive(
     return spool
 
 
-def _rows(session: Session, statuses: Collection[str], include_unlinked: bool) -> list[PairRow]:
-    rows = list_pairs(session=session, statuses=statuses)
+SPLIT_PARTS = ("train", "val", "test")
+
+
+def _rows(
+    session: Session,
+    selection: PairSelection | None,
+    include_unlinked: bool = False,
+    part: str | None = None,
+    shares: tuple[float, float, float] = HUMANML3D_SPLIT,
+) -> list[PairRow]:
+    """The rows an export writes: ``selection``'s pairs (and unlinked sentences), and with
+    ``part`` only the clips ``clip_split`` puts in that part."""
+    selection = selection or PairSelection()
+    check_annotators(session, selection)
+    if part is not None and part not in SPLIT_PARTS:
+        raise InvalidInput(f"part must be one of {', '.join(SPLIT_PARTS)} (got {part!r})")
+    rows = list_pairs(session=session, selection=selection)
     if include_unlinked:
-        rows += list_unlinked(session=session, statuses=statuses)
+        rows += list_unlinked(session=session, selection=selection)
+    if part is not None:
+        rows = [r for r in rows if clip_split(r.clip_id, shares) == part]
     return rows
+
+
+@dataclass(frozen=True)
+class ExportSummary:
+    """What an export with these choices holds."""
+
+    sentences: int
+    segments: int  # linked segments (unlinked sentences are whole-clip rows, not counted)
+    clips: int
+    annotators: int
+
+
+def summary(
+    *,
+    session: Session,
+    selection: PairSelection | None = None,
+    include_unlinked: bool = False,
+    part: str | None = None,
+) -> ExportSummary:
+    """The counts of what the pairs export would hold (the Admin page shows them live)."""
+    rows = _rows(session, selection, include_unlinked, part)
+    return ExportSummary(
+        sentences=len(rows),
+        segments=len({r.segment_id for r in rows if r.segment_id is not None}),
+        clips=len({r.clip_id for r in rows}),
+        annotators=len({r.annotator for r in rows}),
+    )
 
 
 def dataset_zip(
     *,
     session: Session,
     media_dir: Path,
-    statuses: Collection[str] = USABLE_STATUSES,
+    selection: PairSelection | None = None,
     include_unlinked: bool = False,
+    part: str | None = None,
 ) -> IO[bytes]:
     """pairs.csv with its clips as an open binary file at position 0 (the caller closes it)."""
-    rows = _rows(session, statuses, include_unlinked)
+    rows = _rows(session, selection, include_unlinked, part)
     return _archive(rows, functools.partial(write_dataset, media_dir=media_dir))
 
 
@@ -464,15 +513,24 @@ def humanml3d_zip(
     session: Session,
     media_dir: Path,
     shares: tuple[float, float, float] = HUMANML3D_SPLIT,
+    selection: PairSelection | None = None,
+    part: str | None = None,
 ) -> IO[bytes]:
     """The HumanML3D archive as an open binary file at position 0 (the caller closes it)."""
     write = functools.partial(write_humanml3d, media_dir=media_dir, shares=shares)
-    return _archive(list_pairs(session=session), write)
+    return _archive(_rows(session, selection, part=part, shares=shares), write)
 
 
-def kit_zip(*, session: Session, media_dir: Path) -> IO[bytes]:
+def kit_zip(
+    *,
+    session: Session,
+    media_dir: Path,
+    selection: PairSelection | None = None,
+    part: str | None = None,
+) -> IO[bytes]:
     """The KIT-ML archive as an open binary file at position 0 (the caller closes it)."""
-    return _archive(list_pairs(session=session), functools.partial(write_kit, media_dir=media_dir))
+    rows = _rows(session, selection, part=part)
+    return _archive(rows, functools.partial(write_kit, media_dir=media_dir))
 
 
 def file_chunks(handle: IO[bytes], chunk_bytes: int = FILE_CHUNK_BYTES) -> Iterator[bytes]:

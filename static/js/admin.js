@@ -491,3 +491,69 @@ $("session-user").addEventListener("change", loadSessions);
 $("end-all-sessions").addEventListener("click", endAllSessions);
 loadUsers().then(() => { loadTokens(); loadSessions(); });
 loadStats();
+
+// --- exports: what they hold --------------------------------------------------------------
+// The choices go into every export link's query; the summary (GET /export/summary, the same
+// query) says what the pairs export would hold, or what is wrong, before anything downloads.
+const EXPORTS = { "export-csv": "dataset.csv", "export-zip": "dataset.zip",
+  "export-humanml3d": "humanml3d.zip", "export-kit": "kit.zip" };
+let exportSeq = 0;
+
+function exportQuery() {
+  const params = new URLSearchParams();
+  const put = (name, value) => { if (value) params.set(name, value); };
+  put("status", $("export-status").value);
+  put("annotator", $("export-annotator").value.trim());
+  put("since", $("export-since").value);
+  put("until", $("export-until").value);
+  put("part", $("export-part").value);
+  return params;
+}
+
+async function updateExports() {
+  const seq = ++exportSeq;
+  const params = exportQuery();
+  for (const [id, file] of Object.entries(EXPORTS)) {
+    const own = new URLSearchParams(params);
+    if ($("export-unlinked").checked && (file === "dataset.csv" || file === "dataset.zip")) {
+      own.set("include", "unlinked");
+    }
+    const query = own.toString();
+    $(id).href = url(`/api/v1/export/${file}${query ? `?${query}` : ""}`);
+  }
+  const withUnlinked = new URLSearchParams(params);
+  if ($("export-unlinked").checked) withUnlinked.set("include", "unlinked");
+  try {
+    const counts = await api(`/export/summary?${withUnlinked}`);
+    if (seq !== exportSeq) return;
+    $("export-error").textContent = "";
+    $("export-summary").textContent = `The pairs export holds ${counts.sentences} ` +
+      `sentence${counts.sentences === 1 ? "" : "s"} in ${counts.segments} segment` +
+      `${counts.segments === 1 ? "" : "s"} of ${counts.clips} clip${counts.clips === 1 ? "" : "s"}` +
+      ` by ${counts.annotators} annotator${counts.annotators === 1 ? "" : "s"}.`;
+    for (const id of Object.keys(EXPORTS)) $(id).removeAttribute("aria-disabled");
+  } catch (error) {
+    if (seq !== exportSeq) return;
+    $("export-summary").textContent = "";
+    $("export-error").textContent = error.detail || String(error);
+    for (const id of Object.keys(EXPORTS)) $(id).setAttribute("aria-disabled", "true");
+  }
+}
+
+for (const id of ["export-status", "export-since", "export-until", "export-part",
+  "export-unlinked"]) {
+  $(id).addEventListener("change", updateExports);
+}
+let exportTimer = null;
+$("export-annotator").addEventListener("input", () => {
+  clearTimeout(exportTimer);
+  exportTimer = setTimeout(updateExports, 300);
+});
+$("export-choice").addEventListener("submit", (event) => event.preventDefault());
+// A choice the server refused downloads nothing (the links would fetch an error).
+for (const id of Object.keys(EXPORTS)) {
+  $(id).addEventListener("click", (event) => {
+    if ($(id).getAttribute("aria-disabled") === "true") event.preventDefault();
+  });
+}
+updateExports();

@@ -538,3 +538,84 @@ def test_export_dataset_zip_refuses_when_a_clip_file_is_missing(
     assert response.json() == {
         "detail": f"clip {clip_id}'s BVH is missing from the media directory"
     }
+
+
+def test_exports_choose_status_annotators_dates_and_part(client, session_factory, settings, rng):
+    """Issue 19 item 10: what goes out is chosen on every export; the default, every sentence
+    not rejected, is the pending ones too."""
+    from datetime import UTC, datetime
+
+    _, admin = make_user(session_factory, "admin")
+    ana, _ = make_user(session_factory, "annotator", name="ana")
+    ben, _ = make_user(session_factory, "annotator", name="ben")
+    clips = [add_clip(session_factory, settings, "walk", rng, name=f"c{i}.bvh") for i in range(8)]
+    written = {}
+    for k, (clip_id, n_frames, _) in enumerate(clips):
+        _, ids = add_segment(
+            session_factory,
+            clip_id,
+            0,
+            n_frames,
+            [(ana.id, f"a person walks {k}", 0.1), (ben.id, f"he walks on {k}", 0.2)],
+        )
+        with session_factory() as session:
+            for annotation_id, status, day in zip(
+                ids, ("approved", "pending" if k % 2 else "rejected"), (1, 10), strict=True
+            ):
+                annotation = session.get(Annotation, annotation_id)
+                annotation.status = status
+                annotation.created_at = datetime(2026, 12, day, 12, 0, tzinfo=UTC)
+                written[annotation_id] = (clip_id, status, day)
+            session.commit()
+
+    def exported(query=""):
+        response = client.get(CSV_URL + query, headers=admin)
+        assert response.status_code == 200, response.text
+        return sorted(int(r["annotation_id"]) for r in read_csv(response.text))
+
+    every = sorted(written)
+    not_rejected = sorted(i for i, (_, s, _) in written.items() if s != "rejected")
+    assert exported() == not_rejected  # the default: pending sentences go out too
+    assert exported("?status=all") == every
+    assert exported("?status=approved") == sorted(
+        i for i, (_, s, _) in written.items() if s == "approved"
+    )
+    ana_ids = sorted(i for i, (_, _, d) in written.items() if d == 1)  # ana wrote on the 1st
+    assert exported("?status=all&annotator=ana") == ana_ids
+    assert exported("?status=all&annotator=ana,ben") == every
+    assert exported("?status=all&since=2026-12-02") == sorted(set(every) - set(ana_ids))
+    assert exported("?status=all&until=2026-12-01") == ana_ids  # that whole day included
+    assert exported("?status=all&since=2026-12-01T12:00:00Z&until=2026-12-01T12:00:01Z") == (
+        ana_ids
+    )
+    train = exported("?status=all&part=train")
+    test = exported("?status=all&part=test")
+    val = exported("?status=all&part=val")
+    assert sorted(train + test + val) == every and train and not set(train) & set(test)
+    assert {written[i][0] for i in train}.isdisjoint({written[i][0] for i in test})
+    # The same choice on the archives.
+    kit = zipfile.ZipFile(io.BytesIO(client.get(f"{KIT_URL}?annotator=ben", headers=admin).content))
+    kit_sentences = [
+        s for name in kit.namelist() if name.endswith("_annotations.json")
+        for s in json.loads(kit.read(name))
+    ]  # fmt: skip
+    assert kit_sentences and all(s.startswith("he walks on") for s in kit_sentences)
+    assert len(kit_sentences) == sum(
+        1 for i, (_, s, d) in written.items() if d == 10 and s != "rejected"
+    )
+    counts = client.get("/api/v1/export/summary?annotator=ana", headers=admin).json()
+    assert counts == {"sentences": 8, "segments": 8, "clips": 8, "annotators": 1}
+    humanml = client.get(f"{HUMANML3D_URL}?part=test&status=approved", headers=admin)
+    assert humanml.status_code == 200
+    # Bad choices are refused with the reason.
+    for query, message in (
+        ("?annotator=nobody", "no user is called 'nobody'"),
+        ("?since=yesterday", "since must be a date"),
+        ("?since=2026-12-05&until=2026-12-01", "must come after since"),
+        ("?status=maybe", "status maybe is not one of"),
+    ):
+        for url in (CSV_URL, KIT_URL):
+            response = client.get(url + query, headers=admin)
+            assert response.status_code == 422, (url, query, response.text)
+            assert message in response.json()["detail"]
+    assert client.get(CSV_URL + "?part=holdout", headers=admin).status_code == 422

@@ -65,6 +65,32 @@ def test_admin_sees_stats_and_manages_users_and_tokens(live_server, page, app, s
     response = page.request.get(f"{live_server}{href}")
     assert response.status == 200 and response.headers["content-type"].startswith("text/csv")
     assert "sentence" in response.text().splitlines()[0]
+    # What goes out is chosen on the page (issue 19 item 10); the default says pending ones go.
+    summary = page.locator("#export-summary")
+    expect(page.locator("#export-status")).to_contain_text("Not rejected: approved and pending")
+    expect(summary).to_have_text(
+        "The pairs export holds 13 sentences in 6 segments of 6 clips by 1 annotator."
+    )
+    page.fill("#export-annotator", "otto")
+    expect(summary).to_have_text(
+        "The pairs export holds 0 sentences in 0 segments of 0 clips by 0 annotators."
+    )
+    page.check("#export-unlinked")
+    expect(summary).to_contain_text("holds 2 sentences in 0 segments of 1 clip by 1 annotator")
+    href = page.locator("#export-csv").get_attribute("href")
+    assert "annotator=otto" in href and "include=unlinked" in href
+    rows = page.request.get(f"{live_server}{href}").text().strip().splitlines()
+    assert len(rows) == 3 and all("otto" in row for row in rows[1:])
+    assert "include=unlinked" not in page.locator("#export-kit").get_attribute("href")
+    page.fill("#export-annotator", "nobody")
+    expect(page.locator("#export-error")).to_have_text("no user is called 'nobody'")
+    expect(page.locator("#export-csv")).to_have_attribute("aria-disabled", "true")
+    page.fill("#export-annotator", "")
+    page.uncheck("#export-unlinked")
+    page.select_option("#export-status", "all")
+    page.fill("#export-since", "2020-01-01")
+    expect(summary).to_contain_text("holds 13 sentences")
+    expect(page.locator("#export-csv")).not_to_have_attribute("aria-disabled", "true")
     shoot(page, "admin")
 
     # Create a user from the keyboard; every problem shows at once, each next to its field.

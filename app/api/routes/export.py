@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Annotated, Literal
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Depends, Query
 from fastapi.responses import StreamingResponse
+from pydantic import BaseModel
 
-from app.annotation.pairs import STATUSES_PATTERN, parse_statuses
+from app.annotation.pairs import STATUSES_PATTERN, PairSelection, parse_selection
 from app.api.deps import AdminUser, SessionDep, SettingsDep
 from app.export import service as export_service
 from app.routing import GuardedRoute
@@ -39,6 +41,55 @@ def _include_unlinked(include: str | None) -> bool:
     return include == "unlinked"
 
 
+def export_selection(
+    status: StatusQuery = None,
+    annotator: Annotated[
+        str | None,
+        Query(max_length=1000, description="Only these annotators' sentences (names, commas)"),
+    ] = None,
+    since: Annotated[
+        str | None,
+        Query(max_length=40, description="Written on or after this date (2026-12-01) or time"),
+    ] = None,
+    until: Annotated[
+        str | None,
+        Query(max_length=40, description="Written up to this date (that day included) or time"),
+    ] = None,
+) -> PairSelection:
+    """Which sentences every export reads, from its query (422 for a bad value)."""
+    return parse_selection(status=status, annotator=annotator, since=since, until=until)
+
+
+SelectionDep = Annotated[PairSelection, Depends(export_selection)]
+PartQuery = Annotated[
+    Literal["train", "val", "test"] | None,
+    Query(description="Only the clips of this part of the train/val/test split (by clip)"),
+]
+
+
+class ExportSummaryPublic(BaseModel):
+    sentences: int
+    segments: int
+    clips: int
+    annotators: int
+
+
+@router.get("/export/summary")
+def export_summary(
+    session: SessionDep,
+    _admin: AdminUser,
+    selection: SelectionDep,
+    include: IncludeQuery = None,
+    part: PartQuery = None,
+) -> ExportSummaryPublic:
+    """How many sentences, segments, clips and annotators the pairs export holds with these
+    choices (the same query parameters as the exports; 422 for a bad one)."""
+    counts = export_service.summary(
+        session=session, selection=selection, include_unlinked=_include_unlinked(include), part=part
+    )
+    return ExportSummaryPublic(**dataclasses.asdict(counts))
+
+
 @router.get(
     "/export/dataset.csv",
     response_class=StreamingResponse,
@@ -47,14 +98,17 @@ def _include_unlinked(include: str | None) -> bool:
 def export_dataset_csv(
     session: SessionDep,
     _admin: AdminUser,
-    status: StatusQuery = None,
+    selection: SelectionDep,
     include: IncludeQuery = None,
+    part: PartQuery = None,
 ) -> StreamingResponse:
-    """Every (segment, sentence) pair in the learner's pairs format, plus ids and timestamps."""
+    """Every (segment, sentence) pair in the learner's pairs format, plus ids and timestamps;
+    by default every sentence not rejected (pending ones too)."""
     chunks = export_service.dataset_csv(
         session=session,
-        statuses=parse_statuses(status),
+        selection=selection,
         include_unlinked=_include_unlinked(include),
+        part=part,
     )
     return StreamingResponse(
         chunks, media_type="text/csv; charset=utf-8", headers=_attachment("motionscribe-pairs.csv")
@@ -70,15 +124,17 @@ def export_dataset_zip(
     session: SessionDep,
     settings: SettingsDep,
     _admin: AdminUser,
-    status: StatusQuery = None,
+    selection: SelectionDep,
     include: IncludeQuery = None,
+    part: PartQuery = None,
 ) -> StreamingResponse:
     """pairs.csv and the BVH clips it names: unzip, then train or evaluate on it as it is."""
     archive = export_service.dataset_zip(
         session=session,
         media_dir=settings.media_dir,
-        statuses=parse_statuses(status),
+        selection=selection,
         include_unlinked=_include_unlinked(include),
+        part=part,
     )
     return StreamingResponse(
         export_service.file_chunks(archive),
@@ -96,6 +152,8 @@ def export_humanml3d(
     session: SessionDep,
     settings: SettingsDep,
     _admin: AdminUser,
+    selection: SelectionDep,
+    part: PartQuery = None,
     split: Annotated[
         str | None,
         Query(
@@ -107,7 +165,11 @@ def export_humanml3d(
 ) -> StreamingResponse:
     """The segments in HumanML3D's layout: six-digit ids, 20 fps frames, train/val/test."""
     archive = export_service.humanml3d_zip(
-        session=session, media_dir=settings.media_dir, shares=export_service.parse_split(split)
+        session=session,
+        media_dir=settings.media_dir,
+        shares=export_service.parse_split(split),
+        selection=selection,
+        part=part,
     )
     return StreamingResponse(
         export_service.file_chunks(archive),
@@ -121,10 +183,18 @@ def export_humanml3d(
     response_class=StreamingResponse,
     responses={200: {"content": {"application/zip": {}}}},
 )
-def export_kit(session: SessionDep, settings: SettingsDep, _admin: AdminUser) -> StreamingResponse:
+def export_kit(
+    session: SessionDep,
+    settings: SettingsDep,
+    _admin: AdminUser,
+    selection: SelectionDep,
+    part: PartQuery = None,
+) -> StreamingResponse:
     """The sentences in the KIT Motion-Language layout (annotations and meta JSON a segment),
     with the clips' BVHs under ``clips/<id>-<name>.bvh`` as the meta files name them."""
-    archive = export_service.kit_zip(session=session, media_dir=settings.media_dir)
+    archive = export_service.kit_zip(
+        session=session, media_dir=settings.media_dir, selection=selection, part=part
+    )
     return StreamingResponse(
         export_service.file_chunks(archive),
         media_type="application/zip",
