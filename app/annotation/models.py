@@ -102,6 +102,34 @@ class SegmentDraftRejection(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
+# What happened to a sentence, in its history: a verdict (approved, rejected), a verdict taken
+# back (pending again), or its text, time or subject changed (by its author: a fix of a
+# rejected sentence, or an edit; by an admin).
+ANNOTATION_EVENTS = frozenset({"approved", "rejected", "verdict-undone", "edited", "fixed"})
+
+
+class AnnotationEvent(Base):
+    """One entry of a sentence's review history: who did what when, the status before and
+    after, the reason given, and for a change of text the old and new sentence."""
+
+    __tablename__ = "annotation_events"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    annotation_id: Mapped[int] = mapped_column(
+        ForeignKey("annotations.id", ondelete="CASCADE"), index=True
+    )
+    kind: Mapped[str] = mapped_column(String(16))
+    actor_id: Mapped[int | None] = mapped_column(
+        ForeignKey("users.id", ondelete="SET NULL"), default=None
+    )
+    old_status: Mapped[str | None] = mapped_column(String(16), default=None)
+    new_status: Mapped[str | None] = mapped_column(String(16), default=None)
+    reason: Mapped[str | None] = mapped_column(String(500), default=None)
+    old_sentence: Mapped[str | None] = mapped_column(String(1000), default=None)
+    new_sentence: Mapped[str | None] = mapped_column(String(1000), default=None)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
+
 class TaskSkip(Base):
     """An annotator passing on a clip's task; that clip waits until the annotator's others are done.
 

@@ -22,7 +22,7 @@ from app.annotation.models import (
     segment_annotations,
 )
 from app.clips.models import Clip
-from app.errors import InvalidInput
+from app.errors import InvalidInput, NotFound
 from app.motion.bvh import nominal_fps
 from app.users.models import User
 
@@ -123,46 +123,45 @@ class PairSelection:
         return where
 
 
-def _moment(text: str, what: str, *, end: bool) -> datetime:
-    """``2026-12-01`` (a whole day, UTC: its start, or for an end the start of the next) or
-    an ISO date and time (UTC unless it says otherwise)."""
-    try:
-        if len(text) == 10:
-            day = date.fromisoformat(text)
-            return datetime.combine(day + timedelta(days=1 if end else 0), time(), tzinfo=UTC)
-        moment = datetime.fromisoformat(text)
-    except ValueError:
-        raise InvalidInput(
-            f"{what} must be a date (2026-12-01) or an ISO date and time (got {text!r})"
-        ) from None
-    return moment.replace(tzinfo=UTC) if moment.tzinfo is None else moment.astimezone(UTC)
+def _moment(value: date | datetime | str, what: str, *, end: bool) -> datetime:
+    """A date (a whole day, UTC: its start, or for an end the start of the next) or a date and
+    time (UTC unless it says otherwise); text in ISO form (``2026-12-01``) is read as either."""
+    if isinstance(value, str):
+        try:
+            value = date.fromisoformat(value) if len(value) == 10 else datetime.fromisoformat(value)
+        except ValueError:
+            raise InvalidInput(
+                f"{what} must be a date (2026-12-01) or an ISO date and time (got {value!r})"
+            ) from None
+    if not isinstance(value, datetime):
+        return datetime.combine(value + timedelta(days=1 if end else 0), time(), tzinfo=UTC)
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
 
 def parse_selection(
     *,
     status: str | None = None,
     annotator: str | None = None,
-    since: str | None = None,
-    until: str | None = None,
+    since: date | datetime | str | None = None,
+    until: date | datetime | str | None = None,
 ) -> PairSelection:
     """The selection a request names: ``status`` as :func:`parse_statuses`, ``annotator`` names
-    separated by commas, ``since`` / ``until`` dates (both days included) or times."""
+    separated by commas, ``since`` / ``until`` dates (both days included) or times. An
+    ``until`` before ``since`` selects nothing."""
     names = frozenset(n.strip() for n in (annotator or "").split(",") if n.strip())
-    start = _moment(since.strip(), "since", end=False) if since and since.strip() else None
-    stop = _moment(until.strip(), "until", end=True) if until and until.strip() else None
-    if start is not None and stop is not None and stop <= start:
-        raise InvalidInput(f"until ({until}) must come after since ({since})")
+    start = None if since in (None, "") else _moment(since, "since", end=False)
+    stop = None if until in (None, "") else _moment(until, "until", end=True)
     return PairSelection(parse_statuses(status), names, start, stop)
 
 
 def check_annotators(session: Session, selection: PairSelection) -> None:
-    """InvalidInput naming the annotators of ``selection`` no user is called."""
+    """NotFound naming the annotators of ``selection`` no user is called."""
     if not selection.annotators:
         return
     known = set(session.scalars(select(User.name).where(User.name.in_(selection.annotators))))
     unknown = sorted(selection.annotators - known)
     if unknown:
-        raise InvalidInput(f"no user is called {', '.join(repr(n) for n in unknown)}")
+        raise NotFound(f"no user is called {', '.join(repr(n) for n in unknown)}")
 
 
 def decimal_text(value: float, places: int = 6) -> str:

@@ -17,15 +17,17 @@ import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import ColumnElement, func, select, update
+from sqlalchemy import ColumnElement, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from app.annotation.models import (
     REVIEW_STATUSES,
     REVIEW_VERDICTS,
     Annotation,
+    AnnotationEvent,
 )
 from app.annotation.schemas import (
+    AnnotationEventPublic,
     AnnotationListItem,
     AnnotationPublic,
     BulkReviewCreate,
@@ -37,7 +39,7 @@ from app.annotation.service import MAX_LIST_LIMIT, NotYours, get_annotation
 from app.clips.models import Clip
 from app.clips.schemas import clip_video_url
 from app.db import get_or_404, utcnow
-from app.errors import InvalidInput, NotFound
+from app.errors import Conflict, InvalidInput, NotFound
 from app.users.models import User
 
 log = logging.getLogger(__name__)
@@ -83,12 +85,35 @@ def review_annotation(
 def _apply_verdict(
     session: Session, ids: Sequence[int], *, reviewer: User, verdict: str, reason: str | None
 ) -> None:
-    """Set the verdict of ``ids`` (in chunks: SQLite caps the parameters of one statement).
+    """Set the verdict of ``ids`` (in chunks: SQLite caps the parameters of one statement) and
+    add it to each sentence's history.
 
     ``updated_at`` is kept: it says when the sentence was last written, which a review is not.
     """
     now = utcnow()
     for lo in range(0, len(ids), UPDATE_CHUNK):
+        chunk = ids[lo : lo + UPDATE_CHUNK]
+        before = {
+            int(i): str(status)
+            for i, status in session.execute(
+                select(Annotation.id, Annotation.status).where(Annotation.id.in_(chunk))
+            )
+        }
+        events = [
+            {
+                "annotation_id": i,
+                "kind": verdict,
+                "actor_id": reviewer.id,
+                "old_status": before.get(i),
+                "new_status": verdict,
+                "reason": reason,
+                "created_at": now,
+            }
+            for i in chunk
+            if i in before
+        ]
+        if events:
+            session.execute(insert(AnnotationEvent), events)
         session.execute(
             update(Annotation)
             .where(Annotation.id.in_(ids[lo : lo + UPDATE_CHUNK]))
@@ -101,6 +126,59 @@ def _apply_verdict(
             )
             .execution_options(synchronize_session=False)
         )
+
+
+def undo_verdict(*, session: Session, annotation_id: int, reviewer: User) -> AnnotationPublic:
+    """Take back a sentence's verdict: pending again, as if never reviewed (the history keeps
+    the verdict and its undoing). Conflict when it has no verdict."""
+    annotation = get_or_404(session, Annotation, annotation_id, "annotation")
+    if annotation.status == "pending":
+        raise Conflict(f"annotation {annotation_id} has no verdict to undo: it is pending")
+    session.add(
+        AnnotationEvent(
+            annotation_id=annotation.id,
+            kind="verdict-undone",
+            actor_id=reviewer.id,
+            old_status=annotation.status,
+            new_status="pending",
+            reason=annotation.review_reason,
+        )
+    )
+    annotation.status = "pending"
+    annotation.review_reason = None
+    annotation.reviewed_by = None
+    annotation.reviewed_at = None
+    session.commit()
+    log.info("annotation %d: verdict undone by %s", annotation_id, reviewer.name)
+    return get_annotation(session=session, annotation_id=annotation_id, user=reviewer)
+
+
+def review_history(
+    *, session: Session, annotation_id: int, user: User
+) -> list[AnnotationEventPublic]:
+    """Every verdict, undo, edit and fix of a sentence, oldest first (its author and
+    researchers may read it)."""
+    get_annotation(session=session, annotation_id=annotation_id, user=user)  # 404 / 403
+    rows = session.execute(
+        select(AnnotationEvent, User.name)
+        .outerjoin(User, User.id == AnnotationEvent.actor_id)
+        .where(AnnotationEvent.annotation_id == annotation_id)
+        .order_by(AnnotationEvent.id)
+    )
+    return [
+        AnnotationEventPublic(
+            id=event.id,
+            kind=event.kind,
+            actor=name,
+            old_status=event.old_status,
+            new_status=event.new_status,
+            reason=event.reason,
+            old_sentence=event.old_sentence,
+            new_sentence=event.new_sentence,
+            created_at=event.created_at,
+        )
+        for event, name in rows
+    ]
 
 
 def _check_flag(flag: str) -> None:

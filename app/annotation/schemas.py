@@ -108,6 +108,25 @@ class AnnotationPublic(_Timestamped):
         return value.replace(tzinfo=UTC) if value is not None and value.tzinfo is None else value
 
 
+class AnnotationEventPublic(BaseModel):
+    """One entry of a sentence's review history, oldest first."""
+
+    id: int
+    kind: str = Field(description="approved, rejected, verdict-undone, edited or fixed")
+    actor: str | None = Field(description="Who did it (None: the user was deleted)")
+    old_status: str | None
+    new_status: str | None
+    reason: str | None = Field(description="The reviewer's reason, for a verdict")
+    old_sentence: str | None = Field(description="For an edit or a fix: the text before")
+    new_sentence: str | None = Field(description="For an edit or a fix: the text after")
+    created_at: datetime
+
+    @field_validator("created_at")
+    @classmethod
+    def _utc_created(cls, value: datetime) -> datetime:
+        return value.replace(tzinfo=UTC) if value.tzinfo is None else value
+
+
 class AnnotationListItem(AnnotationPublic):
     """An annotation with what the review queue shows beside it."""
 

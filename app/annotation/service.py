@@ -35,7 +35,7 @@ from app.annotation.drafts import (
     provenance_of,
     segment_provenance,
 )
-from app.annotation.models import Annotation, Segment
+from app.annotation.models import Annotation, AnnotationEvent, Segment
 from app.annotation.quality import check_sentence, normalise_subject, require_good_sentence
 from app.annotation.schemas import (
     AnnotationCreate,
@@ -288,6 +288,7 @@ def update_annotation(
     annotation = _get_annotation(session, annotation_id)
     _require_change_right(annotation, user)
     before = (annotation.time_s, annotation.subject, annotation.sentence)
+    status_before = annotation.status
     if annotation_in.time_s is not None:
         clip = clip_service.get(session=session, clip_id=annotation.clip_id)
         annotation.time_s = _check_time(annotation_in.time_s, clip.id, clip.duration_s)
@@ -305,6 +306,20 @@ def update_annotation(
         annotation.review_reason = None
         annotation.reviewed_by = None
         annotation.reviewed_at = None
+        # In the history: the author's change of a rejected sentence is its fix.
+        fixed = status_before == "rejected" and user.id == annotation.annotator_id
+        changed_text = annotation.sentence != before[2]
+        session.add(
+            AnnotationEvent(
+                annotation_id=annotation.id,
+                kind="fixed" if fixed else "edited",
+                actor_id=user.id,
+                old_status=status_before,
+                new_status="pending",
+                old_sentence=before[2] if changed_text else None,
+                new_sentence=annotation.sentence if changed_text else None,
+            )
+        )
     session.commit()
     names = _user_names(session, [annotation.annotator_id])
     return _annotation_public(annotation, names.get(annotation.annotator_id, "?"))

@@ -49,6 +49,14 @@ EXTRA_RESPONSES: dict[tuple[str, str], dict[int, str]] = {
     ("patch", "/api/v1/segments/{segment_id}"): {
         409: "The new bounds overlap another segment (send allow_overlap to keep both)"
     },
+    ("delete", "/api/v1/annotations/{annotation_id}/review"): {
+        409: "The sentence has no verdict to undo"
+    },
+    ("get", "/api/v1/export/summary"): {404: "No user has a name the annotator filter gives"},
+    ("get", "/api/v1/export/dataset.csv"): {404: "No user has a name the annotator filter gives"},
+    ("get", "/api/v1/export/dataset.zip"): {404: "No user has a name the annotator filter gives"},
+    ("get", "/api/v1/export/humanml3d.zip"): {404: "No user has a name the annotator filter gives"},
+    ("get", "/api/v1/export/kit.zip"): {404: "No user has a name the annotator filter gives"},
     ("post", "/api/v1/clips/{clip_id}/annotations"): {429: RATE_LIMITED},
     ("get", "/api/v1/tasks/next"): {
         404: "No clip to annotate (none yet, or only clips you reported broken)"

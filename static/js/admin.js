@@ -521,6 +521,14 @@ async function updateExports() {
     const query = own.toString();
     $(id).href = url(`/api/v1/export/${file}${query ? `?${query}` : ""}`);
   }
+  const since = $("export-since").value;
+  const until = $("export-until").value;
+  if (since && until && until < since) {
+    $("export-summary").textContent = "";
+    $("export-error").textContent = "The end date comes before the start: nothing would go out.";
+    for (const id of Object.keys(EXPORTS)) $(id).setAttribute("aria-disabled", "true");
+    return;
+  }
   const withUnlinked = new URLSearchParams(params);
   if ($("export-unlinked").checked) withUnlinked.set("include", "unlinked");
   try {

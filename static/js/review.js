@@ -132,6 +132,8 @@ function showCurrent() {
   const a = itemById(state.current);
   const box = $("rv-current");
   for (const id of ["rv-approve", "rv-reject", "rv-replay"]) $(id).disabled = !a;
+  $("rv-undo").disabled = !a || a.status === "pending";
+  loadHistory(a);
   document.body.dataset.current = a ? String(a.id) : "";
   if (!a) {
     box.replaceChildren(h("p", { class: "muted" }, "Nothing selected."));
@@ -186,6 +188,61 @@ function togglePlay() {
   if (!a || video.hidden) return;
   if (video.paused) playAround(a); else video.pause();
 }
+
+// --- history: every verdict, undo, edit and fix of the current sentence ----------------------
+const HISTORY_WORDS = { approved: "approved", rejected: "rejected",
+  "verdict-undone": "verdict undone", edited: "edited", fixed: "fixed by its author" };
+let historySeq = 0;
+
+function historyEntry(e) {
+  const when = new Date(e.created_at).toLocaleString(undefined,
+    { dateStyle: "medium", timeStyle: "short" });
+  return h("li", { "data-kind": e.kind },
+    h("strong", {}, HISTORY_WORDS[e.kind] || e.kind), ` by ${e.actor ?? "a deleted user"}, ${when}`,
+    e.reason ? h("span", { class: "muted" }, ` · “${e.reason}”`) : null,
+    e.old_sentence !== null && e.new_sentence !== null
+      ? h("div", { class: "rv-history-text" }, h("del", {}, e.old_sentence), " → ",
+        h("ins", {}, e.new_sentence)) : null);
+}
+
+async function loadHistory(a) {
+  const seq = ++historySeq;
+  const list = $("rv-history-list");
+  if (!a) {
+    list.replaceChildren();
+    $("rv-history-count").textContent = "";
+    return;
+  }
+  try {
+    const events = await api(`/annotations/${a.id}/history`);
+    if (seq !== historySeq) return;
+    $("rv-history-count").textContent = `(${events.length})`;
+    list.replaceChildren(...(events.length ? events.map(historyEntry)
+      : [h("li", { class: "muted" }, "Not reviewed or changed since it was written.")]));
+  } catch (err) {
+    if (seq === historySeq) list.replaceChildren(h("li", { class: "field-error" },
+      `Could not read the history: ${err.detail || String(err)}`));
+  }
+}
+
+async function undoVerdict() {
+  const a = itemById(state.current);
+  if (!a || a.status === "pending" || state.busy) return;
+  state.busy = true;
+  try {
+    const updated = await api(`/annotations/${a.id}/review`, { method: "DELETE" });
+    status(`Verdict undone: “${a.sentence}” is pending again`, "ok");
+    Object.assign(a, updated);
+    refreshCounts();
+    renderQueue();
+    select(a.id);
+  } catch (err) {
+    status(`Not undone: ${err.detail || String(err)}`, "error");
+  } finally {
+    state.busy = false;
+  }
+}
+$("rv-undo").addEventListener("click", undoVerdict);
 
 // --- verdicts ------------------------------------------------------------------------------
 function status(text, kind = "") {
@@ -252,6 +309,15 @@ $("rv-reject-form").addEventListener("submit", async (event) => {
   await review("rejected", reason);
 });
 $("rv-reason").addEventListener("keydown", (event) => {
+  // 1..n with the box still empty: reject with that common reason.
+  const quick = document.querySelectorAll(".rv-quick-reason");
+  const n = Number(event.key);
+  if (!$("rv-reason").value && Number.isInteger(n) && n >= 1 && n <= quick.length &&
+      !event.ctrlKey && !event.metaKey && !event.altKey) {
+    event.preventDefault();
+    quick[n - 1].click();
+    return;
+  }
   if (event.key === "Escape") {
     event.preventDefault();
     event.stopPropagation();
@@ -435,6 +501,7 @@ document.addEventListener("keydown", (event) => {
   else if (key === "k" || key === "K" || key === "ArrowUp") move(-1);
   else if (key === "a" || key === "A") review("approved");
   else if (key === "r" || key === "R") openReject(); // focus goes to the reason: never type "r"
+  else if (key === "u" || key === "U") undoVerdict();
   else if (key === "x" || key === "X") {
     const box = $("rv-queue").querySelector(`li[data-id="${state.current}"] .rv-pick`);
     if (box) { box.checked = !box.checked; box.dispatchEvent(new Event("change")); }

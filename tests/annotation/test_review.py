@@ -95,6 +95,69 @@ def test_review_annotation_rejects_with_reason_and_edit_makes_it_pending(
     assert response.json()["status"] == "approved"
 
 
+def test_every_verdict_undo_edit_and_fix_is_kept_and_a_verdict_can_be_undone(
+    client, session_factory, settings
+):
+    """Issue 19 item 9: a verdict can be changed or undone; the history keeps every step."""
+    clip, ann, ann_headers, ids = _three_sentences(client, session_factory, settings)
+    rita, researcher = make_user(session_factory, "researcher", name="rita")
+    url = f"/api/v1/annotations/{ids[0]}"
+    assert client.get(f"{url}/history", headers=researcher).json() == []
+
+    _review(client, researcher, ids[0], "approved")
+    _review(client, researcher, ids[0], "rejected", "it is a jump, not a walk")  # changed
+    fixed = client.patch(url, json={"sentence": "a person jumps forward"}, headers=ann_headers)
+    assert fixed.json()["status"] == "pending"
+    _review(client, researcher, ids[0], "approved", "fine now")
+    undone = client.delete(f"{url}/review", headers=researcher)
+    assert undone.status_code == 200, undone.text
+    assert undone.json()["status"] == "pending" and undone.json()["review_reason"] is None
+    again = client.delete(f"{url}/review", headers=researcher)
+    assert again.status_code == 409 and "no verdict to undo" in again.json()["detail"]
+    assert client.delete(f"{url}/review", headers=ann_headers).status_code == 403
+    _, admin = make_user(session_factory, "admin", name="adam")
+    client.patch(url, json={"sentence": "a person leaps forward"}, headers=admin)
+
+    history = client.get(f"{url}/history", headers=researcher)
+    assert history.status_code == 200
+    steps = [
+        (e["kind"], e["actor"], e["old_status"], e["new_status"], e["reason"])
+        for e in history.json()
+    ]
+    assert steps == [
+        ("approved", "rita", "pending", "approved", None),
+        ("rejected", "rita", "approved", "rejected", "it is a jump, not a walk"),
+        ("fixed", ann.name, "rejected", "pending", None),
+        ("approved", "rita", "pending", "approved", "fine now"),
+        ("verdict-undone", "rita", "approved", "pending", "fine now"),
+        ("edited", "adam", "pending", "pending", None),
+    ]
+    texts = [(e["old_sentence"], e["new_sentence"]) for e in history.json()]
+    assert texts[2] == (SENTENCES[0], "a person jumps forward")
+    assert texts[5] == ("a person jumps forward", "a person leaps forward")
+    assert all(e["created_at"].endswith(("Z", "+00:00")) for e in history.json())
+    # The author reads their sentence's history; other annotators may not.
+    assert client.get(f"{url}/history", headers=ann_headers).status_code == 200
+    _, stranger = make_user(session_factory, "annotator")
+    assert client.get(f"{url}/history", headers=stranger).status_code == 403
+    assert client.get("/api/v1/annotations/99999/history", headers=researcher).status_code == 404
+    # Bulk verdicts are in the history too, one entry a sentence.
+    bulk = client.post(
+        "/api/v1/annotations/bulk-review",
+        json={"verdict": "approved", "annotation_ids": ids[1:]},
+        headers=researcher,
+    )
+    assert bulk.status_code == 200, bulk.text
+    for i in ids[1:]:
+        (entry,) = client.get(f"/api/v1/annotations/{i}/history", headers=researcher).json()
+        assert (entry["kind"], entry["old_status"], entry["actor"]) == (
+            "approved",
+            "pending",
+            "rita",
+        )
+    assert rita.name == "rita" and clip.id
+
+
 def test_read_annotations_filters_by_status_annotator_and_counts(client, session_factory, settings):
     clip, ann, _, ids = _three_sentences(client, session_factory, settings)
     _, researcher = make_user(session_factory, "researcher")

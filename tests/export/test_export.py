@@ -607,15 +607,15 @@ def test_exports_choose_status_annotators_dates_and_part(client, session_factory
     assert counts == {"sentences": 8, "segments": 8, "clips": 8, "annotators": 1}
     humanml = client.get(f"{HUMANML3D_URL}?part=test&status=approved", headers=admin)
     assert humanml.status_code == 200
-    # Bad choices are refused with the reason.
-    for query, message in (
-        ("?annotator=nobody", "no user is called 'nobody'"),
-        ("?since=yesterday", "since must be a date"),
-        ("?since=2026-12-05&until=2026-12-01", "must come after since"),
-        ("?status=maybe", "status maybe is not one of"),
+    # An end before the start selects nothing; bad choices are refused with the reason.
+    assert exported("?status=all&since=2026-12-05&until=2026-12-01") == []
+    for query, code, message in (
+        ("?annotator=nobody", 404, "no user is called 'nobody'"),
+        ("?since=yesterday", 422, "since"),
+        ("?status=maybe", 422, "status maybe is not one of"),
+        ("?part=holdout", 422, "part"),
     ):
         for url in (CSV_URL, KIT_URL):
             response = client.get(url + query, headers=admin)
-            assert response.status_code == 422, (url, query, response.text)
+            assert response.status_code == code, (url, query, response.text)
             assert message in response.json()["detail"]
-    assert client.get(CSV_URL + "?part=holdout", headers=admin).status_code == 422

@@ -7,6 +7,7 @@ from playwright.sync_api import expect
 from sqlalchemy import select
 
 from app.annotation.models import Annotation, Segment
+from app.web.review import QUICK_REASONS
 from tests.utils import make_user
 from tests.utils.browser import shoot_sizes, sign_in, wait_for_js
 from tests.utils.clips import add_clips
@@ -79,6 +80,30 @@ def test_researcher_reviews_by_keyboard_and_rejects_a_flagged_annotator_in_bulk(
     page.keyboard.press("j")
     page.keyboard.press("k")
     shoot_sizes(page, "review")
+
+    # Issue 19 item 9: the rejected one's history shows the verdict; U takes it back, R then
+    # 1 rejects it again with the first common reason.
+    page.select_option("#rv-status-filter", "rejected")
+    expect(page.locator(".rv-item")).to_have_count(1)
+    expect(page.locator("body")).to_have_attribute("data-current", str(second))
+    history = page.locator("#rv-history-list li")
+    expect(history).to_have_count(1)
+    expect(history.first).to_contain_text("rejected by rita")
+    expect(history.first).to_contain_text("describes another moment")
+    page.keyboard.press("u")
+    expect(page.locator("#rv-status")).to_contain_text("Verdict undone")
+    expect(history).to_have_count(2)
+    expect(history.nth(1)).to_contain_text("verdict undone by rita")
+    assert statuses(session_factory)[second] == ("pending", None)
+    expect(page.locator("#rv-undo")).to_be_disabled()
+    page.keyboard.press("r")
+    page.keyboard.press("1")
+    expect(page.locator("#rv-status")).to_contain_text("Rejected")
+    assert statuses(session_factory)[second] == ("rejected", QUICK_REASONS[0])
+    expect(page.locator("#rv-counts")).to_have_text("14 pending · 1 approved · 1 rejected")
+    page.select_option("#rv-status-filter", "pending")
+    expect(page.locator(".rv-item")).to_have_count(14)
+    page.locator("body").evaluate("() => document.activeElement && document.activeElement.blur()")
 
     # The flag is the way in: the flagged annotator's pending sentences, then all rejected.
     flagged = page.locator("#rv-flagged li", has_text="ann-odd")

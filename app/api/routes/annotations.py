@@ -12,6 +12,7 @@ from app.annotation import review as review_service
 from app.annotation import service as annotation_service
 from app.annotation.schemas import (
     AnnotationCreate,
+    AnnotationEventPublic,
     AnnotationListItem,
     AnnotationPublic,
     AnnotationUpdate,
@@ -209,6 +210,24 @@ def review_annotation(
         verdict=body.verdict,
         reason=body.reason,
     )
+
+
+@router.delete("/annotations/{annotation_id}/review", response_model=AnnotationPublic)
+def undo_review(
+    annotation_id: DbInt, session: SessionDep, user: ResearcherUser
+) -> AnnotationPublic:
+    """Take a sentence's verdict back: pending again (409 if it has none); the history keeps
+    both."""
+    return review_service.undo_verdict(session=session, annotation_id=annotation_id, reviewer=user)
+
+
+@router.get("/annotations/{annotation_id}/history", response_model=list[AnnotationEventPublic])
+def read_review_history(
+    annotation_id: DbInt, session: SessionDep, user: AnnotatorUser
+) -> list[AnnotationEventPublic]:
+    """Every verdict, undone verdict, edit and fix of a sentence, oldest first (with who, when,
+    the reason and the old and new text); its author and researchers may read it."""
+    return review_service.review_history(session=session, annotation_id=annotation_id, user=user)
 
 
 @router.post("/annotations/bulk-review", response_model=BulkReviewPublic)

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import re
+from datetime import date, datetime
 from typing import Annotated, Literal
 
 from fastapi import APIRouter, Depends, Query
 from fastapi.responses import StreamingResponse
-from pydantic import BaseModel
+from pydantic import BaseModel, BeforeValidator
 
 from app.annotation.pairs import STATUSES_PATTERN, PairSelection, parse_selection
 from app.api.deps import AdminUser, SessionDep, SettingsDep
@@ -41,6 +43,16 @@ def _include_unlinked(include: str | None) -> bool:
     return include == "unlinked"
 
 
+def _iso_only(value: object) -> object:
+    # Pydantic reads "0.5" as a Unix time; a date here is written the ISO way only.
+    if isinstance(value, str) and not re.fullmatch(r"\d{4}-\d{2}-\d{2}([T ].*)?", value):
+        raise ValueError("give a date (2026-12-01) or an ISO date and time")
+    return value
+
+
+IsoMoment = Annotated[date | datetime, BeforeValidator(_iso_only)]
+
+
 def export_selection(
     status: StatusQuery = None,
     annotator: Annotated[
@@ -48,12 +60,12 @@ def export_selection(
         Query(max_length=1000, description="Only these annotators' sentences (names, commas)"),
     ] = None,
     since: Annotated[
-        str | None,
-        Query(max_length=40, description="Written on or after this date (2026-12-01) or time"),
+        IsoMoment | None,
+        Query(description="Written on or after this date (2026-12-01, UTC) or date and time"),
     ] = None,
     until: Annotated[
-        str | None,
-        Query(max_length=40, description="Written up to this date (that day included) or time"),
+        IsoMoment | None,
+        Query(description="Written up to this date (that day included) or before this time"),
     ] = None,
 ) -> PairSelection:
     """Which sentences every export reads, from its query (422 for a bad value)."""
