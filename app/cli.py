@@ -464,6 +464,12 @@ def cmd_users_create(args: argparse.Namespace) -> int:
         password = getpass.getpass(f"password for {args.name}: ")
     engine = make_engine(settings.resolved_database_url)
     with make_session_factory(engine)() as session:
+        existing = user_service.get_by_name(session=session, name=args.name)
+        if args.if_missing and existing is not None:
+            # README's first command runs this on every start: a second run is not a failure.
+            print(f"{existing.role} {existing.name} exists already: left as it is")
+            engine.dispose()
+            return 0
         user = user_service.create(
             session=session, name=args.name, role=args.role, password=password
         )
@@ -695,6 +701,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--password", help="sign-in password (or --ask-password)")
     p.add_argument("--ask-password", action="store_true", help="read the password from the tty")
     p.add_argument("--token", action="store_true", help="also issue an API token (last line)")
+    p.add_argument(
+        "--if-missing",
+        action="store_true",
+        help="a user of that name already there is left as it is (exit 0), not an error",
+    )
     p.set_defaults(func=cmd_users_create)
     p = users.add_parser("token", help="issue a new API token for a user", parents=[common])
     p.add_argument("name", help="the user's sign-in name")

@@ -13,6 +13,7 @@ from app.deps import SessionDep, app_root
 from app.errors import InvalidInput
 from app.ratelimit import RateLimited
 from app.routing import SIGN_IN, GuardedRoute, body_limit
+from app.stats.first_steps import first_steps
 from app.users.schemas import PASSWORD_MAX_CHARS
 from app.users.service import SETUP_PASSWORD
 from app.web.context import page_user, render
@@ -134,5 +135,8 @@ def favicon() -> Response:
 
 
 @router.get("/")
-def home(request: Request, user: auth.AnnotatorPage) -> Response:
-    return render(request, "home.html", user)
+def home(request: Request, user: auth.AnnotatorPage, session: SessionDep) -> Response:
+    # Researchers see the path from upload to describe, and which step is next.
+    steps = first_steps(session) if user.has_role("researcher") else []
+    next_step = next((i for i, step in enumerate(steps) if not step.done), None)
+    return render(request, "home.html", user, steps=steps, next_step=next_step)

@@ -93,3 +93,31 @@ def test_migrate_brings_a_database_to_head_and_check_says_so(data_dir, capsys):
     assert main(["migrate", "--data-dir", str(data_dir)]) == 0
     assert capsys.readouterr().out.strip() == f"already at {head}"
     assert main(["migrate", "--check", "--data-dir", str(data_dir)]) == 0
+
+
+def test_users_create_if_missing_leaves_an_existing_user_and_says_so(data_dir, capsys):
+    """README's first command creates the admin on every run: the second run is no failure."""
+    command = ["users", "create", "admin", "--role", "admin", "--data-dir", str(data_dir)]
+    assert main([*command, "--password", "change-me-now", "--if-missing"]) == 0
+    assert "created admin admin" in capsys.readouterr().out
+    assert main([*command, "--password", "another-one-9", "--if-missing"]) == 0
+    out = capsys.readouterr().out
+    assert out == "admin admin exists already: left as it is\n"
+    assert "error" not in out.lower()
+    # Without the flag it is still an error, and the password was not changed by either run.
+    assert main([*command, "--password", "another-one-9"]) != 0
+    assert "already exists" in capsys.readouterr().err
+    app = create_app(Settings(data_dir=data_dir, allowed_hosts=["testserver"]))
+    try:
+        with TestClient(app) as client:
+            # Still the first password: README's, which asks for a new one at sign-in.
+            first = client.post(
+                "/api/v1/auth/login", json={"name": "admin", "password": "change-me-now"}
+            )
+            assert first.status_code == 403 and "choose a new one" in first.text
+            later = client.post(
+                "/api/v1/auth/login", json={"name": "admin", "password": "another-one-9"}
+            )
+            assert later.status_code == 401
+    finally:
+        close_app(app)

@@ -162,3 +162,39 @@ def test_an_unknown_page_is_an_html_404_with_navigation_and_the_api_keeps_json(
     assert plain.status_code == 404 and plain.json() == {"detail": "Not Found"}
     page_404 = client.get("/no-such-page", headers=html)
     assert page_404.status_code == 404 and "text/html" in page_404.headers["content-type"]
+
+
+def test_the_home_page_shows_the_path_and_names_the_next_step(
+    live_server, page, session_factory, settings
+):
+    """Issue 19 item 13: upload -> annotate -> pair -> train -> describe, with what is done and
+    what is next (pairing is the step people miss)."""
+    from app.annotation.models import Annotation, Segment
+    from app.training.models import ModelVersion
+
+    researcher, _ = make_user(session_factory, "researcher", name="rex")
+    make_user(session_factory, "annotator", name="ann")
+    sign_in(page, live_server, "rex")
+
+    def next_step():
+        page.goto(f"{live_server}/")
+        return page.locator(".step.next a").inner_text()
+
+    assert next_step() == "Upload clips"
+    (clip_id,) = add_clips(session_factory, settings, ["walk"])
+    assert next_step() == "Annotate"
+    expect(page.locator('.step[data-step="1"]')).to_contain_text("1 clip")
+    add_annotation(session_factory, clip_id, researcher.id, "a person walks forward")
+    assert next_step() == "Pair sentences with segments"
+    expect(page.locator(".step.next")).to_contain_text("linked to a segment")
+    with session_factory() as session:
+        annotations = session.query(Annotation).all()
+        session.add(Segment(clip_id=clip_id, start_frame=0, end_frame=30, annotations=annotations))
+        session.commit()
+    assert next_step() == "Train"
+    with session_factory() as session:
+        session.add(ModelVersion(path="m.msm", sha256="0" * 64, n_symbols=1, is_active=True))
+        session.commit()
+    assert next_step() == "Describe"
+    expect(page.locator(".step.done")).to_have_count(4)
+    shoot(page, "home-first-steps")
