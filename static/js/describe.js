@@ -245,7 +245,10 @@ function showTimeline(pieces, clip) {
       player.play().catch(() => {});
     }
   };
-  strip.replaceChildren(...pieces.map((piece, i) => {
+  // Each bar placed to scale on the clip's time; its number matches the list below, which
+  // stays readable however many (and however short) the pieces are.
+  const at = (t) => `${(100 * (t - start) / total).toFixed(3)}%`;
+  const buttons = pieces.map((piece, i) => {
     const top = piece.sentences[0];
     const label = top ? top.text : "?";
     const button = h("button", {
@@ -254,14 +257,40 @@ function showTimeline(pieces, clip) {
       role: "listitem",
       "aria-pressed": "false",
       "data-start": String(piece.start_s),
-      style: `flex-grow:${((piece.end_s - piece.start_s) / total).toFixed(4)}`,
-      title: `${piece.start_s.toFixed(2)}–${piece.end_s.toFixed(2)} s: ${label}`,
+      style: `left:${at(piece.start_s)};width:${at(start + piece.end_s - piece.start_s)}`,
+      title: `${i + 1}. ${piece.start_s.toFixed(2)}–${piece.end_s.toFixed(2)} s: ${label}`,
+      "aria-label": `${i + 1}. ${piece.start_s.toFixed(2)}–${piece.end_s.toFixed(2)} s: ${label}`,
       onclick: () => choose(piece, button),
     }, h("span", { class: "timeline-index" }, `${i + 1}`), h("span", { class: "timeline-text" }, label));
     return button;
+  });
+  strip.replaceChildren(...buttons);
+  $("timeline-ruler").replaceChildren(...rulerTicks(start, start + total).map((t) =>
+    h("span", { class: "ruler-tick", style: `left:${at(t)}` }, `${Number(t.toFixed(2))} s`)));
+  $("timeline-list").replaceChildren(...pieces.map((piece, i) => {
+    const top = piece.sentences[0];
+    return h("li", { class: piece.not_sure ? "unsure" : "" },
+      h("button", { type: "button", class: "link-button", onclick: () => choose(piece, buttons[i]) },
+        `${piece.start_s.toFixed(2)}–${piece.end_s.toFixed(2)} s`),
+      ` ${top ? top.text : "no sentence"}`,
+      top ? h("span", { class: "muted" }, ` ${percent(top.probability)}`) : null,
+      piece.not_sure ? h("span", { class: "badge not-sure-badge" }, "not sure") : null);
   }));
   detail.textContent = `${pieces.length} motion${pieces.length === 1 ? "" : "s"}: choose one.`;
   box.hidden = false;
+}
+
+// Ticks at a round step (0.1, 0.2, 0.5, 1, 2, 5, 10 ... s) giving at most about 8 labels.
+function rulerTicks(from, to) {
+  const span = to - from;
+  let step = 0.1;
+  for (const s of [0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 30, 60, 120, 300, 600]) {
+    step = s;
+    if (span / s <= 8) break;
+  }
+  const ticks = [];
+  for (let t = Math.ceil(from / step - 1e-9) * step; t <= to + 1e-9; t += step) ticks.push(t);
+  return ticks;
 }
 
 function showResult(result, clip, range) {

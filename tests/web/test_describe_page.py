@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import pytest
 from playwright.sync_api import expect
 
 from app.annotation.models import Segment
@@ -99,6 +100,21 @@ def test_describe_timeline_strip_and_subject(live_server, page, app, session_fac
     pieces = page.locator("#timeline-strip .timeline-piece")
     expect(page.locator("#timeline")).to_be_visible()
     assert pieces.count() >= 1
+    # To scale on a time ruler (issue 19 item 12): each bar as wide as its share of the clip,
+    # side by side, with a numbered list that stays readable.
+    geometry = page.evaluate(
+        """() => { const strip = document.querySelector('#timeline-strip').getBoundingClientRect();
+          return [...document.querySelectorAll('#timeline-strip .timeline-piece')].map((b) => {
+            const r = b.getBoundingClientRect();
+            return [(r.left - strip.left) / strip.width, r.width / strip.width,
+                    Number(b.dataset.start)]; }); }"""
+    )
+    assert geometry[0][0] == pytest.approx(0.0, abs=0.01)
+    assert sum(w for _, w, _ in geometry) == pytest.approx(1.0, abs=0.02)
+    for (left, width, _), (next_left, _, _) in zip(geometry, geometry[1:], strict=False):
+        assert left + width == pytest.approx(next_left, abs=0.01)
+    assert page.locator("#timeline-ruler .ruler-tick").count() >= 2
+    expect(page.locator("#timeline-list li")).to_have_count(pieces.count())
     pieces.first.click()
     expect(pieces.first).to_have_attribute("aria-pressed", "true")
     expect(page.locator("#timeline-detail")).to_contain_text("0.00")
