@@ -77,6 +77,14 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
     )
 
 
+def preview(session: Session, job: Job, *, media_dir: Path) -> None:
+    """Render the Describe upload ``job.payload["token"]``'s preview video (kept an hour)."""
+    from app.clips import previews
+
+    previews.render(media_dir, token=str(job.payload["token"]))
+    log.info("preview %s rendered", str(job.payload["token"])[:8])
+
+
 def uncertainty(
     session: Session, job: Job, *, models_dir: Path, media_dir: Path, min_authors: int = 1
 ) -> None:

@@ -57,6 +57,7 @@ JOB_FUNCTIONS: dict[str, JobFunction] = {
     "train": jobs.train,
     "stats": jobs.stats,
     "uncertainty": jobs.uncertainty,
+    "preview": jobs.preview,
 }
 # What to clean up for a job whose worker died holding it: ``cleanup(session, job, failed=...,
 # **arguments[kind])``.
@@ -76,6 +77,7 @@ def job_arguments(settings: Settings) -> dict[str, dict[str, Any]]:
     """Keyword arguments of each job function, from the settings."""
     return {
         "render": {"media_dir": settings.media_dir},
+        "preview": {"media_dir": settings.media_dir},
         "train": {"place": jobs.run_place(settings)},
         "uncertainty": {
             "models_dir": settings.models_dir,

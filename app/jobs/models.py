@@ -10,7 +10,7 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
 
-JOB_KINDS = frozenset({"render", "train", "stats", "uncertainty"})
+JOB_KINDS = frozenset({"render", "train", "stats", "uncertainty", "preview"})
 JOB_STATUSES = frozenset({"queued", "running", "succeeded", "failed"})
 
 

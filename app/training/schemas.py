@@ -80,6 +80,15 @@ class TimelinePiece(BaseModel):
     not_sure: bool
 
 
+class PreviewPublic(BaseModel):
+    token: str
+    status: str = Field(description="rendering, ready or failed")
+    expires_at: UtcDatetime
+    status_url: str = Field(description="GET it until status is ready")
+    video_url: str | None = Field(description="The MP4, once ready")
+    error: str | None = None
+
+
 class DescriptionPublic(BaseModel):
     model_version: int
     sentences: list[DescribedSentence]
@@ -90,4 +99,9 @@ class DescriptionPublic(BaseModel):
     )
     timeline: list[TimelinePiece] | None = Field(
         default=None, description="with timeline=true: the clip's motion primitives, described"
+    )
+    preview: PreviewPublic | None = Field(
+        default=None,
+        description="with preview=true: the upload's preview video, rendered by the worker and "
+        "kept for an hour (follow its status_url)",
     )

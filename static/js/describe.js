@@ -33,6 +33,8 @@ function fieldError(id, input, message) {
 }
 
 // --- video of a library clip --------------------------------------------------------------
+let previewSeq = 0; // the upload whose preview video is being followed (followPreview)
+
 function showVideo(clip) {
   const box = $("describe-video");
   const player = $("describe-player");
@@ -114,6 +116,8 @@ function hideResult() {
   $("result").hidden = true;
   $("result-hint").hidden = false;
   $("timeline").hidden = true;
+  previewSeq++; // an earlier upload's preview stops being followed
+  $("preview-status").hidden = true;
 }
 
 async function describe(event) {
@@ -149,6 +153,8 @@ async function describe(event) {
   const subject = $("describe-subject").value.trim();
   if (subject) data.append("subject", subject);
   if ($("describe-timeline").checked) data.append("timeline", "true");
+  // A preview is for uploads; a library clip has its own video.
+  if (!clip && $("describe-preview").checked) data.append("preview", "true");
 
   const button = $("describe-submit");
   button.disabled = true;
@@ -240,7 +246,7 @@ function showTimeline(pieces, clip) {
       piece.sentences.length > 1 ? h("span", { class: "muted" },
         ` · also: ${piece.sentences.slice(1).map((s) => s.text).join("; ")}`) : null,
     ].filter((part) => part !== null));
-    if (clip && !$("describe-video").hidden) {
+    if (!$("describe-video").hidden) {
       player.currentTime = piece.start_s;
       player.play().catch(() => {});
     }
@@ -325,6 +331,37 @@ function showResult(result, clip, range) {
     seekToRange();
   }
   showTimeline(result.timeline, clip);
+  if (!clip && result.preview) followPreview(result.preview);
+}
+
+// An upload's preview video: the worker renders it; poll its status until it is ready (or
+// failed), then play it in the same player as a library clip's video.
+async function followPreview(preview) {
+  const seq = ++previewSeq;
+  const note = $("preview-status");
+  note.hidden = false;
+  note.textContent = "Rendering the preview video…";
+  for (let attempt = 0; attempt < 240 && seq === previewSeq; attempt++) {
+    let state;
+    try {
+      state = await api(preview.status_url.replace(/^.*\/api\/v1/, ""));
+    } catch (err) {
+      note.textContent = `No preview: ${err.detail || String(err)}`;
+      return;
+    }
+    if (seq !== previewSeq) return;
+    if (state.status === "ready") {
+      showVideo({ video_url: state.video_url.replace(/^.*?\/api\/v1/, "/api/v1") });
+      note.textContent = `Preview video kept until ${new Date(state.expires_at)
+        .toLocaleTimeString(undefined, { timeStyle: "short" })}; choose a piece to play it.`;
+      return;
+    }
+    if (state.status === "failed") {
+      note.textContent = `The preview could not be rendered: ${state.error || "no reason given"}`;
+      return;
+    }
+    await new Promise((resolve) => setTimeout(resolve, 1000));
+  }
 }
 
 form.addEventListener("submit", describe);

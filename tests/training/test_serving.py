@@ -182,3 +182,56 @@ def test_describe_loads_the_active_model_once(client, session_factory, settings,
             version_service.load_active_model(session=session, models_dir=settings.models_dir)[1]
             is model
         )
+
+
+def test_describe_with_a_preview_keeps_the_upload_an_hour_for_its_video(
+    client, session_factory, settings, rng
+):
+    """Issue 19 item 12: an uploaded clip gets a preview video the worker renders, kept for an
+    hour and for its owner only, so the timeline can be played as for a library clip."""
+    import os
+    import time
+
+    from app.clips import previews
+    from worker import jobs as worker_jobs
+
+    build_dataset(session_factory, settings, rng, clips_per_action=1)
+    train(session_factory, settings)
+    _, headers = make_user(session_factory, "researcher")
+    _, other = make_user(session_factory, "researcher")
+    n_clips = row_counts(session_factory)[0]
+    data = make_clip("wave", rng=np.random.default_rng(5), duration_s=2.0).encode()
+    response = upload(client, headers, data, k=2, preview="true")
+    assert response.status_code == 200, response.text
+    preview = response.json()["preview"]
+    assert preview["status"] == "rendering" and preview["video_url"] is None
+    token = preview["token"]
+    assert preview["status_url"].endswith(f"/api/v1/describe/previews/{token}")
+    assert client.get(preview["status_url"], headers=other).status_code == 404  # not theirs
+    assert client.get(f"{preview['status_url']}/video", headers=headers).status_code == 404
+
+    # The worker's job renders it (as the worker would run it).
+    with session_factory() as session:
+        job = session.scalar(select(Job).where(Job.kind == "preview"))
+        assert job is not None and job.payload == {"token": token}
+        worker_jobs.preview(session, job, media_dir=settings.media_dir)
+    ready = client.get(preview["status_url"], headers=headers).json()
+    assert ready["status"] == "ready" and ready["video_url"].endswith("/video")
+    video = client.get(ready["video_url"], headers=headers)
+    assert video.status_code == 200 and video.headers["content-type"] == "video/mp4"
+    assert video.content[4:8] == b"ftyp"  # an MP4
+    assert client.get(ready["video_url"], headers=other).status_code == 404
+    # No clip row: a preview is not a clip.
+    assert row_counts(session_factory)[0] == n_clips
+    # An hour later it is gone, files and all.
+    folder = settings.media_dir / previews.PREVIEW_DIR
+    old = time.time() - previews.PREVIEW_TTL_S - 60
+    for path in folder.iterdir():
+        os.utime(path, (old, old))
+    assert client.get(preview["status_url"], headers=headers).status_code == 404
+    assert previews.remove_expired(settings.media_dir) >= 3
+    assert list(folder.iterdir()) == []
+    # Without asking, nothing is kept (test_describe_new_clip_returns_sentences_and_symbols).
+    assert upload(client, headers, data, k=2).json()["preview"] is None
+    bad = upload(client, headers, data, k=2, preview="perhaps")
+    assert bad.status_code == 422

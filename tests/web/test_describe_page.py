@@ -7,13 +7,14 @@ import re
 import numpy as np
 import pytest
 from playwright.sync_api import expect
+from sqlalchemy import select
 
 from app.annotation.models import Segment
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.motion.bvh import parse_bvh, write_bvh
 from tests.utils import make_user, written_with_subject
-from tests.utils.browser import shoot, sign_in
+from tests.utils.browser import shoot, sign_in, wait_for_js
 from tests.utils.training import build_training_data, train_now
 
 MARKUP_SENTENCE = "<b>x</b> a person walks"
@@ -93,6 +94,7 @@ def test_describe_timeline_strip_and_subject(live_server, page, app, session_fac
     )
     page.fill("#describe-subject", "She")
     page.check("#describe-timeline")
+    page.check("#describe-preview")
     page.click("#describe-submit")
     expect(page.locator("#sentences li.sentence").first).to_be_visible(timeout=15_000)
     for text in page.locator("#sentences .sentence-text").all_inner_texts():
@@ -119,6 +121,26 @@ def test_describe_timeline_strip_and_subject(live_server, page, app, session_fac
     expect(pieces.first).to_have_attribute("aria-pressed", "true")
     expect(page.locator("#timeline-detail")).to_contain_text("0.00")
     expect(page.locator("#timeline-detail")).to_contain_text("she ")
+    # The upload's preview video (issue 19 item 12): the worker renders it (run here, as the
+    # live server has no worker), the page follows it and plays the piece chosen.
+    expect(page.locator("#preview-status")).to_contain_text("Rendering the preview")
+    from app.jobs.models import Job
+    from worker import jobs as worker_jobs
+
+    with session_factory() as session:
+        job = session.scalars(select(Job).where(Job.kind == "preview")).one()
+        worker_jobs.preview(session, job, media_dir=app.state.settings.media_dir)
+    expect(page.locator("#preview-status")).to_contain_text(
+        "Preview video kept until", timeout=10_000
+    )
+    expect(page.locator("#describe-video")).to_be_visible()
+    wait_for_js(page, "document.getElementById('describe-player').readyState > 0")
+    pieces.last.click()
+    start = float(pieces.last.get_attribute("data-start"))
+    wait_for_js(
+        page,
+        f"Math.abs(document.getElementById('describe-player').currentTime - {start}) < 0.6",
+    )
     shoot(page, "describe-timeline")
 
 

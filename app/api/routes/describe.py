@@ -6,22 +6,28 @@ import functools
 import math
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from typing import Annotated, Any
 
 import anyio
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Depends, Path, Request
+from fastapi.responses import FileResponse
 
 from app import metrics, ratelimit
 from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
 from app.bounds import MAX_SECONDS, TEXT_PATTERN, check_text
+from app.clips import previews
+from app.deps import app_root
 from app.errors import InvalidInput
+from app.jobs import service as job_service
 from app.routing import MULTIPART_OVERHEAD_BYTES, UPLOAD, GuardedRoute, body_limit
 from app.training import serving
 from app.training.schemas import (
     DescribedSentence,
     DescribedSymbol,
     DescriptionPublic,
+    PreviewPublic,
     TimelinePiece,
 )
 from app.users.models import User
@@ -67,6 +73,12 @@ _DESCRIBE_BODY = {
                         "default": False,
                         "description": "also split the clip into motion primitives, each described",
                     },
+                    "preview": {
+                        "type": "boolean",
+                        "default": False,
+                        "description": "keep the upload an hour for a preview video the worker "
+                        "renders (otherwise nothing of it is stored)",
+                    },
                 },
                 "additionalProperties": False,
             }
@@ -84,6 +96,7 @@ class DescribeRequest:
     k: int
     subject: str | None
     timeline: bool
+    preview: bool = False
 
 
 def _number(value: Any, name: str) -> float | None:
@@ -158,7 +171,7 @@ async def read_describe_request(
         request,
         max_bytes=settings.upload_max_bytes,
         default_name="upload.bvh",
-        fields=frozenset({"start_s", "end_s", "k", "subject", "timeline"}),
+        fields=frozenset({"start_s", "end_s", "k", "subject", "timeline", "preview"}),
     )
     return DescribeRequest(
         filename=upload.filename,
@@ -168,6 +181,7 @@ async def read_describe_request(
         k=_count(upload.fields.get("k")),
         subject=_subject(upload.fields.get("subject")),
         timeline=_flag(upload.fields.get("timeline"), "timeline"),
+        preview=_flag(upload.fields.get("preview"), "preview"),
     )
 
 
@@ -242,11 +256,26 @@ async def describe(
     def sentences(pairs: list[tuple[str, float]]) -> list[DescribedSentence]:
         return [DescribedSentence(text=t, probability=round(p, 4)) for t, p in pairs]
 
+    preview = None
+    if body.preview:
+        # Described: the upload is a valid BVH. Kept for its video only when asked for.
+        stored = await anyio.to_thread.run_sync(
+            functools.partial(previews.store, settings.media_dir, owner_id=user.id, data=body.data)
+        )
+
+        def queue() -> None:
+            job_service.enqueue(session=session, kind="preview", payload={"token": stored.token})
+            session.commit()
+
+        await anyio.to_thread.run_sync(queue)
+        preview = _preview_public(request, stored)
+
     return DescriptionPublic(
         model_version=result.model_version,
         sentences=sentences(result.sentences),
         symbols=[DescribedSymbol.model_validate(s) for s in result.symbols],
         not_sure=result.not_sure,
+        preview=preview,
         timeline=None
         if result.timeline is None
         else [
@@ -259,3 +288,42 @@ async def describe(
             for p in result.timeline
         ],
     )
+
+
+def _preview_public(request: Request, state: previews.PreviewStatus) -> PreviewPublic:
+    base = f"{app_root(request)}/api/v1/describe/previews/{state.token}"
+    return PreviewPublic(
+        token=state.token,
+        status=state.status,
+        expires_at=datetime.fromtimestamp(state.expires_at, tz=UTC),
+        status_url=base,
+        video_url=f"{base}/video" if state.status == "ready" else None,
+        error=state.error,
+    )
+
+
+@router.get("/describe/previews/{token}", response_model=PreviewPublic)
+def read_preview(
+    token: Annotated[str, Path(max_length=64)],
+    request: Request,
+    user: CurrentUser,
+    settings: SettingsDep,
+) -> PreviewPublic:
+    """The preview of one's own Describe upload: rendering, ready (with its video) or failed;
+    404 once it expired (an hour) or for anyone else's."""
+    return _preview_public(
+        request, previews.status(settings.media_dir, token=token, user_id=user.id)
+    )
+
+
+@router.get(
+    "/describe/previews/{token}/video",
+    response_class=FileResponse,
+    responses={200: {"content": {"video/mp4": {}}}},
+)
+def read_preview_video(
+    token: Annotated[str, Path(max_length=64)], user: CurrentUser, settings: SettingsDep
+) -> FileResponse:
+    """The preview's MP4 (404 until it is ready, after it expired, or for anyone else)."""
+    path = previews.video_file(settings.media_dir, token=token, user_id=user.id)
+    return FileResponse(path, media_type="video/mp4", headers={"Cache-Control": "private"})
