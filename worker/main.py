@@ -67,6 +67,7 @@ RECLAIM_FUNCTIONS: dict[str, JobFunction] = {
 }
 SHUTDOWN_GRACE_S = 5.0
 UNCERTAINTY_CHECK_S = 30.0  # how often an idle worker looks for clips the model has not scored
+PREVIEW_SWEEP_S = 300.0  # how often an idle worker removes Describe previews over an hour old
 UNCERTAINTY_RETRY_S = 600.0  # before queueing again for a clip a job left unscored
 RETRY_BASE_S = 5.0  # first retry delay; doubles per attempt, at most RETRY_MAX_S
 RETRY_MAX_S = 300.0
@@ -175,6 +176,7 @@ class Worker:
         self._abandon = threading.Event()
         self._stop_time = 0.0
         self._next_uncertainty_check = 0.0
+        self._next_preview_sweep = 0.0
         self._last_uncertainty_queue: tuple[tuple[int, int], float] | None = None
 
     # --- control ----------------------------------------------------------------------------
@@ -256,10 +258,19 @@ class Worker:
         return len(reclaimed)
 
     def when_idle(self) -> None:
-        """What the worker does between jobs: score new clips' uncertainty under the active
-        model, and queue a timed training run when one is due (``auto_train_minutes``).
+        """What the worker does between jobs: remove Describe previews over an hour old, score
+        new clips' uncertainty under the active model, and queue a timed training run when one
+        is due (``auto_train_minutes``).
         A failure is logged; the claim loop goes on."""
         now = time.monotonic()
+        if "preview" in self.functions and now >= self._next_preview_sweep:
+            self._next_preview_sweep = now + PREVIEW_SWEEP_S
+            from app.clips import previews
+
+            try:
+                previews.remove_expired(self.settings.media_dir)
+            except OSError:
+                log.exception("could not remove expired Describe previews")
         if "uncertainty" in self.functions and now >= self._next_uncertainty_check:
             self._next_uncertainty_check = now + UNCERTAINTY_CHECK_S
             # What the last call queued is remembered for UNCERTAINTY_RETRY_S: a job that left

@@ -413,3 +413,17 @@ def test_worker_stops_when_parent_dies(settings, database_url, tmp_path):
             os.kill(pid, signal.SIGKILL)
     text = log.read_text()
     assert "is gone: stopping" in text and "stopped" in text
+
+
+def test_an_idle_worker_removes_describe_previews_over_an_hour_old(session_factory, settings):
+    from app.clips import previews
+
+    old = previews.store(settings.media_dir, owner_id=1, data=b"HIERARCHY\n")
+    fresh = previews.store(settings.media_dir, owner_id=1, data=b"HIERARCHY\n")
+    folder = settings.media_dir / previews.PREVIEW_DIR
+    hour_ago = time.time() - previews.PREVIEW_TTL_S - 1
+    for path in folder.glob(f"{old.token}.*"):
+        os.utime(path, (hour_ago, hour_ago))
+    worker = Worker(session_factory=session_factory, settings=settings, arguments={})
+    worker.when_idle()
+    assert sorted(p.stem for p in folder.iterdir()) == [fresh.token, fresh.token]
