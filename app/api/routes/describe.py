@@ -1,4 +1,5 @@
-"""Describe an uploaded BVH clip in sentences with the active model (stores nothing)."""
+"""Describe an uploaded BVH clip in sentences with the active model (stores nothing, unless
+the user asks for a preview video: ``app.clips.previews``, kept an hour, owner only)."""
 
 from __future__ import annotations
 
