@@ -67,6 +67,8 @@ class Settings(BaseSettings):
     task_coverage_floor: int = Field(
         default=2, ge=0
     )  # "uncertain": sentences every clip gets first
+    # Gold tasks a new annotator does first, told how their sentence compares (app.annotation.gold).
+    gold_tasks: int = Field(default=3, ge=0, le=100)
     # When the annotate page offers the model's sentence as a draft (app.annotation.drafts).
     draft_mode: Literal["off", "after-typing", "always"] = "off"
     # What training makes of accepted drafts: exclude | once | include (drafts.DRAFT_POLICIES).

@@ -330,6 +330,11 @@ class TaskPublic(BaseModel):
         description="When to offer the model's draft (GET /clips/{clip_id}/draft): off, "
         "after-typing or always",
     )
+    gold: bool = Field(
+        default=False,
+        description="A qualification task on a gold clip: after saving, GET "
+        "/annotations/{id}/gold-feedback says how the sentence compares",
+    )
 
 
 class TaskSkipCreate(BaseModel):

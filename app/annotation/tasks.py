@@ -103,6 +103,7 @@ class Task:
     segment_id: int | None
     reason: str
     score: float
+    gold: bool = False  # a qualification task on a gold clip (app.annotation.gold)
 
     @property
     def clip_id(self) -> int:
@@ -323,6 +324,37 @@ def choose_task(
         segment_id=segment.id if segment is not None else None,
         reason=reason,
         score=best.score,
+    )
+
+
+def gold_task(
+    *,
+    session: Session,
+    user: User,
+    clip_id: int,
+    n_done: int,
+    gold_tasks: int,
+    subject_words: Sequence[str],
+    policy: TaskPolicy | None = None,
+) -> Task:
+    """A new annotator's qualification task on the gold clip ``clip_id`` (task ``n_done + 1``
+    of ``gold_tasks``): its sentence is compared with the clip's approved ones after saving."""
+    policy = policy or TaskPolicy()
+    clip = session.get(Clip, clip_id)
+    if clip is None:
+        raise NotFound(f"clip {clip_id} not found")
+    times = list(session.scalars(select(Annotation.time_s).where(Annotation.clip_id == clip.id)))
+    return Task(
+        clip=clip,
+        time_s=playback_time(clip.duration_s, times, bandwidth_s=policy.bandwidth_s),
+        subject=pick_subject(subject_words, user.n_annotations or 0),
+        segment_id=None,
+        reason=(
+            f"qualification: gold task {n_done + 1} of {gold_tasks}, a clip whose sentences an "
+            "admin vouches for; after saving you see how yours compares"
+        ),
+        score=0.0,
+        gold=True,
     )
 
 

@@ -9,6 +9,7 @@ from app.api.routes import (
     clips,
     describe,
     export,
+    gold,
     guidance,
     models,
     pairing,
@@ -41,3 +42,4 @@ api_router.include_router(boundaries.router, tags=["segments"])
 api_router.include_router(pairing.router, tags=["segments"])
 api_router.include_router(guidance.router, tags=["annotations"])
 api_router.include_router(task_strategy.router, tags=["tasks"])
+api_router.include_router(gold.router, tags=["gold"])

@@ -6,7 +6,7 @@ import random
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import JSON, ForeignKey, Index, String
+from sqlalchemy import JSON, ForeignKey, Index, String, false
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
@@ -75,6 +75,9 @@ class Clip(Base):
     # task choice spreads the crowd over motions and discounts doubts answered since.
     uncertainty_symbol: Mapped[int | None] = mapped_column(default=None)
     uncertainty_n: Mapped[int | None] = mapped_column(default=None)
+    # Gold: an admin vouches for its approved sentences; new annotators qualify on such clips
+    # and every annotator's sentences there are compared with them (app.annotation.gold).
+    is_gold: Mapped[bool] = mapped_column(default=False, server_default=false())
     # The same model's timeline of the clip, written with the uncertainty: pieces
     # ``{start_s, end_s, sentence, predicate, probability}`` offered as drafts (None: none yet).
     drafts: Mapped[list[dict[str, Any]] | None] = mapped_column(JSON, default=None)

@@ -565,3 +565,46 @@ for (const id of Object.keys(EXPORTS)) {
   });
 }
 updateExports();
+
+// --- gold clips and annotator quality --------------------------------------------------------
+async function loadGold() {
+  try {
+    const [clips, quality] = await Promise.all([api("/gold-clips"), api("/stats/annotators")]);
+    $("gold-clips").replaceChildren(...(clips.length ? clips.map((c) => h("li", {},
+      h("a", { href: url(`/clips/${c.clip_id}/segment`) }, `${c.clip_id} · ${c.name}`),
+      ` · ${c.n_references} reference sentence${c.n_references === 1 ? "" : "s"}`))
+      : [h("li", { class: "muted" }, "No gold clip yet.")]));
+    const rated = quality.filter((q) => q.gold_agreement !== null);
+    $("quality-chart").replaceChildren(...(rated.length ? [hBarChart(
+      rated.map((q) => ({ label: q.annotator, value: q.gold_agreement })),
+      { label: "Agreement with the gold sentences per annotator", max: 1,
+        format: (v) => `${Math.round(v * 100)} %`, className: "quality-chart" })] : []));
+    $("quality-table").querySelector("tbody").replaceChildren(...quality.map((q) => h("tr",
+      { "data-annotator": q.annotator },
+      h("td", {}, q.annotator), h("td", {}, String(q.n_sentences)), h("td", {}, String(q.n_gold)),
+      h("td", {}, pct(q.gold_agreement)),
+      h("td", {}, q.median_task_s === null ? "—" : `${q.median_task_s.toFixed(0)} s`),
+      h("td", {}, pct(q.skip_rate)))));
+  } catch (err) {
+    $("gold-error").textContent = err.detail || String(err);
+  }
+}
+
+async function markGold(gold) {
+  const id = Number($("gold-clip").value);
+  $("gold-error").textContent = "";
+  if (!Number.isInteger(id) || id < 1) {
+    $("gold-error").textContent = "Give the clip's id (the number on the Clips page).";
+    return;
+  }
+  try {
+    const clip = await api(`/clips/${id}/gold`, { method: "PUT", json: { gold } });
+    toast(gold ? `Clip ${clip.clip_id} is gold` : `Clip ${clip.clip_id} is no longer gold`);
+    await loadGold();
+  } catch (err) {
+    $("gold-error").textContent = err.detail || String(err);
+  }
+}
+$("gold-form").addEventListener("submit", (event) => { event.preventDefault(); markGold(true); });
+$("gold-unmark").addEventListener("click", () => markGold(false));
+loadGold();

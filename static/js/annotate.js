@@ -586,6 +586,7 @@ async function submit() {
       showDraftBox();
     }
     offerUndo(saved);
+    if (inTask && task.gold) showGoldFeedback(saved);
     refreshProgress({ afterSave: true });
     store();
     if (inTask) await loadTask();
@@ -616,6 +617,21 @@ form.addEventListener("submit", (event) => {
   event.preventDefault();
   submit();
 });
+
+// A qualification task on a gold clip: how the saved sentence compares with the sentences an
+// admin vouches for (the content words it shares with the closest one).
+async function showGoldFeedback(saved) {
+  const box = $("gold-feedback");
+  try {
+    const got = await api(`/annotations/${saved.id}/gold-feedback`);
+    box.textContent = `Gold task: your sentence shares ${Math.round(got.agreement * 100)} % ` +
+      `of its content words with the closest reference sentence (“${got.closest}”, one of ` +
+      `${got.n_references}).`;
+    box.hidden = false;
+  } catch {
+    box.hidden = true;
+  }
+}
 
 // The Undo button names the save it takes back: after a skip or a flag it is still that one.
 function offerUndo(saved) {

@@ -6,6 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
+from app.annotation import gold as gold_service
 from app.annotation import service as annotation_service
 from app.annotation import task_settings
 from app.annotation import tasks as task_service
@@ -36,6 +37,7 @@ def task_public(task: task_service.Task, draft_mode: DraftMode = "off") -> TaskP
         segment_id=task.segment_id,
         reason=task.reason,
         score=task.score,
+        gold=task.gold,
         clip=TaskClip(
             id=clip.id,
             name=clip.name,
@@ -61,13 +63,27 @@ def read_next_task(session: SessionDep, settings: SettingsDep, user: AnnotatorUs
         strategy=settings.task_strategy,
         coverage_floor=settings.task_coverage_floor,
     )
-    task = task_service.choose_task(
-        session=session,
-        user=user,
-        subject_words=settings.subject_words,
-        model=model,
-        policy=policy,
-    )
+    # Annotators (not researchers trying the page) qualify on gold clips first.
+    gold_tasks = 0 if user.has_role("researcher") else settings.gold_tasks
+    due = gold_service.next_gold_clip(session=session, user=user, gold_tasks=gold_tasks)
+    if due is not None:  # a new annotator qualifies on gold clips first
+        task = task_service.gold_task(
+            session=session,
+            user=user,
+            clip_id=due[0],
+            n_done=due[1],
+            gold_tasks=settings.gold_tasks,
+            subject_words=settings.subject_words,
+            policy=policy,
+        )
+    else:
+        task = task_service.choose_task(
+            session=session,
+            user=user,
+            subject_words=settings.subject_words,
+            model=model,
+            policy=policy,
+        )
     return task_public(task, task_settings.draft_mode(session=session, default=settings.draft_mode))
 
 
