@@ -188,8 +188,10 @@ def test_installed_environment_is_the_test_lock():
 def test_install_commands_use_the_locks_with_hashes():
     readme = (ROOT / "README.md").read_text()
     service_command, test_command = re.findall(r"```bash\n(.*?)\n```", readme, re.S)[:2]
-    assert "pip install -q --require-hashes -r requirements/service.txt" in service_command
-    assert "pip install -q --require-hashes -r requirements/test.txt" in test_command
+    assert "pip install --progress-bar on --require-hashes -r requirements/service.txt" in (
+        service_command
+    )
+    assert "pip install --progress-bar on --require-hashes -r requirements/test.txt" in test_command
     for command in (service_command, test_command):
         # The package itself, with nothing resolved or built outside the lock.
         assert "pip install -q --no-deps --no-build-isolation -e ." in command

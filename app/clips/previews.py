@@ -25,7 +25,8 @@ from app.motion.render import MotionRenderer
 
 PREVIEW_DIR = "previews"
 PREVIEW_TTL_S = 3600.0
-_TOKEN = re.compile(r"[A-Za-z0-9_-]{32,64}")
+TOKEN_PATTERN = r"^[A-Za-z0-9_-]{32,64}$"  # secrets.token_urlsafe(32): 43 characters
+_TOKEN = re.compile(TOKEN_PATTERN)
 
 
 @dataclass(frozen=True)

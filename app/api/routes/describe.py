@@ -305,7 +305,7 @@ def _preview_public(request: Request, state: previews.PreviewStatus) -> PreviewP
 
 @router.get("/describe/previews/{token}", response_model=PreviewPublic)
 def read_preview(
-    token: Annotated[str, Path(max_length=64)],
+    token: Annotated[str, Path(max_length=64, pattern=previews.TOKEN_PATTERN)],
     request: Request,
     user: CurrentUser,
     settings: SettingsDep,
@@ -323,7 +323,9 @@ def read_preview(
     responses={200: {"content": {"video/mp4": {}}}},
 )
 def read_preview_video(
-    token: Annotated[str, Path(max_length=64)], user: CurrentUser, settings: SettingsDep
+    token: Annotated[str, Path(max_length=64, pattern=previews.TOKEN_PATTERN)],
+    user: CurrentUser,
+    settings: SettingsDep,
 ) -> FileResponse:
     """The preview's MP4 (404 until it is ready, after it expired, or for anyone else)."""
     path = previews.video_file(settings.media_dir, token=token, user_id=user.id)

@@ -13,6 +13,7 @@ from pydantic import BaseModel, BeforeValidator
 
 from app.annotation.pairs import STATUSES_PATTERN, PairSelection, parse_selection
 from app.api.deps import AdminUser, SessionDep, SettingsDep
+from app.bounds import Text
 from app.export import service as export_service
 from app.routing import GuardedRoute
 
@@ -43,9 +44,13 @@ def _include_unlinked(include: str | None) -> bool:
     return include == "unlinked"
 
 
+# A date (2026-12-01) or an ISO date and time; pydantic checks the calendar.
+ISO_MOMENT_PATTERN = r"^\d{4}-\d{2}-\d{2}([T ].*)?$"
+
+
 def _iso_only(value: object) -> object:
     # Pydantic reads "0.5" as a Unix time; a date here is written the ISO way only.
-    if isinstance(value, str) and not re.fullmatch(r"\d{4}-\d{2}-\d{2}([T ].*)?", value):
+    if isinstance(value, str) and not re.fullmatch(ISO_MOMENT_PATTERN, value):
         raise ValueError("give a date (2026-12-01) or an ISO date and time")
     return value
 
@@ -56,16 +61,22 @@ IsoMoment = Annotated[date | datetime, BeforeValidator(_iso_only)]
 def export_selection(
     status: StatusQuery = None,
     annotator: Annotated[
-        str | None,
+        Text | None,
         Query(max_length=1000, description="Only these annotators' sentences (names, commas)"),
     ] = None,
     since: Annotated[
         IsoMoment | None,
-        Query(description="Written on or after this date (2026-12-01, UTC) or date and time"),
+        Query(
+            description="Written on or after this date (2026-12-01, UTC) or date and time",
+            json_schema_extra={"pattern": ISO_MOMENT_PATTERN},
+        ),
     ] = None,
     until: Annotated[
         IsoMoment | None,
-        Query(description="Written up to this date (that day included) or before this time"),
+        Query(
+            description="Written up to this date (that day included) or before this time",
+            json_schema_extra={"pattern": ISO_MOMENT_PATTERN},
+        ),
     ] = None,
 ) -> PairSelection:
     """Which sentences every export reads, from its query (422 for a bad value)."""
