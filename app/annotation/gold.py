@@ -83,24 +83,29 @@ def next_gold_clip(*, session: Session, user: User, gold_tasks: int) -> tuple[in
     for nor skipped. None otherwise."""
     if gold_tasks <= 0:
         return None
+    # This runs on every /tasks/next: gold clips are few (a partial index holds just them), so
+    # list them first and touch the user's annotations only when there are some.
+    gold = list(session.scalars(select(Clip.id).where(Clip.is_gold).order_by(Clip.id)))
+    if not gold:
+        return None
     done = set(
         session.scalars(
             select(Annotation.clip_id)
-            .join(Clip, Clip.id == Annotation.clip_id)
-            .where(Annotation.annotator_id == user.id, Clip.is_gold)
+            .where(Annotation.annotator_id == user.id, Annotation.clip_id.in_(gold))
             .distinct()
         )
     )
     if len(done) >= gold_tasks:
         return None
-    skipped = select(TaskSkip.clip_id).where(TaskSkip.annotator_id == user.id)
-    clip_id = session.scalar(
-        select(Clip.id)
-        .where(Clip.is_gold, Clip.id.not_in(done or {-1}), Clip.id.not_in(skipped))
-        .order_by(Clip.id)
-        .limit(1)
+    skipped = set(
+        session.scalars(
+            select(TaskSkip.clip_id).where(
+                TaskSkip.annotator_id == user.id, TaskSkip.clip_id.in_(gold)
+            )
+        )
     )
-    return None if clip_id is None else (int(clip_id), len(done))
+    left = [clip_id for clip_id in gold if clip_id not in done and clip_id not in skipped]
+    return (int(left[0]), len(done)) if left else None
 
 
 def compare(sentence: str, references: list[str]) -> GoldFeedback | None:

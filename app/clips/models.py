@@ -6,7 +6,7 @@ import random
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import JSON, ForeignKey, Index, String, false
+from sqlalchemy import JSON, ForeignKey, Index, String, false, text
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
@@ -38,6 +38,13 @@ class Clip(Base):
         # coverage floor: fewest sentences first, then round the ring.
         Index("ix_clips_uncertainty", "render_status", "uncertainty", "id"),
         Index("ix_clips_coverage", "render_status", "n_usable_annotations", "task_key", "id"),
+        # The few gold clips: /tasks/next asks "any gold?" without a scan (app.annotation.gold).
+        Index(
+            "ix_clips_gold",
+            "id",
+            postgresql_where=text("is_gold"),
+            sqlite_where=text("is_gold = 1"),  # how SQLite spells a true boolean
+        ),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
