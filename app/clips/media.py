@@ -208,6 +208,23 @@ def remove_stale_temporaries(media_dir: Path, clip_id: int) -> int:
     return removed
 
 
+def encode_motion(
+    renderer: MotionRenderer, path: Path, *, options: EncodeOptions | None = None
+) -> int:
+    """Encode every frame of the renderer's motion to an MP4 at ``path``, one video frame per
+    motion frame at the motion's rate; the number of frames written."""
+    cfg = renderer.config
+    return encode_mp4(
+        renderer.frames(pixel_format="rgb0"),
+        path,
+        width=cfg.width,
+        height=cfg.height,
+        fps=renderer.fps,
+        pixel_format="rgb0",
+        options=options,
+    )
+
+
 def write_clip_media(
     *,
     motion: Motion,
@@ -223,22 +240,13 @@ def write_clip_media(
     """
     started = time.perf_counter()
     renderer = MotionRenderer(motion, config)
-    cfg = renderer.config
     remove_stale_temporaries(media_dir, clip_id)
     video_target = media_dir / video_path(clip_id)
     poster_target = media_dir / poster_path(clip_id)
     video_tmp = _temporary(video_target, clip_id)
     poster_tmp = _temporary(poster_target, clip_id)
     try:
-        n = encode_mp4(
-            renderer.frames(pixel_format="rgb0"),
-            video_tmp,
-            width=cfg.width,
-            height=cfg.height,
-            fps=renderer.fps,
-            pixel_format="rgb0",
-            options=options,
-        )
+        n = encode_motion(renderer, video_tmp, options=options)
         poster = renderer.frame(renderer.poster_index(), supersample=POSTER_SUPERSAMPLE)
         Image.fromarray(poster, "RGB").save(poster_tmp, format="PNG")
         os.replace(video_tmp, video_target)

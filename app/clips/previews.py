@@ -118,16 +118,7 @@ def render(media_dir: Path, *, token: str) -> None:
         return
     partial = video.with_suffix(".rendering.mp4")
     try:
-        renderer = MotionRenderer(read_bvh(bvh))
-        cfg = renderer.config
-        media.encode_mp4(
-            renderer.frames(pixel_format="rgb0"),
-            partial,
-            width=cfg.width,
-            height=cfg.height,
-            fps=renderer.fps,
-            pixel_format="rgb0",
-        )
+        media.encode_motion(MotionRenderer(read_bvh(bvh)), partial)
         os.replace(partial, video)
     except Exception as e:
         partial.unlink(missing_ok=True)
