@@ -24,6 +24,8 @@ from app.users.models import User
 
 # Gaps between one's consecutive sentences longer than this are breaks, not time on a task.
 TASK_GAP_MAX_S = 600.0
+# The time per task is the median over each annotator's newest sentences: their current pace.
+RECENT_TASKS = 200
 
 
 @dataclass(frozen=True)
@@ -39,7 +41,7 @@ class AnnotatorQuality:
     n_sentences: int
     n_gold: int  # sentences on gold clips that have references
     gold_agreement: float | None  # mean agreement of those
-    median_task_s: float | None  # median gap between consecutive sentences (breaks left out)
+    median_task_s: float | None  # median gap between their newest sentences (breaks left out)
     skip_rate: float | None  # skips / (skips + sentences)
 
 
@@ -132,53 +134,90 @@ def feedback(*, session: Session, annotation_id: int, user: User) -> GoldFeedbac
 
 
 def annotator_quality(*, session: Session) -> list[AnnotatorQuality]:
-    """Per annotator with sentences or skips: gold agreement, time per task and skip rate."""
+    """Per annotator with sentences or skips: gold agreement, time per task and skip rate.
+
+    Counts are aggregated in the database; only the newest ``RECENT_TASKS`` sentences of each
+    annotator (for the time per task) and the sentences on gold clips (for the agreement, a
+    word measure computed here) come back as rows, so the cost does not grow with the corpus.
+    """
     names = {int(i): str(n) for i, n in session.execute(select(User.id, User.name))}
-    written: dict[int, list[Annotation]] = {}
-    for a in session.scalars(
-        select(Annotation).order_by(Annotation.annotator_id, Annotation.created_at)
-    ):
-        written.setdefault(a.annotator_id, []).append(a)
+    written = {
+        int(i): int(n)
+        for i, n in session.execute(
+            select(Annotation.annotator_id, func.count()).group_by(Annotation.annotator_id)
+        )
+    }
     skips = {
         int(i): int(n)
         for i, n in session.execute(
             select(TaskSkip.annotator_id, func.count()).group_by(TaskSkip.annotator_id)
         )
     }
-    gold = {c.id for c, _ in gold_clips(session=session)}
-    # (author, sentence) of each gold clip's approved sentences: one's own are no reference.
-    refs: dict[int, list[tuple[int, str]]] = {clip_id: [] for clip_id in gold}
-    for clip_id, author, text in session.execute(
-        select(Annotation.clip_id, Annotation.annotator_id, Annotation.sentence).where(
-            Annotation.clip_id.in_(gold), Annotation.status == "approved"
-        )
-    ):
-        refs[int(clip_id)].append((int(author), str(text)))
+    gaps = _recent_task_gaps(session)
+    agreement = _gold_agreement(session)
     out = []
     for user_id in sorted(set(written) | set(skips), key=lambda i: names.get(i, "")):
-        mine = written.get(user_id, [])
-        scores = []
-        for a in mine:
-            if a.clip_id in gold:
-                others = [text for author, text in refs[a.clip_id] if author != user_id]
-                got = compare(a.sentence, others)
-                if got is not None:
-                    scores.append(got.agreement)
-        gaps = [
-            (b.created_at - a.created_at).total_seconds()
-            for a, b in zip(mine, mine[1:], strict=False)
-        ]
-        gaps = [g for g in gaps if 0 < g <= TASK_GAP_MAX_S]
-        n_skips = int(skips.get(user_id, 0))
-        total = n_skips + len(mine)
+        n_written = written.get(user_id, 0)
+        scores = agreement.get(user_id, [])
+        mine = gaps.get(user_id, [])
+        n_skips = skips.get(user_id, 0)
+        total = n_skips + n_written
         out.append(
             AnnotatorQuality(
                 annotator=names.get(user_id, "?"),
-                n_sentences=len(mine),
+                n_sentences=n_written,
                 n_gold=len(scores),
                 gold_agreement=round(statistics.fmean(scores), 3) if scores else None,
-                median_task_s=round(statistics.median(gaps), 1) if gaps else None,
+                median_task_s=round(statistics.median(mine), 1) if mine else None,
                 skip_rate=round(n_skips / total, 3) if total else None,
             )
         )
     return out
+
+
+def _recent_task_gaps(session: Session) -> dict[int, list[float]]:
+    """Per annotator, the gaps (s) between their newest ``RECENT_TASKS + 1`` sentences, breaks
+    (gaps over ``TASK_GAP_MAX_S``) left out."""
+    newest_first = (
+        func.row_number()
+        .over(
+            partition_by=Annotation.annotator_id,
+            order_by=(Annotation.created_at.desc(), Annotation.id.desc()),
+        )
+        .label("rank")
+    )
+    recent = select(Annotation.annotator_id, Annotation.created_at, newest_first).subquery()
+    rows = session.execute(
+        select(recent.c.annotator_id, recent.c.created_at)
+        .where(recent.c.rank <= RECENT_TASKS + 1)
+        .order_by(recent.c.annotator_id, recent.c.created_at)
+    )
+    times: dict[int, list] = {}
+    for user_id, created in rows:
+        times.setdefault(int(user_id), []).append(created)
+    gaps: dict[int, list[float]] = {}
+    for user_id, stamps in times.items():
+        between = [(b - a).total_seconds() for a, b in zip(stamps, stamps[1:], strict=False)]
+        gaps[user_id] = [g for g in between if 0 < g <= TASK_GAP_MAX_S]
+    return gaps
+
+
+def _gold_agreement(session: Session) -> dict[int, list[float]]:
+    """Per annotator, the agreement of each of their sentences on a gold clip with the clip's
+    approved sentences by others (one's own are no reference); clips with none are left out."""
+    on_gold = session.execute(
+        select(Annotation.clip_id, Annotation.annotator_id, Annotation.sentence, Annotation.status)
+        .join(Clip, Clip.id == Annotation.clip_id)
+        .where(Clip.is_gold)
+    ).all()
+    references: dict[int, list[tuple[int, str]]] = {}
+    for clip_id, author, text, status in on_gold:
+        if status == "approved":
+            references.setdefault(int(clip_id), []).append((int(author), str(text)))
+    scores: dict[int, list[float]] = {}
+    for clip_id, author, text, _ in on_gold:
+        others = [t for a, t in references.get(int(clip_id), []) if a != author]
+        got = compare(str(text), others)
+        if got is not None:
+            scores.setdefault(int(author), []).append(got.agreement)
+    return scores

@@ -75,3 +75,40 @@ def test_gold_clips_qualify_new_annotators_and_measure_everyone(client, session_
     assert client.put(url, json={"gold": False}, headers=admin).status_code == 200
     assert client.get("/api/v1/gold-clips", headers=researcher).json() == []
     assert newbie.id and expert.id
+
+
+def test_time_per_task_is_the_median_gap_of_the_newest_sentences(
+    client, session_factory, settings, monkeypatch
+):
+    """Breaks (gaps over TASK_GAP_MAX_S) do not count, and only the newest RECENT_TASKS
+    sentences do: an annotator who sped up is shown at their current pace."""
+    from datetime import UTC, datetime, timedelta
+
+    from app.annotation import gold
+
+    monkeypatch.setattr(gold, "RECENT_TASKS", 4)
+    clip = add_clip(session_factory, settings, "walk", seed=1)
+    _, headers = make_user(session_factory, "annotator", name="pat")
+    ids = [
+        post_annotation(client, headers, clip.id, sentence=f"a person walks {i} steps").json()["id"]
+        for i in range(7)
+    ]
+    # Seconds from the first: slow (60 s gaps), a break (an hour), then fast (10, 20, 30 s).
+    offsets = [0, 60, 120, 3720, 3730, 3750, 3780]
+    start = datetime(2026, 12, 1, tzinfo=UTC)
+    with session_factory() as session:
+        for annotation_id, offset in zip(ids, offsets, strict=True):
+            session.execute(
+                update(Annotation)
+                .where(Annotation.id == annotation_id)
+                .values(created_at=start + timedelta(seconds=offset))
+            )
+        session.commit()
+        (pat,) = gold.annotator_quality(session=session)
+    # The newest 5 sentences: gaps 3600 (a break, left out), 10, 20, 30 -> median 20 s.
+    assert pat.n_sentences == 7 and pat.median_task_s == 20.0
+    monkeypatch.setattr(gold, "RECENT_TASKS", 200)
+    with session_factory() as session:
+        (pat,) = gold.annotator_quality(session=session)
+    # All of them: 60, 60, 10, 20, 30 -> median 30 s.
+    assert pat.median_task_s == 30.0

@@ -34,7 +34,9 @@ class AnnotatorQualityPublic(BaseModel):
     n_sentences: int
     n_gold: int = Field(description="Their sentences on gold clips with references")
     gold_agreement: float | None
-    median_task_s: float | None = Field(description="Median time between their sentences")
+    median_task_s: float | None = Field(
+        description="Median time between their newest 200 sentences (breaks over 10 min left out)"
+    )
     skip_rate: float | None
 
 
