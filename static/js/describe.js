@@ -271,8 +271,14 @@ function showTimeline(pieces, clip) {
     return button;
   });
   strip.replaceChildren(...buttons);
-  $("timeline-ruler").replaceChildren(...rulerTicks(start, start + total).map((t) =>
-    h("span", { class: "ruler-tick", style: `left:${at(t)}` }, `${Number(t.toFixed(2))} s`)));
+  box.hidden = false; // shown before measuring: a hidden strip is 0 px wide
+  // About one label per 70 px, so a phone's ruler is not crowded (3 to 8 labels).
+  const maxTicks = Math.min(8, Math.max(3, Math.floor(strip.clientWidth / 70)));
+  $("timeline-ruler").replaceChildren(...rulerTicks(start, start + total, maxTicks).map((t) =>
+    h("span", {
+      class: (t - start) / total > 0.9 ? "ruler-tick at-end" : "ruler-tick",
+      style: `left:${at(t)}`,
+    }, `${Number(t.toFixed(2))} s`)));
   $("timeline-list").replaceChildren(...pieces.map((piece, i) => {
     const top = piece.sentences[0];
     return h("li", { class: piece.not_sure ? "unsure" : "" },
@@ -283,16 +289,15 @@ function showTimeline(pieces, clip) {
       piece.not_sure ? h("span", { class: "badge not-sure-badge" }, "not sure") : null);
   }));
   detail.textContent = `${pieces.length} motion${pieces.length === 1 ? "" : "s"}: choose one.`;
-  box.hidden = false;
 }
 
-// Ticks at a round step (0.1, 0.2, 0.5, 1, 2, 5, 10 ... s) giving at most about 8 labels.
-function rulerTicks(from, to) {
+// Ticks at a round step (0.1, 0.2, 0.5, 1, 2, 5, 10 ... s) giving at most about maxTicks labels.
+function rulerTicks(from, to, maxTicks) {
   const span = to - from;
   let step = 0.1;
   for (const s of [0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 30, 60, 120, 300, 600]) {
     step = s;
-    if (span / s <= 8) break;
+    if (span / s <= maxTicks) break;
   }
   const ticks = [];
   for (let t = Math.ceil(from / step - 1e-9) * step; t <= to + 1e-9; t += step) ticks.push(t);

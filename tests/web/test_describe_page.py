@@ -144,6 +144,71 @@ def test_describe_timeline_strip_and_subject(live_server, page, app, session_fac
     shoot(page, "describe-timeline")
 
 
+# Each strip number and ruler label fully inside its box and 6 px clear of its neighbours; the page
+# no wider than the screen; one readable list row per piece.
+TIMELINE_LAYOUT = """() => {
+  const box = (e) => e.getBoundingClientRect();
+  const pieces = [...document.querySelectorAll('#timeline-strip .timeline-piece')];
+  const clipped = pieces.filter((p) => {
+    const b = box(p), n = box(p.querySelector('.timeline-index'));
+    return n.width > 0 && (n.left < b.left - 0.5 || n.right > b.right + 0.5);
+  }).map((p) => p.querySelector('.timeline-index').textContent);
+  const ticks = [...document.querySelectorAll('#timeline-ruler .ruler-tick')].map(box);
+  const ruler = box(document.querySelector('#timeline-ruler'));
+  const crowded = ticks.filter((t, i) => (i > 0 && t.left < ticks[i - 1].right + 6)
+                                         || t.right > ruler.right + 0.5).length;
+  const rows = [...document.querySelectorAll('#timeline-list li')];
+  return { n: pieces.length, clipped, crowded, n_ticks: ticks.length,
+           rows_hidden: rows.filter((r) => box(r).height === 0 || r.scrollWidth > r.clientWidth
+                                           + 1).length,
+           page_wider: document.documentElement.scrollWidth > window.innerWidth };
+}"""
+
+
+@pytest.mark.parametrize("width", [1366, 390])
+def test_describe_timeline_of_thirteen_motions_stays_readable(
+    live_server, page, app, session_factory, width
+):
+    """Issue 19 item 12: a clip of 13 motions back to back (walk, squat, wave in turn, 5 s
+    each) gives 13 or more pieces (17 when written), drawn to scale and readable at a laptop's
+    and a phone's width: numbers that do not fit a narrow piece are left out, not cut."""
+    user, _ = make_user(session_factory, "researcher", name="tom")
+    build_training_data(session_factory, app.state.settings.media_dir, user.id, clips_per_action=2)
+    train_now(session_factory, app.state.settings, user.id)
+    rng = np.random.default_rng(13)
+    actions = ("walk", "squat", "wave")
+    parts = [parse_bvh(make_clip(actions[i % 3], rng=rng, duration_s=5.0)) for i in range(13)]
+    joined = write_bvh(
+        type(parts[0])(
+            joints=parts[0].joints,
+            frame_time=parts[0].frame_time,
+            frames=np.concatenate([p.frames for p in parts]),
+            channel_offsets=parts[0].channel_offsets,
+        )
+    ).encode()
+    page.set_viewport_size({"width": width, "height": 844})
+    sign_in(page, live_server, "tom")
+    page.goto(f"{live_server}/describe")
+    page.set_input_files(
+        "#describe-file",
+        files=[{"name": "thirteen.bvh", "mimeType": "text/plain", "buffer": joined}],
+    )
+    page.check("#describe-timeline")
+    page.click("#describe-submit")
+    expect(page.locator("#timeline")).to_be_visible(timeout=20_000)
+    layout = page.evaluate(TIMELINE_LAYOUT)
+    print(f"{width} px: {layout}")
+    assert layout["n"] >= 13, layout
+    assert layout["clipped"] == [], layout
+    assert layout["crowded"] == 0 and layout["n_ticks"] >= 3, layout
+    assert layout["rows_hidden"] == 0 and not layout["page_wider"], layout
+    expect(page.locator("#timeline-list li")).to_have_count(layout["n"])
+    # Every piece can be chosen, the last one too, and says its times.
+    page.locator("#timeline-strip .timeline-piece").last.click()
+    expect(page.locator("#timeline-detail")).to_contain_text("65.00 s")
+    shoot(page, f"describe-timeline-13-{width}")
+
+
 def test_describe_without_model_says_so(live_server, page, session_factory):
     make_user(session_factory, "annotator", name="nico")
     sign_in(page, live_server, "nico")
