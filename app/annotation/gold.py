@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import statistics
 from dataclasses import dataclass
+from datetime import datetime
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -192,7 +193,7 @@ def _recent_task_gaps(session: Session) -> dict[int, list[float]]:
         .where(recent.c.rank <= RECENT_TASKS + 1)
         .order_by(recent.c.annotator_id, recent.c.created_at)
     )
-    times: dict[int, list] = {}
+    times: dict[int, list[datetime]] = {}
     for user_id, created in rows:
         times.setdefault(int(user_id), []).append(created)
     gaps: dict[int, list[float]] = {}
