@@ -55,6 +55,9 @@ class Annotation(Base):
     # (None: no draft was shown). Training does not count an accepted draft as a new sentence.
     provenance: Mapped[str] = mapped_column(String(16), default="typed", server_default="typed")
     draft_model: Mapped[int | None] = mapped_column(default=None)
+    # Brought in from another tool's file (``app.interchange``): "<format>:<file name>";
+    # None for a sentence written here.
+    source: Mapped[str | None] = mapped_column(String(200), default=None)
 
     segments: Mapped[list[Segment]] = relationship(
         secondary=segment_annotations, back_populates="annotations"
@@ -79,6 +82,7 @@ class Segment(Base):
     # its bounds adjusted (``app.annotation.drafts.SEGMENT_PROVENANCES``), and by which model.
     provenance: Mapped[str] = mapped_column(String(16), default="drawn", server_default="drawn")
     draft_model: Mapped[int | None] = mapped_column(default=None)
+    source: Mapped[str | None] = mapped_column(String(200), default=None)  # as Annotation's
 
     annotations: Mapped[list[Annotation]] = relationship(
         secondary=segment_annotations, back_populates="segments", order_by=Annotation.id

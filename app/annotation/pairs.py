@@ -43,6 +43,7 @@ EXPORT_COLUMNS = (
     "provenance",
     "draft_model",
     "segment_provenance",
+    "source",
 )
 
 
@@ -66,6 +67,7 @@ class PairRow:
     provenance: str = "typed"  # typed, draft-accepted or draft-edited (app.annotation.drafts)
     draft_model: int | None = None  # the model version whose draft its author saw
     segment_provenance: str = ""  # drawn, draft-accepted or draft-adjusted; "" without one
+    source: str = ""  # "<format>:<file>" for an imported sentence (app.interchange); "" if not
 
     @property
     def start_s(self) -> float:
@@ -217,6 +219,7 @@ def list_pairs(*, session: Session, selection: PairSelection | None = None) -> l
             provenance=annotation.provenance,
             draft_model=annotation.draft_model,
             segment_provenance=segment.provenance,
+            source=annotation.source or "",
         )
         for segment, annotation, clip, annotator in session.execute(query)
     ]
@@ -254,6 +257,7 @@ def list_unlinked(*, session: Session, selection: PairSelection | None = None) -
             status=annotation.status,
             provenance=annotation.provenance,
             draft_model=annotation.draft_model,
+            source=annotation.source or "",
         )
         for annotation, clip, annotator in session.execute(query)
     ]
@@ -283,4 +287,5 @@ def as_pairs_record(row: PairRow) -> dict[str, str]:
         "provenance": row.provenance,
         "draft_model": "" if row.draft_model is None else str(row.draft_model),
         "segment_provenance": row.segment_provenance,
+        "source": row.source,
     }

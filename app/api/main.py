@@ -11,6 +11,7 @@ from app.api.routes import (
     export,
     gold,
     guidance,
+    imports,
     models,
     pairing,
     progress,
@@ -43,3 +44,4 @@ api_router.include_router(pairing.router, tags=["segments"])
 api_router.include_router(guidance.router, tags=["annotations"])
 api_router.include_router(task_strategy.router, tags=["tasks"])
 api_router.include_router(gold.router, tags=["gold"])
+api_router.include_router(imports.router, tags=["import"])

@@ -58,6 +58,53 @@ def _write_atomically(path: Path, data: bytes) -> None:
         raise
 
 
+def stage_clip(
+    *,
+    session: Session,
+    media_dir: Path,
+    filename: str,
+    data: bytes,
+    uploaded_by: int | None,
+    limits: BVHLimits = NO_LIMITS,
+) -> tuple[Clip, Path | None]:
+    """Add a validated BVH as a clip (row, render job, file) to the session's transaction,
+    without committing: (clip, the file written). A file already stored (same SHA-256, in the
+    database or earlier in this transaction) gives that clip and None.
+
+    The caller commits, or rolls back and removes the file written; the row is flushed before
+    the file is written, so a racing upload of the same bytes waits on the unique SHA-256.
+    """
+    name = Path(filename).name[:255] or "clip.bvh"
+    try:
+        check_name(name)
+    except ValueError as e:
+        raise InvalidInput(f"the file name {name!r} {e}") from None
+    digest = hashlib.sha256(data).hexdigest()
+    existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
+    if existing is not None:
+        return existing, None
+    motion = parse_upload(filename, data, limits)
+    relative = f"clips/{digest}.bvh"
+    clip = Clip(
+        name=name,
+        sha256=digest,
+        rig=detect_rig(motion),
+        n_joints=len(motion.joints),
+        fps=motion.fps,
+        n_frames=motion.n_frames,
+        duration_s=motion.duration_s,
+        bvh_path=relative,
+        uploaded_by=uploaded_by,
+    )
+    session.add(clip)
+    session.flush()
+    job_service.enqueue(session=session, kind="render", payload={"clip_id": clip.id})
+    session.flush()
+    path = media_dir / relative
+    _write_atomically(path, data)
+    return clip, path
+
+
 def create_from_upload(
     *,
     session: Session,
@@ -70,52 +117,34 @@ def create_from_upload(
     """(clip, created). A file already uploaded (same SHA-256) returns the existing clip.
 
     The BVH is validated first; the file and the row (with its render job) are written so that
-    a failure leaves neither behind. The row is flushed before the file is written: the unique
-    SHA-256 makes a racing upload of the same bytes wait (PostgreSQL: on the index entry;
-    SQLite: on the write lock) and then fail, so only the winner writes the file, and a loser
-    never deletes the winner's file.
+    a failure leaves neither behind (``stage_clip``, then one commit). The unique SHA-256 makes
+    a racing upload of the same bytes wait (PostgreSQL: on the index entry; SQLite: on the write
+    lock) and then fail, so only the winner writes the file, and a loser never deletes the
+    winner's file.
     """
-    name = Path(filename).name[:255] or "clip.bvh"
+    written: Path | None = None
     try:
-        check_name(name)
-    except ValueError as e:
-        raise InvalidInput(f"the file name {name!r} {e}") from None
-    digest = hashlib.sha256(data).hexdigest()
-    existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
-    if existing is not None:
-        return existing, False
-    motion = parse_upload(filename, data, limits)
-    relative = f"clips/{digest}.bvh"
-    path = media_dir / relative
-    wrote_file = False
-    try:
-        clip = Clip(
-            name=name,
-            sha256=digest,
-            rig=detect_rig(motion),
-            n_joints=len(motion.joints),
-            fps=motion.fps,
-            n_frames=motion.n_frames,
-            duration_s=motion.duration_s,
-            bvh_path=relative,
+        clip, written = stage_clip(
+            session=session,
+            media_dir=media_dir,
+            filename=filename,
+            data=data,
             uploaded_by=uploaded_by,
+            limits=limits,
         )
-        session.add(clip)
-        session.flush()
-        job_service.enqueue(session=session, kind="render", payload={"clip_id": clip.id})
-        session.flush()
-        _write_atomically(path, data)
-        wrote_file = True
+        if written is None:
+            return clip, False
         session.commit()
     except BaseException:
         session.rollback()
         # Two uploads of the same file racing: the loser returns the winner's clip (whose file
         # has these very bytes, so it stays even if this request wrote it).
+        digest = hashlib.sha256(data).hexdigest()
         existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
         if existing is not None:
             return existing, False
-        if wrote_file:
-            path.unlink(missing_ok=True)
+        if written is not None:
+            written.unlink(missing_ok=True)
         raise
     return clip, True
 

@@ -1,0 +1,1 @@
+"""Bringing annotations in from other tools, and taking them out to them."""
