@@ -19,6 +19,7 @@ from app import __version__
 from app.errors import AppError, InvalidInput
 
 if TYPE_CHECKING:
+    from app.interchange.service import ImportSummary
     from app.learning.describer import Description
 
 log = logging.getLogger(__name__)
@@ -214,6 +215,87 @@ def cmd_export(args: argparse.Namespace) -> int:
         f"  motionscribe train --clips {args.out} --annotations {args.out / 'pairs.csv'} "
         "--out model.msm"
     )
+    return 0
+
+
+def _import_bytes(path: Path) -> bytes:
+    """A file's bytes, or a folder's files as an in-memory zip (the layout kept)."""
+    import io
+    import zipfile
+
+    if path.is_file():
+        return path.read_bytes()
+    if not path.is_dir():
+        raise InvalidInput(f"{path} is neither a file nor a folder")
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        for file in sorted(p for p in path.rglob("*") if p.is_file()):
+            archive.write(file, file.relative_to(path).as_posix())
+    return buffer.getvalue()
+
+
+def print_import_summary(summary: ImportSummary) -> None:
+    """What an import did (or, in a dry run, would do), then the rows it refused."""
+    verb = "imported" if summary.committed else "dry run, nothing written"
+    print(f"{summary.filename} ({summary.format}): {verb}")
+    rows = [
+        ("clips matched", len(summary.clips_matched)),
+        ("clips created from the archive", len(summary.clips_created)),
+        ("clips unmatched", len(summary.clips_unmatched)),
+        ("sentences new", summary.n_sentences),
+        ("sentences already here", summary.n_sentences_present),
+        ("segments new", summary.n_segments),
+        ("segments already here", summary.n_segments_present),
+        ("links new", summary.n_links),
+        ("annotators new", len(summary.annotators)),
+        ("rows refused", summary.n_refused),
+    ]
+    width = max(len(label) for label, _ in rows)
+    for label, value in rows:
+        print(f"  {label:<{width}}  {value}")
+    if summary.clips_unmatched:
+        print("unmatched clips: " + ", ".join(summary.clips_unmatched[:20]))
+    for refusal in summary.refused[:20]:
+        print(f"  refused {refusal.where}: {refusal.reason}")
+    if summary.n_refused > 20:
+        print(f"  ... and {summary.n_refused - 20} more refused rows")
+    if not summary.committed:
+        print("run again with --commit to import (all of it, in one transaction)")
+
+
+def cmd_import(args: argparse.Namespace) -> int:
+    """Import annotations from a KIT, HumanML3D or pairs CSV file or folder (dry run first)."""
+    from app.config import get_settings
+    from app.db import make_engine, make_session_factory
+    from app.interchange import service as import_service
+
+    data = _import_bytes(args.path)
+    _apply_data_dir(args)
+    settings = get_settings()
+    if not settings.database_url and not (settings.data_dir / "motionscribe.db").is_file():
+        raise InvalidInput(f"no database in {settings.data_dir}: give the service's --data-dir")
+    engine = make_engine(settings.resolved_database_url)
+    try:
+        with make_session_factory(engine)() as session:
+            summary = import_service.import_annotations(
+                session=session,
+                media_dir=settings.media_dir,
+                data=data,
+                filename=args.path.name,
+                options=import_service.ImportOptions(
+                    format=args.format,
+                    namespace=args.namespace or args.format,
+                    subject_words=settings.subject_words,
+                    max_chars=settings.sentence_max_chars,
+                    min_words=settings.sentence_min_words,
+                    keep_status=args.keep_status,
+                    limits=settings.bvh_limits,
+                ),
+                commit=args.commit,
+            )
+    finally:
+        engine.dispose()
+    print_import_summary(summary)
     return 0
 
 
@@ -637,6 +719,26 @@ def build_parser() -> argparse.ArgumentParser:
         help="only the clips of this part of the train/val/test split (by clip, 80/5/15)",
     )
     p.set_defaults(func=cmd_export)
+
+    p = command("import", "bring in annotations from KIT, HumanML3D or a pairs CSV (dry run first)")
+    # choices: app.interchange.formats.FORMATS (not imported here: the CLI starts light)
+    data_dir_option(p)
+    p.add_argument("path", type=Path, help="the file, zip or folder to import")
+    p.add_argument("--format", required=True, choices=["pairs", "humanml3d", "kit"])
+    p.add_argument(
+        "--namespace", help="annotator ids become '<namespace>:<id>' (default: the format)"
+    )
+    p.add_argument(
+        "--keep-status",
+        action="store_true",
+        help="keep a pairs CSV's review status (default: every sentence starts pending)",
+    )
+    p.add_argument(
+        "--commit",
+        action="store_true",
+        help="write it (all or nothing); without it, only say what would happen",
+    )
+    p.set_defaults(func=cmd_import)
 
     p = command("demo", "generate synthetic clips and sentences, train, describe")
     p.add_argument("--dir", default="demo", help="where to write the demo data (default ./demo)")
