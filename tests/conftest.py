@@ -16,6 +16,7 @@ from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
 from tests.utils.databases import (
     POSTGRES_URL_ENV,
     drop_postgres_database,
+    empty_all_tables,
     fresh_postgres_database,
     postgres_admin_url,
 )
@@ -73,40 +74,6 @@ def database_url(request, tmp_path_factory):
     drop_postgres_database(url)
 
 
-def _empty_all_tables(engine) -> None:
-    from sqlalchemy import text
-
-    from app.annotation import task_settings
-    from app.models import metadata
-
-    task_settings.clear_cache()  # its cached admin choice would outlive the emptied table
-
-    tables = [t.name for t in reversed(metadata.sorted_tables)]
-    with engine.begin() as connection:
-        if engine.dialect.name == "postgresql":
-            # DELETE, children first, and the sequences back to 1: on a few rows 20 times faster
-            # than TRUNCATE, which rewrites every table's files (once per PostgreSQL test).
-            for table in tables:
-                connection.execute(text(f"DELETE FROM {table}"))
-            connection.execute(
-                text("SELECT setval(c.oid::regclass, 1, false) FROM pg_class c WHERE relkind = 'S'")
-            )
-        else:
-            for table in tables:
-                connection.execute(text(f"DELETE FROM {table}"))
-            connection.execute(text("DELETE FROM sqlite_sequence")) if _has_sqlite_sequence(
-                connection
-            ) else None
-
-
-def _has_sqlite_sequence(connection) -> bool:
-    from sqlalchemy import text
-
-    return bool(
-        connection.execute(text("SELECT 1 FROM sqlite_master WHERE name='sqlite_sequence'")).first()
-    )
-
-
 @pytest.fixture()
 def settings(database_url, tmp_path):
     from app.config import Settings
@@ -126,7 +93,7 @@ def app(settings):
     from app.main import close_app, create_app
 
     application = create_app(settings, migrate=False)
-    _empty_all_tables(application.state.engine)
+    empty_all_tables(application.state.engine)
     yield application
     close_app(application)
 

@@ -24,6 +24,7 @@ DOMAINS = {
     "users": "users",
     "stats": "stats",
     "export": "export",
+    "interchange": "interchange",
     "training": "training",
     "jobs": "worker",
 }

@@ -265,7 +265,7 @@ def _apply(
             continue
         if path is not None:
             written.append(path)
-            summary.clips_created.append(name)
+            summary.clips_created.append(clip.name)
         else:
             summary.clips_matched.append(name)
         clips.add(clip)

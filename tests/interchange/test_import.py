@@ -22,9 +22,9 @@ from app.annotation.models import Annotation, Segment
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.users.models import User
-from tests.conftest import _empty_all_tables
 from tests.utils import make_user
 from tests.utils.clips import add_clip
+from tests.utils.databases import empty_all_tables
 
 IMPORT_URL = "/api/v1/import"
 
@@ -70,7 +70,7 @@ def add_pairs(session_factory, settings, annotator_ids):
 
 def empty_instance(app, settings):
     """Every table emptied and the media store removed: a new instance on the same database."""
-    _empty_all_tables(app.state.engine)
+    empty_all_tables(app.state.engine)
     shutil.rmtree(settings.media_dir, ignore_errors=True)
     settings.media_dir.mkdir(parents=True)
 

@@ -41,3 +41,39 @@ def drop_postgres_database(url: str) -> None:
     with engine.connect() as connection:
         connection.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
     engine.dispose()
+
+
+def empty_all_tables(engine) -> None:
+    """Every table of the schema emptied (children first) and the id sequences reset: a new
+    instance on the same migrated database, far faster than migrating another."""
+    from sqlalchemy import text
+
+    from app.annotation import task_settings
+    from app.models import metadata
+
+    task_settings.clear_cache()  # its cached admin choice would outlive the emptied table
+
+    tables = [t.name for t in reversed(metadata.sorted_tables)]
+    with engine.begin() as connection:
+        if engine.dialect.name == "postgresql":
+            # DELETE, children first, and the sequences back to 1: on a few rows 20 times faster
+            # than TRUNCATE, which rewrites every table's files (once per PostgreSQL test).
+            for table in tables:
+                connection.execute(text(f"DELETE FROM {table}"))
+            connection.execute(
+                text("SELECT setval(c.oid::regclass, 1, false) FROM pg_class c WHERE relkind = 'S'")
+            )
+        else:
+            for table in tables:
+                connection.execute(text(f"DELETE FROM {table}"))
+            connection.execute(text("DELETE FROM sqlite_sequence")) if _has_sqlite_sequence(
+                connection
+            ) else None
+
+
+def _has_sqlite_sequence(connection) -> bool:
+    from sqlalchemy import text
+
+    return bool(
+        connection.execute(text("SELECT 1 FROM sqlite_master WHERE name='sqlite_sequence'")).first()
+    )
