@@ -118,7 +118,9 @@ def test_a_describe_stops_when_its_client_goes_away(live_server, app, session_fa
     build_dataset(session_factory, settings, rng, clips_per_action=2)
     train(session_factory, settings)
     _, headers = make_user(session_factory, "researcher")
-    body = multipart(_long_clip(rng, 300), timeline="true")
+    # 580 pieces of 2 s: 19 min 20 s, just inside the 20-minute clip limit, so the describe
+    # takes over a second even on an idle, fast machine (300 pieces took 0.76 s on one).
+    body = multipart(_long_clip(rng, 580), timeline="true")
     port = int(live_server.rsplit(":", 1)[1])
     head = (
         f"POST /api/v1/describe HTTP/1.1\r\nHost: 127.0.0.1\r\n"
