@@ -9,7 +9,9 @@ keeps testing as an admin instead of collecting 401s.
 
 from __future__ import annotations
 
+import io
 import os
+import zipfile
 from typing import Any
 
 import numpy as np
@@ -68,6 +70,22 @@ _REAL_BVH = make_clip("walk", rng=np.random.default_rng(1), duration_s=3.0).enco
 _REAL_BVH_SECONDS = 3.0
 
 
+def _zip(files: dict[str, str]) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as archive:
+        for name, text in files.items():
+            archive.writestr(name, text)
+    return buffer.getvalue()
+
+
+# A real file of each import format (its clip need not exist: such rows are refused, 200).
+_IMPORT_FILES = {
+    "pairs": b"clip,start_s,end_s,sentence\nwalk.bvh,,,a person walks forward\n",
+    "kit": _zip({"00001_annotations.json": '["A person walks forward."]', "00001_meta.json": "{}"}),
+    "humanml3d": _zip({"texts/000001.txt": "a person walks#a/DET person/NOUN walk/VERB#0.0#0.0\n"}),
+}
+
+
 def _positive(case: Any) -> bool:
     meta = case.meta
     return meta is None or meta.generation.mode == GenerationMode.POSITIVE
@@ -112,6 +130,11 @@ def map_body(ctx, body):
     operation = ctx.operation
     if operation is None or operation.method.upper() != "POST" or not isinstance(body, dict):
         return body
+    if operation.path == "/api/v1/import":
+        body = dict(body)
+        if isinstance(body.get("file"), bytes | Binary) and body.get("format") in _IMPORT_FILES:
+            body["file"] = Binary(_IMPORT_FILES[body["format"]])
+        return body
     if operation.path not in ("/api/v1/clips", "/api/v1/describe"):
         return body
     body = dict(body)
@@ -127,7 +150,7 @@ def map_body(ctx, body):
 def filter_case(ctx, case):
     """The coverage phase builds its cases past map_body (with a sample PNG for a binary
     field): a positive upload that is not the real BVH is left out there."""
-    if case.operation.path not in ("/api/v1/clips", "/api/v1/describe"):
+    if case.operation.path not in ("/api/v1/clips", "/api/v1/describe", "/api/v1/import"):
         return True
     file = case.body.get("file") if isinstance(case.body, dict) else None
     if isinstance(file, Binary):
@@ -136,6 +159,8 @@ def filter_case(ctx, case):
         data = file.encode()
     else:
         data = file if isinstance(file, bytes) else b""
+    if case.operation.path == "/api/v1/import":
+        return not _positive(case) or file is None or data in _IMPORT_FILES.values()
     return not _positive(case) or file is None or data.startswith(b"HIERARCHY")
 
 
