@@ -264,7 +264,7 @@ def print_import_summary(summary: ImportSummary) -> None:
 
 
 def cmd_import(args: argparse.Namespace) -> int:
-    """Import annotations from a KIT, HumanML3D or pairs CSV file or folder (dry run first)."""
+    """Import annotations from KIT, HumanML3D, ELAN or a pairs CSV (a dry run unless --commit)."""
     from app.config import get_settings
     from app.db import make_engine, make_session_factory
     from app.interchange import service as import_service
@@ -290,6 +290,7 @@ def cmd_import(args: argparse.Namespace) -> int:
                     min_words=settings.sentence_min_words,
                     keep_status=args.keep_status,
                     limits=settings.bvh_limits,
+                    tiers=tuple(args.tiers.split(",")) if args.tiers else None,
                 ),
                 commit=args.commit,
             )
@@ -720,11 +721,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_export)
 
-    p = command("import", "bring in annotations from KIT, HumanML3D or a pairs CSV (dry run first)")
-    # choices: app.interchange.formats.FORMATS (not imported here: the CLI starts light)
+    p = command(
+        "import", "bring in annotations from KIT, HumanML3D, ELAN or a pairs CSV (dry run first)"
+    )
+    # choices: app.interchange.service.IMPORT_FORMATS (not imported here: the CLI starts light)
     data_dir_option(p)
     p.add_argument("path", type=Path, help="the file, zip or folder to import")
-    p.add_argument("--format", required=True, choices=["pairs", "humanml3d", "kit"])
+    p.add_argument("--format", required=True, choices=["pairs", "humanml3d", "kit", "elan"])
+    p.add_argument(
+        "--tiers", help="ELAN: the tiers to read, comma-separated (default: all but segments)"
+    )
     p.add_argument(
         "--namespace", help="annotator ids become '<namespace>:<id>' (default: the format)"
     )

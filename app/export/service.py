@@ -25,6 +25,8 @@ pairs the worker trains on, so what an admin downloads is what the model learnt 
   keys the KIT Motion Annotation Tool's dataset export writes plus a ``motionscribe`` block
   that names the clip as the other exports do (``clips/<id>-<name>.bvh``, shipped beside them;
   KIT's own ``_mmm.xml`` motions we do not have) and its nominal frame rate.
+- ``elan_zip``: one ELAN ``.eaf`` per clip (``app.interchange.elan``: a tier of segments, a tier
+  of sentences per annotator, exact to the frame) with the clip's video and BVH.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.annotation.pairs import (
@@ -57,8 +60,10 @@ from app.annotation.pairs import (
     list_pairs,
     list_unlinked,
 )
+from app.clips.models import Clip
 from app.errors import InvalidInput, NotFound
 from app.export._tagger import humanml3d_tokens
+from app.interchange.elan import ElanSegment, ElanSentence, write_eaf
 from app.motion.bvh import nominal_fps
 from app.training.dataset import neutralise_cell, pairs_csv
 
@@ -531,6 +536,79 @@ def kit_zip(
     """The KIT-ML archive as an open binary file at position 0 (the caller closes it)."""
     rows = _rows(session, selection, part=part)
     return _archive(rows, functools.partial(write_kit, media_dir=media_dir))
+
+
+ELAN_README = """MotionScribe export for ELAN (The Language Archive's annotation tool).
+
+<clip id>-<name>.eaf         one ELAN file per clip: the tier "segments" (one annotation per
+                             segment, "segment <id>") and a tier per annotator, "sentences
+                             <annotator>" (PARTICIPANT <annotator>), holding each of their
+                             sentences over the segment it describes. Times are the segments'
+                             frames in milliseconds; the properties motionscribe:clip and
+                             motionscribe:fps name the clip and its frame rate.
+videos/<clip id>-<name>.mp4  the clip's rendered video, linked from its .eaf (open the .eaf in
+                             ELAN from this folder and it plays beside the tiers).
+clips/<clip id>-<name>.bvh   the motion capture.
+Import the folder (zipped) back with format "elan"; docs/interchange.md says what maps to what.
+"""
+
+
+def write_elan(
+    rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path, videos: dict[int, str]
+) -> int:
+    """One ``.eaf`` per clip of ``rows`` (with its video, when rendered, and its BVH); returns
+    the number of clips. ``videos`` maps a clip id to its video in the media directory."""
+    by_clip: dict[int, list[PairRow]] = {}
+    for row in rows:
+        by_clip.setdefault(row.clip_id, []).append(row)
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for clip_id, clip_rows in sorted(by_clip.items()):
+            first = clip_rows[0]
+            stem = export_clip_path(clip_id, first.clip_name)[len("clips/") : -len(".bvh")]
+            media = None
+            video = videos.get(clip_id)
+            if video and (media_dir / video).is_file():
+                media = f"videos/{stem}.mp4"
+                archive.write(media_dir / video, media)
+            segments = [
+                ElanSegment(
+                    segment_id=segment.segment_id,
+                    start_frame=segment.first.start_frame,
+                    end_frame=segment.first.end_frame,
+                    sentences=tuple(ElanSentence(r.annotator, r.sentence) for r in segment.rows),
+                )
+                for segment in group_segments(clip_rows)
+            ]
+            archive.writestr(
+                f"{stem}.eaf",
+                write_eaf(
+                    clip_name=first.clip_name,
+                    fps=nominal_fps(first.fps),
+                    segments=segments,
+                    media=media,
+                ),
+            )
+        archive.writestr("README.txt", ELAN_README)
+        _write_clips(archive, rows, media_dir)
+    return len(by_clip)
+
+
+def elan_zip(
+    *,
+    session: Session,
+    media_dir: Path,
+    selection: PairSelection | None = None,
+    part: str | None = None,
+) -> IO[bytes]:
+    """The ELAN archive as an open binary file at position 0 (the caller closes it)."""
+    rows = _rows(session, selection, part=part)
+    ids = sorted({r.clip_id for r in rows})
+    videos = {
+        int(i): str(path)
+        for i, path in session.execute(select(Clip.id, Clip.video_path).where(Clip.id.in_(ids)))
+        if path
+    }
+    return _archive(rows, functools.partial(write_elan, media_dir=media_dir, videos=videos))
 
 
 def file_chunks(handle: IO[bytes], chunk_bytes: int = FILE_CHUNK_BYTES) -> Iterator[bytes]:

@@ -32,7 +32,8 @@ from app.annotation.quality import check_sentence, normalise_subject
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.errors import AppError, InvalidInput
-from app.interchange.formats import FormatError, ImportedSentence, Refusal, read_import
+from app.interchange import elan
+from app.interchange.formats import FORMATS, FormatError, ImportedSentence, Refusal, read_import
 from app.learning.phrasing import learn_subject_phrases, split_subject
 from app.learning.text import tokenize
 from app.motion.bvh import NO_LIMITS, BVHLimits
@@ -40,6 +41,7 @@ from app.users.models import User
 
 log = logging.getLogger(__name__)
 
+IMPORT_FORMATS = (*FORMATS, "elan")
 NAMESPACE_MAX_CHARS = 24
 SUBJECT_MAX_CHARS = 64
 MAX_LISTED_REFUSALS = 200  # the summary lists this many refused rows (and counts them all)
@@ -54,6 +56,7 @@ class ImportOptions:
     min_words: int
     keep_status: bool = False
     limits: BVHLimits = NO_LIMITS
+    tiers: tuple[str, ...] | None = None  # ELAN: the tiers to read (default: all but segments)
 
 
 @dataclass
@@ -178,7 +181,10 @@ def import_annotations(
     """
     namespace = check_namespace(options.namespace)
     try:
-        parsed = read_import(options.format, data, filename)
+        if options.format == "elan":
+            parsed = elan.read_elan(data, filename, options.tiers)
+        else:
+            parsed = read_import(options.format, data, filename)
     except FormatError as e:
         raise InvalidInput(str(e)) from None
     summary = ImportSummary(options.format, filename, committed=False)

@@ -82,6 +82,11 @@ def _zip(files: dict[str, str]) -> bytes:
 _IMPORT_FILES = {
     "pairs": b"clip,start_s,end_s,sentence\nwalk.bvh,,,a person walks forward\n",
     "kit": _zip({"00001_annotations.json": '["A person walks forward."]', "00001_meta.json": "{}"}),
+    "elan": b'<?xml version="1.0" encoding="UTF-8"?><ANNOTATION_DOCUMENT AUTHOR="x" '
+    b'DATE="2026-01-01T00:00:00" FORMAT="3.0" VERSION="3.0"><HEADER TIME_UNITS="milliseconds"/>'
+    b'<TIME_ORDER/><TIER LINGUISTIC_TYPE_REF="default-lt" TIER_ID="t"/>'
+    b'<LINGUISTIC_TYPE LINGUISTIC_TYPE_ID="default-lt" TIME_ALIGNABLE="true"/>'
+    b"</ANNOTATION_DOCUMENT>",
     "humanml3d": _zip({"texts/000001.txt": "a person walks#a/DET person/NOUN walk/VERB#0.0#0.0\n"}),
 }
 

@@ -223,3 +223,27 @@ def export_kit(
         media_type="application/zip",
         headers=_attachment("motionscribe-kit.zip"),
     )
+
+
+@router.get(
+    "/export/elan.zip",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/zip": {}}}},
+)
+def export_elan(
+    session: SessionDep,
+    settings: SettingsDep,
+    _admin: AdminUser,
+    selection: SelectionDep,
+    part: PartQuery = None,
+) -> StreamingResponse:
+    """One ELAN ``.eaf`` per clip (a tier of segments, one of sentences per annotator, times
+    exact to the frame), with each clip's rendered video linked beside it and its BVH."""
+    archive = export_service.elan_zip(
+        session=session, media_dir=settings.media_dir, selection=selection, part=part
+    )
+    return StreamingResponse(
+        export_service.file_chunks(archive),
+        media_type="application/zip",
+        headers=_attachment("motionscribe-elan.zip"),
+    )

@@ -11,13 +11,12 @@ from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, read_file_upload
 from app.errors import InvalidInput
 from app.interchange import service as import_service
-from app.interchange.formats import FORMATS
 from app.routing import UPLOAD, GuardedRoute, body_limit
 from app.training import runs as run_service
 
 router = APIRouter(route_class=GuardedRoute)
 
-_FIELDS = frozenset({"format", "namespace", "commit", "keep_status"})
+_FIELDS = frozenset({"format", "namespace", "commit", "keep_status", "tiers"})
 _IMPORT_BODY = {
     "required": True,
     "content": {
@@ -32,7 +31,13 @@ _IMPORT_BODY = {
                         "description": "the annotations: one file, or a zip of the format's layout"
                         " (with the motion files, to create clips the database lacks)",
                     },
-                    "format": {"type": "string", "enum": list(FORMATS)},
+                    "format": {"type": "string", "enum": list(import_service.IMPORT_FORMATS)},
+                    "tiers": {
+                        "type": "string",
+                        "maxLength": 1000,
+                        "description": "ELAN: the tiers whose annotations are sentences, "
+                        "comma-separated (default: every tier but 'segments')",
+                    },
                     "namespace": {
                         "type": "string",
                         "maxLength": import_service.NAMESPACE_MAX_CHARS,
@@ -114,13 +119,15 @@ def import_annotations(
     settings: SettingsDep,
     response: Response,
 ) -> ImportSummaryPublic:
-    """Bring in sentences (and segments) from a KIT, HumanML3D or pairs CSV file: a dry run
+    """Bring in sentences (and segments) from a KIT, HumanML3D, ELAN or pairs CSV file: a dry run
     (200) lists the clips matched and unmatched, the sentences and segments new and already
     here, and every row refused with the reason; ``commit=true`` (201) writes it all in one
     transaction, or nothing."""
     format_name = (upload.fields.get("format") or "").strip()
-    if format_name not in FORMATS:
-        raise InvalidInput(f"format must be one of {', '.join(FORMATS)} (got {format_name!r})")
+    formats = import_service.IMPORT_FORMATS
+    if format_name not in formats:
+        raise InvalidInput(f"format must be one of {', '.join(formats)} (got {format_name!r})")
+    tiers = upload.fields.get("tiers")
     commit = _flag(upload.fields.get("commit"), "commit")
     summary = import_service.import_annotations(
         session=session,
@@ -135,6 +142,7 @@ def import_annotations(
             min_words=settings.sentence_min_words,
             keep_status=_flag(upload.fields.get("keep_status"), "keep_status"),
             limits=settings.bvh_limits,
+            tiers=None if not tiers else tuple(t for t in tiers.split(",") if t.strip()),
         ),
         commit=commit,
         imported_by=user.id,
