@@ -727,7 +727,9 @@ def build_parser() -> argparse.ArgumentParser:
     # choices: app.interchange.service.IMPORT_FORMATS (not imported here: the CLI starts light)
     data_dir_option(p)
     p.add_argument("path", type=Path, help="the file, zip or folder to import")
-    p.add_argument("--format", required=True, choices=["pairs", "humanml3d", "kit", "elan"])
+    p.add_argument(
+        "--format", required=True, choices=["pairs", "humanml3d", "kit", "elan", "label-studio"]
+    )
     p.add_argument(
         "--tiers", help="ELAN: the tiers to read, comma-separated (default: all but segments)"
     )

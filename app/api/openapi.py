@@ -58,6 +58,9 @@ EXTRA_RESPONSES: dict[tuple[str, str], dict[int, str]] = {
     ("get", "/api/v1/export/humanml3d.zip"): {404: "No user has a name the annotator filter gives"},
     ("get", "/api/v1/export/kit.zip"): {404: "No user has a name the annotator filter gives"},
     ("get", "/api/v1/export/elan.zip"): {404: "No user has a name the annotator filter gives"},
+    ("get", "/api/v1/export/label-studio.zip"): {
+        404: "No user has a name the annotator filter gives"
+    },
     ("put", "/api/v1/clips/{clip_id}/gold"): {409: "The clip has no approved sentence yet"},
     ("post", "/api/v1/clips/{clip_id}/annotations"): {429: RATE_LIMITED},
     ("get", "/api/v1/tasks/next"): {

@@ -25,6 +25,9 @@ pairs the worker trains on, so what an admin downloads is what the model learnt 
   keys the KIT Motion Annotation Tool's dataset export writes plus a ``motionscribe`` block
   that names the clip as the other exports do (``clips/<id>-<name>.bvh``, shipped beside them;
   KIT's own ``_mmm.xml`` motions we do not have) and its nominal frame rate.
+- ``label_studio_zip``: Label Studio's JSON tasks (a video task per clip with a region and
+  sentences per segment and annotator, the active model's timeline as predictions) and a
+  labeling config (``app.interchange.label_studio``).
 - ``elan_zip``: one ELAN ``.eaf`` per clip (``app.interchange.elan``: a tier of segments, a tier
   of sentences per annotator, exact to the frame) with the clip's video and BVH.
 """
@@ -63,6 +66,7 @@ from app.annotation.pairs import (
 from app.clips.models import Clip
 from app.errors import InvalidInput, NotFound
 from app.export._tagger import humanml3d_tokens
+from app.interchange import label_studio
 from app.interchange.elan import ElanSegment, ElanSentence, write_eaf
 from app.motion.bvh import nominal_fps
 from app.training.dataset import neutralise_cell, pairs_csv
@@ -609,6 +613,110 @@ def elan_zip(
         if path
     }
     return _archive(rows, functools.partial(write_elan, media_dir=media_dir, videos=videos))
+
+
+LABEL_STUDIO_README = """MotionScribe export for Label Studio (HumanSignal's labelling tool).
+
+label_config.xml             the project's labeling config: each task's video with a timeline
+                             ("motion" regions) and a sentence box per region. Paste it into
+                             Settings > Labeling Interface.
+tasks.json                   one task per clip: data.video (videos/<clip id>-<name>.mp4, below:
+                             serve the folder, e.g. as Label Studio's local storage, or rewrite
+                             the paths), data.clip, data.fps; an annotation per annotator (their
+                             segments as regions, frames counted from 1 and the end frame
+                             included, and their sentences); and the active model's timeline of
+                             the clip as a prediction, to review in Label Studio.
+videos/<clip id>-<name>.mp4  the rendered videos (one video frame per motion frame).
+clips/<clip id>-<name>.bvh   the motion capture.
+Export the project from Label Studio as JSON and import it back with format "label-studio".
+"""
+
+
+@dataclass(frozen=True)
+class ClipMedia:
+    """What an export needs of a clip beside its pairs: frames, video, the model's timeline."""
+
+    n_frames: int
+    video_path: str | None
+    drafts: list[dict[str, object]] | None
+    model_version: int | None
+
+
+def _clip_media(session: Session, rows: Sequence[PairRow]) -> dict[int, ClipMedia]:
+    ids = sorted({r.clip_id for r in rows})
+    out: dict[int, ClipMedia] = {}
+    for start in range(0, len(ids), 500):
+        query = select(
+            Clip.id, Clip.n_frames, Clip.video_path, Clip.drafts, Clip.uncertainty_model
+        ).where(Clip.id.in_(ids[start : start + 500]))
+        for clip_id, n_frames, video, drafts, version in session.execute(query):
+            out[int(clip_id)] = ClipMedia(int(n_frames), video, drafts, version)
+    return out
+
+
+def write_label_studio(
+    rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path, clips: dict[int, ClipMedia]
+) -> int:
+    """tasks.json (a task per clip of ``rows``), label_config.xml, the videos and BVHs; returns
+    the number of tasks."""
+    by_clip: dict[int, list[PairRow]] = {}
+    for row in rows:
+        by_clip.setdefault(row.clip_id, []).append(row)
+    tasks = []
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for clip_id, clip_rows in sorted(by_clip.items()):
+            first, media = clip_rows[0], clips[clip_id]
+            stem = export_clip_path(clip_id, first.clip_name)[len("clips/") : -len(".bvh")]
+            video = None
+            if media.video_path and (media_dir / media.video_path).is_file():
+                video = f"videos/{stem}.mp4"
+                archive.write(media_dir / media.video_path, video)
+            regions: dict[str, list[label_studio.Region]] = {}
+            for segment in group_segments(clip_rows):
+                mine: dict[str, list[str]] = {}
+                for r in segment.rows:
+                    mine.setdefault(r.annotator, []).append(r.sentence)
+                for annotator, sentences in mine.items():
+                    regions.setdefault(annotator, []).append(
+                        label_studio.Region(
+                            region_id=f"segment-{segment.segment_id}",
+                            start_frame=segment.first.start_frame,
+                            end_frame=segment.first.end_frame,
+                            sentences=tuple(sentences),
+                        )
+                    )
+            tasks.append(
+                label_studio.task(
+                    clip_id=clip_id,
+                    clip_name=first.clip_name,
+                    fps=nominal_fps(first.fps),
+                    n_frames=media.n_frames,
+                    video=video,
+                    by_annotator=regions,
+                    prediction=media.drafts,
+                    model_version=media.model_version,
+                )
+            )
+        archive.writestr("tasks.json", label_studio.dumps(tasks))
+        archive.writestr("label_config.xml", label_studio.LABEL_CONFIG)
+        archive.writestr("README.txt", LABEL_STUDIO_README)
+        _write_clips(archive, rows, media_dir)
+    return len(tasks)
+
+
+def label_studio_zip(
+    *,
+    session: Session,
+    media_dir: Path,
+    selection: PairSelection | None = None,
+    part: str | None = None,
+) -> IO[bytes]:
+    """The Label Studio archive as an open binary file at position 0 (the caller closes it)."""
+    rows = _rows(session, selection, part=part)
+    write = functools.partial(
+        write_label_studio, media_dir=media_dir, clips=_clip_media(session, rows)
+    )
+    return _archive(rows, write)
 
 
 def file_chunks(handle: IO[bytes], chunk_bytes: int = FILE_CHUNK_BYTES) -> Iterator[bytes]:

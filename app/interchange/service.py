@@ -32,7 +32,7 @@ from app.annotation.quality import check_sentence, normalise_subject
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.errors import AppError, InvalidInput
-from app.interchange import elan
+from app.interchange import elan, label_studio
 from app.interchange.formats import FORMATS, FormatError, ImportedSentence, Refusal, read_import
 from app.learning.phrasing import learn_subject_phrases, split_subject
 from app.learning.text import tokenize
@@ -41,7 +41,7 @@ from app.users.models import User
 
 log = logging.getLogger(__name__)
 
-IMPORT_FORMATS = (*FORMATS, "elan")
+IMPORT_FORMATS = (*FORMATS, "elan", "label-studio")
 NAMESPACE_MAX_CHARS = 24
 SUBJECT_MAX_CHARS = 64
 MAX_LISTED_REFUSALS = 200  # the summary lists this many refused rows (and counts them all)
@@ -183,6 +183,8 @@ def import_annotations(
     try:
         if options.format == "elan":
             parsed = elan.read_elan(data, filename, options.tiers)
+        elif options.format == "label-studio":
+            parsed = label_studio.read_label_studio(data, filename)
         else:
             parsed = read_import(options.format, data, filename)
     except FormatError as e:

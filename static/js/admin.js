@@ -496,7 +496,8 @@ loadStats();
 // The choices go into every export link's query; the summary (GET /export/summary, the same
 // query) says what the pairs export would hold, or what is wrong, before anything downloads.
 const EXPORTS = { "export-csv": "dataset.csv", "export-zip": "dataset.zip",
-  "export-humanml3d": "humanml3d.zip", "export-kit": "kit.zip", "export-elan": "elan.zip" };
+  "export-humanml3d": "humanml3d.zip", "export-kit": "kit.zip", "export-elan": "elan.zip",
+  "export-label-studio": "label-studio.zip" };
 let exportSeq = 0;
 
 function exportQuery() {

@@ -87,6 +87,7 @@ _IMPORT_FILES = {
     b'<TIME_ORDER/><TIER LINGUISTIC_TYPE_REF="default-lt" TIER_ID="t"/>'
     b'<LINGUISTIC_TYPE LINGUISTIC_TYPE_ID="default-lt" TIME_ALIGNABLE="true"/>'
     b"</ANNOTATION_DOCUMENT>",
+    "label-studio": b'[{"id": 1, "data": {"video": "walk.mp4"}, "annotations": []}]',
     "humanml3d": _zip({"texts/000001.txt": "a person walks#a/DET person/NOUN walk/VERB#0.0#0.0\n"}),
 }
 

@@ -247,3 +247,28 @@ def export_elan(
         media_type="application/zip",
         headers=_attachment("motionscribe-elan.zip"),
     )
+
+
+@router.get(
+    "/export/label-studio.zip",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/zip": {}}}},
+)
+def export_label_studio(
+    session: SessionDep,
+    settings: SettingsDep,
+    _admin: AdminUser,
+    selection: SelectionDep,
+    part: PartQuery = None,
+) -> StreamingResponse:
+    """Label Studio tasks (a video per clip: each annotator's segments as timeline regions with
+    their sentences, the active model's timeline as predictions), its labeling config, the
+    videos and the BVHs."""
+    archive = export_service.label_studio_zip(
+        session=session, media_dir=settings.media_dir, selection=selection, part=part
+    )
+    return StreamingResponse(
+        export_service.file_chunks(archive),
+        media_type="application/zip",
+        headers=_attachment("motionscribe-label-studio.zip"),
+    )
