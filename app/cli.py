@@ -728,7 +728,10 @@ def build_parser() -> argparse.ArgumentParser:
     data_dir_option(p)
     p.add_argument("path", type=Path, help="the file, zip or folder to import")
     p.add_argument(
-        "--format", required=True, choices=["pairs", "humanml3d", "kit", "elan", "label-studio"]
+        "--format",
+        required=True,
+        choices=["pairs", "humanml3d", "kit", "elan", "label-studio"],
+        help="what the file is (docs/interchange.md)",
     )
     p.add_argument(
         "--tiers", help="ELAN: the tiers to read, comma-separated (default: all but segments)"
