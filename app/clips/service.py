@@ -16,7 +16,15 @@ from app.clips.reading import motion_input
 from app.db import get_or_404
 from app.errors import InvalidInput, NotFound
 from app.jobs import service as job_service
-from app.motion.bvh import NO_LIMITS, BVHLimits, Motion, parse_bvh
+from app.motion.bvh import NO_LIMITS, BVHLimits, Motion, parse_bvh, write_bvh
+from app.motion.positions import (
+    HUMANML3D_BVH_JOINTS,
+    HUMANML3D_FPS,
+    NPY_SUFFIX,
+    PositionsError,
+    positions_to_motion,
+    read_npy,
+)
 from app.motion.skeleton import map_key_joints
 
 MEDIA_KINDS = frozenset({"video", "poster", "bvh"})
@@ -28,15 +36,46 @@ def detect_rig(motion: Motion) -> str:
         return "iclone"
     if {"UpperArm_L", "LowerLeg_R", "Hips"} <= set(names):
         return "bandai"
+    if tuple(n for n in names if not n.endswith("_End")) == HUMANML3D_BVH_JOINTS:
+        return "humanml3d"  # joint positions (app.motion.positions)
     return "other"
 
 
+def is_positions_file(filename: str) -> bool:
+    """A HumanML3D joint-position array (``.npy``) rather than a BVH."""
+    return filename.lower().endswith(NPY_SUFFIX)
+
+
+def _positions_motion(filename: str, data: bytes, limits: BVHLimits) -> Motion:
+    """The motion of a joint-position array, held to the BVH limits (frames, duration)."""
+    max_frames = limits.max_frames
+    if limits.max_duration_s is not None:
+        by_duration = int(limits.max_duration_s * HUMANML3D_FPS)
+        max_frames = by_duration if max_frames is None else min(max_frames, by_duration)
+    try:
+        return positions_to_motion(read_npy(data, max_frames=max_frames))
+    except PositionsError as e:
+        raise InvalidInput(f"{filename}: {e}") from None
+
+
+def stored_bytes(filename: str, data: bytes, limits: BVHLimits = NO_LIMITS) -> bytes:
+    """What the clip store keeps of an upload: a BVH as it came, an array as the BVH of its
+    position channels (``app.motion.positions``), so every reader downstream reads a BVH."""
+    if not is_positions_file(filename):
+        return data
+    return write_bvh(_positions_motion(filename, data, limits), precision=9).encode()
+
+
 def parse_upload(filename: str, data: bytes, limits: BVHLimits = NO_LIMITS) -> Motion:
-    """The parsed motion, or InvalidInput carrying the reader's message (with its line)."""
+    """The parsed motion (a BVH, or a HumanML3D ``.npy`` joint array), or InvalidInput carrying
+    the reader's message (with its line)."""
     if not data:
         raise InvalidInput(f"{filename}: empty file")
-    with motion_input(filename):
-        motion = parse_bvh(data, limits)
+    if is_positions_file(filename):
+        motion = _positions_motion(filename, data, limits)
+    else:
+        with motion_input(filename):
+            motion = parse_bvh(data, limits)
     if motion.n_frames < 2:
         raise InvalidInput(
             f"{filename}: the motion has {motion.n_frames} frame(s); need at least 2"
@@ -66,6 +105,7 @@ def stage_clip(
     data: bytes,
     uploaded_by: int | None,
     limits: BVHLimits = NO_LIMITS,
+    stored: bytes | None = None,
 ) -> tuple[Clip, Path | None]:
     """Add a validated BVH as a clip (row, render job, file) to the session's transaction,
     without committing: (clip, the file written). A file already stored (same SHA-256, in the
@@ -73,17 +113,21 @@ def stage_clip(
 
     The caller commits, or rolls back and removes the file written; the row is flushed before
     the file is written, so a racing upload of the same bytes waits on the unique SHA-256.
+    ``stored``: what the store keeps of ``data`` (``stored_bytes``), when the caller has it.
     """
     name = Path(filename).name[:255] or "clip.bvh"
     try:
         check_name(name)
     except ValueError as e:
         raise InvalidInput(f"the file name {name!r} {e}") from None
+    if stored is None:
+        stored = stored_bytes(name, data, limits)  # an array: the BVH of its positions
+    data = stored
     digest = hashlib.sha256(data).hexdigest()
     existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
     if existing is not None:
         return existing, None
-    motion = parse_upload(filename, data, limits)
+    motion = parse_upload(name if not is_positions_file(name) else f"{name}.bvh", data, limits)
     relative = f"clips/{digest}.bvh"
     clip = Clip(
         name=name,
@@ -123,6 +167,7 @@ def create_from_upload(
     winner's file.
     """
     written: Path | None = None
+    stored = stored_bytes(Path(filename).name, data, limits)
     try:
         clip, written = stage_clip(
             session=session,
@@ -131,6 +176,7 @@ def create_from_upload(
             data=data,
             uploaded_by=uploaded_by,
             limits=limits,
+            stored=stored,
         )
         if written is None:
             return clip, False
@@ -139,7 +185,7 @@ def create_from_upload(
         session.rollback()
         # Two uploads of the same file racing: the loser returns the winner's clip (whose file
         # has these very bytes, so it stays even if this request wrote it).
-        digest = hashlib.sha256(data).hexdigest()
+        digest = hashlib.sha256(stored).hexdigest()
         existing = session.scalar(select(Clip).where(Clip.sha256 == digest))
         if existing is not None:
             return existing, False

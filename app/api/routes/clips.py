@@ -34,7 +34,14 @@ _UPLOAD_BODY = {
             "schema": {
                 "type": "object",
                 "required": ["file"],
-                "properties": {"file": {"type": "string", "format": "binary"}},
+                "properties": {
+                    "file": {
+                        "type": "string",
+                        "format": "binary",
+                        "description": "a BVH file, or HumanML3D joint positions (.npy: frames "
+                        "x 22 x 3, 20 fps, y up)",
+                    }
+                },
                 "additionalProperties": False,
             }
         }
@@ -188,7 +195,9 @@ def read_clip_bvh(
     """The clip's BVH file as uploaded (e.g. to describe a library clip)."""
     clip = clip_service.get(session=session, clip_id=clip_id)
     path = clip_service.media_file(media_dir=settings.media_dir, clip=clip, kind="bvh")
-    return FileResponse(path, media_type="application/octet-stream", filename=clip.name)
+    # A joint-position upload (.npy) is stored as the BVH of its positions: named so.
+    name = f"{clip.name}.bvh" if clip_service.is_positions_file(clip.name) else clip.name
+    return FileResponse(path, media_type="application/octet-stream", filename=name)
 
 
 @router.delete("/clips/{clip_id}", status_code=status.HTTP_204_NO_CONTENT)

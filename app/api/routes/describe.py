@@ -19,6 +19,7 @@ from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import read_file_upload
 from app.bounds import MAX_SECONDS, TEXT_PATTERN, check_text
 from app.clips import previews
+from app.clips import service as clip_service
 from app.deps import app_root
 from app.errors import InvalidInput
 from app.jobs import service as job_service
@@ -43,7 +44,11 @@ _DESCRIBE_BODY = {
                 "type": "object",
                 "required": ["file"],
                 "properties": {
-                    "file": {"type": "string", "format": "binary", "description": "a BVH clip"},
+                    "file": {
+                        "type": "string",
+                        "format": "binary",
+                        "description": "a BVH clip, or HumanML3D joint positions (.npy)",
+                    },
                     "start_s": {
                         "type": "number",
                         "minimum": 0,
@@ -259,9 +264,11 @@ async def describe(
 
     preview = None
     if body.preview:
-        # Described: the upload is a valid BVH. Kept for its video only when asked for.
+        # Described: the upload is a valid motion. Kept for its video only when asked for, as a
+        # BVH (a joint-position array as the BVH of its positions).
+        motion_bvh = clip_service.stored_bytes(body.filename, body.data, settings.bvh_limits)
         stored = await anyio.to_thread.run_sync(
-            functools.partial(previews.store, settings.media_dir, owner_id=user.id, data=body.data)
+            functools.partial(previews.store, settings.media_dir, owner_id=user.id, data=motion_bvh)
         )
 
         def queue() -> None:
