@@ -71,3 +71,28 @@ def test_bad_arrays_say_why(data, message):
 def test_the_frame_limit_is_checked():
     with pytest.raises(PositionsError, match="the limit is 5"):
         read_npy(npy(np.zeros((6, 22, 3))), max_frames=5)
+
+
+@pytest.mark.shared_data
+@pytest.mark.parametrize(
+    "clip",
+    [
+        "bandai-1/dataset-1_kick_normal_001.bvh",
+        "bandai-1/dataset-1_bow_old_001.bvh",
+        "cmu/002_01.bvh",
+    ],
+)
+def test_real_clips_as_arrays_keep_their_features(shared_data, clip):
+    """Real motion capture of two rigs (Bandai at 30 fps, CMU's iClone retarget at 60 fps) made
+    into HumanML3D arrays (22 joints, 20 fps): the array's features follow the BVH's."""
+    from app.motion.bvh import read_bvh
+
+    source = read_bvh(shared_data / clip)
+    config = FeatureConfig()
+    from_bvh = extract_features(source, config)
+    from_array = extract_features(positions_to_motion(humanml3d_array(source)), config)
+    n = min(len(from_bvh), len(from_array))
+    error = np.abs(from_bvh[:n] - from_array[:n])
+    scale = np.abs(from_bvh[:n]).max(axis=0) + 1e-6
+    print(f"{clip}: median relative error {np.median(error / scale):.4f}")
+    assert float(np.median(error / scale)) < 0.05
