@@ -118,3 +118,53 @@ def test_describing_the_array_of_a_bvh_gives_the_bvhs_top_sentence(
         print(f"{action}: BVH {top_bvh!r}, array {top_array!r}")
         same += top_bvh == top_array
     assert same == len(actions)
+
+
+def test_a_model_trained_on_arrays_names_their_action_in_a_bvh(
+    client, session_factory, settings, rng
+):
+    """Jumps known only as joint-position arrays: training reads them like BVH clips, and a jump
+    recorded as a BVH is described with a jump's sentence."""
+    from app.annotation.models import Annotation, Segment
+    from app.clips import service as clip_service
+    from app.demo.synthetic import DEMO_SENTENCES
+    from app.training.models import TrainingRun
+
+    build_dataset(session_factory, settings, rng, actions=("walk", "wave", "squat"))
+    annotator, _ = make_user(session_factory, "annotator", name="arrays")
+    with session_factory() as session:
+        for i in range(4):
+            motion = make_motion("jump", rng=np.random.default_rng(200 + i), duration_s=2.0)
+            clip, created = clip_service.create_from_upload(
+                session=session,
+                media_dir=settings.media_dir,
+                filename=f"jump_{i}.npy",
+                data=npy(humanml3d_array(motion)),
+                uploaded_by=None,
+            )
+            assert created and clip.rig == "humanml3d"
+            sentences = DEMO_SENTENCES["jump"][i % 2 : i % 2 + 2]
+            segment = Segment(clip_id=clip.id, start_frame=0, end_frame=clip.n_frames)
+            segment.annotations = [
+                Annotation(
+                    clip_id=clip.id,
+                    annotator_id=annotator.id,
+                    time_s=0.5,
+                    subject="a person",
+                    sentence=s,
+                )
+                for s in sentences
+            ]
+            session.add(segment)
+        session.commit()
+    run_id = train(session_factory, settings)
+    with session_factory() as session:
+        run = session.get(TrainingRun, run_id)
+        assert run.status == "succeeded", run.error
+    _, researcher = make_user(session_factory, "researcher")
+    query = make_motion("jump", rng=np.random.default_rng(300), duration_s=2.0)
+    described = upload(
+        client, researcher, "jump.bvh", write_bvh(query).encode(), url="/api/v1/describe", k=1
+    )
+    assert described.status_code == 200, described.text
+    assert described.json()["sentences"][0]["text"] in DEMO_SENTENCES["jump"]
