@@ -83,18 +83,6 @@ def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
 
 
-def session_scope(factory: sessionmaker[Session]) -> Iterator[Session]:
-    """One session per request: committed by the service, rolled back on error, always closed."""
-    session = factory()
-    try:
-        yield session
-    except BaseException:
-        session.rollback()
-        raise
-    finally:
-        session.close()
-
-
 def get_or_404(session: Session, model: type[_Row], ident: int, what: str) -> _Row:
     """The row of ``model`` with primary key ``ident``, or NotFound("{what} {ident} not found")."""
     row = session.get(model, ident)

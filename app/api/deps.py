@@ -6,11 +6,6 @@ re-exported here so every route imports its dependencies from one place.
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import Depends, Request
-
-from app import ratelimit
 from app.auth import (
     AdminUser,
     AnnotatorUser,
@@ -23,11 +18,9 @@ from app.auth import (
     require_role,
 )
 from app.deps import SessionDep, SettingsDep, app_settings, get_session
-from app.users.models import User
 
 __all__ = [
     "AdminUser",
-    "AnnotationSubmitter",
     "AnnotatorUser",
     "CurrentUser",
     "Forbidden",
@@ -41,18 +34,3 @@ __all__ = [
     "optional_user",
     "require_role",
 ]
-
-
-def annotation_rate_limit(request: Request, user: AnnotatorUser, settings: SettingsDep) -> User:
-    """The signed-in annotator, after counting one submission against their rate limit."""
-    ratelimit.limit_annotations(
-        request.app.state.rate_limiter,
-        user_id=user.id,
-        role=user.role,
-        per_minute=settings.annotations_per_minute,
-    )
-    return user
-
-
-# For routes that accept sentences: the user, rate limited (429 + Retry-After; admins exempt).
-AnnotationSubmitter = Annotated[User, Depends(annotation_rate_limit)]

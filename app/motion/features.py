@@ -219,12 +219,12 @@ def extract_features(motion: Motion, config: FeatureConfig = FeatureConfig()) ->
 
     kp = positions[:, [column[j] for j in key_idx]]  # (n_frames, 16, 3), KEY_JOINTS order
     up = _up_vector(config.up_axis, kp)
-    kp = kp @ _rotation_to_y_up(up).T
+    kp = kp @ rotation_to_y_up(up).T
 
     sigma = config.effective_smoothing_s / motion.frame_time
     kp = smooth_keeping_trends(kp, sigma)
     n_out = n_output_frames(motion.n_frames, motion.frame_time, config.fps)
-    kp = _resample(kp, motion.frame_time, config.fps, n_out) / scale
+    kp = resample_linear(kp, motion.frame_time, config.fps, n_out) / scale
     return _pose_features(kp, config)
 
 
@@ -238,7 +238,7 @@ def _up_vector(up_axis: str | None, kp: NDArray[np.float64]) -> NDArray[np.float
     return up
 
 
-def _rotation_to_y_up(up: NDArray[np.float64]) -> NDArray[np.float64]:
+def rotation_to_y_up(up: NDArray[np.float64]) -> NDArray[np.float64]:
     """Proper rotation B with ``B @ up == [0, 1, 0]`` (Rodrigues' shortest arc)."""
     target = np.array([0.0, 1.0, 0.0])
     c = float(up @ target)
@@ -286,13 +286,14 @@ def gaussian_filter_nearest(values: NDArray[np.float64], sigma: float) -> NDArra
     return out
 
 
-def _resample(
+def resample_linear(
     values: NDArray[np.float64], frame_time: float, fps: float, n_out: int
 ) -> NDArray[np.float64]:
     """Linear interpolation along axis 0 from ``frame_time`` spacing to times ``k / fps``."""
     n = values.shape[0]
     src = np.arange(n_out) / fps / frame_time  # fractional source index of each output frame
-    i0 = np.clip(np.floor(src).astype(np.int64), 0, n - 1)
+    # 1e-9: an output time on a source frame (2.9999999 for 3) takes that frame, not its neighbour.
+    i0 = np.clip(np.floor(src + 1e-9).astype(np.int64), 0, n - 1)
     i1 = np.minimum(i0 + 1, n - 1)
     w = np.clip(src - i0, 0.0, 1.0).reshape((-1,) + (1,) * (values.ndim - 1))
     resampled: NDArray[np.float64] = (1.0 - w) * values[i0] + w * values[i1]

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from PIL import Image, ImageDraw
 
 from app.motion.bvh import Motion
-from app.motion.features import smooth_keeping_trends
+from app.motion.features import resample_linear, rotation_to_y_up, smooth_keeping_trends
 from app.motion.skeleton import (
     KEY_JOINTS,
     bone_path,
@@ -217,7 +217,7 @@ class MotionRenderer:
             # (0.0166667), so a relative tolerance keeps the last frame an exact multiple hits.
             last_time = (motion.n_frames - 1) * motion.frame_time
             self.n_frames = int(math.floor(last_time * self.fps * (1 + 1e-5) + 1e-6)) + 1
-        self._points = _resample(points, motion.frame_time, self.fps, self.n_frames)
+        self._points = resample_linear(points, motion.frame_time, self.fps, self.n_frames)
         self._camera = _Camera.follow(self._points, self.body_scale, self.fps, self.config)
         self._background: dict[int, Image.Image] = {}
 
@@ -379,33 +379,8 @@ def _body_points(motion: Motion) -> tuple[NDArray[np.float64], float, NDArray[np
     points = positions[:, [col[j] for j in columns]]
     feet = 0.5 * (points[:, _K["l_ankle"]] + points[:, _K["r_ankle"]])
     up = detect_up_axis(points[:, _K["head"]], feet)
-    points = points @ _rotation_to_y_up(up).T
+    points = points @ rotation_to_y_up(up).T
     return np.ascontiguousarray(points), scale, up
-
-
-def _rotation_to_y_up(up: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Proper rotation B with ``B @ up == [0, 1, 0]`` (Rodrigues' shortest arc)."""
-    target = np.array([0.0, 1.0, 0.0])
-    c = float(up @ target)
-    if c < -1.0 + 1e-12:
-        return np.diag([1.0, -1.0, -1.0])
-    v = np.cross(up, target)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    rotation: NDArray[np.float64] = np.eye(3) + vx + vx @ vx / (1.0 + c)
-    return rotation
-
-
-def _resample(
-    values: NDArray[np.float64], frame_time: float, fps: float, n_out: int
-) -> NDArray[np.float64]:
-    """Linear interpolation along axis 0 from ``frame_time`` spacing to times ``k / fps``."""
-    n = values.shape[0]
-    src = np.arange(n_out) / fps / frame_time
-    i0 = np.clip(np.floor(src + 1e-9).astype(np.int64), 0, n - 1)
-    i1 = np.minimum(i0 + 1, n - 1)
-    w = np.clip(src - i0, 0.0, 1.0).reshape((-1,) + (1,) * (values.ndim - 1))
-    resampled: NDArray[np.float64] = (1.0 - w) * values[i0] + w * values[i1]
-    return resampled
 
 
 def _forward(points: NDArray[np.float64]) -> NDArray[np.float64]:
