@@ -9,6 +9,7 @@ whole, and nothing is stored.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from fastapi import Request
 from starlette.datastructures import UploadFile
@@ -59,3 +60,30 @@ async def read_file_upload(
             raise InvalidInput(f"unknown form field(s) {', '.join(map(repr, unknown))[:200]}")
         texts = {k: v for k, v in form.items() if k != "file" and isinstance(v, str)}
         return Upload(filename=upload.filename or default_name, data=bytes(data), fields=texts)
+
+
+def multipart_body(
+    file_description: str,
+    fields: dict[str, dict[str, Any]] | None = None,
+    *,
+    required: tuple[str, ...] = ("file",),
+) -> dict[str, Any]:
+    """The OpenAPI request body of a multipart upload: the binary ``file`` and text ``fields``,
+    nothing else (as ``read_file_upload`` refuses any other field)."""
+    properties: dict[str, Any] = {
+        "file": {"type": "string", "format": "binary", "description": file_description},
+        **(fields or {}),
+    }
+    return {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": list(required),
+                    "properties": properties,
+                    "additionalProperties": False,
+                }
+            }
+        },
+    }

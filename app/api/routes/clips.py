@@ -10,7 +10,7 @@ from fastapi.responses import FileResponse
 
 from app.annotation import library as clip_library
 from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
-from app.api.uploads import Upload, read_file_upload
+from app.api.uploads import Upload, multipart_body, read_file_upload
 from app.bounds import MAX_DB_INT, DbInt, Text
 from app.clips import service as clip_service
 from app.clips.models import Clip
@@ -27,26 +27,9 @@ PRIVATE_MEDIA = {"Cache-Control": "private, no-cache"}
 
 # Room for the multipart framing (boundaries, part headers, a few small fields) on top of the
 # file itself; the file's own bytes are then held to the limit exactly.
-_UPLOAD_BODY = {
-    "required": True,
-    "content": {
-        "multipart/form-data": {
-            "schema": {
-                "type": "object",
-                "required": ["file"],
-                "properties": {
-                    "file": {
-                        "type": "string",
-                        "format": "binary",
-                        "description": "a BVH file, or HumanML3D joint positions (.npy: frames "
-                        "x 22 x 3, 20 fps, y up)",
-                    }
-                },
-                "additionalProperties": False,
-            }
-        }
-    },
-}
+_UPLOAD_BODY = multipart_body(
+    "a BVH file, or HumanML3D joint positions (.npy: frames x 22 x 3, 20 fps, y up)"
+)
 
 
 async def read_upload(request: Request, _user: ResearcherUser, settings: SettingsDep) -> Upload:

@@ -16,7 +16,7 @@ from fastapi.responses import FileResponse
 
 from app import metrics, ratelimit
 from app.api.deps import CurrentUser, SessionDep, SettingsDep
-from app.api.uploads import read_file_upload
+from app.api.uploads import multipart_body, read_file_upload
 from app.bounds import MAX_SECONDS, TEXT_PATTERN, check_text
 from app.clips import previews
 from app.clips import service as clip_service
@@ -36,61 +36,48 @@ from app.users.models import User
 
 router = APIRouter(route_class=GuardedRoute)
 
-_DESCRIBE_BODY = {
-    "required": True,
-    "content": {
-        "multipart/form-data": {
-            "schema": {
-                "type": "object",
-                "required": ["file"],
-                "properties": {
-                    "file": {
-                        "type": "string",
-                        "format": "binary",
-                        "description": "a BVH clip, or HumanML3D joint positions (.npy)",
-                    },
-                    "start_s": {
-                        "type": "number",
-                        "minimum": 0,
-                        "maximum": MAX_SECONDS,
-                        "description": "segment start",
-                    },
-                    "end_s": {
-                        "type": "number",
-                        "minimum": 0,
-                        "maximum": MAX_SECONDS,
-                        "description": "segment end, after start_s",
-                    },
-                    "k": {
-                        "type": "integer",
-                        "minimum": 1,
-                        "maximum": serving.MAX_K,
-                        "default": 5,
-                        "description": "how many sentences",
-                    },
-                    "subject": {
-                        "type": "string",
-                        "maxLength": 64,
-                        "pattern": TEXT_PATTERN,
-                        "description": "the sentences' subject, e.g. 'she' (default: the crowd's)",
-                    },
-                    "timeline": {
-                        "type": "boolean",
-                        "default": False,
-                        "description": "also split the clip into motion primitives, each described",
-                    },
-                    "preview": {
-                        "type": "boolean",
-                        "default": False,
-                        "description": "keep the upload an hour for a preview video the worker "
-                        "renders (otherwise nothing of it is stored)",
-                    },
-                },
-                "additionalProperties": False,
-            }
-        }
+_DESCRIBE_BODY = multipart_body(
+    "a BVH clip, or HumanML3D joint positions (.npy)",
+    {
+        "start_s": {
+            "type": "number",
+            "minimum": 0,
+            "maximum": MAX_SECONDS,
+            "description": "segment start",
+        },
+        "end_s": {
+            "type": "number",
+            "minimum": 0,
+            "maximum": MAX_SECONDS,
+            "description": "segment end, after start_s",
+        },
+        "k": {
+            "type": "integer",
+            "minimum": 1,
+            "maximum": serving.MAX_K,
+            "default": 5,
+            "description": "how many sentences",
+        },
+        "subject": {
+            "type": "string",
+            "maxLength": 64,
+            "pattern": TEXT_PATTERN,
+            "description": "the sentences' subject, e.g. 'she' (default: the crowd's)",
+        },
+        "timeline": {
+            "type": "boolean",
+            "default": False,
+            "description": "also split the clip into motion primitives, each described",
+        },
+        "preview": {
+            "type": "boolean",
+            "default": False,
+            "description": "keep the upload an hour for a preview video the worker "
+            "renders (otherwise nothing of it is stored)",
+        },
     },
-}
+    required=("file",),
+)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ from fastapi import APIRouter, Depends, Request, Response, status
 from pydantic import BaseModel, Field
 
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
-from app.api.uploads import Upload, read_file_upload
+from app.api.uploads import Upload, multipart_body, read_file_upload
 from app.errors import InvalidInput
 from app.interchange import service as import_service
 from app.routing import UPLOAD, GuardedRoute, body_limit
@@ -17,52 +17,38 @@ from app.training import runs as run_service
 router = APIRouter(route_class=GuardedRoute)
 
 _FIELDS = frozenset({"format", "namespace", "commit", "keep_status", "tiers"})
-_IMPORT_BODY = {
-    "required": True,
-    "content": {
-        "multipart/form-data": {
-            "schema": {
-                "type": "object",
-                "required": ["file", "format"],
-                "properties": {
-                    "file": {
-                        "type": "string",
-                        "format": "binary",
-                        "description": "the annotations: one file, or a zip of the format's layout"
-                        " (with the motion files, to create clips the database lacks)",
-                    },
-                    "format": {"type": "string", "enum": list(import_service.IMPORT_FORMATS)},
-                    "tiers": {
-                        "type": "string",
-                        "maxLength": 1000,
-                        "description": "ELAN: the tiers whose annotations are sentences, "
-                        "comma-separated (default: every tier but 'segments')",
-                    },
-                    "namespace": {
-                        "type": "string",
-                        "maxLength": import_service.NAMESPACE_MAX_CHARS,
-                        "pattern": r"^[A-Za-z0-9-]+$",
-                        "description": "annotator ids become '<namespace>:<id>' (default: the "
-                        "format's name)",
-                    },
-                    "commit": {
-                        "type": "boolean",
-                        "default": False,
-                        "description": "false: a dry run that says what would happen; true: "
-                        "do it, all or nothing",
-                    },
-                    "keep_status": {
-                        "type": "boolean",
-                        "default": False,
-                        "description": "keep the review status a pairs CSV gives (otherwise "
-                        "every sentence starts pending)",
-                    },
-                },
-                "additionalProperties": False,
-            }
-        }
+_IMPORT_BODY = multipart_body(
+    "the annotations: one file, or a zip of the format's layout"
+    " (with the motion files, to create clips the database lacks)",
+    {
+        "format": {"type": "string", "enum": list(import_service.IMPORT_FORMATS)},
+        "tiers": {
+            "type": "string",
+            "maxLength": 1000,
+            "description": "ELAN: the tiers whose annotations are sentences, "
+            "comma-separated (default: every tier but 'segments')",
+        },
+        "namespace": {
+            "type": "string",
+            "maxLength": import_service.NAMESPACE_MAX_CHARS,
+            "pattern": r"^[A-Za-z0-9-]+$",
+            "description": "annotator ids become '<namespace>:<id>' (default: the format's name)",
+        },
+        "commit": {
+            "type": "boolean",
+            "default": False,
+            "description": "false: a dry run that says what would happen; true: "
+            "do it, all or nothing",
+        },
+        "keep_status": {
+            "type": "boolean",
+            "default": False,
+            "description": "keep the review status a pairs CSV gives (otherwise "
+            "every sentence starts pending)",
+        },
     },
-}
+    required=("file", "format"),
+)
 
 
 class RefusalPublic(BaseModel):
