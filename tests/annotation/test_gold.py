@@ -1,4 +1,4 @@
-"""Gold clips (issue 19 item 11): admins vouch for a clip's approved sentences; new annotators
+"""Gold clips: admins vouch for a clip's approved sentences; new annotators
 qualify on such clips first and are told how their sentence compares; the Admin page's numbers."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""HumanML3D joint positions (.npy) as clips (issue 20 part 3): uploaded, rendered, segmented,
+"""HumanML3D joint positions (.npy) as clips: uploaded, rendered, segmented,
 trained on and described like a BVH; the array of a BVH clip describes as the BVH does."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""ELAN .eaf in and out (issue 20): a clip's segments and sentences as tiers, exact to the frame."""
+"""ELAN .eaf in and out: a clip's segments and sentences as tiers, exact to the frame."""
 
 from __future__ import annotations
 

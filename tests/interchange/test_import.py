@@ -1,4 +1,4 @@
-"""Importing annotations (issue 20): dry run, one transaction, no duplicates, round trips.
+"""Importing annotations: dry run, one transaction, no duplicates, round trips.
 
 Round trips go through a real empty instance: export, empty every table and the media store,
 import the archive (its BVHs become the clips again), export again and compare after the

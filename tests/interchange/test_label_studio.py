@@ -1,4 +1,4 @@
-"""Label Studio JSON in and out (issue 20): video tasks with timeline regions and sentences, and
+"""Label Studio JSON in and out: video tasks with timeline regions and sentences, and
 the active model's timeline as predictions to review there."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Attack 12 of issue 17: no allowed hosts.
+"""Only the allowed Host names are answered, so a DNS-rebinding page cannot sign in.
 
 A sign-in with ``Host: evil.com`` and ``Sec-Fetch-Site: same-origin`` (what a DNS-rebinding page
 sends: the attacker's name now points at 127.0.0.1) succeeded, so a loopback instance with the

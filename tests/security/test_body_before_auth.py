@@ -1,4 +1,4 @@
-"""Attacks 1 and 2 of issue 17: nobody reads a body for a sender who may not send it.
+"""Nobody reads a body for a sender who may not send it.
 
 1. A 2 GB body sent as ``multipart/form-data`` to ``POST /api/v1/sentences/check`` without
    signing in was read whole before the 401 (server memory 323 MB -> 4.15 GB): the edge skipped

@@ -1,5 +1,6 @@
-"""Attack 7 of issue 8: unbounded cost. A 5.6 MB BVH of 100,000 flat joints cost ~20 s of CPU
-per request (any role may describe, no rate limit); a 50 MB JSON body was buffered whole.
+"""What one request may cost is bounded. Found unbounded: a 5.6 MB BVH of 100,000 flat joints
+cost ~20 s of CPU per request (any role may describe, no rate limit); a 50 MB JSON body was
+buffered whole.
 
 The BVH limits stop the reader at the line that passes them, before the skeleton is built; the
 describe calls are counted per user and limited in number at once; JSON bodies stop at 1 MiB.

@@ -1,4 +1,5 @@
-"""Attack 5 of issue 17: what describe may cost.
+"""What describe may cost is bounded: one at a time per user, bytes counted before the body
+is read, a time limit, and nothing left running when the client goes away.
 
 Uploads were buffered before the 2-slot limit (10 concurrent 190 MB describes from one
 annotator took the server to 2.8 GB), one user could hold both slots, and two timeline describes

@@ -1,4 +1,4 @@
-"""Attack 3 of issue 17: describe published other annotators' unreviewed sentences.
+"""Describe never shows an annotator another annotator's unreviewed sentence.
 
 An annotator described a clip with ``k=20`` and got another annotator's pending sentence word for
 word ("a person bows wearing a purple zebra hat"). Now the model records how many different

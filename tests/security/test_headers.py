@@ -1,5 +1,5 @@
-"""Attack 6 of issue 8: no security headers (a page on another port framed the signed-in
-/admin) and Swagger UI loaded from a third-party CDN.
+"""Every page carries the security headers and loads nothing from third parties (found: a page
+on another port framed the signed-in /admin, and Swagger UI came from a CDN).
 
 Every page is opened in Chromium under the strict Content-Security-Policy, and must load with
 no CSP violation and no failed request of its own; a page elsewhere cannot frame it.

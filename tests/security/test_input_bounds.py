@@ -1,4 +1,5 @@
-"""Attack 5 of issue 8: any integer >= 2**63 in an id path, ``offset`` or ``annotation_ids``
+"""Out-of-range numbers are a 422 or 404 with a message, never a 500. Found: any integer
+>= 2**63 in an id path, ``offset`` or ``annotation_ids``
 was a 500 (OverflowError in the SQLite driver; on PostgreSQL anything past 32 bits fails the
 INTEGER bind cast), and so were ``start_s``/``end_s`` = 1e308 (OverflowError turning seconds
 into frames). Each is now a 422 or 404 with a message."""

@@ -1,4 +1,5 @@
-"""Attack 9 of issue 8: ten wrong passwords for a name locked its owner out from everywhere."""
+"""Wrong passwords for a name are limited where they come from, without locking the name's
+owner out everywhere (ten once did)."""
 
 from __future__ import annotations
 

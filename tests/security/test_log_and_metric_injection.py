@@ -1,4 +1,4 @@
-"""Attacks 4 and 7 of issue 17, both without signing in.
+"""Logs and metrics cannot be flooded or forged by requests that need no sign-in.
 
 4. 2,000 requests with made-up methods (``X000123Q /healthz HTTP/1.1``) grew ``/metrics`` from
    303 KB to 3.8 MB: the raw method was a label. Now a method outside the HTTP set is "other".

@@ -1,5 +1,5 @@
-"""Attack 4 of issue 8: a page on another site auto-submits the sign-in form, signing the
-visitor's browser into the attacker's account (their sentences then credited to the attacker).
+"""The sign-in form refuses a submission from another site (login CSRF: a page that signs the
+visitor's browser into the attacker's account, their sentences then credited to the attacker).
 
 The real attack runs in Chromium: the attacker's page is served from another port of 127.0.0.1,
 which is another origin but the *same site* (ports do not count), so Chromium sends

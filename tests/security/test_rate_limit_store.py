@@ -1,4 +1,4 @@
-"""The rate limits hold across web processes (issue 12 runs several): counts live in the
+"""The rate limits hold across web processes (serve --workers runs several): counts live in the
 database, or in Redis when MOTIONSCRIBE_REDIS_URL is set, never in one process's memory."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""Attacks 5 and 10 of issue 8: 500s from out-of-range numbers, and an OpenAPI document that
-did not say what the API does (schemathesis found 76 failures with ``--checks all``).
+"""The API answers what its OpenAPI document says: no 500s, no undocumented status, no valid
+request refused (schemathesis once found 76 failures with ``--checks all``).
 
 schemathesis runs against a live server as an admin, with every check and every phase that
 generates requests (coverage, fuzzing, stateful), and must find nothing: no 5xx, no response

@@ -1,5 +1,5 @@
-"""Attack 8 of issue 8: an annotator's GET /clips?q=word searched everyone's sentences, so the
-answer told whether another annotator had written the word."""
+"""An annotator's word search covers only their own sentences, so the answer cannot tell
+whether another annotator wrote the word."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Attack 1 of issue 8: sessions forged with a public or guessable signing secret.
+"""No session can be forged with a public or guessable signing secret.
 
 The built-in default secret is in the source, so any cookie signed with it can be forged. Serving
 beyond loopback with it (or with a short secret) must be refused before the port opens.
@@ -77,7 +77,7 @@ def test_serve_refuses_public_host_without_strong_secret(tmp_path, clean_env, se
 @pytest.mark.slow
 @pytest.mark.parametrize("host", ["0.0.0.0", "127.0.0.2"])
 def test_serve_public_host_with_strong_secret_starts(tmp_path, clean_env, host):
-    """...and answers only the Host names allowed (issue 17, attack 12): without
+    """...and answers only the Host names allowed (DNS rebinding): without
     MOTIONSCRIBE_ALLOWED_HOSTS, the loopback names and the address it binds, if it names one."""
     clean_env["MOTIONSCRIBE_SECRET_KEY"] = STRONG_SECRET
     port = free_port()

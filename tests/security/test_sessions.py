@@ -1,5 +1,5 @@
-"""Attack 2 of issue 8 (a saved cookie outliving logout, password reset and deactivation) and
-forged cookies: sessions are rows on the server, the cookie only names one."""
+"""Sessions are rows on the server and the cookie only names one: a saved cookie ends with
+logout, a password reset or deactivation, and a forged one names nothing."""
 
 from __future__ import annotations
 

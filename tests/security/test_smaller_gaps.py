@@ -1,4 +1,4 @@
-"""Point 13 of issue 17, the smaller gaps: the session cookie's path under --root-path, no-store
+"""The smaller gaps: the session cookie's path under --root-path, no-store
 on authenticated answers, no paths on disk in the public /readyz, one session per sign-in, CSV
 formula prefixes, annotators' view of sentence counts, and the README's password."""
 

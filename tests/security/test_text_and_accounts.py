@@ -1,4 +1,4 @@
-"""Attacks 6, 8, 9 and 10 of issue 17.
+"""Text and accounts: no 500 from odd text, and account changes that hold.
 
 6. 500s: a NUL in a clip search (FTS5 "unterminated string"), 1,100 nested ``[`` sent to sign in
    (RecursionError), and NUL stored in token names, skip comments, review reasons and guidance

@@ -1,5 +1,5 @@
-"""Attack 3 of issue 8: kill -9 of the worker that ``serve`` started stalled every job for good
-(a clip stuck ``rendering`` with its temporary file in media) while ``/healthz`` said 200.
+"""A killed worker is restarted and finishes its job, and ``/healthz`` says when the worker is
+silent (kill -9 once stalled every job for good while ``/healthz`` said 200).
 
 Here ``serve`` runs as a real process; its worker is killed with SIGKILL in the middle of a
 render, twice. Each time ``/healthz`` stops answering 200 while the worker is dead, the

@@ -1,4 +1,4 @@
-"""Gold clips in Chromium (issue 19 item 11): an admin marks one on the Admin page, a new
+"""Gold clips in Chromium: an admin marks one on the Admin page, a new
 annotator's first task is on it and says how their sentence compares, and the Admin page charts
 every annotator's agreement with the gold sentences."""
 

@@ -1,4 +1,4 @@
-"""Importing annotations on the Clips page in Chromium (issue 20): choose a KIT zip, check it
+"""Importing annotations on the Clips page in Chromium: choose a KIT zip, check it
 (a dry run that writes nothing), import it, and see the sentences on the clip's segment page."""
 
 from __future__ import annotations
