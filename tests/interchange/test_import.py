@@ -417,3 +417,25 @@ def test_bad_uploads_are_422_with_the_reason(client, session_factory, data, fiel
     response = post_import(client, researcher, data, "upload.bin", **fields)
     assert response.status_code == 422, response.text
     assert message in response.json()["detail"]
+
+
+def test_archives_that_escape_or_balloon_are_refused(client, session_factory, settings):
+    """A member outside the archive (``../``) or an archive expanding past 20 times its size is
+    refused whole, before anything is read into the database or the store."""
+    _, researcher = make_user(session_factory, "researcher")
+    escape = io.BytesIO()
+    with zipfile.ZipFile(escape, "w") as archive:
+        archive.writestr("../../00001_annotations.json", '["A person walks forward."]')
+    balloon = io.BytesIO()
+    with zipfile.ZipFile(balloon, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        archive.writestr("00001_annotations.json", '["A person walks forward."]')
+        archive.writestr("padding.bin", b"\0" * 20_000_000)
+    for data, message in (
+        (escape.getvalue(), "points outside it"),
+        (balloon.getvalue(), "expands to more than 20 times its size"),
+    ):
+        response = post_import(client, researcher, data, "kit.zip", format="kit", commit=True)
+        assert response.status_code == 422, response.text
+        assert message in response.json()["detail"]
+    assert counts(session_factory) == {"Clip": 0, "Annotation": 0, "Segment": 0}
+    assert stored_files(settings) == []
