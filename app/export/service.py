@@ -547,9 +547,11 @@ ELAN_README = """MotionScribe export for ELAN (The Language Archive's annotation
 <clip id>-<name>.eaf         one ELAN file per clip: the tier "segments" (one annotation per
                              segment, "segment <id>") and a tier per annotator, "sentences
                              <annotator>" (PARTICIPANT <annotator>), holding each of their
-                             sentences over the segment it describes. Times are the segments'
-                             frames in milliseconds; the properties motionscribe:clip and
-                             motionscribe:fps name the clip and its frame rate.
+                             sentences over the segment it describes, and "written
+                             <annotator>": each sentence at the moment it was written for.
+                             Times are the segments' frames in milliseconds; the properties
+                             motionscribe:clip and motionscribe:fps name the clip and its
+                             frame rate.
 videos/<clip id>-<name>.mp4  the clip's rendered video, linked from its .eaf (open the .eaf in
                              ELAN from this folder and it plays beside the tiers).
 clips/<clip id>-<name>.bvh   the motion capture.
@@ -579,7 +581,9 @@ def write_elan(
                     segment_id=segment.segment_id,
                     start_frame=segment.first.start_frame,
                     end_frame=segment.first.end_frame,
-                    sentences=tuple(ElanSentence(r.annotator, r.sentence) for r in segment.rows),
+                    sentences=tuple(
+                        ElanSentence(r.annotator, r.sentence, r.time_s) for r in segment.rows
+                    ),
                 )
                 for segment in group_segments(clip_rows)
             ]

@@ -7,14 +7,17 @@ milliseconds. An exported file has:
 - one tier per annotator, ``sentences <annotator>`` with PARTICIPANT ``<annotator>``: each of
   their sentences over the segment it describes (a second sentence of theirs on the same segment
   goes to ``sentences <annotator> (2)``, as a tier's annotations do not overlap);
+- the timestamped sentences: ``written <annotator>``, each sentence one frame long at the
+  moment of the clip it was written for (the annotate page's playback time);
 - the header's linked media: the clip's rendered video, and the properties
   ``motionscribe:clip`` (the clip's name) and ``motionscribe:fps`` (its frame rate).
 
 A frame ``f`` of a clip at ``fps`` is written at ``round(1000 f / fps)`` ms and read back as the
 nearest frame, so segments come back to the frame at any rate up to 1,000 fps.
 
-Reading, every annotation of the chosen tiers (default: every tier but ``segments``) becomes a
-sentence over its span; its annotator is the tier's PARTICIPANT, else the tier's name.
+Reading, every annotation of the chosen tiers (default: every tier but ``segments`` and the
+``written`` ones) becomes a sentence over its span; its annotator is the tier's PARTICIPANT, else
+the tier's name; the ``written`` tiers give back when it was written.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from app.interchange.formats import (
 
 SEGMENT_TIER = "segments"
 SENTENCE_TIER = "sentences"
+WRITTEN_TIER = "written"
 CLIP_PROPERTY = "motionscribe:clip"
 FPS_PROPERTY = "motionscribe:fps"
 AUTHOR = "MotionScribe"
@@ -48,6 +52,7 @@ AUTHOR = "MotionScribe"
 class ElanSentence:
     annotator: str
     sentence: str
+    time_s: float | None = None  # when in the clip it was written (the "written" tiers)
 
 
 @dataclass(frozen=True)
@@ -79,19 +84,30 @@ def write_eaf(
         end = frame_to_ms(segment.end_frame, fps)
         eaf.add_annotation(SEGMENT_TIER, start, end, f"segment {segment.segment_id}")
         for sentence in segment.sentences:
-            tier = _free_tier(eaf, tiers, sentence.annotator, start, end)
+            tier = _free_tier(eaf, tiers, SENTENCE_TIER, sentence.annotator, start, end)
             eaf.add_annotation(tier, start, end, sentence.sentence)
+            if sentence.time_s is not None:
+                # The moment it was written: one frame long, on the annotator's "written" tier.
+                at = int(round(sentence.time_s * 1000.0))
+                until = at + max(1, frame_to_ms(1, fps))
+                tier = _free_tier(eaf, tiers, WRITTEN_TIER, sentence.annotator, at, until)
+                eaf.add_annotation(tier, at, until, sentence.sentence)
     root = Elan.to_adocument(eaf, pretty=True)
     return bytes(Elan.etree.tostring(root, encoding="UTF-8", xml_declaration=True))
 
 
 def _free_tier(
-    eaf: Elan.Eaf, tiers: dict[str, list[tuple[int, int]]], annotator: str, start: int, end: int
+    eaf: Elan.Eaf,
+    tiers: dict[str, list[tuple[int, int]]],
+    kind: str,
+    annotator: str,
+    start: int,
+    end: int,
 ) -> str:
-    """The annotator's first sentence tier with room for [start, end), made when needed."""
+    """The annotator's first ``kind`` tier with room for [start, end), made when needed."""
     n = 1
     while True:
-        name = f"{SENTENCE_TIER} {annotator}" + ("" if n == 1 else f" ({n})")
+        name = f"{kind} {annotator}" + ("" if n == 1 else f" ({n})")
         spans = tiers.get(name)
         if spans is None:
             eaf.add_tier(name, part=annotator)
@@ -143,6 +159,22 @@ def _clip_name(eaf: Elan.Eaf, path: str) -> str:
     return PurePosixPath(path).name.rsplit(".", 1)[0]
 
 
+def _annotator_of(eaf: Elan.Eaf, tier: str) -> str:
+    participant = eaf.get_parameters_for_tier(tier).get("PARTICIPANT") or ""
+    return str(participant).strip() or tier
+
+
+def _written_times(eaf: Elan.Eaf, tiers: Sequence[str]) -> dict[tuple[str, str], int]:
+    """(annotator, sentence) -> the ms it was written at, from the "written" tiers."""
+    times: dict[tuple[str, str], int] = {}
+    for tier in tiers:
+        annotator = _annotator_of(eaf, tier)
+        for item in eaf.get_annotation_data_for_tier(tier):
+            text = " ".join(str(item[2] or "").split())
+            times.setdefault((annotator, text), int(item[0]))
+    return times
+
+
 def read_elan(data: bytes, filename: str, tiers: Iterable[str] | None = None) -> ParsedImport:
     """Every ``.eaf`` of the upload (one file, or a zip with the clips' BVHs beside them)."""
     members = read_members(data, filename)
@@ -156,12 +188,10 @@ def read_elan(data: bytes, filename: str, tiers: Iterable[str] | None = None) ->
     for path in files:
         eaf = _parse(members[path], path)
         clip = _clip_name(eaf, path)
-        names = eaf.get_tier_names()
-        chosen = (
-            [n for n in names if n != SEGMENT_TIER]
-            if wanted is None
-            else [n for n in names if n in wanted]
-        )
+        names = list(eaf.get_tier_names())
+        written = _written_times(eaf, [n for n in names if n.startswith(f"{WRITTEN_TIER} ")])
+        default = [n for n in names if n != SEGMENT_TIER and not n.startswith(f"{WRITTEN_TIER} ")]
+        chosen = default if wanted is None else [n for n in names if n in wanted]
         if wanted is not None and not chosen:
             parsed.refused.append(
                 Refusal(
@@ -172,8 +202,7 @@ def read_elan(data: bytes, filename: str, tiers: Iterable[str] | None = None) ->
             )
             continue
         for tier in chosen:
-            participant = eaf.get_parameters_for_tier(tier).get("PARTICIPANT") or ""
-            annotator = participant.strip() or tier
+            annotator = _annotator_of(eaf, tier)
             for number, item in enumerate(eaf.get_annotation_data_for_tier(tier), start=1):
                 start_ms, end_ms, value = item[0], item[1], item[2]
                 where = f"{path} tier {tier!r} annotation {number}"
@@ -184,6 +213,7 @@ def read_elan(data: bytes, filename: str, tiers: Iterable[str] | None = None) ->
                 if end_ms <= start_ms:
                     parsed.refused.append(Refusal(where, f"ends ({end_ms} ms) before it starts"))
                     continue
+                at = written.get((annotator, text))
                 parsed.sentences.append(
                     ImportedSentence(
                         clip=clip,
@@ -192,6 +222,7 @@ def read_elan(data: bytes, filename: str, tiers: Iterable[str] | None = None) ->
                         where=where,
                         start_s=start_ms / 1000.0,
                         end_s=end_ms / 1000.0,
+                        time_s=None if at is None else at / 1000.0,
                     )
                 )
     return parsed

@@ -49,11 +49,11 @@ def add_clip_with_segments(session_factory, settings, writers, *, fps):
                 Annotation(
                     clip_id=clip.id,
                     annotator_id=w,
-                    time_s=start / fps,
+                    time_s=round((start + 5 + k) / fps, 3),  # written inside the segment
                     subject="a person",
                     sentence=t,
                 )
-                for w, t in texts
+                for k, (w, t) in enumerate(texts)
             ]
             session.add(
                 Segment(clip_id=clip.id, start_frame=start, end_frame=end, annotations=annotations)
@@ -71,7 +71,7 @@ def eaf_contents(archive_bytes):
                 continue
             parsed = read_elan(archive.read(name), name)
             out[parsed.sentences[0].clip] = sorted(
-                (s.annotator, s.start_s, s.end_s, s.sentence) for s in parsed.sentences
+                (s.annotator, s.start_s, s.end_s, s.sentence, s.time_s) for s in parsed.sentences
             )
     return out
 
@@ -100,6 +100,8 @@ def test_elan_export_opens_in_pympi_and_round_trips_exact_frames(
     starts = sorted({round(s.start_s * 1000) for s in parsed.sentences})
     assert starts == [233, 1367]  # frames 7 and 41 at 30 fps, in ms
     before = eaf_contents(exported.content)
+    with session_factory() as session:
+        written_at = sorted(session.scalars(select(Annotation.time_s)))
 
     # A new instance: every table and the media store emptied; the clips come from the BVHs.
     empty_all_tables(app.state.engine)
@@ -114,13 +116,16 @@ def test_elan_export_opens_in_pympi_and_round_trips_exact_frames(
     with session_factory() as session:
         spans = {(s.start_frame, s.end_frame) for s in session.scalars(select(Segment))}
         imported = set(session.scalars(select(User.name).where(User.name.like("elan:%"))))
+        # When each sentence was written comes back from the "written" tiers (to the ms).
+        assert sorted(session.scalars(select(Annotation.time_s))) == written_at
     expected = {span for _, clip_spans in clips.values() for span in clip_spans}
     assert spans == expected  # exact to the frame at 30 and 60 fps
     assert imported == {"elan:ann", "elan:bob"}
     again = client.get(ELAN_URL, headers=admin)
     after = eaf_contents(again.content)
     renamed = {
-        clip: sorted((f"elan:{a}", s, e, t) for a, s, e, t in rows) for clip, rows in before.items()
+        clip: sorted((f"elan:{a}", s, e, t, w) for a, s, e, t, w in rows)
+        for clip, rows in before.items()
     }
     assert after == renamed
 
