@@ -21,7 +21,6 @@ from app.motion.positions import (
     HUMANML3D_BVH_JOINTS,
     HUMANML3D_FPS,
     NPY_SUFFIX,
-    PositionsError,
     positions_to_motion,
     read_npy,
 )
@@ -52,10 +51,8 @@ def _positions_motion(filename: str, data: bytes, limits: BVHLimits) -> Motion:
     if limits.max_duration_s is not None:
         by_duration = int(limits.max_duration_s * HUMANML3D_FPS)
         max_frames = by_duration if max_frames is None else min(max_frames, by_duration)
-    try:
+    with motion_input(filename):
         return positions_to_motion(read_npy(data, max_frames=max_frames))
-    except PositionsError as e:
-        raise InvalidInput(f"{filename}: {e}") from None
 
 
 def stored_bytes(filename: str, data: bytes, limits: BVHLimits = NO_LIMITS) -> bytes:
