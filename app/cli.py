@@ -274,7 +274,15 @@ def cmd_import(args: argparse.Namespace) -> int:
     settings = get_settings()
     if not settings.database_url and not (settings.data_dir / "motionscribe.db").is_file():
         raise InvalidInput(f"no database in {settings.data_dir}: give the service's --data-dir")
+    from tqdm import tqdm
+
     engine = make_engine(settings.resolved_database_url)
+    bar = tqdm(desc="sentences", unit="sentence", disable=_quiet(args), leave=False)
+
+    def progress(done: int, total: int) -> None:
+        bar.total = total
+        bar.update(done - bar.n)
+
     try:
         with make_session_factory(engine)() as session:
             summary = import_service.import_annotations(
@@ -293,8 +301,10 @@ def cmd_import(args: argparse.Namespace) -> int:
                     tiers=tuple(args.tiers.split(",")) if args.tiers else None,
                 ),
                 commit=args.commit,
+                progress=progress,
             )
     finally:
+        bar.close()
         engine.dispose()
     print_import_summary(summary)
     return 0

@@ -174,8 +174,10 @@ def import_annotations(
     commit: bool,
     imported_by: int | None = None,
     on_links_changed: Callable[[Session], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ImportSummary:
     """Plan (``commit`` false) or do the import of one upload; see the module's docstring.
+    ``progress(done, total)`` hears of every hundredth sentence handled, and of the last.
 
     Raises InvalidInput when the upload is not a file of the format (nothing is written).
     """
@@ -206,6 +208,7 @@ def import_annotations(
             summary,
             written,
             imported_by,
+            progress,
         )
         if commit:
             session.commit()
@@ -243,6 +246,7 @@ def _apply(
     summary: ImportSummary,
     written: list[Path],
     imported_by: int | None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> None:
     """Everything the import does, inside the session's transaction (the caller commits or
     rolls back); ``summary`` says what it did, ``written`` the files it stored."""
@@ -282,7 +286,9 @@ def _apply(
     subject_of = _subjects(items, options.subject_words)
     users: dict[str, User] = {}
     segments: dict[tuple[int, int, int], Segment] = {}
-    for item in items:
+    for done, item in enumerate(items, start=1):
+        if progress is not None and (done % 100 == 0 or done == len(items)):
+            progress(done, len(items))
         found = clips.find(item.clip)
         if found is None:
             summary.refuse(item.where, f"no clip named {item.clip!r} (and no motion file for it)")
