@@ -9,6 +9,7 @@ from pydantic import BaseModel, Field
 
 from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, multipart_body, read_file_upload
+from app.bounds import TEXT_PATTERN, check_text
 from app.errors import InvalidInput
 from app.interchange import service as import_service
 from app.routing import UPLOAD, GuardedRoute, body_limit
@@ -25,6 +26,7 @@ _IMPORT_BODY = multipart_body(
         "tiers": {
             "type": "string",
             "maxLength": 1000,
+            "pattern": TEXT_PATTERN,
             "description": "ELAN: the tiers whose annotations are sentences, "
             "comma-separated (default: every tier but 'segments')",
         },
@@ -114,6 +116,11 @@ def import_annotations(
     if format_name not in formats:
         raise InvalidInput(f"format must be one of {', '.join(formats)} (got {format_name!r})")
     tiers = upload.fields.get("tiers")
+    if tiers is not None:
+        try:
+            check_text(tiers)
+        except ValueError as e:
+            raise InvalidInput(f"tiers: {e}") from None
     commit = _flag(upload.fields.get("commit"), "commit")
     summary = import_service.import_annotations(
         session=session,
