@@ -23,6 +23,12 @@ from app.motion.bvh import NO_LIMITS, BVHLimits
 from app.training import pipeline
 from app.training.dataset import clip_features, segment_features
 from app.training.models import ModelVersion
+from app.training.schemas import (
+    DescribedSentence,
+    DescribedSymbol,
+    DescriptionPublic,
+    TimelinePiece,
+)
 from app.training.versions import load_active_model
 
 log = logging.getLogger(__name__)
@@ -61,29 +67,8 @@ class Deadline:
         )
 
 
-@dataclass(frozen=True)
-class DescribedSymbol:
-    id: int
-    segment_ids: list[int]
-    log_likelihood: float
-    weight: float
-
-
-@dataclass(frozen=True)
-class DescribedPiece:
-    start_s: float
-    end_s: float
-    sentences: list[tuple[str, float]]  # (text, probability), best first
-    not_sure: bool
-
-
-@dataclass(frozen=True)
-class DescribeResult:
-    model_version: int
-    sentences: list[tuple[str, float]]  # (text, probability it describes the motion), best first
-    symbols: list[DescribedSymbol]  # most probable first
-    not_sure: bool
-    timeline: list[DescribedPiece] | None = None
+def _sentences(pairs: list[tuple[str, float]]) -> list[DescribedSentence]:
+    return [DescribedSentence(text=t, probability=round(float(p), 4)) for t, p in pairs]
 
 
 def describe_upload(
@@ -100,8 +85,9 @@ def describe_upload(
     timeline: bool = False,
     min_authors: int | None = None,
     deadline: Deadline | None = None,
-) -> DescribeResult:
-    """Describe an uploaded BVH with the active model. Stores nothing.
+) -> DescriptionPublic:
+    """Describe an uploaded BVH (or joint-position array) with the active model, in the API's
+    shape (the route adds a preview when asked). Stores nothing.
 
     With ``timeline`` the clip (or [start_s, end_s]) is also split into motion primitives, each
     described. With ``min_authors`` (for annotators, who may not see each other's sentences)
@@ -139,10 +125,10 @@ def describe_upload(
         check()
         try:
             pieces = [
-                DescribedPiece(
+                TimelinePiece(
                     start_s=round(e.start_s, 3),
                     end_s=round(e.end_s, 3),
-                    sentences=[(t, float(p)) for t, p in e.description.sentences],
+                    sentences=_sentences(e.description.sentences),
                     not_sure=e.description.not_sure,
                 )
                 for e in pipeline.timeline_features(
@@ -159,9 +145,9 @@ def describe_upload(
         except Stopped:
             check()  # raises DescribeStopped: the deadline is what stopped the timeline
             raise
-    return DescribeResult(
+    return DescriptionPublic(
         model_version=version.id,
-        sentences=[(text, float(p)) for text, p in description.sentences],
+        sentences=_sentences(description.sentences),
         symbols=[
             DescribedSymbol(
                 id=symbol,

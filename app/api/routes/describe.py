@@ -25,13 +25,7 @@ from app.errors import InvalidInput
 from app.jobs import service as job_service
 from app.routing import MULTIPART_OVERHEAD_BYTES, UPLOAD, GuardedRoute, body_limit
 from app.training import serving
-from app.training.schemas import (
-    DescribedSentence,
-    DescribedSymbol,
-    DescriptionPublic,
-    PreviewPublic,
-    TimelinePiece,
-)
+from app.training.schemas import DescriptionPublic, PreviewPublic
 from app.users.models import User
 
 router = APIRouter(route_class=GuardedRoute)
@@ -187,11 +181,11 @@ async def _watch_for_disconnect(request: Request, deadline: serving.Deadline) ->
 
 
 async def _run_watching(
-    request: Request, deadline: serving.Deadline, work: Callable[[], serving.DescribeResult]
-) -> serving.DescribeResult:
+    request: Request, deadline: serving.Deadline, work: Callable[[], DescriptionPublic]
+) -> DescriptionPublic:
     """``work`` in a thread while the client is watched; its error raised as it is (a task
     group would wrap it in an ExceptionGroup, which no error handler knows)."""
-    outcome: list[serving.DescribeResult] = []
+    outcome: list[DescriptionPublic] = []
     failure: list[BaseException] = []
 
     async def run() -> None:
@@ -246,9 +240,6 @@ async def describe(
     with metrics.instruments().describe_seconds.time():
         result = await _run_watching(request, deadline, work)
 
-    def sentences(pairs: list[tuple[str, float]]) -> list[DescribedSentence]:
-        return [DescribedSentence(text=t, probability=round(p, 4)) for t, p in pairs]
-
     preview = None
     if body.preview:
         # Described: the upload is a valid motion. Kept for its video only when asked for, as a
@@ -265,24 +256,7 @@ async def describe(
         await anyio.to_thread.run_sync(queue)
         preview = _preview_public(request, stored)
 
-    return DescriptionPublic(
-        model_version=result.model_version,
-        sentences=sentences(result.sentences),
-        symbols=[DescribedSymbol.model_validate(s) for s in result.symbols],
-        not_sure=result.not_sure,
-        preview=preview,
-        timeline=None
-        if result.timeline is None
-        else [
-            TimelinePiece(
-                start_s=p.start_s,
-                end_s=p.end_s,
-                sentences=sentences(p.sentences),
-                not_sure=p.not_sure,
-            )
-            for p in result.timeline
-        ],
-    )
+    return result.model_copy(update={"preview": preview})
 
 
 def _preview_public(request: Request, state: previews.PreviewStatus) -> PreviewPublic:
