@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 from app import metrics
 from app.clips import media
 from app.clips.models import Clip
+from app.clips.reading import motion_input
 from app.jobs.models import Job
 from app.motion.bvh import read_bvh
 from app.training.place import RunPlace
@@ -42,7 +43,8 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
     bvh_path = media_dir / clip.bvh_path
     session.commit()
     try:
-        motion = read_bvh(bvh_path)
+        with motion_input(clip.name):  # a stored file the reader refuses: said as such
+            motion = read_bvh(bvh_path)
         result = media.write_clip_media(motion=motion, media_dir=media_dir, clip_id=clip_id)
     except Exception as e:
         session.rollback()

@@ -20,6 +20,7 @@ from sqlalchemy import select
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
+from app.errors import InvalidInput
 from app.jobs import service as job_service
 from app.jobs.models import Job
 from tests.utils import REPO_ROOT
@@ -124,10 +125,12 @@ def test_render_job_failure_marks_clip_and_leaves_no_file(session_factory, setti
     clip = get_clip(session_factory, clip_id)
     (settings.media_dir / clip.bvh_path).write_text("HIERARCHY\nROOT Hips\n{\n")  # broken
     with session_factory() as session:
-        with pytest.raises(ValueError, match="line"):
+        with pytest.raises(InvalidInput, match="not a valid BVH file: line 3"):
             jobs.render(session, session.get(Job, job_id), media_dir=settings.media_dir)
     clip = get_clip(session_factory, clip_id)
-    assert clip.render_status == "failed" and "BVHParseError" in (clip.render_error or "")
+    # The render error says what the reader says, as an upload's 422 would.
+    assert clip.render_status == "failed"
+    assert "not a valid BVH file: line 3" in (clip.render_error or "")
     assert clip.video_path is None and clip.poster_path is None
     assert media_files(settings) == []
 
