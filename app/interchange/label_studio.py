@@ -11,9 +11,10 @@ control ``motion`` (one label, ``motion``) and a per-region ``TextArea`` ``sente
 - its sentences are a ``textarea`` result with the same ``id``
   (``"value": {"text": [...]}``).
 
-Each task holds one annotation per annotator (their regions and sentences; ``completed_by``
-carries their name as ``{"email": name}``, as Label Studio's exports carry a user) and, from the
-active model, a prediction (its timeline of the clip, each piece's top sentence, ``score`` the
+Each task holds one annotation per annotator (their regions and sentences; the annotator's name
+in each result's ``meta``, which Label Studio keeps: an annotation's ``completed_by`` must be one
+of Label Studio's own users, so it is left for Label Studio to set) and, from the active model,
+a prediction (its timeline of the clip, each piece's top sentence, ``score`` the
 mean probability), so a team can review the model's proposals in Label Studio.
 
 Reading a Label Studio export (the JSON list of tasks), every annotation's timeline regions
@@ -68,7 +69,10 @@ class Region:
     sentences: tuple[str, ...]
 
 
-def _results(regions: Sequence[Region]) -> list[dict[str, Any]]:
+def _results(regions: Sequence[Region], annotator: str | None = None) -> list[dict[str, Any]]:
+    # The annotator rides in each result's ``meta``, which Label Studio keeps through its import
+    # and export (an annotation's completed_by must name one of its own users).
+    meta = {} if annotator is None else {"meta": {"annotator": annotator}}
     out: list[dict[str, Any]] = []
     for region in regions:
         out.append(
@@ -81,6 +85,7 @@ def _results(regions: Sequence[Region]) -> list[dict[str, Any]]:
                     "ranges": [{"start": region.start_frame + 1, "end": region.end_frame}],
                     "timelinelabels": [LABEL],
                 },
+                **meta,
             }
         )
         if region.sentences:
@@ -91,6 +96,7 @@ def _results(regions: Sequence[Region]) -> list[dict[str, Any]]:
                     "from_name": TEXT,
                     "to_name": VIDEO,
                     "value": {"text": list(region.sentences)},
+                    **meta,
                 }
             )
     return out
@@ -109,7 +115,7 @@ def task(
 ) -> dict[str, Any]:
     """One Label Studio task for a clip (see the module's docstring)."""
     annotations = [
-        {"completed_by": {"email": annotator}, "result": _results(regions)}
+        {"result": _results(regions, annotator)}
         for annotator, regions in sorted(by_annotator.items())
     ]
     predictions = []
@@ -218,6 +224,11 @@ def _read_task(item: Mapping[str, Any], where: str, parsed: ParsedImport) -> Non
         if not isinstance(annotation, Mapping) or annotation.get("was_cancelled"):
             continue
         annotator = _annotator(annotation.get("completed_by"))
+        for result in annotation.get("result") or []:
+            meta = result.get("meta") if isinstance(result, Mapping) else None
+            if isinstance(meta, Mapping) and str(meta.get("annotator") or "").strip():
+                annotator = str(meta["annotator"]).strip()  # ours, kept through Label Studio
+                break
         spans: dict[str, tuple[int, int]] = {}
         texts: dict[str, list[str]] = {}
         for result in annotation.get("result") or []:

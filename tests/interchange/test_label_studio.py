@@ -84,7 +84,7 @@ def regions(tasks, namespace=""):
                 out.append(
                     (
                         task["data"]["clip"],
-                        namespace + annotation["completed_by"]["email"],
+                        namespace + annotation["result"][0]["meta"]["annotator"],
                         (span["start"], span["end"]),
                         tuple(found.get("textarea", {}).get("text", [])),
                     )
@@ -139,6 +139,9 @@ def test_label_studio_export_predictions_and_round_trip(client, app, session_fac
     assert [t["data"]["clip"] for t in tasks] == ["walk_03.bvh", "wave_04.bvh"]
     assert tasks[1]["data"]["fps"] == 60.0
     before = regions(tasks)
+    # No completed_by: Label Studio refuses one that is not its own user ("Unknown annotator's
+    # email"); the name rides in each result's meta, which Label Studio keeps.
+    assert all("completed_by" not in a for t in tasks for a in t["annotations"])
     # Label Studio's frames: the first is 1 and the end frame is included.
     assert ("walk_03.bvh", "ann", (1, 45), ("a person walks forward",)) in before
     assert ("wave_04.bvh", "bob", (13, 101), ("a person waves a hand",)) in before
