@@ -8,6 +8,7 @@ above ``app.clips`` (which knows nothing of annotations) and are called by the c
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import UTC
 
 from sqlalchemy import ColumnElement, ScalarSelect, Select, func, or_, select
@@ -117,6 +118,16 @@ def _search_filters(
 # How the clip library lists clips: oldest first, or most uncertain under the active model first
 # (the clips a researcher would segment and annotators describe first under ``uncertain``).
 CLIP_ORDERS = ("oldest", "uncertain")
+# A word search counts its matches up to this many: an exact count of a common word rechecks
+# every matching sentence (PostgreSQL's trigram index only narrows them), the page does not.
+SEARCH_COUNT_CAP = 1000
+
+
+@dataclass(frozen=True)
+class ClipSearch:
+    clips: list[Clip]  # the page
+    total: int  # the clips matching, or SEARCH_COUNT_CAP when ``at_least``
+    at_least: bool = False  # a word search matched more than SEARCH_COUNT_CAP clips
 
 
 def search(
@@ -129,21 +140,29 @@ def search(
     limit: int = 100,
     annotator_id: int | None = None,
     order: str = "oldest",
-) -> tuple[list[Clip], int]:
-    """(one page of clips; the number matching). ``q``: words that must all appear in the
-    clip's sentences; ``flagged``: only clips flagged as broken; ``annotator_id``: search only
-    this annotator's sentences, or the clip names. ``order`` (``CLIP_ORDERS``): oldest first,
-    or the clips the active model is least sure of first (unscored ones last)."""
+) -> ClipSearch:
+    """One page of clips and the number matching. ``q``: words that must all appear in the
+    clip's sentences (then the number is counted up to ``SEARCH_COUNT_CAP``: more is "at
+    least"); ``flagged``: only clips flagged as broken; ``annotator_id``: search only this
+    annotator's sentences, or the clip names. ``order`` (``CLIP_ORDERS``): oldest first, or the
+    clips the active model is least sure of first (unscored ones last)."""
     if order not in CLIP_ORDERS:
         raise InvalidInput(f"order must be one of {', '.join(CLIP_ORDERS)} (got {order!r})")
     fts = session.get_bind().dialect.name == "sqlite"
     filters = _search_filters(q, render_status, flagged, annotator_id, fts)
-    total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
+    at_least = False
+    if q and q.strip():
+        matching = select(Clip.id).where(*filters).limit(SEARCH_COUNT_CAP + 1).subquery()
+        total = session.scalar(select(func.count()).select_from(matching)) or 0
+        at_least = total > SEARCH_COUNT_CAP
+        total = min(total, SEARCH_COUNT_CAP)
+    else:
+        total = session.scalar(select(func.count()).select_from(Clip).where(*filters)) or 0
     query = select(Clip).where(*filters)
     if order == "uncertain":
         query = query.order_by(Clip.uncertainty.is_(None), Clip.uncertainty.desc())
     page = session.scalars(query.order_by(Clip.id).offset(offset).limit(limit))
-    return list(page), int(total)
+    return ClipSearch(list(page), int(total), at_least)
 
 
 def _count_by_clip(

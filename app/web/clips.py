@@ -40,7 +40,7 @@ def clips_page(
     order = order if order in clip_library.CLIP_ORDERS else "oldest"
     error = None
     try:
-        clips, total = clip_library.search(
+        found = clip_library.search(
             session=session,
             q=q or None,
             render_status=status or None,
@@ -49,15 +49,16 @@ def clips_page(
             order=order,
         )
     except InvalidInput as e:
-        clips, total, error = [], 0, str(e)
-    initial = clip_library.publish(session=session, clips=clips)
+        found, error = clip_library.ClipSearch([], 0), str(e)
+    initial = clip_library.publish(session=session, clips=found.clips)
     return render(
         request,
         "clips.html",
         user,
         initial={
             "clips": [c.model_dump(mode="json") for c in initial],
-            "total": total,
+            "total": found.total,
+            "total_at_least": found.at_least,
             "page_size": PAGE_SIZE,
             "upload_max_bytes": settings.upload_max_bytes,
         },

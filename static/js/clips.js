@@ -30,6 +30,9 @@ const csrfToken = () => document.querySelector('meta[name="csrf-token"]')?.conte
 const state = {
   clips: new Map(), // id -> clip JSON, in grid order
   total: initial.total,
+  atLeast: Boolean(initial.total_at_least), // a word search matched more than it counted
+  // With atLeast, "Show more" stays until a page comes back short.
+  lastPageFull: initial.clips.length >= initial.page_size,
   pageSize: initial.page_size,
   maxBytes: initial.upload_max_bytes,
   query: { q: qInput.value.trim(), status: statusSelect.value, flagged: flaggedBox.checked,
@@ -222,13 +225,15 @@ function upsert(clip, { append = true } = {}) {
 function updateSummary() {
   const shown = grid.children.length;
   empty.hidden = shown > 0;
-  more.hidden = shown >= state.total;
+  more.hidden = state.atLeast ? !state.lastPageFull : shown >= state.total;
   const { q, status } = state.query;
   const filters = [q && `sentences with “${q}”`, status && `render status ${status}`,
     state.query.flagged && "reported broken"].filter(Boolean).join(", ");
-  totalEl.textContent = `${plural(state.total, "clip")}${filters ? ` matching ${filters}` : ""}` +
+  const count = state.atLeast ? `at least ${plural(state.total, "clip")}`
+    : plural(state.total, "clip");
+  totalEl.textContent = `${count}${filters ? ` matching ${filters}` : ""}` +
     (state.query.order === "uncertain" ? ", the model's least sure first" : "") +
-    (shown < state.total ? ` (showing ${shown})` : "");
+    (shown < state.total || state.atLeast ? ` (showing ${shown})` : "");
 }
 
 function matchesFilters(clip) {
@@ -282,7 +287,8 @@ async function fetchClips({ offset = 0 } = {}) {
   const response = await fetch(apiUrl(`/clips?${params}`), { credentials: "same-origin" });
   const body = await response.json().catch(() => null);
   if (!response.ok) throw new ApiError(response.status, body?.detail ?? response.statusText);
-  return { clips: body, total: Number(response.headers.get("X-Total-Count") || body.length) };
+  return { clips: body, total: Number(response.headers.get("X-Total-Count") || body.length),
+           atLeast: response.headers.get("X-Total-Count-At-Least") === "true" };
 }
 
 async function runSearch() {
@@ -297,7 +303,7 @@ async function runSearch() {
   if (state.query.order !== "oldest") here.searchParams.set("order", state.query.order);
   history.replaceState(null, "", here);
   try {
-    const { clips, total } = await fetchClips();
+    const { clips, total, atLeast } = await fetchClips();
     if (token !== state.listToken) return; // a newer search has started
     qError.textContent = "";
     qInput.removeAttribute("aria-invalid");
@@ -305,6 +311,8 @@ async function runSearch() {
     grid.replaceChildren();
     state.clips.clear();
     state.total = total;
+    state.atLeast = atLeast;
+    state.lastPageFull = clips.length >= state.pageSize;
     for (const clip of clips) upsert(clip);
     updateSummary();
   } catch (err) {
@@ -340,9 +348,12 @@ document.addEventListener("keydown", (event) => {
 more.addEventListener("click", async () => {
   more.disabled = true;
   try {
-    const { clips, total } = await fetchClips({ offset: grid.children.length });
+    const { clips, total, atLeast } = await fetchClips({ offset: grid.children.length });
     state.total = total;
+    state.atLeast = atLeast;
+    state.lastPageFull = clips.length >= state.pageSize;
     for (const clip of clips) upsert(clip);
+    updateSummary();
   } catch (err) {
     toast(err.detail || String(err));
   } finally {

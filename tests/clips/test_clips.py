@@ -453,3 +453,28 @@ def test_clips_list_by_the_models_doubt_puts_unscored_clips_last(client, session
     assert (
         client.get("/api/v1/clips", params={"order": "hardest"}, headers=headers).status_code == 422
     )
+
+
+def test_a_common_word_is_counted_up_to_the_cap_and_said_to_be_at_least(
+    client, session_factory, settings, monkeypatch
+):
+    """A word search counts its matches up to SEARCH_COUNT_CAP (the exact count of a common
+    word would recheck every match); more is sent as that number with "at least" beside it,
+    and the pages still reach every match. Without words the count stays exact."""
+    from app.annotation import library
+    from tests.utils import add_annotation
+
+    monkeypatch.setattr(library, "SEARCH_COUNT_CAP", 3)
+    researcher_user, researcher = make_user(session_factory, "researcher")
+    ids = [add_clip(session_factory, settings, seed=i).id for i in range(5)]
+    for clip_id in ids:
+        add_annotation(session_factory, clip_id, researcher_user.id, "a person walks forward")
+    add_annotation(session_factory, ids[0], researcher_user.id, "someone jumps up high")
+    common = client.get("/api/v1/clips", params={"q": "walks"}, headers=researcher)
+    assert common.headers["X-Total-Count"] == "3"
+    assert common.headers["X-Total-Count-At-Least"] == "true"
+    assert [c["id"] for c in common.json()] == ids  # the page is not capped
+    rare = client.get("/api/v1/clips", params={"q": "jumps"}, headers=researcher)
+    assert rare.headers["X-Total-Count"] == "1" and "X-Total-Count-At-Least" not in rare.headers
+    every = client.get("/api/v1/clips", headers=researcher)
+    assert every.headers["X-Total-Count"] == "5" and "X-Total-Count-At-Least" not in every.headers

@@ -82,16 +82,18 @@ def _plain_scan(session, q: str) -> list[int]:
 
 
 def _searched(session, q: str, annotator_id: int | None) -> list[int]:
-    clips, total = library.search(session=session, q=q, annotator_id=annotator_id, limit=1000)
+    found = library.search(session=session, q=q, annotator_id=annotator_id, limit=1000)
+    clips, total = found.clips, found.total
     ids = [c.id for c in clips]
     assert total == len(ids)
     # Page by page, one past the end too (with words the count comes with the page's rows):
     # the same clips in the same order, and the same total on every page.
     paged: list[int] = []
     for offset in range(0, len(ids) + 3, 3):
-        page, page_total = library.search(
+        paged_search = library.search(
             session=session, q=q, annotator_id=annotator_id, offset=offset, limit=3
         )
+        page, page_total = paged_search.clips, paged_search.total
         assert page_total == total, (q, offset)
         paged += [c.id for c in page]
     assert paged == ids, q

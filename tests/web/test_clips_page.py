@@ -268,3 +268,30 @@ def test_clips_page_bulk_pairing_broken_flags_full_names_and_upload_rows(
         expect(row.locator('[data-role="render"]')).to_have_text("video ready", timeout=TIMEOUT_MS)
     row.get_by_role("button", name="Dismiss new-walk.bvh").click()
     expect(page.locator(".upload-item")).to_have_count(0)
+
+
+def test_a_common_word_says_at_least_in_the_pager(
+    live_server, page, session_factory, settings, monkeypatch
+):
+    """A word search past SEARCH_COUNT_CAP matches says "at least" (the page's first render and
+    a search typed on it alike), and still lists every clip it finds."""
+    from app.annotation import library
+
+    monkeypatch.setattr(library, "SEARCH_COUNT_CAP", 1)
+    make_user(session_factory, "researcher", name="rhea")
+    annotator, _ = make_user(session_factory, "annotator", name="abe")
+    media = settings.media_dir
+    for seed, action in enumerate(("walk", "wave")):
+        clip_id = add_clip(session_factory, media, action, seed, f"{action}.bvh")
+        add_annotation(session_factory, clip_id, annotator.id, "a person walks and waves", 1.0)
+    sign_in(page, live_server, "rhea")
+    page.goto(f"{live_server}/clips?q=walks")
+    total = page.locator("#clips-total")
+    wait_for_js(page, "document.querySelectorAll('.clip-card').length === 2")
+    assert total.inner_text().startswith("at least 1 clip matching sentences with “walks”")
+    assert "(showing 2)" in total.inner_text()
+    assert page.locator("#clip-more").is_hidden()  # the last page came back short
+    page.fill("#clip-q", "waves")
+    page.keyboard.press("Enter")
+    wait_for_js(page, "document.getElementById('clips-total').textContent.includes('waves')")
+    assert total.inner_text().startswith("at least 1 clip matching sentences with “waves”")

@@ -100,9 +100,10 @@ def read_clips(
     contain every word (an annotator's own sentences, or the clip's name; researchers search
     everyone's).
 
-    The number of matching clips is in the X-Total-Count header.
+    The number of matching clips is in the X-Total-Count header; a word search counts up to
+    1,000, and ``X-Total-Count-At-Least: true`` says there are more.
     """
-    clips, total = clip_library.search(
+    found = clip_library.search(
         session=session,
         q=q,
         render_status=render_status,
@@ -113,8 +114,10 @@ def read_clips(
         # Annotators search only their own sentences (and clip names); others search all.
         annotator_id=None if user.has_role("researcher") else user.id,
     )
-    response.headers["X-Total-Count"] = str(total)
-    return clip_library.publish(session=session, clips=clips, annotator_id=_own_only(user))
+    response.headers["X-Total-Count"] = str(found.total)
+    if found.at_least:
+        response.headers["X-Total-Count-At-Least"] = "true"
+    return clip_library.publish(session=session, clips=found.clips, annotator_id=_own_only(user))
 
 
 @router.get("/clips/{clip_id}")
