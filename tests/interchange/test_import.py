@@ -25,8 +25,7 @@ from app.users.models import User
 from tests.utils import make_user
 from tests.utils.clips import add_clip
 from tests.utils.databases import empty_all_tables
-
-IMPORT_URL = "/api/v1/import"
+from tests.utils.interchange import post_import
 
 
 def add_pairs(session_factory, settings, annotator_ids):
@@ -73,15 +72,6 @@ def empty_instance(app, settings):
     empty_all_tables(app.state.engine)
     shutil.rmtree(settings.media_dir, ignore_errors=True)
     settings.media_dir.mkdir(parents=True)
-
-
-def post_import(client, headers, data, filename, **fields):
-    return client.post(
-        IMPORT_URL,
-        headers=headers,
-        files={"file": (filename, data, "application/octet-stream")},
-        data={k: str(v).lower() if isinstance(v, bool) else str(v) for k, v in fields.items()},
-    )
 
 
 def counts(session_factory):

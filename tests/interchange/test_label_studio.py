@@ -18,17 +18,9 @@ from app.demo.synthetic import make_clip
 from app.users.models import User
 from tests.utils import make_user
 from tests.utils.databases import empty_all_tables
+from tests.utils.interchange import post_import
 
 URL = "/api/v1/export/label-studio.zip"
-
-
-def post_import(client, headers, data, filename, **fields):
-    return client.post(
-        "/api/v1/import",
-        headers=headers,
-        files={"file": (filename, data, "application/octet-stream")},
-        data={k: str(v).lower() if isinstance(v, bool) else str(v) for k, v in fields.items()},
-    )
 
 
 def add_clip(session_factory, settings, name, action, seed, fps=30.0):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import re
 from datetime import date, datetime
-from typing import Annotated, Literal
+from typing import IO, Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Query
 from fastapi.responses import StreamingResponse
@@ -22,6 +22,21 @@ router = APIRouter(route_class=GuardedRoute)
 
 def _attachment(filename: str) -> dict[str, str]:
     return {"Content-Disposition": f'attachment; filename="{filename}"'}
+
+
+# How every archive export is declared and answered: a zip streamed in chunks, as a download.
+ZIP_ROUTE: dict[str, Any] = {
+    "response_class": StreamingResponse,
+    "responses": {200: {"content": {"application/zip": {}}}},
+}
+
+
+def _zip(archive: IO[bytes], filename: str) -> StreamingResponse:
+    return StreamingResponse(
+        export_service.file_chunks(archive),
+        media_type="application/zip",
+        headers=_attachment(filename),
+    )
 
 
 StatusQuery = Annotated[
@@ -138,11 +153,7 @@ def export_dataset_csv(
     )
 
 
-@router.get(
-    "/export/dataset.zip",
-    response_class=StreamingResponse,
-    responses={200: {"content": {"application/zip": {}}}},
-)
+@router.get("/export/dataset.zip", **ZIP_ROUTE)
 def export_dataset_zip(
     session: SessionDep,
     settings: SettingsDep,
@@ -159,18 +170,10 @@ def export_dataset_zip(
         include_unlinked=_include_unlinked(include),
         part=part,
     )
-    return StreamingResponse(
-        export_service.file_chunks(archive),
-        media_type="application/zip",
-        headers=_attachment("motionscribe-dataset.zip"),
-    )
+    return _zip(archive, "motionscribe-dataset.zip")
 
 
-@router.get(
-    "/export/humanml3d.zip",
-    response_class=StreamingResponse,
-    responses={200: {"content": {"application/zip": {}}}},
-)
+@router.get("/export/humanml3d.zip", **ZIP_ROUTE)
 def export_humanml3d(
     session: SessionDep,
     settings: SettingsDep,
@@ -194,18 +197,10 @@ def export_humanml3d(
         selection=selection,
         part=part,
     )
-    return StreamingResponse(
-        export_service.file_chunks(archive),
-        media_type="application/zip",
-        headers=_attachment("motionscribe-humanml3d.zip"),
-    )
+    return _zip(archive, "motionscribe-humanml3d.zip")
 
 
-@router.get(
-    "/export/kit.zip",
-    response_class=StreamingResponse,
-    responses={200: {"content": {"application/zip": {}}}},
-)
+@router.get("/export/kit.zip", **ZIP_ROUTE)
 def export_kit(
     session: SessionDep,
     settings: SettingsDep,
@@ -218,18 +213,10 @@ def export_kit(
     archive = export_service.kit_zip(
         session=session, media_dir=settings.media_dir, selection=selection, part=part
     )
-    return StreamingResponse(
-        export_service.file_chunks(archive),
-        media_type="application/zip",
-        headers=_attachment("motionscribe-kit.zip"),
-    )
+    return _zip(archive, "motionscribe-kit.zip")
 
 
-@router.get(
-    "/export/elan.zip",
-    response_class=StreamingResponse,
-    responses={200: {"content": {"application/zip": {}}}},
-)
+@router.get("/export/elan.zip", **ZIP_ROUTE)
 def export_elan(
     session: SessionDep,
     settings: SettingsDep,
@@ -242,18 +229,10 @@ def export_elan(
     archive = export_service.elan_zip(
         session=session, media_dir=settings.media_dir, selection=selection, part=part
     )
-    return StreamingResponse(
-        export_service.file_chunks(archive),
-        media_type="application/zip",
-        headers=_attachment("motionscribe-elan.zip"),
-    )
+    return _zip(archive, "motionscribe-elan.zip")
 
 
-@router.get(
-    "/export/label-studio.zip",
-    response_class=StreamingResponse,
-    responses={200: {"content": {"application/zip": {}}}},
-)
+@router.get("/export/label-studio.zip", **ZIP_ROUTE)
 def export_label_studio(
     session: SessionDep,
     settings: SettingsDep,
@@ -267,8 +246,4 @@ def export_label_studio(
     archive = export_service.label_studio_zip(
         session=session, media_dir=settings.media_dir, selection=selection, part=part
     )
-    return StreamingResponse(
-        export_service.file_chunks(archive),
-        media_type="application/zip",
-        headers=_attachment("motionscribe-label-studio.zip"),
-    )
+    return _zip(archive, "motionscribe-label-studio.zip")
