@@ -227,7 +227,7 @@ def _filters(
     return _Filters(where, flags)
 
 
-def list_annotations(
+def list_for_review(
     *,
     session: Session,
     user: User,

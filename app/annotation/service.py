@@ -231,7 +231,7 @@ _INSERT_ANNOTATION = (
 )
 
 
-def list_annotations(
+def list_clip_annotations(
     *,
     session: Session,
     clip_id: int,

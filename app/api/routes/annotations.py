@@ -112,7 +112,7 @@ def read_annotations(
     limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
 ) -> list[AnnotationPublic]:
     """A clip's annotations: annotators get their own, researchers and admins everyone's."""
-    return annotation_service.list_annotations(
+    return annotation_service.list_clip_annotations(
         session=session,
         clip_id=clip_id,
         user=user,
@@ -183,7 +183,7 @@ def read_all_annotations(
     limit: Annotated[int, Query(ge=1, le=annotation_service.MAX_LIST_LIMIT)] = 100,
 ) -> list[AnnotationListItem]:
     """Annotations across clips, oldest first (annotators: their own); X-Total-Count header."""
-    items, total = review_service.list_annotations(
+    items, total = review_service.list_for_review(
         session=session,
         user=user,
         status=status,
