@@ -12,6 +12,10 @@ def test_read_healthz(client):
 def test_read_openapi_lists_api(client):
     schema = client.get("/openapi.json").json()
     assert schema["info"]["title"] == "MotionScribe"
+    paths = schema["paths"]
+    for path in ("/api/v1/clips", "/api/v1/tasks/next", "/api/v1/describe", "/api/v1/import"):
+        assert path in paths, path
+    assert not any(p.startswith("/clips") for p in paths)  # the pages are not API
 
 
 def test_migrations_match_models(database_url):
@@ -23,15 +27,20 @@ def test_migrations_match_models(database_url):
 
     engine = create_engine(database_url)
     with engine.connect() as connection:
-        context = MigrationContext.configure(connection, opts={"include_object": include_object})
+        context = MigrationContext.configure(
+            connection, opts={"include_object": include_object, "compare_type": True}
+        )
         diff = compare_metadata(context, metadata)
     engine.dispose()
     assert diff == [], f"models and migrations disagree: {diff}"
 
 
 def test_bearer_token_identifies_user(client, session_factory):
-    _, headers = make_user(session_factory, "admin")
-    assert client.get("/healthz", headers=headers).status_code == 200
+    user, headers = make_user(session_factory, "admin")
+    me = client.get("/api/v1/auth/me", headers=headers)
+    assert me.status_code == 200 and me.json()["user"]["name"] == user.name
+    assert me.json()["auth"] == "token"
+    assert client.get("/api/v1/auth/me").status_code == 401
 
 
 def test_malformed_request_gets_one_error_shape(client, session_factory):
