@@ -46,7 +46,7 @@ def test_describe_returns_k_distinct_sentences_with_probabilities(describer):
     assert all(0.0 <= p <= 1.0 for _, p in description.sentences)
     weights = description.weights
     assert weights == sorted(weights, reverse=True)
-    assert sum(weights) == pytest.approx(1.0, abs=1e-6) or describer.config.name == "paper"
+    assert sum(weights) == pytest.approx(1.0, abs=1e-6), (describer.config.name, sum(weights))
 
 
 def test_describe_default_gives_one_sentence_per_meaning_and_the_asked_subject(training_set):
