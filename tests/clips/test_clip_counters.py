@@ -57,8 +57,13 @@ def test_clip_counts_follow_inserts_reviews_edits_and_deletes(session_factory, s
         session.commit()
     assert counts(session_factory, clip.id)[:3] == (1, 0, 1.0)
 
-    with session_factory() as session:  # recount agrees with what the triggers kept
+    with session_factory() as session:  # recount puts spoilt counts back to the rows' truth
         before = session.execute(select(Clip.id, Clip.n_annotations, Clip.need)).all()
+        session.execute(update(Clip).values(n_annotations=99, n_usable_annotations=99, need=0.0))
+        session.commit()
+        assert {
+            n for _, n, _ in session.execute(select(Clip.id, Clip.n_annotations, Clip.need))
+        } == {99}
         counters.recount(session.connection())
         session.commit()
         assert sorted(session.execute(select(Clip.id, Clip.n_annotations, Clip.need))) == sorted(

@@ -44,7 +44,11 @@ def test_user_counts_follow_inserts_moves_and_deletes(session_factory, settings)
         session.commit()
     assert n_annotations(session_factory) == {a.id: 1, b.id: 2}
 
-    with session_factory() as session:  # recount agrees with what the triggers kept
+    with session_factory() as session:  # recount puts spoilt counts back to the rows' truth
+        session.execute(update(User).values(n_annotations=99))
+        session.commit()
+    assert n_annotations(session_factory) == {a.id: 99, b.id: 99}
+    with session_factory() as session:
         counters.recount(session.connection())
         session.commit()
     assert n_annotations(session_factory) == {a.id: 1, b.id: 2}
