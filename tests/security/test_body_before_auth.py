@@ -24,7 +24,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.routing import APIRoute
 
-from app.api.deps import AnnotatorUser
+from app.auth import AnnotatorUser
 from app.routing import DEFAULT, SIGN_IN_BODY_MAX_BYTES, GuardedRoute, _requirement
 from app.users import sessions as session_service
 from tests.utils import REPO_ROOT, make_user

@@ -23,16 +23,11 @@ from app.annotation.schemas import (
     SentenceCheckPublic,
     SentenceCheckRequest,
 )
-from app.api.deps import (
-    AnnotatorUser,
-    ResearcherUser,
-    SessionDep,
-    SettingsDep,
-)
-from app.auth import gate_user
+from app.auth import AnnotatorUser, ResearcherUser, gate_user
 from app.bounds import MAX_DB_INT, DbInt, Text
 from app.config import Settings
 from app.db_driver import DriverConnection, driver_connection
+from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute, database_threads
 from app.stats import service as stats_service
 from app.users.models import User

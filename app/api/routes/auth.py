@@ -9,7 +9,8 @@ from fastapi import APIRouter, Depends, Request, Response, status
 from pydantic import ValidationError
 
 from app import auth
-from app.api.deps import CurrentUser, SessionDep
+from app.auth import CurrentUser
+from app.deps import SessionDep
 from app.errors import InvalidInput
 from app.routing import MAX_JSON_DEPTH, SIGN_IN, GuardedRoute, body_limit, json_depth
 from app.users.models import User

@@ -5,10 +5,11 @@ from __future__ import annotations
 from fastapi import APIRouter
 from pydantic import BaseModel, Field
 
-from app.api.deps import ResearcherUser, SessionDep, SettingsDep
+from app.auth import ResearcherUser
 from app.bounds import DbInt
 from app.clips import boundaries as boundary_service
 from app.clips import service as clip_service
+from app.deps import SessionDep, SettingsDep
 from app.motion.boundaries import METHOD
 from app.routing import GuardedRoute
 

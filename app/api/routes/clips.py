@@ -9,12 +9,13 @@ from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import FileResponse
 
 from app.annotation import library as clip_library
-from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, multipart_body, read_file_upload
+from app.auth import AdminUser, AnnotatorUser, ResearcherUser
 from app.bounds import MAX_DB_INT, DbInt, Text
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.clips.schemas import ClipPublic, ClipReport
+from app.deps import SessionDep, SettingsDep
 from app.routing import UPLOAD, GuardedRoute, body_limit
 from app.users.models import User
 

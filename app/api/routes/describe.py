@@ -15,12 +15,12 @@ from fastapi import APIRouter, Depends, Path, Request
 from fastapi.responses import FileResponse
 
 from app import metrics, ratelimit
-from app.api.deps import CurrentUser, SessionDep, SettingsDep
 from app.api.uploads import multipart_body, read_file_upload
+from app.auth import CurrentUser
 from app.bounds import MAX_SECONDS, TEXT_PATTERN, check_text
 from app.clips import previews
 from app.clips import service as clip_service
-from app.deps import app_root
+from app.deps import SessionDep, SettingsDep, app_root
 from app.errors import InvalidInput
 from app.jobs import service as job_service
 from app.routing import MULTIPART_OVERHEAD_BYTES, UPLOAD, GuardedRoute, body_limit

@@ -12,8 +12,9 @@ from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, BeforeValidator
 
 from app.annotation.pairs import STATUSES_PATTERN, PairSelection, parse_selection
-from app.api.deps import AdminUser, SessionDep, SettingsDep
+from app.auth import AdminUser
 from app.bounds import Text
+from app.deps import SessionDep, SettingsDep
 from app.export import service as export_service
 from app.routing import GuardedRoute
 

@@ -6,8 +6,9 @@ from fastapi import APIRouter
 from pydantic import BaseModel, Field, StrictBool
 
 from app.annotation import gold as gold_service
-from app.api.deps import AdminUser, AnnotatorUser, ResearcherUser, SessionDep
+from app.auth import AdminUser, AnnotatorUser, ResearcherUser
 from app.bounds import DbInt
+from app.deps import SessionDep
 from app.routing import GuardedRoute
 
 router = APIRouter(route_class=GuardedRoute)

@@ -6,7 +6,8 @@ from fastapi import APIRouter
 
 from app.annotation import guidance as guidance_service
 from app.annotation.schemas import GuidancePublic, GuidanceUpdate
-from app.api.deps import AdminUser, AnnotatorUser, SessionDep
+from app.auth import AdminUser, AnnotatorUser
+from app.deps import SessionDep
 from app.routing import GuardedRoute
 
 router = APIRouter(route_class=GuardedRoute)

@@ -7,9 +7,10 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Request, Response, status
 from pydantic import BaseModel, Field
 
-from app.api.deps import ResearcherUser, SessionDep, SettingsDep
 from app.api.uploads import Upload, multipart_body, read_file_upload
+from app.auth import ResearcherUser
 from app.bounds import TEXT_PATTERN, check_text
+from app.deps import SessionDep, SettingsDep
 from app.errors import InvalidInput
 from app.interchange import service as import_service
 from app.routing import UPLOAD, GuardedRoute, body_limit

@@ -6,8 +6,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from app.api.deps import ResearcherUser, SessionDep, SettingsDep
+from app.auth import ResearcherUser
 from app.bounds import MAX_DB_INT, DbInt
+from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
 from app.training import versions as version_service
 from app.training.schemas import ModelVersionPublic

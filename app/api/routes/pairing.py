@@ -7,8 +7,9 @@ from fastapi import APIRouter
 
 from app.annotation import pairing as pairing_service
 from app.annotation.schemas import BulkPairingCreate, PairingCreate, PairingResult
-from app.api.deps import ResearcherUser, SessionDep, SettingsDep
+from app.auth import ResearcherUser
 from app.bounds import DbInt
+from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
 from app.training import runs as run_service
 

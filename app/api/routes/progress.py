@@ -8,7 +8,8 @@ from fastapi import APIRouter, Query
 
 from app.annotation import progress as progress_service
 from app.annotation.progress import ProgressPublic
-from app.api.deps import CurrentUser, SessionDep
+from app.auth import CurrentUser
+from app.deps import SessionDep
 from app.routing import GuardedRoute
 
 router = APIRouter(route_class=GuardedRoute)

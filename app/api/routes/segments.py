@@ -15,8 +15,9 @@ from app.annotation.schemas import (
     SegmentPublic,
     SegmentUpdate,
 )
-from app.api.deps import ResearcherUser, SessionDep, SettingsDep
+from app.auth import ResearcherUser
 from app.bounds import DbInt
+from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
 from app.training import runs as run_service
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 from fastapi import APIRouter
 from fastapi.responses import JSONResponse
 
-from app.api.deps import AdminUser, SessionDep
+from app.auth import AdminUser
+from app.deps import SessionDep
 from app.routing import GuardedRoute
 from app.stats import service as stats_service
 from app.stats.schemas import StatsPublic

@@ -7,7 +7,8 @@ from fastapi import APIRouter
 
 from app.annotation import task_settings
 from app.annotation.schemas import TaskStrategyPublic, TaskStrategyUpdate
-from app.api.deps import AdminUser, SessionDep, SettingsDep
+from app.auth import AdminUser
+from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
 from app.training.versions import active_version_id
 

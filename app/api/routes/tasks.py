@@ -18,9 +18,10 @@ from app.annotation.schemas import (
     TaskSkipCreate,
     TaskSkipPublic,
 )
-from app.api.deps import AnnotatorUser, SessionDep, SettingsDep
+from app.auth import AnnotatorUser
 from app.bounds import DbInt, Text
 from app.clips.schemas import clip_poster_url, clip_video_url
+from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
 from app.training.serving import task_model
 

@@ -6,8 +6,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
 
-from app.api.deps import ResearcherUser, SessionDep
+from app.auth import ResearcherUser
 from app.bounds import MAX_DB_INT, DbInt
+from app.deps import SessionDep
 from app.routing import GuardedRoute
 from app.training import runs as run_service
 from app.training.schemas import TrainingRunCreate, TrainingRunPublic

@@ -6,8 +6,9 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query, status
 
-from app.api.deps import AdminUser, SessionDep
+from app.auth import AdminUser
 from app.bounds import MAX_DB_INT, DbInt
+from app.deps import SessionDep
 from app.routing import GuardedRoute
 from app.users import service as user_service
 from app.users import sessions as session_service
