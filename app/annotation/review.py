@@ -35,7 +35,7 @@ from app.annotation.schemas import (
     FlaggedAnnotator,
     ReviewSummary,
 )
-from app.annotation.service import MAX_LIST_LIMIT, NotYours, get_annotation
+from app.annotation.service import MAX_LIST_LIMIT, NotYours, annotation_fields, get_annotation
 from app.clips.models import Clip
 from app.clips.schemas import clip_video_url
 from app.db import get_or_404, utcnow
@@ -281,18 +281,7 @@ def list_for_review(
     for annotation, name, clip in rows:
         items.append(
             AnnotationListItem(
-                id=annotation.id,
-                clip_id=annotation.clip_id,
-                annotator_id=annotation.annotator_id,
-                annotator=name,
-                time_s=annotation.time_s,
-                subject=annotation.subject,
-                sentence=annotation.sentence,
-                status=annotation.status,
-                review_reason=annotation.review_reason,
-                reviewed_at=annotation.reviewed_at,
-                created_at=annotation.created_at,
-                updated_at=annotation.updated_at,
+                **annotation_fields(annotation, name),
                 clip_name=clip.name,
                 clip_duration_s=clip.duration_s,
                 clip_fps=clip.fps,

@@ -20,7 +20,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Iterable, Sequence
-from typing import cast
+from typing import Any, cast
 
 from sqlalchemy import Table, bindparam, insert, select
 from sqlalchemy.orm import Session, selectinload
@@ -85,23 +85,29 @@ def _check_time(time_s: float, clip_id: int, duration_s: float) -> float:
     return float(time_s)
 
 
+def annotation_fields(annotation: Annotation, annotator: str) -> dict[str, Any]:
+    """An annotation's public fields (``AnnotationPublic``'s), for it and the shapes built on it
+    (the review queue's items): one list of fields, not one per answer."""
+    return {
+        "id": annotation.id,
+        "clip_id": annotation.clip_id,
+        "annotator_id": annotation.annotator_id,
+        "annotator": annotator,
+        "time_s": annotation.time_s,
+        "subject": annotation.subject,
+        "sentence": annotation.sentence,
+        "status": annotation.status,
+        "review_reason": annotation.review_reason,
+        "reviewed_at": annotation.reviewed_at,
+        "provenance": cast(Provenance, annotation.provenance),
+        "draft_model": annotation.draft_model,
+        "created_at": annotation.created_at,
+        "updated_at": annotation.updated_at,
+    }
+
+
 def _annotation_public(annotation: Annotation, annotator: str) -> AnnotationPublic:
-    return AnnotationPublic(
-        id=annotation.id,
-        clip_id=annotation.clip_id,
-        annotator_id=annotation.annotator_id,
-        annotator=annotator,
-        time_s=annotation.time_s,
-        subject=annotation.subject,
-        sentence=annotation.sentence,
-        status=annotation.status,
-        review_reason=annotation.review_reason,
-        reviewed_at=annotation.reviewed_at,
-        provenance=cast(Provenance, annotation.provenance),
-        draft_model=annotation.draft_model,
-        created_at=annotation.created_at,
-        updated_at=annotation.updated_at,
-    )
+    return AnnotationPublic(**annotation_fields(annotation, annotator))
 
 
 def _user_names(session: Session, user_ids: Iterable[int]) -> dict[int, str]:

@@ -330,3 +330,32 @@ def test_rejected_sentences_stay_out_of_training_and_exports(client, session_fac
             archive.read(n).decode() for n in archive.namelist() if not n.endswith("README.txt")
         )
         assert SENTENCES[0] in text and SENTENCES[1] not in text, url
+
+
+def test_the_review_queue_shows_where_each_sentence_came_from(client, session_factory, settings):
+    """A sentence accepted from a model draft says so in the review queue as it does everywhere
+    (the queue once built its items field by field and left provenance out: always 'typed')."""
+    clip = add_clip(session_factory, settings, "walk", seed=3)
+    writer, writer_headers = make_user(session_factory, "annotator")
+    _, researcher = make_user(session_factory, "researcher")
+    typed = post_annotation(client, writer_headers, clip.id, sentence="a person walks forward")
+    with session_factory() as session:
+        session.add(
+            Annotation(
+                clip_id=clip.id,
+                annotator_id=writer.id,
+                time_s=0.5,
+                subject="a person",
+                sentence="A person walks.",
+                provenance="draft-accepted",
+                draft_model=4,
+            )
+        )
+        session.commit()
+    listed = client.get("/api/v1/annotations", headers=researcher)
+    assert listed.status_code == 200
+    by_text = {item["sentence"]: item for item in listed.json()}
+    assert by_text["A person walks."]["provenance"] == "draft-accepted"
+    assert by_text["A person walks."]["draft_model"] == 4
+    assert by_text["a person walks forward"]["provenance"] == "typed"
+    assert typed.status_code == 201
