@@ -186,6 +186,33 @@ def export_clip_path(clip_id: int, clip_name: str) -> str:
     return f"clips/{clip_id}-{safe}.bvh"
 
 
+def _pair_row(
+    annotation: Annotation, clip: Clip, annotator: str, segment: Segment | None
+) -> PairRow:
+    """The row of a sentence on its segment, or (``segment`` None) on its whole clip."""
+    return PairRow(
+        segment_id=None if segment is None else segment.id,
+        annotation_id=annotation.id,
+        clip_id=clip.id,
+        clip_path=clip.bvh_path,
+        clip_name=clip.name,
+        fps=clip.fps,
+        start_frame=0 if segment is None else segment.start_frame,
+        end_frame=clip.n_frames if segment is None else segment.end_frame,
+        sentence=annotation.sentence,
+        annotator=annotator,
+        subject=annotation.subject,
+        time_s=annotation.time_s,
+        created_at=annotation.created_at,
+        updated_at=annotation.updated_at,
+        status=annotation.status,
+        provenance=annotation.provenance,
+        draft_model=annotation.draft_model,
+        segment_provenance="" if segment is None else segment.provenance,
+        source=annotation.source or "",
+    )
+
+
 def list_pairs(*, session: Session, selection: PairSelection | None = None) -> list[PairRow]:
     """Every (segment, linked annotation) pair whose sentence ``selection`` picks (by default
     all but the rejected), ordered by segment then annotation."""
@@ -200,27 +227,7 @@ def list_pairs(*, session: Session, selection: PairSelection | None = None) -> l
         .order_by(Segment.id, Annotation.id)
     )
     return [
-        PairRow(
-            segment_id=segment.id,
-            annotation_id=annotation.id,
-            clip_id=clip.id,
-            clip_path=clip.bvh_path,
-            clip_name=clip.name,
-            fps=clip.fps,
-            start_frame=segment.start_frame,
-            end_frame=segment.end_frame,
-            sentence=annotation.sentence,
-            annotator=annotator,
-            subject=annotation.subject,
-            time_s=annotation.time_s,
-            created_at=annotation.created_at,
-            updated_at=annotation.updated_at,
-            status=annotation.status,
-            provenance=annotation.provenance,
-            draft_model=annotation.draft_model,
-            segment_provenance=segment.provenance,
-            source=annotation.source or "",
-        )
+        _pair_row(annotation, clip, annotator, segment)
         for segment, annotation, clip, annotator in session.execute(query)
     ]
 
@@ -239,26 +246,7 @@ def list_unlinked(*, session: Session, selection: PairSelection | None = None) -
         .order_by(Clip.id, Annotation.time_s, Annotation.id)
     )
     return [
-        PairRow(
-            segment_id=None,
-            annotation_id=annotation.id,
-            clip_id=clip.id,
-            clip_path=clip.bvh_path,
-            clip_name=clip.name,
-            fps=clip.fps,
-            start_frame=0,
-            end_frame=clip.n_frames,
-            sentence=annotation.sentence,
-            annotator=annotator,
-            subject=annotation.subject,
-            time_s=annotation.time_s,
-            created_at=annotation.created_at,
-            updated_at=annotation.updated_at,
-            status=annotation.status,
-            provenance=annotation.provenance,
-            draft_model=annotation.draft_model,
-            source=annotation.source or "",
-        )
+        _pair_row(annotation, clip, annotator, None)
         for annotation, clip, annotator in session.execute(query)
     ]
 
