@@ -91,7 +91,7 @@ def get_or_404(session: Session, model: type[_Row], ident: int, what: str) -> _R
     return row
 
 
-# --- triggers: the counts kept on rows (app/clips/counters.py, app/users/counters.py) -----------
+# --- triggers: the counts kept on rows (app/annotation/clip_counters.py, app/users/counters.py)
 
 
 def create_triggers(connection: Connection, *, sqlite: list[str], postgresql: list[str]) -> None:

@@ -6,7 +6,7 @@ annotators writing ``--annotations`` sentences (a few annotators write most of t
 do; 5 % rejected; times spread over 90 days, the heaviest annotators' last ones within the
 recent window), segments with linked sentences on a third of the clips, and skips (some
 'broken_video'). The count triggers are dropped for the load and the counts recomputed in one
-statement (``app.clips.counters``), and the search index is built once after the load
+statement (``app.annotation.clip_counters``), and the search index is built once after the load
 (``app.annotation.search_index``), as an operator importing data would.
 
 Then starts ``motionscribe serve --no-worker`` on that database and times, one request at a
@@ -40,8 +40,8 @@ from sqlalchemy.engine import Engine, make_url
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from app.annotation import clip_counters as counters  # noqa: E402
 from app.annotation import search_index  # noqa: E402
-from app.clips import counters  # noqa: E402
 from app.users import counters as user_counters  # noqa: E402
 
 HOST = "127.0.0.1"

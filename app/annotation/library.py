@@ -187,7 +187,7 @@ def _count_by_clip_for(
 
 def count_children(*, session: Session, clips: Sequence[Clip]) -> dict[int, tuple[int, int]]:
     """{clip id: (n_annotations, n_segments)}: the first kept on the clip row by triggers
-    (app/clips/counters.py), the second counted on ``ix_segments_clip_id``."""
+    (app/annotation/clip_counters.py), the second counted on ``ix_segments_clip_id``."""
     if not clips:
         return {}
     ids = [c.id for c in clips]

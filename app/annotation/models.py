@@ -171,6 +171,11 @@ REVIEW_VERDICTS = frozenset({"approved", "rejected"})
 USABLE_STATUSES = frozenset({"pending", "approved"})
 
 
+def is_usable() -> ColumnElement[bool]:
+    """The one rule for a sentence training and tasks count, as a query condition."""
+    return Annotation.status.in_(sorted(USABLE_STATUSES))
+
+
 class Guidance(Base):
     """The annotators' instructions with good and bad examples, edited by admins (one row)."""
 

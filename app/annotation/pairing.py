@@ -24,7 +24,7 @@ from pathlib import Path
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
-from app.annotation.models import Annotation, Segment, segment_annotations
+from app.annotation.models import Annotation, Segment, is_usable, segment_annotations
 from app.annotation.schemas import PairingLink, PairingResult
 from app.annotation.service import LinksChanged, overlaps
 from app.clips import boundaries as boundary_service
@@ -109,7 +109,7 @@ def loose_sentences(session: Session, clip_id: int) -> list[Annotation]:
             select(Annotation)
             .where(
                 Annotation.clip_id == clip_id,
-                Annotation.status != "rejected",
+                is_usable(),
                 Annotation.id.not_in(linked),
             )
             .order_by(Annotation.id)

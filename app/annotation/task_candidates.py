@@ -6,10 +6,11 @@ the annotator has not skipped (if every one is skipped, the one skipped longest 
 the clips whose render is ready, if any.
 
 Cost does not grow with the number of clips: ``need`` is a column kept by triggers
-(app/clips/counters.py), and the neediest clip is a walk of ``ix_clips_task_order``, a page at
-a time, each page checked against the annotator's own rows (``ix_annotations_annotator_clip``)
-and skips. With a model, the scored pool is half the neediest (:func:`neediest`), half a random
-:func:`window` of ``task_key`` that rotates with the annotator's work.
+(app/annotation/clip_counters.py), and the neediest clip is a walk of
+``ix_clips_task_order``, a page at a time, each page checked against the annotator's own rows
+(``ix_annotations_annotator_clip``) and skips. With a model, the scored pool is half the
+neediest (:func:`neediest`), half a random :func:`window` of ``task_key`` that rotates with
+the annotator's work.
 """
 
 from __future__ import annotations

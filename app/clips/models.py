@@ -23,7 +23,8 @@ class Clip(Base):
     """A clip, with the counts the task choice orders by.
 
     ``n_annotations``, ``n_usable_annotations`` (not rejected), ``need`` and
-    ``annotations_rev`` are kept by database triggers on ``annotations`` (app/clips/counters.py),
+    ``annotations_rev`` are kept by database triggers on ``annotations``
+    (app/annotation/clip_counters.py),
     so every write path (the API, bulk imports, cascades from deleting a user) keeps them right
     and choosing a task is an index walk instead of a count over every clip.
     """

@@ -31,7 +31,7 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.annotation import pairs as pairs_service
-from app.annotation.models import Annotation, segment_annotations
+from app.annotation.models import Annotation, is_usable, segment_annotations
 from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput
 from app.jobs import service as job_service
@@ -88,7 +88,7 @@ def count_pairs(*, session: Session) -> int:
         select(func.count())
         .select_from(segment_annotations)
         .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
-        .where(Annotation.status != "rejected")
+        .where(is_usable())
     )
     return int(session.scalar(query) or 0)
 

@@ -3,7 +3,7 @@
 ``users.n_annotations`` follows every insert and delete of an ``annotations`` row (and a change
 of its annotator), so the task choice reads one row instead of counting a heavy annotator's
 100,000 sentences on every request (12 ms on PostgreSQL). Triggers rather than service code, as
-for the clip counts (``app/clips/counters.py``): every way a row changes keeps it right.
+for the clip counts (``app/annotation/clip_counters.py``): every way a row changes keeps it right.
 
 The migration ``20261215_scale_user_counts`` installs the same SQL (migrations keep their own
 copy). A migration that recreates ``annotations`` on SQLite (batch mode) must install them again.

@@ -5,7 +5,8 @@ Revises: 20261215_sessions
 Create Date: 2026-12-15 14:00:00
 
 Adds clips.n_annotations, n_usable_annotations, need, annotations_rev (kept by triggers on
-annotations: see app/clips/counters.py, whose SQL is copied here as it was) and task_key (a
+annotations: see app/annotation/clip_counters.py, whose SQL is copied here as it was) and
+task_key (a
 random tie-break key; existing clips get a multiplicative hash of their id), fills the counts
 from the rows present, and indexes the task order.
 """

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from sqlalchemy import delete, select, update
 
+from app.annotation import clip_counters as counters
 from app.annotation.models import Annotation
 from app.annotation.task_scoring import need_score
-from app.clips import counters
 from app.clips.models import Clip
 from app.users.models import User
 from tests.utils import make_user

@@ -10,7 +10,7 @@ bulk inserts, and the cascades when a user or a clip is deleted.
 The migration ``20261215_scale_clip_counts`` installs the same SQL (migrations keep their own
 copy: they must not change when this module does). A migration that recreates the
 ``annotations`` table on SQLite (Alembic's batch mode) drops its triggers and must install them
-again; ``tests/clips/test_clip_counters.py`` notices when they are missing.
+again; ``tests/annotation/test_clip_counters.py`` notices when they are missing.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from __future__ import annotations
 from sqlalchemy import text
 from sqlalchemy.engine import Connection
 
+from app.annotation.models import USABLE_STATUSES
 from app.db import create_triggers, drop_triggers, present_triggers
 
 TRIGGER_NAMES = (
@@ -25,7 +26,12 @@ TRIGGER_NAMES = (
     "trg_annotations_counts_delete",
     "trg_annotations_counts_update",
 )
-_USABLE = "(CASE WHEN {row}.status <> 'rejected' THEN 1 ELSE 0 END)"
+# A usable sentence (USABLE_STATUSES, the one rule), as the triggers' SQL spells it.
+_USABLE = (
+    "(CASE WHEN {row}.status IN ("
+    + ", ".join(f"'{status}'" for status in sorted(USABLE_STATUSES))
+    + ") THEN 1 ELSE 0 END)"
+)
 
 
 def _need(n_usable: str, greatest: str) -> str:
