@@ -19,7 +19,6 @@ from app import __version__
 from app.errors import AppError, InvalidInput
 
 if TYPE_CHECKING:
-    from app.interchange.service import ImportSummary
     from app.learning.describer import Description
 
 log = logging.getLogger(__name__)
@@ -218,58 +217,14 @@ def cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _import_bytes(path: Path) -> bytes:
-    """A file's bytes, or a folder's files as an in-memory zip (the layout kept)."""
-    import io
-    import zipfile
-
-    if path.is_file():
-        return path.read_bytes()
-    if not path.is_dir():
-        raise InvalidInput(f"{path} is neither a file nor a folder")
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
-        for file in sorted(p for p in path.rglob("*") if p.is_file()):
-            archive.write(file, file.relative_to(path).as_posix())
-    return buffer.getvalue()
-
-
-def print_import_summary(summary: ImportSummary) -> None:
-    """What an import did (or, in a dry run, would do), then the rows it refused."""
-    verb = "imported" if summary.committed else "dry run, nothing written"
-    print(f"{summary.filename} ({summary.format}): {verb}")
-    rows = [
-        ("clips matched", len(summary.clips_matched)),
-        ("clips created from the archive", len(summary.clips_created)),
-        ("clips unmatched", len(summary.clips_unmatched)),
-        ("sentences new", summary.n_sentences),
-        ("sentences already here", summary.n_sentences_present),
-        ("segments new", summary.n_segments),
-        ("segments already here", summary.n_segments_present),
-        ("links new", summary.n_links),
-        ("annotators new", len(summary.annotators)),
-        ("rows refused", summary.n_refused),
-    ]
-    width = max(len(label) for label, _ in rows)
-    for label, value in rows:
-        print(f"  {label:<{width}}  {value}")
-    if summary.clips_unmatched:
-        print("unmatched clips: " + ", ".join(summary.clips_unmatched[:20]))
-    for refusal in summary.refused[:20]:
-        print(f"  refused {refusal.where}: {refusal.reason}")
-    if summary.n_refused > 20:
-        print(f"  ... and {summary.n_refused - 20} more refused rows")
-    if not summary.committed:
-        print("run again with --commit to import (all of it, in one transaction)")
-
-
 def cmd_import(args: argparse.Namespace) -> int:
     """Import annotations from KIT, HumanML3D, ELAN or a pairs CSV (a dry run unless --commit)."""
     from app.config import get_settings
     from app.db import make_engine, make_session_factory
+    from app.interchange import report
     from app.interchange import service as import_service
 
-    data = _import_bytes(args.path)
+    data = report.read_path(args.path)
     _apply_data_dir(args)
     settings = get_settings()
     if not settings.database_url and not (settings.data_dir / "motionscribe.db").is_file():
@@ -306,7 +261,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     finally:
         bar.close()
         engine.dispose()
-    print_import_summary(summary)
+    print("\n".join(report.summary_lines(summary)))
     return 0
 
 
