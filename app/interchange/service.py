@@ -128,6 +128,9 @@ class _Clips:
         self.by_name.setdefault(clip.name, clip)
         self.by_stem.setdefault(_stem(clip.name), []).append(clip)
 
+    def all(self) -> list[Clip]:
+        return list({c.id: c for c in self.by_name.values()}.values())
+
     def find(self, name: str) -> Clip | None:
         if name in self.by_name:
             return self.by_name[name]
@@ -286,6 +289,11 @@ def _apply(
     subject_of = _subjects(items, options.subject_words)
     users: dict[str, User] = {}
     segments: dict[tuple[int, int, int], Segment] = {}
+    # What the matched clips hold already, read once (not a query a sentence): their sentences by
+    # (clip, annotator, text) and their links; this import's new ones join them as they come.
+    known, linked = _existing(session, [c.id for c in clips.all()])
+    new_links: list[tuple[Segment, Annotation]] = []
+    linking: set[tuple[int, int]] = set()
     for done, item in enumerate(items, start=1):
         if progress is not None and (done % 100 == 0 or done == len(items)):
             progress(done, len(items))
@@ -322,15 +330,8 @@ def _apply(
         segment = _segment(session, segments, clip, start, end, source, imported_by, summary)
         time_s = item.time_s if item.time_s is not None else start / clip.fps
         time_s = min(max(time_s, 0.0), clip.duration_s)
-        annotation = session.scalar(
-            select(Annotation)
-            .where(
-                Annotation.clip_id == clip.id,
-                Annotation.annotator_id == user.id,
-                Annotation.sentence == check.sentence,
-            )
-            .limit(1)
-        )
+        key = (clip.id, user.id, check.sentence)
+        annotation = known.get(key)
         if annotation is None:
             annotation = Annotation(
                 clip_id=clip.id,
@@ -342,24 +343,44 @@ def _apply(
                 source=source,
             )
             session.add(annotation)
-            session.flush()
+            known[key] = annotation
             summary.n_sentences += 1
         else:
             summary.n_sentences_present += 1
-        linked = session.execute(
-            select(segment_annotations.c.segment_id).where(
-                segment_annotations.c.segment_id == segment.id,
-                segment_annotations.c.annotation_id == annotation.id,
-            )
-        ).first()
-        if linked is None:
-            session.execute(
-                segment_annotations.insert().values(
-                    segment_id=segment.id, annotation_id=annotation.id
-                )
-            )
+        stored = annotation.id is not None and (segment.id, annotation.id) in linked
+        pair = (id(segment), id(annotation))  # this import's own links, before they have ids
+        if not stored and pair not in linking:
+            linking.add(pair)
+            new_links.append((segment, annotation))
             summary.n_links += 1
+    session.flush()  # the new sentences get their ids, then their links go in at once
+    if new_links:
+        session.execute(
+            segment_annotations.insert(),
+            [{"segment_id": s.id, "annotation_id": a.id} for s, a in new_links],
+        )
     session.flush()
+
+
+def _existing(
+    session: Session, clip_ids: Sequence[int]
+) -> tuple[dict[tuple[int, int, str], Annotation], set[tuple[int, int]]]:
+    """The clips' sentences by (clip, annotator, text), and their (segment, sentence) links."""
+    known: dict[tuple[int, int, str], Annotation] = {}
+    linked: set[tuple[int, int]] = set()
+    for start in range(0, len(clip_ids), 500):
+        chunk = list(clip_ids[start : start + 500])
+        for annotation in session.scalars(select(Annotation).where(Annotation.clip_id.in_(chunk))):
+            known.setdefault(
+                (annotation.clip_id, annotation.annotator_id, annotation.sentence), annotation
+            )
+        rows = session.execute(
+            select(segment_annotations.c.segment_id, segment_annotations.c.annotation_id)
+            .join(Annotation, Annotation.id == segment_annotations.c.annotation_id)
+            .where(Annotation.clip_id.in_(chunk))
+        )
+        linked.update((int(seg), int(ann)) for seg, ann in rows)
+    return known, linked
 
 
 def _annotator(
