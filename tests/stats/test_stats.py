@@ -6,8 +6,9 @@ import pytest
 from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
 from app.demo.synthetic import make_clip
-from app.stats import service as stats
-from app.stats.service import Bin, SegmentRecord, SentenceRecord
+from app.stats import measures as stats
+from app.stats import service as stats_service
+from app.stats.measures import Bin, SegmentRecord, SentenceRecord
 from tests.utils import make_user
 
 URL = "/api/v1/stats"
@@ -304,7 +305,7 @@ def test_read_stats_of_a_large_dataset_from_the_worker_snapshot(
     add_agreement_data(session_factory, settings)
     live = client.get(URL, headers=admin).json()
     assert live["as_of"] is None and live["refreshing"] is False
-    monkeypatch.setattr(stats, "LIVE_LIMIT", 5)  # 12 sentences count as a large dataset
+    monkeypatch.setattr(stats_service, "LIVE_LIMIT", 5)  # 12 sentences count as a large dataset
 
     first = client.get(URL, headers=admin).json()
     assert first["counts"] == live["counts"]  # by index, the same numbers
