@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from tests.utils import free_port
-from tests.utils.processes import child_pids
+from tests.utils.processes import child_pids, wait_until_healthy
 
 
 def _motionscribe(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:
@@ -67,16 +67,7 @@ def test_serve_embedded_default_answers_healthz_and_tokens(tmp_path, clean_env):
         text=True,
     )
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert server.poll() is None, server.stdout.read()
-            assert time.monotonic() < deadline, "service did not become ready"
-            time.sleep(0.2)
+        wait_until_healthy(server, f"http://127.0.0.1:{port}")
         assert (data_dir / "motionscribe.db").is_file(), "SQLite database not inside --data-dir"
 
         created = _motionscribe(

@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import httpx
@@ -18,6 +17,7 @@ from pydantic import ValidationError
 
 from app.config import DEFAULT_SECRET, SECRET_MIN_CHARS, Settings
 from tests.utils import free_port
+from tests.utils.processes import wait_until_healthy
 
 ROOT = Path(__file__).resolve().parents[2]
 STRONG_SECRET = "k" * SECRET_MIN_CHARS
@@ -84,16 +84,7 @@ def test_serve_public_host_with_strong_secret_starts(tmp_path, clean_env, host):
     server = _serve(tmp_path / "data", host, port, clean_env)
     reach = "127.0.0.1" if host == "0.0.0.0" else host
     try:
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                if httpx.get(f"http://{reach}:{port}/healthz", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                pass
-            assert server.poll() is None, server.stdout.read()
-            assert time.monotonic() < deadline, "service did not become ready"
-            time.sleep(0.2)
+        wait_until_healthy(server, f"http://{reach}:{port}")
         for name, status in [("evil.com", 400), ("localhost", 200), (reach, 200)]:
             answer = httpx.get(f"http://{reach}:{port}/healthz", headers={"Host": name})
             assert answer.status_code == status, (name, answer.text)
