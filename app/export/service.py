@@ -559,83 +559,6 @@ Import the folder (zipped) back with format "elan"; docs/interchange.md says wha
 """
 
 
-def write_elan(
-    rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path, videos: dict[int, str]
-) -> int:
-    """One ``.eaf`` per clip of ``rows`` (with its video, when rendered, and its BVH); returns
-    the number of clips. ``videos`` maps a clip id to its video in the media directory."""
-    by_clip: dict[int, list[PairRow]] = {}
-    for row in rows:
-        by_clip.setdefault(row.clip_id, []).append(row)
-    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for clip_id, clip_rows in sorted(by_clip.items()):
-            first = clip_rows[0]
-            stem = export_clip_path(clip_id, first.clip_name)[len("clips/") : -len(".bvh")]
-            media = None
-            video = videos.get(clip_id)
-            if video and (media_dir / video).is_file():
-                media = f"videos/{stem}.mp4"
-                archive.write(media_dir / video, media)
-            segments = [
-                ElanSegment(
-                    segment_id=segment.segment_id,
-                    start_frame=segment.first.start_frame,
-                    end_frame=segment.first.end_frame,
-                    sentences=tuple(
-                        ElanSentence(r.annotator, r.sentence, r.time_s) for r in segment.rows
-                    ),
-                )
-                for segment in group_segments(clip_rows)
-            ]
-            archive.writestr(
-                f"{stem}.eaf",
-                write_eaf(
-                    clip_name=first.clip_name,
-                    fps=nominal_fps(first.fps),
-                    segments=segments,
-                    media=media,
-                ),
-            )
-        archive.writestr("README.txt", ELAN_README)
-        _write_clips(archive, rows, media_dir)
-    return len(by_clip)
-
-
-def elan_zip(
-    *,
-    session: Session,
-    media_dir: Path,
-    selection: PairSelection | None = None,
-    part: str | None = None,
-) -> IO[bytes]:
-    """The ELAN archive as an open binary file at position 0 (the caller closes it)."""
-    rows = _rows(session, selection, part=part)
-    ids = sorted({r.clip_id for r in rows})
-    videos = {
-        int(i): str(path)
-        for i, path in session.execute(select(Clip.id, Clip.video_path).where(Clip.id.in_(ids)))
-        if path
-    }
-    return _archive(rows, functools.partial(write_elan, media_dir=media_dir, videos=videos))
-
-
-LABEL_STUDIO_README = """MotionScribe export for Label Studio (HumanSignal's labelling tool).
-
-label_config.xml             the project's labeling config: each task's video with a timeline
-                             ("motion" regions) and a sentence box per region. Paste it into
-                             Settings > Labeling Interface.
-tasks.json                   one task per clip: data.video (videos/<clip id>-<name>.mp4, below:
-                             serve the folder, e.g. as Label Studio's local storage, or rewrite
-                             the paths), data.clip, data.fps; an annotation per annotator (their
-                             segments as regions, frames counted from 1 and the end frame
-                             included, and their sentences); and the active model's timeline of
-                             the clip as a prediction, to review in Label Studio.
-videos/<clip id>-<name>.mp4  the rendered videos (one video frame per motion frame).
-clips/<clip id>-<name>.bvh   the motion capture.
-Export the project from Label Studio as JSON and import it back with format "label-studio".
-"""
-
-
 @dataclass(frozen=True)
 class ClipMedia:
     """What an export needs of a clip beside its pairs: frames, video, the model's timeline."""
@@ -658,23 +581,108 @@ def _clip_media(session: Session, rows: Sequence[PairRow]) -> dict[int, ClipMedi
     return out
 
 
+def _by_clip(rows: Sequence[PairRow]) -> list[tuple[int, list[PairRow]]]:
+    """The rows of each clip, by clip id."""
+    groups: dict[int, list[PairRow]] = {}
+    for row in rows:
+        groups.setdefault(row.clip_id, []).append(row)
+    return sorted(groups.items())
+
+
+def _export_stem(clip_id: int, clip_name: str) -> str:
+    """``<id>-<name>`` of the clip's export path ``clips/<id>-<name>.bvh``, for its other files."""
+    return export_clip_path(clip_id, clip_name)[len("clips/") : -len(".bvh")]
+
+
+def _write_video(
+    archive: zipfile.ZipFile, media_dir: Path, clip_id: int, clip_name: str, video: str | None
+) -> str | None:
+    """The clip's rendered video as ``videos/<id>-<name>.mp4`` in the archive, when it has one;
+    its path there."""
+    if not video or not (media_dir / video).is_file():
+        return None
+    member = f"videos/{_export_stem(clip_id, clip_name)}.mp4"
+    archive.write(media_dir / video, member)
+    return member
+
+
+def write_elan(
+    rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path, clips: dict[int, ClipMedia]
+) -> int:
+    """One ``.eaf`` per clip of ``rows`` (with its video, when rendered, and its BVH); returns
+    the number of clips."""
+    by_clip = _by_clip(rows)
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for clip_id, clip_rows in by_clip:
+            first = clip_rows[0]
+            media = _write_video(
+                archive, media_dir, clip_id, first.clip_name, clips[clip_id].video_path
+            )
+            segments = [
+                ElanSegment(
+                    segment_id=segment.segment_id,
+                    start_frame=segment.first.start_frame,
+                    end_frame=segment.first.end_frame,
+                    sentences=tuple(
+                        ElanSentence(r.annotator, r.sentence, r.time_s) for r in segment.rows
+                    ),
+                )
+                for segment in group_segments(clip_rows)
+            ]
+            archive.writestr(
+                f"{_export_stem(clip_id, first.clip_name)}.eaf",
+                write_eaf(
+                    clip_name=first.clip_name,
+                    fps=nominal_fps(first.fps),
+                    segments=segments,
+                    media=media,
+                ),
+            )
+        archive.writestr("README.txt", ELAN_README)
+        _write_clips(archive, rows, media_dir)
+    return len(by_clip)
+
+
+def elan_zip(
+    *,
+    session: Session,
+    media_dir: Path,
+    selection: PairSelection | None = None,
+    part: str | None = None,
+) -> IO[bytes]:
+    """The ELAN archive as an open binary file at position 0 (the caller closes it)."""
+    rows = _rows(session, selection, part=part)
+    write = functools.partial(write_elan, media_dir=media_dir, clips=_clip_media(session, rows))
+    return _archive(rows, write)
+
+
+LABEL_STUDIO_README = """MotionScribe export for Label Studio (HumanSignal's labelling tool).
+
+label_config.xml             the project's labeling config: each task's video with a timeline
+                             ("motion" regions) and a sentence box per region. Paste it into
+                             Settings > Labeling Interface.
+tasks.json                   one task per clip: data.video (videos/<clip id>-<name>.mp4, below:
+                             serve the folder, e.g. as Label Studio's local storage, or rewrite
+                             the paths), data.clip, data.fps; an annotation per annotator (their
+                             segments as regions, frames counted from 1 and the end frame
+                             included, and their sentences); and the active model's timeline of
+                             the clip as a prediction, to review in Label Studio.
+videos/<clip id>-<name>.mp4  the rendered videos (one video frame per motion frame).
+clips/<clip id>-<name>.bvh   the motion capture.
+Export the project from Label Studio as JSON and import it back with format "label-studio".
+"""
+
+
 def write_label_studio(
     rows: Sequence[PairRow], out: IO[bytes], *, media_dir: Path, clips: dict[int, ClipMedia]
 ) -> int:
     """tasks.json (a task per clip of ``rows``), label_config.xml, the videos and BVHs; returns
     the number of tasks."""
-    by_clip: dict[int, list[PairRow]] = {}
-    for row in rows:
-        by_clip.setdefault(row.clip_id, []).append(row)
     tasks = []
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for clip_id, clip_rows in sorted(by_clip.items()):
+        for clip_id, clip_rows in _by_clip(rows):
             first, media = clip_rows[0], clips[clip_id]
-            stem = export_clip_path(clip_id, first.clip_name)[len("clips/") : -len(".bvh")]
-            video = None
-            if media.video_path and (media_dir / media.video_path).is_file():
-                video = f"videos/{stem}.mp4"
-                archive.write(media_dir / media.video_path, video)
+            video = _write_video(archive, media_dir, clip_id, first.clip_name, media.video_path)
             regions: dict[str, list[label_studio.Region]] = {}
             for segment in group_segments(clip_rows):
                 mine: dict[str, list[str]] = {}
