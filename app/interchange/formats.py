@@ -29,12 +29,14 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import PurePosixPath
 
+from app.motion.positions import HUMANML3D_FPS  # HumanML3D's index.csv frames count 20 fps poses
+from app.training.dataset import restore_cell  # the export's formula quote, taken off again
+
 # Motion files an archive may carry beside its annotations (the clip store reads BVH).
 MOTION_SUFFIXES = (".bvh",)
 # A zip is read whole into memory: bound what it may expand to, and how many members it has.
 MAX_ARCHIVE_MEMBERS = 200_000
 MAX_EXPANSION = 20  # the archive's members may hold at most this many times its own size
-HUMANML3D_FPS = 20.0  # HumanML3D's index.csv frames count 20 fps poses
 FORMATS = ("pairs", "humanml3d", "kit")
 
 
@@ -168,13 +170,6 @@ def _frame(value: str | None) -> int | None:
 PAIRS_REQUIRED = ("clip", "start_s", "end_s", "sentence")
 
 
-def _restore_cell(value: str) -> str:
-    # The export quotes a cell a spreadsheet would run as a formula (app.training.dataset).
-    if value.startswith("'") and value[1:].lstrip("'").startswith(("=", "+", "-", "@", "\t", "\r")):
-        return value[1:]
-    return value
-
-
 def read_pairs_csv(data: bytes, filename: str) -> ParsedImport:
     """Our pairs CSV, or a folder/zip holding ``pairs.csv`` and the clips it names."""
     members = read_members(data, filename)
@@ -211,7 +206,7 @@ def _pairs_row(row: dict[str, str], where: str) -> ImportedSentence:
     clip = clip if clip_name else export_clip_name(clip)
     if not clip:
         raise ValueError("empty clip")
-    sentence = " ".join(_restore_cell(row.get("sentence") or "").split())
+    sentence = " ".join(restore_cell(row.get("sentence") or "").split())
     if not sentence:
         raise ValueError("empty sentence")
     start_s, end_s = _seconds(row.get("start_s")), _seconds(row.get("end_s"))
@@ -226,13 +221,13 @@ def _pairs_row(row: dict[str, str], where: str) -> ImportedSentence:
     return ImportedSentence(
         clip=clip,
         sentence=sentence,
-        annotator=(_restore_cell(row.get("annotator") or "").strip() or "unknown"),
+        annotator=(restore_cell(row.get("annotator") or "").strip() or "unknown"),
         where=where,
         start_s=start_s,
         end_s=end_s,
         start_frame=start_frame,
         end_frame=end_frame,
-        subject=(_restore_cell(row.get("subject") or "").strip() or None),
+        subject=(restore_cell(row.get("subject") or "").strip() or None),
         time_s=_seconds(row.get("time_s")),
         status=status,
     )
