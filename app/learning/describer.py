@@ -331,7 +331,6 @@ class Describer:
         self.phrases = phrases or [[] for _ in symbol_sentences]
         self.subjects = subjects
         self.calibration = calibration
-        self._log_word_given_symbol = language.log_word_given_symbol()
         self.meanings = MeaningTable(
             self.phrases, lambda rest: meaning_key(self.vocabulary.decode(rest))
         )
@@ -348,11 +347,17 @@ class Describer:
         ``config.shortlist``, only the shortlisted symbols are scored; the others are -inf.
         """
         config = self.config
-        large = self.bank.n_symbols_ >= config.prefilter_from
         return self.bank.score(
             _model_input(features, self.normaliser, config, self.fps),
-            shortlist=(config.shortlist or None) if large else None,
+            shortlist=config.shortlist if self._prefiltered() else None,
             prefilter_states=config.prefilter_states or None,
+        )
+
+    def _prefiltered(self) -> bool:
+        """Whether recognition scores a shortlist of the bank (see `symbol_log_likelihoods`)."""
+        config = self.config
+        return bool(config.shortlist) and self.bank.n_symbols_ >= max(
+            config.prefilter_from, config.shortlist + 1
         )
 
     def symbol_posterior(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -538,10 +543,8 @@ class Describer:
         from app.learning.search import k_best_sentences, rerank_candidates
 
         config = self.config
-        # log P(w | mixture) = log sum_l weight_l P(w | l)
-        log_p_word = np.log(
-            np.maximum(weights @ np.exp(self._log_word_given_symbol[symbols]), 1e-300)
-        )
+        # log P(w | mixture) = log sum_l weight_l P(w | l), from the weighted symbols' rows only
+        log_p_word = np.log(np.maximum(weights @ self.language.word_given_symbol(symbols), 1e-300))
         generated = k_best_sentences(
             log_p_word,
             self.ngram,
@@ -577,7 +580,14 @@ class Describer:
         arrays: dict[str, np.ndarray] = {}
         parts: list[tuple[str, dict[str, np.ndarray]]] = [
             ("normaliser", self.normaliser.to_arrays()),
-            ("bank", self.bank.to_arrays()),
+            # A prefiltered bank's float32 weights travel in the file, so that processes which
+            # memory-map it share them (app/training/model_file.py).
+            (
+                "bank",
+                self.bank.to_arrays(
+                    prefilter=self._prefiltered() and not self.config.prefilter_states
+                ),
+            ),
             ("language", self.language.to_arrays()),
             ("ngram", self.ngram.to_arrays()),
         ]
@@ -676,10 +686,9 @@ class Describer:
         n_symbols = int(meta["n_symbols"])
 
         def runs(ids: np.ndarray, lengths: np.ndarray) -> list[tuple[int, ...]]:
-            starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
-            return [
-                tuple(int(i) for i in ids[a : a + n]) for a, n in zip(starts, lengths, strict=True)
-            ]
+            # Plain ints sliced from one list: a model of 15,000 symbols holds ~400,000 ids.
+            flat, ends = ids.tolist(), np.cumsum(lengths).tolist()
+            return [tuple(flat[e - n : e]) for e, n in zip(ends, lengths.tolist(), strict=True)]
 
         symbol_sentences: list[Counter[tuple[int, ...]]] = [Counter() for _ in range(n_symbols)]
         for ids, symbol, count in zip(

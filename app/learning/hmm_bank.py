@@ -113,14 +113,20 @@ class HMMBank:
 
     Notes
     -----
-    `fit` and `from_arrays` precompute the stacked scoring parameters; a bank whose learned
-    arrays are changed by hand must be rebuilt with ``from_arrays(bank.to_arrays())``.
-    Scoring with the compiled implementation keeps a reusable emission buffer per thread
-    (n_frames * n_states * n_symbols doubles, at most 64 MB).
+    The stacked scoring parameters of the whole bank are built on the first call that scores
+    every symbol, and the prefilter's float32 weights on the first `prefilter` (or taken from
+    `from_arrays`); a bank whose learned arrays are changed by hand must be rebuilt with
+    ``from_arrays(bank.to_arrays())``. `from_arrays` keeps arrays that already have the right
+    dtype without copying them, so a bank over read-only memory-mapped arrays shares them with
+    every process that maps the same file. Scoring with the compiled implementation keeps a
+    reusable emission buffer per thread (n_frames * n_states * n_symbols doubles, at most 64 MB).
     """
 
-    # Float32 copies of the blocks' emission weights for `prefilter`, made on its first call.
-    _prefilter_weights: list[NDArray[np.float32]] | None
+    # Emission weights of every (state, symbol) in float32 for `prefilter`: (n_states,
+    # n_symbols, 2 * n_features + 1), made on its first call or given to `from_arrays`.
+    _prefilter_weights: NDArray[np.float32] | None
+    # The whole bank's scoring parameters in blocks, made on the first full scoring.
+    _blocks: list[_Block] | None
 
     def __init__(
         self,
@@ -354,10 +360,15 @@ class HMMBank:
 
     # ------------------------------------------------------------------ arrays
 
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        """The fitted parameters as plain arrays (the input of `from_arrays`)."""
+    def to_arrays(self, *, prefilter: bool = False) -> dict[str, np.ndarray]:
+        """The fitted parameters as plain arrays (the input of `from_arrays`).
+
+        With ``prefilter``, also the prefilter's float32 weights (``prefilter_weights``), so
+        that a bank loaded from memory-mapped arrays shares them too instead of building a
+        private copy (about 12 bytes per state and feature).
+        """
         self._check_fitted()
-        return {
+        arrays = {
             "startprob": self.startprob_.copy(),
             "transmat": self.transmat_.copy(),
             "means": self.means_.copy(),
@@ -365,6 +376,9 @@ class HMMBank:
             "n_states": self.n_states_.copy(),
             "fit_seconds": self.fit_seconds_.copy(),
         }
+        if prefilter:
+            arrays["prefilter_weights"] = np.array(self._prefilter_weights_built())
+        return arrays
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, ArrayLike], **hyper: Any) -> HMMBank:
@@ -375,17 +389,19 @@ class HMMBank:
         arrays : dict
             ``startprob`` (n_symbols, n_states), ``transmat`` (n_symbols, n_states, n_states),
             ``means`` and ``covars`` (n_symbols, n_states, n_features); optionally ``n_states``
-            (n_symbols,) states in use per symbol and ``fit_seconds`` (n_symbols,).
+            (n_symbols,) states in use per symbol, ``fit_seconds`` (n_symbols,) and
+            ``prefilter_weights`` (see `to_arrays`). Arrays of the right dtype are kept, not
+            copied (read-only ones included).
         **hyper
             Hyperparameters for ``__init__``; ``n_states`` is taken from the arrays.
         """
         missing = sorted({"startprob", "transmat", "means", "covars"} - set(arrays))
         if missing:
             raise ValueError(f"arrays lack {missing} (got keys {sorted(arrays)})")
-        startprob = np.array(arrays["startprob"], dtype=np.float64)
-        transmat = np.array(arrays["transmat"], dtype=np.float64)
-        means = np.array(arrays["means"], dtype=np.float64)
-        covars = np.array(arrays["covars"], dtype=np.float64)
+        startprob = np.asarray(arrays["startprob"], dtype=np.float64)
+        transmat = np.asarray(arrays["transmat"], dtype=np.float64)
+        means = np.asarray(arrays["means"], dtype=np.float64)
+        covars = np.asarray(arrays["covars"], dtype=np.float64)
         if startprob.ndim != 2 or means.ndim != 3:
             raise ValueError(
                 f"startprob must be 2-D and means 3-D (got shapes {startprob.shape}, {means.shape})"
@@ -439,6 +455,12 @@ class HMMBank:
         bank.log_likelihoods_ = tuple(np.empty(0) for _ in range(n_symbols))
         bank.n_symbols_, bank.n_features_ = n_symbols, n_features
         bank._prepare()
+        if "prefilter_weights" in arrays:
+            weights = np.asarray(arrays["prefilter_weights"], dtype=np.float32)
+            want = (n_states, n_symbols, 2 * n_features + 1)
+            if weights.shape != want:
+                raise ValueError(f"prefilter_weights must have shape {want} (got {weights.shape})")
+            bank._prefilter_weights = weights
         return bank
 
     def to_hmmlearn(self, symbol: int) -> GaussianHMM:
@@ -588,8 +610,6 @@ class HMMBank:
         """
         X = self._check_score_input(X)
         frames = _check_count(frames, "frames")
-        if not hasattr(self, "_blocks"):
-            self._prepare()
         if states is not None and _check_count(states, "states") < self.n_states and self._monotone:
             if states not in self._merged:
                 with _LAZY_BUILD:  # concurrent first calls (a server's threads) build it once
@@ -598,22 +618,40 @@ class HMMBank:
             return self._merged[states].prefilter(X, frames=frames)
         n_frames = X.shape[0]
         rows = np.unique(np.linspace(0, n_frames - 1, min(frames, n_frames)).round().astype(int))
-        z = _features(X[rows])
+        z = _features(X[rows]).astype(np.float32)
+        weights = self._prefilter_weights_built()
+        with np.errstate(divide="ignore"):
+            log_startprob = np.log(self.startprob_.T)
+        padding = np.where(np.arange(self.n_states)[:, None] < self.n_states_, 0.0, -np.inf)
+        start_bias = np.where(np.isfinite(log_startprob), padding, -np.inf)
         out = np.empty(self.n_symbols_)
 
-        if self._prefilter_weights is None:  # built on first use: only large banks need it
-            with _LAZY_BUILD:  # checked again inside: another thread may have just built it
-                if self._prefilter_weights is None:
-                    self._prefilter_weights = [b.w_t.astype(np.float32) for b in self._blocks]
-        weights = dict(zip((b.start for b in self._blocks), self._prefilter_weights, strict=True))
-
-        def run(block: _Block) -> None:
-            out[block.start : block.stop] = _best_path(
-                block, weights[block.start], self._monotone, z
+        def run(block: slice) -> None:
+            out[block] = _best_path(
+                weights[:, block],
+                start_bias[:, block].astype(np.float32),
+                padding[:, block].astype(np.float32),
+                self._monotone,
+                z,
             )
 
-        _each_block(run, self._blocks)
+        _each_block(run, _symbol_ranges(self.n_symbols_))
         return out
+
+    def _prefilter_weights_built(self) -> NDArray[np.float32]:
+        """`prefilter`'s weights, built on first use (only large banks need them)."""
+        if self._prefilter_weights is None:
+            with _LAZY_BUILD:  # checked again inside: another thread may have just built it
+                if self._prefilter_weights is None:
+                    weights = np.empty(
+                        (self.n_states, self.n_symbols_, 2 * self.n_features_ + 1), np.float32
+                    )
+                    for block in _symbol_ranges(self.n_symbols_, at_most=1024):
+                        weights[:, block] = _emission_weights(
+                            self.means_[block], self.covars_[block]
+                        )
+                    self._prefilter_weights = weights
+        return self._prefilter_weights
 
     def shortlist(
         self, X: ArrayLike, n: int, *, frames: int = PREFILTER_FRAMES, states: int | None = None
@@ -667,8 +705,10 @@ class HMMBank:
 
     def _score(self, X: np.ndarray, lengths: np.ndarray, implementation: str) -> np.ndarray:
         _check_implementation(implementation)
-        if not hasattr(self, "_blocks"):
-            self._prepare()
+        if self._blocks is None:  # built on the first full scoring (not by a shortlist's)
+            with _LAZY_BUILD:
+                if self._blocks is None:
+                    self._blocks = _split_blocks(self, np.arange(self.n_symbols_))
         return self._score_blocks(self._blocks, X, lengths, implementation)
 
     def _score_blocks(
@@ -695,10 +735,10 @@ class HMMBank:
             raise ValueError("this HMMBank is not fitted: call fit() or from_arrays() first")
 
     def _prepare(self) -> None:
-        """Precompute the stacked emission parameters and the transition logs, once.
+        """Note the transition structure; the scoring parameters are built on first use.
 
-        The symbols are split in a few contiguous blocks (one per core; scored in parallel)
-        and each block is stored state-major, state ``j`` of its symbol ``s`` at
+        For scoring, the symbols are split in a few contiguous blocks (one per core; scored in
+        parallel) and each block is stored state-major, state ``j`` of its symbol ``s`` at
         ``j * n_block + s``, so that the forward pass runs over contiguous symbols.
         """
         n_states = self.startprob_.shape[1]
@@ -711,7 +751,7 @@ class HMMBank:
         # of positive probability is a non-decreasing state sequence (used by `prefilter`).
         below = np.tril_indices(n_states, -1)
         self._monotone = bool(np.all(self.transmat_[:, below[0], below[1]] == 0.0))
-        self._blocks = _split_blocks(self, np.arange(self.n_symbols_))
+        self._blocks = None
         self._hmmlearn_models: list[GaussianHMM] | None = None
         self._prefilter_weights = None
         self._merged: dict[int, HMMBank] = {}  # prefilter(states=k)'s banks, made on first use
@@ -733,23 +773,9 @@ class _Block:
 
     @classmethod
     def build(cls, bank: HMMBank, symbols: np.ndarray, start: int) -> _Block:
-        """For diagonal Gaussians (Rabiner 1989 eq. 49 with diagonal U)
-        ``log N(x; m, v) = sum_d [-x_d^2 / (2 v_d) + x_d m_d / v_d]
-        - (sum_d m_d^2 / v_d + sum_d log v_d + F log 2 pi) / 2``, i.e. ``[x**2, x, 1] @ w``
-        with one column of ``w`` per (state, symbol).
-        """
-        means, covars = bank.means_[symbols], bank.covars_[symbols]
-        n_block, n_states, n_features = means.shape
-        precision = 1.0 / covars
-        const = -0.5 * (
-            np.sum(means**2 * precision, axis=2)
-            + np.sum(np.log(covars), axis=2)
-            + n_features * _LOG_2PI
-        )
-        w_t = np.empty((n_states, n_block, 2 * n_features + 1))
-        w_t[:, :, :n_features] = np.swapaxes(-0.5 * precision, 0, 1)
-        w_t[:, :, n_features : 2 * n_features] = np.swapaxes(means * precision, 0, 1)
-        w_t[:, :, -1] = const.T
+        """The block of ``symbols``, the first of them at output column ``start``."""
+        w_t = _emission_weights(bank.means_[symbols], bank.covars_[symbols])
+        n_states, n_block = w_t.shape[:2]
         idx = np.arange(n_states)
         with np.errstate(divide="ignore"):  # log(0) = -inf: impossible starts and transitions
             log_startprob = np.log(bank.startprob_[symbols])
@@ -768,6 +794,28 @@ class _Block:
             log_transmat=np.ascontiguousarray(np.moveaxis(log_transmat, 0, -1)),
             padding=padding,
         )
+
+
+def _emission_weights(means: np.ndarray, covars: np.ndarray) -> NDArray[np.float64]:
+    """Stacked Gaussian weights, state-major: (n_states, n_symbols, 2 * n_features + 1).
+
+    For diagonal Gaussians (Rabiner 1989 eq. 49 with diagonal U)
+    ``log N(x; m, v) = sum_d [-x_d^2 / (2 v_d) + x_d m_d / v_d]
+    - (sum_d m_d^2 / v_d + sum_d log v_d + F log 2 pi) / 2``, i.e. ``[x**2, x, 1] @ w``
+    with one row ``w[j, s]`` per (state, symbol).
+    """
+    n_symbols, n_states, n_features = means.shape
+    precision = 1.0 / covars
+    const = -0.5 * (
+        np.sum(means**2 * precision, axis=2)
+        + np.sum(np.log(covars), axis=2)
+        + n_features * _LOG_2PI
+    )
+    w = np.empty((n_states, n_symbols, 2 * n_features + 1))
+    w[:, :, :n_features] = np.swapaxes(-0.5 * precision, 0, 1)
+    w[:, :, n_features : 2 * n_features] = np.swapaxes(means * precision, 0, 1)
+    w[:, :, -1] = const.T
+    return w
 
 
 def _merged_states(bank: HMMBank, n_groups: int) -> HMMBank:
@@ -822,11 +870,21 @@ def _merged_states(bank: HMMBank, n_groups: int) -> HMMBank:
 
 def _split_blocks(bank: HMMBank, symbols: np.ndarray) -> list[_Block]:
     """``symbols`` in a few contiguous blocks, one per core (fewer for small sets)."""
-    n_blocks = max(1, min(_n_cpus(), symbols.shape[0] // _MIN_BLOCK_SYMBOLS))
-    edges = np.linspace(0, symbols.shape[0], n_blocks + 1).round().astype(int)
     return [
-        _Block.build(bank, symbols[a:b], int(a)) for a, b in zip(edges[:-1], edges[1:], strict=True)
+        _Block.build(bank, symbols[block], int(block.start))
+        for block in _symbol_ranges(symbols.shape[0])
     ]
+
+
+def _symbol_ranges(n_symbols: int, at_most: int | None = None) -> list[slice]:
+    """``0..n_symbols`` in contiguous ranges: one per core (fewer for small sets), or of at
+    most ``at_most`` symbols each."""
+    if at_most is None:
+        n_blocks = max(1, min(_n_cpus(), n_symbols // _MIN_BLOCK_SYMBOLS))
+    else:
+        n_blocks = max(1, -(-n_symbols // at_most))
+    edges = np.linspace(0, n_symbols, n_blocks + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
 
 
 # ---------------------------------------------------------------------- per-symbol fit
@@ -964,38 +1022,42 @@ def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
 
 
 def _best_path(
-    block: _Block, w_t: np.ndarray, monotone: bool, z: np.ndarray
+    w: NDArray[np.float32],
+    start_bias: NDArray[np.float32],
+    padding: NDArray[np.float32],
+    monotone: bool,
+    z: NDArray[np.float32],
 ) -> NDArray[np.float64]:
-    """Per symbol of the block, the mean over the rows of ``z`` of the best emission path.
+    """Per symbol, the mean over the rows of ``z`` of the best emission path.
 
-    ``w_t`` is the block's emission weights in float32 (a ranking needs no more; half the
-    memory traffic of the product, which is most of the cost). ``monotone``: the path may only
-    stay or move to a later state (a running maximum over the states between frames),
-    starting where startprob > 0; otherwise any state at any frame. Padding states are never
-    on a path. Returns shape (n_block,).
+    ``w`` is the symbols' emission weights in float32, (n_states, n_block, 2F + 1) (a ranking
+    needs no more; half the memory traffic of the product, which is most of the cost).
+    ``monotone``: the path may only stay or move to a later state (a running maximum over the
+    states between frames), starting where ``start_bias`` is finite; otherwise any state at
+    any frame. ``padding`` (n_states, n_block) is -inf for padding states, never on a path.
+    Returns shape (n_block,).
     """
-    n_states, n_block = block.log_startprob.shape
-    z32 = z.astype(np.float32)
-    size = max(1, _CHUNK_CELLS // w_t.shape[0])
-    padding = block.padding.astype(np.float32)
-    start_bias = np.where(np.isfinite(block.log_startprob), padding, -np.inf).astype(np.float32)
+    n_states, n_block = padding.shape
+    size = max(1, _CHUNK_CELLS // (n_states * n_block))
     path = np.empty((n_states, n_block), dtype=np.float32)
     total = np.zeros(n_block, dtype=np.float32)
     for a in range(0, z.shape[0], size):
-        # w_t @ z.T, then frames first: for a few frames 1.6x faster than z @ w_t.T, which
-        # OpenBLAS runs by packing (copying) all of w_t.
-        log_b = (w_t @ z32[a : a + size].T).T.reshape(-1, n_states, n_block)
-        for t in range(log_b.shape[0]):
+        # One product per state, frames first: (n_states, n_frames, n_block), so a frame's
+        # scores are contiguous rows. 1.6x less CPU than one product over the block stacked
+        # (n_states * n_block, 2F + 1) with the frames last, the layout before.
+        log_b = np.matmul(z[a : a + size], w.transpose(0, 2, 1))
+        for t in range(log_b.shape[1]):
+            frame = log_b[:, t]
             if not monotone:
-                total += (log_b[t] + padding).max(axis=0)
+                total += (frame + padding).max(axis=0)
             elif a + t == 0:
-                np.add(log_b[t], start_bias, out=path)
+                np.add(frame, start_bias, out=path)
             else:
                 # Running maximum over the states, row by row: np.maximum.accumulate along
                 # axis 0 was 5x slower than these contiguous row operations.
                 for j in range(1, n_states):
                     np.maximum(path[j], path[j - 1], out=path[j])
-                path += log_b[t]
+                path += frame
                 path += padding
     if monotone:
         total = path.max(axis=0)
@@ -1022,7 +1084,7 @@ def _score_compiled(
     return out
 
 
-def _each_block(run: Callable[[_Block], None], blocks: list[_Block]) -> None:
+def _each_block(run: Callable[[Any], None], blocks: Sequence[Any]) -> None:
     """``run`` on every block, in the scoring threads when there are several."""
     if len(blocks) == 1:
         run(blocks[0])

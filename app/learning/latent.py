@@ -275,10 +275,15 @@ class MotionLanguageModel:
         if not hasattr(self, "p_word_given_latent_"):
             raise ValueError("MotionLanguageModel is not fitted; call fit(counts) first")
 
-    def word_given_symbol(self) -> NDArray[np.float64]:
-        """P(w | l), shape (n_symbols, n_words); rows sum to 1."""
+    def word_given_symbol(self, symbols: ArrayLike | None = None) -> NDArray[np.float64]:
+        """P(w | l), shape (n_symbols, n_words), or (len(symbols), n_words) for the rows of
+        ``symbols`` only (the whole table is n_symbols x n_words doubles: 600 MB for 15,000
+        symbols and 5,000 words); rows sum to 1."""
         self._check_fitted()
-        return self.p_latent_given_symbol_ @ self.p_word_given_latent_
+        given = self.p_latent_given_symbol_
+        if symbols is not None:
+            given = given[np.asarray(symbols, dtype=np.int64)]
+        return given @ self.p_word_given_latent_
 
     def log_word_given_symbol(self) -> NDArray[np.float64]:
         """log P(w | l), shape (n_symbols, n_words); -inf where the probability is 0."""

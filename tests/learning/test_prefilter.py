@@ -279,3 +279,73 @@ def test_concurrent_first_prefilters_agree_and_build_once(rng) -> None:
     for got in full[1:]:
         np.testing.assert_array_equal(got, full[0])
     assert list(bank._merged) == [3]
+
+
+def test_a_bank_over_read_only_arrays_shares_them_and_its_prefilter_weights(rng) -> None:
+    """A bank loaded from memory-mapped arrays keeps them (no private copy) and takes the
+    prefilter's weights from them instead of building its own."""
+    bank = random_bank(rng, 300, 6, 5)
+    X = rng.standard_normal((40, 5))
+    arrays = bank.to_arrays(prefilter=True)
+    assert arrays["prefilter_weights"].dtype == np.float32
+    assert arrays["prefilter_weights"].shape == (6, 300, 11)
+    for array in arrays.values():
+        array.flags.writeable = False  # as a read-only memory map is
+    shared = HMMBank.from_arrays(arrays)
+    assert np.shares_memory(shared.means_, arrays["means"])
+    assert np.shares_memory(shared._prefilter_weights, arrays["prefilter_weights"])
+    np.testing.assert_array_equal(shared.prefilter(X), bank.prefilter(X))
+    np.testing.assert_array_equal(shared.score(X, shortlist=20), bank.score(X, shortlist=20))
+    np.testing.assert_array_equal(shared.score(X), bank.score(X))
+    wrong = {**arrays, "prefilter_weights": arrays["prefilter_weights"][:, :10]}
+    with pytest.raises(ValueError, match="prefilter_weights must have shape"):
+        HMMBank.from_arrays(wrong)
+
+
+def test_a_shortlisted_score_does_not_build_the_whole_banks_scoring_parameters(rng) -> None:
+    """The stacked float64 weights of every symbol (~350 MB at 15,000 symbols) are built only
+    by a call that scores every symbol, never by a shortlist's."""
+    bank = HMMBank.from_arrays(random_bank(rng, 300, 6, 5).to_arrays())
+    X = rng.standard_normal((40, 5))
+    bank.score(X, shortlist=20)
+    assert bank._blocks is None
+    bank.score(X)
+    assert bank._blocks is not None
+
+
+def test_a_saved_prefiltered_describer_describes_alike_when_memory_mapped(tmp_path) -> None:
+    """Through the model file (arrays memory-mapped, prefilter weights stored), the same
+    symbols and sentences as the describer that was saved."""
+    from app.motion.features import FeatureConfig
+    from app.training import model_file
+    from app.training.dataset import PairsSegment
+    from app.training.pipeline import load_trained_model, save_trained_model, train_model
+
+    rng = np.random.default_rng(5)
+    actions = ("walk", "wave", "squat", "bow", "kick", "jump")
+    segments, features = [], []
+    for action in actions:
+        for i in range(4):
+            features.append(extract_features(make_motion(action, rng=rng, duration_s=2.0)))
+            segments.append(
+                PairsSegment(f"{action}{i}.bvh", None, None, DEMO_SENTENCES[action][:2])
+            )
+    config = PRESETS["default"].replace(
+        grouping="per-segment", n_states=5, n_iter=3, shortlist=6, prefilter_from=20
+    )
+    model = train_model(segments, features, config, FeatureConfig())
+    path = save_trained_model(tmp_path / "m.msm", model)
+    with_weights, _ = model_file.load_model(path)
+    assert "bank.prefilter_weights" in with_weights
+    previous = model_file.MAP_FROM_BYTES
+    model_file.MAP_FROM_BYTES = 1  # map every array of this small model
+    try:
+        loaded = load_trained_model(path)
+    finally:
+        model_file.MAP_FROM_BYTES = previous
+    assert not loaded.describer.bank.means_.flags.writeable
+    for action in actions:
+        clip = extract_features(make_motion(action, rng=rng, duration_s=2.0))
+        got, want = loaded.describer.describe(clip, k=5), model.describer.describe(clip, k=5)
+        assert got.symbols == want.symbols
+        assert got.sentences == want.sentences

@@ -128,3 +128,68 @@ def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypa
     monkeypatch.setattr(features_module, "FEATURE_SEMANTICS_VERSION", 99)
     with pytest.raises(ModelFileError, match="laid out differently.*train the model again"):
         pipeline.load_trained_model(path)
+
+
+def test_large_arrays_are_memory_mapped_read_only_and_aligned(tmp_path):
+    """Every process serving a model shares its large arrays through the page cache."""
+    import mmap
+
+    from app.training.model_file import MAP_FROM_BYTES
+
+    big = np.random.default_rng(0).normal(size=(MAP_FROM_BYTES // 8 + 5, 3))
+    arrays = {**sample_arrays(), "big": big, "big32": big.astype(np.float32)}
+    path = save_model(tmp_path / "m.msm", arrays, {})
+    loaded, _ = load_model(path)
+    for name in ("big", "big32"):
+        np.testing.assert_array_equal(loaded[name], arrays[name])
+        assert isinstance(loaded[name].base, np.memmap), f"{name} was copied, not mapped"
+        assert not loaded[name].flags.writeable
+        assert loaded[name].ctypes.data % 64 == 0, "array bytes not 64-byte aligned"
+    assert not isinstance(loaded["means"].base, mmap.mmap | np.memmap)  # small: read
+    copied, _ = load_model(path, mmap=False)
+    assert copied["big"].flags.writeable and not isinstance(copied["big"].base, np.memmap)
+    # Any ZIP reader (numpy's own npz loader included) still reads the padded members.
+    with np.load(path, allow_pickle=False) as plain:
+        np.testing.assert_array_equal(plain["big"], big)
+
+
+def test_corrupt_mapped_array_is_refused(tmp_path):
+    from app.training.model_file import MAP_FROM_BYTES
+
+    big = np.arange(MAP_FROM_BYTES // 8 * 2, dtype=np.float64)
+    path = save_model(tmp_path / "m.msm", {"big": big}, {})
+    data = bytearray(path.read_bytes())
+    at = data.index(big[1000:1002].tobytes())
+    data[at] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(ModelFileError, match="checksum mismatch in array 'big'"):
+        load_model(path)
+
+
+def test_version_2_compressed_files_are_still_read(tmp_path):
+    """Files written before memory-mapping (deflated members, version 2) load into memory."""
+    import hashlib
+    import io
+
+    big = np.arange(300_000, dtype=np.float64)
+    manifest = {
+        "format": "motionscribe-model",
+        "version": 2,
+        "meta": {"n": 1},
+        "arrays": {
+            "big": {
+                "dtype": "float64",
+                "shape": [300_000],
+                "sha256": hashlib.sha256(big.tobytes()).hexdigest(),
+            }
+        },
+    }
+    path = tmp_path / "old.msm"
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as z:
+        z.writestr("manifest.json", json.dumps(manifest))
+        buffer = io.BytesIO()
+        np.save(buffer, big)
+        z.writestr("big.npy", buffer.getvalue())
+    arrays, meta = load_model(path)
+    np.testing.assert_array_equal(arrays["big"], big)
+    assert meta == {"n": 1}
