@@ -40,6 +40,15 @@ class _SymbolFit:
             )
         return cls(history=np.empty(0), seconds=0.0, **arrays)
 
+    def parameters(self) -> dict[str, np.ndarray]:
+        """The fitted arrays, as `reused` takes them (an entry of a fit cache)."""
+        return {
+            "startprob": self.startprob,
+            "transmat": self.transmat,
+            "means": self.means,
+            "covars": self.covars,
+        }
+
 
 def _initial_parameters(
     X: np.ndarray, lengths: np.ndarray, n: int, topology: str, min_covar: float, seed: int

@@ -844,6 +844,7 @@ def _held_out_folds(
     random_state: int,
     n_jobs: int,
     scheduler_address: str | None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> Iterator[_HeldOutFold]:
     """Per fold (``folds``: each segment's), the recognisers fitted on the other folds; a fold
     with nothing to score is skipped."""
@@ -867,7 +868,7 @@ def _held_out_folds(
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
             progress=False,
-            bank_reuse=None,
+            bank_reuse=bank_reuse,
             on_symbol=None,
         )
         yield _HeldOutFold(
@@ -886,6 +887,7 @@ def _calibrated_temperature(
     random_state: int,
     n_jobs: int,
     scheduler_address: str | None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> float:
     """T for softmax(T * recognition scores), fitted on clip-grouped held-out folds.
 
@@ -908,6 +910,7 @@ def _calibrated_temperature(
         random_state=random_state,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
+        bank_reuse=bank_reuse,
     ):
         normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
         rocket = fold.rocket
@@ -954,7 +957,9 @@ def fit_describer(
     fps : the features' frame rate
     groups : per segment, its clip (held-out calibration folds keep a clip's segments together);
         None treats every segment as its own clip
-    bank_reuse : earlier HMM fits by fit key, passed to `HMMBank.fit` as ``reuse``
+    bank_reuse : earlier HMM fits by fit key, passed to `HMMBank.fit` as ``reuse`` for the
+        bank and for the calibration folds' banks (a mutable mapping is a fit cache: every HMM
+        fitted here is added to it, so that the next training reuses the folds' fits too)
     on_progress : called with (stage, fraction done): ``"fit HMMs"`` after each symbol,
         ``"language"`` at the start (0) and end (1) of the language modules
     """
@@ -1012,6 +1017,7 @@ def fit_describer(
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
+            bank_reuse=bank_reuse,
         )
     if on_progress is not None:
         on_progress("language", 0.0)
@@ -1058,6 +1064,7 @@ def fit_describer(
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
+            bank_reuse=bank_reuse,
         )
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
@@ -1118,6 +1125,7 @@ def _meaning_calibration(
     random_state: int,
     n_jobs: int,
     scheduler_address: str | None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> MeaningCalibration | None:
     """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
 
@@ -1145,6 +1153,7 @@ def _meaning_calibration(
         random_state=random_state,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
+        bank_reuse=bank_reuse,
     ):
         normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
         rocket = fold.rocket

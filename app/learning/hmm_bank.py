@@ -17,7 +17,7 @@ import json
 import logging
 import os
 import threading
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, MutableMapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from importlib.metadata import version
@@ -181,7 +181,8 @@ class HMMBank:
             instead of being refit. The key hashes the exact inputs of the symbol's fit (its
             frames and lengths in order, the hyperparameters, the library versions, and the
             seed when the seed can change the result); Baum-Welch from our deterministic
-            start is a function of those alone, so the result equals a refit.
+            start is a function of those alone, so the result equals a refit. A mutable
+            mapping is a fit cache: every symbol fitted here is added to it.
         on_symbol : callable(n_done, n_symbols), optional
             Called in this thread after each symbol is done (reused ones first, at once).
 
@@ -244,6 +245,9 @@ class HMMBank:
         if len(done) != n_symbols:  # a backend that dropped results; should not happen
             missing = [k for k, f in enumerate(fits) if f is None]
             raise RuntimeError(f"no fit came back for symbols {missing[:10]}")
+        if isinstance(reuse, MutableMapping):
+            for k in np.flatnonzero(~reused).tolist():
+                reuse[keys[k]] = done[k].parameters()
 
         n_states, n_features = self.n_states, X.shape[1]
         self.startprob_ = np.zeros((n_symbols, n_states))

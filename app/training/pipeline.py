@@ -430,13 +430,15 @@ def evaluate_split(
     on_progress: Callable[[str, float], None] | None = None,
     with_retrieval: bool = False,
     on_model: Callable[[str, TrainedModel], None] | None = None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> list[EvaluationResult]:
     """Train each config on ``train_idx``, describe the ``test_idx`` segments, score top-k.
 
     ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`;
     ``on_model(config name, model)`` sees each trained model (to describe more with it).
     ``with_retrieval`` adds the peers' rows on the same split: ``retrieval`` (nearest
-    neighbours on segment summaries) and ``retrieval-rocket`` (on MiniRocket features).
+    neighbours on segment summaries) and ``retrieval-rocket`` (on MiniRocket features);
+    ``bank_reuse`` as in `train_model`.
     """
     train_segments = [segments[i] for i in train_idx]
     seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
@@ -528,6 +530,7 @@ def evaluate_split(
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
             progress=progress,
+            bank_reuse=bank_reuse,
             on_progress=on_progress,
         )
         if on_model is not None:

@@ -46,6 +46,7 @@ from app.training.dataset import (
     clip_features,
     segment_features,
 )
+from app.training.fit_cache import FitCache
 from app.training.models import ModelVersion, TrainingRun
 from app.training.pipeline import TrainedModel
 from app.training.place import RunPlace
@@ -76,6 +77,7 @@ MIN_EVAL_CLIPS = 3
 TEST_FRACTION = 0.2
 EVAL_K = 5
 SEED = 0
+FIT_CACHE_DIR = "fits"  # under the models directory: fitted HMMs by fit key
 PROGRESS_COMMIT_S = 0.5  # at most two progress commits a second while HMMs are fitted
 
 
@@ -395,10 +397,15 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
         run.n_segments, run.n_pairs = len(data.segments), data.n_pairs
 
         previous = active_model_or_none(session=session, models_dir=models_dir)
+        # Every HMM fitted before from the same inputs, by fit key: the held-out evaluation's,
+        # the calibration folds' and the bank's are not refit (app/training/fit_cache.py).
+        reuse = FitCache(
+            models_dir / FIT_CACHE_DIR,
+            fallback=pipeline.bank_reuse_from(previous[1]) if previous else None,
+        )
         progress.enter("evaluate")
-        metrics = _evaluate(data, config, place, progress.evaluating, previous)
+        metrics = _evaluate(data, config, place, progress.evaluating, previous, reuse)
 
-        reuse = pipeline.bank_reuse_from(previous[1]) if previous else {}
         model = pipeline.train_model(
             data.segments,
             data.features,
@@ -417,6 +424,8 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
             n_symbols=describer.n_symbols,
             n_words=len(describer.vocabulary),
             n_symbols_reused=int(model.meta["n_symbols_reused"]),
+            hmm_fits_reused=reuse.hits,
+            hmm_fits_made=reuse.stored,
             reused_from_version=previous[0].id if previous else None,
             skipped_segments=data.skipped,
         )
@@ -455,6 +464,7 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
         run.status, run.stage, run.progress = "succeeded", "done", 1.0
         run.metrics, run.timings, run.finished_at = metrics, timings, utcnow()
         session.commit()
+        reuse.prune()  # after the commit: a failed run keeps what the next attempt can reuse
     except BaseException as e:
         session.rollback()
         if written is not None:
@@ -575,6 +585,7 @@ def _evaluate(
     place: RunPlace,
     on_progress: Callable[[str, float], None],
     previous: tuple[ModelVersion, TrainedModel] | None = None,
+    bank_reuse: FitCache | None = None,
 ) -> dict[str, Any]:
     """Metrics of a model trained without some clips, on those clips (as `evaluate` does)."""
     n_clips = len({s.clip for s in data.segments})
@@ -600,6 +611,7 @@ def _evaluate(
         n_jobs=place.n_jobs,
         scheduler_address=place.scheduler_address,
         on_progress=on_progress,
+        bank_reuse=bank_reuse,
     )
     scores = {name: _plain(value) for name, value in result.as_dict().items()}
     scores["eval_n_symbols"] = scores.pop("n_symbols")  # of the model trained without the test

@@ -23,7 +23,7 @@ BANK_ARRAYS = ("startprob", "transmat", "means", "covars", "n_states")
 
 
 def model_files(settings):
-    return sorted(p.name for p in settings.models_dir.iterdir())
+    return sorted(p.name for p in settings.models_dir.iterdir() if p.is_file())
 
 
 def test_create_training_run_without_pairs_is_409(client, session_factory):
@@ -276,6 +276,56 @@ def test_incremental_run_reuses_unchanged_symbols_equal_to_full_refit(
     assert incremental.meta["symbol_fit_keys"] == full.meta["symbol_fit_keys"]
 
 
+def test_a_rerun_on_unchanged_data_fits_no_hmm_at_all(session_factory, settings, rng):
+    """The held-out evaluation's HMMs come from the fit cache too, not only the bank's; the
+    cache keeps what the last run used and nothing else."""
+    from app.training.fit_cache import FitCache
+
+    build_dataset(session_factory, settings, rng, clips_per_action=2)
+    first = train(session_factory, settings)
+    cache = settings.models_dir / run_service.FIT_CACHE_DIR
+    stray = cache / ("0" * 64 + ".npz")
+    stray.write_bytes(b"not used by any run")
+    second = train(session_factory, settings)
+    with session_factory() as session:
+        made = session.get(TrainingRun, first).metrics["hmm_fits_made"]
+        metrics = session.get(TrainingRun, second).metrics
+    assert made > 0
+    assert metrics["hmm_fits_made"] == 0
+    assert metrics["hmm_fits_reused"] >= made
+    assert not stray.exists(), "prune left an entry no run used"
+    assert len(FitCache(cache)) == made
+
+
+def test_fit_cache_round_trips_and_survives_a_bad_entry_or_folder(tmp_path, rng):
+    from app.training.fit_cache import FitCache
+
+    params = {
+        "startprob": np.array([1.0, 0.0]),
+        "transmat": np.array([[0.5, 0.5], [0.0, 1.0]]),
+        "means": rng.normal(size=(2, 3)),
+        "covars": np.ones((2, 3)),
+    }
+    key, other = "a" * 64, "b" * 64
+    cache = FitCache(tmp_path / "fits", fallback={other: params})
+    assert key not in cache and other in cache and "../etc" not in cache
+    cache[key] = params
+    again = FitCache(tmp_path / "fits")
+    assert key in again
+    for name, value in params.items():
+        np.testing.assert_array_equal(again[key][name], value)
+    np.testing.assert_array_equal(cache[other]["means"], params["means"])  # from the fallback
+    assert (tmp_path / "fits" / f"{other}.npz").is_file()  # ... and written through
+    (tmp_path / "fits" / f"{key}.npz").write_bytes(b"truncated")
+    with pytest.raises(KeyError):
+        FitCache(tmp_path / "fits")[key]
+    assert not (tmp_path / "fits" / f"{key}.npz").exists()  # a bad entry is dropped: refit
+    (tmp_path / "blocked").write_text("a file where the folder should be")
+    broken = FitCache(tmp_path / "blocked")
+    broken[key] = params  # cannot write: only the reuse is lost
+    assert broken.failed_writes == 1 and key not in broken
+
+
 def test_incremental_run_refits_everything_when_a_segment_is_added(session_factory, settings, rng):
     build_dataset(session_factory, settings, rng, clips_per_action=2)
     train(session_factory, settings)
@@ -459,3 +509,21 @@ def test_worse_run_is_kept_inactive_and_a_better_one_replaces_it(
         run = session.get(TrainingRun, better)
         assert run.metrics["activated"] is True, run.metrics["activation_reason"]
     assert active_version(session_factory).run_id == better
+
+
+def test_hmm_bank_fit_adds_what_it_fits_to_a_mutable_reuse_mapping(rng):
+    lengths = rng.integers(20, 40, size=6)
+    X = rng.normal(size=(int(lengths.sum()), 3)) + np.repeat(np.arange(6) % 3, lengths)[:, None]
+    symbols = np.arange(6) % 3
+    cache: dict = {}
+    first = HMMBank(4, n_iter=5).fit(X, lengths, symbols, reuse=cache)
+    assert sorted(cache) == sorted(first.fit_keys_)
+    second = HMMBank(4, n_iter=5).fit(X, lengths, symbols, reuse=cache)
+    assert second.reused_.all()
+    for name in BANK_ARRAYS:
+        np.testing.assert_array_equal(second.to_arrays()[name], first.to_arrays()[name])
+    from types import MappingProxyType
+
+    frozen = {**cache}
+    HMMBank(4, n_iter=5).fit(X + 1.0, lengths, symbols, reuse=MappingProxyType(frozen))
+    assert len(frozen) == 3, "a read-only mapping is only read"
