@@ -9,7 +9,7 @@ time (1x): an annotator watching the clip as it renders.
 
     .venv/bin/python bench/bench_render.py [--repeats 3] [--all-cores] [--presets P1,P2]
 
-Clips: two Bandai clips (30 fps) and a CMU clip (60 fps, rendered at 30) from ../shared/data,
+Clips: two Bandai clips (30 fps) and a CMU clip (60 fps, every frame) from ../shared/data,
 and synthetic clips of 20 s and 4 s (the target's "4 s clip in < 0.4 s"), which are all that is
 left when the data folder is missing.
 """
@@ -85,12 +85,12 @@ def measure(motion: Motion, preset: str, repeats: int, media_dir: Path) -> dict[
 
 
 def draw_only(motion: Motion, repeats: int) -> float:
-    """CPU seconds to draw every frame (no encoding), best of ``repeats``."""
+    """CPU seconds to draw every frame as yuv420p (no encoding), best of ``repeats``."""
     renderer = MotionRenderer(motion, RenderConfig())
     best = float("inf")
     for _ in range(repeats):
         start = time.process_time()
-        for _frame in renderer.frames(pixel_format="rgb0"):
+        for _frame in renderer.frames(pixel_format="yuv420p"):
             pass
         best = min(best, time.process_time() - start)
     return best

@@ -54,8 +54,9 @@ class EncodeOptions:
 
     The defaults are chosen for speed (bench/bench_render.py, docs/performance.md): ``ultrafast``
     encodes in about a third of ``veryfast``'s CPU time at three times the bitrate; B-frames
-    cost nothing measurable and save ~12 %; nearest-neighbour chroma subsampling saves ~10 % of
-    the encode on flat-shaded frames without a visible difference.
+    cost nothing measurable and save ~12 %. ``sws_flags`` applies to RGB input only: nearest-
+    neighbour chroma subsampling saved ~10 % of the encode on flat-shaded frames. The worker's
+    renders hand ffmpeg yuv420p planes, which it encodes without a conversion.
     """
 
     crf: int = 23
@@ -96,8 +97,10 @@ def encode_mp4(
 
     Parameters
     ----------
-    frames : iterable of array, shape (height, width, 3 or 4), uint8
-        In ``pixel_format`` layout (``rgb24`` or ``rgb0``).
+    frames : iterable of array, uint8
+        In ``pixel_format`` layout: ``rgb24`` (height, width, 3), ``rgb0`` (height, width, 4),
+        or ``yuv420p`` (height * 3 // 2, width), the planes the encoder takes, which spares
+        ffmpeg its colour conversion.
     path : Path
         Output file (written by ffmpeg directly; callers wanting atomicity pass a temporary).
 
@@ -112,7 +115,11 @@ def encode_mp4(
         If ffmpeg exits with an error or a frame has the wrong shape.
     """
     opts = options or EncodeOptions()
-    channels = {"rgb24": 3, "rgb0": 4}[pixel_format]
+    shape = {
+        "rgb24": (height, width, 3),
+        "rgb0": (height, width, 4),
+        "yuv420p": (height * 3 // 2, width),
+    }[pixel_format]
     command = [
         ffmpeg_exe(),
         "-hide_banner",
@@ -156,10 +163,9 @@ def encode_mp4(
             raise EncodeError("ffmpeg has no input pipe")
         try:
             for frame in frames:
-                if frame.shape != (height, width, channels) or frame.dtype != np.uint8:
+                if frame.shape != shape or frame.dtype != np.uint8:
                     raise EncodeError(
-                        f"frame {n} has shape {frame.shape} {frame.dtype}, expected "
-                        f"({height}, {width}, {channels}) uint8"
+                        f"frame {n} has shape {frame.shape} {frame.dtype}, expected {shape} uint8"
                     )
                 stdin.write(np.ascontiguousarray(frame).data)  # no copy when contiguous
                 n += 1
@@ -215,12 +221,12 @@ def encode_motion(
     motion frame at the motion's rate; the number of frames written."""
     cfg = renderer.config
     return encode_mp4(
-        renderer.frames(pixel_format="rgb0"),
+        renderer.frames(pixel_format="yuv420p"),
         path,
         width=cfg.width,
         height=cfg.height,
         fps=renderer.fps,
-        pixel_format="rgb0",
+        pixel_format="yuv420p",
         options=options,
     )
 

@@ -160,7 +160,7 @@ class RenderConfig:
             raise ValueError(f"light must be a nonzero direction (got {self.light})")
 
 
-PIXEL_FORMATS = frozenset({"rgb24", "rgb0"})
+PIXEL_FORMATS = frozenset({"rgb24", "rgb0", "yuv420p"})
 
 
 def output_fps(fps: float, max_fps: float | None) -> float:
@@ -219,7 +219,7 @@ class MotionRenderer:
             self.n_frames = int(math.floor(last_time * self.fps * (1 + 1e-5) + 1e-6)) + 1
         self._points = resample_linear(points, motion.frame_time, self.fps, self.n_frames)
         self._camera = _Camera.follow(self._points, self.body_scale, self.fps, self.config)
-        self._background: dict[int, Image.Image] = {}
+        self._background: dict[tuple[int, bool], Image.Image] = {}
 
     # --- public -----------------------------------------------------------------------------
 
@@ -237,15 +237,19 @@ class MotionRenderer:
         ----------
         start, stop : int
             Frame range (clipped to the clip).
-        pixel_format : {"rgb24", "rgb0"}
+        pixel_format : {"rgb24", "rgb0", "yuv420p"}
             ``rgb0`` adds a padding byte per pixel: Pillow's own layout, so handing frames
             over costs a copy instead of a repacking (half the time at 640x360).
+            ``yuv420p`` is what the H.264 encoder takes: the frame is drawn in BT.601
+            limited-range Y'CbCr colours (the conversion ffmpeg applies to RGB input) and
+            handed over as planes, full-size Y then Cb and Cr at half size in each direction
+            (each pixel of those the lower-left one of its 2x2 block).
         chunk : int
             Frames whose geometry is computed at once (bounds memory on long clips).
 
         Yields
         ------
-        array, shape (height, width, 3) or (height, width, 4), uint8
+        array, shape (height, width, 3), (height, width, 4) or (height * 3 // 2, width), uint8
             C-contiguous, a fresh array per frame.
         """
         if pixel_format not in PIXEL_FORMATS:
@@ -253,9 +257,14 @@ class MotionRenderer:
                 f"pixel_format must be one of {sorted(PIXEL_FORMATS)} (got {pixel_format!r})"
             )
         stop = self.n_frames if stop is None else min(stop, self.n_frames)
+        ycbcr = pixel_format == "yuv420p"
+        ss = self.config.supersample
         for lo in range(max(start, 0), stop, chunk):
-            for image in self._draw_chunk(lo, min(lo + chunk, stop), self.config.supersample):
-                yield np.asarray(image if pixel_format == "rgb0" else image.convert("RGB"))
+            for image in self._draw_chunk(lo, min(lo + chunk, stop), ss, ycbcr=ycbcr):
+                if ycbcr:
+                    yield _planes_420(np.asarray(image))
+                else:
+                    yield np.asarray(image if pixel_format == "rgb0" else image.convert("RGB"))
 
     def frame(self, index: int, *, supersample: int | None = None) -> NDArray[np.uint8]:
         """One frame, shape (height, width, 3), optionally with more antialiasing."""
@@ -280,13 +289,21 @@ class MotionRenderer:
 
     # --- drawing ----------------------------------------------------------------------------
 
-    def _background_image(self, ss: int) -> Image.Image:
-        if ss not in self._background:
-            self._background[ss] = _background(self._camera, self.config, ss)
-        return self._background[ss]
+    def _background_image(self, ss: int, ycbcr: bool) -> Image.Image:
+        if (ss, ycbcr) not in self._background:
+            rgb = _background(self._camera, self.config, ss)
+            pixels = _to_ycbcr(rgb) if ycbcr else rgb
+            image = Image.fromarray(np.ascontiguousarray(pixels), "RGB").convert("RGBX")
+            self._background[ss, ycbcr] = image
+        return self._background[ss, ycbcr]
 
-    def _draw_chunk(self, lo: int, hi: int, ss: int) -> Iterator[Image.Image]:
-        """RGBX images of frames lo..hi-1, drawn at ``ss`` times the size and reduced."""
+    def _draw_chunk(
+        self, lo: int, hi: int, ss: int, *, ycbcr: bool = False
+    ) -> Iterator[Image.Image]:
+        """RGBX images of frames lo..hi-1, drawn at ``ss`` times the size and reduced.
+
+        With ``ycbcr`` the three channels hold Y', Cb and Cr (:func:`_to_ycbcr`) instead of RGB.
+        """
         cfg = self.config
         cam = self._camera
         pts = cam.to_camera(self._points[lo:hi], lo)  # (n, P, 3)
@@ -295,15 +312,18 @@ class MotionRenderer:
         grid = _grid_geometry(cam, lo, hi, self.body_scale, cfg, ss)
         shadow = _shadow_geometry(self._points[lo:hi], cam, lo, self.body_scale, ss)
         order = np.argsort(-np.concatenate([limbs.depth, head.depth[:, None]], axis=1), axis=1)
-        background = self._background_image(ss)
+        background = self._background_image(ss, ycbcr)
+        colour = _to_ycbcr if ycbcr else _identity
         n_limbs = len(_LIMBS)
         lines = grid.segments.tolist()
         levels = grid.levels.tolist()
         visibles = grid.visible.tolist()
-        palette = _GRID_PALETTE
+        palette = [tuple(c) for c in colour(np.array(_GRID_PALETTE)).tolist()]
+        shadow_colour, nose_colour = (tuple(c) for c in colour(np.array([_SHADOW, _NOSE])).tolist())
+        head_colours = [tuple(c) for c in colour(np.array(head.colours)).tolist()]
         shadow_pts = shadow.tolist()
         outlines = limbs.outlines.tolist()
-        colours = limbs.colours.tolist()
+        colours = colour(limbs.colours).tolist()
         head_boxes = head.boxes.tolist()
         nose = head.nose.tolist()
         nose_visible = head.nose_visible.tolist()
@@ -314,16 +334,16 @@ class MotionRenderer:
             for segment, level, visible in zip(lines[f], levels[f], visibles[f], strict=True):
                 if visible:
                     draw.line(segment, fill=palette[level], width=line_width)
-            draw.polygon(shadow_pts[f], fill=_SHADOW)
+            draw.polygon(shadow_pts[f], fill=shadow_colour)
             for item in order[f].tolist():
                 if item < n_limbs:
-                    for outline, colour in zip(outlines[f][item], colours[f][item], strict=True):
-                        draw.polygon(outline, fill=tuple(colour))
+                    for outline, fill in zip(outlines[f][item], colours[f][item], strict=True):
+                        draw.polygon(outline, fill=tuple(fill))
                 else:
-                    for box, colour in zip(head_boxes[f], head.colours, strict=True):
-                        draw.ellipse(box, fill=colour)
+                    for box, fill in zip(head_boxes[f], head_colours, strict=True):
+                        draw.ellipse(box, fill=fill)
                     if nose_visible[f]:
-                        draw.ellipse(nose[f], fill=_NOSE)
+                        draw.ellipse(nose[f], fill=nose_colour)
             yield image.reduce(ss) if ss > 1 else image
 
 
@@ -742,7 +762,7 @@ def _shadow_geometry(
     return xy.reshape(len(pelvis), -1)
 
 
-def _background(cam: _Camera, cfg: RenderConfig, ss: int) -> Image.Image:
+def _background(cam: _Camera, cfg: RenderConfig, ss: int) -> NDArray[np.uint8]:
     """Sky above the horizon, a floor fading towards it; fixed because the camera never turns."""
     width, height = cfg.width * ss, cfg.height * ss
     f = cam.focal * ss
@@ -756,8 +776,43 @@ def _background(cam: _Camera, cfg: RenderConfig, ss: int) -> Image.Image:
     below = np.clip((rows - horizon) / (height - horizon), 1e-3, 1.0)
     floor = _floor_colour(np.clip(1.0 - below, 0.0, 1.0) ** 3)
     column = np.where((rows < horizon)[:, None], sky, floor)
-    image = np.broadcast_to(column[:, None, :], (height, width, 3)).astype(np.uint8)
-    return Image.fromarray(np.ascontiguousarray(image), "RGB").convert("RGBX")
+    return np.broadcast_to(column[:, None, :], (height, width, 3)).astype(np.uint8)
+
+
+# BT.601 limited-range R'G'B' -> Y'CbCr (Y' in 16..235, Cb and Cr in 16..240 around 128): what
+# ffmpeg's swscale applies by default when it turns RGB input into yuv420p for libx264, so
+# drawing in these colours gives the same video without that per-pixel conversion.
+_YCBCR = (
+    np.array([[65.481, 128.553, 24.966], [-37.797, -74.203, 112.0], [112.0, -93.786, -18.214]])
+    / 255.0
+)
+_YCBCR_OFFSET = np.array([16.0, 128.0, 128.0])
+
+
+def _to_ycbcr(rgb: NDArray[np.integer]) -> NDArray[np.uint8]:
+    """8-bit RGB colours (..., 3) -> 8-bit Y'CbCr (..., 3)."""
+    ycbcr: NDArray[np.float64] = np.rint(rgb @ _YCBCR.T + _YCBCR_OFFSET)
+    return np.clip(ycbcr, 0, 255).astype(np.uint8)
+
+
+def _identity(rgb: NDArray[np.integer]) -> NDArray[np.integer]:
+    return rgb
+
+
+def _planes_420(pixels: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """Y'CbCr pixels (h, w, 3 or 4) -> yuv420p planes stacked as (h * 3 // 2, w).
+
+    Chroma takes the lower-left sample of each 2x2 block, the one ffmpeg's ``-sws_flags
+    neighbor`` took: the figure and floor are flat colours, so averaging would only soften
+    their edges (and a numpy 2x2 mean costs ~6 ms a frame, against ~0.1 ms for this).
+    """
+    h, w = pixels.shape[:2]
+    out = np.empty((h * 3 // 2, w), np.uint8)
+    out[:h] = pixels[..., 0]
+    chroma = out[h:].reshape(2, h // 2, w // 2)  # Cb plane, then Cr plane
+    chroma[0] = pixels[1::2, ::2, 1]
+    chroma[1] = pixels[1::2, ::2, 2]
+    return out
 
 
 _GRID_PALETTE = _grid_palette()

@@ -75,6 +75,23 @@ def test_render_frames_at_capped_fps(rng):
     np.testing.assert_array_equal(padded[..., :3], frames[0])
 
 
+def test_render_yuv420p_frames_are_the_rgb_frames_in_bt601(rng):
+    # Drawn in Y'CbCr colours, the planes are the RGB frame as ffmpeg would convert it
+    # (BT.601 limited range), up to rounding: the video looks as before, without ffmpeg's
+    # conversion.
+    renderer = MotionRenderer(make_motion("kick", rng=rng, duration_s=1.0))
+    rgb = renderer.frame(15).astype(np.float64)
+    planes = next(renderer.frames(15, 16, pixel_format="yuv420p"))
+    assert planes.shape == (540, 640) and planes.dtype == np.uint8
+    y = 16 + rgb @ np.array([65.481, 128.553, 24.966]) / 255
+    cb = 128 + rgb[1::2, ::2] @ np.array([-37.797, -74.203, 112.0]) / 255
+    cr = 128 + rgb[1::2, ::2] @ np.array([112.0, -93.786, -18.214]) / 255
+    chroma = planes[360:].reshape(2, 180, 320).astype(np.float64)
+    assert np.abs(planes[:360] - y).max() <= 1.0
+    assert np.abs(chroma[0] - cb).max() <= 1.0
+    assert np.abs(chroma[1] - cr).max() <= 1.0
+
+
 @pytest.mark.parametrize("frame_time", ["0.0333333", "0.033333", "0.04"])
 def test_write_clip_media_keeps_every_frame_of_the_bvh(rng, tmp_path, frame_time):
     # 90 frames in, 90 out: the BVH's rounded frame time must not cost the last frame.
