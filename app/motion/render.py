@@ -732,8 +732,37 @@ def _grid_geometry(
     )
     xy0, _ = cam.project(start, ss)
     xy1, _ = cam.project(end, ss)
+    # Pillow steps through every pixel of a line, on the image or not, and pieces near the
+    # camera project thousands of pixels off it (CMU 001_01: ~88000 steps a frame for ~90
+    # pieces, ~7000 for the ~54 left on the image once clipped): clip them first.
+    xy0, xy1, on_image = _clip_segments(xy0, xy1, cfg.width * ss, cfg.height * ss)
     level = np.clip((fade * _FADE_LEVELS).astype(np.int64), 0, _FADE_LEVELS - 1)
-    return _Grid(np.concatenate([xy0, xy1], axis=-1), level, visible)
+    return _Grid(np.concatenate([xy0, xy1], axis=-1), level, visible & on_image)
+
+
+def _clip_segments(
+    xy0: NDArray[np.float64], xy1: NDArray[np.float64], width: int, height: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Clip segments xy0 -> xy1 (..., 2) to the image, a pixel beyond its edges (Liang-Barsky).
+
+    Returns the clipped end points and whether anything of each segment is left.
+    """
+    d = xy1 - xy0
+    lo, hi = np.array([-1.0, -1.0]), np.array([width, height], dtype=np.float64)
+    t0 = np.zeros(d.shape[:-1])
+    t1 = np.ones(d.shape[:-1])
+    inside = np.ones(d.shape[:-1], dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):  # d == 0: handled by `parallel`
+        for k in range(2):
+            parallel = d[..., k] == 0.0
+            inside &= ~parallel | ((xy0[..., k] >= lo[k]) & (xy0[..., k] <= hi[k]))
+            ta = (lo[k] - xy0[..., k]) / d[..., k]  # where the line crosses the low edge
+            tb = (hi[k] - xy0[..., k]) / d[..., k]
+            enter, leave = np.minimum(ta, tb), np.maximum(ta, tb)
+            t0 = np.where(parallel, t0, np.maximum(t0, enter))
+            t1 = np.where(parallel, t1, np.minimum(t1, leave))
+    inside &= t0 <= t1
+    return xy0 + t0[..., None] * d, xy0 + t1[..., None] * d, inside
 
 
 _FADE_LEVELS = 6

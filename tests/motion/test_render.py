@@ -12,7 +12,7 @@ from PIL import Image
 from app.clips import media
 from app.demo.synthetic import make_motion
 from app.motion.bvh import Joint, Motion, parse_bvh, read_bvh, write_bvh
-from app.motion.render import MotionRenderer, RenderConfig
+from app.motion.render import MotionRenderer, RenderConfig, _clip_segments
 from app.motion.skeleton import forward_kinematics, map_key_joints
 from tests.utils.media import probe
 
@@ -154,6 +154,17 @@ def test_poster_index_picks_kick_apex(rng):
     height = ankles[:, :, 1].max(axis=1)  # Y-up clip, same frame rate as the rendering
     index = renderer.poster_index()
     assert height[index] > np.median(height) + 0.5 * (height.max() - np.median(height))
+
+
+def test_clip_segments_to_the_image():
+    # A 640x360 image, kept from -1 to 640 and 360: hand-worked crossings.
+    xy0 = np.array([[100.0, 100.0], [-320.0, 180.0], [100.0, -50.0], [700.0, 10.0], [5.0, 5.0]])
+    xy1 = np.array([[200.0, 150.0], [960.0, 180.0], [100.0, 5000.0], [900.0, 20.0], [5.0, 5.0]])
+    start, end, inside = _clip_segments(xy0, xy1, 640, 360)
+    assert inside.tolist() == [True, True, True, False, True]
+    np.testing.assert_allclose(start[:3], [[100.0, 100.0], [-1.0, 180.0], [100.0, -1.0]])
+    np.testing.assert_allclose(end[:3], [[200.0, 150.0], [640.0, 180.0], [100.0, 360.0]])
+    np.testing.assert_allclose([start[4], end[4]], [[5.0, 5.0], [5.0, 5.0]])
 
 
 def test_render_config_rejects_odd_size():
