@@ -243,14 +243,14 @@ class MotionRenderer:
             ``yuv420p`` is what the H.264 encoder takes: the frame is drawn in BT.601
             limited-range Y'CbCr colours (the conversion ffmpeg applies to RGB input) and
             handed over as planes, full-size Y then Cb and Cr at half size in each direction
-            (each pixel of those the lower-left one of its 2x2 block).
+            (each pixel of those the lower-right one of its 2x2 block).
         chunk : int
             Frames whose geometry is computed at once (bounds memory on long clips).
 
         Yields
         ------
         array, shape (height, width, 3), (height, width, 4) or (height * 3 // 2, width), uint8
-            C-contiguous, a fresh array per frame.
+            C-contiguous, a fresh array per frame (read-only for ``yuv420p``).
         """
         if pixel_format not in PIXEL_FORMATS:
             raise ValueError(
@@ -262,7 +262,7 @@ class MotionRenderer:
         for lo in range(max(start, 0), stop, chunk):
             for image in self._draw_chunk(lo, min(lo + chunk, stop), ss, ycbcr=ycbcr):
                 if ycbcr:
-                    yield _planes_420(np.asarray(image))
+                    yield _planes_420(image)
                 else:
                     yield np.asarray(image if pixel_format == "rgb0" else image.convert("RGB"))
 
@@ -828,20 +828,19 @@ def _identity(rgb: NDArray[np.integer]) -> NDArray[np.integer]:
     return rgb
 
 
-def _planes_420(pixels: NDArray[np.uint8]) -> NDArray[np.uint8]:
-    """Y'CbCr pixels (h, w, 3 or 4) -> yuv420p planes stacked as (h * 3 // 2, w).
+def _planes_420(image: Image.Image) -> NDArray[np.uint8]:
+    """An image in Y'CbCr colours (RGBX layout) -> yuv420p planes stacked as (h * 3 // 2, w).
 
-    Chroma takes the lower-left sample of each 2x2 block, the one ffmpeg's ``-sws_flags
-    neighbor`` took: the figure and floor are flat colours, so averaging would only soften
-    their edges (and a numpy 2x2 mean costs ~6 ms a frame, against ~0.1 ms for this).
+    Pillow's raw packers cut each plane out in one C pass (~0.06 ms a frame at 640x360,
+    against ~0.18 ms for numpy slices of ``np.asarray(image)``, itself a copy). Chroma is the
+    nearest-neighbour half-size image, the lower-right sample of each 2x2 block: the figure and
+    floor are flat colours, so averaging (Pillow's ``reduce(2)``, ~0.2 ms) would only soften
+    their edges.
     """
-    h, w = pixels.shape[:2]
-    out = np.empty((h * 3 // 2, w), np.uint8)
-    out[:h] = pixels[..., 0]
-    chroma = out[h:].reshape(2, h // 2, w // 2)  # Cb plane, then Cr plane
-    chroma[0] = pixels[1::2, ::2, 1]
-    chroma[1] = pixels[1::2, ::2, 2]
-    return out
+    width, height = image.size
+    half = image.resize((width // 2, height // 2), Image.Resampling.NEAREST)
+    planes = [image.tobytes("raw", "R"), half.tobytes("raw", "G"), half.tobytes("raw", "B")]
+    return np.frombuffer(b"".join(planes), np.uint8).reshape(height * 3 // 2, width)
 
 
 _GRID_PALETTE = _grid_palette()

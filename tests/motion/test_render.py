@@ -84,8 +84,8 @@ def test_render_yuv420p_frames_are_the_rgb_frames_in_bt601(rng):
     planes = next(renderer.frames(15, 16, pixel_format="yuv420p"))
     assert planes.shape == (540, 640) and planes.dtype == np.uint8
     y = 16 + rgb @ np.array([65.481, 128.553, 24.966]) / 255
-    cb = 128 + rgb[1::2, ::2] @ np.array([-37.797, -74.203, 112.0]) / 255
-    cr = 128 + rgb[1::2, ::2] @ np.array([112.0, -93.786, -18.214]) / 255
+    cb = 128 + rgb[1::2, 1::2] @ np.array([-37.797, -74.203, 112.0]) / 255
+    cr = 128 + rgb[1::2, 1::2] @ np.array([112.0, -93.786, -18.214]) / 255
     chroma = planes[360:].reshape(2, 180, 320).astype(np.float64)
     assert np.abs(planes[:360] - y).max() <= 1.0
     assert np.abs(chroma[0] - cb).max() <= 1.0
