@@ -1,7 +1,7 @@
 """Frames of a shaded 3D figure for a motion clip: capsule limbs, a head sphere, a floor grid.
 
-Pure: numpy and Pillow in, RGB arrays out (encoding them as video is
-:mod:`app.clips.media`'s job).
+Pure: numpy and Pillow in, RGB arrays or the encoder's yuv420p planes out (encoding them as
+video is :mod:`app.clips.media`'s job).
 
 Scene
 -----
