@@ -12,7 +12,7 @@ from PIL import Image
 from app.clips import media
 from app.demo.synthetic import make_motion
 from app.motion.bvh import Joint, Motion, parse_bvh, read_bvh, write_bvh
-from app.motion.render import MotionRenderer, RenderConfig
+from app.motion.render import MotionRenderer, RenderConfig, _clip_segments
 from app.motion.skeleton import forward_kinematics, map_key_joints
 from tests.utils.media import probe
 
@@ -73,6 +73,23 @@ def test_render_frames_at_capped_fps(rng):
     padded = next(renderer.frames(pixel_format="rgb0"))
     assert padded.shape == (360, 640, 4)
     np.testing.assert_array_equal(padded[..., :3], frames[0])
+
+
+def test_render_yuv420p_frames_are_the_rgb_frames_in_bt601(rng):
+    # Drawn in Y'CbCr colours, the planes are the RGB frame as ffmpeg would convert it
+    # (BT.601 limited range), up to rounding: the video looks as before, without ffmpeg's
+    # conversion.
+    renderer = MotionRenderer(make_motion("kick", rng=rng, duration_s=1.0))
+    rgb = renderer.frame(15).astype(np.float64)
+    planes = next(renderer.frames(15, 16, pixel_format="yuv420p"))
+    assert planes.shape == (540, 640) and planes.dtype == np.uint8
+    y = 16 + rgb @ np.array([65.481, 128.553, 24.966]) / 255
+    cb = 128 + rgb[1::2, 1::2] @ np.array([-37.797, -74.203, 112.0]) / 255
+    cr = 128 + rgb[1::2, 1::2] @ np.array([112.0, -93.786, -18.214]) / 255
+    chroma = planes[360:].reshape(2, 180, 320).astype(np.float64)
+    assert np.abs(planes[:360] - y).max() <= 1.0
+    assert np.abs(chroma[0] - cb).max() <= 1.0
+    assert np.abs(chroma[1] - cr).max() <= 1.0
 
 
 @pytest.mark.parametrize("frame_time", ["0.0333333", "0.033333", "0.04"])
@@ -137,6 +154,17 @@ def test_poster_index_picks_kick_apex(rng):
     height = ankles[:, :, 1].max(axis=1)  # Y-up clip, same frame rate as the rendering
     index = renderer.poster_index()
     assert height[index] > np.median(height) + 0.5 * (height.max() - np.median(height))
+
+
+def test_clip_segments_to_the_image():
+    # A 640x360 image, kept from -1 to 640 and 360: hand-worked crossings.
+    xy0 = np.array([[100.0, 100.0], [-320.0, 180.0], [100.0, -50.0], [700.0, 10.0], [5.0, 5.0]])
+    xy1 = np.array([[200.0, 150.0], [960.0, 180.0], [100.0, 5000.0], [900.0, 20.0], [5.0, 5.0]])
+    start, end, inside = _clip_segments(xy0, xy1, 640, 360)
+    assert inside.tolist() == [True, True, True, False, True]
+    np.testing.assert_allclose(start[:3], [[100.0, 100.0], [-1.0, 180.0], [100.0, -1.0]])
+    np.testing.assert_allclose(end[:3], [[200.0, 150.0], [640.0, 180.0], [100.0, 360.0]])
+    np.testing.assert_allclose([start[4], end[4]], [[5.0, 5.0], [5.0, 5.0]])
 
 
 def test_render_config_rejects_odd_size():
