@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 from app import __version__
 from app.errors import AppError, InvalidInput
+from app.http_stack import AUTO, EVENT_LOOPS, HTTP_PARSERS, http_stack
 
 if TYPE_CHECKING:
     from app.learning.describer import Description
@@ -414,9 +415,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
         # log as told here (and read the worker's state from its status file, set above).
         os.environ[LOG_LEVEL_ENV] = logging.getLevelName(logging.getLogger().level)
         os.environ[LOG_FORMAT_ENV] = args.log_format
+    stack = http_stack(args.http, args.loop)
     config = uvicorn.Config(
         "app.main:create_web_process_app" if many else "app.main:create_app",
         factory=True,
+        http=stack.http,
+        loop=stack.loop,
         workers=args.workers,
         host=args.host,
         port=sock.getsockname()[1],
@@ -428,8 +432,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         server_header=False,
     )
     log.info(
-        "listening on %s (data %s%s%s)",
+        "listening on %s (%s, data %s%s%s)",
         url,
+        stack,
         settings.data_dir,
         f", {args.workers} web processes" if many else "",
         ", no worker"
@@ -753,6 +758,18 @@ def build_parser() -> argparse.ArgumentParser:
         default="",
         metavar="PATH",
         help="the path prefix a reverse proxy serves the site under, e.g. /motionscribe",
+    )
+    p.add_argument(
+        "--http",
+        choices=sorted(HTTP_PARSERS),
+        default=AUTO,
+        help="uvicorn's HTTP parser (default auto: httptools when installed, else h11)",
+    )
+    p.add_argument(
+        "--loop",
+        choices=sorted(EVENT_LOOPS),
+        default=AUTO,
+        help="uvicorn's event loop (default auto: uvloop when installed, else asyncio)",
     )
     p.set_defaults(func=cmd_serve)
 

@@ -16,12 +16,17 @@ machine's load hits them alike): ``--annotators`` threads, each with its own kee
 server. Afterwards every database is read: each accepted id (201) must be stored, and nothing
 stored that was not acknowledged.
 
+Every server runs on the same HTTP stack (``--http``, ``--loop``, as ``serve`` takes them; by
+default httptools + uvloop when installed), and the tables name the one each server reported
+at its start.
+
 Prints one row per phase (with the load average before and after), then per server
 requests/s, p50 and p99 over all its phases and the ratio of its throughput to the floor's
 (per round and overall). Client threads and servers share the machine's cores.
 
     python bench/bench_annotators.py [--seconds 20] [--rounds 2] [--annotators 50]
     python bench/bench_annotators.py --database postgresql --workers 1 2
+    python bench/bench_annotators.py --http h11 --loop asyncio   # uvicorn's pure-Python stack
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import secrets
 import shutil
 import socket
@@ -45,6 +51,7 @@ import httpx
 import numpy as np
 
 from app.demo.synthetic import make_clip
+from app.http_stack import AUTO, EVENT_LOOPS, HTTP_PARSERS
 
 HOST = "127.0.0.1"
 SUBJECTS = ("a person", "he", "she", "someone")
@@ -269,9 +276,25 @@ class Server:
     database_url: str  # where its annotations are, for the check
     clips: list[tuple[int, float]]
     tokens: list[str]
+    stack: str  # the HTTP parser and event loop, as the server's start line names them
     phases: list[Results] = field(default_factory=list)
     warmup_ids: list[int] = field(default_factory=list)
     table: str = "annotations"
+
+
+START_LINE = re.compile(r"listening on http://\S+ \((\w+ \+ \w+)")
+
+
+def stack_of(log_path: Path) -> str:
+    """The stack a server's start line names ("httptools + uvloop"), once it answers."""
+    found = START_LINE.search(log_path.read_text(errors="replace"))
+    if found is None:
+        raise SystemExit(f"{log_path}: no start line naming the HTTP stack")
+    return found.group(1)
+
+
+def stack_options(args: argparse.Namespace) -> list[str]:
+    return ["--http", args.http, "--loop", args.loop]
 
 
 def stop(process: subprocess.Popen[bytes]) -> None:
@@ -340,7 +363,8 @@ def start_serve(
     with (data_dir / "serve.log").open("wb") as log_file:
         process = subprocess.Popen(
             [*motionscribe_command(), "serve", "--host", HOST, "--port", str(port), "--no-worker"]
-            + (["--workers", str(workers)] if workers > 1 else []),
+            + (["--workers", str(workers)] if workers > 1 else [])
+            + stack_options(args),
             env=env,
             stdout=log_file,
             stderr=subprocess.STDOUT,
@@ -351,10 +375,13 @@ def start_serve(
     except BaseException:
         stop(process)
         raise
-    return Server(label, base, process, database_url, clips, tokens)
+    return Server(
+        label, base, process, database_url, clips, tokens, stack_of(data_dir / "serve.log")
+    )
 
 
-def start_floor(database_url: str, data_dir: Path, n_annotators: int) -> Server:
+def start_floor(database_url: str, data_dir: Path, args: argparse.Namespace) -> Server:
+    n_annotators = args.annotators
     data_dir.mkdir(parents=True, exist_ok=True)
     tokens = [secrets.token_urlsafe(32) for _ in range(n_annotators)]
     tokens_file = data_dir / "tokens.txt"
@@ -364,7 +391,8 @@ def start_floor(database_url: str, data_dir: Path, n_annotators: int) -> Server:
     with (data_dir / "floor.log").open("wb") as log_file:
         process = subprocess.Popen(
             [sys.executable, str(Path(__file__).with_name("floor_server.py"))]
-            + ["--database", database_url, "--tokens", str(tokens_file), "--port", str(port)],
+            + ["--database", database_url, "--tokens", str(tokens_file), "--port", str(port)]
+            + stack_options(args),
             stdout=log_file,
             stderr=subprocess.STDOUT,
         )
@@ -374,7 +402,10 @@ def start_floor(database_url: str, data_dir: Path, n_annotators: int) -> Server:
         stop(process)
         raise
     clips = [(i, 10.0) for i in range(1, 5)]
-    return Server("floor (bench/floor_server.py)", base, process, database_url, clips, tokens)
+    stack = stack_of(data_dir / "floor.log")
+    return Server(
+        "floor (bench/floor_server.py)", base, process, database_url, clips, tokens, stack
+    )
 
 
 def _descendants(pid: int) -> list[int]:
@@ -443,6 +474,12 @@ def main() -> int:
     parser.add_argument(
         "--warmup-seconds", type=float, default=2.0, help="unmeasured load on each server first"
     )
+    parser.add_argument(
+        "--http", choices=sorted(HTTP_PARSERS), default=AUTO, help="uvicorn's parser, every server"
+    )
+    parser.add_argument(
+        "--loop", choices=sorted(EVENT_LOOPS), default=AUTO, help="uvicorn's loop, every server"
+    )
     parser.add_argument("--no-floor", action="store_true", help="leave the floor server out")
     parser.add_argument("--max-requests-per-annotator", type=int, default=100_000)
     parser.add_argument("--data-dir", type=Path, help="keep the data here (default: a temp dir)")
@@ -457,7 +494,7 @@ def main() -> int:
     try:
         if not args.no_floor:
             url = databases.new("floor")
-            servers.append(start_floor(url, data_dir / "floor", args.annotators))
+            servers.append(start_floor(url, data_dir / "floor", args))
         for workers in args.workers:
             name = f"serve-{workers}"
             label = "motionscribe serve --no-worker" + (
@@ -472,10 +509,10 @@ def main() -> int:
             server.warmup_ids = warm_up.accepted_ids
         print()
         print(
-            "| round | server | requests | requests/s | p50 ms | p99 ms | server CPU ms/request "
-            "| errors | load avg |"
+            "| round | server | HTTP stack | requests | requests/s | p50 ms | p99 ms "
+            "| server CPU ms/request | errors | load avg |"
         )
-        print("|---|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|---|")
         for round_ in range(1, args.rounds + 1):
             for number, server in enumerate(servers):
                 before = os.getloadavg()[0]
@@ -492,7 +529,8 @@ def main() -> int:
                 server.phases.append(results)
                 p50, p99 = percentiles(results.latencies_s)
                 print(
-                    f"| {round_} | {server.label} | {results.n_requests} | {rps(results):.1f} | "
+                    f"| {round_} | {server.label} | {server.stack} | {results.n_requests} | "
+                    f"{rps(results):.1f} | "
                     f"{p50:.1f} | {p99:.1f} | {cpu_ms(results):.2f} | "
                     f"{errors_of(results.statuses)} | "
                     f"{before:.2f} -> {os.getloadavg()[0]:.2f} |",
@@ -511,10 +549,10 @@ def main() -> int:
     )
     print()
     print(
-        "| server | requests | accepted (201) | requests/s | p50 ms | p99 ms | CPU ms/request | "
-        "errors | vs floor (per round) | vs floor |"
+        "| server | HTTP stack | requests | accepted (201) | requests/s | p50 ms | p99 ms "
+        "| CPU ms/request | errors | vs floor (per round) | vs floor |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     failed = False
     for server in servers:
         everything = Results()
@@ -532,7 +570,8 @@ def main() -> int:
             per_round = ", ".join(f"{r:.2f}x" for r in ratios)
             overall = f"{rps(everything) / rps(floor_total(floor)):.2f}x"
         print(
-            f"| {server.label} | {everything.n_requests} | {len(everything.accepted_ids)} | "
+            f"| {server.label} | {server.stack} | {everything.n_requests} | "
+            f"{len(everything.accepted_ids)} | "
             f"{rps(everything):.1f} | {p50:.1f} | {p99:.1f} | {cpu_ms(everything):.2f} | "
             f"{errors_of(everything.statuses)} "
             f"| {per_round} | {overall} |"

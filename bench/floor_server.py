@@ -8,7 +8,8 @@ run and with the same client script. Exactly issue 12's first row, nothing more:
 - the bearer token looked up by its SHA-256 in a ``tokens`` table;
 - one ``INSERT`` and ``COMMIT``: ``sqlite3`` in WAL mode (``synchronous=NORMAL``, as the
   application's engine sets it), or PostgreSQL with ``psycopg`` (a small connection pool);
-- served by uvicorn with the application's options (one process, no access log).
+- served by uvicorn with the application's options (one process, no access log) on the same
+  HTTP parser and event loop as ``serve`` (``app.http_stack.http_stack``: ``--http``, ``--loop``).
 
 No quality checks, no rate limit, no ORM, no middleware: the difference to ``serve`` is what the
 application adds on top of the stack.
@@ -34,6 +35,8 @@ from typing import Annotated, Any
 import uvicorn
 from fastapi import FastAPI, Header, HTTPException
 from pydantic import BaseModel, Field
+
+from app.http_stack import AUTO, EVENT_LOOPS, HTTP_PARSERS, http_stack
 
 SCHEMA_SQLITE = """
 CREATE TABLE IF NOT EXISTS tokens (sha256 TEXT PRIMARY KEY, user_id INTEGER NOT NULL);
@@ -190,7 +193,10 @@ def main() -> int:
     parser.add_argument("--tokens", type=Path, required=True, help="a file, one token a line")
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, required=True)
+    parser.add_argument("--http", choices=sorted(HTTP_PARSERS), default=AUTO)
+    parser.add_argument("--loop", choices=sorted(EVENT_LOOPS), default=AUTO)
     args = parser.parse_args()
+    stack = http_stack(args.http, args.loop)
     tokens = [t for t in args.tokens.read_text().split() if t]
     app = create_floor_app(args.database, tokens)
     # The socket as serve makes it (IPPROTO_TCP, so asyncio turns Nagle off).
@@ -205,7 +211,11 @@ def main() -> int:
         log_config=None,
         access_log=False,
         server_header=False,
+        http=stack.http,
+        loop=stack.loop,
     )
+    # Read by bench_annotators.py, which prints the stack each server ran on.
+    print(f"listening on http://{args.host}:{args.port} ({stack})", flush=True)
     uvicorn.Server(config).run(sockets=[sock])
     return 0
 
