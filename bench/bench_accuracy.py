@@ -33,7 +33,7 @@ sys.path.insert(0, str(REPO / "scripts"))
 import build_pairs_bandai  # noqa: E402
 import build_pairs_cmu  # noqa: E402
 
-from app.learning.describer import PRESETS  # noqa: E402
+from app.learning.describer_config import PRESETS  # noqa: E402
 from app.learning.evaluation import EvaluationReport  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
 from app.training import pipeline  # noqa: E402

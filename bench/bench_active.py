@@ -56,7 +56,8 @@ from app.annotation.task_scoring import (  # noqa: E402
     need_score,
     uncertain_score,
 )
-from app.learning.describer import PRESETS, Description  # noqa: E402
+from app.learning.describer import Description  # noqa: E402
+from app.learning.describer_config import PRESETS  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
 from app.training import pipeline  # noqa: E402
 from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402

@@ -16,7 +16,8 @@ import time
 import numpy as np
 
 from app.demo.synthetic import make_motion
-from app.learning.describer import PRESETS, fit_describer
+from app.learning.describer import Describer
+from app.learning.describer_config import PRESETS
 from app.motion.features import FeatureConfig, extract_features
 
 VERBS = ("walks", "runs", "waves", "bows", "kicks", "jumps", "turns", "squats", "punches", "steps")
@@ -49,7 +50,7 @@ def main() -> int:
     features, sentences = training_data(args.symbols, n_dims, rng)
     config = PRESETS["default"].replace(grouping="per-segment", n_iter=3)
     started = time.perf_counter()
-    describer = fit_describer(features, sentences, config, n_jobs=2)
+    describer = Describer(config, n_jobs=2).fit(features, sentences)
     print(f"trained {describer.n_symbols} symbols in {time.perf_counter() - started:.1f} s")
 
     def describe_once(implementation: str) -> dict[str, float]:

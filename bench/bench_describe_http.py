@@ -30,7 +30,8 @@ from bench_describe import training_data  # the same generated data (bench/ is o
 from app.config import Settings
 from app.db import make_engine, make_session_factory
 from app.demo.synthetic import make_clip
-from app.learning.describer import PRESETS, fit_describer
+from app.learning.describer import Describer
+from app.learning.describer_config import PRESETS
 from app.migrate import upgrade
 from app.motion.bvh import parse_bvh
 from app.motion.features import FeatureConfig, extract_features
@@ -60,7 +61,7 @@ def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, s
     features, sentences = training_data(n_symbols, n_dims, np.random.default_rng(0))
     config = PRESETS["default"].replace(grouping="per-segment", n_iter=3)
     started = time.perf_counter()
-    describer = fit_describer(features, sentences, config, n_jobs=2)
+    describer = Describer(config, n_jobs=2).fit(features, sentences)
     print(f"trained {describer.n_symbols} symbols in {time.perf_counter() - started:.1f} s")
     path = pipeline.save_trained_model(
         settings.models_dir / "bench.msm",

@@ -71,7 +71,7 @@ def train_model_file(path: Path, n_symbols: int) -> None:
     from bench_describe import training_data
 
     from app.demo.synthetic import make_motion
-    from app.learning.describer import PRESETS
+    from app.learning.describer_config import PRESETS
     from app.motion.features import FeatureConfig, extract_features
     from app.training.dataset import PairsSegment
     from app.training.pipeline import save_trained_model, train_model

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from app.demo.synthetic import ACTIONS, DEMO_SENTENCES, make_motion
-from app.learning.describer import PRESETS
+from app.learning.describer_config import PRESETS
 from app.motion.features import FeatureConfig, extract_features
 from app.training import pipeline
 from app.training.dataset import PairsSegment

@@ -32,7 +32,7 @@ sys.path.insert(0, str(REPO / "scripts"))
 
 import build_pairs_cmu  # noqa: E402
 
-from app.learning.describer import PRESETS  # noqa: E402
+from app.learning.describer_config import PRESETS  # noqa: E402
 from app.learning.evaluation import LabelIndex  # noqa: E402
 from app.learning.phrasing import learn_subject_phrases, meaning_key, split_subject  # noqa: E402
 from app.learning.text import tokenize  # noqa: E402

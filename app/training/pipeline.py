@@ -21,7 +21,8 @@ import numpy as np
 from app import __version__
 from app.clips.reading import motion_input
 from app.errors import InvalidInput, ModelFileError
-from app.learning.describer import PRESETS, Describer, DescriberConfig, Description, fit_describer
+from app.learning.describer import Describer, Description
+from app.learning.describer_config import PRESETS, DescriberConfig
 from app.learning.evaluation import (
     EvaluationReport,
     LabelIndex,
@@ -78,16 +79,17 @@ def train_model(
     """Fit a describer; ``bank_reuse`` (see `bank_reuse_from`) skips HMMs fitted before."""
     started = time.perf_counter()
     try:
-        describer = fit_describer(
-            features,
-            [s.sentences for s in segments],
+        describer = Describer(
             config,
             fps=feature_config.fps,
-            groups=[s.session or s.clip for s in segments],
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
             progress=progress,
+        ).fit(
+            features,
+            [s.sentences for s in segments],
+            groups=[s.session or s.clip for s in segments],
             bank_reuse=bank_reuse,
             on_progress=on_progress,
         )

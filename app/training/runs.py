@@ -35,7 +35,7 @@ from app.annotation.models import Annotation, is_usable, segment_annotations
 from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput
 from app.jobs import service as job_service
-from app.learning.describer import PRESETS, DescriberConfig
+from app.learning.describer_config import PRESETS, DescriberConfig
 from app.learning.evaluation import accuracy_at_k, first_correct_rank
 from app.learning.text import normalise_sentence, tokenize
 from app.motion.features import FeatureConfig

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from app.demo.synthetic import DEMO_SENTENCES, make_motion
-from app.learning.describer import PRESETS, Describer, fit_describer
+from app.learning.describer import Describer
+from app.learning.describer_config import PRESETS
 from app.learning.phrasing import FUNCTION_WORDS, meaning_key, split_subject, stem
 from app.motion.features import extract_features
 from tests.utils import written_with_subject
@@ -26,14 +27,14 @@ def training_set():
 def describer(request, training_set):
     features, sentences, _ = training_set
     config = PRESETS[request.param].replace(n_states=5, n_iter=5)
-    return fit_describer(features, sentences, config, random_state=0)
+    return Describer(config, random_state=0).fit(features, sentences)
 
 
-def test_fit_describer_pools_agreeing_segments(training_set):
+def test_describer_fit_pools_agreeing_segments(training_set):
     features, sentences, _ = training_set
-    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    fitted = Describer(PRESETS["default"].replace(n_states=5, n_iter=5)).fit(features, sentences)
     assert fitted.n_symbols == len(ACTIONS)
-    paper = fit_describer(features, sentences, PRESETS["paper"].replace(n_states=5, n_iter=5))
+    paper = Describer(PRESETS["paper"].replace(n_states=5, n_iter=5)).fit(features, sentences)
     assert paper.n_symbols == len(features)
 
 
@@ -51,7 +52,7 @@ def test_describe_returns_k_distinct_sentences_with_probabilities(describer):
 
 def test_describe_default_gives_one_sentence_per_meaning_and_the_asked_subject(training_set):
     features, sentences, _ = training_set
-    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    fitted = Describer(PRESETS["default"].replace(n_states=5, n_iter=5)).fit(features, sentences)
     query = extract_features(make_motion("walk", rng=np.random.default_rng(5), duration_s=3.0))
     plain = fitted.describe(query, k=3)
     rests = [" ".join(t.split()[2:]) if t.startswith("a person") else t for t, _ in plain.sentences]
@@ -68,7 +69,7 @@ def test_describe_default_gives_one_sentence_per_meaning_and_the_asked_subject(t
 
 def test_not_sure_when_the_top_is_unlikely_or_another_motion_is_as_likely(training_set):
     features, sentences, _ = training_set
-    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    fitted = Describer(PRESETS["default"].replace(n_states=5, n_iter=5)).fit(features, sentences)
     walk, wave = DEMO_SENTENCES["walk"][0], DEMO_SENTENCES["wave"][0]
     walk_symbol = fitted.meanings.strongest_owner(fitted.meaning(walk), np.ones(3))
     wave_symbol = fitted.meanings.strongest_owner(fitted.meaning(wave), np.ones(3))
@@ -87,7 +88,7 @@ def test_not_sure_when_the_top_is_unlikely_or_another_motion_is_as_likely(traini
 
 def test_describe_default_names_the_new_motion(training_set):
     features, sentences, _ = training_set
-    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    fitted = Describer(PRESETS["default"].replace(n_states=5, n_iter=5)).fit(features, sentences)
     rng = np.random.default_rng(123)
     for action in ACTIONS:
         query = extract_features(make_motion(action, rng=rng, duration_s=3.0))
@@ -108,7 +109,7 @@ def test_a_describer_with_the_minirocket_expert_ranks_three_experts_and_round_tr
 ):
     features, sentences, labels = training_set
     config = PRESETS["default"].replace(n_states=5, n_iter=5, rocket_expert=True)
-    fitted = fit_describer(features, sentences, config, random_state=0)
+    fitted = Describer(config, random_state=0).fit(features, sentences)
     assert fitted.rocket is not None and fitted.rocket.n_symbols_ == fitted.n_symbols
     query = extract_features(make_motion("squat", rng=np.random.default_rng(3), duration_s=3.0))
     top = fitted.describe(query, k=3).sentences[0][0]
@@ -118,7 +119,7 @@ def test_a_describer_with_the_minirocket_expert_ranks_three_experts_and_round_tr
     loaded = Describer.from_arrays(arrays, meta)
     assert loaded.describe(query, k=3) == fitted.describe(query, k=3)
     # Without the option no expert is fitted or saved.
-    plain = fit_describer(features, sentences, config.replace(rocket_expert=False))
+    plain = Describer(config.replace(rocket_expert=False)).fit(features, sentences)
     assert plain.rocket is None and not any(n.startswith("rocket.") for n in plain.to_arrays()[0])
 
 
@@ -127,20 +128,20 @@ def test_describe_rejects_bad_k(describer, training_set):
         describer.describe(training_set[0][0], k=0)
 
 
-def test_fit_describer_rejects_mismatched_inputs(training_set):
+def test_describer_fit_rejects_mismatched_inputs(training_set):
     features, sentences, _ = training_set
     with pytest.raises(ValueError, match="12 segments but 11 sentence lists"):
-        fit_describer(features, sentences[:-1], PRESETS["default"])
+        Describer(PRESETS["default"]).fit(features, sentences[:-1])
     with pytest.raises(ValueError, match="no sentence with a word"):
-        fit_describer(features[:2], [["..."], ["a person walks"]], PRESETS["default"])
+        Describer(PRESETS["default"]).fit(features[:2], [["..."], ["a person walks"]])
 
 
-def test_fit_describer_can_fit_the_temperature_on_held_out_clips(training_set):
+def test_describer_fit_can_fit_the_temperature_on_held_out_clips(training_set):
     features, sentences, _ = training_set
     config = PRESETS["default"].replace(n_states=5, n_iter=5, calibration_folds=3)
     groups = [f"clip-{i}" for i in range(len(features))]
-    fitted = fit_describer(features, sentences, config, groups=groups)
-    plain = fit_describer(features, sentences, config.replace(calibration_folds=0))
+    fitted = Describer(config).fit(features, sentences, groups=groups)
+    plain = Describer(config.replace(calibration_folds=0)).fit(features, sentences)
     assert plain.temperature == 1.0
     assert 1e-3 <= fitted.temperature <= 10.0 and fitted.temperature != 1.0
     query = features[0]
@@ -149,7 +150,7 @@ def test_fit_describer_can_fit_the_temperature_on_held_out_clips(training_set):
 
 def test_generated_sentences_fill_k_without_splices_or_repeated_meanings(training_set):
     features, sentences, _ = training_set
-    fitted = fit_describer(features, sentences, PRESETS["default"].replace(n_states=5, n_iter=5))
+    fitted = Describer(PRESETS["default"].replace(n_states=5, n_iter=5)).fit(features, sentences)
     query = extract_features(make_motion("squat", rng=np.random.default_rng(8), duration_s=3.0))
     # More sentences than the crowd wrote meanings for: the search fills the rest.
     many = fitted.describe(query, k=12).sentences

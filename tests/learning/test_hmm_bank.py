@@ -327,11 +327,10 @@ def test_topologies_shape_the_transitions_and_score_like_hmmlearn(rng, topology)
 
 
 def test_describer_config_refuses_an_unknown_topology() -> None:
-    from app.learning.describer import PRESETS, fit_describer
+    from app.learning.describer import Describer
+    from app.learning.describer_config import PRESETS
 
     with pytest.raises(ValueError, match="topology must be one of"):
-        fit_describer(
-            [np.zeros((5, 73))],
-            [["a person walks"]],
-            PRESETS["default"].replace(topology="circular"),
+        Describer(PRESETS["default"].replace(topology="circular")).fit(
+            [np.zeros((5, 73))], [["a person walks"]]
         )

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from app.demo.synthetic import DEMO_SENTENCES, make_motion
-from app.learning.describer import PRESETS, fit_describer
+from app.learning.describer import Describer
+from app.learning.describer_config import PRESETS
 from app.learning.hmm_bank import HMMBank
 from app.motion.features import extract_features
 from tests.utils.learning import random_bank, synthetic_sequences
@@ -234,7 +235,7 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
     config = PRESETS[preset].replace(
         grouping="per-segment", n_states=5, n_iter=3, shortlist=6, prefilter_from=20
     )
-    describer = fit_describer(segments, sentences, config)
+    describer = Describer(config).fit(segments, sentences)
     assert describer.n_symbols == 24
     full = config.replace(shortlist=0)
     too_few = config.replace(prefilter_from=25)
@@ -259,13 +260,13 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
 def test_describer_config_refuses_a_bad_shortlist() -> None:
     config = PRESETS["default"].replace(shortlist=-1)
     with pytest.raises(ValueError, match="shortlist must be an int >= 0"):
-        fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
+        Describer(config).fit([np.zeros((10, 73))], [["a person walks"]])
     config = PRESETS["default"].replace(prefilter_from=-2)
     with pytest.raises(ValueError, match="prefilter_from must be an int >= 0"):
-        fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
+        Describer(config).fit([np.zeros((10, 73))], [["a person walks"]])
     config = PRESETS["default"].replace(prefilter_states=1.5)
     with pytest.raises(ValueError, match="prefilter_states must be an int >= 0"):
-        fit_describer([np.zeros((10, 73))], [["a person walks"]], config)
+        Describer(config).fit([np.zeros((10, 73))], [["a person walks"]])
 
 
 def test_concurrent_first_prefilters_agree_and_build_once(rng) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.learning.describer import PRESETS
+from app.learning.describer_config import PRESETS
 from app.motion.features import FeatureConfig
 from app.training import pipeline
 from app.training.dataset import load_segment_features, read_pairs

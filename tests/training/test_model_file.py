@@ -106,7 +106,7 @@ def test_save_model_rejects_object_arrays(tmp_path):
 def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypatch):
     """An old model must be refused with a message, not fail later on a feature count."""
     from app.demo.synthetic import DEMO_SENTENCES, make_motion
-    from app.learning.describer import PRESETS
+    from app.learning.describer_config import PRESETS
     from app.motion import features as features_module
     from app.motion.features import FeatureConfig, extract_features
     from app.training import pipeline

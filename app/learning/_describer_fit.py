@@ -1,0 +1,525 @@
+"""How a `Describer` is fitted: symbols from the crowd's words and the motion, the front end,
+the HMM bank and the other experts, the probability calibration on held-out folds, and the
+language modules. `fit_modules` returns what was learnt (`FittedModules`); `Describer.fit` is
+the entry point.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import Counter
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from app.learning._recognise import model_input, recognition_scores
+from app.learning.describer_config import DescriberConfig, check_config
+from app.learning.evaluation import LabelIndex
+from app.learning.grouping import group_segments, split_by_words_and_motion
+from app.learning.hmm_bank import HMMBank
+from app.learning.latent import MotionLanguageModel
+from app.learning.meanings import (
+    MeaningCalibration,
+    MeaningTable,
+    Phrase,
+    ShownMeaning,
+    phrase_tables,
+)
+from app.learning.ngram import NGramModel
+from app.learning.normalise import DiscriminantProjection, PoseNormaliser
+from app.learning.phrasing import (
+    FUNCTION_WORDS,
+    learn_subject_phrases,
+    meaning_key,
+    split_subject,
+    stem,
+    stems,
+)
+from app.learning.recognition import DescriptorModel, RocketExpert, fit_temperature, softmax
+from app.learning.text import Vocabulary, tokenize
+from app.motion.descriptors import (
+    DESCRIPTOR_NAMES,
+    DESCRIPTOR_RESOLUTION,
+    segment_descriptor,
+    with_trajectory,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FittedModules:
+    """Everything `fit_modules` learns: what a fitted `Describer` holds besides its
+    hyperparameters (see its attributes)."""
+
+    normaliser: PoseNormaliser | DiscriminantProjection
+    bank: HMMBank
+    language: MotionLanguageModel
+    ngram: NGramModel
+    vocabulary: Vocabulary
+    symbol_sentences: list[Counter[tuple[int, ...]]]
+    symbol_segments: list[list[int]]
+    descriptor_model: DescriptorModel | None = None
+    rocket: RocketExpert | None = None
+    temperature: float = 1.0
+    phrases: list[list[Phrase]] | None = None
+    subjects: frozenset[tuple[str, ...]] = frozenset()
+    calibration: MeaningCalibration | None = None
+
+
+def _symbols(
+    tokens: list[list[list[str]]],
+    rests: list[list[tuple[str, ...]]],
+    descriptors: np.ndarray,
+    config: DescriberConfig,
+) -> np.ndarray:
+    if config.grouping == "words-motion":
+        words = [[stems(rest) for rest in segment] for segment in rests]
+        symbols, splits = split_by_words_and_motion(
+            words,
+            descriptors,
+            alpha=config.split_alpha,
+            word_share=config.split_word_share,
+            min_side=config.split_min_side,
+            prior_df=config.split_prior_df,
+            resolution=np.array(DESCRIPTOR_RESOLUTION),
+            function_words=frozenset(stem(w) for w in FUNCTION_WORDS),
+        )
+        for split in splits:
+            log.info(
+                "split %d segments by %r (%d say it) and %s (p = %.2g)",
+                split.n_segments,
+                split.word,
+                split.n_with,
+                DESCRIPTOR_NAMES[split.descriptor],
+                split.p_value,
+            )
+        return symbols
+    return group_segments(
+        tokens, method=config.grouping, distance_threshold=config.grouping_threshold
+    )
+
+
+def _fit_recognisers(
+    sequences: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    config: DescriberConfig,
+    fps: float,
+    *,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+    progress: bool,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None,
+    on_symbol: Callable[[int, int], None] | None,
+) -> tuple[PoseNormaliser | DiscriminantProjection, HMMBank, DescriptorModel, RocketExpert | None]:
+    """The front end, the HMM bank, the descriptor model and (when configured) the MiniRocket
+    expert for fixed symbols."""
+    inputs = [with_trajectory(s, fps) for s in sequences] if config.trajectory else list(sequences)
+    normaliser: PoseNormaliser | DiscriminantProjection
+    if config.front_end == "discriminant":
+        n_symbols = int(symbols.max()) + 1
+        # At least 8 directions even for few symbols (LDA gives n_symbols - 1 informative ones).
+        n_out = int(np.clip(n_symbols - 1, 8, config.pca_components or 24))
+        normaliser = DiscriminantProjection(n_out, config.discriminant_shrinkage)
+        normaliser.fit(inputs, symbols)
+    else:
+        normaliser = PoseNormaliser(config.remove_sequence_mean, config.pca_components)
+        normaliser.fit(inputs)
+    projected = [normaliser.transform(f) for f in inputs]
+    bank = HMMBank(
+        config.n_states,
+        n_iter=config.n_iter,
+        min_covar=config.min_covar,
+        topology=config.topology,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        random_state=random_state,
+        progress=progress,
+    ).fit(
+        np.concatenate(projected),
+        np.array([len(s) for s in projected]),
+        symbols,
+        reuse=bank_reuse,
+        on_symbol=on_symbol,
+    )
+    rocket = None
+    if config.rocket_expert and config.recognition == "fused":
+        rocket = RocketExpert(random_state=random_state).fit(sequences, symbols)
+    return normaliser, bank, DescriptorModel().fit(descriptors, symbols), rocket
+
+
+@dataclass(frozen=True)
+class _HeldOutFold:
+    """The recognisers refitted without one fold's segments (the same symbols, renumbered)."""
+
+    train: np.ndarray  # segment indices the recognisers saw
+    test: np.ndarray  # segment indices held out
+    renumber: dict[int, int]  # symbol -> its index among the symbols left in training
+    symbols: np.ndarray  # the training segments' renumbered symbols
+    normaliser: PoseNormaliser | DiscriminantProjection
+    bank: HMMBank
+    descriptor_model: DescriptorModel
+    rocket: RocketExpert | None
+
+
+def _held_out_folds(
+    segment_features: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    folds: np.ndarray,
+    config: DescriberConfig,
+    fps: float,
+    *,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+) -> Iterator[_HeldOutFold]:
+    """Per fold (``folds``: each segment's), the recognisers fitted on the other folds; a fold
+    with nothing to score is skipped."""
+    for fold in range(int(folds.max()) + 1):
+        train = np.flatnonzero(folds != fold)
+        test = np.flatnonzero(folds == fold)
+        present = np.unique(symbols[train])
+        # No fit when nothing held out could be scored: a fold needs two symbols left, and a
+        # held-out segment whose symbol is among them (never so with a symbol per segment).
+        if len(present) < 2 or not np.isin(symbols[test], present).any():
+            continue
+        renumber = {int(s): i for i, s in enumerate(present)}
+        train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
+        normaliser, bank, descriptor_model, rocket = _fit_recognisers(
+            [segment_features[int(i)] for i in train],
+            descriptors[train],
+            train_symbols,
+            config,
+            fps,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            progress=False,
+            bank_reuse=bank_reuse,
+            on_symbol=None,
+        )
+        yield _HeldOutFold(
+            train, test, renumber, train_symbols, normaliser, bank, descriptor_model, rocket
+        )
+
+
+def _calibrated_temperature(
+    segment_features: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    groups: Sequence[str],
+    config: DescriberConfig,
+    fps: float,
+    *,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+) -> float:
+    """T for softmax(T * recognition scores), fitted on clip-grouped held-out folds.
+
+    Each fold refits the recognisers on the other clips (same symbols) and scores its own
+    segments; T maximises the held-out log-likelihood of their symbols. 1.0 when there are too
+    few clips to hold any out.
+    """
+    folds = _grouped_folds(groups, config.calibration_folds, random_state)
+    if folds is None:
+        return 1.0
+    held_scores: list[np.ndarray] = []
+    truth: list[int] = []
+    for fold in _held_out_folds(
+        segment_features,
+        descriptors,
+        symbols,
+        folds,
+        config,
+        fps,
+        random_state=random_state,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        bank_reuse=bank_reuse,
+    ):
+        normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
+        rocket = fold.rocket
+        renumber, test = fold.renumber, fold.test
+        for i in test.tolist():
+            if int(symbols[i]) not in renumber:
+                continue  # its symbol has no training segment in this fold
+            features = segment_features[i]
+            log_likelihoods = bank.score(model_input(features, normaliser, config, fps))
+            held_scores.append(
+                recognition_scores(log_likelihoods, features, descriptor_model, config, fps, rocket)
+            )
+            truth.append(renumber[int(symbols[i])])
+    if not truth:
+        return 1.0
+    upper = 10.0 if config.recognition == "fused" else 100.0
+    temperature = fit_temperature(held_scores, truth, bounds=(1e-3, upper))
+    log.info("probability temperature %.3g from %d held-out segments", temperature, len(truth))
+    return temperature
+
+
+def fit_modules(
+    segment_features: Sequence[np.ndarray],
+    segment_sentences: Sequence[Sequence[str]],
+    config: DescriberConfig,
+    *,
+    fps: float = 15.0,
+    groups: Sequence[str] | None = None,
+    random_state: int = 0,
+    n_jobs: int = 1,
+    scheduler_address: str | None = None,
+    progress: bool = False,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    on_progress: Callable[[str, float], None] | None = None,
+) -> FittedModules:
+    """Train every module from segments and the sentences written for them (`Describer.fit`).
+
+    Parameters
+    ----------
+    segment_features : per segment, features of shape (n_frames_i, n_features) at ``fps``
+    segment_sentences : per segment, its sentences as typed
+    fps : the features' frame rate
+    groups : per segment, its clip (held-out calibration folds keep a clip's segments together);
+        None treats every segment as its own clip
+    bank_reuse : earlier HMM fits by fit key, passed to `HMMBank.fit` as ``reuse`` for the
+        bank and for the calibration folds' banks (a mutable mapping is a fit cache: every HMM
+        fitted here is added to it, so that the next training reuses the folds' fits too)
+    on_progress : called with (stage, fraction done): ``"fit HMMs"`` after each symbol,
+        ``"language"`` at the start (0) and end (1) of the language modules
+    """
+    check_config(config)
+    if len(segment_features) != len(segment_sentences):
+        raise ValueError(
+            f"{len(segment_features)} segments but {len(segment_sentences)} sentence lists"
+        )
+    if not segment_features:
+        raise ValueError("no segments to train on")
+    if groups is not None and len(groups) != len(segment_features):
+        raise ValueError(f"{len(segment_features)} segments but {len(groups)} groups")
+    tokens = [[tokenize(s) for s in sentences] for sentences in segment_sentences]
+    tokens = [[t for t in sentences if t] for sentences in tokens]
+    if any(not sentences for sentences in tokens):
+        empty = [i for i, sentences in enumerate(tokens) if not sentences]
+        raise ValueError(f"segments {empty[:10]} have no sentence with a word in it")
+
+    subjects = learn_subject_phrases(
+        (t for sentences in tokens for t in sentences), config.subject_seeds
+    )
+    split = [[split_subject(t, subjects) for t in sentences] for sentences in tokens]
+    rests = [[rest for _, rest in segment] for segment in split]
+    descriptors = np.array([segment_descriptor(f, fps) for f in segment_features])
+    symbols = _symbols(tokens, rests, descriptors, config)
+    n_symbols = int(symbols.max()) + 1
+    log.info("%d segments grouped into %d motion symbols", len(tokens), n_symbols)
+
+    def symbol_done(n_done: int, n_symbols: int) -> None:
+        if on_progress is not None:
+            on_progress("fit HMMs", n_done / n_symbols)
+
+    normaliser, bank, descriptor_model, rocket = _fit_recognisers(
+        segment_features,
+        descriptors,
+        symbols,
+        config,
+        fps,
+        random_state=random_state,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        progress=progress,
+        bank_reuse=bank_reuse,
+        on_symbol=symbol_done,
+    )
+    temperature = 1.0
+    if config.sentences == "consensus" and config.calibration_folds:
+        temperature = _calibrated_temperature(
+            segment_features,
+            descriptors,
+            symbols,
+            list(groups) if groups is not None else [str(i) for i in range(len(tokens))],
+            config,
+            fps,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            bank_reuse=bank_reuse,
+        )
+    if on_progress is not None:
+        on_progress("language", 0.0)
+
+    vocabulary = Vocabulary.build(s for sentences in tokens for s in sentences)
+    encoded = [
+        [tuple(int(i) for i in vocabulary.encode(s)) for s in sentences] for sentences in tokens
+    ]
+    counts = np.zeros((n_symbols, len(vocabulary)))
+    symbol_sentences: list[Counter[tuple[int, ...]]] = [Counter() for _ in range(n_symbols)]
+    symbol_segments: list[list[int]] = [[] for _ in range(n_symbols)]
+    for segment, (symbol, sentences) in enumerate(zip(symbols.tolist(), encoded, strict=True)):
+        symbol_segments[symbol].append(segment)
+        for ids in sentences:
+            symbol_sentences[symbol][ids] += 1
+            np.add.at(counts[symbol], list(ids), 1.0)
+    said = [
+        [
+            (
+                tuple(int(i) for i in vocabulary.encode(subject)),
+                tuple(int(i) for i in vocabulary.encode(rest)),
+            )
+            for subject, rest in segment
+        ]
+        for segment in split
+    ]
+
+    def meaning_of(rest: tuple[int, ...]) -> tuple[str, ...]:
+        return meaning_key(vocabulary.decode(rest))
+
+    phrases = phrase_tables(said, symbols.tolist(), n_symbols, meaning_of)
+    calibration = None
+    if config.sentences == "consensus" and config.probability_folds:
+        calibration = _meaning_calibration(
+            segment_features,
+            descriptors,
+            symbols,
+            said,
+            meaning_of,
+            list(groups) if groups is not None else [str(i) for i in range(len(tokens))],
+            config,
+            fps,
+            temperature=temperature,
+            random_state=random_state,
+            n_jobs=n_jobs,
+            scheduler_address=scheduler_address,
+            bank_reuse=bank_reuse,
+        )
+    language = MotionLanguageModel(
+        min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
+    ).fit(counts)
+    ngram = NGramModel(
+        config.ngram_order, smoothing=config.smoothing, end_token=config.end_token
+    ).fit([ids for sentences in encoded for ids in sentences], len(vocabulary))
+    if on_progress is not None:
+        on_progress("language", 1.0)
+    return FittedModules(
+        normaliser,
+        bank,
+        language,
+        ngram,
+        vocabulary,
+        symbol_sentences,
+        symbol_segments,
+        descriptor_model=descriptor_model,
+        rocket=rocket,
+        temperature=temperature,
+        phrases=phrases,
+        subjects=subjects,
+        calibration=calibration,
+    )
+
+
+# Shown sentences per held-out segment that the meaning calibration learns from (describe's k).
+_CALIBRATION_K = 5
+# Below this many training segments a calibration would be fitted to noise (and training a
+# handful of clips should stay quick): the evidence is shown as it is.
+MIN_CALIBRATION_SEGMENTS = 30
+
+
+def _grouped_folds(groups: Sequence[str], n_folds: int, random_state: int) -> np.ndarray | None:
+    """Fold of each segment, whole groups (clips or sessions) to a fold; None if too few."""
+    unique = sorted(set(groups))
+    n_folds = min(n_folds, len(unique))
+    if n_folds < 2:
+        return None
+    order = np.random.default_rng(random_state).permutation(len(unique))
+    fold_of = {unique[j]: rank % n_folds for rank, j in enumerate(order)}
+    return np.array([fold_of[g] for g in groups])
+
+
+def _meaning_calibration(
+    segment_features: Sequence[np.ndarray],
+    descriptors: np.ndarray,
+    symbols: np.ndarray,
+    said: Sequence[Sequence[tuple[tuple[int, ...], tuple[int, ...]]]],
+    meaning_of: Callable[[tuple[int, ...]], tuple[str, ...]],
+    groups: Sequence[str],
+    config: DescriberConfig,
+    fps: float,
+    *,
+    temperature: float,
+    random_state: int,
+    n_jobs: int,
+    scheduler_address: str | None,
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+) -> MeaningCalibration | None:
+    """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
+
+    Each fold refits the recognisers and the meaning table on the other groups (same symbols)
+    and describes its own segments as ``Describer`` would. A shown meaning counts as right by
+    label accuracy's rule with the learner's symbols for labels: the training sentences with
+    that meaning come mostly from segments of the held-out segment's symbol. None with fewer
+    than ``MIN_CALIBRATION_SEGMENTS`` segments, too few groups to hold any out, or no
+    held-out segment with a symbol left to find.
+    """
+    if len(segment_features) < MIN_CALIBRATION_SEGMENTS:
+        return None
+    folds = _grouped_folds(groups, config.probability_folds, random_state)
+    if folds is None:
+        return None
+    shown: list[ShownMeaning] = []
+    correct: list[bool] = []
+    for fold in _held_out_folds(
+        segment_features,
+        descriptors,
+        symbols,
+        folds,
+        config,
+        fps,
+        random_state=random_state,
+        n_jobs=n_jobs,
+        scheduler_address=scheduler_address,
+        bank_reuse=bank_reuse,
+    ):
+        normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
+        rocket = fold.rocket
+        renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
+        table = MeaningTable(
+            phrase_tables(
+                [said[int(i)] for i in train], train_symbols.tolist(), len(renumber), meaning_of
+            ),
+            meaning_of,
+        )
+        labels = LabelIndex(
+            [meaning_of(rest) for i in train.tolist() for _, rest in said[i]],
+            [str(renumber[int(symbols[i])]) for i in train.tolist() for _ in said[i]],
+        )
+        for i in test.tolist():
+            if int(symbols[i]) not in renumber:
+                continue  # its symbol has no training segment in this fold
+            features = segment_features[i]
+            log_likelihoods = bank.score(model_input(features, normaliser, config, fps))
+            scores = recognition_scores(
+                log_likelihoods, features, descriptor_model, config, fps, rocket
+            )
+            posterior = softmax(scores, temperature)
+            truth = str(renumber[int(symbols[i])])
+            own = {meaning_of(rest) for _, rest in said[i]}
+            ranked = table.rank(posterior, _CALIBRATION_K, config.n_mix_symbols)
+            for key, _ in ranked:
+                shown.append(ShownMeaning(table.evidence(key, posterior), float(posterior.max())))
+                # Right if mostly said of the segment's symbol, or said of the segment itself:
+                # two symbols may share a meaning ("walks" fast and slow), and a sentence
+                # the crowd wrote for this very segment describes it whichever symbol owns it.
+                correct.append(labels.label_of(key) == truth or key in own)
+    if not correct:
+        return None
+    calibration = MeaningCalibration().fit(shown, correct)
+    log.info(
+        "meaning probabilities calibrated on %d shown sentences (%.0f%% right)",
+        len(correct),
+        100.0 * float(np.mean(correct)),
+    )
+    return calibration
