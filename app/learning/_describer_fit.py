@@ -164,6 +164,13 @@ class _HeldOutFold:
     descriptor_model: DescriptorModel
     rocket: RocketExpert | None
 
+    def scores(self, features: np.ndarray, config: DescriberConfig, fps: float) -> np.ndarray:
+        """Recognition scores of a held-out segment under this fold's recognisers."""
+        log_likelihoods = self.bank.score(model_input(features, self.normaliser, config, fps))
+        return recognition_scores(
+            log_likelihoods, features, self.descriptor_model, config, fps, self.rocket
+        )
+
 
 def _held_out_folds(
     segment_features: Sequence[np.ndarray],
@@ -244,18 +251,11 @@ def _calibrated_temperature(
         scheduler_address=scheduler_address,
         bank_reuse=bank_reuse,
     ):
-        normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
-        rocket = fold.rocket
-        renumber, test = fold.renumber, fold.test
-        for i in test.tolist():
-            if int(symbols[i]) not in renumber:
+        for i in fold.test.tolist():
+            if int(symbols[i]) not in fold.renumber:
                 continue  # its symbol has no training segment in this fold
-            features = segment_features[i]
-            log_likelihoods = bank.score(model_input(features, normaliser, config, fps))
-            held_scores.append(
-                recognition_scores(log_likelihoods, features, descriptor_model, config, fps, rocket)
-            )
-            truth.append(renumber[int(symbols[i])])
+            held_scores.append(fold.scores(segment_features[i], config, fps))
+            truth.append(fold.renumber[int(symbols[i])])
     if not truth:
         return 1.0
     upper = 10.0 if config.recognition == "fused" else 100.0
@@ -483,8 +483,6 @@ def _meaning_calibration(
         scheduler_address=scheduler_address,
         bank_reuse=bank_reuse,
     ):
-        normaliser, bank, descriptor_model = fold.normaliser, fold.bank, fold.descriptor_model
-        rocket = fold.rocket
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
             phrase_tables(
@@ -499,12 +497,7 @@ def _meaning_calibration(
         for i in test.tolist():
             if int(symbols[i]) not in renumber:
                 continue  # its symbol has no training segment in this fold
-            features = segment_features[i]
-            log_likelihoods = bank.score(model_input(features, normaliser, config, fps))
-            scores = recognition_scores(
-                log_likelihoods, features, descriptor_model, config, fps, rocket
-            )
-            posterior = softmax(scores, temperature)
+            posterior = softmax(fold.scores(segment_features[i], config, fps), temperature)
             truth = str(renumber[int(symbols[i])])
             own = {meaning_of(rest) for _, rest in said[i]}
             ranked = table.rank(posterior, _CALIBRATION_K, config.n_mix_symbols)
