@@ -26,7 +26,7 @@ from sqlalchemy.orm import Session, selectinload
 
 from app.annotation.models import Annotation, Segment, is_usable, segment_annotations
 from app.annotation.schemas import PairingLink, PairingResult
-from app.annotation.service import LinksChanged, overlaps
+from app.annotation.segments import LinksChanged, overlaps
 from app.clips import boundaries as boundary_service
 from app.clips.models import Clip
 from app.errors import InvalidInput, NotFound

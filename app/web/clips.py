@@ -10,7 +10,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import Response
 
-from app.annotation import library as clip_library
+from app.annotation import clip_library
 from app.auth import ResearcherPage
 from app.clips.models import RENDER_STATUSES
 from app.deps import SessionDep, SettingsDep

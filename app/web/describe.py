@@ -13,7 +13,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import RedirectResponse, Response
 
-from app.annotation import service as annotation_service
+from app.annotation import segments as segment_service
 from app.auth import AnnotatorPage, ResearcherPage
 from app.deps import SessionDep
 from app.errors import NotFound
@@ -58,7 +58,7 @@ def open_segment(
 ) -> Response:
     """A symbol's training segment on its clip's segment page."""
     try:
-        segment = annotation_service.get_segment(session=session, segment_id=segment_id)
+        segment = segment_service.get_segment(session=session, segment_id=segment_id)
     except NotFound:
         notice = (
             f"Segment {segment_id} no longer exists (it was deleted after the model was trained)."

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from sqlalchemy import delete, select, text
 
-from app.annotation import library, search_index
+from app.annotation import clip_library, search_index
 from app.annotation.models import Annotation
 from app.clips.models import Clip
 from tests.utils import make_user
@@ -82,7 +82,7 @@ def _plain_scan(session, q: str) -> list[int]:
 
 
 def _searched(session, q: str, annotator_id: int | None) -> list[int]:
-    found = library.search(session=session, q=q, annotator_id=annotator_id, limit=1000)
+    found = clip_library.search(session=session, q=q, annotator_id=annotator_id, limit=1000)
     clips, total = found.clips, found.total
     ids = [c.id for c in clips]
     assert total == len(ids)
@@ -90,7 +90,7 @@ def _searched(session, q: str, annotator_id: int | None) -> list[int]:
     # the same clips in the same order, and the same total on every page.
     paged: list[int] = []
     for offset in range(0, len(ids) + 3, 3):
-        paged_search = library.search(
+        paged_search = clip_library.search(
             session=session, q=q, annotator_id=annotator_id, offset=offset, limit=3
         )
         page, page_total = paged_search.clips, paged_search.total
@@ -216,7 +216,7 @@ def test_non_ascii_words_match_as_the_plain_scan_does(session_factory, clips_wit
 def test_search_plan_uses_the_index(session_factory, clips_with_sentences):
     with session_factory() as session:
         dialect = session.get_bind().dialect.name
-        filters = library._search_filters("robot", None, fts=dialect == "sqlite")
+        filters = clip_library._search_filters("robot", None, fts=dialect == "sqlite")
         statement = select(Clip.id).where(*filters)
         compiled = statement.compile(
             dialect=session.get_bind().dialect, compile_kwargs={"literal_binds": True}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.annotation.service import seconds_to_frame
+from app.annotation.segments import seconds_to_frame
 from app.motion.features import slice_segment
 from tests.utils import make_user
 from tests.utils.annotation import post_annotation

@@ -461,7 +461,7 @@ def test_a_common_word_is_counted_up_to_the_cap_and_said_to_be_at_least(
     """A word search counts its matches up to SEARCH_COUNT_CAP (the exact count of a common
     word would recheck every match); more is sent as that number with "at least" beside it,
     and the pages still reach every match. Without words the count stays exact."""
-    from app.annotation import library
+    from app.annotation import clip_library as library
     from tests.utils import add_annotation
 
     monkeypatch.setattr(library, "SEARCH_COUNT_CAP", 3)

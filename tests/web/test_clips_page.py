@@ -275,7 +275,7 @@ def test_a_common_word_says_at_least_in_the_pager(
 ):
     """A word search past SEARCH_COUNT_CAP matches says "at least" (the page's first render and
     a search typed on it alike), and still lists every clip it finds."""
-    from app.annotation import library
+    from app.annotation import clip_library as library
 
     monkeypatch.setattr(library, "SEARCH_COUNT_CAP", 1)
     make_user(session_factory, "researcher", name="rhea")

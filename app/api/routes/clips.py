@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Depends, Query, Request, Response, status
 from fastapi.responses import FileResponse
 
-from app.annotation import library as clip_library
+from app.annotation import clip_library
 from app.api.uploads import Upload, multipart_body, read_file_upload
 from app.auth import AdminUser, AnnotatorUser, ResearcherUser
 from app.bounds import MAX_DB_INT, DbInt, Text

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from fastapi import APIRouter, Query, Response
 
 from app.annotation import segment_drafts
-from app.annotation import service as annotation_service
+from app.annotation import segments as segment_service
 from app.annotation.schemas import (
     ProposedBounds,
     SegmentCreate,
@@ -33,7 +33,7 @@ def create_segment(
     user: ResearcherUser,
 ) -> SegmentPublic:
     """Mark [start_s, end_s) of a clip as a segment (exact frames) and link sentences to it."""
-    return annotation_service.create_segment(
+    return segment_service.create_segment(
         session=session,
         clip_id=clip_id,
         author=user,
@@ -45,7 +45,7 @@ def create_segment(
 @router.get("/clips/{clip_id}/segments", response_model=list[SegmentPublic])
 def read_segments(clip_id: DbInt, session: SessionDep, user: ResearcherUser) -> list[SegmentPublic]:
     """A clip's segments by start, with linked sentences and overlap warnings."""
-    return annotation_service.list_segments(session=session, clip_id=clip_id)
+    return segment_service.list_segments(session=session, clip_id=clip_id)
 
 
 @router.get("/clips/{clip_id}/segment-drafts", response_model=list[SegmentDraftPublic])
@@ -76,7 +76,7 @@ def reject_segment_draft(
 @router.get("/segments/{segment_id}", response_model=SegmentPublic)
 def read_segment(segment_id: DbInt, session: SessionDep, user: ResearcherUser) -> SegmentPublic:
     """One segment with its linked sentences and warnings."""
-    return annotation_service.get_segment(session=session, segment_id=segment_id)
+    return segment_service.get_segment(session=session, segment_id=segment_id)
 
 
 @router.patch("/segments/{segment_id}", response_model=SegmentPublic)
@@ -88,7 +88,7 @@ def update_segment(
     user: ResearcherUser,
 ) -> SegmentPublic:
     """Change a segment's bounds and replace, add or remove its linked sentences."""
-    return annotation_service.update_segment(
+    return segment_service.update_segment(
         session=session,
         segment_id=segment_id,
         segment_in=body,
@@ -99,5 +99,5 @@ def update_segment(
 @router.delete("/segments/{segment_id}", status_code=204)
 def delete_segment(segment_id: DbInt, session: SessionDep, user: ResearcherUser) -> Response:
     """Delete a segment (its sentences stay)."""
-    annotation_service.delete_segment(session=session, segment_id=segment_id)
+    segment_service.delete_segment(session=session, segment_id=segment_id)
     return Response(status_code=204)
