@@ -6,10 +6,12 @@ the entry point.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +70,113 @@ class FittedModules:
     calibration: MeaningCalibration | None = None
 
 
+@dataclass(frozen=True)
+class WarmStart:
+    """An earlier fitted describer to warm-start the HMMs of a new fit from.
+
+    ``symbol_of_segment[i]`` is the earlier model's symbol of the new fit's segment ``i`` (None
+    for a segment it did not train on). A new symbol whose segments changed starts Baum-Welch
+    from the earlier symbol that held most of them: its states' alignment of those segments
+    (Viterbi, in the earlier front end) gives the start's means and variances in the new front
+    end, and its transitions are kept; it then runs ``config.warm_iter`` iterations instead of
+    ``config.n_iter``. The earlier model's features must be laid out as the new fit's.
+    """
+
+    normaliser: PoseNormaliser | DiscriminantProjection
+    bank: HMMBank
+    config: DescriberConfig
+    fps: float
+    symbol_of_segment: Sequence[int | None]
+
+    def subset(self, indices: Sequence[int]) -> WarmStart:
+        """The same start for a fit on the segments ``indices`` of this one's."""
+        return dataclasses.replace(
+            self, symbol_of_segment=[self.symbol_of_segment[int(i)] for i in indices]
+        )
+
+
+@dataclass(frozen=True)
+class _History:
+    """What earlier fits offer this one: HMMs by fit key (``bank_reuse``), and per segment
+    (by index into the whole fit) its earlier symbol and that symbol's Viterbi state path."""
+
+    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None
+    previous: HMMBank | None = None
+    alignment: Mapping[int, tuple[int, np.ndarray]] = dataclasses.field(default_factory=dict)
+
+
+def _alignment(
+    warm: WarmStart | None, segment_features: Sequence[np.ndarray]
+) -> dict[int, tuple[int, np.ndarray]]:
+    """Per segment the earlier model knew: (its earlier symbol, that symbol's state path)."""
+    if warm is None:
+        return {}
+    if len(warm.symbol_of_segment) != len(segment_features):
+        raise ValueError(
+            f"warm start names symbols of {len(warm.symbol_of_segment)} segments for "
+            f"{len(segment_features)}"
+        )
+    models: dict[int, Any] = {}
+    out: dict[int, tuple[int, np.ndarray]] = {}
+    for i, old in enumerate(warm.symbol_of_segment):
+        if old is None or not 0 <= old < warm.bank.n_symbols_:
+            continue
+        z = model_input(segment_features[i], warm.normaliser, warm.config, warm.fps)
+        if z.shape[1] != warm.bank.n_features_:
+            raise ValueError("the warm start's model reads other features than this fit")
+        if old not in models:
+            models[old] = warm.bank.to_hmmlearn(old)
+        _, path = models[old].decode(z)
+        out[i] = (int(old), np.asarray(path, dtype=np.int64))
+    return out
+
+
+def _warm_starts(
+    history: _History,
+    segment_index: np.ndarray,
+    projected: Sequence[np.ndarray],
+    symbols: np.ndarray,
+    config: DescriberConfig,
+) -> list[dict[str, np.ndarray] | None] | None:
+    """Per symbol of a fit, its start from the earlier model (see `WarmStart`), or None."""
+    if history.previous is None or not history.alignment:
+        return None
+    previous = history.previous
+    starts: list[dict[str, np.ndarray] | None] = []
+    for k in range(int(symbols.max()) + 1):
+        rows = np.flatnonzero(symbols == k)
+        known = [
+            (r, history.alignment[int(segment_index[r])])
+            for r in rows.tolist()
+            if int(segment_index[r]) in history.alignment
+        ]
+        if not known:
+            starts.append(None)
+            continue
+        old = Counter(o for _, (o, _) in known).most_common(1)[0][0]
+        n = min(config.n_states, max(2, min(len(projected[r]) for r in rows.tolist())))
+        if int(previous.n_states_[old]) != n:
+            starts.append(None)
+            continue
+        frames = np.concatenate([projected[r] for r, (o, _) in known if o == old])
+        states = np.concatenate([path for _, (o, path) in known if o == old])
+        counts = np.bincount(states, minlength=n)
+        if len(counts) != n or np.any(counts < 2):
+            starts.append(None)  # a state the aligned frames never reach: start cold
+            continue
+        means = np.stack([frames[states == j].mean(axis=0) for j in range(n)])
+        covars = np.stack([frames[states == j].var(axis=0) for j in range(n)])
+        starts.append(
+            {
+                "startprob": previous.startprob_[old, :n].copy(),
+                "transmat": previous.transmat_[old, :n, :n].copy(),
+                "means": means,
+                "covars": np.maximum(covars, config.min_covar),
+            }
+        )
+    return starts
+
+
 def _symbols(
     tokens: list[list[list[str]]],
     rests: list[list[tuple[str, ...]]],
@@ -112,11 +221,12 @@ def _fit_recognisers(
     n_jobs: int,
     scheduler_address: str | None,
     progress: bool,
-    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None,
+    history: _History,
+    segment_index: np.ndarray,
     on_symbol: Callable[[int, int], None] | None,
 ) -> tuple[PoseNormaliser | DiscriminantProjection, HMMBank, DescriptorModel, RocketExpert | None]:
     """The front end, the HMM bank, the descriptor model and (when configured) the MiniRocket
-    expert for fixed symbols."""
+    expert for fixed symbols; ``segment_index[i]`` is sequence i's index in the whole fit."""
     inputs = [with_trajectory(s, fps) for s in sequences] if config.trajectory else list(sequences)
     normaliser: PoseNormaliser | DiscriminantProjection
     if config.front_end == "discriminant":
@@ -132,6 +242,7 @@ def _fit_recognisers(
     bank = HMMBank(
         config.n_states,
         n_iter=config.n_iter,
+        warm_iter=config.warm_iter,
         min_covar=config.min_covar,
         topology=config.topology,
         n_jobs=n_jobs,
@@ -142,8 +253,9 @@ def _fit_recognisers(
         np.concatenate(projected),
         np.array([len(s) for s in projected]),
         symbols,
-        reuse=bank_reuse,
+        reuse=history.bank_reuse,
         on_symbol=on_symbol,
+        warm_start=_warm_starts(history, segment_index, projected, symbols, config),
     )
     rocket = None
     if config.rocket_expert and config.recognition == "fused":
@@ -183,7 +295,7 @@ def _held_out_folds(
     random_state: int,
     n_jobs: int,
     scheduler_address: str | None,
-    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    history: _History,
 ) -> Iterator[_HeldOutFold]:
     """Per fold (``folds``: each segment's), the recognisers fitted on the other folds; a fold
     with nothing to score is skipped."""
@@ -207,7 +319,8 @@ def _held_out_folds(
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
             progress=False,
-            bank_reuse=bank_reuse,
+            history=history,
+            segment_index=train,
             on_symbol=None,
         )
         yield _HeldOutFold(
@@ -226,7 +339,7 @@ def _calibrated_temperature(
     random_state: int,
     n_jobs: int,
     scheduler_address: str | None,
-    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    history: _History,
 ) -> float:
     """T for softmax(T * recognition scores), fitted on clip-grouped held-out folds.
 
@@ -249,7 +362,7 @@ def _calibrated_temperature(
         random_state=random_state,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
-        bank_reuse=bank_reuse,
+        history=history,
     ):
         for i in fold.test.tolist():
             if int(symbols[i]) not in fold.renumber:
@@ -276,6 +389,7 @@ def fit_modules(
     scheduler_address: str | None = None,
     progress: bool = False,
     bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    warm_start: WarmStart | None = None,
     on_progress: Callable[[str, float], None] | None = None,
 ) -> FittedModules:
     """Train every module from segments and the sentences written for them (`Describer.fit`).
@@ -290,6 +404,7 @@ def fit_modules(
     bank_reuse : earlier HMM fits by fit key, passed to `HMMBank.fit` as ``reuse`` for the
         bank and for the calibration folds' banks (a mutable mapping is a fit cache: every HMM
         fitted here is added to it, so that the next training reuses the folds' fits too)
+    warm_start : an earlier model to start the HMMs of changed symbols from (`WarmStart`)
     on_progress : called with (stage, fraction done): ``"fit HMMs"`` after each symbol,
         ``"language"`` at the start (0) and end (1) of the language modules
     """
@@ -322,6 +437,12 @@ def fit_modules(
         if on_progress is not None:
             on_progress("fit HMMs", n_done / n_symbols)
 
+    history = _History(
+        bank_reuse,
+        warm_start.bank if warm_start is not None else None,
+        _alignment(warm_start, segment_features),
+    )
+
     normaliser, bank, descriptor_model, rocket = _fit_recognisers(
         segment_features,
         descriptors,
@@ -332,7 +453,8 @@ def fit_modules(
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
         progress=progress,
-        bank_reuse=bank_reuse,
+        history=history,
+        segment_index=np.arange(len(segment_features)),
         on_symbol=symbol_done,
     )
     temperature = 1.0
@@ -347,7 +469,7 @@ def fit_modules(
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
-            bank_reuse=bank_reuse,
+            history=history,
         )
     if on_progress is not None:
         on_progress("language", 0.0)
@@ -394,7 +516,7 @@ def fit_modules(
             random_state=random_state,
             n_jobs=n_jobs,
             scheduler_address=scheduler_address,
-            bank_reuse=bank_reuse,
+            history=history,
         )
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
@@ -453,7 +575,7 @@ def _meaning_calibration(
     random_state: int,
     n_jobs: int,
     scheduler_address: str | None,
-    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    history: _History,
 ) -> MeaningCalibration | None:
     """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
 
@@ -481,7 +603,7 @@ def _meaning_calibration(
         random_state=random_state,
         n_jobs=n_jobs,
         scheduler_address=scheduler_address,
-        bank_reuse=bank_reuse,
+        history=history,
     ):
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(

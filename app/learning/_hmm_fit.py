@@ -70,13 +70,18 @@ def fit_symbol(
     tol: float,
     min_covar: float,
     seed: int,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> tuple[int, _SymbolFit]:
-    """Baum-Welch for one symbol on its sequences (runs in a joblib or Dask worker)."""
+    """Baum-Welch for one symbol on its sequences (runs in a joblib or Dask worker), from
+    ``start`` (startprob, transmat, means, covars) when given, else from `_initial_parameters`."""
     began = time.perf_counter()
     n = min(n_states, max(2, int(lengths.min())))
-    startprob, transmat, means, covars = _initial_parameters(
-        X, lengths, n, topology, min_covar, seed
-    )
+    if start is not None:
+        startprob, transmat, means, covars = (np.array(a, dtype=np.float64) for a in start)
+    else:
+        startprob, transmat, means, covars = _initial_parameters(
+            X, lengths, n, topology, min_covar, seed
+        )
     model = _GuardedGaussianHMM(
         n_components=n,
         covariance_type="diag",

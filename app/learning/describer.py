@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from app.learning._describer_arrays import modules_from_arrays, modules_to_arrays
-from app.learning._describer_fit import FittedModules, fit_modules
+from app.learning._describer_fit import FittedModules, WarmStart, fit_modules
 from app.learning._recognise import model_input, recognition_scores
 from app.learning.describer_config import DescriberConfig
 from app.learning.meanings import MeaningTable, ShownMeaning
@@ -28,6 +28,9 @@ from app.learning.text import tokenize
 
 if TYPE_CHECKING:
     from app.learning.search import ScoredSentence
+
+# WarmStart is defined with the fitting code and is part of `Describer.fit`'s signature.
+__all__ = ["Describer", "Description", "WarmStart"]
 
 log = logging.getLogger(__name__)
 
@@ -111,6 +114,7 @@ class Describer:
         *,
         groups: Sequence[str] | None = None,
         bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+        warm_start: WarmStart | None = None,
         on_progress: Callable[[str, float], None] | None = None,
     ) -> Describer:
         """Learn every module from segments and the sentences written for them.
@@ -124,6 +128,9 @@ class Describer:
         bank_reuse : earlier HMM fits by fit key (`HMMBank.fit`'s ``reuse``), for the bank
             and the calibration folds' banks; a mutable mapping is a fit cache, and every HMM
             fitted here is added to it
+        warm_start : an earlier model (`WarmStart`): the HMM of a symbol whose segments
+            changed starts from the earlier symbol that held most of them, and runs
+            ``config.warm_iter`` iterations (see `warm_start_from`)
         on_progress : called with (stage, fraction done): ``"fit HMMs"`` after each symbol,
             ``"language"`` at the start (0) and end (1) of the language modules
 
@@ -143,10 +150,16 @@ class Describer:
                 scheduler_address=self.scheduler_address,
                 progress=self.progress,
                 bank_reuse=bank_reuse,
+                warm_start=warm_start,
                 on_progress=on_progress,
             )
         )
         return self
+
+    def warm_start_from(self, symbol_of_segment: Sequence[int | None]) -> WarmStart:
+        """This fitted describer as the start of a new fit whose segment ``i`` this one held in
+        symbol ``symbol_of_segment[i]`` (None: a segment it never saw)."""
+        return WarmStart(self.normaliser, self.bank, self.config, self.fps, symbol_of_segment)
 
     def _set_fitted(self, modules: FittedModules) -> None:
         self.normaliser = modules.normaliser

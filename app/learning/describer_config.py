@@ -48,6 +48,9 @@ class DescriberConfig:
     topology: str = "left-to-right"
     n_states: int = 10
     n_iter: int = 15
+    # Baum-Welch iterations for a symbol warm-started from an earlier model (Describer.fit's
+    # warm_start): it starts near where it will end.
+    warm_iter: int = 3
     # Variance floor in the front end's units (unit variance over the training frames): a broad
     # floor stops states fitted to a few performances from being overconfident on new ones.
     min_covar: float = 1.0

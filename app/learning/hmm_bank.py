@@ -72,6 +72,8 @@ class HMMBank:
     covariance_type : {"diag"}
     n_iter : int
         Maximum Baum-Welch iterations per symbol.
+    warm_iter : int
+        Maximum iterations for a symbol given a start (`fit`'s ``warm_start``).
     tol : float
         Stop when the log-likelihood gains less than this (hmmlearn's convergence test).
     min_covar : float
@@ -110,6 +112,8 @@ class HMMBank:
         `from_arrays`).
     reused_ : array of bool, shape (n_symbols,)
         Symbols whose parameters `fit` took from ``reuse`` instead of refitting.
+    warm_started_ : array of bool, shape (n_symbols,)
+        Symbols fitted from a ``warm_start`` (``warm_iter`` iterations).
 
     Notes
     -----
@@ -136,6 +140,7 @@ class HMMBank:
         *,
         covariance_type: str = "diag",
         n_iter: int = 20,
+        warm_iter: int = 3,
         tol: float = 1e-2,
         min_covar: float = 1e-3,
         topology: str = "left-to-right",
@@ -147,6 +152,7 @@ class HMMBank:
         self.n_states = n_states
         self.covariance_type = covariance_type
         self.n_iter = n_iter
+        self.warm_iter = warm_iter
         self.tol = tol
         self.min_covar = min_covar
         self.topology = topology
@@ -165,6 +171,7 @@ class HMMBank:
         *,
         reuse: Mapping[str, Mapping[str, ArrayLike]] | None = None,
         on_symbol: Callable[[int, int], None] | None = None,
+        warm_start: Sequence[Mapping[str, ArrayLike] | None] | None = None,
     ) -> HMMBank:
         """Fit one HMM per symbol.
 
@@ -187,6 +194,11 @@ class HMMBank:
             mapping is a fit cache: every symbol fitted here is added to it.
         on_symbol : callable(n_done, n_symbols), optional
             Called in this thread after each symbol is done (reused ones first, at once).
+        warm_start : per symbol, parameters to start Baum-Welch from, or None, optional
+            ``startprob``, ``transmat``, ``means`` and ``covars`` for the states the symbol uses
+            (e.g. realigned from an earlier model); such a symbol runs ``warm_iter``
+            iterations instead of ``n_iter``. A start of other shapes is ignored (the symbol
+            starts cold). The start is part of the fit key.
 
         Returns
         -------
@@ -201,13 +213,27 @@ class HMMBank:
         starts = ends - lengths
         seeds = _symbol_seeds(self.random_state, n_symbols)
         members = [np.flatnonzero(symbols == k) for k in range(n_symbols)]
-        keys = tuple(
+        if warm_start is not None and len(warm_start) != n_symbols:
+            raise ValueError(f"warm_start has {len(warm_start)} entries for {n_symbols} symbols")
+        # A symbol fitted before from the same inputs is reused; only the others are
+        # warm-started (their key then names the start too).
+        keys_list = [
             self._fit_key(X, starts[rows], ends[rows], seeds[k]) for k, rows in enumerate(members)
-        )
+        ]
+        begin: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None] = []
+        for k, rows in enumerate(members):
+            start = None
+            if warm_start is not None and not (reuse is not None and keys_list[k] in reuse):
+                start = _start_arrays(warm_start[k], self._used_states(lengths[rows]), X.shape[1])
+            if start is not None:
+                keys_list[k] = self._fit_key(X, starts[rows], ends[rows], seeds[k], start)
+            begin.append(start)
+        keys = tuple(keys_list)
         fits: list[_SymbolFit | None] = [None] * n_symbols
         for k, key in enumerate(keys):
             if reuse is not None and key in reuse:
                 fits[k] = _SymbolFit.reused(reuse[key], self._used_states(lengths[members[k]]))
+                begin[k] = None
         reused = np.array([f is not None for f in fits])
         n_done = int(reused.sum())
         if n_done:
@@ -231,10 +257,11 @@ class HMMBank:
                     lengths[rows],
                     n_states=self.n_states,
                     topology=self.topology,
-                    n_iter=self.n_iter,
+                    n_iter=self.n_iter if begin[k] is None else self.warm_iter,
                     tol=self.tol,
                     min_covar=self.min_covar,
                     seed=seeds[k],
+                    start=begin[k],
                 )
 
         if n_done < n_symbols:  # (no cluster connection when everything is reused)
@@ -271,6 +298,7 @@ class HMMBank:
         self.log_likelihoods_ = tuple(f.history for f in done)
         self.fit_keys_ = keys
         self.reused_ = reused
+        self.warm_started_ = np.array([b is not None for b in begin], dtype=bool)
         self.n_symbols_, self.n_features_ = n_symbols, n_features
         n_padded = int(np.sum(self.n_states_ < n_states))
         if n_padded:
@@ -303,8 +331,16 @@ class HMMBank:
         """States a symbol uses: ``n_states``, fewer when its shortest sequence is shorter."""
         return min(self.n_states, max(2, int(lengths.min())))
 
-    def _fit_key(self, X: np.ndarray, starts: np.ndarray, ends: np.ndarray, seed: int) -> str:
-        """SHA-256 of one symbol's fit inputs: hyperparameters, versions, lengths and frames.
+    def _fit_key(
+        self,
+        X: np.ndarray,
+        starts: np.ndarray,
+        ends: np.ndarray,
+        seed: int,
+        start: tuple[np.ndarray, ...] | None = None,
+    ) -> str:
+        """SHA-256 of one symbol's fit inputs: hyperparameters, versions, lengths and frames,
+        and the parameters it starts from when warm-started.
 
         The seed only enters `_initial_parameters` for a state chunk that no frame falls in;
         otherwise it is left out, so a symbol that changes index keeps its key.
@@ -325,9 +361,14 @@ class HMMBank:
             "lengths": lengths.tolist(),
             "seed": seed if _has_empty_chunk(lengths, n) else None,
         }
+        if start is not None:
+            header["n_iter"] = int(self.warm_iter)
+            header["warm"] = True
         digest = hashlib.sha256(json.dumps(header, sort_keys=True).encode())
         for a, e in zip(starts, ends, strict=True):
             digest.update(X[a:e].data)  # X is C-contiguous float64: rows in order
+        for array in start or ():
+            digest.update(np.ascontiguousarray(array, dtype=np.float64).data)
         return digest.hexdigest()
 
     def symbol_parameters(self, symbol: int) -> dict[str, np.ndarray]:
@@ -363,6 +404,8 @@ class HMMBank:
             raise ValueError(f"min_covar must be > 0 (got {self.min_covar!r})")
         if not (isinstance(self.n_iter, int | np.integer) and self.n_iter >= 1):
             raise ValueError(f"n_iter must be a positive int (got {self.n_iter!r})")
+        if not (isinstance(self.warm_iter, int | np.integer) and self.warm_iter >= 1):
+            raise ValueError(f"warm_iter must be a positive int (got {self.warm_iter!r})")
 
     # ------------------------------------------------------------------ arrays
 
@@ -781,6 +824,23 @@ class HMMBank:
         self._hmmlearn_models = None
         self._prefilter_weights = None
         self._merged: dict[int, HMMBank] = {}  # prefilter(states=k)'s banks, made on first use
+
+
+def _start_arrays(
+    start: Mapping[str, ArrayLike] | None, n: int, n_features: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """A warm start as (startprob, transmat, means, covars) for ``n`` states, or None when
+    there is none or its shapes are not those of a symbol of ``n`` states."""
+    if start is None:
+        return None
+    arrays = tuple(
+        np.asarray(start[name], dtype=np.float64)
+        for name in ("startprob", "transmat", "means", "covars")
+    )
+    shapes = ((n,), (n, n), (n, n_features), (n, n_features))
+    if tuple(a.shape for a in arrays) != shapes or not all(np.isfinite(a).all() for a in arrays):
+        return None
+    return arrays[0], arrays[1], arrays[2], arrays[3]
 
 
 def _merged_states(bank: HMMBank, n_groups: int) -> HMMBank:

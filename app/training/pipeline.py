@@ -11,7 +11,7 @@ import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Container, Mapping, Sequence
+from collections.abc import Callable, Container, Hashable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ import numpy as np
 from app import __version__
 from app.clips.reading import motion_input
 from app.errors import InvalidInput, ModelFileError
-from app.learning.describer import Describer, Description
+from app.learning.describer import Describer, Description, WarmStart
 from app.learning.describer_config import PRESETS, DescriberConfig
 from app.learning.evaluation import (
     EvaluationReport,
@@ -75,8 +75,10 @@ def train_model(
     progress: bool = False,
     bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
     on_progress: Callable[[str, float], None] | None = None,
+    warm_start: WarmStart | None = None,
 ) -> TrainedModel:
-    """Fit a describer; ``bank_reuse`` (see `bank_reuse_from`) skips HMMs fitted before."""
+    """Fit a describer; ``bank_reuse`` (see `bank_reuse_from`) skips HMMs fitted before, and
+    ``warm_start`` (see `warm_start_from`) starts the others from an earlier model's."""
     started = time.perf_counter()
     try:
         describer = Describer(
@@ -91,6 +93,7 @@ def train_model(
             [s.sentences for s in segments],
             groups=[s.session or s.clip for s in segments],
             bank_reuse=bank_reuse,
+            warm_start=warm_start,
             on_progress=on_progress,
         )
     except ValueError as e:
@@ -107,6 +110,7 @@ def train_model(
         # What each symbol's HMM was fitted from, so a later training can reuse it.
         "symbol_fit_keys": list(describer.bank.fit_keys_),
         "n_symbols_reused": int(describer.bank.reused_.sum()),
+        "n_symbols_warm_started": int(describer.bank.warm_started_.sum()),
         "meaning_authors": meaning_authors(describer, segments),
     }
     return TrainedModel(describer, feature_config, meta)
@@ -131,6 +135,23 @@ def meanings_with_authors(model: TrainedModel, min_authors: int) -> frozenset[tu
     if not isinstance(counts, dict):
         return frozenset()
     return frozenset(tuple(key.split()) for key, n in counts.items() if int(n) >= min_authors)
+
+
+def warm_start_from(
+    model: TrainedModel, previous_keys: Sequence[Hashable], keys: Sequence[Hashable]
+) -> WarmStart | None:
+    """``model`` as the warm start of a training on segments ``keys`` (any identity: database
+    ids, clip and times), ``previous_keys`` being the identities of the segments it was trained
+    on, in its order. None when its features are laid out otherwise."""
+    if feature_layout(model.features) != feature_layout(DEFAULT_FEATURES):
+        return None
+    symbol_of = {
+        previous_keys[i]: symbol
+        for symbol, members in enumerate(model.describer.symbol_segments)
+        for i in members
+        if i < len(previous_keys)
+    }
+    return model.describer.warm_start_from([symbol_of.get(key) for key in keys])
 
 
 def bank_reuse_from(model: TrainedModel) -> dict[str, dict[str, np.ndarray]]:
@@ -433,6 +454,7 @@ def evaluate_split(
     with_retrieval: bool = False,
     on_model: Callable[[str, TrainedModel], None] | None = None,
     bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    warm_start: WarmStart | None = None,
 ) -> list[EvaluationResult]:
     """Train each config on ``train_idx``, describe the ``test_idx`` segments, score top-k.
 
@@ -440,7 +462,7 @@ def evaluate_split(
     ``on_model(config name, model)`` sees each trained model (to describe more with it).
     ``with_retrieval`` adds the peers' rows on the same split: ``retrieval`` (nearest
     neighbours on segment summaries) and ``retrieval-rocket`` (on MiniRocket features);
-    ``bank_reuse`` as in `train_model`.
+    ``bank_reuse`` and ``warm_start`` (for all of ``segments``) as in `train_model`.
     """
     train_segments = [segments[i] for i in train_idx]
     seen = {normalise_sentence(s) for seg in train_segments for s in seg.sentences}
@@ -534,6 +556,7 @@ def evaluate_split(
             progress=progress,
             bank_reuse=bank_reuse,
             on_progress=on_progress,
+            warm_start=warm_start.subset(train_idx) if warm_start is not None else None,
         )
         if on_model is not None:
             on_model(config.name, model)

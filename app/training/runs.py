@@ -35,6 +35,7 @@ from app.annotation.models import Annotation, is_usable, segment_annotations
 from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput
 from app.jobs import service as job_service
+from app.learning.describer import WarmStart
 from app.learning.describer_config import PRESETS, DescriberConfig
 from app.learning.evaluation import accuracy_at_k, first_correct_rank
 from app.learning.text import normalise_sentence, tokenize
@@ -77,6 +78,8 @@ MIN_EVAL_CLIPS = 3
 TEST_FRACTION = 0.2
 EVAL_K = 5
 SEED = 0
+# How a run is judged when there are enough new clips: on those the active model never saw.
+FRESH_CLIPS = "clips the active model has not seen"
 FIT_CACHE_DIR = "fits"  # under the models directory: fitted HMMs by fit key
 PROGRESS_COMMIT_S = 0.5  # at most two progress commits a second while HMMs are fitted
 
@@ -403,8 +406,16 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
             models_dir / FIT_CACHE_DIR,
             fallback=pipeline.bank_reuse_from(previous[1]) if previous else None,
         )
+        # The others start from the active model's symbol that held most of their segments.
+        warm = (
+            pipeline.warm_start_from(
+                previous[1], previous[1].meta.get("segment_ids") or [], data.segment_ids
+            )
+            if previous
+            else None
+        )
         progress.enter("evaluate")
-        metrics = _evaluate(data, config, place, progress.evaluating, previous, reuse)
+        metrics = _evaluate(data, config, place, progress.evaluating, previous, reuse, warm)
 
         model = pipeline.train_model(
             data.segments,
@@ -416,6 +427,7 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
             scheduler_address=place.scheduler_address,
             bank_reuse=reuse,
             on_progress=progress.training,
+            warm_start=warm,
         )
         describer = model.describer
         metrics.update(
@@ -424,6 +436,7 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
             n_symbols=describer.n_symbols,
             n_words=len(describer.vocabulary),
             n_symbols_reused=int(model.meta["n_symbols_reused"]),
+            n_symbols_warm_started=int(model.meta["n_symbols_warm_started"]),
             hmm_fits_reused=reuse.hits,
             hmm_fits_made=reuse.stored,
             reused_from_version=previous[0].id if previous else None,
@@ -572,7 +585,7 @@ def _held_out_split(
         fresh = [k for k, s in enumerate(data.segments) if s.clip not in seen_clips]
         rest = [k for k in range(len(data.segments)) if k not in set(fresh)]
         if len(fresh) >= MIN_JUDGE_SEGMENTS and len(rest) >= MIN_EVAL_SEGMENTS:
-            return rest, fresh, "clips the active model has not seen"
+            return rest, fresh, FRESH_CLIPS
     train_idx, test_idx = pipeline.split_segments(
         data.segments, test_fraction=TEST_FRACTION, use_split_column=False, seed=SEED
     )
@@ -586,8 +599,13 @@ def _evaluate(
     on_progress: Callable[[str, float], None],
     previous: tuple[ModelVersion, TrainedModel] | None = None,
     bank_reuse: FitCache | None = None,
+    warm_start: WarmStart | None = None,
 ) -> dict[str, Any]:
-    """Metrics of a model trained without some clips, on those clips (as `evaluate` does)."""
+    """Metrics of a model trained without some clips, on those clips (as `evaluate` does).
+
+    The model is warm-started only when the test clips are ones the active model never saw:
+    a start from a model that trained on them would carry them into the judge's model.
+    """
     n_clips = len({s.clip for s in data.segments})
     if len(data.segments) < MIN_EVAL_SEGMENTS or n_clips < MIN_EVAL_CLIPS:
         return {
@@ -612,6 +630,7 @@ def _evaluate(
         scheduler_address=place.scheduler_address,
         on_progress=on_progress,
         bank_reuse=bank_reuse,
+        warm_start=warm_start if how == FRESH_CLIPS else None,
     )
     scores = {name: _plain(value) for name, value in result.as_dict().items()}
     scores["eval_n_symbols"] = scores.pop("n_symbols")  # of the model trained without the test

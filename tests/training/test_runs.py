@@ -337,8 +337,11 @@ def test_incremental_run_refits_everything_when_a_segment_is_added(session_facto
         )
     second = train(session_factory, settings)
     with session_factory() as session:
-        # The normaliser is fitted on all segments, so every symbol's inputs changed.
-        assert session.get(TrainingRun, second).metrics["n_symbols_reused"] == 0
+        metrics = session.get(TrainingRun, second).metrics
+    # The normaliser is fitted on all segments, so every symbol's inputs changed: none is
+    # reused, and each starts from the active model's symbol that held most of its segments.
+    assert metrics["n_symbols_reused"] == 0
+    assert 0 < metrics["n_symbols_warm_started"] <= metrics["n_symbols"]
 
 
 def test_hmm_bank_fit_with_reuse_equals_refit(rng):
@@ -527,3 +530,25 @@ def test_hmm_bank_fit_adds_what_it_fits_to_a_mutable_reuse_mapping(rng):
     frozen = {**cache}
     HMMBank(4, n_iter=5).fit(X + 1.0, lengths, symbols, reuse=MappingProxyType(frozen))
     assert len(frozen) == 3, "a read-only mapping is only read"
+
+
+def test_hmm_bank_warm_start_runs_warm_iter_from_the_start_and_never_beats_reuse(rng):
+    lengths = rng.integers(20, 40, size=6)
+    X = rng.normal(size=(int(lengths.sum()), 3)) + np.repeat(np.arange(6) % 3, lengths)[:, None]
+    symbols = np.arange(6) % 3
+    cold = HMMBank(4, n_iter=8, tol=0.0).fit(X, lengths, symbols)
+    starts = [cold.symbol_parameters(k) for k in range(3)]
+    starts[2] = {**starts[2], "means": starts[2]["means"][:2]}  # wrong shape: starts cold
+    warm = HMMBank(4, n_iter=8, warm_iter=2, tol=0.0).fit(X, lengths, symbols, warm_start=starts)
+    assert warm.warm_started_.tolist() == [True, True, False]
+    assert warm.n_iter_.tolist() == [2, 2, 8]
+    assert warm.fit_keys_[:2] != cold.fit_keys_[:2] and warm.fit_keys_[2] == cold.fit_keys_[2]
+    # Started where the cold fit ended, two more iterations do not lower the likelihood.
+    for k in range(2):
+        assert warm.log_likelihoods_[k][0] >= cold.log_likelihoods_[k][-1] - 1e-6
+    # A symbol whose cold key is cached is reused, not warm-started.
+    cache = {key: cold.symbol_parameters(k) for k, key in enumerate(cold.fit_keys_)}
+    again = HMMBank(4, n_iter=8, warm_iter=2, tol=0.0).fit(
+        X, lengths, symbols, reuse=cache, warm_start=starts
+    )
+    assert again.reused_.all() and not again.warm_started_.any()
