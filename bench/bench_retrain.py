@@ -13,7 +13,12 @@ grammar, labelled with their action):
    already segmented), warm cache: the incremental retrain, and a cold retrain of that same
    data, to compare time and held-out scores;
 4. ``--new`` sentences on new segments (``--new / 4`` new clips): the front end is fitted on
-   every segment, so every HMM's inputs change; warm cache and cold, to show that case too.
+   every segment, so every HMM's inputs change; warm cache and cold, and warm cache with the
+   model warm-started from the starting point's (`Describer.fit(warm_start=...)`: the earlier
+   states realigned, ``warm_iter`` iterations). The evaluation is not warm-started (its test
+   clips are ones that model trained on, so a run would not either). Whether the warm model is
+   as good: cold and warm-started models of the grown data scored on ``--unseen`` segments of
+   clips no model saw.
 
     .venv/bin/python bench/bench_retrain.py [--segments 1000] [--new 20]
 """
@@ -51,10 +56,19 @@ def make_segments(
     return segments, features
 
 
+def identities(segments: list[PairsSegment]) -> list[tuple[str, float | None]]:
+    return [(s.clip, s.start_s) for s in segments]
+
+
 def retrain(
-    segments: list[PairsSegment], features: list[np.ndarray], cache: FitCache
-) -> tuple[float, dict[str, float]]:
-    """Seconds of the run's two fits, and the held-out scores."""
+    segments: list[PairsSegment],
+    features: list[np.ndarray],
+    cache: FitCache,
+    previous: tuple[pipeline.TrainedModel, list[PairsSegment]] | None = None,
+) -> tuple[float, dict[str, float], pipeline.TrainedModel]:
+    """Seconds of the run's two fits, the held-out scores and the model. With ``previous``
+    (a model and the segments it was trained on), the final model is warm-started from it; the
+    evaluation is not (its test clips are ones that model trained on, as a run would judge)."""
     config = PRESETS["default"]
     started = time.perf_counter()
     train_idx, test_idx = pipeline.split_segments(
@@ -63,17 +77,63 @@ def retrain(
     [result] = pipeline.evaluate_split(
         segments, features, train_idx, test_idx, [config], n_jobs=2, bank_reuse=cache
     )
-    pipeline.train_model(
-        segments, features, config, pipeline.DEFAULT_FEATURES, n_jobs=2, bank_reuse=cache
+    warm = (
+        pipeline.warm_start_from(previous[0], identities(previous[1]), identities(segments))
+        if previous
+        else None
+    )
+    model = pipeline.train_model(
+        segments,
+        features,
+        config,
+        pipeline.DEFAULT_FEATURES,
+        n_jobs=2,
+        bank_reuse=cache,
+        warm_start=warm,
     )
     seconds = time.perf_counter() - started
     cache.prune()
     report = result.report
-    return seconds, {
-        "acc1": report.accuracy_at_k[0],
-        "label": report.label_accuracy if report.label_accuracy is not None else float("nan"),
-        "fits": cache.stored,
-        "reused": cache.hits,
+    return (
+        seconds,
+        {
+            "acc1": report.accuracy_at_k[0],
+            "label": report.label_accuracy if report.label_accuracy is not None else float("nan"),
+            "fits": cache.stored,
+            "reused": cache.hits,
+            "warm": model.meta["n_symbols_warm_started"],
+        },
+        model,
+    )
+
+
+def unseen_scores(
+    train: tuple[list[PairsSegment], list[np.ndarray]],
+    test: tuple[list[PairsSegment], list[np.ndarray]],
+    previous: tuple[pipeline.TrainedModel, list[PairsSegment]] | None,
+) -> dict[str, float]:
+    """acc@1 and label acc on clips no model saw, of a model trained on ``train`` (cold, or
+    warm-started from ``previous``)."""
+    segments, features = train[0] + test[0], train[1] + test[1]
+    warm = (
+        pipeline.warm_start_from(previous[0], identities(previous[1]), identities(segments))
+        if previous
+        else None
+    )
+    n = len(train[0])
+    [result] = pipeline.evaluate_split(
+        segments,
+        features,
+        list(range(n)),
+        list(range(n, len(segments))),
+        [PRESETS["default"]],
+        n_jobs=2,
+        warm_start=warm,
+    )
+    label = result.report.label_accuracy
+    return {
+        "acc1": result.report.accuracy_at_k[0],
+        "label": float("nan") if label is None else label,
     }
 
 
@@ -81,6 +141,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--segments", type=int, default=1000)
     parser.add_argument("--new", type=int, default=20)
+    parser.add_argument("--unseen", type=int, default=300, help="segments of unseen clips")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     segments, features = make_segments(args.segments, rng)
@@ -94,20 +155,27 @@ def main() -> int:
         more[i].sentences.append(unsaid[0] if unsaid else f"a person moves, take {i}")
     added, added_features = make_segments(args.new, rng, first_clip=args.segments)
     grown, grown_features = segments + added, features + added_features
+    unseen = make_segments(args.unseen, rng, first_clip=args.segments + args.new)
 
     rows: list[tuple[str, float, dict[str, float]]] = []
     with tempfile.TemporaryDirectory() as tmp:
         cache_dir = Path(tmp) / "fits"
 
-        def run(name: str, segs: list[PairsSegment], feats: list[np.ndarray], warm: bool) -> None:
+        def run(
+            name: str,
+            segs: list[PairsSegment],
+            feats: list[np.ndarray],
+            warm: bool,
+            previous: tuple[pipeline.TrainedModel, list[PairsSegment]] | None = None,
+        ) -> None:
             cache = FitCache(cache_dir if warm else Path(tmp) / f"cold-{len(rows)}")
-            seconds, scores = retrain(segs, feats, cache)
+            seconds, scores, _ = retrain(segs, feats, cache, previous)
             rows.append((name, seconds, scores))
             print(f"  {name}: {seconds:.1f} s", flush=True)
 
         run("full retrain (cold cache), the baseline", segments, features, warm=False)
         # Warm the shared cache with the run the next ones start from.
-        retrain(segments, features, FitCache(cache_dir))
+        _, _, start = retrain(segments, features, FitCache(cache_dir))
         run("same data again (warm cache)", segments, features, warm=True)
         run(f"+{args.new} sentences on existing segments (warm cache)", more, features, True)
         retrain(segments, features, FitCache(cache_dir))  # back to the starting point
@@ -121,18 +189,35 @@ def main() -> int:
         run(
             f"+{args.new} sentences on {args.new} new segments (cold)", grown, grown_features, False
         )
+        retrain(segments, features, FitCache(cache_dir))  # back to the starting point
+        run(
+            f"+{args.new} sentences on {args.new} new segments (warm cache + warm start)",
+            grown,
+            grown_features,
+            True,
+            (start, segments),
+        )
+        print("  scoring on unseen clips ...", flush=True)
+        cold_unseen = unseen_scores((grown, grown_features), unseen, None)
+        warm_unseen = unseen_scores((grown, grown_features), unseen, (start, segments))
     print(f"load average {os.getloadavg()[0]:.2f} at the end\n")
     base = rows[0][1]
     print(
         "| retrain | wall s | vs full retrain | HMMs fitted | HMMs reused "
-        "| held-out acc@1 | held-out label acc |"
+        "| model's symbols warm-started | held-out acc@1 | held-out label acc |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for name, seconds, scores in rows:
         print(
             f"| {name} | {seconds:.1f} | {seconds / base:.2f}x | {scores['fits']:.0f} "
-            f"| {scores['reused']:.0f} | {scores['acc1']:.3f} | {scores['label']:.3f} |"
+            f"| {scores['reused']:.0f} | {scores['warm']:.0f} | {scores['acc1']:.3f} "
+            f"| {scores['label']:.3f} |"
         )
+    print(f"\nThe grown data's model on {args.unseen} segments of clips no model saw:\n")
+    print("| model | acc@1 | label acc |")
+    print("|---|---:|---:|")
+    for name, scores in (("cold", cold_unseen), ("warm-started", warm_unseen)):
+        print(f"| {name} | {scores['acc1']:.3f} | {scores['label']:.3f} |")
     return 0
 
 
