@@ -224,6 +224,7 @@ def cmd_import(args: argparse.Namespace) -> int:
     from app.db import make_engine, make_session_factory
     from app.interchange import report
     from app.interchange import service as import_service
+    from app.jobs import queue as job_queue
 
     data = report.read_path(args.path)
     _apply_data_dir(args)
@@ -232,7 +233,12 @@ def cmd_import(args: argparse.Namespace) -> int:
         raise InvalidInput(f"no database in {settings.data_dir}: give the service's --data-dir")
     from tqdm import tqdm
 
-    engine = make_engine(settings.resolved_database_url)
+    url = settings.resolved_database_url
+    engine = make_engine(url)
+    # The clips it creates queue their renders: with the queue the worker waits on.
+    sessions = job_queue.bind(
+        make_session_factory(engine), job_queue.get_queue(settings.job_queue, url)
+    )
     bar = tqdm(desc="sentences", unit="sentence", disable=_quiet(args), leave=False)
 
     def progress(done: int, total: int) -> None:
@@ -240,7 +246,7 @@ def cmd_import(args: argparse.Namespace) -> int:
         bar.update(done - bar.n)
 
     try:
-        with make_session_factory(engine)() as session:
+        with sessions() as session:
             summary = import_service.import_annotations(
                 session=session,
                 media_dir=settings.media_dir,

@@ -108,6 +108,9 @@ class Settings(BaseSettings):
     job_lease_s: float = 60.0
     job_max_attempts: int = 3
     worker_poll_s: float = 1.0
+    # The job queue's backend (app.jobs.queue.BACKENDS): database = the jobs table, polled
+    # every worker_poll_s.
+    job_queue: str = "database"
     auto_train_threshold: int = 50  # new (segment, sentence) pairs that trigger a training run
     # ... or this many minutes after the last run, if a pair has arrived since (0 = off).
     auto_train_minutes: float = 0.0

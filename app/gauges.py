@@ -25,7 +25,7 @@ class DatabaseGauges(Collector):
 
     def collect(self) -> Iterator[Metric]:
         from app.db import utcnow
-        from app.jobs import service as job_service
+        from app.jobs import queue as job_queue
         from app.training.models import ModelVersion
 
         depth = GaugeMetricFamily(
@@ -39,7 +39,7 @@ class DatabaseGauges(Collector):
             f"{PREFIX}_active_model_version", "Id of the active model version (0: none yet)"
         )
         with self.session_factory() as session:
-            queue = job_service.queue_summary(session=session)
+            queue = job_queue.queue_of(session).summary(session=session)
             active_id = session.scalar(
                 select(ModelVersion.id).where(ModelVersion.is_active.is_(True))
             )

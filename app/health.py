@@ -18,7 +18,7 @@ from sqlalchemy.exc import SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app import __version__
-from app.jobs import service as job_service
+from app.jobs import queue as job_queue
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ def check_health(
     try:
         with session_factory() as session:
             session.execute(text("SELECT 1"))
-            oldest = job_service.oldest_queued_age_s(session=session)
+            oldest = job_queue.queue_of(session).oldest_wait_s(session=session)
     except SQLAlchemyError as e:
         log.error("health check: the database does not answer: %s", e)
         database = "down"

@@ -24,6 +24,7 @@ from app.db import make_engine, make_session_factory
 from app.errors import AppError
 from app.gauges import DatabaseGauges
 from app.health import Health, check_health
+from app.jobs import queue as job_queue
 from app.middleware import HttpEdge
 from app.migrate import head_revisions, upgrade
 from app.ratelimit import DescribeBudget, make_limiter
@@ -83,7 +84,9 @@ def create_app(settings: Settings | None = None, *, migrate: bool = True) -> Fas
     install_openapi(app)
     app.state.settings = settings
     app.state.engine = engine
-    app.state.session_factory = make_session_factory(engine)
+    app.state.session_factory = job_queue.bind(
+        make_session_factory(engine), job_queue.get_queue(settings.job_queue, url)
+    )
     # The limiter's own pool: a request holds its session's connection while it is counted, so
     # on one shared pool a crowd of submissions would leave none free for the count.
     limiter_engine = make_engine(url)

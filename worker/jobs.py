@@ -1,6 +1,6 @@
 """The worker's jobs: plain functions of a session and a claimed job (``worker/main.py`` claims
-and schedules them). Each commits its own changes and raises on failure, so the claim loop can
-record the error and retry."""
+and schedules them; ``job.payload`` is what the producer queued). Each commits its own changes
+and raises on failure, so the claim loop can record the error and retry."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ from app import metrics
 from app.clips import media
 from app.clips.models import Clip
 from app.clips.reading import motion_input
-from app.jobs.models import Job
+from app.jobs.queue import ClaimedJob
 from app.motion.bvh import read_bvh
 from app.training.place import RunPlace
 
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-def render(session: Session, job: Job, *, media_dir: Path) -> None:
+def render(session: Session, job: ClaimedJob, *, media_dir: Path) -> None:
     """Render the clip ``job.payload["clip_id"]`` to its MP4 and poster.
 
     The clip goes ``rendering`` -> ``ready`` (with ``video_path`` and ``poster_path``), or
@@ -79,7 +79,7 @@ def render(session: Session, job: Job, *, media_dir: Path) -> None:
     )
 
 
-def preview(session: Session, job: Job, *, media_dir: Path) -> None:
+def preview(session: Session, job: ClaimedJob, *, media_dir: Path) -> None:
     """Render the Describe upload ``job.payload["token"]``'s preview video (kept an hour)."""
     from app.clips import previews
 
@@ -88,7 +88,7 @@ def preview(session: Session, job: Job, *, media_dir: Path) -> None:
 
 
 def uncertainty(
-    session: Session, job: Job, *, models_dir: Path, media_dir: Path, min_authors: int = 1
+    session: Session, job: ClaimedJob, *, models_dir: Path, media_dir: Path, min_authors: int = 1
 ) -> None:
     """Score clips' uncertainty with model version ``job.payload["model_version"]`` (all its
     unscored rendered clips, or ``job.payload["clip_ids"]``), for the ``uncertain`` task
@@ -108,7 +108,7 @@ def uncertainty(
     log.info("uncertainty job done: %d clips scored", n_done)
 
 
-def stats(session: Session, job: Job) -> None:
+def stats(session: Session, job: ClaimedJob) -> None:
     """Compute the dataset statistics and store them as the latest snapshot (large datasets)."""
     from app.stats import service as stats_service
 
@@ -127,7 +127,7 @@ def run_place(settings: Settings) -> RunPlace:
     )
 
 
-def train(session: Session, job: Job, *, place: RunPlace) -> None:
+def train(session: Session, job: ClaimedJob, *, place: RunPlace) -> None:
     """Run the training run ``job.payload["run_id"]`` (the training service does the work)."""
     from app.training.runs import execute_run  # imports the learner only when training
 
@@ -139,7 +139,7 @@ def train(session: Session, job: Job, *, place: RunPlace) -> None:
 # --- after a worker died holding a job ----------------------------------------------------------
 
 
-def reclaim_render(session: Session, job: Job, *, failed: bool, media_dir: Path) -> None:
+def reclaim_render(session: Session, job: ClaimedJob, *, failed: bool, media_dir: Path) -> None:
     """The render's temporaries go; the clip waits again (or shows the failure)."""
     clip_id = int(job.payload["clip_id"])
     media.remove_stale_temporaries(media_dir, clip_id)
@@ -154,7 +154,7 @@ def reclaim_render(session: Session, job: Job, *, failed: bool, media_dir: Path)
     session.commit()
 
 
-def reclaim_train(session: Session, job: Job, *, failed: bool, place: RunPlace) -> None:
+def reclaim_train(session: Session, job: ClaimedJob, *, failed: bool, place: RunPlace) -> None:
     """The run's partial model files go; the run waits again (or shows the failure)."""
     from app.training.runs import interrupted
 

@@ -4,7 +4,9 @@ One loop per process: claim the oldest runnable job with a lease of ``job_lease_
 a thread while this (main) thread renews the lease every third of it and watches for signals,
 then record the outcome. A job that raises is retried after a growing delay until it has failed
 ``job_max_attempts`` times; then it stays ``failed`` with its error. The rules themselves
-(leases, attempts, ownership) live in :mod:`app.jobs.service`.
+(leases, attempts, ownership) live in the job queue's backend, which the worker sees only as
+:class:`app.jobs.queue.JobQueue`; an idle worker waits on it (polling every ``worker_poll_s``,
+or woken at once by a backend that can, such as ``job_queue = notify``).
 
 Shutdown: the first SIGTERM or SIGINT stops claiming and gives the running job
 ``SHUTDOWN_GRACE_S`` to finish; a job still running then (or at a second signal) is released
@@ -37,8 +39,8 @@ from app import metrics
 from app.clips.models import Clip
 from app.config import Settings, get_settings
 from app.db import make_engine, make_session_factory
-from app.jobs import service as job_service
-from app.jobs.models import Job
+from app.jobs import queue as job_queue
+from app.jobs.queue import ClaimedJob, JobQueue
 from app.logs import (
     LOG_FORMAT_ENV,
     LOG_LEVEL_ENV,
@@ -110,16 +112,13 @@ def queue_uncertainty_of_new_clips(
         .order_by(Clip.id)
         .limit(1)
     )
-    waiting = session.scalar(
-        select(Job.id)
-        .where(Job.kind == "uncertainty", Job.status.in_(("queued", "running")))
-        .limit(1)
-    )
-    if unscored is None or waiting is not None or last == (active, unscored):
+    if unscored is None or last == (active, unscored):
         return None
-    job_service.enqueue(session=session, kind="uncertainty", payload={"model_version": active})
-    session.commit()
-    return active, unscored
+    queued = job_queue.enqueue_unless_pending(
+        session=session, kind="uncertainty", payload={"model_version": active}
+    )
+    session.commit()  # either way: the check held the producers' turn until now
+    return None if queued is None else (active, unscored)
 
 
 def default_worker_id() -> str:
@@ -146,6 +145,8 @@ class Worker:
         Default :func:`job_arguments` of the settings.
     worker_id : str, optional
         Default ``hostname:pid``.
+    queue : JobQueue, optional
+        Default the queue bound to ``session_factory`` (:func:`app.jobs.queue.bind`).
     retry_base_s : float
         Delay before the first retry of a failed job (doubling per attempt).
     """
@@ -161,8 +162,10 @@ class Worker:
         retry_base_s: float = RETRY_BASE_S,
         shutdown_grace_s: float = SHUTDOWN_GRACE_S,
         reclaim_from: Iterable[str] = (),
+        queue: JobQueue | None = None,
     ) -> None:
         self.session_factory = session_factory
+        self.queue = job_queue.bound(session_factory) if queue is None else queue
         self.settings = settings
         self.functions = dict(JOB_FUNCTIONS if functions is None else functions)
         self.arguments = dict(job_arguments(settings) if arguments is None else arguments)
@@ -200,10 +203,12 @@ class Worker:
                 self.request_stop()
 
     def run(self) -> None:
-        """Claim and run jobs until a stop is requested; idle polls every ``worker_poll_s``."""
+        """Claim and run jobs until a stop is requested; an idle worker waits on the queue
+        for at most ``worker_poll_s``."""
         log.info(
-            "worker %s started: lease %.0f s, %d attempts, poll %.1f s, kinds %s",
+            "worker %s started: queue %s, lease %.0f s, %d attempts, poll %.1f s, kinds %s",
             self.worker_id,
+            self.queue.name,
             self.settings.job_lease_s,
             self.settings.job_max_attempts,
             self.settings.worker_poll_s,
@@ -223,7 +228,7 @@ class Worker:
                 break
             if not worked:
                 self.when_idle()
-                self._stop.wait(self.settings.worker_poll_s)
+                self.queue.wait(timeout_s=self.settings.worker_poll_s, stop=self._stop)
         log.info("worker %s stopped", self.worker_id)
 
     def reclaim(self) -> int:
@@ -231,7 +236,7 @@ class Worker:
         if not self.reclaim_from:
             return 0
         with self.session_factory() as session:
-            reclaimed = job_service.reclaim(
+            reclaimed = self.queue.reclaim(
                 session=session,
                 worker_ids=self.reclaim_from,
                 max_attempts=self.settings.job_max_attempts,
@@ -308,7 +313,7 @@ class Worker:
     def run_once(self) -> bool:
         """Claim one job and run it to its outcome; False if there was none to claim."""
         with self.session_factory() as session:
-            job = job_service.claim(
+            job = self.queue.claim(
                 session=session,
                 worker_id=self.worker_id,
                 lease_s=self.settings.job_lease_s,
@@ -317,26 +322,24 @@ class Worker:
             )
             if job is None:
                 return False
-            session.expunge(job)
         token = set_request_id(job.request_id)
         try:
             return self._run_claimed(job)
         finally:
             reset_request_id(token)
 
-    def _run_claimed(self, job: Job) -> bool:
+    def _run_claimed(self, job: ClaimedJob) -> bool:
         attempt = job.attempts
         started = time.perf_counter()
         outcome = self._execute(job)
         seconds = time.perf_counter() - started
         with self.session_factory() as session:
-            session.add(job)
             if outcome.status == "succeeded":
-                recorded = job_service.finish(session=session, job=job, worker_id=self.worker_id)
+                recorded = self.queue.finish(session=session, job=job, worker_id=self.worker_id)
                 status = "succeeded" if recorded else None
             elif outcome.status == "failed":
                 retry_in_s = min(RETRY_MAX_S, self.retry_base_s * 2 ** (attempt - 1))
-                status = job_service.fail(
+                status = self.queue.fail(
                     session=session,
                     job=job,
                     error=outcome.error or "unknown error",
@@ -349,7 +352,7 @@ class Worker:
                         f"failed, retry in {retry_in_s:g} s" if status == "queued" else "failed"
                     )
             else:
-                recorded = job_service.release(session=session, job=job, worker_id=self.worker_id)
+                recorded = self.queue.release(session=session, job=job, worker_id=self.worker_id)
                 status = "released" if recorded else None
         metrics.instruments().jobs.labels(
             kind=job.kind, outcome=_outcome_label(outcome.status, status)
@@ -371,7 +374,7 @@ class Worker:
             log.warning("job %d was taken over by another worker; outcome not recorded", job.id)
         return True
 
-    def _execute(self, job: Job) -> _Outcome:
+    def _execute(self, job: ClaimedJob) -> _Outcome:
         """Run the job's function in a thread; renew its lease here meanwhile."""
         function = self.functions.get(job.kind)
         if function is None:
@@ -384,10 +387,7 @@ class Worker:
             set_request_id(job.request_id)  # a new thread starts with an empty context
             try:
                 with self.session_factory() as session:
-                    own = session.get(Job, job.id)
-                    if own is None:
-                        raise LookupError(f"job {job.id} vanished")
-                    function(session, own, **kwargs)
+                    function(session, job, **kwargs)
                 result.append(_Outcome("succeeded"))
             except BaseException:  # the job's failure is data for the queue, not a crash here
                 result.append(_Outcome("failed", traceback.format_exc(limit=20)))
@@ -413,10 +413,10 @@ class Worker:
         thread.join()
         return result[0]
 
-    def _renew(self, job: Job) -> None:
+    def _renew(self, job: ClaimedJob) -> None:
         try:
             with self.session_factory() as session:
-                held = job_service.renew_lease(
+                held = self.queue.renew_lease(
                     session=session,
                     job=job,
                     worker_id=self.worker_id,
@@ -461,9 +461,11 @@ def main(*, watch_parent: bool = False, reclaim_from: Iterable[str] = ()) -> int
         metrics.use_multiprocess_dir(settings.data_dir / "metrics")
     import app.models  # noqa: F401  (the ORM needs every table the jobs' rows refer to)
 
-    engine = make_engine(settings.resolved_database_url)
+    url = settings.resolved_database_url
+    engine = make_engine(url)
+    queue = job_queue.get_queue(settings.job_queue, url)
     worker = Worker(
-        session_factory=make_session_factory(engine),
+        session_factory=job_queue.bind(make_session_factory(engine), queue),
         settings=settings,
         reclaim_from=reclaim_from,
     )
@@ -486,6 +488,7 @@ def main(*, watch_parent: bool = False, reclaim_from: Iterable[str] = ()) -> int
         # is back in the queue, so leave at once rather than wait for it.
         logging.shutdown()
         os._exit(0)
+    queue.close()
     engine.dispose()
     return 0
 

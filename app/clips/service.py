@@ -15,7 +15,7 @@ from app.clips.models import Clip
 from app.clips.reading import motion_input
 from app.db import get_or_404
 from app.errors import InvalidInput, NotFound
-from app.jobs import service as job_service
+from app.jobs import queue as job_queue
 from app.motion.bvh import NO_LIMITS, BVHLimits, Motion, parse_bvh, write_bvh
 from app.motion.positions import (
     HUMANML3D_BVH_JOINTS,
@@ -139,8 +139,7 @@ def stage_clip(
     )
     session.add(clip)
     session.flush()
-    job_service.enqueue(session=session, kind="render", payload={"clip_id": clip.id})
-    session.flush()
+    job_queue.enqueue(session=session, kind="render", payload={"clip_id": clip.id})
     path = media_dir / relative
     _write_atomically(path, data)
     return clip, path

@@ -1,4 +1,5 @@
-"""Jobs for the worker, claimed with a lease: a worker that dies leaves a job that expires."""
+"""The ``jobs`` table: the database backends' queue and outbox (``app.jobs.database``). Private to
+app/jobs: everyone else goes through ``app.jobs.queue``."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ from sqlalchemy.orm import Mapped, mapped_column
 
 from app.db import Base, utcnow
 
-JOB_KINDS = frozenset({"render", "train", "stats", "uncertainty", "preview"})
 JOB_STATUSES = frozenset({"queued", "running", "succeeded", "failed"})
 
 

@@ -170,18 +170,12 @@ def _payload(session: Session, head: _SnapshotHead) -> dict[str, Any]:
 
 def _refresh_if_old(session: Session, head: _SnapshotHead | None) -> bool:
     """Queue a ``stats`` job when the snapshot is missing or old; True while one is pending."""
-    from app.jobs import service as job_service
-    from app.jobs.models import Job
+    from app.jobs import queue as job_queue
 
-    pending = session.scalar(
-        select(Job.id).where(Job.kind == "stats", Job.status.in_(["queued", "running"])).limit(1)
-    )
-    if pending is not None:
-        return True
     if head is not None and utcnow() - head.computed_at <= SNAPSHOT_MAX_AGE:
-        return False
-    job_service.enqueue(session=session, kind="stats", payload={})
-    session.commit()
+        return job_queue.is_pending(session=session, kind="stats")
+    job_queue.enqueue_unless_pending(session=session, kind="stats", payload={})
+    session.commit()  # the job, if queued; and the producers' turn the check held ends
     return True
 
 

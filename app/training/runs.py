@@ -34,7 +34,7 @@ from app.annotation import pairs as pairs_service
 from app.annotation.models import Annotation, is_usable, segment_annotations
 from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput
-from app.jobs import service as job_service
+from app.jobs import queue as job_queue
 from app.learning.describer import WarmStart
 from app.learning.describer_config import PRESETS, DescriberConfig
 from app.learning.evaluation import accuracy_at_k, first_correct_rank
@@ -126,7 +126,7 @@ def create_run(
     )
     session.add(run)
     session.flush()
-    job_service.enqueue(session=session, kind="train", payload={"run_id": run.id})
+    job_queue.enqueue(session=session, kind="train", payload={"run_id": run.id})
     session.commit()
     log.info("training run %d queued (%s, %s, %d pairs)", run.id, config, trigger, n_pairs)
     return run

@@ -14,7 +14,7 @@ from sqlalchemy import select, text, update
 from sqlalchemy.orm import Session
 
 from app.errors import AppError, Conflict, NotFound
-from app.jobs import service as job_service
+from app.jobs import queue as job_queue
 from app.training.models import ModelVersion
 from app.training.pipeline import TrainedModel, load_trained_model
 
@@ -62,7 +62,7 @@ def queue_uncertainty_refresh(
     payload: dict[str, Any] = {"model_version": version_id}
     if clip_ids is not None:
         payload["clip_ids"] = [int(i) for i in clip_ids]
-    job_service.enqueue(session=session, kind="uncertainty", payload=payload)
+    job_queue.enqueue(session=session, kind="uncertainty", payload=payload)
 
 
 def activate(*, session: Session, version_id: int, models_dir: Path | None = None) -> ModelVersion:

@@ -21,7 +21,7 @@ from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.demo.synthetic import make_clip
 from app.errors import InvalidInput
-from app.jobs import service as job_service
+from app.jobs.database import DatabaseQueue
 from app.jobs.models import Job
 from tests.utils import REPO_ROOT
 from tests.utils.media import probe
@@ -45,16 +45,19 @@ def upload(session_factory, settings, data: bytes, name: str = "clip.bvh") -> tu
         return clip.id, int(job_id)
 
 
+QUEUE = DatabaseQueue()  # the rules of the jobs table, which every database backend keeps
+
+
 def add_jobs(session_factory, n: int, kind: str = "render", max_attempts: int = 3) -> list[int]:
     with session_factory() as session:
         added = [
-            job_service.enqueue(
+            QUEUE.enqueue(
                 session=session, kind=kind, payload={"clip_id": i}, max_attempts=max_attempts
             )
             for i in range(n)
         ]
         session.commit()
-        return [job.id for job in added]
+        return added
 
 
 def get_job(session_factory, job_id: int) -> Job:
@@ -149,18 +152,19 @@ def test_render_job_of_deleted_clip_does_nothing(session_factory, settings, rng)
 def test_claim_expired_lease_reclaimed_by_other_worker(session_factory):
     (job_id,) = add_jobs(session_factory, 1)
     with session_factory() as session:
-        a = job_service.claim(session=session, worker_id="A", lease_s=0.3)
+        a = QUEUE.claim(session=session, worker_id="A", lease_s=0.3)
         assert a is not None and a.id == job_id and a.attempts == 1
-        assert job_service.claim(session=session, worker_id="B", lease_s=60) is None  # leased
+        assert QUEUE.claim(session=session, worker_id="B", lease_s=60) is None  # leased
     time.sleep(0.4)
     with session_factory() as session:
-        b = job_service.claim(session=session, worker_id="B", lease_s=60)
-        assert b is not None and b.id == job_id
-        assert (b.attempts, b.locked_by, b.status) == (2, "B", "running")
+        b = QUEUE.claim(session=session, worker_id="B", lease_s=60)
+        assert b is not None and b.id == job_id and b.attempts == 2
+        row = session.get(Job, job_id, populate_existing=True)
+        assert (row.attempts, row.locked_by, row.status) == (2, "B", "running")
         # A woke up: it can neither renew nor finish a job that is B's now.
-        assert not job_service.renew_lease(session=session, job=a, worker_id="A", lease_s=60)
-        assert not job_service.finish(session=session, job=a, worker_id="A")
-        assert job_service.finish(session=session, job=b, worker_id="B")
+        assert not QUEUE.renew_lease(session=session, job=a, worker_id="A", lease_s=60)
+        assert not QUEUE.finish(session=session, job=a, worker_id="A")
+        assert QUEUE.finish(session=session, job=b, worker_id="B")
     job = get_job(session_factory, job_id)
     assert (job.status, job.attempts, job.locked_by) == ("succeeded", 2, "B")
 
@@ -194,10 +198,10 @@ def test_job_failing_max_attempts_ends_failed(session_factory, settings):
 def test_claim_fails_job_whose_last_attempt_died(session_factory):
     (job_id,) = add_jobs(session_factory, 1, max_attempts=1)
     with session_factory() as session:
-        assert job_service.claim(session=session, worker_id="A", lease_s=0.1) is not None
+        assert QUEUE.claim(session=session, worker_id="A", lease_s=0.1) is not None
     time.sleep(0.2)  # A died: its lease runs out on its one and only attempt
     with session_factory() as session:
-        assert job_service.claim(session=session, worker_id="B", lease_s=60) is None
+        assert QUEUE.claim(session=session, worker_id="B", lease_s=60) is None
     job = get_job(session_factory, job_id)
     assert (job.status, job.attempts) == ("failed", 1)
     assert "lease expired on the last attempt" in (job.last_error or "")
@@ -213,7 +217,7 @@ def test_worker_renews_lease_while_job_runs(session_factory, settings):
         end = time.monotonic() + 3.5 * lease_s
         while time.monotonic() < end:
             with session_factory() as other:
-                stolen.append(job_service.claim(session=other, worker_id="B", lease_s=60))
+                stolen.append(QUEUE.claim(session=other, worker_id="B", lease_s=60))
                 leases.add(other.get(Job, job_id).lease_until)
             time.sleep(0.1)
 
@@ -268,9 +272,7 @@ def test_concurrent_claims_take_each_job_once(session_factory):
         try:
             barrier.wait()
             with session_factory() as session:
-                while (
-                    job := job_service.claim(session=session, worker_id=name, lease_s=60)
-                ) is not None:
+                while (job := QUEUE.claim(session=session, worker_id=name, lease_s=60)) is not None:
                     claimed.append((name, job.id))
         except BaseException as e:  # reported below; a thread's exception is otherwise lost
             errors.append(e)
@@ -291,7 +293,7 @@ def test_concurrent_claims_take_each_job_once(session_factory):
 
 def test_train_job_dispatches_to_training_runs(session_factory, settings):
     with session_factory() as session:
-        job_service.enqueue(session=session, kind="train", payload={"run_id": 999_999})
+        QUEUE.enqueue(session=session, kind="train", payload={"run_id": 999_999})
         session.commit()
     worker = Worker(
         session_factory=session_factory,

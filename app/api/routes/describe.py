@@ -22,7 +22,7 @@ from app.clips import previews
 from app.clips import service as clip_service
 from app.deps import SessionDep, SettingsDep, app_root
 from app.errors import InvalidInput
-from app.jobs import service as job_service
+from app.jobs import queue as job_queue
 from app.routing import MULTIPART_OVERHEAD_BYTES, UPLOAD, GuardedRoute, body_limit
 from app.training import serving
 from app.training.schemas import DescriptionPublic, PreviewPublic
@@ -250,7 +250,7 @@ async def describe(
         )
 
         def queue() -> None:
-            job_service.enqueue(session=session, kind="preview", payload={"token": stored.token})
+            job_queue.enqueue(session=session, kind="preview", payload={"token": stored.token})
             session.commit()
 
         await anyio.to_thread.run_sync(queue)
