@@ -9,7 +9,10 @@ functions and under ``if TYPE_CHECKING:``. The rules:
 - app.api and app.web are the edges: nothing else imports them (app.main, which mounts them, may),
   and neither imports the other;
 - the pure core (app.motion, app.learning) imports no web, database or service library and no
-  app module outside the core.
+  app module outside the core;
+- the job queue is an interface: outside app.jobs, only app.jobs.queue is imported (app.models,
+  which gathers every table for Alembic, may import app.jobs.models), and no SQL string outside
+  app/jobs names the ``jobs`` table.
 
 Each rule is also run on a made-up offender, so a rule that cannot fail is noticed.
 """
@@ -17,6 +20,7 @@ Each rule is also run on a made-up offender, so a rule that cannot fail is notic
 from __future__ import annotations
 
 import ast
+import re
 from collections import defaultdict
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -29,6 +33,11 @@ PACKAGES = ("app", "worker")
 EDGES = ("app.api", "app.web")
 EDGE_MOUNT = frozenset({"app.main"})  # builds the application from both edges
 CORE = ("app.motion", "app.learning")
+JOBS = "app.jobs"
+JOBS_INTERFACE = frozenset({"app.jobs", "app.jobs.queue"})  # what the rest may import of app.jobs
+TABLE_REGISTRY = "app.models"  # imports every domain's tables for Alembic and the tests
+# SQL that reads or writes a table named jobs: "FROM jobs", "UPDATE jobs", "INTO jobs", ...
+JOBS_TABLE_SQL = re.compile(r"\b(from|join|into|update|table|truncate)\s+\"?jobs\b", re.IGNORECASE)
 NOT_IN_CORE = frozenset(
     {
         "sqlalchemy",
@@ -236,11 +245,58 @@ def core_imports(graph: Mapping[str, list[Import]]) -> list[str]:
     return problems
 
 
+def job_queue_imports(graph: Mapping[str, list[Import]]) -> list[str]:
+    """Imports of app.jobs' backends or table from outside app.jobs: everyone else goes through
+    app.jobs.queue, so that a new backend is one module of app/jobs."""
+    problems = []
+    for module, imports in sorted(graph.items()):
+        if _within(module, JOBS):
+            continue
+        for i in imports:
+            if not _within(i.target, JOBS) or i.target in JOBS_INTERFACE:
+                continue
+            if module == TABLE_REGISTRY and i.target == f"{JOBS}.models":
+                continue
+            problems.append(
+                f"{module} imports {i.target} (line {i.line}): use app.jobs.queue, the job queue's"
+                " interface"
+            )
+    return problems
+
+
+def jobs_table_named(root: Path, packages: Iterable[str] = PACKAGES) -> list[str]:
+    """String constants outside app/jobs that name the jobs table: SQL text (``FROM jobs``), or
+    a ``table("jobs", ...)`` / ``Table("jobs", ...)`` construct."""
+    problems = []
+    for package in packages:
+        for path in sorted((root / package).rglob("*.py")):
+            module = _module_name(root, path)
+            if _within(module, JOBS):
+                continue
+            lines = set()
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), str(path))):
+                if isinstance(node, ast.Constant) and isinstance(node.value, str):
+                    if JOBS_TABLE_SQL.search(node.value):
+                        lines.add(node.lineno)
+                elif isinstance(node, ast.Call) and node.args:
+                    func = node.func
+                    name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+                    first = node.args[0]
+                    if name.lower() == "table" and getattr(first, "value", None) == "jobs":
+                        lines.add(node.lineno)
+            problems += [
+                f"{module} names the jobs table (line {line}): use app.jobs.queue"
+                for line in sorted(lines)
+            ]
+    return problems
+
+
 RULES = {
     "module cycles": module_cycles,
     "domain cycles": domain_cycles,
     "edge imports": edge_imports,
     "core imports": core_imports,
+    "job queue imports": job_queue_imports,
 }
 
 
@@ -252,6 +308,11 @@ def project() -> dict[str, list[Import]]:
 @pytest.mark.parametrize("rule", sorted(RULES))
 def test_the_project_keeps_the_rule(project, rule):
     problems = RULES[rule](project)
+    assert not problems, "\n".join(problems)
+
+
+def test_nothing_outside_app_jobs_names_the_jobs_table():
+    problems = jobs_table_named(ROOT)
     assert not problems, "\n".join(problems)
 
 
@@ -350,4 +411,44 @@ def test_a_core_module_importing_a_database_library_or_a_service_is_found(tmp_pa
     assert problems == [
         "app.learning.text imports app.errors (line 2): the core imports only itself",
         "app.motion.bvh imports sqlalchemy (line 2): the core is pure",
+    ]
+
+
+def test_an_import_of_the_job_table_or_a_backend_outside_app_jobs_is_found(tmp_path):
+    graph = write_project(
+        tmp_path,
+        {
+            "app.jobs.models": "class Job: ...\n",
+            "app.jobs.database": "from app.jobs.models import Job\n",
+            "app.jobs.queue": "from app.jobs import database\n",
+            "app.models": "import app.jobs.models\n",
+            "app.clips.service": "from app.jobs import queue as job_queue\n",
+            "app.stats.service": "def f():\n    from app.jobs.models import Job\n",
+            "worker.main": "from app.jobs.database import DatabaseQueue\n",
+        },
+    )
+    assert job_queue_imports(graph) == [
+        "app.stats.service imports app.jobs.models (line 2): use app.jobs.queue, the job queue's"
+        " interface",
+        "worker.main imports app.jobs.database (line 1): use app.jobs.queue, the job queue's"
+        " interface",
+    ]
+
+
+def test_sql_naming_the_jobs_table_outside_app_jobs_is_found(tmp_path):
+    write_project(
+        tmp_path,
+        {
+            "app.jobs.database": 'Q = "SELECT id FROM jobs"\n',
+            "app.stats.service": (
+                "from sqlalchemy import table, text\n"
+                'def f(s):\n    s.execute(text("select 1 from  jobs where kind = :k"))\n'
+                'J = table("jobs")\n'
+                'DOC = "the worker runs jobs from the queue"\n'
+            ),
+        },
+    )
+    assert jobs_table_named(tmp_path) == [
+        "app.stats.service names the jobs table (line 3): use app.jobs.queue",
+        "app.stats.service names the jobs table (line 4): use app.jobs.queue",
     ]
