@@ -109,7 +109,8 @@ class Settings(BaseSettings):
     job_max_attempts: int = 3
     worker_poll_s: float = 1.0
     # The job queue's backend (app.jobs.queue.BACKENDS): database = the jobs table, polled
-    # every worker_poll_s.
+    # every worker_poll_s; notify = the same table, and PostgreSQL's LISTEN/NOTIFY wakes an
+    # idle worker as soon as a job is committed (on SQLite the worker polls).
     job_queue: str = "database"
     auto_train_threshold: int = 50  # new (segment, sentence) pairs that trigger a training run
     # ... or this many minutes after the last run, if a pair has arrived since (0 = off).

@@ -39,10 +39,17 @@ __all__ = [
 _SESSION_KEY = "job_queue"  # in Session.info
 
 
+def _notify(database_url: str) -> JobQueue:
+    from app.jobs import pg_notify  # psycopg's listening side, only where chosen
+
+    return pg_notify.make_queue(database_url)
+
+
 # Setting value -> the backend for a database URL. A new backend is one module and one entry
 # here (its factory imported inside a function, so a process loads only the backend it uses).
 BACKENDS: dict[str, Callable[[str], JobQueue]] = {
     "database": lambda _url: DatabaseQueue(),
+    "notify": _notify,
 }
 _DEFAULT = DatabaseQueue()  # for sessions of an unbound factory
 
