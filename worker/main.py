@@ -206,11 +206,11 @@ class Worker:
         """Claim and run jobs until a stop is requested; an idle worker waits on the queue
         for at most ``worker_poll_s``."""
         log.info(
-            "worker %s started: queue %s, lease %.0f s, %d attempts, poll %.1f s, kinds %s",
+            "worker %s started: lease %.0f s, %d attempts, queue %s, poll %.1f s, kinds %s",
             self.worker_id,
-            self.queue.name,
             self.settings.job_lease_s,
             self.settings.job_max_attempts,
+            self.queue.name,
             self.settings.worker_poll_s,
             ",".join(sorted(self.functions)),
         )
