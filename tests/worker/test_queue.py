@@ -4,6 +4,10 @@ producer's transaction committed), queueing unless one is pending, choosing the 
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -18,6 +22,7 @@ from app.jobs import queue as job_queue
 from app.jobs.database import DatabaseQueue
 from app.jobs.models import Job
 from app.jobs.pg_notify import CHANNEL, NotifyQueue
+from tests.utils import REPO_ROOT
 from worker.main import Worker
 
 
@@ -251,3 +256,50 @@ def test_notify_listener_lost_falls_back_to_polling_then_listens_again(
     started = time.monotonic()
     notify_queue.wait(timeout_s=5.0, stop=stop)
     assert time.monotonic() - started < 1.0  # woken by the job, not by the timeout
+
+
+def test_notify_worker_process_claims_a_committed_job_before_its_poll(
+    notify_sessions, settings, database_url, tmp_path
+):
+    log = tmp_path / "worker.log"
+    env = {
+        **os.environ,
+        "MOTIONSCRIBE_DATA_DIR": str(settings.data_dir),
+        "DATABASE_URL": database_url,
+        "MOTIONSCRIBE_JOB_QUEUE": "notify",
+        "MOTIONSCRIBE_WORKER_POLL_S": "60",
+    }
+    with log.open("ab") as out:
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "worker.main"],
+            cwd=REPO_ROOT,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
+    try:
+        deadline = time.monotonic() + 30
+        while "started" not in log.read_text():
+            assert time.monotonic() < deadline and worker.poll() is None, log.read_text()
+            time.sleep(0.05)
+        time.sleep(1.0)  # past its first claim: idle and listening, for up to 60 s
+        with notify_sessions() as session:
+            job_id = job_queue.enqueue(session=session, kind="stats", payload={})
+            session.commit()
+        committed = time.monotonic()
+        while True:
+            with notify_sessions() as session:
+                status = session.get(Job, job_id).status
+            if status == "succeeded" or time.monotonic() - committed > 20:
+                break
+            time.sleep(0.05)
+        assert status == "succeeded", log.read_text()
+        print(f"committed -> succeeded: {time.monotonic() - committed:.2f} s (poll 60 s)")
+        worker.send_signal(signal.SIGTERM)
+        assert worker.wait(15) == 0
+    finally:
+        if worker.poll() is None:
+            worker.kill()
+    output = log.read_text()
+    assert "queue notify, poll 60.0 s" in output, output
+    assert f"job {job_id} stats -: succeeded" in output, output
