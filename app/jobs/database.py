@@ -119,6 +119,12 @@ class DatabaseQueue:
         payload: dict[str, Any],
         same: Sequence[str] = (),
     ) -> int | None:
+        missing = [key for key in same if key not in payload]
+        if missing:
+            raise InvalidInput(f"the payload has no {', '.join(missing)} to compare")
+        match = {k: payload[k] for k in same}
+        if self.is_pending(session=session, kind=kind, payload=match):
+            return None  # the common answer, found without taking the producers' turn
         # Producers of a kind take turns until they commit, so two cannot both see none pending
         # and both queue: PostgreSQL by an advisory lock on the kind, SQLite by its write lock
         # (a no-op UPDATE takes it, as app.training.versions.serialise_training does).
@@ -129,10 +135,7 @@ class DatabaseQueue:
             )
         else:
             session.execute(update(Job).where(Job.id < 0).values(id=Job.id))
-        missing = [key for key in same if key not in payload]
-        if missing:
-            raise InvalidInput(f"the payload has no {', '.join(missing)} to compare")
-        if self.is_pending(session=session, kind=kind, payload={k: payload[k] for k in same}):
+        if self.is_pending(session=session, kind=kind, payload=match):
             return None
         return self.enqueue(session=session, kind=kind, payload=payload)
 
