@@ -418,11 +418,11 @@ def main() -> int:
     old = old_scan_s(engine, args.old_repeats)
     from sqlalchemy.orm import Session
 
-    from app.stats import service as stats_service
+    from app.stats import snapshots
 
     with Session(engine) as session:  # what the worker's stats job does, timed once
         started = time.perf_counter()
-        snapshot = stats_service.compute_snapshot(session=session)
+        snapshot = snapshots.compute_snapshot(session=session)
         snapshot_s = time.perf_counter() - started
     print(
         f"stats snapshot (the worker's job): {snapshot_s:.1f} s for "

@@ -110,9 +110,9 @@ def uncertainty(
 
 def stats(session: Session, job: ClaimedJob) -> None:
     """Compute the dataset statistics and store them as the latest snapshot (large datasets)."""
-    from app.stats import service as stats_service
+    from app.stats import snapshots
 
-    stats_service.compute_snapshot(session=session)
+    snapshots.compute_snapshot(session=session)
 
 
 def run_place(settings: Settings) -> RunPlace:

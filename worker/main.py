@@ -68,6 +68,7 @@ RECLAIM_FUNCTIONS: dict[str, JobFunction] = {
     "train": jobs.reclaim_train,
 }
 SHUTDOWN_GRACE_S = 5.0
+STATS_CHECK_S = 15.0  # how often an idle worker looks for a stale statistics snapshot
 UNCERTAINTY_CHECK_S = 30.0  # how often an idle worker looks for clips the model has not scored
 PREVIEW_SWEEP_S = 300.0  # how often an idle worker removes Describe previews over an hour old
 UNCERTAINTY_RETRY_S = 600.0  # before queueing again for a clip a job left unscored
@@ -179,6 +180,7 @@ class Worker:
         self._abandon = threading.Event()
         self._stop_time = 0.0
         self._next_uncertainty_check = 0.0
+        self._next_stats_check = 0.0
         self._next_preview_sweep = 0.0
         self._last_uncertainty_queue: tuple[tuple[int, int], float] | None = None
 
@@ -263,9 +265,10 @@ class Worker:
         return len(reclaimed)
 
     def when_idle(self) -> None:
-        """What the worker does between jobs: remove Describe previews over an hour old, score
-        new clips' uncertainty under the active model, and queue a timed training run when one
-        is due (``auto_train_minutes``).
+        """What the worker does between jobs: remove Describe previews over an hour old, queue
+        a new statistics snapshot of a large dataset when the latest is stale, score new clips'
+        uncertainty under the active model, and queue a timed training run when one is due
+        (``auto_train_minutes``).
         A failure is logged; the claim loop goes on."""
         now = time.monotonic()
         if "preview" in self.functions and now >= self._next_preview_sweep:
@@ -276,6 +279,15 @@ class Worker:
                 previews.remove_expired(self.settings.media_dir)
             except OSError:
                 log.exception("could not remove expired Describe previews")
+        if "stats" in self.functions and now >= self._next_stats_check:
+            self._next_stats_check = now + STATS_CHECK_S
+            from app.stats import snapshots
+
+            try:
+                with self.session_factory() as session:
+                    snapshots.queue_if_stale(session=session)
+            except SQLAlchemyError:
+                log.exception("could not check the statistics snapshot")
         if "uncertainty" in self.functions and now >= self._next_uncertainty_check:
             self._next_uncertainty_check = now + UNCERTAINTY_CHECK_S
             # What the last call queued is remembered for UNCERTAINTY_RETRY_S: a job that left

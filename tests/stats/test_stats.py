@@ -7,7 +7,7 @@ from app.annotation.models import Annotation, Segment
 from app.clips import service as clip_service
 from app.demo.synthetic import make_clip
 from app.stats import measures as stats
-from app.stats import service as stats_service
+from app.stats import records
 from app.stats.measures import Bin, SegmentRecord, SentenceRecord
 from tests.utils import make_user
 
@@ -305,7 +305,7 @@ def test_read_stats_of_a_large_dataset_from_the_worker_snapshot(
     add_agreement_data(session_factory, settings)
     live = client.get(URL, headers=admin).json()
     assert live["as_of"] is None and live["refreshing"] is False
-    monkeypatch.setattr(stats_service, "LIVE_LIMIT", 5)  # 12 sentences count as a large dataset
+    monkeypatch.setattr(records, "LIVE_LIMIT", 5)  # 12 sentences count as a large dataset
 
     first = client.get(URL, headers=admin).json()
     assert first["counts"] == live["counts"]  # by index, the same numbers
@@ -313,11 +313,16 @@ def test_read_stats_of_a_large_dataset_from_the_worker_snapshot(
     assert first["vocabulary_size"] == 0  # nothing computed yet
     client.get(URL, headers=admin)
     with session_factory() as session:
-        queued = session.query(Job).filter_by(kind="stats").all()
-        assert [j.status for j in queued] == ["queued"]  # asked twice, queued once
+        # Reading the statistics writes nothing: the idle worker queues the snapshot.
+        assert session.query(Job).filter_by(kind="stats").count() == 0
     worker = Worker(
         session_factory=session_factory, settings=settings, functions={"stats": jobs.stats}
     )
+    worker.when_idle()
+    worker.when_idle()  # checked again at once: not due, and one is pending anyway
+    with session_factory() as session:
+        queued = session.query(Job).filter_by(kind="stats").all()
+        assert [j.status for j in queued] == ["queued"]
     assert worker.run_once() and not worker.run_once()
     review = client.get("/api/v1/review/summary", headers=admin).json()
     assert [f["annotator"] for f in review["flagged"]] == ["odd"]
