@@ -60,7 +60,7 @@ def main() -> int:
         ten = [str(p) for p in sorted(clips.glob("dataset-1_*_angry_001.bvh"))[:10]]
         describe = [python, "-m", "app.cli", "describe", str(model)]
         eager = [
-            python, "-c", EAGER + "import sys; from app.cli import main; "
+            python, "-c", EAGER + "import sys; from app.cli.main import main; "
             f"sys.exit(main(['describe', {str(model)!r}, {one[0]!r}]))",
         ]  # fmt: skip
         rows = [

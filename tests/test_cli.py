@@ -7,7 +7,7 @@ import shutil
 import numpy as np
 import pytest
 
-from app.cli import main
+from app.cli.main import main
 from tests.utils import written_with_subject
 
 ACTIONS = ("walk", "bow", "byebye", "run")
@@ -182,7 +182,7 @@ def test_describe_loads_no_training_stack(bandai_subset, tmp_path):
                  str(bandai_subset["train"]), "--out", str(model), "-q"]) == 0  # fmt: skip
     clip = bandai_subset["clips"] / f"dataset-1_walk_{TEST_STYLE}_001.bvh"
     probe = (
-        "import sys, json; from app.cli import main; "
+        "import sys, json; from app.cli.main import main; "
         f"code = main(['describe', {str(model)!r}, {str(clip)!r}, '--json']); "
         "heavy = sorted(m for m in ('hmmlearn', 'sklearn', 'numba', 'joblib', 'scipy.stats', "
         "'scipy.optimize', 'scipy.ndimage', 'dask') if m in sys.modules); "

@@ -11,7 +11,8 @@ import sys
 import pytest
 
 from app import __version__
-from app.cli import build_parser, log_level, main
+from app.cli.main import build_parser, main
+from app.cli.options import log_level
 
 
 def _parsers(parser: argparse.ArgumentParser, name: str = "motionscribe"):

@@ -14,7 +14,7 @@ import pytest
 import yaml
 from sqlalchemy.engine import make_url
 
-from app.cli import build_parser
+from app.cli.main import build_parser
 from app.config import Settings
 
 ROOT = Path(__file__).resolve().parent.parent

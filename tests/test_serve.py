@@ -239,7 +239,7 @@ def test_serve_socket_turns_nagle_off_for_each_connection():
     import asyncio
     import socket
 
-    from app.cli import _listen
+    from app.cli.processes import _listen
 
     async def nodelay_of_accepted(sock: socket.socket) -> int:
         accepted: asyncio.Future[int] = asyncio.get_running_loop().create_future()

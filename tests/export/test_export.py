@@ -7,9 +7,9 @@ import zipfile
 import numpy as np
 import pytest
 
-from app import cli
 from app.annotation.models import Annotation, Segment
 from app.annotation.pairs import EXPORT_COLUMNS
+from app.cli.main import main
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
@@ -222,9 +222,9 @@ def test_export_round_trip_through_motionscribe_train_and_evaluate(
     capsys.readouterr()
     model = tmp_path / "model.msm"
     args = ["--clips", str(export), "--annotations", str(pairs), "-q"]
-    assert cli.main(["train", *args, "--out", str(model)]) == 0, capsys.readouterr().err
+    assert main(["train", *args, "--out", str(model)]) == 0, capsys.readouterr().err
     assert model.is_file() and f"{n_segments} segments" in capsys.readouterr().out
-    status = cli.main(["evaluate", *args, "--test-fraction", "0.25", "-k", "3", "--json"])
+    status = main(["evaluate", *args, "--test-fraction", "0.25", "-k", "3", "--json"])
     out = capsys.readouterr().out
     assert status == 0, out
     results = json.loads(out)

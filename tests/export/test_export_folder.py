@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app import cli
 from app.annotation.models import Annotation, Segment
+from app.cli.main import main
 from app.clips import service as clip_service
 from app.clips.models import Clip
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
@@ -124,9 +124,9 @@ def test_export_folder_round_trips_through_train_and_evaluate(
     capsys.readouterr()
     model = tmp_path / "model.msm"
     args = ["--clips", str(out), "--annotations", str(pairs), "-q"]
-    assert cli.main(["train", *args, "--out", str(model)]) == 0, capsys.readouterr().err
+    assert main(["train", *args, "--out", str(model)]) == 0, capsys.readouterr().err
     assert model.is_file() and f"{n_segments} segments" in capsys.readouterr().out
-    status = cli.main(["evaluate", *args, "--test-fraction", "0.25", "-k", "3", "--json"])
+    status = main(["evaluate", *args, "--test-fraction", "0.25", "-k", "3", "--json"])
     printed = capsys.readouterr().out
     assert status == 0, printed
     default = {r["config"]: r for r in json.loads(printed)}["default"]

@@ -8,7 +8,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from app.cli import main
+from app.cli.main import main
 from app.config import get_settings
 from app.demo.synthetic import make_clip
 

@@ -3,7 +3,7 @@
 import pytest
 from fastapi.testclient import TestClient
 
-from app.cli import main
+from app.cli.main import main
 from app.config import Settings, get_settings
 from app.main import close_app, create_app
 

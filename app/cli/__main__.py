@@ -1,0 +1,5 @@
+"""``python -m app.cli``: the ``motionscribe`` command."""
+
+from app.cli.main import main
+
+raise SystemExit(main())
