@@ -304,11 +304,11 @@ class Worker:
                 log.exception("could not check for clips without an uncertainty")
         if self.settings.auto_train_minutes <= 0 or "train" not in self.functions:
             return
-        from app.training import runs as run_service  # the train job imports it too, lazily
+        from app.training import triggers as run_triggers  # the train job imports runs, lazily
 
         try:
             with self.session_factory() as session:
-                run = run_service.maybe_schedule_timed_run(
+                run = run_triggers.maybe_schedule_timed_run(
                     session=session, minutes=self.settings.auto_train_minutes
                 )
             if run is not None:

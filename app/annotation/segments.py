@@ -175,7 +175,8 @@ def _publish(session: Session, segments: Sequence[Segment], clip: Clip) -> list[
 
 
 # Called after new (segment, sentence) links are committed, with the session: the edge passes
-# training's trigger (`app.training.runs.auto_run_trigger`), so annotation never imports training.
+# training's trigger (`app.training.triggers.auto_run_trigger`), so annotation never imports
+# training.
 LinksChanged = Callable[[Session], None]
 
 

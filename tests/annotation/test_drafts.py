@@ -13,7 +13,7 @@ from app.annotation import task_settings
 from app.annotation.drafts import draft_at, provenance_of
 from app.annotation.models import Annotation, Segment, TaskSettings
 from app.clips.models import Clip
-from app.training import runs as run_service
+from app.training import run_dataset
 from app.training.dataset import read_pairs
 from tests.utils import make_user
 from tests.utils.annotation import DRAFT_PIECES as PIECES
@@ -215,7 +215,7 @@ def test_training_counts_accepted_drafts_by_policy_and_exports_carry_provenance(
 
     def learnt(drafts: str) -> list[list[tuple[str, str]]]:
         with session_factory() as session:
-            data = run_service.gather_dataset(
+            data = run_dataset.gather_dataset(
                 session=session, media_dir=settings.media_dir, drafts=drafts
             )
         return [list(zip(s.sentences, s.annotators, strict=True)) for s in data.segments]

@@ -11,8 +11,10 @@ from app.clips.models import Clip
 from app.errors import Conflict, InvalidInput
 from app.jobs.models import Job
 from app.learning.hmm_bank import HMMBank
-from app.training import pipeline
+from app.training import judging, pipeline, run_dataset
+from app.training import progress as run_progress
 from app.training import runs as run_service
+from app.training import triggers as run_triggers
 from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
@@ -106,7 +108,7 @@ def test_execute_run_trains_evaluates_and_activates_version(client, session_fact
     body = client.get(f"/api/v1/training-runs/{run_id}", headers=headers).json()
     assert body["status"] == "succeeded" and body["progress"] == 1.0 and body["error"] is None
     assert body["n_segments"] == 16 and body["n_pairs"] == 32
-    assert set(run_service.STAGE_SPANS) | {"total"} == set(body["timings"])
+    assert set(run_progress.STAGE_SPANS) | {"total"} == set(body["timings"])
     metrics = body["metrics"]
     assert metrics["evaluation"] == "held-out clips" and metrics["n_test_segments"] >= 1
     assert len(metrics["accuracy_at_k"]) == 5
@@ -131,7 +133,7 @@ def test_execute_run_trains_evaluates_and_activates_version(client, session_fact
 
 def test_execute_run_reports_progress_while_fitting(session_factory, settings, rng, monkeypatch):
     build_dataset(session_factory, settings, rng, clips_per_action=2)
-    monkeypatch.setattr(run_service, "PROGRESS_COMMIT_S", 0.0)  # commit every update
+    monkeypatch.setattr(run_progress, "PROGRESS_COMMIT_S", 0.0)  # commit every update
     seen = []
     with session_factory() as session:
         run_id = run_service.create_run(session=session, requested_by=None).id
@@ -256,7 +258,7 @@ def test_incremental_run_reuses_unchanged_symbols_equal_to_full_refit(
     with session_factory() as session:
         run = session.get(TrainingRun, second)
         version = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
-        data = run_service.gather_dataset(session=session, media_dir=settings.media_dir)
+        data = run_dataset.gather_dataset(session=session, media_dir=settings.media_dir)
     assert 0 < run.metrics["n_symbols_reused"] <= version.n_symbols
     incremental = pipeline.load_trained_model(settings.models_dir / version.path)
     full = pipeline.train_model(
@@ -375,12 +377,12 @@ def test_hmm_bank_fit_with_reuse_equals_refit(rng):
 def test_maybe_schedule_auto_run_after_threshold_new_pairs(session_factory, settings, rng):
     build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=2)  # 4 pairs
     with session_factory() as session:
-        assert run_service.maybe_schedule_auto_run(session=session, threshold=5) is None
-        assert run_service.maybe_schedule_auto_run(session=session, threshold=0) is None
-        run = run_service.maybe_schedule_auto_run(session=session, threshold=4)
+        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=5) is None
+        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=0) is None
+        run = run_triggers.maybe_schedule_auto_run(session=session, threshold=4)
         assert run is not None and run.trigger == "auto" and run.n_pairs == 4
         # One run at a time: nothing more while it is queued.
-        assert run_service.maybe_schedule_auto_run(session=session, threshold=1) is None
+        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=1) is None
         run_id = run.id
     with session_factory() as session:
         run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
@@ -390,11 +392,11 @@ def test_maybe_schedule_auto_run_after_threshold_new_pairs(session_factory, sett
         add_paired_clip(
             session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
         )
-        assert run_service.maybe_schedule_auto_run(session=session, threshold=3) is None  # 2 new
+        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=3) is None  # 2 new
         add_paired_clip(
             session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
         )
-        again = run_service.maybe_schedule_auto_run(session=session, threshold=3)
+        again = run_triggers.maybe_schedule_auto_run(session=session, threshold=3)
         assert again is not None and again.n_pairs == 8
         assert session.scalar(select(func.count()).select_from(Job).where(Job.kind == "train")) == 2
 
@@ -407,15 +409,15 @@ def test_timed_run_is_queued_when_due_and_a_pair_arrived(session_factory, settin
     build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=2)  # 4 pairs
     now = utcnow()
     with session_factory() as session:
-        assert run_service.maybe_schedule_timed_run(session=session, minutes=0, now=now) is None
-        first = run_service.maybe_schedule_timed_run(session=session, minutes=10, now=now)
+        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=0, now=now) is None
+        first = run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=now)
         assert first is not None and first.trigger == "auto" and first.n_pairs == 4  # none yet
-        assert run_service.maybe_schedule_timed_run(session=session, minutes=10, now=now) is None
+        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=now) is None
         first.status = "failed"  # done with, however it ended
         session.commit()
         later = now + timedelta(hours=1)
         # Due, but nothing new to learn from.
-        assert run_service.maybe_schedule_timed_run(session=session, minutes=10, now=later) is None
+        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=later) is None
     researcher, _ = make_user(session_factory, "researcher")
     annotator, _ = make_user(session_factory, "annotator")
     with session_factory() as session:
@@ -423,9 +425,9 @@ def test_timed_run_is_queued_when_due_and_a_pair_arrived(session_factory, settin
             session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
         )
         soon = now + timedelta(minutes=5)
-        assert run_service.maybe_schedule_timed_run(session=session, minutes=10, now=soon) is None
+        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=soon) is None
         due = now + timedelta(minutes=11)
-        again = run_service.maybe_schedule_timed_run(session=session, minutes=10, now=due)
+        again = run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=due)
         assert again is not None and again.n_pairs == 6
         assert session.scalar(select(func.count()).select_from(Job).where(Job.kind == "train")) == 2
 
@@ -459,7 +461,7 @@ def test_gather_dataset_skips_segments_too_short_to_learn(session_factory, setti
         short.annotations = list(segment.annotations)
         session.add(short)
         session.commit()
-        data = run_service.gather_dataset(session=session, media_dir=settings.media_dir)
+        data = run_dataset.gather_dataset(session=session, media_dir=settings.media_dir)
         assert data.segment_ids == [segment.id] and data.skipped == [short.id]
         assert data.n_pairs == 4
 
@@ -481,7 +483,7 @@ def test_run_with_too_few_held_out_segments_keeps_the_active_model(
     _, headers = make_user(session_factory, "researcher")
     body = client.get(f"/api/v1/training-runs/{second}", headers=headers).json()
     assert body["status"] == "succeeded" and body["activated"] is False
-    assert f"{run_service.MIN_JUDGE_SEGMENTS} are needed" in body["activation_reason"]
+    assert f"{judging.MIN_JUDGE_SEGMENTS} are needed" in body["activation_reason"]
     with session_factory() as session:
         kept = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
         assert kept is not None and not kept.is_active  # kept, and can be activated by hand
@@ -494,7 +496,7 @@ def test_worse_run_is_kept_inactive_and_a_better_one_replaces_it(
     client, session_factory, settings, rng, monkeypatch
 ):
     # Judge on the few held-out segments this small data set has (the rule, not its size).
-    monkeypatch.setattr(run_service, "MIN_JUDGE_SEGMENTS", 4)
+    monkeypatch.setattr(judging, "MIN_JUDGE_SEGMENTS", 4)
     build_dataset(session_factory, settings, rng, clips_per_action=4)
     good = train(session_factory, settings)
     # New clips: the runs below are judged on them, which no model has seen.

@@ -11,6 +11,7 @@ import threading
 from playwright.sync_api import expect
 from sqlalchemy import select
 
+from app.training import judging
 from app.training import runs as run_service
 from app.training import versions as version_service
 from app.training.models import TrainingRun
@@ -122,7 +123,7 @@ def test_kept_inactive_version_says_why_and_activates_by_hand(
     expect(run.locator(".badge.kept-inactive")).to_be_visible()
     run.locator("summary").click()
     expect(run.locator(".run-kept")).to_contain_text("Not activated: kept inactive")
-    expect(run.locator(".run-kept")).to_contain_text(f"{run_service.MIN_JUDGE_SEGMENTS} are needed")
+    expect(run.locator(".run-kept")).to_contain_text(f"{judging.MIN_JUDGE_SEGMENTS} are needed")
     # Too few clips to hold any out: the page says so instead of drawing an empty chart.
     expect(run.locator(".run-metrics-none")).to_contain_text("No test metrics")
     failed = page.locator("details.run[data-status=failed]")

@@ -14,7 +14,7 @@ from app.deps import SessionDep, SettingsDep
 from app.errors import InvalidInput
 from app.interchange import service as import_service
 from app.routing import UPLOAD, GuardedRoute, body_limit
-from app.training import runs as run_service
+from app.training import triggers as run_triggers
 
 router = APIRouter(route_class=GuardedRoute)
 
@@ -140,7 +140,7 @@ def import_annotations(
         ),
         commit=commit,
         imported_by=user.id,
-        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
+        on_links_changed=run_triggers.auto_run_trigger(settings.auto_train_threshold),
     )
     if summary.committed:
         response.status_code = status.HTTP_201_CREATED

@@ -11,7 +11,7 @@ from app.auth import ResearcherUser
 from app.bounds import DbInt
 from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
-from app.training import runs as run_service
+from app.training import triggers as run_triggers
 
 router = APIRouter(route_class=GuardedRoute)
 
@@ -31,7 +31,7 @@ def pair_clip(
         actions=body.actions,
         author=user,
         media_dir=settings.media_dir,
-        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
+        on_links_changed=run_triggers.auto_run_trigger(settings.auto_train_threshold),
     )[0]
 
 
@@ -46,5 +46,5 @@ def pair_clips(
         actions=body.actions,
         author=user,
         media_dir=settings.media_dir,
-        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
+        on_links_changed=run_triggers.auto_run_trigger(settings.auto_train_threshold),
     )

@@ -19,7 +19,7 @@ from app.auth import ResearcherUser
 from app.bounds import DbInt
 from app.deps import SessionDep, SettingsDep
 from app.routing import GuardedRoute
-from app.training import runs as run_service
+from app.training import triggers as run_triggers
 
 router = APIRouter(route_class=GuardedRoute)
 
@@ -38,7 +38,7 @@ def create_segment(
         clip_id=clip_id,
         author=user,
         segment_in=body,
-        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
+        on_links_changed=run_triggers.auto_run_trigger(settings.auto_train_threshold),
     )
 
 
@@ -92,7 +92,7 @@ def update_segment(
         session=session,
         segment_id=segment_id,
         segment_in=body,
-        on_links_changed=run_service.auto_run_trigger(settings.auto_train_threshold),
+        on_links_changed=run_triggers.auto_run_trigger(settings.auto_train_threshold),
     )
 
 

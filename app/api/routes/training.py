@@ -11,6 +11,7 @@ from app.bounds import MAX_DB_INT, DbInt
 from app.deps import SessionDep
 from app.routing import GuardedRoute
 from app.training import runs as run_service
+from app.training import triggers as run_triggers
 from app.training.schemas import TrainingRunCreate, TrainingRunPublic
 
 router = APIRouter(route_class=GuardedRoute)
@@ -29,7 +30,7 @@ def create_training_run(
 ) -> TrainingRunPublic:
     """Queue a training run on every segment with linked sentences (409 if there is none);
     while a run with the same config is queued, the answer is that run (200), not a second."""
-    run, created = run_service.request_run(
+    run, created = run_triggers.request_run(
         session=session, requested_by=user.id, config=(body or TrainingRunCreate()).config
     )
     if not created:
