@@ -1,6 +1,6 @@
 """Settings from the environment (prefix ``MOTIONSCRIBE_``) and ``.env``; read once, cached.
 
-Only main.py, db.py, cli.py, worker/main.py and migrations/env.py read settings; routes and pages
+Only main.py, db.py, cli/, worker/main.py and migrations/env.py read settings; routes and pages
 get them through ``SettingsDep`` (app/deps.py), the worker's jobs through ``worker.jobs.run_place``
 and ``job_arguments``; services and the core get plain values as arguments.
 """
