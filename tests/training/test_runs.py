@@ -1,4 +1,4 @@
-"""Training runs: queueing, the train job end to end, failures, incremental refits, auto-runs."""
+"""Training runs: queueing, the train job end to end, failures, incremental refits."""
 
 from __future__ import annotations
 
@@ -11,10 +11,9 @@ from app.clips.models import Clip
 from app.errors import Conflict, InvalidInput
 from app.jobs.models import Job
 from app.learning.hmm_bank import HMMBank
-from app.training import judging, pipeline, run_dataset
+from app.training import pipeline, run_dataset
 from app.training import progress as run_progress
 from app.training import runs as run_service
-from app.training import triggers as run_triggers
 from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
 from tests.utils import make_user
@@ -374,80 +373,6 @@ def test_hmm_bank_fit_with_reuse_equals_refit(rng):
     assert not other.reused_.any()
 
 
-def test_maybe_schedule_auto_run_after_threshold_new_pairs(session_factory, settings, rng):
-    build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=2)  # 4 pairs
-    with session_factory() as session:
-        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=5) is None
-        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=0) is None
-        run = run_triggers.maybe_schedule_auto_run(session=session, threshold=4)
-        assert run is not None and run.trigger == "auto" and run.n_pairs == 4
-        # One run at a time: nothing more while it is queued.
-        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=1) is None
-        run_id = run.id
-    with session_factory() as session:
-        run_service.execute_run(session=session, run_id=run_id, place=run_place(small(settings)))
-    researcher, _ = make_user(session_factory, "researcher")
-    annotator, _ = make_user(session_factory, "annotator")
-    with session_factory() as session:
-        add_paired_clip(
-            session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
-        )
-        assert run_triggers.maybe_schedule_auto_run(session=session, threshold=3) is None  # 2 new
-        add_paired_clip(
-            session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
-        )
-        again = run_triggers.maybe_schedule_auto_run(session=session, threshold=3)
-        assert again is not None and again.n_pairs == 8
-        assert session.scalar(select(func.count()).select_from(Job).where(Job.kind == "train")) == 2
-
-
-def test_timed_run_is_queued_when_due_and_a_pair_arrived(session_factory, settings, rng):
-    from datetime import timedelta
-
-    from app.db import utcnow
-
-    build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=2)  # 4 pairs
-    now = utcnow()
-    with session_factory() as session:
-        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=0, now=now) is None
-        first = run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=now)
-        assert first is not None and first.trigger == "auto" and first.n_pairs == 4  # none yet
-        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=now) is None
-        first.status = "failed"  # done with, however it ended
-        session.commit()
-        later = now + timedelta(hours=1)
-        # Due, but nothing new to learn from.
-        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=later) is None
-    researcher, _ = make_user(session_factory, "researcher")
-    annotator, _ = make_user(session_factory, "annotator")
-    with session_factory() as session:
-        add_paired_clip(
-            session, settings, "wave", rng, author_id=researcher.id, annotator_id=annotator.id
-        )
-        soon = now + timedelta(minutes=5)
-        assert run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=soon) is None
-        due = now + timedelta(minutes=11)
-        again = run_triggers.maybe_schedule_timed_run(session=session, minutes=10, now=due)
-        assert again is not None and again.n_pairs == 6
-        assert session.scalar(select(func.count()).select_from(Job).where(Job.kind == "train")) == 2
-
-
-def test_idle_worker_queues_the_timed_run(session_factory, settings, rng):
-    from worker.main import Worker
-
-    build_dataset(session_factory, settings, rng, actions=("walk",), clips_per_action=1)
-    off = Worker(session_factory=session_factory, settings=settings)
-    off.when_idle()  # auto_train_minutes is 0 by default: nothing
-    with session_factory() as session:
-        assert session.scalars(select(TrainingRun)).all() == []
-    timed = settings.model_copy(update={"auto_train_minutes": 30.0})
-    Worker(session_factory=session_factory, settings=timed).when_idle()
-    Worker(session_factory=session_factory, settings=timed).when_idle()  # one at a time
-    with session_factory() as session:
-        runs = session.scalars(select(TrainingRun)).all()
-    assert [(r.trigger, r.status) for r in runs] == [("auto", "queued")]
-
-
 def test_create_run_service_conflict_without_pairs(session_factory):
     with session_factory() as session, pytest.raises(Conflict):
         run_service.create_run(session=session, requested_by=None)
@@ -464,56 +389,6 @@ def test_gather_dataset_skips_segments_too_short_to_learn(session_factory, setti
         data = run_dataset.gather_dataset(session=session, media_dir=settings.media_dir)
         assert data.segment_ids == [segment.id] and data.skipped == [short.id]
         assert data.n_pairs == 4
-
-
-# --- no silent downgrades ------------------------------------------------------------------------
-def active_version(session_factory):
-    with session_factory() as session:
-        return session.scalar(select(ModelVersion).where(ModelVersion.is_active.is_(True)))
-
-
-def test_run_with_too_few_held_out_segments_keeps_the_active_model(
-    client, session_factory, settings, rng
-):
-    build_dataset(session_factory, settings, rng, clips_per_action=3)
-    first = train(session_factory, settings)
-    assert active_version(session_factory).run_id == first  # nothing to downgrade: activated
-    second = train(session_factory, settings)
-    assert active_version(session_factory).run_id == first
-    _, headers = make_user(session_factory, "researcher")
-    body = client.get(f"/api/v1/training-runs/{second}", headers=headers).json()
-    assert body["status"] == "succeeded" and body["activated"] is False
-    assert f"{judging.MIN_JUDGE_SEGMENTS} are needed" in body["activation_reason"]
-    with session_factory() as session:
-        kept = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
-        assert kept is not None and not kept.is_active  # kept, and can be activated by hand
-    response = client.post(f"/api/v1/models/{kept.id}/activate", headers=headers)
-    assert response.status_code == 200, response.text
-    assert active_version(session_factory).run_id == second
-
-
-def test_worse_run_is_kept_inactive_and_a_better_one_replaces_it(
-    client, session_factory, settings, rng, monkeypatch
-):
-    # Judge on the few held-out segments this small data set has (the rule, not its size).
-    monkeypatch.setattr(judging, "MIN_JUDGE_SEGMENTS", 4)
-    build_dataset(session_factory, settings, rng, clips_per_action=4)
-    good = train(session_factory, settings)
-    # New clips: the runs below are judged on them, which no model has seen.
-    build_dataset(session_factory, settings, rng, clips_per_action=1)
-    worse = train(session_factory, settings, config="paper")  # one symbol per segment
-    assert active_version(session_factory).run_id == good
-    with session_factory() as session:
-        run = session.get(TrainingRun, worse)
-        assert run.status == "succeeded" and run.metrics["activated"] is False
-        assert "is below the active version" in run.metrics["activation_reason"]
-        assert run.metrics["evaluation"] == "clips the active model has not seen"
-        assert run.metrics["compared_with"]["n_segments"] == 4
-    better = train(session_factory, settings)
-    with session_factory() as session:
-        run = session.get(TrainingRun, better)
-        assert run.metrics["activated"] is True, run.metrics["activation_reason"]
-    assert active_version(session_factory).run_id == better
 
 
 def test_hmm_bank_fit_adds_what_it_fits_to_a_mutable_reuse_mapping(rng):
