@@ -100,7 +100,7 @@ def test_serve_embedded_default_answers_healthz_and_tokens(tmp_path, clean_env):
         assert server.wait(timeout=30) == 0
         # INFO by default: the start line with the URL, one access line per request.
         output = server.stdout.read()
-        assert f" INFO __main__: listening on http://127.0.0.1:{port} (" in output, output
+        assert f" INFO app.cli.processes: listening on http://127.0.0.1:{port} (" in output, output
         # The HTTP stack it runs on (app/http_stack.py): uvicorn's C parser and loop by default.
         assert f"listening on http://127.0.0.1:{port} (httptools + uvloop, data " in output, output
         assert re.search(r"GET /api/v1/clips 200 [\d.]+ ms user=1 \[req=\w+\]", output), output
