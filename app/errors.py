@@ -2,7 +2,7 @@
 
 Core modules (app/motion, app/learning) raise ValueError or their own ValueError subclasses; the
 motion core's input errors (BVHParseError, RigMappingError) become InvalidInput in one place,
-``app.clips.reading.motion_input``, which services read motion inside. Other core errors are
+``app.clips.motion_input.motion_input``, which services read motion inside. Other core errors are
 turned into these classes on purpose at a service's boundary, so a bug in the core is never
 reported as bad input.
 """

@@ -36,7 +36,7 @@ import build_pairs_cmu  # noqa: E402
 from app.learning.describer_config import PRESETS  # noqa: E402
 from app.learning.evaluation import EvaluationReport  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
-from app.training import pipeline  # noqa: E402
+from app.training import evaluating  # noqa: E402
 from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402
 
 STYLE_FOLDS = (
@@ -112,7 +112,7 @@ def small_crowd(segments: list[PairsSegment]) -> tuple[list[PairsSegment], Folds
     return trimmed, iter(folds)
 
 
-def pooled(results: list[pipeline.EvaluationResult]) -> dict[str, float | None]:
+def pooled(results: list[evaluating.EvaluationResult]) -> dict[str, float | None]:
     """Fold results as one: means weighted by each fold's test segments."""
     weights = np.array([r.report.n_segments for r in results], dtype=float)
 
@@ -197,12 +197,12 @@ def print_row(name: str, config: str, row: dict[str, float | None], seconds: flo
 def evaluate(name, segments, features, folds, configs, fold_names=(), peer=True) -> None:  # type: ignore[no-untyped-def]
     """One row per config plus the retrieval peer, pooled over all folds, then (with more
     than one fold) one row per fold for each."""
-    per_config: dict[str, list[pipeline.EvaluationResult]] = {}
+    per_config: dict[str, list[evaluating.EvaluationResult]] = {}
     seconds: dict[str, float] = {}
     for train, test in folds:
         for config in (*configs, *([None] if peer else [])):  # None: the retrieval peer
             started = time.perf_counter()
-            results = pipeline.evaluate_split(
+            results = evaluating.evaluate_split(
                 segments,
                 features,
                 train,

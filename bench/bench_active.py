@@ -59,7 +59,7 @@ from app.annotation.task_scoring import (  # noqa: E402
 from app.learning.describer import Description  # noqa: E402
 from app.learning.describer_config import PRESETS  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
-from app.training import pipeline  # noqa: E402
+from app.training import evaluating, trained_model  # noqa: E402
 from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402
 
 CONFIG = PRESETS["default"].replace(probability_folds=0)
@@ -160,7 +160,7 @@ def collect(
             for j in order[i][: taken[i]]:
                 copy.add(pool[i].sentences[j])
             train.append(copy)
-        models: list[pipeline.TrainedModel] = []
+        models: list[trained_model.TrainedModel] = []
         label_acc, acc1 = train_and_score(
             train, test, [pool_features[i] for i in collected], test_features, seed, models
         )
@@ -185,12 +185,12 @@ def train_and_score(
     train_features: list[np.ndarray],
     test_features: list[np.ndarray],
     seed: int,
-    kept: list[pipeline.TrainedModel] | None = None,
+    kept: list[trained_model.TrainedModel] | None = None,
 ) -> tuple[float, float]:
     """(label acc, acc@1) on ``test`` of ``CONFIG`` trained on ``train``; the model goes to
     ``kept`` when given."""
     segments = train + test
-    result = pipeline.evaluate_split(
+    result = evaluating.evaluate_split(
         segments,
         train_features + test_features,
         list(range(len(train))),

@@ -35,7 +35,7 @@ from app.learning.describer_config import PRESETS
 from app.migrate import upgrade
 from app.motion.bvh import parse_bvh
 from app.motion.features import FeatureConfig, extract_features
-from app.training import pipeline, serving
+from app.training import describing, serving, trained_model
 from app.training import versions as version_service
 from app.training.models import ModelVersion
 from app.users import service as user_service
@@ -63,9 +63,9 @@ def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, s
     started = time.perf_counter()
     describer = Describer(config, n_jobs=2).fit(features, sentences)
     print(f"trained {describer.n_symbols} symbols in {time.perf_counter() - started:.1f} s")
-    path = pipeline.save_trained_model(
+    path = trained_model.save_trained_model(
         settings.models_dir / "bench.msm",
-        pipeline.TrainedModel(describer, FeatureConfig(), {}),
+        trained_model.TrainedModel(describer, FeatureConfig(), {}),
     )
     engine = make_engine(settings.resolved_database_url)
     with make_session_factory(engine)() as session:
@@ -95,7 +95,7 @@ def in_process(settings: Settings, data: bytes, repeats: int) -> dict[str, list[
         )  # type: ignore[misc]
     motion = parse_bvh(data)
     for _ in range(3):  # warm-up: numba kernels, caches
-        pipeline.describe_motion(model, motion, k=5)
+        describing.describe_motion(model, motion, k=5)
     for _ in range(repeats):
         t0 = time.perf_counter()
         with factory() as session:
@@ -107,7 +107,7 @@ def in_process(settings: Settings, data: bytes, repeats: int) -> dict[str, list[
                 k=5,
             )
         t1 = time.perf_counter()
-        pipeline.describe_motion(model, motion, k=5)
+        describing.describe_motion(model, motion, k=5)
         t2 = time.perf_counter()
         timings["service"].append(t1 - t0)
         timings["core"].append(t2 - t1)

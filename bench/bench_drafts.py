@@ -40,7 +40,7 @@ sys.path.insert(0, str(REPO / "bench"))
 from bench_active import data_sets, train_and_score, without_sentences  # noqa: E402
 
 from app.motion.features import FeatureConfig  # noqa: E402
-from app.training import pipeline  # noqa: E402
+from app.training import trained_model  # noqa: E402
 from app.training.dataset import (  # noqa: E402
     DRAFT_ACCEPTED,
     DRAFT_POLICIES,
@@ -66,7 +66,7 @@ def one_seed(
     order = rng.permutation(len(pool))
     n_first = max(2, int(round(seed_share * len(pool))))
     first, later = sorted(order[:n_first]), sorted(order[n_first:])
-    models: list[pipeline.TrainedModel] = []
+    models: list[trained_model.TrainedModel] = []
     train_and_score(
         [pool[i] for i in first],
         test,

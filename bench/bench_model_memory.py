@@ -44,21 +44,21 @@ CHILD = r"""
 import json, sys, time
 import numpy as np
 from app.demo.synthetic import make_motion
-from app.training import model_file, pipeline
+from app.training import describing, model_file, trained_model
 
 path, mode, describes = sys.argv[1], sys.argv[2], int(sys.argv[3])
 if mode in ("copy", "floor-copy"):
     load = model_file.load_model
     model_file.load_model = lambda p, **kw: load(p, mmap=False)
-    pipeline.load_model = model_file.load_model
+    trained_model.load_model = model_file.load_model
 motion = make_motion("walk", rng=np.random.default_rng(1), duration_s=10.0)
 started = time.perf_counter()
-model = pipeline.load_trained_model(path)
+model = trained_model.load_trained_model(path)
 load_s = time.perf_counter() - started
 times = []
 for _ in range(describes):
     t0 = time.perf_counter()
-    pipeline.describe_motion(model, motion, k=5)
+    describing.describe_motion(model, motion, k=5)
     times.append(time.perf_counter() - t0)
 print(json.dumps({"load_s": load_s, "first_ms": times[0] * 1e3,
                   "p50_ms": float(np.median(times[1:] or times)) * 1e3}), flush=True)
@@ -74,7 +74,7 @@ def train_model_file(path: Path, n_symbols: int) -> None:
     from app.learning.describer_config import PRESETS
     from app.motion.features import FeatureConfig, extract_features
     from app.training.dataset import PairsSegment
-    from app.training.pipeline import save_trained_model, train_model
+    from app.training.trained_model import save_trained_model, train_model
 
     rng = np.random.default_rng(0)
     motion = make_motion("walk", rng=rng, duration_s=10.0)

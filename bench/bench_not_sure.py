@@ -22,7 +22,7 @@ from bench_accuracy import DATA_SETS, DEFAULT, REPO, data_sets  # noqa: E402 (se
 
 from app.learning.evaluation import LabelIndex  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
-from app.training import pipeline  # noqa: E402
+from app.training import evaluating, trained_model  # noqa: E402
 
 THRESHOLDS = (0.5, 0.6, 0.7, 0.8, 0.9)
 
@@ -54,8 +54,8 @@ def main() -> int:
         for name, segments, features, folds, _ in data_sets(args.data, Path(tmp), args.only):
             top, right, flagged = [], [], []
             for train, test in folds:
-                models: list[pipeline.TrainedModel] = []
-                pipeline.evaluate_split(
+                models: list[trained_model.TrainedModel] = []
+                evaluating.evaluate_split(
                     segments,
                     features,
                     train,

@@ -2,8 +2,8 @@
 
 A training run (`app.training.runs.execute_run`) fits twice: the held-out evaluation (a model
 trained without a fifth of the clips, with its calibration folds) and the model itself (with
-its folds). This bench does exactly those two fits with `pipeline.evaluate_split` and
-`pipeline.train_model`, the default configuration, on a generated dataset of ``--segments``
+its folds). This bench does exactly those two fits with `evaluating.evaluate_split` and
+`trained_model.train_model`, the default configuration, on a generated dataset of ``--segments``
 segments (``--segments / 4`` clips of 4 segments, 13 actions, 3 sentences each from the demo
 grammar, labelled with their action):
 
@@ -36,7 +36,7 @@ import numpy as np
 from app.demo.synthetic import ACTIONS, DEMO_SENTENCES, make_motion
 from app.learning.describer_config import PRESETS
 from app.motion.features import FeatureConfig, extract_features
-from app.training import pipeline
+from app.training import evaluating, trained_model
 from app.training.dataset import PairsSegment
 from app.training.fit_cache import FitCache
 
@@ -64,29 +64,29 @@ def retrain(
     segments: list[PairsSegment],
     features: list[np.ndarray],
     cache: FitCache,
-    previous: tuple[pipeline.TrainedModel, list[PairsSegment]] | None = None,
-) -> tuple[float, dict[str, float], pipeline.TrainedModel]:
+    previous: tuple[trained_model.TrainedModel, list[PairsSegment]] | None = None,
+) -> tuple[float, dict[str, float], trained_model.TrainedModel]:
     """Seconds of the run's two fits, the held-out scores and the model. With ``previous``
     (a model and the segments it was trained on), the final model is warm-started from it; the
     evaluation is not (its test clips are ones that model trained on, as a run would judge)."""
     config = PRESETS["default"]
     started = time.perf_counter()
-    train_idx, test_idx = pipeline.split_segments(
+    train_idx, test_idx = evaluating.split_segments(
         segments, test_fraction=0.2, use_split_column=False, seed=0
     )
-    [result] = pipeline.evaluate_split(
+    [result] = evaluating.evaluate_split(
         segments, features, train_idx, test_idx, [config], n_jobs=2, bank_reuse=cache
     )
     warm = (
-        pipeline.warm_start_from(previous[0], identities(previous[1]), identities(segments))
+        trained_model.warm_start_from(previous[0], identities(previous[1]), identities(segments))
         if previous
         else None
     )
-    model = pipeline.train_model(
+    model = trained_model.train_model(
         segments,
         features,
         config,
-        pipeline.DEFAULT_FEATURES,
+        trained_model.DEFAULT_FEATURES,
         n_jobs=2,
         bank_reuse=cache,
         warm_start=warm,
@@ -110,18 +110,18 @@ def retrain(
 def unseen_scores(
     train: tuple[list[PairsSegment], list[np.ndarray]],
     test: tuple[list[PairsSegment], list[np.ndarray]],
-    previous: tuple[pipeline.TrainedModel, list[PairsSegment]] | None,
+    previous: tuple[trained_model.TrainedModel, list[PairsSegment]] | None,
 ) -> dict[str, float]:
     """acc@1 and label acc on clips no model saw, of a model trained on ``train`` (cold, or
     warm-started from ``previous``)."""
     segments, features = train[0] + test[0], train[1] + test[1]
     warm = (
-        pipeline.warm_start_from(previous[0], identities(previous[1]), identities(segments))
+        trained_model.warm_start_from(previous[0], identities(previous[1]), identities(segments))
         if previous
         else None
     )
     n = len(train[0])
-    [result] = pipeline.evaluate_split(
+    [result] = evaluating.evaluate_split(
         segments,
         features,
         list(range(n)),
@@ -166,7 +166,7 @@ def main() -> int:
             segs: list[PairsSegment],
             feats: list[np.ndarray],
             warm: bool,
-            previous: tuple[pipeline.TrainedModel, list[PairsSegment]] | None = None,
+            previous: tuple[trained_model.TrainedModel, list[PairsSegment]] | None = None,
         ) -> None:
             cache = FitCache(cache_dir if warm else Path(tmp) / f"cold-{len(rows)}")
             seconds, scores, _ = retrain(segs, feats, cache, previous)

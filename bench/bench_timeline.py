@@ -39,7 +39,7 @@ from app.learning.text import tokenize  # noqa: E402
 from app.learning.timeline import describe_timeline  # noqa: E402
 from app.motion.boundaries import suggest_boundaries  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
-from app.training import pipeline  # noqa: E402
+from app.training import trained_model  # noqa: E402
 from app.training.dataset import clip_features, load_segment_features, read_pairs  # noqa: E402
 
 TOLERANCE_S = 0.3
@@ -70,7 +70,7 @@ def joined_bandai(data: Path, draws: int) -> None:
     clips = data / "bandai-1"
     segments = read_pairs(pairs, split_column="split")
     train = [s for s in segments if s.split == "train"]
-    model = pipeline.train_model(
+    model = trained_model.train_model(
         train, load_segment_features(train, clips, FeatureConfig()), PRESETS["default"],
         FeatureConfig(), n_jobs=2,
     )  # fmt: skip
@@ -138,7 +138,7 @@ def cmu_long_clips(data: Path) -> None:
         segments = read_pairs(pairs)
     long = [s for s in segments if s.clip.startswith("001_")]
     train = [s for s in segments if not s.clip.startswith("001_")]
-    model = pipeline.train_model(
+    model = trained_model.train_model(
         train, load_segment_features(train, clips, FeatureConfig()), PRESETS["default"],
         FeatureConfig(), n_jobs=2,
     )  # fmt: skip

@@ -319,7 +319,7 @@ def test_nothing_outside_app_jobs_names_the_jobs_table():
 def test_the_reader_sees_every_module_and_every_kind_of_import(project):
     assert {"app.main", "app.annotation.tasks", "app.motion.bvh", "worker.jobs"} <= set(project)
     targets = {i.target for i in project["app.training.runs"]}
-    assert {"app.training.pipeline", "app.annotation.models", "sqlalchemy"} <= targets
+    assert {"app.training.trained_model", "app.annotation.models", "sqlalchemy"} <= targets
     # Inside a function (the worker loads the learner only when training) ...
     assert "app.training.runs" in {i.target for i in project["worker.jobs"]}
     # ... and for the type checker only.

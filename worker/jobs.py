@@ -15,10 +15,10 @@ from sqlalchemy.orm import Session
 from app import metrics
 from app.clips import media
 from app.clips.models import Clip
-from app.clips.reading import motion_input
+from app.clips.motion_input import motion_input
 from app.jobs.queue import ClaimedJob
 from app.motion.bvh import read_bvh
-from app.training.place import RunPlace
+from app.training.run_place import RunPlace
 
 if TYPE_CHECKING:
     from app.config import Settings

@@ -2,7 +2,7 @@
 
 Every annotation is ``pending`` until reviewed. A rejected sentence stays in the database (its
 author sees it with the reason and may fix it, which makes it pending again) but is left out of
-training and of every export by default (``app.annotation.pairs.list_pairs``). Bulk review picks
+training and of every export by default (``app.annotation.pair_rows.list_pairs``). Bulk review picks
 sentences by ids, by annotator and by the agreement flags of ``app.stats`` (an annotator whose
 sentences agree much less than the others' with the rest of the crowd), so a flag can be acted on.
 

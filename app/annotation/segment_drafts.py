@@ -9,9 +9,9 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from app.annotation.bulk_pairing import containing_span, loose_sentences
 from app.annotation.drafts import piece_frames
 from app.annotation.models import Segment, SegmentDraftRejection
-from app.annotation.pairing import containing_span, loose_sentences
 from app.annotation.schemas import ProposedBounds, SegmentDraftPublic
 from app.clips import service as clip_service
 from app.clips.models import Clip

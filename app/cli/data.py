@@ -12,7 +12,7 @@ from app.errors import InvalidInput
 
 def cmd_export(args: argparse.Namespace) -> int:
     """The admin's dataset export as a folder that train and evaluate read as it is."""
-    from app.annotation.pairs import parse_selection
+    from app.annotation.pair_rows import parse_selection
     from app.config import get_settings
     from app.db import make_engine, make_session_factory
     from app.export import service as export_service
@@ -102,7 +102,7 @@ def cmd_import(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from app.demo import dataset as demo_data
-    from app.training import pipeline
+    from app.training import describing, trained_model
 
     out = Path(args.dir)
     pairs = demo_data.write_demo_dataset(
@@ -110,16 +110,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     )
     print(f"generated demo clips and sentences in {out} ({pairs})")
     model_path = out / "demo.msm"
-    pipeline.train(
+    trained_model.train(
         clips_dir=out / "clips",
         pairs_path=pairs,
         out=model_path,
-        config=pipeline.config_by_name("default"),
+        config=trained_model.config_by_name("default"),
         progress=not quiet(args),
     )
-    model = pipeline.load_trained_model(model_path)
+    model = trained_model.load_trained_model(model_path)
     for action, clip in demo_data.write_demo_queries(out, seed=args.seed + 1).items():
-        description = pipeline.describe_clip(model, clip, k=3)
+        description = describing.describe_clip(model, clip, k=3)
         said = "; ".join(text for text, _ in description.sentences)
         print(f"new {action} clip {clip.name}: {said}")
     print(f"\nmodel: {model_path}\ntry: motionscribe describe {model_path} {clip}")

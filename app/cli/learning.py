@@ -31,10 +31,10 @@ def _feature_config(args: argparse.Namespace):  # type: ignore[no-untyped-def]
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from app.training import pipeline
+    from app.training import trained_model
 
-    config = pipeline.config_by_name(args.config)
-    model = pipeline.train(
+    config = trained_model.config_by_name(args.config)
+    model = trained_model.train(
         clips_dir=args.clips,
         pairs_path=args.annotations,
         out=args.out,
@@ -60,21 +60,21 @@ def _sentences_json(description: Description) -> list[dict[str, object]]:
 
 
 def cmd_describe(args: argparse.Namespace) -> int:
-    from app.training import pipeline
+    from app.training import describing, trained_model
     from app.training.dataset import clip_features
 
-    model = pipeline.load_trained_model(args.model)
+    model = trained_model.load_trained_model(args.model)
     failed = 0
     for clip in args.clips:
         try:
             features = clip_features(clip, model.features)
             if args.timeline:
-                entries = pipeline.timeline_features(
+                entries = describing.timeline_features(
                     model, features, start_s=args.start, end_s=args.end, k=args.k,
                     subject=args.subject,
                 )  # fmt: skip
             else:
-                description = pipeline.describe_features(
+                description = describing.describe_features(
                     model, features, start_s=args.start, end_s=args.end, k=args.k,
                     subject=args.subject,
                 )  # fmt: skip
@@ -125,10 +125,10 @@ def cmd_describe(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from app.training import pipeline
+    from app.training import evaluating, trained_model
 
-    configs = [pipeline.config_by_name(name.strip()) for name in args.config.split(",")]
-    results = pipeline.evaluate(
+    configs = [trained_model.config_by_name(name.strip()) for name in args.config.split(",")]
+    results = evaluating.evaluate(
         clips_dir=args.clips,
         pairs_path=args.annotations,
         configs=configs,

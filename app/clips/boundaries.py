@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from app.clips.models import Clip
-from app.clips.reading import motion_input
+from app.clips.motion_input import motion_input
 from app.errors import NotFound
 from app.motion.boundaries import body_speed, suggest_boundaries
 from app.motion.bvh import read_bvh

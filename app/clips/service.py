@@ -12,7 +12,7 @@ from sqlalchemy.orm import Session
 
 from app.bounds import check_name
 from app.clips.models import Clip
-from app.clips.reading import motion_input
+from app.clips.motion_input import motion_input
 from app.db import get_or_404
 from app.errors import InvalidInput, NotFound
 from app.jobs import queue as job_queue

@@ -1,6 +1,6 @@
 """Dataset exports for the admin: the learner's pairs CSV, HumanML3D texts, KIT-ML annotations.
 
-Every export is built from ``app.annotation.pairs.list_pairs``, the same (segment, sentence)
+Every export is built from ``app.annotation.pair_rows.list_pairs``, the same (segment, sentence)
 pairs the worker trains on, so what an admin downloads is what the model learnt from.
 
 - ``dataset_csv``: README's pairs format (``EXPORT_COLUMNS``); ``clip`` is the readable, unique
@@ -53,7 +53,7 @@ from typing import IO
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from app.annotation.pairs import (
+from app.annotation.pair_rows import (
     EXPORT_COLUMNS,
     PairRow,
     PairSelection,

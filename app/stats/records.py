@@ -12,7 +12,7 @@ from sqlalchemy import exists, func, select
 from sqlalchemy.orm import Session
 
 from app.annotation.models import Annotation, Segment, segment_annotations
-from app.annotation.pairs import list_pairs
+from app.annotation.pair_rows import list_pairs
 from app.clips.models import Clip
 from app.stats.measures import (
     Counts,

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from app.clips.reading import motion_input
+from app.clips.motion_input import motion_input
 from app.errors import InvalidInput
 from app.learning.text import normalise_sentence
 from app.motion.bvh import read_bvh

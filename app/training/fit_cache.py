@@ -33,7 +33,7 @@ _KEY = re.compile(r"[0-9a-f]{64}")
 class FitCache(MutableMapping[str, Mapping[str, np.ndarray]]):
     """Fitted HMM parameters by fit key, one file each in ``directory``.
 
-    ``fallback`` (e.g. the active model's fits, `pipeline.bank_reuse_from`) is read when the
+    ``fallback`` (e.g. the active model's fits, `trained_model.bank_reuse_from`) is read when the
     directory lacks a key; what is found there is written to the directory too.
     """
 

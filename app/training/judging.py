@@ -17,13 +17,13 @@ from app.learning.describer import WarmStart
 from app.learning.describer_config import DescriberConfig
 from app.learning.evaluation import accuracy_at_k, first_correct_rank
 from app.learning.text import normalise_sentence, tokenize
-from app.training import pipeline
+from app.training import evaluating, trained_model
 from app.training.dataset import PairsSegment
 from app.training.fit_cache import FitCache
 from app.training.models import ModelVersion
-from app.training.pipeline import TrainedModel
-from app.training.place import RunPlace
 from app.training.run_dataset import RunDataset
+from app.training.run_place import RunPlace
+from app.training.trained_model import TrainedModel
 
 # Held-out segments a new model needs before it may replace the active one: with fewer, one
 # segment moves accuracy by more than 5 points and "not worse" means nothing.
@@ -127,7 +127,7 @@ def _held_out_split(
         rest = [k for k in range(len(data.segments)) if k not in set(fresh)]
         if len(fresh) >= MIN_JUDGE_SEGMENTS and len(rest) >= MIN_EVAL_SEGMENTS:
             return rest, fresh, FRESH_CLIPS
-    train_idx, test_idx = pipeline.split_segments(
+    train_idx, test_idx = evaluating.split_segments(
         data.segments, test_fraction=TEST_FRACTION, use_split_column=False, seed=seed
     )
     return train_idx, test_idx, "held-out clips"
@@ -160,13 +160,13 @@ def held_out_metrics(
             ),
         }
     train_idx, test_idx, how = _held_out_split(data, previous, seed)
-    [result] = pipeline.evaluate_split(
+    [result] = evaluating.evaluate_split(
         data.segments,
         data.features,
         train_idx,
         test_idx,
         [config],
-        pipeline.DEFAULT_FEATURES,
+        trained_model.DEFAULT_FEATURES,
         k=EVAL_K,
         seed=seed,
         n_jobs=place.n_jobs,

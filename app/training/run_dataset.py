@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy.orm import Session
 
-from app.annotation import pairs as pairs_service
+from app.annotation import pair_rows
 from app.errors import InvalidInput
 from app.motion.features import FeatureConfig
-from app.training import pipeline
+from app.training import trained_model
 from app.training.dataset import (
     PairsSegment,
     check_draft_policy,
@@ -39,7 +39,7 @@ def gather_dataset(
     *,
     session: Session,
     media_dir: Path,
-    feature_config: FeatureConfig = pipeline.DEFAULT_FEATURES,
+    feature_config: FeatureConfig = trained_model.DEFAULT_FEATURES,
     drafts: str = "exclude",
 ) -> RunDataset:
     """Every segment with linked sentences, and its features (each clip file parsed once).
@@ -52,7 +52,7 @@ def gather_dataset(
     that is missing or unreadable fails the run (InvalidInput).
     """
     check_draft_policy(drafts)
-    rows = pairs_service.list_pairs(session=session)
+    rows = pair_rows.list_pairs(session=session)
     by_segment: dict[int, PairsSegment] = {}
     for row in rows:  # ordered by segment id, then annotation id
         if row.segment_id is None:  # only linked pairs are listed here

@@ -33,13 +33,13 @@ from app.db import get_or_404, utcnow
 from app.errors import AppError, Conflict, InvalidInput
 from app.jobs import queue as job_queue
 from app.learning.describer_config import PRESETS, DescriberConfig
-from app.training import pipeline
+from app.training import trained_model
 from app.training.fit_cache import FitCache
 from app.training.judging import held_out_metrics, judge
 from app.training.models import ModelVersion, TrainingRun
-from app.training.place import RunPlace
 from app.training.progress import RunProgress
 from app.training.run_dataset import gather_dataset
+from app.training.run_place import RunPlace
 from app.training.versions import (
     active_model_or_none,
     file_sha256,
@@ -118,7 +118,7 @@ def list_runs(*, session: Session, offset: int = 0, limit: int = 100) -> list[Tr
 def run_config(name: str, overrides: dict[str, Any]) -> DescriberConfig:
     """The preset ``name`` with ``overrides`` (the ``train_overrides`` setting) applied."""
     try:
-        return pipeline.config_by_name(name, **overrides)
+        return trained_model.config_by_name(name, **overrides)
     except TypeError as e:
         raise InvalidInput(f"train_overrides: {e}") from None
 
@@ -146,7 +146,7 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
     written: Path | None = None
     try:
         config = run_config(run.config, place.overrides)
-        feature_config = pipeline.DEFAULT_FEATURES
+        feature_config = trained_model.DEFAULT_FEATURES
         progress.enter("features")
         data = gather_dataset(
             session=session,
@@ -161,11 +161,11 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
         # the calibration folds' and the bank's are not refit (app/training/fit_cache.py).
         reuse = FitCache(
             models_dir / FIT_CACHE_DIR,
-            fallback=pipeline.bank_reuse_from(previous[1]) if previous else None,
+            fallback=trained_model.bank_reuse_from(previous[1]) if previous else None,
         )
         # The others start from the active model's symbol that held most of their segments.
         warm = (
-            pipeline.warm_start_from(
+            trained_model.warm_start_from(
                 previous[1], previous[1].meta.get("segment_ids") or [], data.segment_ids
             )
             if previous
@@ -176,7 +176,7 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
             data, config, place, progress.evaluating, previous, reuse, warm, seed=SEED
         )
 
-        model = pipeline.train_model(
+        model = trained_model.train_model(
             data.segments,
             data.features,
             config,
@@ -206,7 +206,7 @@ def execute_run(*, session: Session, run_id: int, place: RunPlace) -> None:
         model.meta["run_id"] = run.id
         model.meta["segment_ids"] = data.segment_ids
         relative = f"run-{run.id}-{secrets.token_hex(4)}.msm"
-        written = pipeline.save_trained_model(models_dir / relative, model)
+        written = trained_model.save_trained_model(models_dir / relative, model)
         progress.close()
         timings = {**progress.timings, "total": round(time.perf_counter() - started, 3)}
 

@@ -20,7 +20,7 @@ from app.clips import service as clip_service
 from app.errors import AppError, Conflict, InvalidInput
 from app.learning.timeline import Stopped
 from app.motion.bvh import NO_LIMITS, BVHLimits
-from app.training import pipeline
+from app.training import describing, trained_model
 from app.training.dataset import clip_features, segment_features
 from app.training.models import ModelVersion
 from app.training.schemas import (
@@ -115,9 +115,9 @@ def describe_upload(
             session=session, version=version, model=model, min_authors=min_authors
         )
     check()
-    features = pipeline.motion_features(model, motion)
+    features = describing.motion_features(model, motion)
     check()
-    description = pipeline.describe_features(
+    description = describing.describe_features(
         model, features, start_s=start_s, end_s=end_s, k=k, subject=subject, visible=visible
     )
     pieces = None
@@ -131,7 +131,7 @@ def describe_upload(
                     sentences=_sentences(e.description.sentences),
                     not_sure=e.description.not_sure,
                 )
-                for e in pipeline.timeline_features(
+                for e in describing.timeline_features(
                     model,
                     features,
                     start_s=start_s,
@@ -174,18 +174,18 @@ def annotator_meanings(
     *,
     session: Session,
     version: ModelVersion,
-    model: pipeline.TrainedModel,
+    model: trained_model.TrainedModel,
     min_authors: int,
 ) -> frozenset[tuple[str, ...]]:
     """The meanings an annotator may be shown: written by ``min_authors`` different
     annotators (the crowd's agreement, never one annotator's words), none rejected since."""
-    return pipeline.meanings_with_authors(model, min_authors) - rejected_meanings(
+    return trained_model.meanings_with_authors(model, min_authors) - rejected_meanings(
         session=session, version=version, model=model
     )
 
 
 def rejected_meanings(
-    *, session: Session, version: ModelVersion, model: pipeline.TrainedModel
+    *, session: Session, version: ModelVersion, model: trained_model.TrainedModel
 ) -> frozenset[tuple[str, ...]]:
     """The meanings of every rejected sentence, in the model's terms. Training leaves rejected
     sentences out, but one rejected after the model was trained is still in it."""
@@ -215,7 +215,7 @@ class TaskScorer:
     """
 
     version: Hashable
-    model: pipeline.TrainedModel
+    model: trained_model.TrainedModel
     media_dir: Path
     _features: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 

@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session
 
 from app.clips.models import Clip
 from app.errors import AppError
-from app.training import pipeline
+from app.training import describing, trained_model
 from app.training.dataset import clip_features
 from app.training.serving import annotator_meanings
 from app.training.versions import load_active_model
@@ -42,7 +42,7 @@ class ClipScore:
 
 
 def clip_score(
-    model: pipeline.TrainedModel,
+    model: trained_model.TrainedModel,
     bvh_file: Path,
     visible: Container[tuple[str, ...]] | None = None,
 ) -> ClipScore:
@@ -50,11 +50,11 @@ def clip_score(
     clip, each piece with its top sentence among the ``visible`` meanings (None: all) as a draft
     ({start_s, end_s, sentence, predicate, probability}; sentence None where none is visible)."""
     features = clip_features(bvh_file, model.features)
-    description = pipeline.describe_features(model, features, k=1)
+    description = describing.describe_features(model, features, k=1)
     symbol = int(description.symbols[0][0]) if description.symbols else None
     drafts: list[dict[str, Any]] = []
     if len(features) >= 2:
-        for entry in pipeline.timeline_features(model, features, k=1, visible=visible):
+        for entry in describing.timeline_features(model, features, k=1, visible=visible):
             top = entry.description.sentences[0] if entry.description.sentences else None
             drafts.append(
                 {

@@ -16,7 +16,7 @@ from sqlalchemy.orm import Session
 from app.errors import AppError, Conflict, NotFound
 from app.jobs import queue as job_queue
 from app.training.models import ModelVersion
-from app.training.pipeline import TrainedModel, load_trained_model
+from app.training.trained_model import TrainedModel, load_trained_model
 
 log = logging.getLogger(__name__)
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from sqlalchemy import func, select
 
+from app.annotation.bulk_pairing import containing_span, spans_between
 from app.annotation.models import Segment, segment_annotations
-from app.annotation.pairing import containing_span, spans_between
 from app.motion.bvh import write_bvh
 from tests.utils import make_user
 from tests.utils.annotation import post_annotation

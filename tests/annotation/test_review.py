@@ -9,7 +9,7 @@ import io
 from sqlalchemy import select
 
 from app.annotation.models import Annotation, Segment
-from app.annotation.pairs import list_pairs
+from app.annotation.pair_rows import list_pairs
 from app.training.runs import count_pairs
 from tests.utils import make_user
 from tests.utils.annotation import post_annotation

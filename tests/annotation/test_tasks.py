@@ -16,7 +16,7 @@ from app.db import utcnow
 from app.demo.synthetic import make_clip
 from app.learning.ngram import NGramModel
 from app.learning.text import Vocabulary, tokenize
-from app.training import pipeline
+from app.training import trained_model
 from app.training.dataset import PairsSegment, clip_features
 from app.training.serving import TaskScorer
 from app.users.models import User
@@ -304,11 +304,11 @@ def tiny_model(tmp_path_factory):
             path = folder / f"{action}{take}.bvh"
             path.write_text(make_clip(action, rng=rng))
             segments.append(PairsSegment(path.name, None, None, list(sentences)))
-            features.append(clip_features(path, pipeline.DEFAULT_FEATURES))
-    config = pipeline.config_by_name(
+            features.append(clip_features(path, trained_model.DEFAULT_FEATURES))
+    config = trained_model.config_by_name(
         "default", n_states=4, n_iter=3, pca_components=8, latent_iter=20
     )
-    model = pipeline.train_model(segments, features, config, pipeline.DEFAULT_FEATURES)
+    model = trained_model.train_model(segments, features, config, trained_model.DEFAULT_FEATURES)
     tasks.clear_caches()
     yield (f"tiny-{id(model)}", model)
     tasks.clear_caches()
@@ -353,7 +353,7 @@ def test_read_next_task_uses_active_model_version(client, session_factory, setti
 
     from app.training.models import ModelVersion
 
-    path = pipeline.save_trained_model(settings.models_dir / "tiny.msm", tiny_model[1])
+    path = trained_model.save_trained_model(settings.models_dir / "tiny.msm", tiny_model[1])
     with session_factory() as session:
         session.add(
             ModelVersion(

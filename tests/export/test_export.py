@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from app.annotation.models import Annotation, Segment
-from app.annotation.pairs import EXPORT_COLUMNS
+from app.annotation.pair_rows import EXPORT_COLUMNS
 from app.cli.main import main
 from app.clips import service as clip_service
 from app.clips.models import Clip
@@ -439,7 +439,7 @@ def test_humanml3d_tokens_tag_and_lemmatise(sentence, tokens):
 def test_csv_chunks_stream_in_pieces_that_join_to_the_whole():
     from datetime import UTC, datetime
 
-    from app.annotation.pairs import PairRow
+    from app.annotation.pair_rows import PairRow
     from app.export.service import CSV_CHUNK_ROWS, csv_chunks
 
     now = datetime(2026, 12, 14, tzinfo=UTC)

@@ -320,7 +320,7 @@ def test_a_saved_prefiltered_describer_describes_alike_when_memory_mapped(tmp_pa
     from app.motion.features import FeatureConfig
     from app.training import model_file
     from app.training.dataset import PairsSegment
-    from app.training.pipeline import load_trained_model, save_trained_model, train_model
+    from app.training.trained_model import load_trained_model, save_trained_model, train_model
 
     rng = np.random.default_rng(5)
     actions = ("walk", "wave", "squat", "bow", "kick", "jump")

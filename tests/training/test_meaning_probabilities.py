@@ -11,7 +11,7 @@ import pytest
 
 from app.learning.describer_config import PRESETS
 from app.motion.features import FeatureConfig
-from app.training import pipeline
+from app.training import evaluating, trained_model
 from app.training.dataset import load_segment_features, read_pairs
 
 pytestmark = [pytest.mark.slow, pytest.mark.shared_data]
@@ -28,10 +28,10 @@ def crowd(shared_data):
 
 def test_shown_probabilities_are_calibrated_on_clips_of_new_styles(crowd, tmp_path):
     segments, features, train, test = crowd
-    [calibrated] = pipeline.evaluate_split(
+    [calibrated] = evaluating.evaluate_split(
         segments, features, train, test, [PRESETS["default"]], k=5, n_jobs=2
     )
-    [raw] = pipeline.evaluate_split(
+    [raw] = evaluating.evaluate_split(
         segments,
         features,
         train,
@@ -51,7 +51,7 @@ def test_shown_probabilities_are_calibrated_on_clips_of_new_styles(crowd, tmp_pa
 
 def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
     segments, features, train, test = crowd
-    model = pipeline.train_model(
+    model = trained_model.train_model(
         [segments[i] for i in train],
         [features[i] for i in train],
         PRESETS["default"],
@@ -66,8 +66,8 @@ def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
         spread.append(max(figures) - min(figures))
     # Not one figure per symbol: the meanings of one description get different figures.
     assert np.mean(spread) > 0.05
-    path = pipeline.save_trained_model(tmp_path / "model.msm", model)
-    loaded = pipeline.load_trained_model(path)
+    path = trained_model.save_trained_model(tmp_path / "model.msm", model)
+    loaded = trained_model.load_trained_model(path)
     for i in test[:3]:
         again, before = (m.describer.describe(features[i], 5) for m in (loaded, model))
         # The same answer; log-likelihoods to the last bits (summation order may differ).

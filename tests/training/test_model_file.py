@@ -109,7 +109,7 @@ def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypa
     from app.learning.describer_config import PRESETS
     from app.motion import features as features_module
     from app.motion.features import FeatureConfig, extract_features
-    from app.training import pipeline
+    from app.training import trained_model
     from app.training.dataset import PairsSegment
 
     rng = np.random.default_rng(2)
@@ -121,13 +121,13 @@ def test_trained_model_with_another_feature_layout_is_refused(tmp_path, monkeypa
                 PairsSegment(f"{action}{i}.bvh", None, None, list(DEMO_SENTENCES[action][:2]))
             )
     config = PRESETS["default"].replace(n_states=3, n_iter=2)
-    model = pipeline.train_model(segments, feats, config, FeatureConfig())
-    path = pipeline.save_trained_model(tmp_path / "m.msm", model)
-    assert pipeline.load_trained_model(path).describer.n_symbols == model.describer.n_symbols
+    model = trained_model.train_model(segments, feats, config, FeatureConfig())
+    path = trained_model.save_trained_model(tmp_path / "m.msm", model)
+    assert trained_model.load_trained_model(path).describer.n_symbols == model.describer.n_symbols
     # The same file read by a MotionScribe whose features mean something else.
     monkeypatch.setattr(features_module, "FEATURE_SEMANTICS_VERSION", 99)
     with pytest.raises(ModelFileError, match="laid out differently.*train the model again"):
-        pipeline.load_trained_model(path)
+        trained_model.load_trained_model(path)
 
 
 def test_large_arrays_are_memory_mapped_read_only_and_aligned(tmp_path):

@@ -11,8 +11,8 @@ from app.clips.models import Clip
 from app.errors import Conflict, InvalidInput
 from app.jobs.models import Job
 from app.learning.hmm_bank import HMMBank
-from app.training import pipeline, run_dataset
 from app.training import progress as run_progress
+from app.training import run_dataset, trained_model
 from app.training import runs as run_service
 from app.training import versions as version_service
 from app.training.models import ModelVersion, TrainingRun
@@ -125,7 +125,7 @@ def test_execute_run_trains_evaluates_and_activates_version(client, session_fact
         assert version_service.file_sha256(path) == version.sha256
         members = [i for ids in version.symbol_segments.values() for i in ids]
         assert sorted(members) == sorted(actions_of)
-        model = pipeline.load_trained_model(path)
+        model = trained_model.load_trained_model(path)
         assert model.describer.n_symbols == version.n_symbols == len(version.symbol_segments)
         assert model.meta["segment_ids"] == sorted(actions_of)
 
@@ -259,12 +259,12 @@ def test_incremental_run_reuses_unchanged_symbols_equal_to_full_refit(
         version = session.scalar(select(ModelVersion).where(ModelVersion.run_id == second))
         data = run_dataset.gather_dataset(session=session, media_dir=settings.media_dir)
     assert 0 < run.metrics["n_symbols_reused"] <= version.n_symbols
-    incremental = pipeline.load_trained_model(settings.models_dir / version.path)
-    full = pipeline.train_model(
+    incremental = trained_model.load_trained_model(settings.models_dir / version.path)
+    full = trained_model.train_model(
         data.segments,
         data.features,
         run_service.run_config("default", SMALL),
-        pipeline.DEFAULT_FEATURES,
+        trained_model.DEFAULT_FEATURES,
         random_state=run_service.SEED,
     )
     assert full.meta["n_symbols_reused"] == 0

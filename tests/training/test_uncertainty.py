@@ -8,7 +8,7 @@ from sqlalchemy import select, update
 
 from app.clips.models import Clip
 from app.jobs.models import Job
-from app.training import pipeline
+from app.training import describing, trained_model
 from app.training.dataset import clip_features
 from app.training.models import ModelVersion
 from app.training.uncertainty import clip_score, refresh_uncertainties
@@ -55,7 +55,7 @@ def test_a_new_active_model_scores_every_clip_and_later_clips_too(session_factor
     assert len(scored) == 4 and all(m == version.id for _, m in scored.values())
     assert all(0.0 <= u <= 1.0 for u, _ in scored.values())
     # The figure is 1 - the probability shown beside the model's best sentence for the clip.
-    model = pipeline.load_trained_model(settings.models_dir / version.path)
+    model = trained_model.load_trained_model(settings.models_dir / version.path)
     with session_factory() as session:
         clip = session.scalars(select(Clip).order_by(Clip.id)).first()
     score = clip_score(model, settings.media_dir / clip.bvh_path)
@@ -141,7 +141,7 @@ def test_the_job_drafts_each_clip_with_the_sentences_annotators_may_see(
     with session_factory() as session:
         version = session.scalars(select(ModelVersion).where(ModelVersion.is_active)).one()
         clips = session.scalars(select(Clip).order_by(Clip.id)).all()
-    model = pipeline.load_trained_model(settings.models_dir / version.path)
+    model = trained_model.load_trained_model(settings.models_dir / version.path)
 
     def drafts() -> dict[int, list[dict]]:
         with session_factory() as session:
@@ -170,7 +170,7 @@ def test_the_job_drafts_each_clip_with_the_sentences_annotators_may_see(
     with_subject = 0
     for clip in clips:
         pieces = drafts()[clip.id]
-        timeline = pipeline.timeline_features(
+        timeline = describing.timeline_features(
             model, clip_features(settings.media_dir / clip.bvh_path, model.features), k=1
         )
         assert [p["sentence"] for p in pieces] == [e.description.sentences[0][0] for e in timeline]

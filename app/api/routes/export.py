@@ -11,7 +11,7 @@ from fastapi import APIRouter, Depends, Query
 from fastapi.responses import StreamingResponse
 from pydantic import BaseModel, BeforeValidator
 
-from app.annotation.pairs import STATUSES_PATTERN, PairSelection, parse_selection
+from app.annotation.pair_rows import STATUSES_PATTERN, PairSelection, parse_selection
 from app.auth import AdminUser
 from app.bounds import Text
 from app.deps import SessionDep, SettingsDep

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from app.annotation import pairing as pairing_service
+from app.annotation import bulk_pairing
 from app.annotation.schemas import BulkPairingCreate, PairingCreate, PairingResult
 from app.auth import ResearcherUser
 from app.bounds import DbInt
@@ -25,7 +25,7 @@ def pair_clip(
     user: ResearcherUser,
 ) -> PairingResult:
     """Apply pairing actions to one clip; the result lists what was created and linked."""
-    return pairing_service.pair_clips(
+    return bulk_pairing.pair_clips(
         session=session,
         clip_ids=[clip_id],
         actions=body.actions,
@@ -40,7 +40,7 @@ def pair_clips(
     body: BulkPairingCreate, session: SessionDep, settings: SettingsDep, user: ResearcherUser
 ) -> list[PairingResult]:
     """Apply pairing actions to each of several clips, all or nothing."""
-    return pairing_service.pair_clips(
+    return bulk_pairing.pair_clips(
         session=session,
         clip_ids=body.clip_ids,
         actions=body.actions,

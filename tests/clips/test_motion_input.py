@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.clips.reading import motion_input
+from app.clips.motion_input import motion_input
 from app.errors import InvalidInput
 from app.motion.bvh import parse_bvh
 from app.motion.skeleton import map_key_joints

@@ -1,28 +1,23 @@
-"""Train, describe and evaluate: the flows behind the CLI (and, later, the worker and the API).
-
-Here files meet the pure core: pairs.csv and BVH clips are read, features extracted, the
-learner fitted, and the model written as one file. Core errors become ``InvalidInput`` here.
+"""Evaluating configurations the paper's way: train on one part, describe the held-out
+segments, score top-k (BLEU, ROUGE-L, accuracy at k, label accuracy, calibration), beside the
+nearest-neighbour peers on the same split.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Container, Hashable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from app import __version__
-from app.clips.reading import motion_input
-from app.errors import InvalidInput, ModelFileError
-from app.learning.describer import Describer, Description, WarmStart
-from app.learning.describer_config import PRESETS, DescriberConfig
+from app.errors import InvalidInput
+from app.learning.describer import WarmStart
+from app.learning.describer_config import DescriberConfig
 from app.learning.evaluation import (
     EvaluationReport,
     LabelIndex,
@@ -32,297 +27,15 @@ from app.learning.evaluation import (
 from app.learning.phrasing import learn_subject_phrases, meaning_key, split_subject
 from app.learning.retrieval import NearestNeighbourDescriber, RocketNeighbourDescriber
 from app.learning.text import normalise_sentence, tokenize
-from app.learning.timeline import TimelineEntry, describe_timeline
-from app.motion.bvh import Motion
-from app.motion.features import FeatureConfig, extract_features, feature_layout
+from app.motion.features import FeatureConfig
 from app.training.dataset import (
     PairsSegment,
-    clip_features,
     load_segment_features,
     read_pairs,
-    segment_features,
 )
-from app.training.model_file import load_model, save_model
+from app.training.trained_model import DEFAULT_FEATURES, TrainedModel, train_model
 
 log = logging.getLogger(__name__)
-DEFAULT_FEATURES = FeatureConfig()
-
-
-@dataclass
-class TrainedModel:
-    """A describer with the feature settings its inputs must be extracted with."""
-
-    describer: Describer
-    features: FeatureConfig
-    meta: dict[str, Any] = field(default_factory=dict)
-
-
-def config_by_name(name: str, **overrides: Any) -> DescriberConfig:
-    if name not in PRESETS:
-        raise InvalidInput(f"unknown config {name!r}: choose one of {', '.join(sorted(PRESETS))}")
-    return PRESETS[name].replace(**overrides)
-
-
-def train_model(
-    segments: Sequence[PairsSegment],
-    features: Sequence[np.ndarray],
-    config: DescriberConfig,
-    feature_config: FeatureConfig,
-    *,
-    random_state: int = 0,
-    n_jobs: int = 1,
-    scheduler_address: str | None = None,
-    progress: bool = False,
-    bank_reuse: Mapping[str, Mapping[str, np.ndarray]] | None = None,
-    on_progress: Callable[[str, float], None] | None = None,
-    warm_start: WarmStart | None = None,
-) -> TrainedModel:
-    """Fit a describer; ``bank_reuse`` (see `bank_reuse_from`) skips HMMs fitted before, and
-    ``warm_start`` (see `warm_start_from`) starts the others from an earlier model's."""
-    started = time.perf_counter()
-    try:
-        describer = Describer(
-            config,
-            fps=feature_config.fps,
-            random_state=random_state,
-            n_jobs=n_jobs,
-            scheduler_address=scheduler_address,
-            progress=progress,
-        ).fit(
-            features,
-            [s.sentences for s in segments],
-            groups=[s.session or s.clip for s in segments],
-            bank_reuse=bank_reuse,
-            warm_start=warm_start,
-            on_progress=on_progress,
-        )
-    except ValueError as e:
-        raise InvalidInput(f"cannot train: {e}") from None
-    meta = {
-        "motionscribe_version": __version__,
-        "trained_seconds": round(time.perf_counter() - started, 3),
-        "n_segments": len(segments),
-        "n_sentences": sum(len(s.sentences) for s in segments),
-        "segments": [
-            {"clip": s.clip, "start_s": s.start_s, "end_s": s.end_s, "label": s.label}
-            for s in segments
-        ],
-        # What each symbol's HMM was fitted from, so a later training can reuse it.
-        "symbol_fit_keys": list(describer.bank.fit_keys_),
-        "n_symbols_reused": int(describer.bank.reused_.sum()),
-        "n_symbols_warm_started": int(describer.bank.warm_started_.sum()),
-        "meaning_authors": meaning_authors(describer, segments),
-    }
-    return TrainedModel(describer, feature_config, meta)
-
-
-def meaning_authors(describer: Describer, segments: Sequence[PairsSegment]) -> dict[str, int]:
-    """How many different annotators wrote each meaning (``Describer.meaning``, words joined
-    by spaces); sentences whose writer the pairs do not name count for nobody."""
-    authors: dict[str, set[str]] = {}
-    for segment in segments:
-        for sentence, annotator in zip(segment.sentences, segment.annotators, strict=False):
-            if annotator:
-                key = " ".join(describer.meaning(sentence))
-                authors.setdefault(key, set()).add(annotator)
-    return {key: len(names) for key, names in sorted(authors.items())}
-
-
-def meanings_with_authors(model: TrainedModel, min_authors: int) -> frozenset[tuple[str, ...]]:
-    """The meanings at least ``min_authors`` different annotators wrote (none for a model file
-    from before authors were counted)."""
-    counts = model.meta.get("meaning_authors")
-    if not isinstance(counts, dict):
-        return frozenset()
-    return frozenset(tuple(key.split()) for key, n in counts.items() if int(n) >= min_authors)
-
-
-def warm_start_from(
-    model: TrainedModel, previous_keys: Sequence[Hashable], keys: Sequence[Hashable]
-) -> WarmStart | None:
-    """``model`` as the warm start of a training on segments ``keys`` (any identity: database
-    ids, clip and times), ``previous_keys`` being the identities of the segments it was trained
-    on, in its order. None when its features are laid out otherwise."""
-    if feature_layout(model.features) != feature_layout(DEFAULT_FEATURES):
-        return None
-    symbol_of = {
-        previous_keys[i]: symbol
-        for symbol, members in enumerate(model.describer.symbol_segments)
-        for i in members
-        if i < len(previous_keys)
-    }
-    return model.describer.warm_start_from([symbol_of.get(key) for key in keys])
-
-
-def bank_reuse_from(model: TrainedModel) -> dict[str, dict[str, np.ndarray]]:
-    """A model's fitted HMMs by fit key (empty for model files from before fit keys)."""
-    keys = model.meta.get("symbol_fit_keys") or []
-    bank = model.describer.bank
-    if len(keys) != bank.n_symbols_:
-        return {}
-    return {key: bank.symbol_parameters(k) for k, key in enumerate(keys)}
-
-
-def train(
-    *,
-    clips_dir: str | os.PathLike[str],
-    pairs_path: str | os.PathLike[str],
-    out: str | os.PathLike[str],
-    config: DescriberConfig,
-    feature_config: FeatureConfig = DEFAULT_FEATURES,
-    random_state: int = 0,
-    n_jobs: int = 1,
-    scheduler_address: str | None = None,
-    progress: bool = False,
-    drafts: str = "exclude",
-) -> TrainedModel:
-    """Train on every segment of ``pairs_path`` and write the model file ``out`` (accepted
-    model drafts count as ``drafts`` says: ``dataset.DRAFT_POLICIES``)."""
-    segments = read_pairs(pairs_path, drafts=drafts)
-    features = load_segment_features(segments, clips_dir, feature_config, progress=progress)
-    model = train_model(
-        segments,
-        features,
-        config,
-        feature_config,
-        random_state=random_state,
-        n_jobs=n_jobs,
-        scheduler_address=scheduler_address,
-        progress=progress,
-    )
-    save_trained_model(out, model)
-    return model
-
-
-def save_trained_model(path: str | os.PathLike[str], model: TrainedModel) -> Path:
-    arrays, meta = model.describer.to_arrays()
-    features = dataclasses.asdict(model.features)
-    if features.get("joint_map") is not None:
-        features["joint_map"] = dict(features["joint_map"])
-    layout = {"feature_layout": feature_layout(model.features)}
-    return save_model(path, arrays, {**meta, **model.meta, "features": features, **layout})
-
-
-def load_trained_model(path: str | os.PathLike[str]) -> TrainedModel:
-    arrays, meta = load_model(path)
-    try:
-        features = FeatureConfig(**meta["features"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise ModelFileError(f"{path}: model file is incomplete or inconsistent ({e!r})") from None
-    if meta.get("feature_layout") != feature_layout(features):
-        raise ModelFileError(
-            f"{path}: the model was trained on motion features laid out differently from this "
-            f"MotionScribe's (layout {meta.get('feature_layout')!r}, now "
-            f"{feature_layout(features)!r}); train the model again"
-        )
-    try:
-        describer = Describer.from_arrays(arrays, meta)
-    except (KeyError, TypeError, ValueError) as e:
-        raise ModelFileError(f"{path}: model file is incomplete or inconsistent ({e!r})") from None
-    return TrainedModel(describer, features, meta)
-
-
-def describe_clip(
-    model: TrainedModel,
-    clip_path: str | os.PathLike[str],
-    *,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    k: int = 5,
-    subject: str | None = None,
-) -> Description:
-    """Describe one BVH clip (or the segment [start_s, end_s] of it)."""
-    _check_describe_request(start_s, end_s, k, subject)
-    features = clip_features(Path(clip_path), model.features)
-    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k, subject=subject)
-
-
-def motion_features(model: TrainedModel, motion: Motion) -> np.ndarray:
-    """A parsed motion's features as ``model`` expects them; a rig it cannot map is refused."""
-    with motion_input():
-        return extract_features(motion, model.features)
-
-
-def describe_motion(
-    model: TrainedModel,
-    motion: Motion,
-    *,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    k: int = 5,
-    subject: str | None = None,
-) -> Description:
-    """Describe a parsed motion (e.g. an upload held in memory) or its [start_s, end_s]."""
-    _check_describe_request(start_s, end_s, k, subject)
-    features = motion_features(model, motion)
-    return describe_features(model, features, start_s=start_s, end_s=end_s, k=k, subject=subject)
-
-
-def _check_describe_request(
-    start_s: float | None, end_s: float | None, k: int, subject: str | None = None
-) -> None:
-    if k < 1 or k > 100:
-        raise InvalidInput(f"k must be between 1 and 100 (got {k})")
-    if start_s is not None and end_s is not None and end_s <= start_s:
-        raise InvalidInput(f"end {end_s} s is not after start {start_s} s")
-    if subject is not None and not (tokenize(subject) and len(subject) <= 64):
-        raise InvalidInput(
-            f"subject must be a few words such as 'she' or 'a person' (got {subject!r})"
-        )
-
-
-def _piece(
-    model: TrainedModel, features: np.ndarray, start_s: float | None, end_s: float | None
-) -> np.ndarray:
-    piece = segment_features(features, model.features.fps, start_s, end_s)
-    if piece is None or len(piece) < 2:
-        duration = len(features) / model.features.fps
-        raise InvalidInput(
-            f"segment [{start_s}, {end_s}] s of a {duration:.2f} s clip holds too few frames to "
-            "describe: too short or outside the clip"
-        )
-    return piece
-
-
-def describe_features(
-    model: TrainedModel,
-    features: np.ndarray,
-    *,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    k: int = 5,
-    subject: str | None = None,
-    visible: Container[tuple[str, ...]] | None = None,
-) -> Description:
-    """Describe a clip's features, shape (n_frames, n_dims) at ``model.features.fps``
-    (``visible``: only sentences of these meanings, see ``Describer.describe``)."""
-    _check_describe_request(start_s, end_s, k, subject)
-    piece = _piece(model, features, start_s, end_s)
-    return model.describer.describe(piece, k, subject=subject, visible=visible)
-
-
-def timeline_features(
-    model: TrainedModel,
-    features: np.ndarray,
-    *,
-    start_s: float | None = None,
-    end_s: float | None = None,
-    k: int = 3,
-    subject: str | None = None,
-    visible: Container[tuple[str, ...]] | None = None,
-    stop: Callable[[], bool] | None = None,
-) -> list[TimelineEntry]:
-    """The clip (or [start_s, end_s]) as motion primitives, each described (times in the clip);
-    ``stop`` as in ``describe_timeline`` (raises its ``Stopped``)."""
-    _check_describe_request(start_s, end_s, k, subject)
-    piece = _piece(model, features, start_s, end_s)
-    offset = start_s or 0.0
-    return [
-        dataclasses.replace(entry, start_s=entry.start_s + offset, end_s=entry.end_s + offset)
-        for entry in describe_timeline(
-            model.describer, piece, k=k, subject=subject, visible=visible, stop=stop
-        )
-    ]
 
 
 @dataclass
