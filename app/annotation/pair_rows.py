@@ -24,12 +24,12 @@ from app.annotation.models import (
 from app.clips.models import Clip
 from app.errors import InvalidInput, NotFound
 from app.motion.bvh import nominal_fps
+from app.pairs_format import LEARNER_COLUMNS
 from app.users.models import User
 
-# The learner's columns first (README "The pairs format"), then what the export adds.
-PAIRS_COLUMNS = ("clip", "start_s", "end_s", "sentence", "annotator", "subject", "time_s")
+# The learner's columns first (app/pairs_format.py), then what the export adds.
 EXPORT_COLUMNS = (
-    *PAIRS_COLUMNS,
+    *LEARNER_COLUMNS,
     "segment_id",
     "annotation_id",
     "clip_id",

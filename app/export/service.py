@@ -10,7 +10,7 @@ pairs the worker trains on, so what an admin downloads is what the model learnt 
   decimals, ``fps`` the rate the Frame Time stands for (30, not 30.0003); with
   ``include_unlinked`` the sentences no segment links yet follow as whole-clip rows. Free-text
   cells (sentence, annotator, subject, clip name) that a spreadsheet would run as formulas get
-  one leading ``'`` (``dataset.neutralise_cell``); ``read_pairs`` strips it from the sentence
+  one leading ``'`` (``pairs_format.neutralise_cell``); ``read_pairs`` strips it from the sentence
   again. Numbers, ids, paths and timestamps are written by the service and never start with a
   formula character (times are >= 0), so they stay numbers.
 - ``dataset_zip`` / ``dataset_dir``: that CSV as ``pairs.csv`` with the BVHs it names, as an
@@ -69,7 +69,7 @@ from app.export._tagger import humanml3d_tokens
 from app.interchange import label_studio
 from app.interchange.elan import ElanSegment, ElanSentence, write_eaf
 from app.motion.bvh import nominal_fps
-from app.training.dataset import neutralise_cell, pairs_csv
+from app.pairs_format import neutralise_cell, pairs_csv
 
 log = logging.getLogger(__name__)
 

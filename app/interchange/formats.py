@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import PurePosixPath
 
 from app.motion.positions import HUMANML3D_FPS  # HumanML3D's index.csv frames count 20 fps poses
-from app.training.dataset import restore_cell  # the export's formula quote, taken off again
+from app.pairs_format import restore_cell  # the export's formula quote, taken off again
 
 # Motion files an archive may carry beside its annotations (the clip store reads BVH).
 MOTION_SUFFIXES = (".bvh",)

@@ -23,6 +23,16 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from app.learning._bank_checks import (
+    IMPLEMENTATIONS,
+    _check_count,
+    _check_distributions,
+    _check_frames,
+    _check_implementation,
+    _check_lengths,
+    _check_symbols,
+)
+from app.learning._bank_fitting import run_fits, start_arrays, symbol_seeds
 from app.learning._bank_scoring import (
     SCORERS,
     BankArrays,
@@ -46,7 +56,6 @@ log = logging.getLogger(__name__)
 
 COVARIANCE_TYPES = frozenset({"diag"})
 TOPOLOGIES = frozenset({"left-to-right", "left-to-right-skip", "ergodic"})
-IMPLEMENTATIONS = frozenset({"auto", "compiled", "numpy", "hmmlearn"})
 # "auto" runs the numba kernel from this many (symbol, state) pairs on: below it numpy is about
 # as fast, and importing numba and loading its cached kernels costs a second or more.
 _COMPILED_FROM_STATES = 2048
@@ -211,7 +220,7 @@ class HMMBank:
         n_symbols = int(symbols.max()) + 1
         ends = np.cumsum(lengths)
         starts = ends - lengths
-        seeds = _symbol_seeds(self.random_state, n_symbols)
+        seeds = symbol_seeds(self.random_state, n_symbols)
         members = [np.flatnonzero(symbols == k) for k in range(n_symbols)]
         if warm_start is not None and len(warm_start) != n_symbols:
             raise ValueError(f"warm_start has {len(warm_start)} entries for {n_symbols} symbols")
@@ -224,7 +233,7 @@ class HMMBank:
         for k, rows in enumerate(members):
             start = None
             if warm_start is not None and not (reuse is not None and keys_list[k] in reuse):
-                start = _start_arrays(warm_start[k], self._used_states(lengths[rows]), X.shape[1])
+                start = start_arrays(warm_start[k], self._used_states(lengths[rows]), X.shape[1])
             if start is not None:
                 keys_list[k] = self._fit_key(X, starts[rows], ends[rows], seeds[k], start)
             begin.append(start)
@@ -265,7 +274,13 @@ class HMMBank:
                 )
 
         if n_done < n_symbols:  # (no cluster connection when everything is reused)
-            for k, fit in self._run(tasks(), n_symbols - n_done):
+            for k, fit in run_fits(
+                tasks(),
+                n_symbols - n_done,
+                n_jobs=self.n_jobs,
+                scheduler_address=self.scheduler_address,
+                progress=self.progress,
+            ):
                 fits[k] = fit
                 n_done += 1
                 if on_symbol is not None:
@@ -310,22 +325,6 @@ class HMMBank:
             )
         self._prepare()
         return self
-
-    def _run(self, jobs: Iterator[Any], n_symbols: int) -> Iterator[tuple[int, _SymbolFit]]:
-        """Run the per-symbol fits with joblib, or on a Dask cluster, in any order."""
-        import joblib
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=n_symbols, disable=not self.progress, desc="fit HMMs", unit="symbol")
-        with bar:
-            if self.scheduler_address is not None:
-                results = _run_on_dask(self.scheduler_address, list(jobs))
-            else:
-                parallel = joblib.Parallel(n_jobs=self.n_jobs, return_as="generator_unordered")
-                results = parallel(jobs)
-            for k, fit in results:
-                bar.update()
-                yield k, fit
 
     def _used_states(self, lengths: np.ndarray) -> int:
         """States a symbol uses: ``n_states``, fewer when its shortest sequence is shorter."""
@@ -826,23 +825,6 @@ class HMMBank:
         self._merged: dict[int, HMMBank] = {}  # prefilter(states=k)'s banks, made on first use
 
 
-def _start_arrays(
-    start: Mapping[str, ArrayLike] | None, n: int, n_features: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
-    """A warm start as (startprob, transmat, means, covars) for ``n`` states, or None when
-    there is none or its shapes are not those of a symbol of ``n`` states."""
-    if start is None:
-        return None
-    arrays = tuple(
-        np.asarray(start[name], dtype=np.float64)
-        for name in ("startprob", "transmat", "means", "covars")
-    )
-    shapes = ((n,), (n, n), (n, n_features), (n, n_features))
-    if tuple(a.shape for a in arrays) != shapes or not all(np.isfinite(a).all() for a in arrays):
-        return None
-    return arrays[0], arrays[1], arrays[2], arrays[3]
-
-
 def _merged_states(bank: HMMBank, n_groups: int) -> HMMBank:
     """A left-to-right bank whose symbol k has bank's states of symbol k merged into
     ``min(n_groups, n_states_[k])`` consecutive groups (for `HMMBank.prefilter`).
@@ -891,124 +873,6 @@ def _merged_states(bank: HMMBank, n_groups: int) -> HMMBank:
         },
         min_covar=bank.min_covar,
     )
-
-
-# ---------------------------------------------------------------------- per-symbol fit
-
-# Dask tasks per worker thread: enough to even out fits of unequal cost, few enough that the
-# scheduler's ~1 ms per task stays small next to fits of 10-100 ms (per-segment symbols).
-_TASKS_PER_THREAD = 4
-
-
-def _run_on_dask(address: str, jobs: list[Any]) -> Iterator[tuple[int, _SymbolFit]]:
-    """The fits on the Dask cluster at ``address``, in batches, as they finish.
-
-    One task per symbol (joblib's dask backend) cost more in scheduling than the small fits of
-    per-segment symbols; batches of symbols, about ``_TASKS_PER_THREAD`` per worker thread, keep
-    every worker busy with one round trip per batch.
-    """
-    from distributed import Client, as_completed  # heavy import, only when a cluster is used
-
-    from app.learning._hmm_fit import fit_batch
-
-    with Client(address) as client:  # type: ignore[no-untyped-call]
-        workers = client.scheduler_info()["workers"].values()
-        threads = max(1, sum(int(w.get("nthreads", 1)) for w in workers))
-        n_batches = min(len(jobs), _TASKS_PER_THREAD * threads)
-        batches = [jobs[i::n_batches] for i in range(n_batches)]  # interleaved: mixed sizes
-        futures = [client.submit(fit_batch, batch, pure=False) for batch in batches]
-        for future in as_completed(futures):  # type: ignore[no-untyped-call]
-            yield from future.result()
-
-
-def _symbol_seeds(random_state: int | np.random.Generator | None, n_symbols: int) -> list[int]:
-    """One independent seed per symbol, fixed by random_state alone."""
-    entropy: int | None = (
-        int(random_state.integers(2**63))
-        if isinstance(random_state, np.random.Generator)
-        else random_state
-    )
-    children = np.random.SeedSequence(entropy).spawn(n_symbols)
-    return [int(c.generate_state(1)[0]) for c in children]
-
-
-# ---------------------------------------------------------------------- validation
-
-
-def _check_implementation(implementation: str) -> None:
-    if implementation not in IMPLEMENTATIONS:
-        raise ValueError(
-            f"implementation must be one of {sorted(IMPLEMENTATIONS)} (got {implementation!r})"
-        )
-
-
-def _check_count(value: object, name: str) -> int:
-    """A positive int (numpy ints too; not a bool or a float)."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be a positive int (got {value!r})")
-    return int(value)
-
-
-def _check_frames(X: ArrayLike, name: str) -> np.ndarray:
-    X = np.asarray(X, dtype=np.float64)
-    if X.ndim != 2 or X.shape[0] == 0 or X.shape[1] == 0:
-        raise ValueError(f"{name} must have shape (n_frames, n_features) (got {X.shape})")
-    bad = ~np.isfinite(X)
-    if np.any(bad):
-        rows = np.unique(np.nonzero(bad)[0])
-        raise ValueError(
-            f"{name} has {int(bad.sum())} non-finite values (NaN/inf) in rows {rows[:10].tolist()}"
-        )
-    return np.ascontiguousarray(X)
-
-
-def _check_lengths(lengths: ArrayLike, n_frames: int) -> np.ndarray:
-    lengths = np.atleast_1d(np.asarray(lengths))
-    if lengths.ndim != 1 or lengths.size == 0:
-        raise ValueError(f"lengths must be a non-empty 1-D array (got shape {lengths.shape})")
-    if not np.issubdtype(lengths.dtype, np.integer):
-        as_int = lengths.astype(np.int64)
-        if not np.array_equal(as_int, lengths):
-            raise ValueError(f"lengths must be integers (got {lengths[:10].tolist()})")
-        lengths = as_int
-    lengths = lengths.astype(np.int64)
-    if np.any(lengths <= 0):
-        raise ValueError(f"lengths must be positive (got {lengths[lengths <= 0][:10].tolist()})")
-    if int(lengths.sum()) != n_frames:
-        raise ValueError(f"lengths sum to {int(lengths.sum())} but X has {n_frames} frames")
-    return lengths
-
-
-def _check_symbols(symbols: ArrayLike, n_sequences: int) -> np.ndarray:
-    symbols = np.atleast_1d(np.asarray(symbols))
-    if symbols.shape != (n_sequences,):
-        raise ValueError(
-            f"symbols must have one entry per sequence ({n_sequences}) (got shape {symbols.shape})"
-        )
-    if not np.issubdtype(symbols.dtype, np.integer):
-        raise ValueError(f"symbols must be integers (got dtype {symbols.dtype})")
-    if np.any(symbols < 0):
-        raise ValueError(f"symbols must be >= 0 (got {np.unique(symbols[symbols < 0]).tolist()})")
-    present = np.zeros(int(symbols.max()) + 1, dtype=bool)
-    present[symbols] = True
-    if not np.all(present):
-        raise ValueError(
-            f"symbols must cover 0..{present.size - 1}; no sequence has symbols "
-            f"{np.flatnonzero(~present)[:10].tolist()}"
-        )
-    return symbols.astype(np.int64)
-
-
-def _check_distributions(a: np.ndarray, name: str) -> None:
-    if not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise ValueError(f"{name} must be finite and >= 0 (smallest {np.nanmin(a)!r})")
-    sums = a.sum(axis=-1)
-    if not np.allclose(sums, 1.0):
-        bad = np.argwhere(~np.isclose(sums, 1.0))[:5]
-        raise ValueError(
-            f"{name} rows must sum to 1 (got sums {[float(sums[tuple(i)]) for i in bad]} at "
-            f"{bad.tolist()})"
-        )
 
 
 __all__: Sequence[str] = (

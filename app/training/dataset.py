@@ -32,10 +32,9 @@ quote.
 from __future__ import annotations
 
 import csv
-import io
 import math
 import os
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,18 +45,12 @@ from app.errors import InvalidInput
 from app.learning.text import normalise_sentence
 from app.motion.bvh import read_bvh
 from app.motion.features import FeatureConfig, extract_features, slice_segment
-
-REQUIRED_COLUMNS = ("clip", "start_s", "end_s", "sentence")
-OPTIONAL_COLUMNS = (
-    "annotator",
-    "subject",
-    "time_s",
-    "split",
-    "label",
-    "session",
-    "provenance",
-    "draft_model",
+from app.pairs_format import (
+    REQUIRED_COLUMNS,
+    pairs_csv,
+    restore_cell,
 )
+
 # What training makes of an accepted model draft (provenance ``draft-accepted``): ``exclude``
 # leaves it out, so the model never learns from its own voice; ``once`` keeps one copy per
 # segment and model version, written by that model as if it were one more annotator; ``include``
@@ -65,58 +58,6 @@ OPTIONAL_COLUMNS = (
 DRAFT_POLICIES = ("exclude", "once", "include")
 DRAFT_ACCEPTED = "draft-accepted"
 SPLITS = frozenset({"train", "test"})
-# A cell starting with one of these is run as a formula by spreadsheets (OWASP CSV injection):
-# "|" starts a DDE call in older Excel; the full-width forms are read as their ASCII ones.
-FORMULA_PREFIXES = ("=", "+", "-", "@", "\t", "\r", "|", "\uff1d", "\uff0b", "\uff0d", "\uff20")
-
-
-def neutralise_cell(value: str) -> str:
-    """``value`` with one ``'`` in front when a spreadsheet would run it as a formula.
-
-    Values made of quotes before such a character get one more quote too, so that
-    ``restore_cell(neutralise_cell(v)) == v`` for every string.
-    """
-    return "'" + value if value.lstrip("'").startswith(FORMULA_PREFIXES) else value
-
-
-def restore_cell(value: str) -> str:
-    """Undo ``neutralise_cell``: drop the one quote it adds; other values are unchanged."""
-    if value.startswith("'") and value[1:].lstrip("'").startswith(FORMULA_PREFIXES):
-        return value[1:]
-    return value
-
-
-# Cells typed by people: a spreadsheet could run them as formulas (see neutralise_cell).
-TEXT_COLUMNS = frozenset({"sentence", "annotator", "subject", "clip_name"})
-
-
-def pairs_csv(
-    records: Iterable[Mapping[str, object]],
-    columns: Sequence[str],
-    *,
-    chunk_rows: int = 500,
-    lineterminator: str = "\r\n",
-) -> Iterator[str]:
-    """The pairs CSV text, header first, in chunks of ``chunk_rows`` rows (for streaming).
-
-    Cells of ``TEXT_COLUMNS`` are neutralised against spreadsheet formulas; ``read_pairs``
-    restores them. Keys outside ``columns`` are an error (a typo would drop a column).
-    """
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator=lineterminator)
-    writer.writeheader()
-    for n, record in enumerate(records, start=1):
-        writer.writerow(
-            {
-                key: neutralise_cell(str(value)) if key in TEXT_COLUMNS else value
-                for key, value in record.items()
-            }
-        )
-        if n % chunk_rows == 0:
-            yield buffer.getvalue()
-            buffer.seek(0)
-            buffer.truncate()
-    yield buffer.getvalue()
 
 
 def write_pairs(

@@ -15,7 +15,8 @@ from app.clips.models import Clip
 from app.demo.synthetic import DEMO_SENTENCES, make_clip
 from app.export import service as export_service
 from app.export._tagger import humanml3d_tokens
-from app.training.dataset import neutralise_cell, read_pairs, restore_cell
+from app.pairs_format import neutralise_cell, restore_cell
+from app.training.dataset import read_pairs
 from tests.utils import make_user
 
 CSV_URL = "/api/v1/export/dataset.csv"

@@ -9,7 +9,7 @@ import re
 import pytest
 from fastapi.testclient import TestClient
 
-from app.training.dataset import neutralise_cell, restore_cell
+from app.pairs_format import neutralise_cell, restore_cell
 from app.training.models import ModelVersion
 from app.users.service import SETUP_PASSWORD
 from tests.utils import add_annotation, make_user
