@@ -65,22 +65,39 @@ def retrain(
     features: list[np.ndarray],
     cache: FitCache,
     previous: tuple[trained_model.TrainedModel, list[PairsSegment]] | None = None,
+    fresh_split: bool = False,
+    warm_start: bool = True,
 ) -> tuple[float, dict[str, float], trained_model.TrainedModel]:
     """Seconds of the run's two fits, the held-out scores and the model. With ``previous``
     (a model and the segments it was trained on), the final model is warm-started from it; the
-    evaluation is not (its test clips are ones that model trained on, as a run would judge)."""
+    evaluation too with ``fresh_split``, which holds out the clips ``previous`` never saw (as a
+    run does when they are enough to judge on), else a random fifth of the clips, evaluated
+    cold (a start from a model that trained on the test clips would carry them in).
+    ``warm_start=False``: ``previous`` only chooses the split."""
     config = PRESETS["default"]
     started = time.perf_counter()
-    train_idx, test_idx = evaluating.split_segments(
-        segments, test_fraction=0.2, use_split_column=False, seed=0
-    )
-    [result] = evaluating.evaluate_split(
-        segments, features, train_idx, test_idx, [config], n_jobs=2, bank_reuse=cache
-    )
     warm = (
         trained_model.warm_start_from(previous[0], identities(previous[1]), identities(segments))
-        if previous
+        if previous and warm_start
         else None
+    )
+    if fresh_split and previous is not None:
+        seen = {s.clip for s in previous[1]}
+        test_idx = [i for i, s in enumerate(segments) if s.clip not in seen]
+        train_idx = [i for i, s in enumerate(segments) if s.clip in seen]
+    else:
+        train_idx, test_idx = evaluating.split_segments(
+            segments, test_fraction=0.2, use_split_column=False, seed=0
+        )
+    [result] = evaluating.evaluate_split(
+        segments,
+        features,
+        train_idx,
+        test_idx,
+        [config],
+        n_jobs=2,
+        bank_reuse=cache,
+        warm_start=warm if fresh_split else None,
     )
     model = trained_model.train_model(
         segments,
@@ -167,9 +184,10 @@ def main() -> int:
             feats: list[np.ndarray],
             warm: bool,
             previous: tuple[trained_model.TrainedModel, list[PairsSegment]] | None = None,
+            fresh_split: bool = False,
         ) -> None:
             cache = FitCache(cache_dir if warm else Path(tmp) / f"cold-{len(rows)}")
-            seconds, scores, _ = retrain(segs, feats, cache, previous)
+            seconds, scores, _ = retrain(segs, feats, cache, previous, fresh_split, warm)
             rows.append((name, seconds, scores))
             print(f"  {name}: {seconds:.1f} s", flush=True)
 
@@ -196,6 +214,24 @@ def main() -> int:
             grown_features,
             True,
             (start, segments),
+        )
+        retrain(segments, features, FitCache(cache_dir))  # back to the starting point
+        run(
+            f"+{args.new} sentences on {args.new} new segments (warm cache + warm start, "
+            "the new clips held out as a run does)",
+            grown,
+            grown_features,
+            True,
+            (start, segments),
+            fresh_split=True,
+        )
+        run(
+            f"+{args.new} sentences on {args.new} new segments (cold, the new clips held out)",
+            grown,
+            grown_features,
+            False,
+            (start, segments),
+            fresh_split=True,
         )
         print("  scoring on unseen clips ...", flush=True)
         cold_unseen = unseen_scores((grown, grown_features), unseen, None)
