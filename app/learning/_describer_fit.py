@@ -284,21 +284,26 @@ class _HeldOutFold:
         )
 
 
-def _held_out_folds(
-    segment_features: Sequence[np.ndarray],
-    descriptors: np.ndarray,
-    symbols: np.ndarray,
-    folds: np.ndarray,
-    config: DescriberConfig,
-    fps: float,
-    *,
-    random_state: int,
-    n_jobs: int,
-    scheduler_address: str | None,
-    history: _History,
-) -> Iterator[_HeldOutFold]:
+@dataclass(frozen=True)
+class _FoldInputs:
+    """What every held-out fold refits the recognisers from: the segments, their descriptors
+    and symbols, the configuration, and how the HMMs are fitted."""
+
+    segment_features: Sequence[np.ndarray]
+    descriptors: np.ndarray
+    symbols: np.ndarray
+    config: DescriberConfig
+    fps: float
+    random_state: int
+    n_jobs: int
+    scheduler_address: str | None
+    history: _History
+
+
+def _held_out_folds(inputs: _FoldInputs, folds: np.ndarray) -> Iterator[_HeldOutFold]:
     """Per fold (``folds``: each segment's), the recognisers fitted on the other folds; a fold
     with nothing to score is skipped."""
+    symbols = inputs.symbols
     for fold in range(int(folds.max()) + 1):
         train = np.flatnonzero(folds != fold)
         test = np.flatnonzero(folds == fold)
@@ -310,16 +315,16 @@ def _held_out_folds(
         renumber = {int(s): i for i, s in enumerate(present)}
         train_symbols = np.array([renumber[int(s)] for s in symbols[train]])
         normaliser, bank, descriptor_model, rocket = _fit_recognisers(
-            [segment_features[int(i)] for i in train],
-            descriptors[train],
+            [inputs.segment_features[int(i)] for i in train],
+            inputs.descriptors[train],
             train_symbols,
-            config,
-            fps,
-            random_state=random_state,
-            n_jobs=n_jobs,
-            scheduler_address=scheduler_address,
+            inputs.config,
+            inputs.fps,
+            random_state=inputs.random_state,
+            n_jobs=inputs.n_jobs,
+            scheduler_address=inputs.scheduler_address,
             progress=False,
-            history=history,
+            history=inputs.history,
             segment_index=train,
             on_symbol=None,
         )
@@ -328,46 +333,24 @@ def _held_out_folds(
         )
 
 
-def _calibrated_temperature(
-    segment_features: Sequence[np.ndarray],
-    descriptors: np.ndarray,
-    symbols: np.ndarray,
-    groups: Sequence[str],
-    config: DescriberConfig,
-    fps: float,
-    *,
-    random_state: int,
-    n_jobs: int,
-    scheduler_address: str | None,
-    history: _History,
-) -> float:
+def _calibrated_temperature(inputs: _FoldInputs, groups: Sequence[str]) -> float:
     """T for softmax(T * recognition scores), fitted on clip-grouped held-out folds.
 
     Each fold refits the recognisers on the other clips (same symbols) and scores its own
     segments; T maximises the held-out log-likelihood of their symbols. 1.0 when there are too
     few clips to hold any out.
     """
-    folds = _grouped_folds(groups, config.calibration_folds, random_state)
+    config, fps, symbols = inputs.config, inputs.fps, inputs.symbols
+    folds = _grouped_folds(groups, config.calibration_folds, inputs.random_state)
     if folds is None:
         return 1.0
     held_scores: list[np.ndarray] = []
     truth: list[int] = []
-    for fold in _held_out_folds(
-        segment_features,
-        descriptors,
-        symbols,
-        folds,
-        config,
-        fps,
-        random_state=random_state,
-        n_jobs=n_jobs,
-        scheduler_address=scheduler_address,
-        history=history,
-    ):
+    for fold in _held_out_folds(inputs, folds):
         for i in fold.test.tolist():
             if int(symbols[i]) not in fold.renumber:
                 continue  # its symbol has no training segment in this fold
-            held_scores.append(fold.scores(segment_features[i], config, fps))
+            held_scores.append(fold.scores(inputs.segment_features[i], config, fps))
             truth.append(fold.renumber[int(symbols[i])])
     if not truth:
         return 1.0
@@ -457,20 +440,21 @@ def fit_modules(
         segment_index=np.arange(len(segment_features)),
         on_symbol=symbol_done,
     )
+    fold_inputs = _FoldInputs(
+        segment_features,
+        descriptors,
+        symbols,
+        config,
+        fps,
+        random_state,
+        n_jobs,
+        scheduler_address,
+        history,
+    )
+    fold_groups = list(groups) if groups is not None else [str(i) for i in range(len(tokens))]
     temperature = 1.0
     if config.sentences == "consensus" and config.calibration_folds:
-        temperature = _calibrated_temperature(
-            segment_features,
-            descriptors,
-            symbols,
-            list(groups) if groups is not None else [str(i) for i in range(len(tokens))],
-            config,
-            fps,
-            random_state=random_state,
-            n_jobs=n_jobs,
-            scheduler_address=scheduler_address,
-            history=history,
-        )
+        temperature = _calibrated_temperature(fold_inputs, fold_groups)
     if on_progress is not None:
         on_progress("language", 0.0)
 
@@ -504,19 +488,7 @@ def fit_modules(
     calibration = None
     if config.sentences == "consensus" and config.probability_folds:
         calibration = _meaning_calibration(
-            segment_features,
-            descriptors,
-            symbols,
-            said,
-            meaning_of,
-            list(groups) if groups is not None else [str(i) for i in range(len(tokens))],
-            config,
-            fps,
-            temperature=temperature,
-            random_state=random_state,
-            n_jobs=n_jobs,
-            scheduler_address=scheduler_address,
-            history=history,
+            fold_inputs, said, meaning_of, fold_groups, temperature=temperature
         )
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
@@ -562,20 +534,12 @@ def _grouped_folds(groups: Sequence[str], n_folds: int, random_state: int) -> np
 
 
 def _meaning_calibration(
-    segment_features: Sequence[np.ndarray],
-    descriptors: np.ndarray,
-    symbols: np.ndarray,
+    inputs: _FoldInputs,
     said: Sequence[Sequence[tuple[tuple[int, ...], tuple[int, ...]]]],
     meaning_of: Callable[[tuple[int, ...]], tuple[str, ...]],
     groups: Sequence[str],
-    config: DescriberConfig,
-    fps: float,
     *,
     temperature: float,
-    random_state: int,
-    n_jobs: int,
-    scheduler_address: str | None,
-    history: _History,
 ) -> MeaningCalibration | None:
     """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
 
@@ -586,25 +550,15 @@ def _meaning_calibration(
     than ``MIN_CALIBRATION_SEGMENTS`` segments, too few groups to hold any out, or no
     held-out segment with a symbol left to find.
     """
-    if len(segment_features) < MIN_CALIBRATION_SEGMENTS:
+    config, fps, symbols = inputs.config, inputs.fps, inputs.symbols
+    if len(inputs.segment_features) < MIN_CALIBRATION_SEGMENTS:
         return None
-    folds = _grouped_folds(groups, config.probability_folds, random_state)
+    folds = _grouped_folds(groups, config.probability_folds, inputs.random_state)
     if folds is None:
         return None
     shown: list[ShownMeaning] = []
     correct: list[bool] = []
-    for fold in _held_out_folds(
-        segment_features,
-        descriptors,
-        symbols,
-        folds,
-        config,
-        fps,
-        random_state=random_state,
-        n_jobs=n_jobs,
-        scheduler_address=scheduler_address,
-        history=history,
-    ):
+    for fold in _held_out_folds(inputs, folds):
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
             phrase_tables(
@@ -619,7 +573,7 @@ def _meaning_calibration(
         for i in test.tolist():
             if int(symbols[i]) not in renumber:
                 continue  # its symbol has no training segment in this fold
-            posterior = softmax(fold.scores(segment_features[i], config, fps), temperature)
+            posterior = softmax(fold.scores(inputs.segment_features[i], config, fps), temperature)
             truth = str(renumber[int(symbols[i])])
             own = {meaning_of(rest) for _, rest in said[i]}
             ranked = table.rank(posterior, _CALIBRATION_K, config.n_mix_symbols)
