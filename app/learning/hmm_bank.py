@@ -138,6 +138,8 @@ class HMMBank:
     # Emission weights of every (state, symbol) in float32 for `prefilter`: (n_states,
     # n_symbols, 2 * n_features + 1), made on its first call or given to `from_arrays`.
     _prefilter_weights: NDArray[np.float32] | None
+    # prefilter's (start_bias, padding) masks, made on its first call.
+    _prefilter_masks: tuple[NDArray[np.float32], NDArray[np.float32]] | None
     # The whole bank's scoring parameters in blocks, made on the first full scoring.
     _blocks: list[Block] | None
     # hmmlearn models of every symbol, for the reference scoring; made on its first call.
@@ -668,23 +670,29 @@ class HMMBank:
         rows = np.unique(np.linspace(0, n_frames - 1, min(frames, n_frames)).round().astype(int))
         z = frame_features(X[rows]).astype(np.float32)
         weights = self._prefilter_weights_built()
-        with np.errstate(divide="ignore"):
-            log_startprob = np.log(self.startprob_.T)
-        padding = np.where(np.arange(self.n_states)[:, None] < self.n_states_, 0.0, -np.inf)
-        start_bias = np.where(np.isfinite(log_startprob), padding, -np.inf)
+        start_bias, padding = self._prefilter_masks_built()
         out = np.empty(self.n_symbols_)
 
         def run(block: slice) -> None:
             out[block] = best_path(
-                weights[:, block],
-                start_bias[:, block].astype(np.float32),
-                padding[:, block].astype(np.float32),
-                self._monotone,
-                z,
+                weights[:, block], start_bias[:, block], padding[:, block], self._monotone, z
             )
 
         each_block(run, symbol_ranges(self.n_symbols_))
         return out
+
+    def _prefilter_masks_built(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """`prefilter`'s (start_bias, padding), (n_states, n_symbols) float32, built once: 0 for
+        a state in use (and, in start_bias, a possible first state), -inf otherwise."""
+        if self._prefilter_masks is None:
+            with _LAZY_BUILD:
+                if self._prefilter_masks is None:
+                    in_use = np.arange(self.n_states)[:, None] < self.n_states_
+                    padding = np.where(in_use, 0.0, -np.inf).astype(np.float32)
+                    can_start = self.startprob_.T > 0
+                    start_bias = np.where(can_start, padding, -np.inf).astype(np.float32)
+                    self._prefilter_masks = (start_bias, padding)
+        return self._prefilter_masks
 
     def _prefilter_weights_built(self) -> NDArray[np.float32]:
         """`prefilter`'s weights, built on first use (only large banks need them)."""
@@ -822,6 +830,7 @@ class HMMBank:
         self._blocks = None
         self._hmmlearn_models = None
         self._prefilter_weights = None
+        self._prefilter_masks = None
         self._merged: dict[int, HMMBank] = {}  # prefilter(states=k)'s banks, made on first use
 
 
