@@ -14,6 +14,7 @@ from app.learning.describer_config import DescriberConfig
 from app.learning.hmm_bank import HMMBank
 from app.learning.latent import MotionLanguageModel
 from app.learning.meanings import MeaningCalibration, Phrase
+from app.learning.neighbours import WithinSymbolNeighbours
 from app.learning.ngram import NGramModel
 from app.learning.normalise import DiscriminantProjection, PoseNormaliser
 from app.learning.phrasing import DEFAULT_SUBJECT_SEEDS
@@ -56,29 +57,10 @@ def modules_to_arrays(
     arrays["sentences.lengths"] = np.array(lengths, dtype=np.int64)
     arrays["sentences.symbol"] = np.array(owners, dtype=np.int64)
     arrays["sentences.count"] = np.array(counts, dtype=np.int64)
-    rest_ids: list[int] = []
-    subject_ids: list[int] = []
-    rest_lengths: list[int] = []
-    subject_lengths: list[int] = []
-    phrase_owner: list[int] = []
-    phrase_weight: list[float] = []
-    phrase_support: list[float] = []
-    for symbol, phrases in enumerate(fitted.phrases or []):
-        for phrase in phrases:
-            rest_ids.extend(phrase.rest)
-            rest_lengths.append(len(phrase.rest))
-            subject_ids.extend(phrase.subject)
-            subject_lengths.append(len(phrase.subject))
-            phrase_owner.append(symbol)
-            phrase_weight.append(phrase.weight)
-            phrase_support.append(phrase.support)
-    arrays["phrases.rest_ids"] = np.array(rest_ids, dtype=np.int64)
-    arrays["phrases.rest_lengths"] = np.array(rest_lengths, dtype=np.int64)
-    arrays["phrases.subject_ids"] = np.array(subject_ids, dtype=np.int64)
-    arrays["phrases.subject_lengths"] = np.array(subject_lengths, dtype=np.int64)
-    arrays["phrases.symbol"] = np.array(phrase_owner, dtype=np.int64)
-    arrays["phrases.weight"] = np.array(phrase_weight, dtype=np.float64)
-    arrays["phrases.support"] = np.array(phrase_support, dtype=np.float64)
+    arrays.update(_phrase_arrays("phrases", fitted.phrases or []))
+    if fitted.neighbours is not None and fitted.segment_phrases is not None:
+        arrays.update({f"neighbours.{k}": v for k, v in fitted.neighbours.to_arrays().items()})
+        arrays.update(_phrase_arrays("segment_phrases", fitted.segment_phrases))
     if fitted.calibration is not None:
         arrays.update({f"calibration.{k}": v for k, v in fitted.calibration.to_arrays().items()})
     seg_owner = [s for s, members in enumerate(fitted.symbol_segments) for _ in members]
@@ -129,31 +111,20 @@ def modules_from_arrays(
     vocabulary = Vocabulary(tuple(meta["vocabulary"]))
     n_symbols = int(meta["n_symbols"])
 
-    def runs(ids: np.ndarray, lengths: np.ndarray) -> list[tuple[int, ...]]:
-        # Plain ints sliced from one list: a model of 15,000 symbols holds ~400,000 ids.
-        flat, ends = ids.tolist(), np.cumsum(lengths).tolist()
-        return [tuple(flat[e - n : e]) for e, n in zip(ends, lengths.tolist(), strict=True)]
-
     symbol_sentences: list[Counter[tuple[int, ...]]] = [Counter() for _ in range(n_symbols)]
     for ids, symbol, count in zip(
-        runs(arrays["sentences.ids"], arrays["sentences.lengths"]),
+        _runs(arrays["sentences.ids"], arrays["sentences.lengths"]),
         arrays["sentences.symbol"],
         arrays["sentences.count"],
         strict=True,
     ):
         symbol_sentences[int(symbol)][ids] = int(count)
-    phrases: list[list[Phrase]] = [[] for _ in range(n_symbols)]
-    # Models saved before supports were kept: every meaning counts as fully supported.
-    supports = arrays.get("phrases.support", np.ones(len(arrays["phrases.weight"])))
-    for rest, subject, symbol, weight, support in zip(
-        runs(arrays["phrases.rest_ids"], arrays["phrases.rest_lengths"]),
-        runs(arrays["phrases.subject_ids"], arrays["phrases.subject_lengths"]),
-        arrays["phrases.symbol"],
-        arrays["phrases.weight"],
-        supports,
-        strict=True,
-    ):
-        phrases[int(symbol)].append(Phrase(rest, subject, float(weight), float(support)))
+    phrases = _phrases_from_arrays(arrays, "phrases", n_symbols)
+    neighbour_arrays = part("neighbours")
+    neighbours = segment_phrases = None
+    if neighbour_arrays:
+        neighbours = WithinSymbolNeighbours.from_arrays(neighbour_arrays)
+        segment_phrases = _phrases_from_arrays(arrays, "segment_phrases", len(neighbours.symbols))
     calibration_arrays = part("calibration")
     symbol_segments: list[list[int]] = [[] for _ in range(n_symbols)]
     for symbol, index in zip(arrays["segments.symbol"], arrays["segments.index"], strict=True):
@@ -177,5 +148,62 @@ def modules_from_arrays(
             calibration=(
                 MeaningCalibration.from_arrays(calibration_arrays) if calibration_arrays else None
             ),
+            neighbours=neighbours,
+            segment_phrases=segment_phrases,
         ),
     )
+
+
+def _runs(ids: np.ndarray, lengths: np.ndarray) -> list[tuple[int, ...]]:
+    """Variable-length id runs stored flat. Plain ints sliced from one list: a model of 15,000
+    symbols holds ~400,000 ids."""
+    flat, ends = ids.tolist(), np.cumsum(lengths).tolist()
+    return [tuple(flat[e - n : e]) for e, n in zip(ends, lengths.tolist(), strict=True)]
+
+
+def _phrase_arrays(prefix: str, tables: list[list[Phrase]]) -> dict[str, np.ndarray]:
+    """Per-row phrase tables (rows: symbols, or segments) as flat arrays under ``prefix``."""
+    rest_ids: list[int] = []
+    subject_ids: list[int] = []
+    rest_lengths: list[int] = []
+    subject_lengths: list[int] = []
+    owner: list[int] = []
+    weight: list[float] = []
+    support: list[float] = []
+    for row, phrases in enumerate(tables):
+        for phrase in phrases:
+            rest_ids.extend(phrase.rest)
+            rest_lengths.append(len(phrase.rest))
+            subject_ids.extend(phrase.subject)
+            subject_lengths.append(len(phrase.subject))
+            owner.append(row)
+            weight.append(phrase.weight)
+            support.append(phrase.support)
+    return {
+        f"{prefix}.rest_ids": np.array(rest_ids, dtype=np.int64),
+        f"{prefix}.rest_lengths": np.array(rest_lengths, dtype=np.int64),
+        f"{prefix}.subject_ids": np.array(subject_ids, dtype=np.int64),
+        f"{prefix}.subject_lengths": np.array(subject_lengths, dtype=np.int64),
+        f"{prefix}.symbol": np.array(owner, dtype=np.int64),
+        f"{prefix}.weight": np.array(weight, dtype=np.float64),
+        f"{prefix}.support": np.array(support, dtype=np.float64),
+    }
+
+
+def _phrases_from_arrays(
+    arrays: dict[str, np.ndarray], prefix: str, n_rows: int
+) -> list[list[Phrase]]:
+    """What `_phrase_arrays` stored under ``prefix``, as ``n_rows`` tables."""
+    tables: list[list[Phrase]] = [[] for _ in range(n_rows)]
+    # Models saved before supports were kept: every meaning counts as fully supported.
+    supports = arrays.get(f"{prefix}.support", np.ones(len(arrays[f"{prefix}.weight"])))
+    for rest, subject, row, weight, support in zip(
+        _runs(arrays[f"{prefix}.rest_ids"], arrays[f"{prefix}.rest_lengths"]),
+        _runs(arrays[f"{prefix}.subject_ids"], arrays[f"{prefix}.subject_lengths"]),
+        arrays[f"{prefix}.symbol"],
+        arrays[f"{prefix}.weight"],
+        supports,
+        strict=True,
+    ):
+        tables[int(row)].append(Phrase(rest, subject, float(weight), float(support)))
+    return tables

@@ -28,6 +28,8 @@ from app.learning.meanings import (
     ShownMeaning,
     phrase_tables,
 )
+from app.learning.neighbours import WithinSymbolNeighbours
+from app.learning.neighbours import fit_temperature as fit_neighbour_temperature
 from app.learning.ngram import NGramModel
 from app.learning.normalise import DiscriminantProjection, PoseNormaliser
 from app.learning.phrasing import (
@@ -68,6 +70,8 @@ class FittedModules:
     phrases: list[list[Phrase]] | None = None
     subjects: frozenset[tuple[str, ...]] = frozenset()
     calibration: MeaningCalibration | None = None
+    neighbours: WithinSymbolNeighbours | None = None
+    segment_phrases: list[list[Phrase]] | None = None  # per training segment, with neighbours
 
 
 @dataclass(frozen=True)
@@ -485,10 +489,30 @@ def fit_modules(
         return meaning_key(vocabulary.decode(rest))
 
     phrases = phrase_tables(said, symbols.tolist(), n_symbols, meaning_of)
+    neighbours = segment_phrases = None
+    neighbour_temperature = float("inf")
+    if _uses_neighbours(config) and descriptor_model is not None:
+        neighbour_temperature = fit_neighbour_temperature(
+            descriptors,
+            symbols,
+            fold_groups,
+            [_meaning_shares(segment, meaning_of) for segment in said],
+            descriptor_model,
+        )
+        log.info("within-symbol neighbours: temperature %g", neighbour_temperature)
+        neighbours = WithinSymbolNeighbours(
+            descriptors, symbols, descriptor_model, neighbour_temperature
+        )
+        segment_phrases = phrase_tables(said, list(range(len(said))), len(said), meaning_of)
     calibration = None
     if config.sentences == "consensus" and config.probability_folds:
         calibration = _meaning_calibration(
-            fold_inputs, said, meaning_of, fold_groups, temperature=temperature
+            fold_inputs,
+            said,
+            meaning_of,
+            fold_groups,
+            temperature=temperature,
+            neighbour_temperature=neighbour_temperature,
         )
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
@@ -512,7 +536,29 @@ def fit_modules(
         phrases=phrases,
         subjects=subjects,
         calibration=calibration,
+        neighbours=neighbours,
+        segment_phrases=segment_phrases,
     )
+
+
+def _uses_neighbours(config: DescriberConfig) -> bool:
+    return (
+        config.within_symbol_neighbours
+        and config.sentences == "consensus"
+        and config.recognition != "hmm"
+    )
+
+
+def _meaning_shares(
+    segment: Sequence[tuple[tuple[int, ...], tuple[int, ...]]],
+    meaning_of: Callable[[tuple[int, ...]], tuple[str, ...]],
+) -> dict[tuple[str, ...], float]:
+    """The share of one segment's sentences that say each meaning."""
+    shares: dict[tuple[str, ...], float] = {}
+    for _, rest in segment:
+        key = meaning_of(rest)
+        shares[key] = shares.get(key, 0.0) + 1.0 / len(segment)
+    return shares
 
 
 # Shown sentences per held-out segment that the meaning calibration learns from (describe's k).
@@ -540,6 +586,7 @@ def _meaning_calibration(
     groups: Sequence[str],
     *,
     temperature: float,
+    neighbour_temperature: float = float("inf"),
 ) -> MeaningCalibration | None:
     """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
 
@@ -566,6 +613,21 @@ def _meaning_calibration(
             ),
             meaning_of,
         )
+        neighbours = None
+        if _uses_neighbours(config) and fold.descriptor_model is not None:
+            # As describe weighs them: the fold's segments, each its own row.
+            neighbours = WithinSymbolNeighbours(
+                inputs.descriptors[train],
+                train_symbols,
+                fold.descriptor_model,
+                neighbour_temperature,
+            )
+            table = MeaningTable(
+                phrase_tables(
+                    [said[int(i)] for i in train], list(range(len(train))), len(train), meaning_of
+                ),
+                meaning_of,
+            )
         labels = LabelIndex(
             [meaning_of(rest) for i in train.tolist() for _, rest in said[i]],
             [str(renumber[int(symbols[i])]) for i in train.tolist() for _ in said[i]],
@@ -576,9 +638,15 @@ def _meaning_calibration(
             posterior = softmax(fold.scores(inputs.segment_features[i], config, fps), temperature)
             truth = str(renumber[int(symbols[i])])
             own = {meaning_of(rest) for _, rest in said[i]}
-            ranked = table.rank(posterior, _CALIBRATION_K, config.n_mix_symbols)
+            weights, n_rows = posterior, config.n_mix_symbols
+            if neighbours is not None:
+                weights = neighbours.posterior(
+                    posterior, inputs.descriptors[i], config.n_mix_symbols
+                )
+                n_rows = int(np.count_nonzero(weights))
+            ranked = table.rank(weights, _CALIBRATION_K, n_rows)
             for key, _ in ranked:
-                shown.append(ShownMeaning(table.evidence(key, posterior), float(posterior.max())))
+                shown.append(ShownMeaning(table.evidence(key, weights), float(posterior.max())))
                 # Right if mostly said of the segment's symbol, or said of the segment itself:
                 # two symbols may share a meaning ("walks" fast and slow), and a sentence
                 # the crowd wrote for this very segment describes it whichever symbol owns it.

@@ -25,6 +25,7 @@ from app.learning.meanings import MeaningTable, ShownMeaning
 from app.learning.phrasing import FUNCTION_WORDS, meaning_key, split_subject, stem
 from app.learning.recognition import softmax
 from app.learning.text import tokenize
+from app.motion.descriptors import segment_descriptor
 
 if TYPE_CHECKING:
     from app.learning.search import ScoredSentence
@@ -59,6 +60,32 @@ class Description:
         if not self.sentences:
             return 1.0
         return float(min(1.0, max(0.0, 1.0 - self.sentences[0][1])))
+
+
+@dataclass(frozen=True)
+class _Evidence:
+    """The table meanings are ranked and scored from, its rows' weights for one motion, how
+    many rows to read, and each row's symbol (None: the rows are the symbols)."""
+
+    table: MeaningTable
+    weights: np.ndarray
+    n_rows: int
+    row_symbol: np.ndarray | None
+
+    def lead_rows(self, posterior: np.ndarray) -> set[int] | None:
+        """Rows that choose the first meaning: the most probable symbol's segments (None: the
+        rows are symbols, and the most probable one leads)."""
+        if self.row_symbol is None:
+            return None
+        top = int(np.argmax(posterior))
+        return set(np.flatnonzero(self.row_symbol == top).tolist())
+
+    def owner_symbol(self, meaning: tuple[str, ...]) -> int | None:
+        """The symbol contributing most to the meaning's evidence."""
+        row = self.table.strongest_owner(meaning, self.weights)
+        if row is None or self.row_symbol is None:
+            return row
+        return int(self.row_symbol[row])
 
 
 class Describer:
@@ -178,6 +205,16 @@ class Describer:
         self.meanings = MeaningTable(
             self.phrases, lambda rest: meaning_key(self.vocabulary.decode(rest))
         )
+        # With neighbours, meanings are weighed per training segment (neighbours.py).
+        self.neighbours = modules.neighbours
+        self.segment_phrases = modules.segment_phrases
+        self.segment_meanings = (
+            MeaningTable(
+                modules.segment_phrases, lambda rest: meaning_key(self.vocabulary.decode(rest))
+            )
+            if modules.neighbours is not None and modules.segment_phrases is not None
+            else None
+        )
 
     @property
     def n_symbols(self) -> int:
@@ -266,9 +303,29 @@ class Describer:
             listed = np.argsort(-log_likelihoods, kind="stable")[: max(k, len(symbols))]
             return self._description(texts, posterior, log_likelihoods, listed)
         posterior = self._posterior(log_likelihoods, features)
-        texts = self._consensus(posterior, k, subject, visible)
+        evidence = self._evidence(posterior, features)
+        texts = self._consensus(posterior, evidence, k, subject, visible)
         listed = np.argsort(-posterior, kind="stable")[: max(k, self.config.n_mix_symbols)]
-        return self._description(texts, posterior, log_likelihoods, listed)
+        return self._description(texts, posterior, log_likelihoods, listed, evidence)
+
+    def _evidence(self, posterior: np.ndarray, features: np.ndarray) -> _Evidence:
+        """Where meanings get their evidence: the symbols' crowds weighed by the posterior, or
+        with neighbours the probable symbols' segments weighed by closeness."""
+        if self.neighbours is None or self.segment_meanings is None:
+            return self._symbol_evidence(posterior)
+        weights = self.neighbours.posterior(
+            posterior, segment_descriptor(features, self.fps), self.config.n_mix_symbols
+        )
+        return _Evidence(
+            self.segment_meanings,
+            weights,
+            int(np.count_nonzero(weights)),
+            self.neighbours.symbols,
+        )
+
+    def _symbol_evidence(self, posterior: np.ndarray) -> _Evidence:
+        """Meanings weighed by the symbols' crowds alone."""
+        return _Evidence(self.meanings, posterior, self.config.n_mix_symbols, None)
 
     def _description(
         self,
@@ -276,17 +333,20 @@ class Describer:
         posterior: np.ndarray,
         log_likelihoods: np.ndarray,
         listed: np.ndarray,
+        evidence: _Evidence | None = None,
     ) -> Description:
         listed = listed[np.isfinite(log_likelihoods[listed])]  # not the prefilter's rejects
-        sentences = [(text, self.probability(text, posterior)) for text in texts]
+        if evidence is None:
+            evidence = self._symbol_evidence(posterior)
+        sentences = [(text, self._probability(text, evidence, posterior)) for text in texts]
         return Description(
             sentences=sentences,
             symbols=[(int(i), float(log_likelihoods[i])) for i in listed],
             weights=[float(posterior[i]) for i in listed],
-            not_sure=self._not_sure(sentences, posterior),
+            not_sure=self._not_sure(sentences, evidence),
         )
 
-    def _not_sure(self, sentences: list[tuple[str, float]], posterior: np.ndarray) -> bool:
+    def _not_sure(self, sentences: list[tuple[str, float]], evidence: _Evidence) -> bool:
         """The top sentence is more likely wrong than right, or the next one, said by another
         symbol's crowd (a different motion), is nearly as likely."""
         if not sentences or sentences[0][1] < self.config.sure_probability:
@@ -294,8 +354,8 @@ class Describer:
         if len(sentences) < 2:
             return False
         (first, p_first), (second, p_second) = sentences[0], sentences[1]
-        owner = self.meanings.strongest_owner(self.meaning(first), posterior)
-        other = self.meanings.strongest_owner(self.meaning(second), posterior)
+        owner = evidence.owner_symbol(self.meaning(first))
+        other = evidence.owner_symbol(self.meaning(second))
         contradicts = other is not None and other != owner
         return contradicts and p_first - p_second < self.config.contradiction_margin
 
@@ -309,12 +369,15 @@ class Describer:
         """P(the sentence describes the motion), from its meaning's evidence
         (``MeaningTable.evidence``) through the held-out calibration; 0 for a sentence whose
         meaning no training segment's crowd said."""
-        evidence = self.meanings.evidence(self.meaning(text), posterior)
-        if evidence <= 0.0:
+        return self._probability(text, self._symbol_evidence(posterior), posterior)
+
+    def _probability(self, text: str, evidence: _Evidence, posterior: np.ndarray) -> float:
+        found = evidence.table.evidence(self.meaning(text), evidence.weights)
+        if found <= 0.0:
             return 0.0
         if self.calibration is None:
-            return evidence
-        shown = ShownMeaning(evidence, float(posterior.max()))
+            return found
+        shown = ShownMeaning(found, float(posterior.max()))
         return float(self.calibration.predict([shown])[0])
 
     def predicate(self, text: str) -> str | None:
@@ -333,6 +396,7 @@ class Describer:
     def _consensus(
         self,
         posterior: np.ndarray,
+        evidence: _Evidence,
         k: int,
         subject: str | None,
         visible: Container[tuple[str, ...]] | None = None,
@@ -343,7 +407,14 @@ class Describer:
         The ranking is ``MeaningTable.rank``'s; each meaning is written the way the crowd wrote
         it most often (its heaviest phrase).
         """
-        ranked = self.meanings.rank(posterior, k, self.config.n_mix_symbols, visible)
+        ranked = evidence.table.rank(
+            evidence.weights, k, evidence.n_rows, visible, evidence.lead_rows(posterior)
+        )
+        if evidence.row_symbol is not None:
+            # Rows are single segments: write each meaning as the whole crowd wrote it most
+            # often, not as the few sentences of the nearest segment happen to word it.
+            wording = self.meanings.usual_wording()
+            ranked = [(key, wording.get(key, phrase)) for key, phrase in ranked]
         chosen: list[str] = []
         for _, phrase in ranked:
             usual = self.vocabulary.decode(phrase.subject)
@@ -436,6 +507,8 @@ class Describer:
             phrases=self.phrases,
             subjects=self.subjects,
             calibration=self.calibration,
+            neighbours=self.neighbours,
+            segment_phrases=self.segment_phrases,
         )
         prefilter = self._prefiltered() and not self.config.prefilter_states
         return modules_to_arrays(self.config, self.fps, modules, prefilter=prefilter)

@@ -102,6 +102,10 @@ class DescriberConfig:
     # the second contradicts it (another symbol's meaning) and is within this margin of it.
     sure_probability: float = 0.5
     contradiction_margin: float = 0.1
+    # "consensus" with the descriptor model: spread each probable symbol's mass over its
+    # training segments by closeness to the motion, as sharply as held-out groups say
+    # (neighbours.py); off: every segment of a symbol weighs the same.
+    within_symbol_neighbours: bool = True
 
     def replace(self, **changes: Any) -> DescriberConfig:
         return dataclasses.replace(self, **changes)

@@ -58,11 +58,31 @@ class MeaningTable:
         self.meaning: dict[tuple[int, ...], Meaning] = {}
         # meaning -> {symbol: support}; insertion order is symbol order.
         self.support: dict[Meaning, dict[int, float]] = {}
+        self._wording: dict[Meaning, Phrase] | None = None
         for symbol, table in enumerate(self.phrases):
             for phrase in table:
                 key = self.meaning.setdefault(phrase.rest, meaning_of(phrase.rest))
                 owners = self.support.setdefault(key, {})
                 owners[symbol] = max(owners.get(symbol, 0.0), phrase.support)
+
+    def usual_wording(self) -> dict[Meaning, Phrase]:
+        """Per meaning, the phrase the whole crowd wrote it with most often (weights summed
+        over the rows; the shorter on a tie). Built on first use and kept."""
+        if self._wording is None:
+            totals: dict[tuple[int, ...], float] = {}
+            first: dict[tuple[int, ...], Phrase] = {}
+            for table in self.phrases:
+                for phrase in table:
+                    totals[phrase.rest] = totals.get(phrase.rest, 0.0) + phrase.weight
+                    first.setdefault(phrase.rest, phrase)
+            wording: dict[Meaning, Phrase] = {}
+            for rest, total in totals.items():
+                key = self.meaning[rest]
+                best = wording.get(key)
+                if best is None or (total, -len(rest)) > (totals[best.rest], -len(best.rest)):
+                    wording[key] = first[rest]
+            self._wording = wording
+        return self._wording
 
     def evidence(self, meaning: Meaning, posterior: NDArray[np.float64]) -> float:
         """sum_l P(l | motion) * support_l(meaning): 0 for a meaning no symbol's crowd said."""
@@ -82,6 +102,7 @@ class MeaningTable:
         k: int,
         n_symbols: int,
         visible: Container[Meaning] | None = None,
+        lead: Container[int] | None = None,
     ) -> list[tuple[Meaning, Phrase]]:
         """The crowd's top-k meanings for the ``n_symbols`` most probable symbols, each with its
         heaviest phrase (only meanings in ``visible``, when given).
@@ -89,12 +110,15 @@ class MeaningTable:
         A meaning scores sum_l P(l | motion) * (its weight in l / l's total weight), summed over
         the phrases that say it: the chance that a crowd member describing this motion would
         say it. The first is the most common meaning of the most probable symbol, so the top
-        answer always describes the recognised motion.
+        answer always describes the recognised motion. ``lead``: the rows whose scores choose
+        the first instead (rows that are one symbol's segments); the most probable row alone
+        when not given.
         """
         order = np.argsort(-posterior, kind="stable")[:n_symbols]
         score: dict[Meaning, float] = {}
         wording: dict[Meaning, Phrase] = {}  # meaning -> its heaviest phrase
         first: Meaning | None = None
+        led: dict[Meaning, float] = {}  # meaning -> its score from the lead rows
         for symbol in order.tolist():
             table = self.phrases[symbol]
             total = sum(p.weight for p in table)
@@ -114,8 +138,14 @@ class MeaningTable:
                     -len(heaviest.rest),
                 ):
                     wording[key] = phrase
-            if first is None and own:
+            if lead is not None:
+                if symbol in lead:
+                    for key, share in own.items():
+                        led[key] = led.get(key, 0.0) + posterior[symbol] * share
+            elif first is None and own:
                 first = max(own, key=lambda key: (own[key], -len(key)))
+        if led:
+            first = max(led, key=lambda key: (led[key], -len(key), key))
         ranked = sorted(score, key=lambda key: (-score[key], len(key), key))
         if first is not None:
             ranked.remove(first)

@@ -76,6 +76,7 @@ def test_not_sure_when_the_top_is_unlikely_or_another_motion_is_as_likely(traini
     posterior = np.zeros(fitted.n_symbols)
     posterior[walk_symbol], posterior[wave_symbol] = 0.55, 0.45
     margin = fitted.config.contradiction_margin
+    posterior = fitted._symbol_evidence(posterior)
     assert fitted._not_sure([(walk, 0.45)], posterior)  # more likely wrong than right
     assert not fitted._not_sure([(walk, 0.8)], posterior)
     # The next sentence is another symbol's (another motion) and nearly as likely: not sure.

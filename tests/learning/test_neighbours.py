@@ -1,0 +1,140 @@
+"""Within-symbol neighbours: a merged symbol's mass goes to the segments nearest the motion,
+as sharply as held-out groups say."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from app.learning.meanings import MeaningTable, phrase_tables
+from app.learning.neighbours import WithinSymbolNeighbours, fit_temperature
+from app.learning.recognition import DescriptorModel
+
+KICK, RUN, BOW = (1,), (2,), (3,)
+SUBJECT = (0,)
+
+
+def meaning_of(rest: tuple[int, ...]) -> tuple[str, ...]:
+    return tuple(str(i) for i in rest)
+
+
+def _merged_symbol() -> tuple[np.ndarray, np.ndarray, DescriptorModel]:
+    # Symbol 0 merged a kick (descriptor near 0) and a run (near 10); symbol 1 is two bows.
+    descriptors = np.array([[0.0, 0.0], [10.0, 0.0], [5.0, 8.0], [5.2, 8.1]])
+    symbols = np.array([0, 0, 1, 1])
+    return descriptors, symbols, DescriptorModel().fit(descriptors, symbols)
+
+
+def test_mass_stays_with_each_symbol_and_goes_to_the_nearest_of_its_segments():
+    descriptors, symbols, model = _merged_symbol()
+    neighbours = WithinSymbolNeighbours(descriptors, symbols, model, temperature=1.0)
+    weights = neighbours.posterior(np.array([0.8, 0.2]), np.array([9.5, 0.0]), n_top=2)
+    assert weights.sum() == pytest.approx(1.0)
+    assert weights[:2].sum() == pytest.approx(0.8) and weights[2:].sum() == pytest.approx(0.2)
+    assert weights[1] > 0.7  # the run, nearest the motion
+    # An infinite temperature is the symbol's even spread: the symbol table's own evidence.
+    even = WithinSymbolNeighbours(descriptors, symbols, model, temperature=float("inf"))
+    assert even.posterior(np.array([0.8, 0.2]), np.array([9.5, 0.0]), 2) == pytest.approx(
+        [0.4, 0.4, 0.1, 0.1]
+    )
+    # Only the n_top most probable symbols' segments are weighed.
+    assert neighbours.posterior(np.array([0.8, 0.2]), np.array([9.5, 0.0]), 1)[2:].sum() == 0.0
+
+
+def test_a_merged_symbols_meanings_follow_the_motion_not_the_symbols_even_split():
+    descriptors, symbols, model = _merged_symbol()
+    said = [[(SUBJECT, KICK)], [(SUBJECT, RUN)], [(SUBJECT, BOW)], [(SUBJECT, BOW)]]
+    per_segment = MeaningTable(phrase_tables(said, [0, 1, 2, 3], 4, meaning_of), meaning_of)
+    per_symbol = MeaningTable(phrase_tables(said, symbols.tolist(), 2, meaning_of), meaning_of)
+    posterior = np.array([0.9, 0.1])
+    neighbours = WithinSymbolNeighbours(descriptors, symbols, model, temperature=1.0)
+    near_run = neighbours.posterior(posterior, np.array([9.8, 0.2]), 2)
+    near_kick = neighbours.posterior(posterior, np.array([0.3, -0.1]), 2)
+    # By symbol, kick and run tie at 0.45 whatever the motion; by neighbours they do not.
+    assert per_symbol.evidence(meaning_of(KICK), posterior) == pytest.approx(0.45)
+    assert per_symbol.evidence(meaning_of(RUN), posterior) == pytest.approx(0.45)
+    assert per_segment.evidence(meaning_of(RUN), near_run) > 0.6
+    assert per_segment.evidence(meaning_of(KICK), near_kick) > 0.6
+    ranked = per_segment.rank(near_run, 3, int(np.count_nonzero(near_run)))
+    assert [key for key, _ in ranked] == [meaning_of(RUN), meaning_of(KICK), meaning_of(BOW)]
+    # A pure symbol's meaning keeps its evidence: the bows' segments both said it.
+    assert per_segment.evidence(meaning_of(BOW), near_run) == pytest.approx(0.1)
+
+
+def test_round_trip_and_bad_input():
+    descriptors, symbols, model = _merged_symbol()
+    neighbours = WithinSymbolNeighbours(descriptors, symbols, model, temperature=1.0)
+    again = WithinSymbolNeighbours.from_arrays(neighbours.to_arrays())
+    query, posterior = np.array([3.0, 1.0]), np.array([0.6, 0.4])
+    assert again.posterior(posterior, query, 2) == pytest.approx(
+        neighbours.posterior(posterior, query, 2)
+    )
+    with pytest.raises(ValueError, match="temperature"):
+        WithinSymbolNeighbours(descriptors, symbols, model, temperature=0.0)
+    with pytest.raises(ValueError, match="descriptors"):
+        WithinSymbolNeighbours(descriptors[:3], symbols, model, temperature=1.0)
+
+
+def _two_motions_in_one_symbol(rng: np.random.Generator, meanings_follow_motion: bool):
+    """One symbol of 40 segments from 8 groups: half near (0, 0), half near (6, 0)."""
+    near_zero = np.arange(40) % 2 == 0
+    descriptors = np.where(near_zero[:, None], 0.0, 6.0) * np.array([1.0, 0.0])
+    descriptors = descriptors + rng.normal(0.0, 1.0, (40, 2))
+    descriptors = np.vstack([descriptors, rng.normal(20.0, 1.0, (4, 2))])  # a second symbol
+    symbols = np.array([0] * 40 + [1] * 4)
+    groups = [f"g{i % 8}" for i in range(44)]
+    if meanings_follow_motion:
+        said = [("kick",) if z else ("run",) for z in near_zero]
+    else:
+        said = [("kick",) if rng.random() < 0.5 else ("run",) for _ in near_zero]
+    meanings = [{key: 1.0} for key in said] + [{("bow",): 1.0}] * 4
+    return descriptors, symbols, groups, meanings
+
+
+def test_the_temperature_is_finite_only_where_near_segments_say_the_same():
+    rng = np.random.default_rng(0)
+    print("seed 0")
+    descriptors, symbols, groups, meanings = _two_motions_in_one_symbol(rng, True)
+    model = DescriptorModel().fit(descriptors, symbols)
+    assert np.isfinite(fit_temperature(descriptors, symbols, groups, meanings, model))
+    descriptors, symbols, groups, meanings = _two_motions_in_one_symbol(rng, False)
+    model = DescriptorModel().fit(descriptors, symbols)
+    assert fit_temperature(descriptors, symbols, groups, meanings, model) == float("inf")
+    # One group only: nothing to hold out, so every segment weighs the same.
+    assert fit_temperature(descriptors, symbols, ["g"] * 44, meanings, model) == float("inf")
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_a_small_real_crowds_top_sentences_name_the_right_motion_more_often(shared_data):
+    """Real clips, a small real crowd (30 clips x 2 sentences, as bench_accuracy.py draws it):
+    its symbols merge walks in different directions and other actions; weighing the merged
+    symbols' segments by closeness makes the top sentence describe the test clip's action
+    (label acc) more often on every draw."""
+    import sys
+    from pathlib import Path
+
+    from app.learning.describer_config import PRESETS
+    from app.motion.features import FeatureConfig
+    from app.training.dataset import load_segment_features, read_pairs
+    from app.training.evaluating import evaluate_split
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_accuracy import small_crowd
+
+    segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+    trimmed, draws = small_crowd(segments)
+    features = load_segment_features(trimmed, shared_data / "bandai-1", FeatureConfig())
+    quick = PRESETS["default"].replace(probability_folds=0)  # ranks do not need the calibration
+    configs = [
+        quick.replace(name="neighbours"),
+        quick.replace(name="even", within_symbol_neighbours=False),
+    ]
+    gains = []
+    for train, test in draws:
+        with_neighbours, even = evaluate_split(trimmed, features, train, test, configs, k=5)
+        gains.append(
+            (with_neighbours.report.label_accuracy or 0.0) - (even.report.label_accuracy or 0.0)
+        )
+    print("label acc gains per draw:", gains)
+    assert min(gains) > 0.0 and float(np.mean(gains)) >= 0.08, gains
