@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from app.demo.synthetic import make_motion
+from app.learning._recognise import model_input
 from app.learning.describer import Describer
 from app.learning.describer_config import PRESETS
 from app.motion.features import FeatureConfig, extract_features
@@ -58,11 +59,14 @@ def main() -> int:
         x = extract_features(motion, FeatureConfig())
         t1 = time.perf_counter()
         log_likelihoods = describer.bank.score(
-            describer.normaliser.transform(x), implementation=implementation
+            model_input(x, describer.normaliser, describer.config, describer.fps),
+            implementation=implementation,
         )
         t2 = time.perf_counter()
-        symbols, weights = describer.symbol_weights(log_likelihoods, len(x))
-        describer.rank_sentences(symbols, weights, 5)
+        # What describe does after the bank: fused posterior, meaning evidence, the sentences.
+        posterior = describer._posterior(log_likelihoods, x)
+        evidence = describer._evidence(posterior, x)
+        describer._consensus(posterior, evidence, 5, None)
         t3 = time.perf_counter()
         return {"features": t1 - t0, "bank": t2 - t1, "sentences": t3 - t2, "total": t3 - t0}
 

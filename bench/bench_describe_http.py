@@ -191,6 +191,9 @@ def main() -> int:
         base = f"http://127.0.0.1:{port}"
         env = {k: v for k, v in os.environ.items() if k != "DATABASE_URL"}
         env["MOTIONSCRIBE_DATA_DIR"] = str(settings.data_dir)
+        # The bench's one client asks far faster than the per-user limit allows a person to.
+        env["MOTIONSCRIBE_DESCRIBE_PER_MINUTE"] = str(100 * args.requests)
+        env["MOTIONSCRIBE_DESCRIBE_CONCURRENCY"] = str(max(2, args.concurrency))
         server = subprocess.Popen(
             [
                 sys.executable,
