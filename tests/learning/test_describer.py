@@ -103,6 +103,11 @@ def test_describer_round_trips_arrays(describer, training_set):
     loaded = Describer.from_arrays(arrays, meta)
     query = training_set[0][5]
     assert loaded.describe(query, k=3) == describer.describe(query, k=3)
+    # The default's within-symbol neighbours travel with the model (the presets that generate
+    # sentences by search have none).
+    has_neighbours = describer.config.name == "default"
+    assert (loaded.neighbours is not None) == has_neighbours
+    assert any(name.startswith("neighbours.") for name in arrays) == has_neighbours
 
 
 def test_a_describer_with_the_minirocket_expert_ranks_three_experts_and_round_trips(
