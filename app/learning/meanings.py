@@ -114,7 +114,7 @@ class MeaningTable:
         the first instead (rows that are one symbol's segments); the most probable row alone
         when not given.
         """
-        order = np.argsort(-posterior, kind="stable")[:n_symbols]
+        order = top_indices(posterior, n_symbols)
         score: dict[Meaning, float] = {}
         wording: dict[Meaning, Phrase] = {}  # meaning -> its heaviest phrase
         first: Meaning | None = None
@@ -151,6 +151,22 @@ class MeaningTable:
             ranked.remove(first)
             ranked.insert(0, first)
         return [(key, wording[key]) for key in ranked[:k]]
+
+
+def top_indices(values: NDArray[np.float64], n: int) -> NDArray[np.intp]:
+    """``np.argsort(-values, kind="stable")[:n]`` without sorting all of ``values``: banks of
+    15,000 symbols (and their segments) are ranked on every describe for the top few."""
+    if n >= len(values):
+        return np.argsort(-values, kind="stable")[:n]
+    if n <= 0:
+        return np.zeros(0, dtype=np.intp)
+    negated = -np.asarray(values, dtype=float)
+    kth = np.partition(negated, n - 1)[n - 1]
+    above = np.flatnonzero(negated < kth)
+    tied = np.flatnonzero(negated == kth)[: n - len(above)]
+    chosen = np.concatenate([above, tied])
+    ordered: NDArray[np.intp] = chosen[np.argsort(negated[chosen], kind="stable")]
+    return ordered
 
 
 def phrase_tables(

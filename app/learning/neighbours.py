@@ -28,6 +28,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from app.learning.meanings import top_indices
 from app.learning.recognition import DescriptorModel
 
 Meaning = tuple[str, ...]
@@ -78,7 +79,7 @@ class WithinSymbolNeighbours:
         spread over their segments (the other segments get 0)."""
         out = np.zeros(len(self.symbols))
         query = (np.asarray(descriptor, dtype=float) - self.mean) / self.scale
-        for symbol in np.argsort(-symbol_posterior, kind="stable")[:n_top].tolist():
+        for symbol in top_indices(symbol_posterior, n_top).tolist():
             members = self.members[symbol]
             mass = float(symbol_posterior[symbol])
             if mass <= 0.0 or not len(members):

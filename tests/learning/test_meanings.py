@@ -12,6 +12,7 @@ from app.learning.meanings import (
     ShownMeaning,
     calibration_inputs,
     phrase_tables,
+    top_indices,
 )
 
 # Word ids stand for words; a meaning here is just the rest's ids as strings.
@@ -96,3 +97,13 @@ def test_calibration_with_one_outcome_says_the_shrunk_rate_and_inputs_are_checke
         MeaningCalibration.from_arrays(arrays)
     # Evidence of 0 or 1 is clipped before its logit: finite inputs, a probability out.
     assert np.isfinite(calibration_inputs([ShownMeaning(0.0, 1.0)])).all()
+
+
+def test_top_indices_is_the_stable_sorts_head():
+    rng = np.random.default_rng(3)
+    print("seed 3")
+    for _ in range(200):
+        values = rng.integers(0, 5, size=int(rng.integers(1, 40))).astype(float) / 4
+        n = int(rng.integers(0, len(values) + 3))
+        want = np.argsort(-values, kind="stable")[:n]
+        assert top_indices(values, n).tolist() == want.tolist()
