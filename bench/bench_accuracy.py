@@ -61,6 +61,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, moderated motion tests (prior df 4)", split_prior_df=4.0),
     DEFAULT.replace(name="default, MiniRocket third expert", rocket_expert=True),
     DEFAULT.replace(name="default, no within-symbol neighbours", within_symbol_neighbours=False),
+    DEFAULT.replace(name="default, closeness calibrated", calibration_closeness=True),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]

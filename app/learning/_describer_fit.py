@@ -645,15 +645,21 @@ def _meaning_calibration(
                 )
                 n_rows = int(np.count_nonzero(weights))
             ranked = table.rank(weights, _CALIBRATION_K, n_rows)
+            closeness = 0.0
+            if neighbours is not None:
+                closeness = neighbours.closeness(inputs.descriptors[i], int(np.argmax(posterior)))
             for key, _ in ranked:
-                shown.append(ShownMeaning(table.evidence(key, weights), float(posterior.max())))
+                shown.append(
+                    ShownMeaning(table.evidence(key, weights), float(posterior.max()), closeness)
+                )
                 # Right if mostly said of the segment's symbol, or said of the segment itself:
                 # two symbols may share a meaning ("walks" fast and slow), and a sentence
                 # the crowd wrote for this very segment describes it whichever symbol owns it.
                 correct.append(labels.label_of(key) == truth or key in own)
     if not correct:
         return None
-    calibration = MeaningCalibration().fit(shown, correct)
+    with_closeness = config.calibration_closeness and _uses_neighbours(config)
+    calibration = MeaningCalibration(with_closeness=with_closeness).fit(shown, correct)
     log.info(
         "meaning probabilities calibrated on %d shown sentences (%.0f%% right)",
         len(correct),

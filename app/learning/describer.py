@@ -71,6 +71,7 @@ class _Evidence:
     weights: np.ndarray
     n_rows: int
     row_symbol: np.ndarray | None
+    descriptor: np.ndarray | None = None  # the motion's (with neighbours)
 
     def lead_rows(self, posterior: np.ndarray) -> set[int] | None:
         """Rows that choose the first meaning: the most probable symbol's segments (None: the
@@ -313,14 +314,14 @@ class Describer:
         with neighbours the probable symbols' segments weighed by closeness."""
         if self.neighbours is None or self.segment_meanings is None:
             return self._symbol_evidence(posterior)
-        weights = self.neighbours.posterior(
-            posterior, segment_descriptor(features, self.fps), self.config.n_mix_symbols
-        )
+        descriptor = segment_descriptor(features, self.fps)
+        weights = self.neighbours.posterior(posterior, descriptor, self.config.n_mix_symbols)
         return _Evidence(
             self.segment_meanings,
             weights,
             int(np.count_nonzero(weights)),
             self.neighbours.symbols,
+            descriptor,
         )
 
     def _symbol_evidence(self, posterior: np.ndarray) -> _Evidence:
@@ -377,7 +378,11 @@ class Describer:
             return 0.0
         if self.calibration is None:
             return found
-        shown = ShownMeaning(found, float(posterior.max()))
+        closeness = 0.0
+        if self.calibration.with_closeness and evidence.descriptor is not None:
+            assert self.neighbours is not None
+            closeness = self.neighbours.closeness(evidence.descriptor, int(np.argmax(posterior)))
+        shown = ShownMeaning(found, float(posterior.max()), closeness)
         return float(self.calibration.predict([shown])[0])
 
     def predicate(self, text: str) -> str | None:

@@ -106,6 +106,9 @@ class DescriberConfig:
     # training segments by closeness to the motion, as sharply as held-out groups say
     # (neighbours.py); off: every segment of a symbol weighs the same.
     within_symbol_neighbours: bool = True
+    # With the neighbours: the meaning calibration also reads how close the motion is to the
+    # top symbol's nearest training segment.
+    calibration_closeness: bool = False
 
     def replace(self, **changes: Any) -> DescriberConfig:
         return dataclasses.replace(self, **changes)

@@ -217,14 +217,21 @@ class ShownMeaning:
 
     evidence: float  # MeaningTable.evidence
     top_posterior: float  # the most probable symbol's posterior
+    closeness: float = 0.0  # neighbours.WithinSymbolNeighbours.closeness of the top symbol
 
 
-def calibration_inputs(shown: Sequence[ShownMeaning]) -> NDArray[np.float64]:
+def calibration_inputs(
+    shown: Sequence[ShownMeaning], *, with_closeness: bool = False
+) -> NDArray[np.float64]:
     """The calibration's input matrix: per shown meaning, the logits of its evidence and of
-    the top symbol's posterior."""
+    the top symbol's posterior (and the motion's closeness to that symbol's nearest training
+    segment, ``with_closeness``)."""
     evidence = _logit(np.array([m.evidence for m in shown], dtype=float))
     top = _logit(np.array([m.top_posterior for m in shown], dtype=float))
-    return np.column_stack([evidence, top])
+    if not with_closeness:
+        return np.column_stack([evidence, top])
+    closeness = np.array([m.closeness for m in shown], dtype=float)
+    return np.column_stack([evidence, top, closeness])
 
 
 class MeaningCalibration:
@@ -241,8 +248,9 @@ class MeaningCalibration:
     never saw.
     """
 
-    def __init__(self, c: float = 1.0) -> None:
+    def __init__(self, c: float = 1.0, *, with_closeness: bool = False) -> None:
         self.c = c
+        self.with_closeness = with_closeness
 
     def fit(self, shown: Sequence[ShownMeaning], correct: Sequence[bool]) -> MeaningCalibration:
         """One entry per held-out shown meaning in each argument."""
@@ -250,7 +258,7 @@ class MeaningCalibration:
 
         if len(shown) != len(correct) or not correct:
             raise ValueError(f"need matching, non-empty examples ({len(shown)}, {len(correct)})")
-        x = calibration_inputs(shown)
+        x = calibration_inputs(shown, with_closeness=self.with_closeness)
         n_slopes = x.shape[1]
         y = np.asarray(correct, dtype=float)
         if y.min() == y.max():
@@ -276,7 +284,8 @@ class MeaningCalibration:
         return self
 
     def predict(self, shown: Sequence[ShownMeaning]) -> NDArray[np.float64]:
-        z = calibration_inputs(shown) @ self.coef_ + self.intercept_
+        z = calibration_inputs(shown, with_closeness=self.with_closeness) @ self.coef_
+        z = z + self.intercept_
         result: NDArray[np.float64] = 1.0 / (1.0 + np.exp(-z))
         return result
 
@@ -285,12 +294,11 @@ class MeaningCalibration:
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> MeaningCalibration:
-        model = cls(float(arrays["c"]))
-        model.coef_ = np.asarray(arrays["coef"], dtype=float)
+        coef = np.asarray(arrays["coef"], dtype=float)
+        # Two slopes: evidence and top posterior; three: with the closeness.
+        if len(coef) not in (2, 3):
+            raise ValueError(f"calibration has {len(coef)} slopes; this version reads 2 or 3")
+        model = cls(float(arrays["c"]), with_closeness=len(coef) == 3)
+        model.coef_ = coef
         model.intercept_ = float(arrays["intercept"])
-        if len(model.coef_) != calibration_inputs([]).shape[1]:
-            raise ValueError(
-                f"calibration has {len(model.coef_)} slopes;"
-                f" this version reads {calibration_inputs([]).shape[1]}"
-            )
         return model

@@ -88,6 +88,17 @@ class WithinSymbolNeighbours:
             out[members] = mass * _weights(log_density, self.temperature)
         return out
 
+    def closeness(self, descriptor: NDArray[np.float64], symbol: int) -> float:
+        """How close the motion is to ``symbol``'s nearest training segment: minus the
+        Student-t distance per descriptor (0 on top of a segment; more negative, farther)."""
+        if not 0 <= symbol < len(self.members) or not len(self.members[symbol]):
+            return 0.0
+        members = self.members[symbol]
+        query = (np.asarray(descriptor, dtype=float) - self.mean) / self.scale
+        squared = (query - self.z[members]) ** 2 / self.variance
+        distance = np.log1p(squared / self.nu).sum(axis=1) / self.z.shape[1]
+        return -float(distance.min())
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {
             "mean": self.mean,

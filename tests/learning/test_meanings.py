@@ -107,3 +107,24 @@ def test_top_indices_is_the_stable_sorts_head():
         n = int(rng.integers(0, len(values) + 3))
         want = np.argsort(-values, kind="stable")[:n]
         assert top_indices(values, n).tolist() == want.tolist()
+
+
+def test_calibration_with_closeness_learns_its_slope_and_round_trips():
+    rng = np.random.default_rng(11)
+    print("seed 11")
+    shown, correct = [], []
+    for _ in range(3000):
+        evidence, top, closeness = rng.uniform(0.05, 0.95), rng.uniform(0.3, 0.99), -rng.uniform()
+        z = np.log(evidence / (1 - evidence)) + 2.0 * closeness + 0.5
+        shown.append(ShownMeaning(evidence, top, closeness))
+        correct.append(bool(rng.uniform() < 1 / (1 + np.exp(-z))))
+    calibration = MeaningCalibration(with_closeness=True).fit(shown, correct)
+    assert calibration.coef_ == pytest.approx([1.0, 0.0, 2.0], abs=0.3)
+    restored = MeaningCalibration.from_arrays(calibration.to_arrays())
+    assert restored.with_closeness
+    assert restored.predict(shown[:50]) == pytest.approx(calibration.predict(shown[:50]))
+    # A calibration saved without the closeness (two slopes) still loads, and ignores it.
+    plain = MeaningCalibration().fit(shown, correct)
+    again = MeaningCalibration.from_arrays(plain.to_arrays())
+    assert not again.with_closeness
+    assert again.predict(shown[:50]) == pytest.approx(plain.predict(shown[:50]))
