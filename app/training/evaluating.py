@@ -99,13 +99,7 @@ def symbol_is_correct(
     With a ``label`` column: the majority label of the symbol's training segments equals the
     test label. Without: the symbol's training sentences include one of the test references.
     """
-    members = model.describer.symbol_segments[symbol]
-    if test.label is not None:
-        labels = Counter(train_segments[m].label for m in members)
-        return labels.most_common(1)[0][0] == test.label
-    references = {normalise_sentence(s) for s in test.sentences}
-    said = {normalise_sentence(s) for m in members for s in train_segments[m].sentences}
-    return bool(references & said)
+    return _segments_correct(model.describer.symbol_segments[symbol], train_segments, test)
 
 
 def evaluate(
@@ -313,18 +307,19 @@ def evaluate_split(
             retrieved = peer.describe(features[i], k)
             timings.append(time.perf_counter() - started)
             tops.append(retrieved.sentences)
-            correct.append(_neighbours_correct(retrieved.neighbours, train_segments, segments[i]))
+            correct.append(_segments_correct(retrieved.neighbours, train_segments, segments[i]))
         results.append(score(name, tops, correct, None, None, 0, train_seconds, timings))
     return results
 
 
-def _neighbours_correct(
-    neighbours: Sequence[int], train_segments: Sequence[PairsSegment], test: PairsSegment
+def _segments_correct(
+    members: Sequence[int], train_segments: Sequence[PairsSegment], test: PairsSegment
 ) -> bool:
-    """The retrieval peer's 'symbol': its neighbours' majority label (as `symbol_is_correct`)."""
+    """Whether training segments ``members`` (a symbol's, or the retrieval peer's neighbours)
+    stand for the test segment's motion, by `symbol_is_correct`'s rule."""
     if test.label is not None:
-        labels = Counter(train_segments[n].label for n in neighbours)
+        labels = Counter(train_segments[n].label for n in members)
         return labels.most_common(1)[0][0] == test.label
     references = {normalise_sentence(s) for s in test.sentences}
-    said = {normalise_sentence(s) for n in neighbours for s in train_segments[n].sentences}
+    said = {normalise_sentence(s) for n in members for s in train_segments[n].sentences}
     return bool(references & said)
