@@ -57,7 +57,8 @@ from app.annotation.task_scoring import (  # noqa: E402
     uncertain_score,
 )
 from app.learning.describer import Description  # noqa: E402
-from app.learning.describer_config import PRESETS  # noqa: E402
+from app.learning.describer_config import PRESETS, DescriberConfig  # noqa: E402
+from app.motion.descriptors import segment_descriptor  # noqa: E402
 from app.motion.features import FeatureConfig  # noqa: E402
 from app.training import evaluating, trained_model  # noqa: E402
 from app.training.dataset import PairsSegment, load_segment_features, read_pairs  # noqa: E402
@@ -123,6 +124,11 @@ def pick(
     return int(open_[np.argmax(need + tie)])
 
 
+def config_for(measure: str) -> DescriberConfig:
+    """The bench's model; ``held-out`` needs the calibration folds that describe clips unseen."""
+    return PRESETS["default"] if measure == "held-out" else CONFIG
+
+
 def collect(
     pool: list[PairsSegment],
     test: list[PairsSegment],
@@ -134,9 +140,13 @@ def collect(
     floor: int,
     measure: str = "top",
     discount: str = "since",
+    density: float = 0.0,
 ) -> list[tuple[int, float, float]]:
-    """One simulated collection: (sentences collected, label acc, acc@1) after every batch."""
+    """One simulated collection: (sentences collected, label acc, acc@1) after every batch;
+    ``density`` > 0 weighs each clip's doubt by how typical its motion is of the pool
+    (`typicality` ** density)."""
     rng = np.random.default_rng(seed)
+    weight = typicality(pool_features) ** density if density else np.ones(len(pool))
     order = [list(rng.permutation(len(s.sentences))) for s in pool]
     taken = np.zeros(len(pool), dtype=int)
     left = np.array([len(s.sentences) for s in pool])
@@ -162,16 +172,43 @@ def collect(
             train.append(copy)
         models: list[trained_model.TrainedModel] = []
         label_acc, acc1 = train_and_score(
-            train, test, [pool_features[i] for i in collected], test_features, seed, models
+            train,
+            test,
+            [pool_features[i] for i in collected],
+            test_features,
+            seed,
+            models,
+            config_for(measure),
         )
         curve.append((n, label_acc, acc1))
         described = [models[0].describer.describe(f, 2) for f in pool_features]
+        doubts = np.array([doubt(d, measure) for d in described])
+        held_out = models[0].describer.held_out_uncertainty
+        if measure == "held-out" and held_out is not None:
+            # A collected clip's doubt as its calibration fold saw it, without its sentences.
+            for j, i in enumerate(collected):
+                if not np.isnan(held_out[j]):
+                    doubts[i] = held_out[j]
         scored = Scored(
-            np.array([doubt(d, measure) for d in described]),
+            doubts * weight,
             np.array([d.symbols[0][0] if d.symbols else -1 for d in described]),
             taken.copy(),
         )
     return curve
+
+
+def typicality(features: list[np.ndarray]) -> np.ndarray:
+    """Per clip, its mean Gaussian-kernel similarity to the other clips in the standardised
+    motion descriptors (bandwidth: the median distance), scaled to a maximum of 1: the
+    information density of uncertainty sampling, so an outlier's doubt counts for less."""
+    fps = FeatureConfig().fps
+    x = np.array([segment_descriptor(f, fps) for f in features])
+    x = (x - x.mean(axis=0)) / (x.std(axis=0) + 1e-9)
+    d2 = ((x[:, None, :] - x[None, :, :]) ** 2).sum(axis=-1)
+    similarity = np.exp(-d2 / np.median(d2[np.triu_indices(len(x), 1)]))
+    np.fill_diagonal(similarity, 0.0)
+    density = similarity.sum(axis=1) / max(len(x) - 1, 1)
+    return density / density.max()
 
 
 def without_sentences(segment: PairsSegment) -> PairsSegment:
@@ -186,8 +223,9 @@ def train_and_score(
     test_features: list[np.ndarray],
     seed: int,
     kept: list[trained_model.TrainedModel] | None = None,
+    config: DescriberConfig = CONFIG,
 ) -> tuple[float, float]:
-    """(label acc, acc@1) on ``test`` of ``CONFIG`` trained on ``train``; the model goes to
+    """(label acc, acc@1) on ``test`` of ``config`` trained on ``train``; the model goes to
     ``kept`` when given."""
     segments = train + test
     result = evaluating.evaluate_split(
@@ -195,7 +233,7 @@ def train_and_score(
         train_features + test_features,
         list(range(len(train))),
         list(range(len(train), len(segments))),
-        [CONFIG],
+        [config],
         k=5,
         seed=seed,
         on_model=None if kept is None else (lambda _, model: kept.append(model)),
@@ -205,8 +243,9 @@ def train_and_score(
 
 def doubt(description: Description, measure: str) -> float:
     """The clip's uncertainty: ``top`` (the service's, 1 - P(top sentence)) or ``margin``
-    (1 - the lead of the top sentence's probability over the second's)."""
-    if measure == "top" or len(description.sentences) < 2:
+    (1 - the lead of the top sentence's probability over the second's); ``held-out`` starts
+    from ``top`` (`collect` replaces it for collected clips)."""
+    if measure in ("top", "held-out") or len(description.sentences) < 2:
         return description.uncertainty
     return 1.0 - (description.sentences[0][1] - description.sentences[1][1])
 
@@ -242,12 +281,23 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--batch", type=int, default=31, help="sentences between retrains")
     parser.add_argument("--floor", type=int, default=2, help="the uncertain strategy's floor")
-    parser.add_argument("--measure", choices=["top", "margin"], default="top")
+    parser.add_argument(
+        "--measure",
+        choices=["top", "margin", "held-out"],
+        default="top",
+        help="held-out: collected clips' doubt from the calibration folds (trains them: slower)",
+    )
     parser.add_argument(
         "--discount",
         choices=["since", "need"],
         default="since",
         help="uncertain: divide by 1 + sentences since scored (the service's), or times need",
+    )
+    parser.add_argument(
+        "--density",
+        type=float,
+        default=0.0,
+        help="uncertain: weigh each clip's doubt by its motion's typicality to this power",
     )
     parser.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES))
     parser.add_argument("--only", choices=["crowd", "simulated"], action="append")
@@ -285,6 +335,7 @@ def main() -> int:
                         args.floor,
                         args.measure,
                         args.discount,
+                        args.density,
                     )
                     for seed in range(args.seeds)
                 ]

@@ -63,6 +63,8 @@ def modules_to_arrays(
         arrays.update(_phrase_arrays("segment_phrases", fitted.segment_phrases))
     if fitted.calibration is not None:
         arrays.update({f"calibration.{k}": v for k, v in fitted.calibration.to_arrays().items()})
+    if fitted.held_out_uncertainty is not None:
+        arrays["segments.held_out_uncertainty"] = fitted.held_out_uncertainty
     seg_owner = [s for s, members in enumerate(fitted.symbol_segments) for _ in members]
     arrays["segments.symbol"] = np.array(seg_owner, dtype=np.int64)
     arrays["segments.index"] = np.array(
@@ -150,6 +152,7 @@ def modules_from_arrays(
             ),
             neighbours=neighbours,
             segment_phrases=segment_phrases,
+            held_out_uncertainty=arrays.get("segments.held_out_uncertainty"),
         ),
     )
 

@@ -72,6 +72,9 @@ class FittedModules:
     calibration: MeaningCalibration | None = None
     neighbours: WithinSymbolNeighbours | None = None
     segment_phrases: list[list[Phrase]] | None = None  # per training segment, with neighbours
+    # Per training segment, 1 - the calibrated probability of the top sentence its calibration
+    # fold gave it (a model that never saw it); NaN where no fold could describe it.
+    held_out_uncertainty: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -504,9 +507,10 @@ def fit_modules(
             descriptors, symbols, descriptor_model, neighbour_temperature
         )
         segment_phrases = phrase_tables(said, list(range(len(said))), len(said), meaning_of)
-    calibration = None
+    calibration: MeaningCalibration | None = None
+    held_out_uncertainty: np.ndarray | None = None
     if config.sentences == "consensus" and config.probability_folds:
-        calibration = _meaning_calibration(
+        calibration, held_out_uncertainty = _meaning_calibration(
             fold_inputs,
             said,
             meaning_of,
@@ -538,6 +542,7 @@ def fit_modules(
         calibration=calibration,
         neighbours=neighbours,
         segment_phrases=segment_phrases,
+        held_out_uncertainty=held_out_uncertainty,
     )
 
 
@@ -587,24 +592,28 @@ def _meaning_calibration(
     *,
     temperature: float,
     neighbour_temperature: float = float("inf"),
-) -> MeaningCalibration | None:
-    """The meaning probabilities' calibration, fitted on group-held-out folds of the training set.
+) -> tuple[MeaningCalibration | None, np.ndarray | None]:
+    """The meaning probabilities' calibration, fitted on group-held-out folds of the training set,
+    and each training segment's held-out uncertainty (1 - the calibrated probability of the top
+    sentence its fold gave it; 1 where the fold found no sentence; NaN where its symbol had no
+    segment left in the fold).
 
     Each fold refits the recognisers and the meaning table on the other groups (same symbols)
     and describes its own segments as ``Describer`` would. A shown meaning counts as right by
     label accuracy's rule with the learner's symbols for labels: the training sentences with
     that meaning come mostly from segments of the held-out segment's symbol. None with fewer
     than ``MIN_CALIBRATION_SEGMENTS`` segments, too few groups to hold any out, or no
-    held-out segment with a symbol left to find.
+    held-out segment with a symbol left to find (and then no uncertainties either).
     """
     config, fps, symbols = inputs.config, inputs.fps, inputs.symbols
     if len(inputs.segment_features) < MIN_CALIBRATION_SEGMENTS:
-        return None
+        return None, None
     folds = _grouped_folds(groups, config.probability_folds, inputs.random_state)
     if folds is None:
-        return None
+        return None, None
     shown: list[ShownMeaning] = []
     correct: list[bool] = []
+    top_shown: dict[int, ShownMeaning | None] = {}  # per held-out segment, its top sentence's
     for fold in _held_out_folds(inputs, folds):
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
@@ -648,16 +657,19 @@ def _meaning_calibration(
             closeness = 0.0
             if neighbours is not None:
                 closeness = neighbours.closeness(inputs.descriptors[i], int(np.argmax(posterior)))
+            top_shown[i] = None
             for key, _ in ranked:
                 shown.append(
                     ShownMeaning(table.evidence(key, weights), float(posterior.max()), closeness)
                 )
+                if top_shown[i] is None:
+                    top_shown[i] = shown[-1]
                 # Right if mostly said of the segment's symbol, or said of the segment itself:
                 # two symbols may share a meaning ("walks" fast and slow), and a sentence
                 # the crowd wrote for this very segment describes it whichever symbol owns it.
                 correct.append(labels.label_of(key) == truth or key in own)
     if not correct:
-        return None
+        return None, None
     with_closeness = config.calibration_closeness and _uses_neighbours(config)
     calibration = MeaningCalibration(with_closeness=with_closeness).fit(shown, correct)
     log.info(
@@ -665,4 +677,7 @@ def _meaning_calibration(
         len(correct),
         100.0 * float(np.mean(correct)),
     )
-    return calibration
+    uncertainty = np.full(len(inputs.segment_features), np.nan)
+    for i, top in top_shown.items():
+        uncertainty[i] = 1.0 if top is None else 1.0 - float(calibration.predict([top])[0])
+    return calibration, uncertainty

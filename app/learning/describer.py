@@ -116,6 +116,9 @@ class Describer:
         meaning, and the subject phrases ("a person", "he") learnt from the sentences.
     temperature, calibration
         How recognition scores become probabilities, fitted on held-out folds.
+    held_out_uncertainty
+        Per training segment, 1 - the calibrated probability of the top sentence its
+        calibration fold (a model without it) gave it; NaN where none could; None without folds.
     """
 
     def __init__(
@@ -203,6 +206,7 @@ class Describer:
         self.phrases = modules.phrases or [[] for _ in modules.symbol_sentences]
         self.subjects = modules.subjects
         self.calibration = modules.calibration
+        self.held_out_uncertainty = modules.held_out_uncertainty
         self.meanings = MeaningTable(
             self.phrases, lambda rest: meaning_key(self.vocabulary.decode(rest))
         )
@@ -514,6 +518,7 @@ class Describer:
             calibration=self.calibration,
             neighbours=self.neighbours,
             segment_phrases=self.segment_phrases,
+            held_out_uncertainty=self.held_out_uncertainty,
         )
         prefilter = self._prefiltered() and not self.config.prefilter_states
         return modules_to_arrays(self.config, self.fps, modules, prefilter=prefilter)

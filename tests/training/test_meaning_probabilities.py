@@ -81,3 +81,27 @@ def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
             [ll for _, ll in before.symbols], rel=1e-12
         )
         assert again.weights == pytest.approx(before.weights, rel=1e-9)
+    # Each training clip's doubt as its calibration fold saw it travels with the model.
+    assert loaded.describer.held_out_uncertainty == pytest.approx(
+        model.describer.held_out_uncertainty, nan_ok=True
+    )
+
+
+def test_a_training_clips_held_out_doubt_is_what_a_model_without_it_says(crowd):
+    """The uncertainty of a clip the model trained on flatters it (its own sentences are in the
+    table); its calibration fold's figure, from a model that never saw it, does not."""
+    segments, features, train, _ = crowd
+    model = trained_model.train_model(
+        [segments[i] for i in train],
+        [features[i] for i in train],
+        PRESETS["default"],
+        FeatureConfig(),
+        n_jobs=2,
+    )
+    held_out = model.describer.held_out_uncertainty
+    assert held_out is not None and held_out.shape == (len(train),)
+    seen = ~np.isnan(held_out)
+    assert seen.mean() > 0.9  # a clip is left out only when its symbol has no other clip
+    assert np.all((held_out[seen] >= 0.0) & (held_out[seen] <= 1.0))
+    in_sample = np.array([model.describer.describe(features[i], 1).uncertainty for i in train])
+    assert held_out[seen].mean() > in_sample[seen].mean() + 0.02  # 0.15 against 0.11
