@@ -11,6 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+# Before the app is imported: the thousands of test accounts get argon2's cheapest parameters
+# (tests/security/test_text_and_accounts.py checks the real ones; servers started with a clean
+# environment use them too).
+os.environ["MOTIONSCRIBE_INSECURE_CHEAP_PASSWORD_HASHES"] = "1"
+
 from tests.utils import REPO_ROOT, free_port
 from tests.utils.browser import CHROMIUM, CHROMIUM_ARGS
 from tests.utils.databases import (
@@ -141,8 +146,11 @@ def browser():
         if os.environ.get("CI"):
             pytest.fail(f"Chromium not found at {CHROMIUM}")
         pytest.skip(f"Chromium not found at {CHROMIUM}")
-    from playwright.sync_api import sync_playwright
+    from playwright.sync_api import expect, sync_playwright
 
+    # The suite runs a worker per core beside the servers it starts: on a busy 2-core machine a
+    # page can take longer than Playwright's 5 s default to settle, which is not a failure.
+    expect.set_options(timeout=15_000)
     with sync_playwright() as playwright:
         instance = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         yield instance

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 import secrets
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from typing import cast
 
 import sqlalchemy as sa
-from argon2 import PasswordHasher
+from argon2 import PasswordHasher, profiles
 from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
@@ -22,7 +24,20 @@ from app.errors import Conflict, InvalidInput
 from app.users import sessions as session_service
 from app.users.models import ROLES, ApiToken, User
 
-_hasher = PasswordHasher()
+# Passwords are hashed with argon2id at argon2-cffi's defaults (RFC 9106's low-memory profile:
+# 64 MiB, 3 passes, about 0.1 s). The test suite makes thousands of throw-away accounts and
+# sets CHEAP_HASHES_ENV: then the cheapest parameters hash. Every hash carries its parameters,
+# so it verifies either way; `serve` refuses to listen beyond loopback with it set.
+CHEAP_HASHES_ENV = "MOTIONSCRIBE_INSECURE_CHEAP_PASSWORD_HASHES"
+
+
+def password_hasher(environ: Mapping[str, str] = os.environ) -> PasswordHasher:
+    if environ.get(CHEAP_HASHES_ENV) == "1":
+        return PasswordHasher.from_parameters(profiles.CHEAPEST)
+    return PasswordHasher()
+
+
+_hasher = password_hasher()
 # The admin password README's first command sets: public, so it signs in only to be replaced.
 SETUP_PASSWORD = "change-me-now"
 TOKEN_PREFIX = "ms_"

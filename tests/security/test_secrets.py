@@ -16,6 +16,7 @@ import pytest
 from pydantic import ValidationError
 
 from app.config import DEFAULT_SECRET, SECRET_MIN_CHARS, Settings
+from app.users.service import CHEAP_HASHES_ENV
 from tests.utils import free_port
 from tests.utils.processes import wait_until_healthy
 
@@ -72,6 +73,20 @@ def test_serve_refuses_public_host_without_strong_secret(tmp_path, clean_env, se
     assert not (tmp_path / "data" / "motionscribe.db").exists()
     with pytest.raises(httpx.ConnectError):
         httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
+
+
+def test_serve_refuses_public_host_with_the_test_suites_cheap_password_hashes(tmp_path, clean_env):
+    clean_env["MOTIONSCRIBE_SECRET_KEY"] = STRONG_SECRET
+    clean_env[CHEAP_HASHES_ENV] = "1"
+    port = free_port()
+    server = _serve(tmp_path / "data", "0.0.0.0", port, clean_env)
+    try:
+        output, _ = server.communicate(timeout=60)
+    finally:
+        server.kill()
+    assert server.returncode not in (0, None), output
+    assert CHEAP_HASHES_ENV in output and "Traceback" not in output
+    assert not (tmp_path / "data" / "motionscribe.db").exists()
 
 
 @pytest.mark.slow

@@ -239,3 +239,19 @@ def test_sign_in_costs_one_argon2_verification_whatever_the_account(
         response = client.post("/api/v1/auth/login", json={"name": name, "password": password})
         assert response.status_code == status, (name, response.text)
         assert calls == ([] if status == 422 else ["verify"]), (name, calls)
+
+
+def test_passwords_get_argon2id_at_rfc_9106_cost_unless_the_test_suite_asks_otherwise():
+    """The suite's accounts are hashed cheaply (tests/conftest.py); nothing else is."""
+    import argon2
+
+    production = user_service.password_hasher({})
+    stored = production.hash(PASSWORD)
+    parameters = argon2.extract_parameters(stored)
+    assert parameters.type is argon2.Type.ID
+    assert parameters.memory_cost >= 64 * 1024 and parameters.time_cost >= 3
+    cheap = user_service.password_hasher({user_service.CHEAP_HASHES_ENV: "1"})
+    assert argon2.extract_parameters(cheap.hash(PASSWORD)).memory_cost < parameters.memory_cost
+    # A hash carries its parameters: each verifies the other's.
+    assert production.verify(cheap.hash(PASSWORD), PASSWORD)
+    assert cheap.verify(stored, PASSWORD)
