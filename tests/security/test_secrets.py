@@ -43,6 +43,22 @@ def _serve(data_dir: Path, host: str, port: int, env: dict[str, str]) -> subproc
     )
 
 
+def _refused_on_every_address(data_dir: Path, env: dict[str, str]) -> str:
+    """What `serve` on 0.0.0.0 said as it refused, before it set anything up or opened a port."""
+    port = free_port()
+    server = _serve(data_dir, "0.0.0.0", port, env)
+    try:
+        output, _ = server.communicate(timeout=60)
+    finally:
+        server.kill()
+    assert server.returncode not in (0, None), output
+    assert "Traceback" not in output
+    assert not (data_dir / "motionscribe.db").exists()
+    with pytest.raises(httpx.ConnectError):
+        httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
+    return output
+
+
 @pytest.mark.parametrize(
     ("secret", "environment"),
     [
@@ -59,34 +75,15 @@ def test_serve_refuses_public_host_without_strong_secret(tmp_path, clean_env, se
         clean_env["MOTIONSCRIBE_SECRET_KEY"] = secret
     if environment is not None:
         clean_env["MOTIONSCRIBE_ENVIRONMENT"] = environment
-    port = free_port()
-    server = _serve(tmp_path / "data", "0.0.0.0", port, clean_env)
-    try:
-        output, _ = server.communicate(timeout=60)
-    finally:
-        server.kill()
-    assert server.returncode not in (0, None), output
+    output = _refused_on_every_address(tmp_path / "data", clean_env)
     assert "MOTIONSCRIBE_SECRET_KEY" in output
     assert "secrets.token_urlsafe" in output  # how to make one
-    assert "Traceback" not in output
-    # Refused before anything was set up or opened.
-    assert not (tmp_path / "data" / "motionscribe.db").exists()
-    with pytest.raises(httpx.ConnectError):
-        httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1)
 
 
 def test_serve_refuses_public_host_with_the_test_suites_cheap_password_hashes(tmp_path, clean_env):
     clean_env["MOTIONSCRIBE_SECRET_KEY"] = STRONG_SECRET
     clean_env[CHEAP_HASHES_ENV] = "1"
-    port = free_port()
-    server = _serve(tmp_path / "data", "0.0.0.0", port, clean_env)
-    try:
-        output, _ = server.communicate(timeout=60)
-    finally:
-        server.kill()
-    assert server.returncode not in (0, None), output
-    assert CHEAP_HASHES_ENV in output and "Traceback" not in output
-    assert not (tmp_path / "data" / "motionscribe.db").exists()
+    assert CHEAP_HASHES_ENV in _refused_on_every_address(tmp_path / "data", clean_env)
 
 
 @pytest.mark.slow

@@ -49,15 +49,21 @@ def test_shown_probabilities_are_calibrated_on_clips_of_new_styles(crowd, tmp_pa
     assert calibrated.report.brier_top_k < raw.report.brier_top_k
 
 
-def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
-    segments, features, train, test = crowd
-    model = trained_model.train_model(
+@pytest.fixture(scope="module")
+def model(crowd):
+    """``default`` trained on the crowd's training clips."""
+    segments, features, train, _ = crowd
+    return trained_model.train_model(
         [segments[i] for i in train],
         [features[i] for i in train],
         PRESETS["default"],
         FeatureConfig(),
         n_jobs=2,
     )
+
+
+def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, model, tmp_path):
+    _, features, _, test = crowd
     assert model.describer.calibration is not None
     spread = []
     for i in test[:10]:
@@ -87,17 +93,10 @@ def test_figures_differ_by_meaning_and_survive_save_and_load(crowd, tmp_path):
     )
 
 
-def test_a_training_clips_held_out_doubt_is_what_a_model_without_it_says(crowd):
+def test_a_training_clips_held_out_doubt_is_what_a_model_without_it_says(crowd, model):
     """The uncertainty of a clip the model trained on flatters it (its own sentences are in the
     table); its calibration fold's figure, from a model that never saw it, does not."""
-    segments, features, train, _ = crowd
-    model = trained_model.train_model(
-        [segments[i] for i in train],
-        [features[i] for i in train],
-        PRESETS["default"],
-        FeatureConfig(),
-        n_jobs=2,
-    )
+    _, features, train, _ = crowd
     held_out = model.describer.held_out_uncertainty
     assert held_out is not None and held_out.shape == (len(train),)
     seen = ~np.isnan(held_out)
