@@ -183,6 +183,9 @@ def collect(
         curve.append((n, label_acc, acc1))
         described = [models[0].describer.describe(f, 2) for f in pool_features]
         doubts = np.array([doubt(d, measure) for d in described])
+        if measure == "committee":
+            disagree = [experts_disagree(models[0].describer, f) for f in pool_features]
+            doubts = 0.5 * (doubts + np.array(disagree))
         held_out = models[0].describer.held_out_uncertainty
         if measure == "held-out" and held_out is not None:
             # A collected clip's doubt as its calibration fold saw it, without its sentences.
@@ -243,11 +246,23 @@ def train_and_score(
 
 def doubt(description: Description, measure: str) -> float:
     """The clip's uncertainty: ``top`` (the service's, 1 - P(top sentence)) or ``margin``
-    (1 - the lead of the top sentence's probability over the second's); ``held-out`` starts
-    from ``top`` (`collect` replaces it for collected clips)."""
-    if measure in ("top", "held-out") or len(description.sentences) < 2:
+    (1 - the lead of the top sentence's probability over the second's); ``held-out`` and
+    ``committee`` start from ``top`` (`collect` goes on from there)."""
+    if measure in ("top", "held-out", "committee") or len(description.sentences) < 2:
         return description.uncertainty
     return 1.0 - (description.sentences[0][1] - description.sentences[1][1])
+
+
+def experts_disagree(describer, features: np.ndarray) -> float:  # type: ignore[no-untyped-def]
+    """Query by committee: the share of the two recognition experts (the HMM bank, the
+    descriptor model) whose best symbol is not the fused posterior's."""
+    log_likelihoods = describer.symbol_log_likelihoods(features)
+    top = int(np.argmax(describer._posterior(log_likelihoods, features)))
+    votes = [int(np.argmax(log_likelihoods))]
+    if describer.descriptor_model is not None:
+        descriptor = segment_descriptor(features, describer.fps)
+        votes.append(int(np.argmax(describer.descriptor_model.score(descriptor))))
+    return float(np.mean([vote != top for vote in votes]))
 
 
 def sentences_to_reach(curve: list[tuple[int, float, float]], level: float) -> int | None:
@@ -283,9 +298,10 @@ def main() -> int:
     parser.add_argument("--floor", type=int, default=2, help="the uncertain strategy's floor")
     parser.add_argument(
         "--measure",
-        choices=["top", "margin", "held-out"],
+        choices=["top", "margin", "held-out", "committee"],
         default="top",
-        help="held-out: collected clips' doubt from the calibration folds (trains them: slower)",
+        help="held-out: collected clips' doubt from the calibration folds (trains them: slower); "
+        "committee: the mean of 1 - P(top) and the share of experts disagreeing with the top",
     )
     parser.add_argument(
         "--discount",
