@@ -255,3 +255,6 @@ def test_passwords_get_argon2id_at_rfc_9106_cost_unless_the_test_suite_asks_othe
     # A hash carries its parameters: each verifies the other's.
     assert production.verify(cheap.hash(PASSWORD), PASSWORD)
     assert cheap.verify(stored, PASSWORD)
+    # tests/conftest.py names the same variable, early enough for the app's own hasher.
+    suite = argon2.extract_parameters(user_service._hasher.hash(PASSWORD))
+    assert suite.memory_cost < parameters.memory_cost
