@@ -64,7 +64,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from app.config import LOOPBACK_HOSTS, MAKE_SECRET_HINT, get_settings, secret_problem
     from app.logs import LOG_FORMAT_ENV, LOG_LEVEL_ENV
     from app.migrate import upgrade
-    from app.users.service import CHEAP_HASHES_ENV
+    from app.users.service import CHEAP_HASHES_ENV, cheap_hashes
 
     apply_data_dir(args)
     settings = get_settings()
@@ -73,7 +73,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         problem = secret_problem(settings.secret_key)
         if problem:
             raise InvalidInput(f"refusing to listen on {args.host}: {problem}; {MAKE_SECRET_HINT}")
-        if os.environ.get(CHEAP_HASHES_ENV) == "1":
+        if cheap_hashes():
             raise InvalidInput(
                 f"refusing to listen on {args.host}: {CHEAP_HASHES_ENV}=1 hashes passwords "
                 "too cheaply for anyone else to reach (it is for the test suite): unset it"

@@ -613,7 +613,7 @@ def _meaning_calibration(
         return None, None
     shown: list[ShownMeaning] = []
     correct: list[bool] = []
-    top_shown: dict[int, ShownMeaning | None] = {}  # per held-out segment, its top sentence's
+    top_of: dict[int, int | None] = {}  # per held-out segment, its top sentence's index in shown
     for fold in _held_out_folds(inputs, folds):
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
@@ -657,13 +657,11 @@ def _meaning_calibration(
             closeness = 0.0
             if neighbours is not None:
                 closeness = neighbours.closeness(inputs.descriptors[i], int(np.argmax(posterior)))
-            top_shown[i] = None
+            top_of[i] = len(shown) if ranked else None
             for key, _ in ranked:
                 shown.append(
                     ShownMeaning(table.evidence(key, weights), float(posterior.max()), closeness)
                 )
-                if top_shown[i] is None:
-                    top_shown[i] = shown[-1]
                 # Right if mostly said of the segment's symbol, or said of the segment itself:
                 # two symbols may share a meaning ("walks" fast and slow), and a sentence
                 # the crowd wrote for this very segment describes it whichever symbol owns it.
@@ -677,7 +675,8 @@ def _meaning_calibration(
         len(correct),
         100.0 * float(np.mean(correct)),
     )
+    probability = calibration.predict(shown)
     uncertainty = np.full(len(inputs.segment_features), np.nan)
-    for i, top in top_shown.items():
-        uncertainty[i] = 1.0 if top is None else 1.0 - float(calibration.predict([top])[0])
+    for i, top in top_of.items():
+        uncertainty[i] = 1.0 if top is None else 1.0 - float(probability[top])
     return calibration, uncertainty

@@ -31,8 +31,13 @@ from app.users.models import ROLES, ApiToken, User
 CHEAP_HASHES_ENV = "MOTIONSCRIBE_INSECURE_CHEAP_PASSWORD_HASHES"
 
 
+def cheap_hashes(environ: Mapping[str, str] = os.environ) -> bool:
+    """Whether ``environ`` asks for the test suite's cheap password hashes."""
+    return environ.get(CHEAP_HASHES_ENV) == "1"
+
+
 def password_hasher(environ: Mapping[str, str] = os.environ) -> PasswordHasher:
-    if environ.get(CHEAP_HASHES_ENV) == "1":
+    if cheap_hashes(environ):
         return PasswordHasher.from_parameters(profiles.CHEAPEST)
     return PasswordHasher()
 
