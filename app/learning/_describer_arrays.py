@@ -173,6 +173,7 @@ def _phrase_arrays(prefix: str, tables: list[list[Phrase]]) -> dict[str, np.ndar
     owner: list[int] = []
     weight: list[float] = []
     support: list[float] = []
+    subject_share: list[float] = []
     for row, phrases in enumerate(tables):
         for phrase in phrases:
             rest_ids.extend(phrase.rest)
@@ -182,6 +183,7 @@ def _phrase_arrays(prefix: str, tables: list[list[Phrase]]) -> dict[str, np.ndar
             owner.append(row)
             weight.append(phrase.weight)
             support.append(phrase.support)
+            subject_share.append(phrase.subject_share)
     return {
         f"{prefix}.rest_ids": np.array(rest_ids, dtype=np.int64),
         f"{prefix}.rest_lengths": np.array(rest_lengths, dtype=np.int64),
@@ -190,6 +192,7 @@ def _phrase_arrays(prefix: str, tables: list[list[Phrase]]) -> dict[str, np.ndar
         f"{prefix}.symbol": np.array(owner, dtype=np.int64),
         f"{prefix}.weight": np.array(weight, dtype=np.float64),
         f"{prefix}.support": np.array(support, dtype=np.float64),
+        f"{prefix}.subject_share": np.array(subject_share, dtype=np.float64),
     }
 
 
@@ -200,13 +203,16 @@ def _phrases_from_arrays(
     tables: list[list[Phrase]] = [[] for _ in range(n_rows)]
     # Models saved before supports were kept: every meaning counts as fully supported.
     supports = arrays.get(f"{prefix}.support", np.ones(len(arrays[f"{prefix}.weight"])))
-    for rest, subject, row, weight, support in zip(
+    # ... and before subject shares were: every phrase's subject counts as its only one.
+    shares = arrays.get(f"{prefix}.subject_share", np.ones(len(arrays[f"{prefix}.weight"])))
+    for rest, subject, row, weight, support, share in zip(
         _runs(arrays[f"{prefix}.rest_ids"], arrays[f"{prefix}.rest_lengths"]),
         _runs(arrays[f"{prefix}.subject_ids"], arrays[f"{prefix}.subject_lengths"]),
         arrays[f"{prefix}.symbol"],
         arrays[f"{prefix}.weight"],
         supports,
+        shares,
         strict=True,
     ):
-        tables[int(row)].append(Phrase(rest, subject, float(weight), float(support)))
+        tables[int(row)].append(Phrase(rest, subject, float(weight), float(support), float(share)))
     return tables

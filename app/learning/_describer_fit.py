@@ -653,7 +653,7 @@ def _meaning_calibration(
                     posterior, inputs.descriptors[i], config.n_mix_symbols
                 )
                 n_rows = int(np.count_nonzero(weights))
-            ranked = table.rank(weights, _CALIBRATION_K, n_rows)
+            ranked = table.rank(weights, _CALIBRATION_K, n_rows, by_wording=config.rank_by_wording)
             closeness = 0.0
             if neighbours is not None:
                 closeness = neighbours.closeness(inputs.descriptors[i], int(np.argmax(posterior)))

@@ -417,12 +417,17 @@ class Describer:
         it most often (its heaviest phrase).
         """
         ranked = evidence.table.rank(
-            evidence.weights, k, evidence.n_rows, visible, evidence.lead_rows(posterior)
+            evidence.weights,
+            k,
+            evidence.n_rows,
+            visible,
+            evidence.lead_rows(posterior),
+            by_wording=self.config.rank_by_wording,
         )
         if evidence.row_symbol is not None:
             # Rows are single segments: write each meaning as the whole crowd wrote it most
             # often, not as the few sentences of the nearest segment happen to word it.
-            wording = self.meanings.usual_wording()
+            wording = self.meanings.usual_wording(whole_sentence=self.config.rank_by_wording)
             ranked = [(key, wording.get(key, phrase)) for key, phrase in ranked]
         chosen: list[str] = []
         for _, phrase in ranked:

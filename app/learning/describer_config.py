@@ -109,6 +109,10 @@ class DescriberConfig:
     # With the neighbours: the meaning calibration also reads how close the motion is to the
     # top symbol's nearest training segment.
     calibration_closeness: bool = False
+    # "consensus": rank and write meanings by their usual whole sentence, the chance that a crowd
+    # member would write it word for word (meanings.MeaningTable.rank); off: by the chance of
+    # the meaning in any wording, written with its most common rest and that rest's subject.
+    rank_by_wording: bool = True
 
     def replace(self, **changes: Any) -> DescriberConfig:
         return dataclasses.replace(self, **changes)

@@ -38,6 +38,13 @@ class Phrase:
     subject: tuple[int, ...]  # the subject most often written before it
     weight: float  # sum over the symbol's segments of the share of their sentences saying it
     support: float = 0.0  # share of the symbol's segments that said its meaning at least once
+    # Share of the whole crowd's sentences with this rest that were written with ``subject``.
+    subject_share: float = 1.0
+
+    @property
+    def sentence_weight(self) -> float:
+        """The weight of the whole sentence, subject and rest, word for word."""
+        return self.weight * self.subject_share
 
 
 class MeaningTable:
@@ -58,22 +65,23 @@ class MeaningTable:
         self.meaning: dict[tuple[int, ...], Meaning] = {}
         # meaning -> {symbol: support}; insertion order is symbol order.
         self.support: dict[Meaning, dict[int, float]] = {}
-        self._wording: dict[Meaning, Phrase] | None = None
+        self._wording: dict[bool, dict[Meaning, Phrase]] = {}
+        self._concentration: dict[Meaning, float] | None = None
         for symbol, table in enumerate(self.phrases):
             for phrase in table:
                 key = self.meaning.setdefault(phrase.rest, meaning_of(phrase.rest))
                 owners = self.support.setdefault(key, {})
                 owners[symbol] = max(owners.get(symbol, 0.0), phrase.support)
 
-    def usual_wording(self) -> dict[Meaning, Phrase]:
+    def usual_wording(self, whole_sentence: bool = False) -> dict[Meaning, Phrase]:
         """Per meaning, the phrase the whole crowd wrote it with most often (weights summed
-        over the rows; the shorter on a tie). Built on first use and kept."""
-        if self._wording is None:
-            totals: dict[tuple[int, ...], float] = {}
+        over the rows; the shorter on a tie); ``whole_sentence``: counting only the sentences
+        written with the phrase's subject too. Built on first use and kept."""
+        if whole_sentence not in self._wording:
+            totals = self._rest_totals(whole_sentence)
             first: dict[tuple[int, ...], Phrase] = {}
             for table in self.phrases:
                 for phrase in table:
-                    totals[phrase.rest] = totals.get(phrase.rest, 0.0) + phrase.weight
                     first.setdefault(phrase.rest, phrase)
             wording: dict[Meaning, Phrase] = {}
             for rest, total in totals.items():
@@ -81,8 +89,38 @@ class MeaningTable:
                 best = wording.get(key)
                 if best is None or (total, -len(rest)) > (totals[best.rest], -len(best.rest)):
                     wording[key] = first[rest]
-            self._wording = wording
-        return self._wording
+            self._wording[whole_sentence] = wording
+        return self._wording[whole_sentence]
+
+    def concentration(self) -> dict[Meaning, float]:
+        """Per meaning, the share of its weight (over the whole crowd) that its usual whole
+        sentence has: P(this sentence word for word | the meaning), the same for any motion."""
+        if self._concentration is None:
+            sentence_total = self._rest_totals(whole_sentence=True)
+            meaning_total: dict[Meaning, float] = {}
+            for rest, total in self._rest_totals(whole_sentence=False).items():
+                key = self.meaning[rest]
+                meaning_total[key] = meaning_total.get(key, 0.0) + total
+            best = {
+                key: sentence_total[p.rest]
+                for key, p in self.usual_wording(whole_sentence=True).items()
+            }
+            # A meaning said once has its one wording's whole weight: shrink each share towards
+            # the crowd's overall one by one segment's worth, so rare meanings don't outrank
+            # common ones on that alone.
+            overall = sum(best.values()) / max(sum(meaning_total.values()), 1e-300)
+            self._concentration = {
+                key: (best[key] + overall) / (meaning_total[key] + 1.0) for key in best
+            }
+        return self._concentration
+
+    def _rest_totals(self, whole_sentence: bool) -> dict[tuple[int, ...], float]:
+        totals: dict[tuple[int, ...], float] = {}
+        for table in self.phrases:
+            for phrase in table:
+                weight = phrase.sentence_weight if whole_sentence else phrase.weight
+                totals[phrase.rest] = totals.get(phrase.rest, 0.0) + weight
+        return totals
 
     def evidence(self, meaning: Meaning, posterior: NDArray[np.float64]) -> float:
         """sum_l P(l | motion) * support_l(meaning): 0 for a meaning no symbol's crowd said."""
@@ -103,6 +141,7 @@ class MeaningTable:
         n_symbols: int,
         visible: Container[Meaning] | None = None,
         lead: Container[int] | None = None,
+        by_wording: bool = False,
     ) -> list[tuple[Meaning, Phrase]]:
         """The crowd's top-k meanings for the ``n_symbols`` most probable symbols, each with its
         heaviest phrase (only meanings in ``visible``, when given).
@@ -112,13 +151,16 @@ class MeaningTable:
         say it. The first is the most common meaning of the most probable symbol, so the top
         answer always describes the recognised motion. ``lead``: the rows whose scores choose
         the first instead (rows that are one symbol's segments); the most probable row alone
-        when not given.
+        when not given. ``by_wording``: score and write each meaning by its usual whole
+        sentence instead, the chance that a crowd member would write it word for word (the
+        meaning's score times its `concentration`): what an exact match needs.
         """
         order = top_indices(posterior, n_symbols)
         score: dict[Meaning, float] = {}
         wording: dict[Meaning, Phrase] = {}  # meaning -> its heaviest phrase
         first: Meaning | None = None
         led: dict[Meaning, float] = {}  # meaning -> its score from the lead rows
+        first_own: dict[Meaning, float] = {}  # the first symbol's shares, when it leads
         for symbol in order.tolist():
             table = self.phrases[symbol]
             total = sum(p.weight for p in table)
@@ -143,7 +185,16 @@ class MeaningTable:
                     for key, share in own.items():
                         led[key] = led.get(key, 0.0) + posterior[symbol] * share
             elif first is None and own:
+                first_own = own
                 first = max(own, key=lambda key: (own[key], -len(key)))
+        if by_wording:
+            concentration = self.concentration()
+            wording = self.usual_wording(whole_sentence=True)  # read only
+            for scores in (score, led, first_own):
+                for key in scores:
+                    scores[key] *= concentration.get(key, 0.0)
+            if first_own:
+                first = max(first_own, key=lambda key: (first_own[key], -len(key)))
         if led:
             first = max(led, key=lambda key: (led[key], -len(key), key))
         ranked = sorted(score, key=lambda key: (-score[key], len(key), key))
@@ -183,7 +234,7 @@ def phrase_tables(
     weights: list[dict[tuple[int, ...], float]] = [{} for _ in range(n_symbols)]
     said: list[dict[Meaning, int]] = [{} for _ in range(n_symbols)]  # meaning -> segments
     n_segments = [0] * n_symbols
-    subjects: dict[tuple[int, ...], dict[tuple[int, ...], int]] = {}
+    subjects: dict[tuple[int, ...], dict[tuple[int, ...], int]] = {}  # rest -> subject -> n
     for symbol, segment in zip(symbols, segments, strict=True):
         n_segments[symbol] += 1
         for key in {meaning_of(rest) for _, rest in segment}:
@@ -198,9 +249,10 @@ def phrase_tables(
         rows = []
         for rest, weight in sorted(table.items()):
             # The most common subject, the first written on a tie.
-            subject = max(subjects[rest].items(), key=lambda item: item[1])[0]
+            subject, n_subject = max(subjects[rest].items(), key=lambda item: item[1])
             support = said[symbol][meaning_of(rest)] / max(n_segments[symbol], 1)
-            rows.append(Phrase(rest, subject, weight, support))
+            share = n_subject / sum(subjects[rest].values())
+            rows.append(Phrase(rest, subject, weight, support, share))
         tables.append(rows)
     return tables
 

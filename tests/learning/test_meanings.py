@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from app.learning._describer_arrays import _phrase_arrays, _phrases_from_arrays
 from app.learning.evaluation import expected_calibration_error
 from app.learning.meanings import (
     MeaningCalibration,
@@ -128,3 +129,87 @@ def test_calibration_with_closeness_learns_its_slope_and_round_trips():
     again = MeaningCalibration.from_arrays(plain.to_arrays())
     assert not again.with_closeness
     assert again.predict(shown[:50]) == pytest.approx(plain.predict(shown[:50]))
+
+
+IS_RUNNING, RUN_FORWARD = (9, 2), (2, 3)
+A, B, C, D = (0,), (10,), (11,), (12,)
+
+
+def meaning_without_is(rest: tuple[int, ...]) -> tuple[str, ...]:
+    """As phrasing.meaning_key drops forms of "be": "is running" and "runs" are one meaning."""
+    return tuple(str(i) for i in rest if i != 9)
+
+
+def test_by_wording_ranks_and_writes_the_sentence_most_often_written_word_for_word():
+    # Three segments of one symbol, five sentences each: "runs forward" twice, always after
+    # subject A; the meaning "runs" three times, in two wordings after three subjects.
+    segment = [(A, RUN_FORWARD), (A, RUN_FORWARD), (B, IS_RUNNING), (C, RUN), (D, IS_RUNNING)]
+    tables = phrase_tables([segment] * 3, [0, 0, 0], 1, meaning_without_is)
+    shares = {p.rest: (p.subject, p.subject_share) for p in tables[0]}
+    assert shares == {RUN: (C, 1.0), IS_RUNNING: (B, 0.5), RUN_FORWARD: (A, 1.0)}
+
+    table = MeaningTable(tables, meaning_without_is)
+    sure = np.array([1.0])
+    # By meaning: "runs" (0.6 of the sentences) first, in its most common rest "is running"
+    # after that rest's first-written most common subject.
+    by_meaning = table.rank(sure, 2, 1)
+    assert [(key, phrase.subject, phrase.rest) for key, phrase in by_meaning] == [
+        (("2",), B, IS_RUNNING),
+        (("2", "3"), A, RUN_FORWARD),
+    ]
+    # Word for word, "A runs forward" is written by 0.4 of the crowd, "B is running" and "C
+    # runs" by 0.2 each: shrunk by one segment's worth towards the crowd's overall share
+    # (0.6), "runs" keeps (0.6 + 0.6) / (1.8 + 1) of its 0.6 and "runs forward" (1.2 + 0.6) /
+    # (1.2 + 1) of its 0.4, so "runs forward" leads; "runs" is written "C runs" (the shorter
+    # rest of two equally common whole sentences).
+    assert table.concentration() == pytest.approx({("2",): 1.2 / 2.8, ("2", "3"): 1.8 / 2.2})
+    by_wording = table.rank(sure, 2, 1, by_wording=True)
+    assert [(key, phrase.subject, phrase.rest) for key, phrase in by_wording] == [
+        (("2", "3"), A, RUN_FORWARD),
+        (("2",), C, RUN),
+    ]
+    # The evidence (the shown probability's input) is about the meaning either way.
+    assert table.evidence(("2",), sure) == pytest.approx(1.0)
+
+    # Saved and loaded with the model, shares and all.
+    arrays = _phrase_arrays("phrases", tables)
+    assert _phrases_from_arrays(arrays, "phrases", 1) == tables
+    del arrays["phrases.subject_share"]  # a model saved before shares were kept
+    assert {p.subject_share for p in _phrases_from_arrays(arrays, "phrases", 1)[0]} == {1.0}
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_real_crowds_top_sentence_matches_a_reference_more_often_by_whole_sentence(shared_data):
+    """Real clips and the real crowd, its four style folds: written and ranked by the whole
+    sentence the crowd writes most often word for word, the top sentence is one of the test
+    clip's own references (acc@1) more often on every fold, and names the right action (label
+    acc) as often."""
+    import sys
+    from pathlib import Path
+
+    from app.learning.describer_config import PRESETS
+    from app.motion.features import FeatureConfig
+    from app.training.dataset import load_segment_features, read_pairs
+    from app.training.evaluating import evaluate_split
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_accuracy import folds_by_style
+
+    segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+    features = load_segment_features(segments, shared_data / "bandai-1", FeatureConfig())
+    quick = PRESETS["default"].replace(probability_folds=0)  # ranks do not need the calibration
+    configs = [
+        quick.replace(name="whole sentence", rank_by_wording=True),
+        quick.replace(name="meaning", rank_by_wording=False),
+    ]
+    gains, label_gains = [], []
+    for train, test in folds_by_style(segments):
+        by_sentence, by_meaning = evaluate_split(segments, features, train, test, configs, k=5)
+        gains.append(by_sentence.report.accuracy_at_k[0] - by_meaning.report.accuracy_at_k[0])
+        label_gains.append(
+            (by_sentence.report.label_accuracy or 0.0) - (by_meaning.report.label_accuracy or 0.0)
+        )
+    print("acc@1 gains per fold:", gains, "label acc gains:", label_gains)
+    assert min(gains) > 0.0 and float(np.mean(gains)) >= 0.04, gains
+    assert min(label_gains) >= 0.0, label_gains
