@@ -62,6 +62,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, MiniRocket third expert", rocket_expert=True),
     DEFAULT.replace(name="default, no within-symbol neighbours", within_symbol_neighbours=False),
     DEFAULT.replace(name="default, closeness calibrated", calibration_closeness=True),
+    DEFAULT.replace(name="default, ranked by meaning", rank_by_wording=False),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]
