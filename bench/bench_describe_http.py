@@ -52,8 +52,11 @@ def percentiles(seconds: list[float]) -> tuple[float, float]:
     return float(np.percentile(seconds, 50) * 1e3), float(np.percentile(seconds, 99) * 1e3)
 
 
-def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, str]:
-    """A data directory with a migrated database, a user token and an active 600-symbol model."""
+def prepare(
+    data_dir: Path, n_symbols: int, clip_text: str, n_users: int
+) -> tuple[Settings, list[str]]:
+    """A data directory with a migrated database, a token for each of ``n_users`` users (the
+    service runs one describe a user at a time) and an active 600-symbol model."""
     settings = Settings(data_dir=data_dir, database_url="")
     settings.models_dir.mkdir(parents=True, exist_ok=True)
     upgrade(settings.resolved_database_url)
@@ -69,8 +72,12 @@ def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, s
     )
     engine = make_engine(settings.resolved_database_url)
     with make_session_factory(engine)() as session:
-        user = user_service.create(session=session, name="bench", role="annotator", password=None)
-        token = user_service.issue_token(session=session, user=user)
+        tokens = []
+        for n in range(n_users):
+            user = user_service.create(
+                session=session, name=f"bench-{n}", role="annotator", password=None
+            )
+            tokens.append(user_service.issue_token(session=session, user=user))
         session.add(
             ModelVersion(
                 path=path.name,
@@ -82,7 +89,7 @@ def prepare(data_dir: Path, n_symbols: int, clip_text: str) -> tuple[Settings, s
         )
         session.commit()
     engine.dispose()
-    return settings, token
+    return settings, tokens
 
 
 def in_process(settings: Settings, data: bytes, repeats: int) -> dict[str, list[float]]:
@@ -129,35 +136,57 @@ def post(client: httpx.Client, url: str, token: str, data: bytes) -> float:
     return elapsed
 
 
+def _client_loop(
+    url: str,
+    token: str,
+    data: bytes,
+    n: int,
+    latencies: list[float],
+    failures: list[BaseException],
+    lock: threading.Lock,
+) -> None:
+    """One client's ``n`` requests on its own connection; a failure is kept for the caller."""
+    try:
+        with httpx.Client(timeout=120) as client:
+            mine = [post(client, url, token, data) for _ in range(n)]
+    except Exception as error:  # noqa: BLE001 - raised by the caller after the join
+        with lock:
+            failures.append(error)
+        return
+    with lock:
+        latencies.extend(mine)
+
+
 def over_http(
-    base: str, token: str, data: bytes, repeats: int, concurrency: int
+    base: str, tokens: list[str], data: bytes, repeats: int, concurrency: int
 ) -> tuple[float, dict[int, tuple[list[float], float]]]:
-    """First (cold: loads the model) request, then per concurrency (latencies, wall time)."""
+    """First (cold: loads the model) request, then per concurrency (latencies, wall time);
+    each concurrent client is another user (``tokens``)."""
     url = f"{base}/api/v1/describe"
     with httpx.Client(timeout=120) as client:
-        cold = post(client, url, token, data)
+        cold = post(client, url, tokens[0], data)
         for _ in range(5):
-            post(client, url, token, data)
+            post(client, url, tokens[0], data)
     results: dict[int, tuple[list[float], float]] = {}
     for workers in sorted({1, concurrency}):
         latencies: list[float] = []
+        failures: list[BaseException] = []
         lock = threading.Lock()
-
-        def client_loop(n: int, out: list[float], guard: threading.Lock) -> None:
-            with httpx.Client(timeout=120) as client:
-                mine = [post(client, url, token, data) for _ in range(n)]
-            with guard:
-                out.extend(mine)
-
         n = max(1, repeats // workers)
         threads = [
-            threading.Thread(target=client_loop, args=(n, latencies, lock)) for _ in range(workers)
+            threading.Thread(
+                target=_client_loop, args=(url, tokens[w], data, n, latencies, failures, lock)
+            )
+            for w in range(workers)
         ]
         started = time.perf_counter()
         for t in threads:
             t.start()
         for t in threads:
             t.join()
+        if failures:
+            # A client that failed leaves the others' figures looking better than they are.
+            raise RuntimeError(f"{len(failures)} of {workers} clients failed: {failures[0]}")
         results[workers] = (latencies, time.perf_counter() - started)
     return cold, results
 
@@ -185,13 +214,14 @@ def main() -> int:
     clip_text = make_clip("walk", rng=np.random.default_rng(1), duration_s=10.0)
     data = clip_text.encode()
     with tempfile.TemporaryDirectory(prefix="bench-describe-http-") as tmp:
-        settings, token = prepare(Path(tmp), args.symbols, clip_text)
+        settings, tokens = prepare(Path(tmp), args.symbols, clip_text, max(1, args.concurrency))
         local = in_process(settings, data, args.requests)
         port = free_port()
         base = f"http://127.0.0.1:{port}"
         env = {k: v for k, v in os.environ.items() if k != "DATABASE_URL"}
         env["MOTIONSCRIBE_DATA_DIR"] = str(settings.data_dir)
-        # The bench's one client asks far faster than the per-user limit allows a person to.
+        # The bench's clients ask far faster than the per-user limit allows a person to, and
+        # the process must hold one describe per client at once.
         env["MOTIONSCRIBE_DESCRIBE_PER_MINUTE"] = str(100 * args.requests)
         env["MOTIONSCRIBE_DESCRIBE_CONCURRENCY"] = str(max(2, args.concurrency))
         server = subprocess.Popen(
@@ -212,7 +242,7 @@ def main() -> int:
         )
         try:
             wait_ready(base, server)
-            cold, remote = over_http(base, token, data, args.requests, args.concurrency)
+            cold, remote = over_http(base, tokens, data, args.requests, args.concurrency)
         finally:
             server.terminate()
             server.wait(timeout=30)
