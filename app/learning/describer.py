@@ -423,11 +423,14 @@ class Describer:
             visible,
             evidence.lead_rows(posterior),
             by_wording=self.config.rank_by_wording,
+            whole_sentence=subject is None,  # an asked subject replaces the crowd's
         )
         if evidence.row_symbol is not None:
             # Rows are single segments: write each meaning as the whole crowd wrote it most
             # often, not as the few sentences of the nearest segment happen to word it.
-            wording = self.meanings.usual_wording(whole_sentence=self.config.rank_by_wording)
+            wording = self.meanings.usual_wording(
+                whole_sentence=self.config.rank_by_wording and subject is None
+            )
             ranked = [(key, wording.get(key, phrase)) for key, phrase in ranked]
         chosen: list[str] = []
         for _, phrase in ranked:

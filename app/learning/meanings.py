@@ -66,7 +66,7 @@ class MeaningTable:
         # meaning -> {symbol: support}; insertion order is symbol order.
         self.support: dict[Meaning, dict[int, float]] = {}
         self._wording: dict[bool, dict[Meaning, Phrase]] = {}
-        self._concentration: dict[Meaning, float] | None = None
+        self._concentration: dict[bool, dict[Meaning, float]] = {}
         for symbol, table in enumerate(self.phrases):
             for phrase in table:
                 key = self.meaning.setdefault(phrase.rest, meaning_of(phrase.rest))
@@ -92,27 +92,27 @@ class MeaningTable:
             self._wording[whole_sentence] = wording
         return self._wording[whole_sentence]
 
-    def concentration(self) -> dict[Meaning, float]:
+    def concentration(self, whole_sentence: bool = True) -> dict[Meaning, float]:
         """Per meaning, the share of its weight (over the whole crowd) that its usual whole
-        sentence has: P(this sentence word for word | the meaning), the same for any motion."""
-        if self._concentration is None:
-            sentence_total = self._rest_totals(whole_sentence=True)
+        sentence has: P(this sentence word for word | the meaning), the same for any motion;
+        without ``whole_sentence``, its usual rest's share (the subject is someone else's)."""
+        if whole_sentence not in self._concentration:
+            usual_total = self._rest_totals(whole_sentence)
             meaning_total: dict[Meaning, float] = {}
             for rest, total in self._rest_totals(whole_sentence=False).items():
                 key = self.meaning[rest]
                 meaning_total[key] = meaning_total.get(key, 0.0) + total
             best = {
-                key: sentence_total[p.rest]
-                for key, p in self.usual_wording(whole_sentence=True).items()
+                key: usual_total[p.rest] for key, p in self.usual_wording(whole_sentence).items()
             }
             # A meaning said once has its one wording's whole weight: shrink each share towards
             # the crowd's overall one by one segment's worth, so rare meanings don't outrank
             # common ones on that alone.
             overall = sum(best.values()) / max(sum(meaning_total.values()), 1e-300)
-            self._concentration = {
+            self._concentration[whole_sentence] = {
                 key: (best[key] + overall) / (meaning_total[key] + 1.0) for key in best
             }
-        return self._concentration
+        return self._concentration[whole_sentence]
 
     def _rest_totals(self, whole_sentence: bool) -> dict[tuple[int, ...], float]:
         totals: dict[tuple[int, ...], float] = {}
@@ -142,6 +142,7 @@ class MeaningTable:
         visible: Container[Meaning] | None = None,
         lead: Container[int] | None = None,
         by_wording: bool = False,
+        whole_sentence: bool = True,
     ) -> list[tuple[Meaning, Phrase]]:
         """The crowd's top-k meanings for the ``n_symbols`` most probable symbols, each with its
         heaviest phrase (only meanings in ``visible``, when given).
@@ -153,7 +154,8 @@ class MeaningTable:
         the first instead (rows that are one symbol's segments); the most probable row alone
         when not given. ``by_wording``: score and write each meaning by its usual whole
         sentence instead, the chance that a crowd member would write it word for word (the
-        meaning's score times its `concentration`): what an exact match needs.
+        meaning's score times its `concentration`): what an exact match needs; without
+        ``whole_sentence`` (another subject will be written), by its usual rest.
         """
         order = top_indices(posterior, n_symbols)
         score: dict[Meaning, float] = {}
@@ -188,8 +190,8 @@ class MeaningTable:
                 first_own = own
                 first = max(own, key=lambda key: (own[key], -len(key)))
         if by_wording:
-            concentration = self.concentration()
-            wording = self.usual_wording(whole_sentence=True)  # read only
+            concentration = self.concentration(whole_sentence)
+            wording = self.usual_wording(whole_sentence)  # read only
             for scores in (score, led, first_own):
                 for key in scores:
                     scores[key] *= concentration.get(key, 0.0)

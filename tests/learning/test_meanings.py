@@ -168,6 +168,16 @@ def test_by_wording_ranks_and_writes_the_sentence_most_often_written_word_for_wo
         (("2", "3"), A, RUN_FORWARD),
         (("2",), C, RUN),
     ]
+    # With a subject asked for (describe --subject), only the rest is the crowd's: "is running"
+    # is its most common, (1.2 + 0.8) / (1.8 + 1) of "runs", against (1.2 + 0.8) / (1.2 + 1).
+    assert table.concentration(whole_sentence=False) == pytest.approx(
+        {("2",): 2.0 / 2.8, ("2", "3"): 2.0 / 2.2}
+    )
+    by_rest = table.rank(sure, 2, 1, by_wording=True, whole_sentence=False)
+    assert [(key, phrase.rest) for key, phrase in by_rest] == [
+        (("2",), IS_RUNNING),
+        (("2", "3"), RUN_FORWARD),
+    ]
     # The evidence (the shown probability's input) is about the meaning either way.
     assert table.evidence(("2",), sure) == pytest.approx(1.0)
 
