@@ -22,6 +22,8 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from app.learning.meanings import top_indices
+
 RECOGNITIONS = frozenset({"hmm", "descriptor", "fused"})
 # Added to the shared variance (standardised units) so that a descriptor constant within every
 # symbol does not make any deviation infinitely unlikely.
@@ -105,17 +107,38 @@ def rank_fusion(
     descriptor_scores: NDArray[np.float64],
     *more_scores: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Borda count of the experts' rankings; the descriptor model's z-score breaks ties.
+    """Borda count of the experts' rankings; a tie goes to the stronger preference.
+
+    Each expert's preference is measured in its own spread over the leading candidates (the
+    ``_TIE_CANDIDATES`` best Borda counts) and the HMMs' and the descriptor model's are summed:
+    an expert that puts one symbol far ahead of the others outweighs one that barely prefers
+    another. Leading candidates, not all symbols: the same whether the bank scored every symbol
+    or a prefilter's shortlist.
 
     Every argument has shape (n_symbols,); so does the result (higher is better).
     ``more_scores``: further experts' scores (the MiniRocket expert), ranked like the first two.
     """
-    spread = descriptor_scores.std()
-    tie_break = (descriptor_scores - descriptor_scores.mean()) / (spread if spread > 0 else 1.0)
-    fused: NDArray[np.float64] = _ranks(hmm_scores) + _ranks(descriptor_scores) + 1e-3 * tie_break
+    borda: NDArray[np.float64] = _ranks(hmm_scores) + _ranks(descriptor_scores)
     for scores in more_scores:
-        fused = fused + _ranks(scores)
+        borda = borda + _ranks(scores)
+    leading = top_indices(borda, _TIE_CANDIDATES)
+    strength = _in_own_spread(hmm_scores, leading) + _in_own_spread(descriptor_scores, leading)
+    # At most 0.1 either way: a tie-break, never a reordering of Borda counts (1 apart).
+    fused: NDArray[np.float64] = borda + 1e-3 * np.clip(strength, -100.0, 100.0)
     return fused
+
+
+# How many of the best Borda counts set each expert's spread for the tie-break.
+_TIE_CANDIDATES = 5
+
+
+def _in_own_spread(scores: NDArray[np.float64], leading: NDArray[np.intp]) -> NDArray[np.float64]:
+    """``scores`` less their mean over ``leading``, in their standard deviation there."""
+    spread = float(scores[leading].std())
+    standard: NDArray[np.float64] = (scores - scores[leading].mean()) / (
+        spread if spread > 0 else 1.0
+    )
+    return standard
 
 
 class RocketExpert:

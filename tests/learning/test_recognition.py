@@ -34,9 +34,23 @@ def test_rank_fusion_lets_neither_expert_overrule_by_scale():
     hmm = np.array([0.0, -1000.0, -2000.0])  # overconfident for symbol 0
     descriptor = np.array([-5.0, -0.1, -3.0])  # prefers symbol 1
     fused = rank_fusion(hmm, descriptor)
-    # Ranks tie (0: 2 + 0, 1: 1 + 2): the descriptor model breaks the tie.
+    # Ranks tie (0: 2 + 0, 1: 1 + 2). In its own standard deviations the descriptor model
+    # prefers 1 by 1.30 + 1.14, the HMMs 0 by only 1.22: the stronger preference wins.
     assert np.argmax(fused) == 1
     assert np.argmax(rank_fusion(descriptor, descriptor)) == 1
+
+
+def test_rank_fusion_ties_go_to_the_expert_more_sure_in_its_own_spread():
+    # Ranks tie between symbols 0 and 1 (2 + 1 each). The HMMs put 0 far above the rest of
+    # their scores; the descriptor model barely prefers 1: symbol 0 wins the tie, where the
+    # descriptor model alone used to break every tie.
+    hmm = np.array([0.0, -10.0, -11.0])
+    descriptor = np.array([-1.0, -0.9, -20.0])
+    assert np.argmax(rank_fusion(hmm, descriptor)) == 0
+    assert np.argmax(rank_fusion(descriptor, hmm)) == 0  # the same whichever comes first
+    # The tie-break only orders ties: far below the one rank that separates Borda counts.
+    fused = rank_fusion(hmm, descriptor)
+    assert 0.0 < fused[0] - fused[1] < 0.01
 
 
 def test_fit_temperature_recovers_the_temperature_that_made_the_labels(rng):
