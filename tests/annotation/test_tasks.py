@@ -295,12 +295,15 @@ TRAINING = {
 
 @pytest.fixture(scope="module")
 def tiny_model(tmp_path_factory):
-    """A real describer trained on six synthetic clips (well under a second)."""
+    """A real describer trained on nine synthetic clips (about a second). Three takes an
+    action: with two, the HMMs and the descriptor model split their votes on a 4 s walk
+    (posterior 0.49 against 0.49), and these tests are about the task choice, not about a
+    recogniser that cannot tell the walk from the wave."""
     folder = tmp_path_factory.mktemp("tiny-model")
     rng = np.random.default_rng(7)
     segments, features = [], []
     for action, sentences in TRAINING.items():
-        for take in range(2):
+        for take in range(3):
             path = folder / f"{action}{take}.bvh"
             path.write_text(make_clip(action, rng=rng))
             segments.append(PairsSegment(path.name, None, None, list(sentences)))
