@@ -67,6 +67,7 @@ class MeaningTable:
         self.support: dict[Meaning, dict[int, float]] = {}
         self._wording: dict[bool, dict[Meaning, Phrase]] = {}
         self._concentration: dict[bool, dict[Meaning, float]] = {}
+        self._totals: dict[bool, dict[tuple[int, ...], float]] = {}
         for symbol, table in enumerate(self.phrases):
             for phrase in table:
                 key = self.meaning.setdefault(phrase.rest, meaning_of(phrase.rest))
@@ -115,12 +116,16 @@ class MeaningTable:
         return self._concentration[whole_sentence]
 
     def _rest_totals(self, whole_sentence: bool) -> dict[tuple[int, ...], float]:
-        totals: dict[tuple[int, ...], float] = {}
-        for table in self.phrases:
-            for phrase in table:
-                weight = phrase.sentence_weight if whole_sentence else phrase.weight
-                totals[phrase.rest] = totals.get(phrase.rest, 0.0) + weight
-        return totals
+        """Per rest, its weight over the whole crowd (``whole_sentence``: written with its
+        subject); built on first use and kept, for the wordings and the concentrations."""
+        if whole_sentence not in self._totals:
+            totals: dict[tuple[int, ...], float] = {}
+            for table in self.phrases:
+                for phrase in table:
+                    weight = phrase.sentence_weight if whole_sentence else phrase.weight
+                    totals[phrase.rest] = totals.get(phrase.rest, 0.0) + weight
+            self._totals[whole_sentence] = totals
+        return self._totals[whole_sentence]
 
     def evidence(self, meaning: Meaning, posterior: NDArray[np.float64]) -> float:
         """sum_l P(l | motion) * support_l(meaning): 0 for a meaning no symbol's crowd said."""
