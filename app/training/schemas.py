@@ -60,7 +60,8 @@ class ModelVersionPublic(BaseModel):
 class DescribedSentence(BaseModel):
     text: str
     probability: float = Field(
-        description="how likely the sentence describes the motion (calibrated on held-out data)"
+        description="how likely the sentence's meaning describes the motion (calibrated on "
+        "held-out data)"
     )
 
 
@@ -91,7 +92,11 @@ class PreviewPublic(BaseModel):
 
 class DescriptionPublic(BaseModel):
     model_version: int
-    sentences: list[DescribedSentence]
+    sentences: list[DescribedSentence] = Field(
+        description="in the order the crowd would most likely write them word for word (so a "
+        "later sentence may have the higher probability: its meaning is likelier, its wording "
+        "rarer)"
+    )
     symbols: list[DescribedSymbol]
     not_sure: bool = Field(
         description="the model cannot tell the likely motions apart: the top sentence is "

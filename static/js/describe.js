@@ -312,7 +312,10 @@ function showResult(result, clip, range) {
   const span = range.start !== null || range.end !== null
     ? `, ${range.start ?? 0}–${range.end ?? "end"} s` : "";
   $("result-meta").textContent = `${where}${span} · model version ${result.model_version ?? "?"}`
-    + " · % = how likely each sentence describes the motion";
+    // The order is how likely the crowd would write each sentence word for word, the figure
+    // how likely its meaning is right: the two can disagree, so say which is which.
+    + " · in the order the crowd would most likely write them · % = how likely the"
+    + " sentence's meaning describes the motion";
   const unsure = $("not-sure");
   unsure.hidden = !result.not_sure;
   unsure.textContent = result.not_sure

@@ -59,6 +59,9 @@ def test_describe_upload_shows_sentences_and_symbols(live_server, page, app, ses
 
     # The file name is user text: shown as typed, never parsed as markup.
     expect(page.locator("#result-meta")).to_contain_text(MARKUP_FILENAME)
+    # The order and the figure answer different questions; the page says which is which.
+    expect(page.locator("#result-meta")).to_contain_text("in the order the crowd would")
+    expect(page.locator("#result-meta")).to_contain_text("meaning describes the motion")
     assert page.evaluate("window.pwned") is None
     assert page.locator("#result img, #result b").count() == 0
 
