@@ -5,7 +5,9 @@ Simulates the crowd loop of ``/tasks/next`` on data whose sentences are known in
 - crowd-kit (the real crowd's sentences for Bandai-1; its published split: 124 pool clips of 5
   sentences, 30 test clips), and
 - simulated Bandai-1 (scripts/build_pairs_bandai.py; styles angry, old, childish and feminine
-  held out as the test set, the other clips are the pool).
+  held out as the test set, the other clips are the pool);
+- with ``--only crowd-folds``, crowd-kit again over its four style folds (each group of styles of
+  bench_accuracy's ``STYLE_FOLDS`` held out in turn as the test set), and their summary.
 
 Each step, the strategy picks a pool clip and the crowd writes one of that clip's held-back
 sentences (in a random order per seed); after every ``--batch`` sentences the model is
@@ -26,7 +28,8 @@ strategy's curve, the area under it (mean label acc over the points), and how ma
 each needs to reach ``least-annotated``'s final label acc; writes the curves as JSON for the
 chart in docs/active-learning.md.
 
-    python bench/bench_active.py [--seeds 5] [--batch 31] [--only crowd|simulated] [--json out.json]
+    python bench/bench_active.py [--seeds 5] [--batch 31] [--only crowd|simulated|crowd-folds]
+        [--json out.json]
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ sys.path.insert(0, str(REPO / "scripts"))
 sys.path.insert(0, str(REPO / "bench"))
 
 import build_pairs_bandai  # noqa: E402
-from bench_accuracy import STYLE_FOLDS, style_of  # noqa: E402
+from bench_accuracy import STYLE_FOLDS, folds_by_style, style_of  # noqa: E402
 
 from app.annotation.task_scoring import (  # noqa: E402
     STRATEGIES,
@@ -186,6 +189,15 @@ def collect(
         if measure == "committee":
             disagree = [experts_disagree(models[0].describer, f) for f in pool_features]
             doubts = 0.5 * (doubts + np.array(disagree))
+        if measure in ("crowd", "crowd-top"):
+            # How far the model's reading of the motion is from what the clip's own crowd said
+            # so far: a clip whose sentences pull it towards another motion's group.
+            said = {i: [pool[i].sentences[j] for j in order[i][: taken[i]]] for i in collected}
+            mismatch = np.array(
+                [crowd_mismatch(models[0].describer, f, said.get(i, [])) for i, f in
+                 enumerate(pool_features)]
+            )  # fmt: skip
+            doubts = mismatch if measure == "crowd" else 0.5 * (doubts + mismatch)
         held_out = models[0].describer.held_out_uncertainty
         if measure == "held-out" and held_out is not None:
             # A collected clip's doubt as its calibration fold saw it, without its sentences.
@@ -253,6 +265,14 @@ def doubt(description: Description, measure: str) -> float:
     return 1.0 - (description.sentences[0][1] - description.sentences[1][1])
 
 
+def crowd_mismatch(describer, features: np.ndarray, said: list[str]) -> float:  # type: ignore[no-untyped-def]
+    """1 - the mean probability the model gives the clip's own sentences (1 with none)."""
+    if not said:
+        return 1.0
+    _, posterior = describer.symbol_posterior(features)
+    return 1.0 - float(np.mean([describer.probability(text, posterior) for text in said]))
+
+
 def experts_disagree(describer, features: np.ndarray) -> float:  # type: ignore[no-untyped-def]
     """Query by committee: the share of the two recognition experts (the HMM bank, the
     descriptor model) whose best symbol is not the fused posterior's."""
@@ -279,6 +299,13 @@ def data_sets(data: Path, only: list[str] | None, tmp: Path):  # type: ignore[no
         pool = [s for s in segments if s.split != "test"]
         test = [s for s in segments if s.split == "test"]
         yield "crowd-kit (real crowd), published split", pool, test, bandai
+    if only and "crowd-folds" in only:
+        # The same crowd with each group of styles held out in turn: 140 test clips in all
+        # instead of 30, so one clip moves a fold's label acc by 0.03, not the whole run's.
+        segments = read_pairs(data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+        for (train, held), styles in zip(folds_by_style(segments), STYLE_FOLDS, strict=True):
+            name = f"crowd-kit (real crowd), styles {', '.join(styles)} held out"
+            yield name, [segments[i] for i in train], [segments[i] for i in held], bandai
     if not only or "simulated" in only:
         pairs = tmp / "simulated.csv"
         with contextlib.redirect_stdout(io.StringIO()):
@@ -298,7 +325,7 @@ def main() -> int:
     parser.add_argument("--floor", type=int, default=2, help="the uncertain strategy's floor")
     parser.add_argument(
         "--measure",
-        choices=["top", "margin", "held-out", "committee"],
+        choices=["top", "margin", "held-out", "committee", "crowd", "crowd-top"],
         default="top",
         help="held-out: collected clips' doubt from the calibration folds (trains them: slower); "
         "committee: the mean of 1 - P(top) and the share of experts disagreeing with the top",
@@ -316,7 +343,13 @@ def main() -> int:
         help="uncertain: weigh each clip's doubt by its motion's typicality to this power",
     )
     parser.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES))
-    parser.add_argument("--only", choices=["crowd", "simulated"], action="append")
+    parser.add_argument(
+        "--only",
+        choices=["crowd", "simulated", "crowd-folds"],
+        action="append",
+        help="crowd-folds (only when named): the real crowd's four style folds, each a pool "
+        "and a test set, then their mean",
+    )
     parser.add_argument("--json", type=Path, help="write the curves here")
     parser.add_argument("--svg", type=Path, help="draw the label-acc curves here")
     parser.add_argument("--from-json", type=Path, help="no run: report and draw these curves")
@@ -326,6 +359,8 @@ def main() -> int:
         for name, curves in saved.items():
             print(f"\n## {name}")
             report(curves, int(curves["least-annotated"][0][-1][0]))
+        if len(saved) > 1:
+            summary(saved)
         if args.svg:
             args.svg.write_text(chart(saved))
         return 0
@@ -359,6 +394,8 @@ def main() -> int:
             out[name] = curves
             if "least-annotated" in curves:  # the reference of the table
                 report(curves, total)
+    if len(out) > 1:
+        summary(out)
     if args.json:
         args.json.write_text(json.dumps(out))
     if args.svg:
@@ -475,6 +512,36 @@ def report(curves: dict[str, list[list[tuple[int, float, float]]]], total: int) 
             + " | ".join(cells)
             + f" | {labels.mean():.3f} +- {labels.mean(axis=1).std():.3f}"
             + f" | {acc1.mean():.3f} | {reach_text} |",
+            flush=True,
+        )
+
+
+def summary(data: dict[str, dict[str, list[list[tuple[int, float, float]]]]]) -> None:
+    """One row per strategy over every data set: its area and its share of sentences to reach
+    least-annotated's final label acc, each data set's in turn, and on how many it has the
+    highest area."""
+    names = list(data)
+    strategies = [s for s in data[names[0]] if all(s in data[n] for n in names)]
+    areas = {
+        s: [float(np.mean([[p[1] for p in run] for run in data[n][s]])) for n in names]
+        for s in strategies
+    }
+    print("\n## Every data set above")
+    print("| strategy | areas | mean area | sentences to reach least-annotated's final | "
+          "highest area on |")  # fmt: skip
+    print("|---|---|---|---|---|")
+    for s in strategies:
+        shares = []
+        for n in names:
+            runs = data[n][s]
+            total = int(runs[0][-1][0])
+            final = float(np.mean([c[-1][1] for c in data[n].get("least-annotated", runs)]))
+            reached = [r for r in (sentences_to_reach(run, final) for run in runs) if r]
+            shares.append(f"{np.mean(reached) / total:.0%}" if reached else "never")
+        best = sum(areas[s][j] >= max(areas[t][j] for t in strategies) for j in range(len(names)))
+        print(
+            f"| {s} | {', '.join(f'{a:.3f}' for a in areas[s])} | {np.mean(areas[s]):.3f} | "
+            f"{', '.join(shares)} | {best} of {len(names)} |",
             flush=True,
         )
 
