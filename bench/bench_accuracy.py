@@ -63,6 +63,7 @@ ABLATIONS = (
     DEFAULT.replace(name="default, no within-symbol neighbours", within_symbol_neighbours=False),
     DEFAULT.replace(name="default, closeness calibrated", calibration_closeness=True),
     DEFAULT.replace(name="default, ranked by meaning", rank_by_wording=False),
+    DEFAULT.replace(name="default, no nearest segments vote", anywhere_vote=False),
 )
 
 Folds = Iterator[tuple[list[int], list[int]]]

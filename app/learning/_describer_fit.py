@@ -10,7 +10,7 @@ import dataclasses
 import logging
 from collections import Counter
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,7 @@ from app.learning.meanings import (
     ShownMeaning,
     phrase_tables,
 )
-from app.learning.neighbours import WithinSymbolNeighbours
+from app.learning.neighbours import ANYWHERE_SHARES, WithinSymbolNeighbours, blend, lead_rows
 from app.learning.neighbours import fit_temperature as fit_neighbour_temperature
 from app.learning.ngram import NGramModel
 from app.learning.normalise import DiscriminantProjection, PoseNormaliser
@@ -510,7 +510,7 @@ def fit_modules(
     calibration: MeaningCalibration | None = None
     held_out_uncertainty: np.ndarray | None = None
     if config.sentences == "consensus" and config.probability_folds:
-        calibration, held_out_uncertainty = _meaning_calibration(
+        calibration, held_out_uncertainty, anywhere_share = _meaning_calibration(
             fold_inputs,
             said,
             meaning_of,
@@ -518,6 +518,8 @@ def fit_modules(
             temperature=temperature,
             neighbour_temperature=neighbour_temperature,
         )
+        if neighbours is not None:
+            neighbours.anywhere_share = anywhere_share
     language = MotionLanguageModel(
         min(config.n_latent, n_symbols), n_iter=config.latent_iter, random_state=random_state
     ).fit(counts)
@@ -592,7 +594,7 @@ def _meaning_calibration(
     *,
     temperature: float,
     neighbour_temperature: float = float("inf"),
-) -> tuple[MeaningCalibration | None, np.ndarray | None]:
+) -> tuple[MeaningCalibration | None, np.ndarray | None, float]:
     """The meaning probabilities' calibration, fitted on group-held-out folds of the training set,
     and each training segment's held-out uncertainty (1 - the calibrated probability of the top
     sentence its fold gave it; 1 where the fold found no sentence; NaN where its symbol had no
@@ -604,16 +606,23 @@ def _meaning_calibration(
     that meaning come mostly from segments of the held-out segment's symbol. None with fewer
     than ``MIN_CALIBRATION_SEGMENTS`` segments, too few groups to hold any out, or no
     held-out segment with a symbol left to find (and then no uncertainties either).
+
+    With the neighbours and ``config.anywhere_vote``, the folds describe under every share of
+    ``ANYWHERE_SHARES`` that the nearest segments' vote may get (`neighbours.blend`); the
+    calibration is fitted for the share they support (`_vote_share`), which is returned third
+    (0 without a calibration).
     """
     config, fps, symbols = inputs.config, inputs.fps, inputs.symbols
     if len(inputs.segment_features) < MIN_CALIBRATION_SEGMENTS:
-        return None, None
+        return None, None, 0.0
     folds = _grouped_folds(groups, config.probability_folds, inputs.random_state)
     if folds is None:
-        return None, None
-    shown: list[ShownMeaning] = []
-    correct: list[bool] = []
-    top_of: dict[int, int | None] = {}  # per held-out segment, its top sentence's index in shown
+        return None, None, 0.0
+    # Per share of the posterior the nearest segments' vote may get, what the folds showed.
+    shares = ANYWHERE_SHARES if config.anywhere_vote and _uses_neighbours(config) else (0.0,)
+    held_out = {share: _HeldOutShown() for share in shares}
+    # Per held-out segment, the chance of its own symbol by the recognisers and by the vote.
+    truth_chances: list[tuple[float, float]] = []
     for fold in _held_out_folds(inputs, folds):
         renumber, train, test, train_symbols = fold.renumber, fold.train, fold.test, fold.symbols
         table = MeaningTable(
@@ -644,30 +653,53 @@ def _meaning_calibration(
         for i in test.tolist():
             if int(symbols[i]) not in renumber:
                 continue  # its symbol has no training segment in this fold
-            posterior = softmax(fold.scores(inputs.segment_features[i], config, fps), temperature)
+            recognised = softmax(fold.scores(inputs.segment_features[i], config, fps), temperature)
             truth = str(renumber[int(symbols[i])])
             own = {meaning_of(rest) for _, rest in said[i]}
-            weights, n_rows = posterior, config.n_mix_symbols
-            if neighbours is not None:
-                weights = neighbours.posterior(
-                    posterior, inputs.descriptors[i], config.n_mix_symbols
+            vote = None
+            if neighbours is not None and len(shares) > 1:
+                vote = neighbours.vote(inputs.descriptors[i], len(renumber))
+                found = renumber[int(symbols[i])]
+                truth_chances.append((float(recognised[found]), float(vote[found])))
+            for share, seen in held_out.items():
+                posterior = recognised if vote is None else blend(recognised, vote, share)
+                weights, n_rows, lead = posterior, config.n_mix_symbols, None
+                if neighbours is not None:
+                    weights = neighbours.posterior(
+                        posterior, inputs.descriptors[i], config.n_mix_symbols
+                    )
+                    n_rows = int(np.count_nonzero(weights))
+                    lead = lead_rows(train_symbols, weights)  # as describe chooses the first
+                ranked = table.rank(
+                    weights, _CALIBRATION_K, n_rows, lead=lead, by_wording=config.rank_by_wording
                 )
-                n_rows = int(np.count_nonzero(weights))
-            ranked = table.rank(weights, _CALIBRATION_K, n_rows, by_wording=config.rank_by_wording)
-            closeness = 0.0
-            if neighbours is not None:
-                closeness = neighbours.closeness(inputs.descriptors[i], int(np.argmax(posterior)))
-            top_of[i] = len(shown) if ranked else None
-            for key, _ in ranked:
-                shown.append(
-                    ShownMeaning(table.evidence(key, weights), float(posterior.max()), closeness)
-                )
-                # Right if mostly said of the segment's symbol, or said of the segment itself:
-                # two symbols may share a meaning ("walks" fast and slow), and a sentence
-                # the crowd wrote for this very segment describes it whichever symbol owns it.
-                correct.append(labels.label_of(key) == truth or key in own)
+                closeness = 0.0
+                if neighbours is not None:
+                    closeness = neighbours.closeness(
+                        inputs.descriptors[i], int(np.argmax(posterior))
+                    )
+                seen.top_of[i] = len(seen.shown) if ranked else None
+                for key, _ in ranked:
+                    seen.shown.append(
+                        ShownMeaning(
+                            table.evidence(key, weights), float(posterior.max()), closeness
+                        )
+                    )
+                    # Right if mostly said of the segment's symbol, or said of the segment
+                    # itself: two symbols may share a meaning ("walks" fast and slow), and a
+                    # sentence the crowd wrote for this very segment describes it whichever
+                    # symbol owns it.
+                    seen.correct.append(labels.label_of(key) == truth or key in own)
+    share = _vote_share(truth_chances, shares)
+    shown, correct, top_of = held_out[share].shown, held_out[share].correct, held_out[share].top_of
     if not correct:
-        return None, None
+        return None, None, 0.0
+    if len(shares) > 1:
+        log.info(
+            "nearest segments' vote: share %g (held-out tops right: %s)",
+            share,
+            ", ".join(f"{s:g}: {sum(held_out[s].top_right().values())}" for s in shares),
+        )
     with_closeness = config.calibration_closeness and _uses_neighbours(config)
     calibration = MeaningCalibration(with_closeness=with_closeness).fit(shown, correct)
     log.info(
@@ -679,4 +711,33 @@ def _meaning_calibration(
     uncertainty = np.full(len(inputs.segment_features), np.nan)
     for i, top in top_of.items():
         uncertainty[i] = 1.0 if top is None else 1.0 - float(probability[top])
-    return calibration, uncertainty
+    return calibration, uncertainty, share
+
+
+@dataclass
+class _HeldOutShown:
+    """What the held-out folds showed under one share of the nearest segments' vote: every
+    shown meaning, whether it was right, and each held-out segment's top (index in shown)."""
+
+    shown: list[ShownMeaning] = field(default_factory=list)
+    correct: list[bool] = field(default_factory=list)
+    top_of: dict[int, int | None] = field(default_factory=dict)
+
+    def top_right(self) -> dict[int, bool]:
+        """Per held-out segment, whether its top sentence was right."""
+        return {i: top is not None and self.correct[top] for i, top in self.top_of.items()}
+
+
+def _vote_share(truth_chances: Sequence[tuple[float, float]], shares: Sequence[float]) -> float:
+    """The share (of ``shares``) under which the held-out segments' own symbols are most likely:
+    max over s of sum_i log((1 - s) * recognised_i + s * vote_i), the mixture weight of a
+    stacked model, fitted on held-out data as the temperatures are. Ties go to the smaller."""
+    if not truth_chances:
+        return 0.0
+    chances = np.asarray(truth_chances, dtype=float)
+
+    def log_likelihood(share: float) -> float:
+        mixed = (1.0 - share) * chances[:, 0] + share * chances[:, 1]
+        return float(np.log(np.maximum(mixed, 1e-12)).sum())
+
+    return max(sorted(shares), key=lambda share: (round(log_likelihood(share), 9), -share))

@@ -22,6 +22,7 @@ from app.learning._describer_fit import FittedModules, WarmStart, fit_modules
 from app.learning._recognise import model_input, recognition_scores
 from app.learning.describer_config import DescriberConfig
 from app.learning.meanings import MeaningTable, ShownMeaning
+from app.learning.neighbours import blend, lead_rows
 from app.learning.phrasing import FUNCTION_WORDS, meaning_key, split_subject, stem
 from app.learning.recognition import softmax
 from app.learning.text import tokenize
@@ -73,13 +74,13 @@ class _Evidence:
     row_symbol: np.ndarray | None
     descriptor: np.ndarray | None = None  # the motion's (with neighbours)
 
-    def lead_rows(self, posterior: np.ndarray) -> set[int] | None:
-        """Rows that choose the first meaning: the most probable symbol's segments (None: the
-        rows are symbols, and the most probable one leads)."""
+    def lead_rows(self) -> set[int] | None:
+        """Rows that choose the first meaning: the segments of the symbol whose rows weigh most
+        (the most probable symbol, unless the nearest segments of another outweigh it; None:
+        the rows are symbols, and the most probable one leads)."""
         if self.row_symbol is None:
             return None
-        top = int(np.argmax(posterior))
-        return set(np.flatnonzero(self.row_symbol == top).tolist())
+        return lead_rows(self.row_symbol, self.weights)
 
     def owner_symbol(self, meaning: tuple[str, ...]) -> int | None:
         """The symbol contributing most to the meaning's evidence."""
@@ -262,7 +263,12 @@ class Describer:
         temperature = self.temperature
         if self.config.sentences == "search":
             temperature = self.config.posterior_scale
-        return softmax(scores, temperature)
+        posterior = softmax(scores, temperature)
+        if self.neighbours is not None and self.neighbours.anywhere_share > 0.0:
+            # The nearest training segments' vote, with the share the held-out folds chose.
+            vote = self.neighbours.vote(segment_descriptor(features, self.fps), self.n_symbols)
+            posterior = blend(posterior, vote, self.neighbours.anywhere_share)
+        return posterior
 
     def symbol_weights(
         self, log_likelihoods: np.ndarray, n_frames: int
@@ -421,7 +427,7 @@ class Describer:
             k,
             evidence.n_rows,
             visible,
-            evidence.lead_rows(posterior),
+            evidence.lead_rows(),
             by_wording=self.config.rank_by_wording,
             whole_sentence=subject is None,  # an asked subject replaces the crowd's
         )

@@ -106,6 +106,11 @@ class DescriberConfig:
     # training segments by closeness to the motion, as sharply as held-out groups say
     # (neighbours.py); off: every segment of a symbol weighs the same.
     within_symbol_neighbours: bool = True
+    # With the neighbours and the probability folds: the nearest training segments of any
+    # symbol vote on the symbol beside the recognisers, with the share of the posterior
+    # (neighbours.ANYWHERE_SHARES) under which the held-out folds' top sentences are right most
+    # often; off (or without folds): the recognisers alone.
+    anywhere_vote: bool = True
     # With the neighbours: the meaning calibration also reads how close the motion is to the
     # top symbol's nearest training segment.
     calibration_closeness: bool = False

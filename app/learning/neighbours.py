@@ -18,6 +18,15 @@ is small and a merged symbol's meanings follow the motion; where they do not (on
 differently by each crowd), T is infinite and every segment of the symbol weighs the same, which
 is the symbol's own evidence.
 
+A motion the recognisers put in the wrong symbol cannot reach its right meaning that way, and
+with a small crowd that is common: the recognisers learn a dozen actions from two or three
+performances each. :meth:`WithinSymbolNeighbours.vote` is a third opinion on the symbol, a
+k-nearest-neighbour vote: the ``NEAREST_ANYWHERE`` training segments closest to the motion,
+whatever their symbol, weighed by the same kernel (T = 1). :func:`blend` moves
+``anywhere_share`` of the recognisers' posterior to it; the share is chosen from
+``ANYWHERE_SHARES`` by the held-out folds that calibrate the probabilities (0 where the
+recognisers do better, as with a large crowd; docs/accuracy.md, item 10).
+
 Pure numpy; no web or database imports.
 """
 
@@ -68,6 +77,8 @@ class WithinSymbolNeighbours:
         self.nu = float(model.nu)
         self.temperature = float(temperature)
         self.members = _members(symbols)
+        # The share of the posterior `blend` gives the nearest segments' `vote` (fit chooses it).
+        self.anywhere_share = 0.0
 
     def posterior(
         self,
@@ -87,6 +98,26 @@ class WithinSymbolNeighbours:
             log_density = _log_kernel(query[None], self.z[members], self.variance, self.nu)[0]
             out[members] = mass * _weights(log_density, self.temperature)
         return out
+
+    def anywhere(self, descriptor: NDArray[np.float64], n_nearest: int) -> NDArray[np.float64]:
+        """P(segment | motion) by closeness alone, whatever the segment's symbol, shape
+        (n_segments,): the kernel's density (T = 1) normalised over the ``n_nearest`` closest
+        segments (the other segments get 0)."""
+        out = np.zeros(len(self.symbols))
+        if not len(out) or n_nearest < 1:
+            return out
+        query = (np.asarray(descriptor, dtype=float) - self.mean) / self.scale
+        log_density = _log_kernel(query[None], self.z, self.variance, self.nu)[0]
+        nearest = top_indices(log_density, n_nearest)
+        out[nearest] = _weights(log_density[nearest], 1.0)
+        return out
+
+    def vote(self, descriptor: NDArray[np.float64], n_symbols: int) -> NDArray[np.float64]:
+        """P(symbol | motion) by the nearest segments' symbols (`anywhere`'s weights summed per
+        symbol), shape (n_symbols,)."""
+        near = self.anywhere(descriptor, NEAREST_ANYWHERE)
+        votes = np.bincount(self.symbols, weights=near, minlength=n_symbols)[:n_symbols]
+        return np.asarray(votes, dtype=float)
 
     def closeness(self, descriptor: NDArray[np.float64], symbol: int) -> float:
         """How close the motion is to ``symbol``'s nearest training segment: minus the
@@ -108,6 +139,7 @@ class WithinSymbolNeighbours:
             "variance": self.variance,
             "nu": np.array(self.nu),
             "temperature": np.array(self.temperature),
+            "anywhere_share": np.array(self.anywhere_share),
         }
 
     @classmethod
@@ -120,8 +152,28 @@ class WithinSymbolNeighbours:
         neighbours.variance = np.asarray(arrays["variance"], dtype=float)
         neighbours.nu = float(arrays["nu"])
         neighbours.temperature = float(arrays["temperature"])
+        # Models saved before the vote existed were calibrated without it.
+        neighbours.anywhere_share = float(arrays.get("anywhere_share", 0.0))
         neighbours.members = _members(neighbours.symbols)
         return neighbours
+
+
+def blend(
+    posterior: NDArray[np.float64], vote: NDArray[np.float64], share: float
+) -> NDArray[np.float64]:
+    """The recognisers' ``posterior`` with ``share`` of its mass moved to the nearest
+    segments' ``vote``."""
+    if share <= 0.0:
+        return posterior
+    blended: NDArray[np.float64] = (1.0 - share) * posterior + share * vote
+    return blended
+
+
+def lead_rows(row_symbol: NDArray[np.int64], weights: NDArray[np.float64]) -> set[int]:
+    """The rows (segments) of the symbol whose rows weigh most: the rows whose crowd chooses
+    describe's first meaning."""
+    top = int(np.argmax(np.bincount(row_symbol, weights=weights)))
+    return set(np.flatnonzero(row_symbol == top).tolist())
 
 
 def _members(symbols: NDArray[np.int64]) -> list[NDArray[np.int64]]:
@@ -153,6 +205,13 @@ def _weights(log_density: NDArray[np.float64], temperature: float) -> NDArray[np
     weights: NDArray[np.float64] = scaled / scaled.sum(axis=-1, keepdims=True)
     return weights
 
+
+# How many of the closest segments of any symbol vote: a few, as a k-nearest-neighbour vote
+# takes (the kernel's weights fall fast, so the nearest two or three decide).
+NEAREST_ANYWHERE = 10
+# The shares of the posterior the vote may get; the held-out folds choose one (ties: the
+# smaller). Not 1: a vote alone gives a symbol no near segment holds no chance at all.
+ANYWHERE_SHARES = (0.0, 0.25, 0.5, 0.75)
 
 TEMPERATURES = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0, float("inf"))
 # Per symbol, at most this many held-out segments score a temperature (keeps the fit quick on

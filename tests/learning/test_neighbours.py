@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 
 from app.learning.meanings import MeaningTable, phrase_tables
-from app.learning.neighbours import WithinSymbolNeighbours, fit_temperature
+from app.learning.neighbours import (
+    ANYWHERE_SHARES,
+    WithinSymbolNeighbours,
+    blend,
+    fit_temperature,
+    lead_rows,
+)
 from app.learning.recognition import DescriptorModel
 
 KICK, RUN, BOW = (1,), (2,), (3,)
@@ -59,6 +65,35 @@ def test_a_merged_symbols_meanings_follow_the_motion_not_the_symbols_even_split(
     assert [key for key, _ in ranked] == [meaning_of(RUN), meaning_of(KICK), meaning_of(BOW)]
     # A pure symbol's meaning keeps its evidence: the bows' segments both said it.
     assert per_segment.evidence(meaning_of(BOW), near_run) == pytest.approx(0.1)
+
+
+def test_the_nearest_segments_of_any_symbol_vote_and_a_share_of_the_posterior_goes_to_them():
+    descriptors, symbols, model = _merged_symbol()
+    neighbours = WithinSymbolNeighbours(descriptors, symbols, model, temperature=1.0)
+    motion = np.array([5.1, 7.9])  # a bow, which the recognisers put in symbol 0
+    recognised = np.array([0.9, 0.1])
+    near = neighbours.anywhere(motion, n_nearest=2)
+    assert near.sum() == pytest.approx(1.0)
+    assert near[:2].sum() == 0.0  # only the 2 nearest segments, the bows, whatever their symbol
+    assert neighbours.anywhere(motion, n_nearest=1).tolist() == [0.0, 0.0, 1.0, 0.0]
+    vote = neighbours.vote(motion, n_symbols=2)
+    assert vote.sum() == pytest.approx(1.0) and vote[1] > 0.99
+    assert blend(recognised, vote, 0.0) is recognised  # no share: the recognisers alone
+    blended = blend(recognised, vote, 0.5)
+    assert blended == pytest.approx(0.5 * recognised + 0.5 * vote) and blended.sum() == 1.0
+    assert int(np.argmax(blended)) == 1
+    # The first meaning is chosen by the symbol whose rows weigh most: the bows', once blended.
+    within = neighbours.posterior(recognised, motion, 2)
+    assert lead_rows(symbols, within) == {0, 1}
+    assert lead_rows(symbols, neighbours.posterior(blended, motion, 2)) == {2, 3}
+    # The share travels with the model; arrays saved before it existed read 0.
+    neighbours.anywhere_share = 0.5
+    arrays = neighbours.to_arrays()
+    assert WithinSymbolNeighbours.from_arrays(arrays).anywhere_share == 0.5
+    del arrays["anywhere_share"]
+    assert WithinSymbolNeighbours.from_arrays(arrays).anywhere_share == 0.0
+    assert 0.0 in ANYWHERE_SHARES  # the folds may always keep the recognisers alone
+    assert 1.0 not in ANYWHERE_SHARES  # the vote alone would rule out symbols no near segment holds
 
 
 def test_round_trip_and_bad_input():
@@ -125,7 +160,8 @@ def test_a_small_real_crowds_top_sentences_name_the_right_motion_more_often(shar
     segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
     trimmed, draws = small_crowd(segments)
     features = load_segment_features(trimmed, shared_data / "bandai-1", FeatureConfig())
-    quick = PRESETS["default"].replace(probability_folds=0)  # ranks do not need the calibration
+    # Ranks do not need the calibration; the nearest segments of any symbol are the next test's.
+    quick = PRESETS["default"].replace(probability_folds=0, anywhere_vote=False)
     configs = [
         quick.replace(name="neighbours"),
         quick.replace(name="even", within_symbol_neighbours=False),
@@ -138,3 +174,60 @@ def test_a_small_real_crowds_top_sentences_name_the_right_motion_more_often(shar
         )
     print("label acc gains per draw:", gains)
     assert min(gains) > 0.0 and float(np.mean(gains)) >= 0.08, gains
+
+
+@pytest.mark.slow
+@pytest.mark.shared_data
+def test_a_small_real_crowd_gains_from_the_nearest_segments_vote(shared_data):
+    """Real clips, the small real crowd again: with two or three performances an action, the
+    recognisers put about 1 test clip in 5 in a symbol without its action. The held-out folds
+    give the nearest segments' vote a share of the posterior on every draw, and the top
+    sentence names the right action (label acc) more often, by 0.05 or more over the draws and
+    on no draw less often."""
+    import sys
+    from pathlib import Path
+
+    from app.learning.describer_config import PRESETS
+    from app.motion.features import FeatureConfig
+    from app.training.dataset import load_segment_features, read_pairs
+    from app.training.evaluating import evaluate_split
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_accuracy import small_crowd
+
+    segments = read_pairs(shared_data / "crowd-kit" / "bandai-1-pairs.csv", split_column="split")
+    trimmed, draws = small_crowd(segments)
+    features = load_segment_features(trimmed, shared_data / "bandai-1", FeatureConfig())
+    default = PRESETS["default"]
+    assert default.anywhere_vote
+    configs = [default, default.replace(name="recognisers alone", anywhere_vote=False)]
+    gains, shares = [], []
+    models: dict = {}
+    for train, test in draws:
+        voted, alone = evaluate_split(
+            trimmed,
+            features,
+            train,
+            test,
+            configs,
+            k=5,
+            on_model=lambda name, model: models.__setitem__(name, model),
+        )
+        shares.append(models[default.name].describer.neighbours.anywhere_share)
+        gains.append((voted.report.label_accuracy or 0.0) - (alone.report.label_accuracy or 0.0))
+    print("shares:", shares, "label acc gains per draw:", gains)
+    assert min(shares) > 0.0, shares
+    assert min(gains) >= 0.0 and float(np.mean(gains)) >= 0.05, gains
+
+
+def test_the_votes_share_is_the_one_under_which_held_out_symbols_are_likeliest():
+    from app.learning._describer_fit import _vote_share
+
+    # The recognisers give each held-out segment's own symbol 0.2; the vote is sure and right
+    # on most segments but gives 0 on one: a share, not all of it.
+    mostly_right = [(0.2, 1.0)] * 8 + [(0.2, 0.0)] * 2
+    assert 0.0 < _vote_share(mostly_right, ANYWHERE_SHARES) < 1.0
+    # A vote that adds nothing the recognisers do not say keeps the recognisers alone.
+    assert _vote_share([(0.6, 0.6)] * 5, ANYWHERE_SHARES) == 0.0
+    assert _vote_share([(0.9, 0.1)] * 5, ANYWHERE_SHARES) == 0.0
+    assert _vote_share([], ANYWHERE_SHARES) == 0.0
