@@ -13,7 +13,13 @@ authors' own code), then the
 ``n_neighbours`` training segments nearest by cosine similarity and their most frequent
 sentences.
 
-``motionscribe evaluate`` runs both beside the configured describers on the same split.
+``retrieval-descriptors`` (:class:`NearestNeighbourDescriber` with ``representation=
+"descriptors"`` and one neighbour): the learner's own motion descriptors
+(``app.motion.descriptors``: turn, travel, which limb moves, ...) standardised, and the nearest
+training segment's sentences. The learner's recognisers read the same descriptors, so this
+peer says what the learning adds to a plain nearest neighbour in them.
+
+``motionscribe evaluate`` runs all three beside the configured describers on the same split.
 """
 
 from __future__ import annotations
@@ -26,6 +32,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.learning.text import normalise_sentence
+from app.motion.descriptors import segment_descriptor
+
+REPRESENTATIONS = ("summary", "descriptors")
 
 
 def summary(features: NDArray[np.float64], fps: float) -> NDArray[np.float64]:
@@ -67,19 +76,30 @@ def _check_fit_input(
 
 
 class NearestNeighbourDescriber:
-    """k-nearest-neighbour retrieval over segment summaries (module docstring)."""
+    """k-nearest-neighbour retrieval over segment summaries or motion descriptors (module
+    docstring)."""
 
-    def __init__(self, n_neighbours: int = 5, fps: float = 15.0) -> None:
+    def __init__(
+        self, n_neighbours: int = 5, fps: float = 15.0, representation: str = "summary"
+    ) -> None:
         if n_neighbours < 1:
             raise ValueError(f"n_neighbours must be at least 1 (got {n_neighbours})")
+        if representation not in REPRESENTATIONS:
+            raise ValueError(f"representation must be one of {REPRESENTATIONS}")
         self.n_neighbours = n_neighbours
         self.fps = fps
+        self.representation = representation
+
+    def _represent(self, features: np.ndarray) -> np.ndarray:
+        if self.representation == "descriptors":
+            return segment_descriptor(features, self.fps)
+        return summary(features, self.fps)
 
     def fit(
         self, segment_features: Sequence[np.ndarray], segment_sentences: Sequence[Sequence[str]]
     ) -> NearestNeighbourDescriber:
         _check_fit_input(segment_features, segment_sentences)
-        summaries = np.array([summary(f, self.fps) for f in segment_features])
+        summaries = np.array([self._represent(f) for f in segment_features])
         self.mean_ = summaries.mean(axis=0)
         scale = summaries.std(axis=0)
         self.scale_ = np.where(scale > 1e-12, scale, 1.0)
@@ -90,7 +110,7 @@ class NearestNeighbourDescriber:
         return self
 
     def describe(self, features: np.ndarray, k: int = 5) -> Retrieved:
-        query = (summary(features, self.fps) - self.mean_) / self.scale_
+        query = (self._represent(features) - self.mean_) / self.scale_
         distances = np.linalg.norm(self.summaries_ - query, axis=1)
         nearest = np.argsort(distances, kind="stable")[: self.n_neighbours].tolist()
         return _vote(nearest, self.sentences_, k)

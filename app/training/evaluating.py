@@ -168,7 +168,8 @@ def evaluate_split(
     ``features[i]`` has shape (n_frames_i, n_dims); ``on_progress`` as in `train_model`;
     ``on_model(config name, model)`` sees each trained model (to describe more with it).
     ``with_retrieval`` adds the peers' rows on the same split: ``retrieval`` (nearest
-    neighbours on segment summaries) and ``retrieval-rocket`` (on MiniRocket features);
+    neighbours on segment summaries), ``retrieval-rocket`` (on MiniRocket features) and
+    ``retrieval-descriptors`` (the nearest segment in the motion descriptors);
     ``bank_reuse`` and ``warm_start`` (for all of ``segments``) as in `train_model`.
     """
     train_segments = [segments[i] for i in train_idx]
@@ -296,6 +297,10 @@ def evaluate_split(
         peers += [
             ("retrieval", NearestNeighbourDescriber(fps=feature_config.fps)),
             ("retrieval-rocket", RocketNeighbourDescriber(random_state=seed)),
+            (
+                "retrieval-descriptors",
+                NearestNeighbourDescriber(1, fps=feature_config.fps, representation="descriptors"),
+            ),
         ]
     for name, peer in peers:
         started = time.perf_counter()

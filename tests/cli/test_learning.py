@@ -100,7 +100,13 @@ def test_evaluate_reports_both_configs(bandai_subset, capsys):
     )
     assert code == 0, capsys.readouterr().err
     results = {r["config"]: r for r in json.loads(capsys.readouterr().out)}
-    assert set(results) == {"paper", "default", "retrieval", "retrieval-rocket"}
+    assert set(results) == {
+        "paper",
+        "default",
+        "retrieval",
+        "retrieval-rocket",
+        "retrieval-descriptors",
+    }
     assert results["default"]["n_segments"] == len(ACTIONS)
     assert results["default"]["accuracy_at_k"][1] >= results["paper"]["accuracy_at_k"][1]
     assert results["default"]["symbol_accuracy"] >= 0.75

@@ -229,7 +229,13 @@ def test_export_round_trip_through_motionscribe_train_and_evaluate(
     out = capsys.readouterr().out
     assert status == 0, out
     results = json.loads(out)
-    assert [r["config"] for r in results] == ["paper", "default", "retrieval", "retrieval-rocket"]
+    assert [r["config"] for r in results] == [
+        "paper",
+        "default",
+        "retrieval",
+        "retrieval-rocket",
+        "retrieval-descriptors",
+    ]
     for result in results:
         assert result["n_segments"] == 3  # a quarter of the 12 clips held out
         assert result["n_train_segments"] == 9

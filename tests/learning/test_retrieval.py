@@ -16,6 +16,27 @@ def test_retrieval_answers_the_nearest_segments_most_frequent_sentences(rng):
     assert peer.describe(still[0], k=2).sentences == ["a person stands", "he stands still"]
 
 
+def test_the_descriptor_peer_answers_the_nearest_segment_in_the_motion_descriptors():
+    from app.demo.synthetic import make_motion
+    from app.motion.features import extract_features
+
+    rng = np.random.default_rng(3)
+    actions = ["walk", "wave", "squat"]
+    features = [
+        extract_features(make_motion(a, rng=rng, duration_s=3.0)) for a in actions for _ in "ab"
+    ]
+    sentences = [[f"A person does a {a}."] for a in actions for _ in "ab"]
+    peer = NearestNeighbourDescriber(1, fps=15.0, representation="descriptors")  # features: 15 fps
+    peer.fit(features, sentences)
+    for action in actions:
+        query = extract_features(make_motion(action, rng=rng, duration_s=3.0))
+        retrieved = peer.describe(query, k=3)
+        assert retrieved.sentences == [f"a person does a {action}"]  # one neighbour's sentences
+        assert len(retrieved.neighbours) == 1
+    with pytest.raises(ValueError, match="representation"):
+        NearestNeighbourDescriber(representation="pixels")
+
+
 def test_summary_is_mean_std_and_mean_absolute_velocity():
     x = np.array([[0.0], [1.0], [3.0]])
     np.testing.assert_allclose(summary(x, fps=2.0), [4 / 3, np.std([0, 1, 3]), 3.0])
