@@ -75,9 +75,8 @@ class _Evidence:
     descriptor: np.ndarray | None = None  # the motion's (with neighbours)
 
     def lead_rows(self) -> set[int] | None:
-        """Rows that choose the first meaning: the segments of the symbol whose rows weigh most
-        (the most probable symbol, unless the nearest segments of another outweigh it; None:
-        the rows are symbols, and the most probable one leads)."""
+        """Rows that choose the first meaning: the segments of the symbol whose rows weigh most,
+        the most probable one (None: the rows are symbols, and the most probable one leads)."""
         if self.row_symbol is None:
             return None
         return lead_rows(self.row_symbol, self.weights)
