@@ -19,6 +19,7 @@ import contextlib
 import io
 import sys
 import tempfile
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +103,31 @@ def ceiling(
     return (hits / max(scored, 1)).tolist(), right / max(scored, 1), scored
 
 
+def sentence_ceiling(
+    segments: list[PairsSegment], train: list[int], test: list[int]
+) -> tuple[list[float], int]:
+    """(acc@1..K, test segments) of answering each test segment with its label's K most common
+    training sentences, word for word after normalisation, several of one meaning allowed: no
+    one-per-meaning rule, what any list of the crowd's own sentences can reach."""
+    said: dict[str, Counter[str]] = {}
+    for i in train:
+        said.setdefault(str(segments[i].label), Counter()).update(
+            normalise_sentence(t) for t in segments[i].sentences
+        )
+    hits = np.zeros(K)
+    scored = 0
+    for i in test:
+        label = str(segments[i].label)
+        if label not in said:
+            continue
+        scored += 1
+        references = {normalise_sentence(t) for t in segments[i].sentences}
+        written = [text for text, _ in said[label].most_common(K)]
+        first_hit = next((r for r, text in enumerate(written) if text in references), K)
+        hits[first_hit:] += 1
+    return (hits / max(scored, 1)).tolist(), scored
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
@@ -135,6 +161,16 @@ def main() -> int:
                 n += scored
             cells = " | ".join(f"{h / n:.2f}" for h in pooled_hits)
             print(f"| {name} | {ranking} | {n} | {cells} | {pooled_right / n:.2f} |")
+        pooled_hits, n = np.zeros(K), 0
+        for train, test in folds:
+            hits, scored = sentence_ceiling(segments, train, test)
+            pooled_hits += np.asarray(hits) * scored
+            n += scored
+        cells = " | ".join(f"{h / n:.2f}" for h in pooled_hits)
+        print(
+            f"| {name} | the action's 5 most common sentences, several of one meaning | {n} "
+            f"| {cells} | - |"
+        )
     return 0
 
 
