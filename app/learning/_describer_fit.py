@@ -283,11 +283,20 @@ class _HeldOutFold:
     descriptor_model: DescriptorModel
     rocket: RocketExpert | None
 
-    def scores(self, features: np.ndarray, config: DescriberConfig, fps: float) -> np.ndarray:
-        """Recognition scores of a held-out segment under this fold's recognisers."""
+    def scores(
+        self, features: np.ndarray, descriptor: np.ndarray, config: DescriberConfig, fps: float
+    ) -> np.ndarray:
+        """Recognition scores of a held-out segment (its features and segment descriptor)
+        under this fold's recognisers."""
         log_likelihoods = self.bank.score(model_input(features, self.normaliser, config, fps))
         return recognition_scores(
-            log_likelihoods, features, self.descriptor_model, config, fps, self.rocket
+            log_likelihoods,
+            features,
+            self.descriptor_model,
+            config,
+            fps,
+            self.rocket,
+            descriptor=descriptor,
         )
 
 
@@ -357,7 +366,9 @@ def _calibrated_temperature(inputs: _FoldInputs, groups: Sequence[str]) -> float
         for i in fold.test.tolist():
             if int(symbols[i]) not in fold.renumber:
                 continue  # its symbol has no training segment in this fold
-            held_scores.append(fold.scores(inputs.segment_features[i], config, fps))
+            held_scores.append(
+                fold.scores(inputs.segment_features[i], inputs.descriptors[i], config, fps)
+            )
             truth.append(fold.renumber[int(symbols[i])])
     if not truth:
         return 1.0
@@ -653,7 +664,8 @@ def _meaning_calibration(
         for i in test.tolist():
             if int(symbols[i]) not in renumber:
                 continue  # its symbol has no training segment in this fold
-            recognised = softmax(fold.scores(inputs.segment_features[i], config, fps), temperature)
+            scores = fold.scores(inputs.segment_features[i], inputs.descriptors[i], config, fps)
+            recognised = softmax(scores, temperature)
             truth = str(renumber[int(symbols[i])])
             own = {meaning_of(rest) for _, rest in said[i]}
             vote = None

@@ -30,27 +30,32 @@ def recognition_scores(
     config: DescriberConfig,
     fps: float,
     rocket: RocketExpert | None = None,
+    *,
+    descriptor: np.ndarray | None = None,
 ) -> np.ndarray:
     """One score per symbol (higher = more likely) from the configured experts.
 
     Symbols whose log-likelihood is -inf (left out by the bank's prefilter) score -inf: the
-    experts rank the shortlisted symbols among themselves.
+    experts rank the shortlisted symbols among themselves. ``descriptor``: the motion's
+    segment descriptor when the caller has it already (computed from ``features`` if not).
     """
     per_frame: np.ndarray = log_likelihoods / max(len(features), 1)
     if config.recognition == "hmm" or descriptor_model is None:
         return per_frame
-    descriptor = descriptor_model.score(segment_descriptor(features, fps))
+    if descriptor is None:
+        descriptor = segment_descriptor(features, fps)
+    descriptor_scores = descriptor_model.score(descriptor)
     more = [rocket.score(features)] if rocket is not None and config.recognition == "fused" else []
     scored = np.isfinite(log_likelihoods)
     if scored.all() and config.recognition == "descriptor":
-        return descriptor
+        return descriptor_scores
     if scored.all():
-        return rank_fusion(per_frame, descriptor, *more)
+        return rank_fusion(per_frame, descriptor_scores, *more)
     scores = np.full(len(log_likelihoods), -np.inf)
     if config.recognition == "descriptor":
-        scores[scored] = descriptor[scored]
+        scores[scored] = descriptor_scores[scored]
     else:
         scores[scored] = rank_fusion(
-            per_frame[scored], descriptor[scored], *(m[scored] for m in more)
+            per_frame[scored], descriptor_scores[scored], *(m[scored] for m in more)
         )
     return scores

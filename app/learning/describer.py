@@ -251,9 +251,29 @@ class Describer:
         log_likelihoods = self.symbol_log_likelihoods(features)
         return log_likelihoods, self._posterior(log_likelihoods, features)
 
-    def _posterior(self, log_likelihoods: np.ndarray, features: np.ndarray) -> np.ndarray:
+    def _descriptor(self, features: np.ndarray) -> np.ndarray | None:
+        """The motion's segment descriptor, once per describe, for the descriptor model, the
+        neighbours and their vote (None when the model has none of them)."""
+        if self.descriptor_model is None and self.neighbours is None:
+            return None
+        return segment_descriptor(features, self.fps)
+
+    def _posterior(
+        self,
+        log_likelihoods: np.ndarray,
+        features: np.ndarray,
+        descriptor: np.ndarray | None = None,
+    ) -> np.ndarray:
+        if descriptor is None:
+            descriptor = self._descriptor(features)
         scores = recognition_scores(
-            log_likelihoods, features, self.descriptor_model, self.config, self.fps, self.rocket
+            log_likelihoods,
+            features,
+            self.descriptor_model,
+            self.config,
+            self.fps,
+            self.rocket,
+            descriptor=descriptor,
         )
         if not self.config.soft_recognition:
             hard = np.zeros(len(scores))
@@ -264,8 +284,9 @@ class Describer:
             temperature = self.config.posterior_scale
         posterior = softmax(scores, temperature)
         if self.neighbours is not None and self.neighbours.anywhere_share > 0.0:
+            assert descriptor is not None  # the neighbours need it
             # The nearest training segments' vote, with the share the held-out folds chose.
-            vote = self.neighbours.vote(segment_descriptor(features, self.fps), self.n_symbols)
+            vote = self.neighbours.vote(descriptor, self.n_symbols)
             posterior = blend(posterior, vote, self.neighbours.anywhere_share)
         return posterior
 
@@ -312,18 +333,19 @@ class Describer:
             posterior[symbols] = weights
             listed = np.argsort(-log_likelihoods, kind="stable")[: max(k, len(symbols))]
             return self._description(texts, posterior, log_likelihoods, listed)
-        posterior = self._posterior(log_likelihoods, features)
-        evidence = self._evidence(posterior, features)
+        descriptor = self._descriptor(features)
+        posterior = self._posterior(log_likelihoods, features, descriptor)
+        evidence = self._evidence(posterior, descriptor)
         texts = self._consensus(posterior, evidence, k, subject, visible)
         listed = np.argsort(-posterior, kind="stable")[: max(k, self.config.n_mix_symbols)]
         return self._description(texts, posterior, log_likelihoods, listed, evidence)
 
-    def _evidence(self, posterior: np.ndarray, features: np.ndarray) -> _Evidence:
+    def _evidence(self, posterior: np.ndarray, descriptor: np.ndarray | None) -> _Evidence:
         """Where meanings get their evidence: the symbols' crowds weighed by the posterior, or
-        with neighbours the probable symbols' segments weighed by closeness."""
-        if self.neighbours is None or self.segment_meanings is None:
+        with neighbours the probable symbols' segments weighed by closeness to ``descriptor``
+        (the motion's, `_descriptor`)."""
+        if self.neighbours is None or self.segment_meanings is None or descriptor is None:
             return self._symbol_evidence(posterior)
-        descriptor = segment_descriptor(features, self.fps)
         weights = self.neighbours.posterior(posterior, descriptor, self.config.n_mix_symbols)
         return _Evidence(
             self.segment_meanings,

@@ -108,8 +108,8 @@ class DescriberConfig:
     within_symbol_neighbours: bool = True
     # With the neighbours and the probability folds: the nearest training segments of any
     # symbol vote on the symbol beside the recognisers, with the share of the posterior
-    # (neighbours.ANYWHERE_SHARES) under which the held-out folds' top sentences are right most
-    # often; off (or without folds): the recognisers alone.
+    # (neighbours.ANYWHERE_SHARES) under which the held-out folds' segments' own symbols are
+    # likeliest; off (or without folds): the recognisers alone.
     anywhere_vote: bool = True
     # With the neighbours: the meaning calibration also reads how close the motion is to the
     # top symbol's nearest training segment.
