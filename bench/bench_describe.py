@@ -64,8 +64,9 @@ def main() -> int:
         )
         t2 = time.perf_counter()
         # What describe does after the bank: fused posterior, meaning evidence, the sentences.
-        posterior = describer._posterior(log_likelihoods, x)
-        evidence = describer._evidence(posterior, x)
+        descriptor = describer._descriptor(x)
+        posterior = describer._posterior(log_likelihoods, x, descriptor)
+        evidence = describer._evidence(posterior, descriptor)
         describer._consensus(posterior, evidence, 5, None)
         t3 = time.perf_counter()
         return {"features": t1 - t0, "bank": t2 - t1, "sentences": t3 - t2, "total": t3 - t0}
