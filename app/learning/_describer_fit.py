@@ -28,7 +28,13 @@ from app.learning.meanings import (
     ShownMeaning,
     phrase_tables,
 )
-from app.learning.neighbours import ANYWHERE_SHARES, WithinSymbolNeighbours, blend, lead_rows
+from app.learning.neighbours import (
+    ANYWHERE_SHARES,
+    WithinSymbolNeighbours,
+    among_scored,
+    blend,
+    lead_rows,
+)
 from app.learning.neighbours import fit_temperature as fit_neighbour_temperature
 from app.learning.ngram import NGramModel
 from app.learning.normalise import DiscriminantProjection, PoseNormaliser
@@ -670,7 +676,7 @@ def _meaning_calibration(
             own = {meaning_of(rest) for _, rest in said[i]}
             vote = None
             if neighbours is not None and len(shares) > 1:
-                vote = neighbours.vote(inputs.descriptors[i], len(renumber))
+                vote = among_scored(neighbours.vote(inputs.descriptors[i], len(renumber)), scores)
                 found = renumber[int(symbols[i])]
                 truth_chances.append((float(recognised[found]), float(vote[found])))
             for share, seen in held_out.items():

@@ -22,7 +22,7 @@ from app.learning._describer_fit import FittedModules, WarmStart, fit_modules
 from app.learning._recognise import model_input, recognition_scores
 from app.learning.describer_config import DescriberConfig
 from app.learning.meanings import MeaningTable, ShownMeaning
-from app.learning.neighbours import blend, lead_rows
+from app.learning.neighbours import among_scored, blend, lead_rows
 from app.learning.phrasing import FUNCTION_WORDS, meaning_key, split_subject, stem
 from app.learning.recognition import softmax
 from app.learning.text import tokenize
@@ -286,7 +286,7 @@ class Describer:
         if self.neighbours is not None and self.neighbours.anywhere_share > 0.0:
             assert descriptor is not None  # the neighbours need it
             # The nearest training segments' vote, with the share the held-out folds chose.
-            vote = self.neighbours.vote(descriptor, self.n_symbols)
+            vote = among_scored(self.neighbours.vote(descriptor, self.n_symbols), scores)
             posterior = blend(posterior, vote, self.neighbours.anywhere_share)
         return posterior
 

@@ -162,11 +162,20 @@ def blend(
     posterior: NDArray[np.float64], vote: NDArray[np.float64], share: float
 ) -> NDArray[np.float64]:
     """The recognisers' ``posterior`` with ``share`` of its mass moved to the nearest
-    segments' ``vote``."""
-    if share <= 0.0:
+    segments' ``vote`` (not moved when the vote has no mass: `among_scored`)."""
+    if share <= 0.0 or not vote.sum() > 0.0:
         return posterior
     blended: NDArray[np.float64] = (1.0 - share) * posterior + share * vote
     return blended
+
+
+def among_scored(vote: NDArray[np.float64], scores: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The ``vote`` renormalised over the symbols the recognisers scored (finite ``scores``;
+    a large bank's prefilter leaves the others out), so that it cannot bring back a symbol
+    the prefilter ruled out; all zero when none of them has a vote."""
+    kept = np.where(np.isfinite(scores), vote, 0.0)
+    total = float(kept.sum())
+    return kept / total if total > 0.0 else kept
 
 
 def lead_rows(row_symbol: NDArray[np.int64], weights: NDArray[np.float64]) -> set[int]:

@@ -10,6 +10,7 @@ from app.learning.meanings import MeaningTable, phrase_tables
 from app.learning.neighbours import (
     ANYWHERE_SHARES,
     WithinSymbolNeighbours,
+    among_scored,
     blend,
     fit_temperature,
     lead_rows,
@@ -94,6 +95,22 @@ def test_the_nearest_segments_of_any_symbol_vote_and_a_share_of_the_posterior_go
     assert WithinSymbolNeighbours.from_arrays(arrays).anywhere_share == 0.0
     assert 0.0 in ANYWHERE_SHARES  # the folds may always keep the recognisers alone
     assert 1.0 not in ANYWHERE_SHARES  # the vote alone would rule out symbols no near segment holds
+
+
+def test_the_vote_cannot_bring_back_a_symbol_the_prefilter_ruled_out():
+    """A large bank scores a shortlist; the others score -inf and keep no posterior, even when
+    the nearest training segment is theirs."""
+    scores = np.array([1.0, -np.inf, 0.5, -np.inf])
+    vote = np.array([0.1, 0.6, 0.1, 0.2])
+    kept = among_scored(vote, scores)
+    assert kept == pytest.approx([0.5, 0.0, 0.5, 0.0])
+    recognised = np.array([0.7, 0.0, 0.3, 0.0])
+    blended = blend(recognised, kept, 0.5)
+    assert blended[[1, 3]].tolist() == [0.0, 0.0] and blended.sum() == pytest.approx(1.0)
+    # No scored symbol has a vote: the recognisers' posterior stands as it is.
+    nobody = among_scored(np.array([0.0, 0.7, 0.0, 0.3]), scores)
+    assert nobody.tolist() == [0.0, 0.0, 0.0, 0.0]
+    assert blend(recognised, nobody, 0.5) is recognised
 
 
 def test_round_trip_and_bad_input():

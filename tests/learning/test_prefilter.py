@@ -11,6 +11,7 @@ from app.demo.synthetic import DEMO_SENTENCES, make_motion
 from app.learning.describer import Describer
 from app.learning.describer_config import PRESETS
 from app.learning.hmm_bank import HMMBank
+from app.learning.neighbours import ANYWHERE_SHARES
 from app.motion.features import extract_features
 from tests.utils.learning import random_bank, synthetic_sequences
 
@@ -237,6 +238,9 @@ def test_describer_recognises_among_the_shortlist(preset: str) -> None:
     )
     describer = Describer(config).fit(segments, sentences)
     assert describer.n_symbols == 24
+    if describer.neighbours is not None:
+        # The nearest segments' vote at its largest share: still no mass outside the shortlist.
+        describer.neighbours.anywhere_share = max(ANYWHERE_SHARES)
     full = config.replace(shortlist=0)
     too_few = config.replace(prefilter_from=25)
     for action in actions:
