@@ -23,13 +23,15 @@ clips. The strategies follow the service's rules (``app.annotation.task_scoring`
 
 The model is ``default`` without the calibration folds (``probability_folds=0``: five times
 faster to train; the uncertainty then ranks by the raw evidence, which the calibration maps
-monotonically enough for ranking). Prints, per data set, the mean and spread over seeds of each
-strategy's curve, the area under it (mean label acc over the points), and how many sentences
-each needs to reach ``least-annotated``'s final label acc; writes the curves as JSON for the
-chart in docs/active-learning.md.
+monotonically enough for ranking); ``--calibrated`` trains the service's model as it is, with
+the folds, the nearest segments' vote they choose a share for, and the calibrated
+probabilities. Prints, per data set, the mean and spread over seeds of each strategy's curve,
+the area under it (mean label acc over the points), and how many sentences each needs to reach
+``least-annotated``'s final label acc; writes the curves as JSON for the chart in
+docs/active-learning.md.
 
     python bench/bench_active.py [--seeds 5] [--batch 31] [--only crowd|simulated|crowd-folds]
-        [--json out.json]
+        [--calibrated] [--json out.json]
 """
 
 from __future__ import annotations
@@ -127,9 +129,11 @@ def pick(
     return int(open_[np.argmax(need + tie)])
 
 
-def config_for(measure: str) -> DescriberConfig:
-    """The bench's model; ``held-out`` needs the calibration folds that describe clips unseen."""
-    return PRESETS["default"] if measure == "held-out" else CONFIG
+def config_for(measure: str, calibrated: bool = False) -> DescriberConfig:
+    """The bench's model; ``held-out`` needs the calibration folds that describe clips unseen,
+    and ``calibrated`` asks for the service's model as it is (the folds, and with them the
+    nearest segments' vote and the calibrated probabilities)."""
+    return PRESETS["default"] if calibrated or measure == "held-out" else CONFIG
 
 
 def collect(
@@ -144,6 +148,7 @@ def collect(
     measure: str = "top",
     discount: str = "since",
     density: float = 0.0,
+    calibrated: bool = False,
 ) -> list[tuple[int, float, float]]:
     """One simulated collection: (sentences collected, label acc, acc@1) after every batch;
     ``density`` > 0 weighs each clip's doubt by how typical its motion is of the pool
@@ -181,7 +186,7 @@ def collect(
             test_features,
             seed,
             models,
-            config_for(measure),
+            config_for(measure, calibrated),
         )
         curve.append((n, label_acc, acc1))
         described = [models[0].describer.describe(f, 2) for f in pool_features]
@@ -342,6 +347,11 @@ def main() -> int:
         default=0.0,
         help="uncertain: weigh each clip's doubt by its motion's typicality to this power",
     )
+    parser.add_argument(
+        "--calibrated",
+        action="store_true",
+        help="the service's model as it is, calibration folds included (about 5 times slower)",
+    )
     parser.add_argument("--strategies", nargs="+", choices=STRATEGIES, default=list(STRATEGIES))
     parser.add_argument(
         "--only",
@@ -387,6 +397,7 @@ def main() -> int:
                         args.measure,
                         args.discount,
                         args.density,
+                        args.calibrated,
                     )
                     for seed in range(args.seeds)
                 ]
