@@ -31,7 +31,6 @@ from app.learning.meanings import (
 from app.learning.neighbours import (
     ANYWHERE_SHARES,
     WithinSymbolNeighbours,
-    among_scored,
     blend,
     lead_rows,
 )
@@ -676,7 +675,8 @@ def _meaning_calibration(
             own = {meaning_of(rest) for _, rest in said[i]}
             vote = None
             if neighbours is not None and len(shares) > 1:
-                vote = among_scored(neighbours.vote(inputs.descriptors[i], len(renumber)), scores)
+                # The fold's bank scores every symbol (no prefilter): the vote as it is.
+                vote = neighbours.vote(inputs.descriptors[i], len(renumber))
                 found = renumber[int(symbols[i])]
                 truth_chances.append((float(recognised[found]), float(vote[found])))
             for share, seen in held_out.items():

@@ -172,8 +172,12 @@ def blend(
 def among_scored(vote: NDArray[np.float64], scores: NDArray[np.float64]) -> NDArray[np.float64]:
     """The ``vote`` renormalised over the symbols the recognisers scored (finite ``scores``;
     a large bank's prefilter leaves the others out), so that it cannot bring back a symbol
-    the prefilter ruled out; all zero when none of them has a vote."""
-    kept = np.where(np.isfinite(scores), vote, 0.0)
+    the prefilter ruled out; all zero when none of them has a vote. With every symbol scored
+    (no prefilter) the vote is returned as it is."""
+    scored = np.isfinite(scores)
+    if scored.all():
+        return vote
+    kept = np.where(scored, vote, 0.0)
     total = float(kept.sum())
     return kept / total if total > 0.0 else kept
 
